@@ -1,0 +1,323 @@
+//! Formation shapes with evenly spaced goal points, and goal assignment.
+//!
+//! Goals are spaced evenly by arc length along the perimeter: on a circle at angles
+//! 2πk/N; on a rectangle (or square) starting at the lower-left corner and walking
+//! counter-clockwise in steps of perimeter/N.
+//!
+//! Assignment:
+//! - `random` (the thesis: "each UAV randomly picks a location"): a seeded permutation.
+//! - `optimal`: the bottleneck assignment, which minimises the largest UAV-to-goal
+//!   distance (so the last UAV arrives as early as a straight-line bound allows); among
+//!   the bottleneck-optimal assignments it takes the one with the least total squared
+//!   distance (Hungarian algorithm), which also avoids crossing paths.
+
+use rand::seq::SliceRandom;
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ShapeKind {
+    Circle,
+    Rectangle,
+    Square,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Shape {
+    Circle { center: [f64; 2], radius: f64 },
+    Rectangle { center: [f64; 2], size: [f64; 2] },
+}
+
+impl Shape {
+    /// N goal points evenly spaced along the perimeter.
+    pub fn goals(&self, n: usize) -> Vec<[f64; 2]> {
+        match *self {
+            Shape::Circle { center, radius } => (0..n)
+                .map(|k| {
+                    let a = std::f64::consts::TAU * k as f64 / n as f64;
+                    [center[0] + radius * a.cos(), center[1] + radius * a.sin()]
+                })
+                .collect(),
+            Shape::Rectangle { center, size } => {
+                let [w, h] = size;
+                let per = 2.0 * (w + h);
+                let x0 = center[0] - w / 2.0;
+                let y0 = center[1] - h / 2.0;
+                (0..n)
+                    .map(|k| {
+                        let mut s = per * k as f64 / n as f64;
+                        if s < w {
+                            return [x0 + s, y0];
+                        }
+                        s -= w;
+                        if s < h {
+                            return [x0 + w, y0 + s];
+                        }
+                        s -= h;
+                        if s < w {
+                            return [x0 + w - s, y0 + h];
+                        }
+                        s -= w;
+                        [x0, y0 + h - s]
+                    })
+                    .collect()
+            }
+        }
+    }
+
+    /// Distance from a point to the shape's perimeter.
+    pub fn distance_to_perimeter(&self, p: [f64; 2]) -> f64 {
+        match *self {
+            Shape::Circle { center, radius } => ((p[0] - center[0]).hypot(p[1] - center[1]) - radius).abs(),
+            Shape::Rectangle { center, size } => {
+                let dx = (p[0] - center[0]).abs() - size[0] / 2.0;
+                let dy = (p[1] - center[1]).abs() - size[1] / 2.0;
+                if dx > 0.0 || dy > 0.0 {
+                    dx.max(0.0).hypot(dy.max(0.0))
+                } else {
+                    -(dx.max(dy))
+                }
+            }
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Assignment {
+    Random,
+    Optimal,
+}
+
+/// Returns `a` with `a[i]` the goal index of UAV i.
+pub fn assign<R: Rng + ?Sized>(
+    kind: Assignment,
+    uavs: &[[f64; 2]],
+    goals: &[[f64; 2]],
+    rng: &mut R,
+) -> Vec<usize> {
+    match kind {
+        Assignment::Random => {
+            let mut a: Vec<usize> = (0..uavs.len()).collect();
+            a.shuffle(rng);
+            a
+        }
+        Assignment::Optimal => bottleneck_assignment(uavs, goals),
+    }
+}
+
+fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
+}
+
+/// The largest UAV-to-goal distance of an assignment.
+pub fn bottleneck_cost(uavs: &[[f64; 2]], goals: &[[f64; 2]], a: &[usize]) -> f64 {
+    a.iter()
+        .enumerate()
+        .map(|(i, &g)| dist(uavs[i], goals[g]))
+        .fold(0.0, f64::max)
+}
+
+/// Bottleneck assignment: binary search over the sorted distances for the least
+/// threshold that admits a perfect matching (Kuhn's augmenting paths), then the
+/// min-sum-of-squares assignment among edges within that threshold.
+pub fn bottleneck_assignment(uavs: &[[f64; 2]], goals: &[[f64; 2]]) -> Vec<usize> {
+    let n = uavs.len();
+    assert_eq!(n, goals.len(), "one goal per UAV");
+    if n == 0 {
+        return vec![];
+    }
+    let d: Vec<Vec<f64>> = uavs.iter().map(|&u| goals.iter().map(|&g| dist(u, g)).collect()).collect();
+    let mut all: Vec<f64> = d.iter().flatten().copied().collect();
+    all.sort_by(f64::total_cmp);
+    all.dedup();
+    let (mut lo, mut hi) = (0usize, all.len() - 1);
+    while lo < hi {
+        let mid = (lo + hi) / 2;
+        if has_perfect_matching(&d, all[mid]) {
+            hi = mid;
+        } else {
+            lo = mid + 1;
+        }
+    }
+    let t = all[lo];
+    // Forbidden edges cost more than any full assignment of allowed ones.
+    let big = 1.0 + n as f64 * all[all.len() - 1].powi(2) * 2.0;
+    let cost: Vec<Vec<f64>> = d
+        .iter()
+        .map(|row| row.iter().map(|&x| if x <= t { x * x } else { big }).collect())
+        .collect();
+    hungarian(&cost)
+}
+
+fn has_perfect_matching(d: &[Vec<f64>], t: f64) -> bool {
+    let n = d.len();
+    let mut goal_of: Vec<Option<usize>> = vec![None; n];
+    fn augment(u: usize, d: &[Vec<f64>], t: f64, seen: &mut [bool], goal_of: &mut [Option<usize>]) -> bool {
+        for g in 0..d.len() {
+            if d[u][g] <= t && !seen[g] {
+                seen[g] = true;
+                if goal_of[g].is_none_or(|w| augment(w, d, t, seen, goal_of)) {
+                    goal_of[g] = Some(u);
+                    return true;
+                }
+            }
+        }
+        false
+    }
+    (0..n).all(|u| {
+        let mut seen = vec![false; n];
+        augment(u, d, t, &mut seen, &mut goal_of)
+    })
+}
+
+/// Hungarian algorithm (Jonker–Volgenant potentials form), O(n³). Returns row → column.
+pub fn hungarian(c: &[Vec<f64>]) -> Vec<usize> {
+    let n = c.len();
+    let inf = f64::INFINITY;
+    let mut u = vec![0.0; n + 1];
+    let mut v = vec![0.0; n + 1];
+    let mut p = vec![0usize; n + 1];
+    let mut way = vec![0usize; n + 1];
+    for i in 1..=n {
+        p[0] = i;
+        let mut j0 = 0;
+        let mut minv = vec![inf; n + 1];
+        let mut used = vec![false; n + 1];
+        loop {
+            used[j0] = true;
+            let i0 = p[j0];
+            let mut delta = inf;
+            let mut j1 = 0;
+            for j in 1..=n {
+                if !used[j] {
+                    let cur = c[i0 - 1][j - 1] - u[i0] - v[j];
+                    if cur < minv[j] {
+                        minv[j] = cur;
+                        way[j] = j0;
+                    }
+                    if minv[j] < delta {
+                        delta = minv[j];
+                        j1 = j;
+                    }
+                }
+            }
+            for j in 0..=n {
+                if used[j] {
+                    u[p[j]] += delta;
+                    v[j] -= delta;
+                } else {
+                    minv[j] -= delta;
+                }
+            }
+            j0 = j1;
+            if p[j0] == 0 {
+                break;
+            }
+        }
+        loop {
+            let j1 = way[j0];
+            p[j0] = p[j1];
+            j0 = j1;
+            if j0 == 0 {
+                break;
+            }
+        }
+    }
+    let mut a = vec![0usize; n];
+    for j in 1..=n {
+        if p[j] > 0 {
+            a[p[j] - 1] = j - 1;
+        }
+    }
+    a
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    fn permutations(n: usize) -> Vec<Vec<usize>> {
+        if n == 0 {
+            return vec![vec![]];
+        }
+        let mut out = vec![];
+        for p in permutations(n - 1) {
+            for i in 0..=p.len() {
+                let mut q = p.clone();
+                q.insert(i, n - 1);
+                out.push(q);
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn bottleneck_is_optimal_against_brute_force() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for trial in 0..200 {
+            let n = 1 + trial % 7;
+            let pts = |rng: &mut ChaCha8Rng| -> Vec<[f64; 2]> {
+                (0..n).map(|_| [rng.random_range(0.0..100.0), rng.random_range(0.0..100.0)]).collect()
+            };
+            let u = pts(&mut rng);
+            let g = pts(&mut rng);
+            let a = bottleneck_assignment(&u, &g);
+            let mut sorted = a.clone();
+            sorted.sort();
+            assert_eq!(sorted, (0..n).collect::<Vec<_>>(), "a permutation");
+            let best = permutations(n)
+                .iter()
+                .map(|p| bottleneck_cost(&u, &g, p))
+                .fold(f64::INFINITY, f64::min);
+            assert!((bottleneck_cost(&u, &g, &a) - best).abs() < 1e-9, "trial {trial}");
+        }
+    }
+
+    #[test]
+    fn hungarian_is_min_sum() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for n in 1..7 {
+            let c: Vec<Vec<f64>> = (0..n).map(|_| (0..n).map(|_| rng.random_range(0.0..10.0)).collect()).collect();
+            let a = hungarian(&c);
+            let sum = |p: &[usize]| p.iter().enumerate().map(|(i, &j)| c[i][j]).sum::<f64>();
+            let best = permutations(n).iter().map(|p| sum(p)).fold(f64::INFINITY, f64::min);
+            assert!((sum(&a) - best).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn goals_are_evenly_spaced_on_the_perimeter() {
+        let c = Shape::Circle { center: [300.0, 300.0], radius: 50.0 };
+        let g = c.goals(9);
+        for p in &g {
+            assert!(c.distance_to_perimeter(*p) < 1e-9);
+        }
+        let side = 2.0 * 50.0 * (std::f64::consts::PI / 9.0).sin();
+        for k in 0..9 {
+            assert!((dist(g[k], g[(k + 1) % 9]) - side).abs() < 1e-9);
+        }
+        let r = Shape::Rectangle { center: [300.0, 300.0], size: [160.0, 80.0] };
+        let g = r.goals(8);
+        // perimeter 480, step 60: corners at arc 0, 160, 240, 400
+        assert_eq!(g[0], [220.0, 260.0]);
+        assert_eq!(g[1], [280.0, 260.0]);
+        for p in &g {
+            assert!(r.distance_to_perimeter(*p) < 1e-9, "{p:?}");
+        }
+    }
+
+    #[test]
+    fn random_assignment_is_a_seeded_permutation() {
+        let u = vec![[0.0, 0.0]; 9];
+        let a1 = assign(Assignment::Random, &u, &u, &mut ChaCha8Rng::seed_from_u64(1));
+        let a2 = assign(Assignment::Random, &u, &u, &mut ChaCha8Rng::seed_from_u64(1));
+        assert_eq!(a1, a2);
+        let mut s = a1.clone();
+        s.sort();
+        assert_eq!(s, (0..9).collect::<Vec<_>>());
+    }
+}

@@ -1,0 +1,26 @@
+//! decswarm-core: the pure maths of decswarm.
+//!
+//! Nothing in this crate does I/O, spawns tasks or knows about Zenoh. Every input is
+//! passed in explicitly (the RNG included), so the world process, every agent, the
+//! benchmarks and the tests call exactly the same code.
+//!
+//! Module map:
+//! - [`kinematics`]: the UAV model of thesis §2.4, nominal and noisy.
+//! - [`target`]: nearly-constant-acceleration and constant-velocity target models.
+//! - [`sensor`]: range- and bearing-dependent measurement noise R.
+//! - [`kalman`]: Kalman filter in covariance and information form.
+//! - [`formation`]: formation shapes and goal assignment (random, bottleneck-optimal).
+//! - [`graph`]: seeded sensor-graph generators (thesis configurations I, II, III).
+//! - [`fusion`]: fusion rules as pure functions of own and neighbour estimates.
+//! - [`nbo`]: the NBO cost, its analytic gradient and the PANOC solver.
+
+pub mod formation;
+pub mod fusion;
+pub mod graph;
+pub mod kalman;
+pub mod kinematics;
+pub mod nbo;
+pub mod sensor;
+pub mod target;
+
+pub use kinematics::{Control, UavParams, UavState};

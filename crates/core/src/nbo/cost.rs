@@ -1,0 +1,377 @@
+//! The NBO cost J, its smoothed search surrogate and the surrogate's analytic gradient.
+//!
+//! The gradient is reverse mode by hand: a forward pass stores the nominal trajectory,
+//! the position terms give ∂J/∂pos_m(k), and one adjoint sweep per UAV through the
+//! kinematics turns those into ∂J/∂(f, φ). For tracking, a reverse sweep through the
+//! Kalman covariance recursion first adds the tr(P) terms to ∂J/∂pos.
+//!
+//! Surrogate (search only): ‖·‖ becomes √(‖·‖² + ε²) with ε = 1 mm, and the collision
+//! indicator fades out with a smoothstep over [d_coll, d_coll + smoothing] instead of
+//! jumping, so the surrogate equals J wherever d < d_coll and errs on the safe side.
+
+use nalgebra::{DMatrix, Matrix2};
+
+use super::{NboProblem, Objective, TrackingObjective};
+use crate::kalman::{spd_inverse, symmetrize};
+use crate::kinematics::{step, Control, UavState};
+
+const GOAL_EPS: f64 = 1e-3;
+const MIN_DIST: f64 = 1e-3;
+
+/// Buffers for one problem size, allocated once and reused across evaluations.
+#[derive(Clone, Debug, Default)]
+pub struct Workspace {
+    states: Vec<UavState>,
+    dpos: Vec<[f64; 2]>,
+}
+
+/// Which cost to evaluate.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CostEval {
+    /// The thesis's J, exactly: what is reported and compared.
+    Exact,
+    /// The smoothed surrogate the solver descends.
+    Smooth,
+}
+
+#[inline]
+fn control(u: &[f64], m: usize, k: usize, h: usize) -> Control {
+    let i = (m * h + k) * 2;
+    Control { f: u[i], phi: u[i + 1] }
+}
+
+/// Collision term c(d) and its derivative.
+#[inline]
+fn collision(d: f64, d_coll: f64, width: f64, eval: CostEval) -> (f64, f64) {
+    let de = d.max(MIN_DIST);
+    let dinv_grad = if d > MIN_DIST { -1.0 / (de * de) } else { 0.0 };
+    match eval {
+        CostEval::Exact => {
+            if d < d_coll {
+                (1.0 / de, dinv_grad)
+            } else {
+                (0.0, 0.0)
+            }
+        }
+        CostEval::Smooth => {
+            if d <= d_coll {
+                (1.0 / de, dinv_grad)
+            } else if width > 0.0 && d < d_coll + width {
+                let t = (d - d_coll) / width;
+                let s = 1.0 - t * t * (3.0 - 2.0 * t);
+                let ds = -6.0 * t * (1.0 - t) / width;
+                (s / de, s * dinv_grad + ds / de)
+            } else {
+                (0.0, 0.0)
+            }
+        }
+    }
+}
+
+impl Workspace {
+    fn forward(&mut self, p: &NboProblem, u: &[f64]) {
+        let h = p.weights.horizon;
+        let nu = p.uavs.len();
+        self.states.resize(nu * (h + 1), UavState::default());
+        for (m, s0) in p.uavs.iter().enumerate() {
+            let base = m * (h + 1);
+            self.states[base] = *s0;
+            for k in 0..h {
+                self.states[base + k + 1] = step(&self.states[base + k], &control(u, m, k, h), &p.kin);
+            }
+        }
+    }
+
+    #[inline]
+    fn state(&self, m: usize, k: usize, h: usize) -> &UavState {
+        &self.states[m * (h + 1) + k]
+    }
+
+    /// J (or the surrogate) at u. With `grad`, also its gradient (surrogate only).
+    pub fn evaluate(&mut self, p: &NboProblem, u: &[f64], eval: CostEval, grad: Option<&mut [f64]>) -> f64 {
+        let h = p.weights.horizon;
+        let nu = p.uavs.len();
+        let w = &p.weights;
+        self.forward(p, u);
+        let want_grad = grad.is_some();
+        if want_grad {
+            self.dpos.clear();
+            self.dpos.resize(nu * (h + 1), [0.0; 2]);
+        }
+        let mut j = 0.0;
+        for k in 1..=h {
+            if let Objective::Formation { goals } = &p.objective {
+                for (m, g) in goals.iter().enumerate() {
+                    let s = self.state(m, k, h);
+                    let (dx, dy) = (s.x - g[0], s.y - g[1]);
+                    let d2 = dx * dx + dy * dy;
+                    match eval {
+                        CostEval::Exact => j += w.w1 * d2.sqrt(),
+                        CostEval::Smooth => {
+                            let r = (d2 + GOAL_EPS * GOAL_EPS).sqrt();
+                            j += w.w1 * r;
+                            if want_grad {
+                                let dp = &mut self.dpos[m * (h + 1) + k];
+                                dp[0] += w.w1 * dx / r;
+                                dp[1] += w.w1 * dy / r;
+                            }
+                        }
+                    }
+                }
+            }
+            if w.w2 != 0.0 {
+                for a in 0..nu {
+                    for b in a + 1..nu {
+                        let sa = *self.state(a, k, h);
+                        let sb = *self.state(b, k, h);
+                        let (dx, dy) = (sa.x - sb.x, sa.y - sb.y);
+                        let d = (dx * dx + dy * dy).sqrt();
+                        let (c, dc) = collision(d, w.d_coll, w.smoothing, eval);
+                        j += w.w2 * c;
+                        if want_grad && dc != 0.0 && d > MIN_DIST {
+                            let gx = w.w2 * dc * dx / d;
+                            let gy = w.w2 * dc * dy / d;
+                            self.dpos[a * (h + 1) + k][0] += gx;
+                            self.dpos[a * (h + 1) + k][1] += gy;
+                            self.dpos[b * (h + 1) + k][0] -= gx;
+                            self.dpos[b * (h + 1) + k][1] -= gy;
+                        }
+                    }
+                }
+            }
+        }
+        if let Objective::Tracking(t) = &p.objective {
+            j += self.tracking(p, t, want_grad);
+        }
+        if let Some(g) = grad {
+            self.backward(p, u, g);
+        }
+        j
+    }
+
+    /// Σ_k w1·Σ_t tr P_t(k), and with `want_grad` its ∂/∂pos added to dpos.
+    fn tracking(&mut self, p: &NboProblem, t: &TrackingObjective, want_grad: bool) -> f64 {
+        let h = p.weights.horizon;
+        let w1 = p.weights.w1;
+        let model = &t.model;
+        let n = model.dim();
+        let ft = model.f.transpose();
+        let mut j = 0.0;
+        for (ti, prior) in t.targets.iter().enumerate() {
+            let observers: Vec<usize> = (0..p.uavs.len()).filter(|&m| t.observes[m] == ti).collect();
+            // Forward: nominal target mean, and per step Pp⁻¹, P and each observer's R⁻¹.
+            let mut xt = prior.x.clone();
+            let mut pk = prior.p.clone();
+            let mut tape: Vec<(DMatrix<f64>, DMatrix<f64>, Vec<(usize, [f64; 2], Matrix2<f64>)>)> = Vec::with_capacity(h);
+            for k in 1..=h {
+                xt = &model.f * &xt;
+                let pp = symmetrize(&model.f * &pk * &ft + &model.q_mat);
+                let pp_inv = match spd_inverse(&pp) {
+                    Ok(m) => m,
+                    Err(_) => return f64::INFINITY,
+                };
+                let mut yy = pp_inv.clone();
+                let mut obs = Vec::with_capacity(observers.len());
+                for &m in &observers {
+                    let s = self.state(m, k, h);
+                    let rel = [xt[0] - s.x, xt[1] - s.y];
+                    let r = t.noise.r_rel(rel[0], rel[1]);
+                    let s_inv = r.try_inverse().unwrap_or_else(Matrix2::zeros);
+                    for a in 0..2 {
+                        for b in 0..2 {
+                            yy[(a, b)] += s_inv[(a, b)];
+                        }
+                    }
+                    obs.push((m, rel, s_inv));
+                }
+                pk = match spd_inverse(&yy) {
+                    Ok(m) => m,
+                    Err(_) => return f64::INFINITY,
+                };
+                j += w1 * pk.trace();
+                if want_grad {
+                    tape.push((pp_inv, pk.clone(), obs));
+                }
+            }
+            if !want_grad {
+                continue;
+            }
+            // Reverse: Ḡ_k = ∂J/∂P_k; Ȳ = −P Ḡ P; R̄ = −R⁻¹ (H Ȳ Hᵀ) R⁻¹; P̄p = −Pp⁻¹ Ȳ Pp⁻¹;
+            // Ḡ_{k−1} = w1 I + Fᵀ P̄p F.
+            let mut gbar = DMatrix::<f64>::identity(n, n) * w1;
+            for k in (1..=h).rev() {
+                let (pp_inv, pk, obs) = &tape[k - 1];
+                let ybar = -(pk * &gbar * pk);
+                for (m, rel, s_inv) in obs {
+                    let sbar = Matrix2::new(ybar[(0, 0)], ybar[(0, 1)], ybar[(1, 0)], ybar[(1, 1)]);
+                    let rbar = -(s_inv * sbar * s_inv);
+                    let (ddx, ddy) = t.noise.r_rel_grad(rel[0], rel[1]);
+                    // rel = target − uav, so ∂/∂uav = −∂/∂rel.
+                    let dp = &mut self.dpos[m * (h + 1) + k];
+                    dp[0] -= rbar.component_mul(&ddx).sum();
+                    dp[1] -= rbar.component_mul(&ddy).sum();
+                }
+                let ppbar = -(pp_inv * &ybar * pp_inv);
+                gbar = &ft * ppbar * &model.f;
+                if k > 1 {
+                    for d in 0..n {
+                        gbar[(d, d)] += w1;
+                    }
+                }
+            }
+        }
+        j
+    }
+
+    /// Adjoint sweep through the kinematics: dpos → ∂J/∂u.
+    fn backward(&self, p: &NboProblem, u: &[f64], g: &mut [f64]) {
+        let h = p.weights.horizon;
+        let kin = &p.kin;
+        let dt = kin.dt;
+        for m in 0..p.uavs.len() {
+            // λ = ∂J/∂(x, y, v, θ) at step k.
+            let (mut lx, mut ly, mut lv, mut lth) = (0.0, 0.0, 0.0, 0.0);
+            for k in (1..=h).rev() {
+                let dp = self.dpos[m * (h + 1) + k];
+                lx += dp[0];
+                ly += dp[1];
+                let s = self.state(m, k - 1, h);
+                let c = control(u, m, k - 1, h);
+                let (sin, cos) = s.heading.sin_cos();
+                let v_raw = s.v + c.f * dt;
+                let inside = v_raw >= kin.v_min && v_raw <= kin.v_max;
+                let turning = s.v > kin.v_turn_min;
+                let vt = s.v.max(kin.v_turn_min);
+                let tan = c.phi.tan();
+                let gi = (m * h + k - 1) * 2;
+                g[gi] = if inside { lv * dt } else { 0.0 };
+                g[gi + 1] = lth * kin.g * dt * (1.0 + tan * tan) / vt;
+                let nlv = lx * dt * cos
+                    + ly * dt * sin
+                    + if inside { lv } else { 0.0 }
+                    + if turning { -lth * kin.g * dt * tan / (s.v * s.v) } else { 0.0 };
+                let nlth = -lx * s.v * dt * sin + ly * s.v * dt * cos + lth;
+                lv = nlv;
+                lth = nlth;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kalman::Estimate;
+    use crate::kinematics::UavParams;
+    use crate::nbo::{NboWeights, TrackingObjective};
+    use crate::sensor::SensorNoise;
+    use crate::target::{TargetKind, TargetModel};
+    use nalgebra::DVector;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn random_uav(rng: &mut ChaCha8Rng, spread: f64) -> UavState {
+        UavState {
+            x: rng.random_range(-spread..spread),
+            y: rng.random_range(-spread..spread),
+            v: rng.random_range(3.0..17.0),
+            heading: rng.random_range(-3.0..3.0),
+        }
+    }
+
+    fn random_u(rng: &mut ChaCha8Rng, n: usize, kin: &UavParams) -> Vec<f64> {
+        (0..n)
+            .map(|i| {
+                if i % 2 == 0 {
+                    rng.random_range(-0.5..0.5) * kin.f_max
+                } else {
+                    rng.random_range(-0.8..0.8) * kin.phi_max
+                }
+            })
+            .collect()
+    }
+
+    fn check_gradient(p: &NboProblem, u: &[f64], label: &str) {
+        let mut ws = Workspace::default();
+        let mut g = vec![0.0; u.len()];
+        ws.evaluate(p, u, CostEval::Smooth, Some(&mut g));
+        let scale = g.iter().fold(0.0f64, |a, b| a.max(b.abs())).max(1e-6);
+        for i in 0..u.len() {
+            let hstep = 1e-6;
+            let mut up = u.to_vec();
+            let mut dn = u.to_vec();
+            up[i] += hstep;
+            dn[i] -= hstep;
+            let fd = (ws.evaluate(p, &up, CostEval::Smooth, None) - ws.evaluate(p, &dn, CostEval::Smooth, None)) / (2.0 * hstep);
+            let err = (g[i] - fd).abs() / scale;
+            assert!(err <= 1e-5, "{label}: var {i}: analytic {} vs fd {fd} (rel err {err:e})", g[i]);
+        }
+    }
+
+    #[test]
+    fn formation_gradient_equals_central_differences() {
+        let mut rng = ChaCha8Rng::seed_from_u64(42);
+        let kin = UavParams::default();
+        for trial in 0..60 {
+            let nu = [2, 3, 5][trial % 3];
+            // close together, so that the collision term is active in many instances
+            let uavs: Vec<UavState> = (0..nu).map(|_| random_uav(&mut rng, 12.0)).collect();
+            let goals = (0..nu).map(|_| [rng.random_range(50.0..300.0), rng.random_range(50.0..300.0)]).collect();
+            let p = NboProblem { kin, weights: NboWeights::default(), uavs, objective: Objective::Formation { goals } };
+            let u = random_u(&mut rng, p.n_vars(), &kin);
+            check_gradient(&p, &u, &format!("formation trial {trial}"));
+        }
+    }
+
+    #[test]
+    fn tracking_gradient_equals_central_differences() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let kin = UavParams::default();
+        for trial in 0..30 {
+            let kind = if trial % 2 == 0 { TargetKind::Nca } else { TargetKind::Cv };
+            let model = TargetModel::new(kind, kin.dt, 0.5);
+            let nt = 1 + trial % 3;
+            let targets = (0..nt)
+                .map(|_| {
+                    let x = model.state([rng.random_range(-80.0..80.0), rng.random_range(-80.0..80.0)], [3.0, 1.0]);
+                    let p = DMatrix::from_diagonal(&DVector::from_fn(model.dim(), |i, _| if i < 2 { 30.0 } else { 4.0 }));
+                    Estimate::new(x, p)
+                })
+                .collect();
+            let nu = 2 + trial % 2;
+            let uavs: Vec<UavState> = (0..nu).map(|_| random_uav(&mut rng, 15.0)).collect();
+            let observes = (0..nu).map(|m| m % nt).collect();
+            let p = NboProblem {
+                kin,
+                weights: NboWeights::default(),
+                uavs,
+                objective: Objective::Tracking(TrackingObjective { model, noise: SensorNoise::default(), targets, observes }),
+            };
+            let u = random_u(&mut rng, p.n_vars(), &kin);
+            check_gradient(&p, &u, &format!("tracking trial {trial}"));
+        }
+    }
+
+    #[test]
+    fn surrogate_equals_exact_cost_away_from_the_fade() {
+        let kin = UavParams::default();
+        let uavs = vec![
+            UavState { x: 0.0, y: 0.0, v: 5.0, heading: 0.0 },
+            UavState { x: 0.0, y: 4.0, v: 5.0, heading: 0.0 },
+        ];
+        let p = NboProblem {
+            kin,
+            weights: NboWeights::default(),
+            uavs,
+            objective: Objective::Formation { goals: vec![[100.0, 0.0], [100.0, 4.0]] },
+        };
+        let u = vec![0.0; p.n_vars()];
+        let mut ws = Workspace::default();
+        let exact = ws.evaluate(&p, &u, CostEval::Exact, None);
+        let smooth = ws.evaluate(&p, &u, CostEval::Smooth, None);
+        // 7 steps at 4 m apart: the collision term is 7 · 100/4 = 175 in both
+        assert!((exact - smooth).abs() < 1e-2, "{exact} vs {smooth}");
+        let goal_part: f64 = (1..=7).map(|k| 2.0 * (100.0 - 2.5 * k as f64)).sum();
+        assert!((exact - goal_part - 175.0).abs() < 1e-9);
+    }
+}

@@ -1,0 +1,135 @@
+//! Nominal belief-state optimisation (thesis §2.3, §3.2).
+//!
+//! One cost definition serves every case: a set U of UAVs with given initial states,
+//! each with H controls, optimised jointly. U is a UAV and its nearest neighbour (the
+//! thesis), a UAV and every neighbour within a radius, or every UAV at once (the
+//! centralized benchmark). The objective is either formation or tracking:
+//!
+//! ```text
+//! J = Σ_{k=1..H} [ w1·Σ_{i∈U} ‖pos_i(k) − goal_i‖ + w2·Σ_{i<j∈U} (1/d_ij(k))·𝟙(d_ij(k) < d_coll) ]   (formation)
+//! J = Σ_{k=1..H} [ w1·Σ_t tr P_t(k)             + w2·Σ_{i<j∈U} (1/d_ij(k))·𝟙(d_ij(k) < d_coll) ]   (tracking)
+//! ```
+//!
+//! pos_i(k) is the nominal (noise-free) position after the k-th control. For tracking,
+//! P_t(k) follows the nominal Kalman covariance recursion of target t over the horizon,
+//! with the measurement noise R predicted from the nominal UAV–target geometry:
+//! `P_t(k) = ((F P_t(k−1) Fᵀ + Q)⁻¹ + Σ_{i observes t} Hᵀ R_i(k)⁻¹ H)⁻¹`.
+//!
+//! Summing from k = 1 rather than the thesis's k = 0..H−1 makes one more control count:
+//! with the explicit-Euler kinematics, control k first moves the position at k + 2, so
+//! the last control of the horizon never enters J (and PANOC leaves it at its start value;
+//! only the first control is ever applied).
+
+mod cost;
+mod solver;
+
+pub use cost::{CostEval, Workspace};
+pub use solver::{shifted_guess, NboSolution, NboSolver, SolveStatus, SolverOptions};
+
+use crate::kalman::Estimate;
+use crate::kinematics::{UavParams, UavState};
+use crate::sensor::SensorNoise;
+use crate::target::TargetModel;
+use serde::{Deserialize, Serialize};
+
+/// NBO weights and horizon. Defaults are DESIGN.md's (H = 7, w1 = 1, w2 = 100, d_coll = 10 m).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NboWeights {
+    pub horizon: usize,
+    pub w1: f64,
+    pub w2: f64,
+    pub d_coll: f64,
+    /// Width (m) over which the solver's internal collision term fades out past d_coll.
+    /// It only shapes the search; reported costs are always the thesis's exact J.
+    pub smoothing: f64,
+}
+
+impl Default for NboWeights {
+    fn default() -> Self {
+        NboWeights { horizon: 7, w1: 1.0, w2: 100.0, d_coll: 10.0, smoothing: 1.0 }
+    }
+}
+
+impl NboWeights {
+    pub fn validate(&self) -> Result<(), String> {
+        if self.horizon == 0 {
+            return Err("`horizon` must be at least 1".into());
+        }
+        for (k, v) in [("w1", self.w1), ("w2", self.w2), ("d_coll", self.d_coll), ("smoothing", self.smoothing)] {
+            if !v.is_finite() || v < 0.0 {
+                return Err(format!("`{k}` must be a finite number ≥ 0"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What the UAVs in U are optimised for.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Objective {
+    /// goals[m] is UAV m's goal point.
+    Formation { goals: Vec<[f64; 2]> },
+    Tracking(TrackingObjective),
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrackingObjective {
+    pub model: TargetModel,
+    pub noise: SensorNoise,
+    /// The current belief of each target (the NBO initial belief state).
+    pub targets: Vec<Estimate>,
+    /// observes[m] is the target UAV m measures.
+    pub observes: Vec<usize>,
+}
+
+/// One NBO instance: U's initial states, the models and the objective.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NboProblem {
+    pub kin: UavParams,
+    pub weights: NboWeights,
+    /// uavs[0] is the deciding UAV; the rest are optimised jointly with it.
+    pub uavs: Vec<UavState>,
+    pub objective: Objective,
+}
+
+impl NboProblem {
+    /// Number of decision variables, 2·H·|U|, laid out as u[(m·H + k)·2 + {0: f, 1: φ}].
+    pub fn n_vars(&self) -> usize {
+        2 * self.weights.horizon * self.uavs.len()
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        self.kin.validate()?;
+        self.weights.validate()?;
+        if self.uavs.is_empty() {
+            return Err("`uavs` must not be empty".into());
+        }
+        for (i, s) in self.uavs.iter().enumerate() {
+            for (k, v) in [("x", s.x), ("y", s.y), ("v", s.v), ("heading", s.heading)] {
+                if !v.is_finite() {
+                    return Err(format!("`uavs[{i}].{k}` must be a finite number"));
+                }
+            }
+        }
+        match &self.objective {
+            Objective::Formation { goals } => {
+                if goals.len() != self.uavs.len() {
+                    return Err("one goal per UAV is needed".into());
+                }
+                if goals.iter().flatten().any(|v| !v.is_finite()) {
+                    return Err("every goal must be finite".into());
+                }
+            }
+            Objective::Tracking(t) => {
+                if t.observes.len() != self.uavs.len() {
+                    return Err("one observed target per UAV is needed".into());
+                }
+                if t.observes.iter().any(|&o| o >= t.targets.len()) {
+                    return Err("an observed target index is out of range".into());
+                }
+            }
+        }
+        Ok(())
+    }
+}
