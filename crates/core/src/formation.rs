@@ -91,12 +91,7 @@ pub enum Assignment {
 }
 
 /// Returns `a` with `a[i]` the goal index of UAV i.
-pub fn assign<R: Rng + ?Sized>(
-    kind: Assignment,
-    uavs: &[[f64; 2]],
-    goals: &[[f64; 2]],
-    rng: &mut R,
-) -> Vec<usize> {
+pub fn assign<R: Rng + ?Sized>(kind: Assignment, uavs: &[[f64; 2]], goals: &[[f64; 2]], rng: &mut R) -> Vec<usize> {
     match kind {
         Assignment::Random => {
             let mut a: Vec<usize> = (0..uavs.len()).collect();
@@ -113,10 +108,7 @@ fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
 
 /// The largest UAV-to-goal distance of an assignment.
 pub fn bottleneck_cost(uavs: &[[f64; 2]], goals: &[[f64; 2]], a: &[usize]) -> f64 {
-    a.iter()
-        .enumerate()
-        .map(|(i, &g)| dist(uavs[i], goals[g]))
-        .fold(0.0, f64::max)
+    a.iter().enumerate().map(|(i, &g)| dist(uavs[i], goals[g])).fold(0.0, f64::max)
 }
 
 /// Bottleneck assignment: binary search over the sorted distances for the least
@@ -144,10 +136,8 @@ pub fn bottleneck_assignment(uavs: &[[f64; 2]], goals: &[[f64; 2]]) -> Vec<usize
     let t = all[lo];
     // Forbidden edges cost more than any full assignment of allowed ones.
     let big = 1.0 + n as f64 * all[all.len() - 1].powi(2) * 2.0;
-    let cost: Vec<Vec<f64>> = d
-        .iter()
-        .map(|row| row.iter().map(|&x| if x <= t { x * x } else { big }).collect())
-        .collect();
+    let cost: Vec<Vec<f64>> =
+        d.iter().map(|row| row.iter().map(|&x| if x <= t { x * x } else { big }).collect()).collect();
     hungarian(&cost)
 }
 
@@ -269,10 +259,7 @@ mod tests {
             let mut sorted = a.clone();
             sorted.sort();
             assert_eq!(sorted, (0..n).collect::<Vec<_>>(), "a permutation");
-            let best = permutations(n)
-                .iter()
-                .map(|p| bottleneck_cost(&u, &g, p))
-                .fold(f64::INFINITY, f64::min);
+            let best = permutations(n).iter().map(|p| bottleneck_cost(&u, &g, p)).fold(f64::INFINITY, f64::min);
             assert!((bottleneck_cost(&u, &g, &a) - best).abs() < 1e-9, "trial {trial}");
         }
     }

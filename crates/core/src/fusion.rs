@@ -142,10 +142,7 @@ pub fn icf_enter(prior: &Estimate, posterior: &Estimate, n_sensors: usize) -> Re
     let pr = prior.to_info()?;
     let po = posterior.to_info()?;
     let n = n_sensors.max(1) as f64;
-    Ok(InfoEstimate {
-        y: &pr.y / n + (&po.y - &pr.y),
-        yy: symmetrize(&pr.yy / n + (&po.yy - &pr.yy)),
-    })
+    Ok(InfoEstimate { y: &pr.y / n + (&po.y - &pr.y), yy: symmetrize(&pr.yy / n + (&po.yy - &pr.yy)) })
 }
 
 /// ICF: one Metropolis-weighted consensus step on (v, V).
@@ -191,7 +188,12 @@ mod tests {
         Graph::from_edges(6, &[(0, 1), (0, 2), (0, 3), (0, 4), (3, 4), (4, 5)])
     }
 
-    fn run(g: &Graph, init: &[f64], iters: usize, rule: impl Fn(&Estimate, usize, Vec<(&Estimate, usize)>) -> Estimate) -> Vec<f64> {
+    fn run(
+        g: &Graph,
+        init: &[f64],
+        iters: usize,
+        rule: impl Fn(&Estimate, usize, Vec<(&Estimate, usize)>) -> Estimate,
+    ) -> Vec<f64> {
         let mut est: Vec<Estimate> = init.iter().map(|&v| scalar(v, 1.0 + v.abs())).collect();
         for _ in 0..iters {
             let next: Vec<Estimate> = (0..g.n)
@@ -211,7 +213,8 @@ mod tests {
         let init = [10.0, 4.0, 5.0, -3.0, 7.0, 1.0];
         let mean = init.iter().sum::<f64>() / 6.0;
         let out = run(&g, &init, 300, |own, d, nb| {
-            let nb: Vec<Neighbour<'_, Estimate>> = nb.into_iter().map(|(e, d)| Neighbour { est: e, degree: d }).collect();
+            let nb: Vec<Neighbour<'_, Estimate>> =
+                nb.into_iter().map(|(e, d)| Neighbour { est: e, degree: d }).collect();
             metropolis(own, d, &nb)
         });
         for v in out {

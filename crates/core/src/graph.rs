@@ -179,7 +179,9 @@ pub fn gnm_connected<R: Rng + ?Sized>(n: usize, m: usize, rng: &mut R) -> Result
         return Err(GraphError::BadEdgeCount { n, m, lo, hi });
     }
     let mut all: Vec<(usize, usize)> = (0..n).flat_map(|a| (a + 1..n).map(move |b| (a, b))).collect();
-    for _ in 0..100_000 {
+    // Uniform by rejection while that is cheap; sparse large graphs are rarely connected.
+    let attempts = if n <= 20 { 100_000 } else { 200 };
+    for _ in 0..attempts {
         all.shuffle(rng);
         let g = Graph::from_edges(n, &all[..m]);
         if g.is_connected() {

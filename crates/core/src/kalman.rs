@@ -62,12 +62,7 @@ impl Estimate {
     }
 
     /// Measurement update with a position measurement z and its covariance R.
-    pub fn update(
-        &mut self,
-        m: &TargetModel,
-        z: &Vector2<f64>,
-        r: &Matrix2<f64>,
-    ) -> Result<(), KalmanError> {
+    pub fn update(&mut self, m: &TargetModel, z: &Vector2<f64>, r: &Matrix2<f64>) -> Result<(), KalmanError> {
         let h = &m.h;
         let r = r_dyn(r);
         let s = h * &self.p * h.transpose() + &r;

@@ -93,10 +93,7 @@ impl UavParams {
             return Err("`v_min` must be at least 0".into());
         }
         if self.v_max < self.v_min {
-            return Err(format!(
-                "`v_max` ({}) must be at least `v_min` ({})",
-                self.v_max, self.v_min
-            ));
+            return Err(format!("`v_max` ({}) must be at least `v_min` ({})", self.v_max, self.v_min));
         }
         if self.v_turn_min <= 0.0 {
             return Err("`v_turn_min` must be positive (it guards the division by V)".into());
@@ -112,10 +109,7 @@ impl UavParams {
 
     /// Clamps a control into the box |f| ≤ f_max, |φ| ≤ φ_max.
     pub fn clamp_control(&self, c: Control) -> Control {
-        Control {
-            f: c.f.clamp(-self.f_max, self.f_max),
-            phi: c.phi.clamp(-self.phi_max, self.phi_max),
-        }
+        Control { f: c.f.clamp(-self.f_max, self.f_max), phi: c.phi.clamp(-self.phi_max, self.phi_max) }
     }
 }
 
@@ -131,12 +125,7 @@ pub struct ProcessNoise {
 
 impl Default for ProcessNoise {
     fn default() -> Self {
-        ProcessNoise {
-            speed: 0.05,
-            heading: 0.005,
-            x: 0.05,
-            y: 0.05,
-        }
+        ProcessNoise { speed: 0.05, heading: 0.005, x: 0.05, y: 0.05 }
     }
 }
 
@@ -175,9 +164,7 @@ pub fn gauss<R: Rng + ?Sized>(rng: &mut R, sigma: f64) -> f64 {
     if sigma <= 0.0 {
         return 0.0;
     }
-    Normal::new(0.0, sigma)
-        .map(|d| d.sample(rng))
-        .unwrap_or(0.0)
+    Normal::new(0.0, sigma).map(|d| d.sample(rng)).unwrap_or(0.0)
 }
 
 /// Wraps an angle into (−π, π].
@@ -248,8 +235,10 @@ mod tests {
         for a in [-10.0, -3.2, 0.0, 3.2, 7.0, 100.0] {
             let w = wrap_angle(a);
             assert!(w > -std::f64::consts::PI && w <= std::f64::consts::PI);
-            assert!(((a - w) / std::f64::consts::TAU).fract().abs() < 1e-9
-                || (1.0 - ((a - w) / std::f64::consts::TAU).fract().abs()) < 1e-9);
+            assert!(
+                ((a - w) / std::f64::consts::TAU).fract().abs() < 1e-9
+                    || (1.0 - ((a - w) / std::f64::consts::TAU).fract().abs()) < 1e-9
+            );
         }
     }
 }

@@ -33,11 +33,7 @@ pub struct SensorNoise {
 
 impl Default for SensorNoise {
     fn default() -> Self {
-        SensorNoise {
-            range_frac: 0.1,
-            bearing_sigma: 0.01 * std::f64::consts::PI,
-            floor_sigma: 0.5,
-        }
+        SensorNoise { range_frac: 0.1, bearing_sigma: 0.01 * std::f64::consts::PI, floor_sigma: 0.5 }
     }
 }
 

@@ -13,7 +13,7 @@ use nalgebra::{DMatrix, Matrix2};
 
 use super::{NboProblem, Objective, TrackingObjective};
 use crate::kalman::{spd_inverse, symmetrize};
-use crate::kinematics::{step, Control, UavState};
+use crate::kinematics::{Control, UavState};
 
 const GOAL_EPS: f64 = 1e-3;
 const MIN_DIST: f64 = 1e-3;
@@ -22,8 +22,18 @@ const MIN_DIST: f64 = 1e-3;
 #[derive(Clone, Debug, Default)]
 pub struct Workspace {
     states: Vec<UavState>,
+    /// Per UAV and step: (sin θ, cos θ, tan φ), reused by the adjoint sweep.
+    trig: Vec<[f64; 3]>,
     dpos: Vec<[f64; 2]>,
+    /// The decision vector the stored trajectory belongs to: PANOC asks for the cost and
+    /// then the gradient at the same point, and the second call reuses the forward pass.
+    last_u: Vec<f64>,
+    last_kin: Option<crate::kinematics::UavParams>,
 }
+
+/// One step of the nominal Kalman recursion, kept for the reverse sweep:
+/// Pp⁻¹, P and each observer's (index, target − UAV, R⁻¹).
+type TapeStep = (DMatrix<f64>, DMatrix<f64>, Vec<(usize, [f64; 2], Matrix2<f64>)>);
 
 /// Which cost to evaluate.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -72,12 +82,34 @@ impl Workspace {
     fn forward(&mut self, p: &NboProblem, u: &[f64]) {
         let h = p.weights.horizon;
         let nu = p.uavs.len();
+        let same_start = self.states.len() == nu * (h + 1)
+            && self.last_kin == Some(p.kin)
+            && p.uavs.iter().enumerate().all(|(m, s)| self.states[m * (h + 1)] == *s);
+        if same_start && self.last_u == u {
+            return;
+        }
+        self.last_kin = Some(p.kin);
+        self.last_u.clear();
+        self.last_u.extend_from_slice(u);
         self.states.resize(nu * (h + 1), UavState::default());
+        self.trig.resize(nu * h, [0.0; 3]);
+        let kin = &p.kin;
         for (m, s0) in p.uavs.iter().enumerate() {
             let base = m * (h + 1);
             self.states[base] = *s0;
             for k in 0..h {
-                self.states[base + k + 1] = step(&self.states[base + k], &control(u, m, k, h), &p.kin);
+                // step() written out, keeping the trigonometry for the adjoint.
+                let s = self.states[base + k];
+                let c = control(u, m, k, h);
+                let (sin, cos) = s.heading.sin_cos();
+                let tan = c.phi.tan();
+                self.trig[m * h + k] = [sin, cos, tan];
+                self.states[base + k + 1] = UavState {
+                    x: s.x + s.v * kin.dt * cos,
+                    y: s.y + s.v * kin.dt * sin,
+                    v: (s.v + c.f * kin.dt).clamp(kin.v_min, kin.v_max),
+                    heading: s.heading + kin.g * kin.dt * tan / s.v.max(kin.v_turn_min),
+                };
             }
         }
     }
@@ -162,7 +194,7 @@ impl Workspace {
             // Forward: nominal target mean, and per step Pp⁻¹, P and each observer's R⁻¹.
             let mut xt = prior.x.clone();
             let mut pk = prior.p.clone();
-            let mut tape: Vec<(DMatrix<f64>, DMatrix<f64>, Vec<(usize, [f64; 2], Matrix2<f64>)>)> = Vec::with_capacity(h);
+            let mut tape: Vec<TapeStep> = Vec::with_capacity(h);
             for k in 1..=h {
                 xt = &model.f * &xt;
                 let pp = symmetrize(&model.f * &pk * &ft + &model.q_mat);
@@ -237,12 +269,11 @@ impl Workspace {
                 ly += dp[1];
                 let s = self.state(m, k - 1, h);
                 let c = control(u, m, k - 1, h);
-                let (sin, cos) = s.heading.sin_cos();
+                let [sin, cos, tan] = self.trig[m * h + k - 1];
                 let v_raw = s.v + c.f * dt;
                 let inside = v_raw >= kin.v_min && v_raw <= kin.v_max;
                 let turning = s.v > kin.v_turn_min;
                 let vt = s.v.max(kin.v_turn_min);
-                let tan = c.phi.tan();
                 let gi = (m * h + k - 1) * 2;
                 g[gi] = if inside { lv * dt } else { 0.0 };
                 g[gi + 1] = lth * kin.g * dt * (1.0 + tan * tan) / vt;
@@ -302,7 +333,8 @@ mod tests {
             let mut dn = u.to_vec();
             up[i] += hstep;
             dn[i] -= hstep;
-            let fd = (ws.evaluate(p, &up, CostEval::Smooth, None) - ws.evaluate(p, &dn, CostEval::Smooth, None)) / (2.0 * hstep);
+            let fd = (ws.evaluate(p, &up, CostEval::Smooth, None) - ws.evaluate(p, &dn, CostEval::Smooth, None))
+                / (2.0 * hstep);
             let err = (g[i] - fd).abs() / scale;
             assert!(err <= 1e-5, "{label}: var {i}: analytic {} vs fd {fd} (rel err {err:e})", g[i]);
         }
@@ -334,7 +366,8 @@ mod tests {
             let targets = (0..nt)
                 .map(|_| {
                     let x = model.state([rng.random_range(-80.0..80.0), rng.random_range(-80.0..80.0)], [3.0, 1.0]);
-                    let p = DMatrix::from_diagonal(&DVector::from_fn(model.dim(), |i, _| if i < 2 { 30.0 } else { 4.0 }));
+                    let p =
+                        DMatrix::from_diagonal(&DVector::from_fn(model.dim(), |i, _| if i < 2 { 30.0 } else { 4.0 }));
                     Estimate::new(x, p)
                 })
                 .collect();
@@ -345,7 +378,12 @@ mod tests {
                 kin,
                 weights: NboWeights::default(),
                 uavs,
-                objective: Objective::Tracking(TrackingObjective { model, noise: SensorNoise::default(), targets, observes }),
+                objective: Objective::Tracking(TrackingObjective {
+                    model,
+                    noise: SensorNoise::default(),
+                    targets,
+                    observes,
+                }),
             };
             let u = random_u(&mut rng, p.n_vars(), &kin);
             check_gradient(&p, &u, &format!("tracking trial {trial}"));
@@ -353,12 +391,29 @@ mod tests {
     }
 
     #[test]
+    fn forward_pass_equals_the_kinematics_step() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let kin = UavParams::default();
+        let uavs: Vec<UavState> = (0..3).map(|_| random_uav(&mut rng, 50.0)).collect();
+        let goals = vec![[0.0, 0.0]; 3];
+        let p = NboProblem { kin, weights: NboWeights::default(), uavs, objective: Objective::Formation { goals } };
+        let u = random_u(&mut rng, p.n_vars(), &kin);
+        let mut ws = Workspace::default();
+        ws.forward(&p, &u);
+        for m in 0..3 {
+            let mut s = p.uavs[m];
+            for k in 0..7 {
+                s = crate::kinematics::step(&s, &control(&u, m, k, 7), &kin);
+                assert_eq!(*ws.state(m, k + 1, 7), s);
+            }
+        }
+    }
+
+    #[test]
     fn surrogate_equals_exact_cost_away_from_the_fade() {
         let kin = UavParams::default();
-        let uavs = vec![
-            UavState { x: 0.0, y: 0.0, v: 5.0, heading: 0.0 },
-            UavState { x: 0.0, y: 4.0, v: 5.0, heading: 0.0 },
-        ];
+        let uavs =
+            vec![UavState { x: 0.0, y: 0.0, v: 5.0, heading: 0.0 }, UavState { x: 0.0, y: 4.0, v: 5.0, heading: 0.0 }];
         let p = NboProblem {
             kin,
             weights: NboWeights::default(),

@@ -24,7 +24,7 @@ mod cost;
 mod solver;
 
 pub use cost::{CostEval, Workspace};
-pub use solver::{shifted_guess, NboSolution, NboSolver, SolveStatus, SolverOptions};
+pub use solver::{pursuit_guess, shifted_guess, NboSolution, NboSolver, SolveStatus, SolverOptions};
 
 use crate::kalman::Estimate;
 use crate::kinematics::{UavParams, UavState};
@@ -69,7 +69,9 @@ impl NboWeights {
 #[derive(Clone, Debug, PartialEq)]
 pub enum Objective {
     /// goals[m] is UAV m's goal point.
-    Formation { goals: Vec<[f64; 2]> },
+    Formation {
+        goals: Vec<[f64; 2]>,
+    },
     Tracking(TrackingObjective),
 }
 

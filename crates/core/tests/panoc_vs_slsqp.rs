@@ -1,0 +1,96 @@
+//! PANOC against a reference NLP solver (SLSQP) on random pair instances.
+//!
+//! Both minimise the same smoothed surrogate with the same analytic gradient and the
+//! same box; the comparison is on the thesis's exact J at each solver's answer. SLSQP
+//! gets several starts and keeps its best; PANOC gets one cold start.
+
+use decswarm_core::nbo::{
+    pursuit_guess, CostEval, NboProblem, NboSolver, NboWeights, Objective, SolverOptions, Workspace,
+};
+use decswarm_core::{UavParams, UavState};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn instance(rng: &mut ChaCha8Rng, close: bool) -> NboProblem {
+    let spread = if close { 8.0 } else { 50.0 };
+    let uavs: Vec<UavState> = (0..2)
+        .map(|_| UavState {
+            x: rng.random_range(-spread..spread),
+            y: rng.random_range(-spread..spread),
+            v: rng.random_range(0.0..20.0),
+            heading: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+        })
+        .collect();
+    let goals = (0..2)
+        .map(|_| {
+            let a = rng.random_range(0.0..std::f64::consts::TAU);
+            let r = rng.random_range(20.0..400.0);
+            [r * a.cos(), r * a.sin()]
+        })
+        .collect();
+    NboProblem {
+        kin: UavParams::default(),
+        weights: NboWeights::default(),
+        uavs,
+        objective: Objective::Formation { goals },
+    }
+}
+
+fn slsqp_best(p: &NboProblem, starts: &[Vec<f64>]) -> f64 {
+    let n = p.n_vars();
+    let bounds: Vec<(f64, f64)> = (0..n)
+        .map(|i| if i % 2 == 0 { (-p.kin.f_max, p.kin.f_max) } else { (-p.kin.phi_max, p.kin.phi_max) })
+        .collect();
+    let mut best = f64::INFINITY;
+    for x0 in starts {
+        let f = |x: &[f64], g: Option<&mut [f64]>, _: &mut ()| -> f64 {
+            let mut ws = Workspace::default();
+            ws.evaluate(p, x, CostEval::Smooth, g)
+        };
+        let none: Vec<&dyn slsqp::Func<()>> = vec![];
+        let tols = slsqp::StopTols { ftol_rel: 1e-12, xtol_abs: vec![1e-10; n], ..Default::default() };
+        let x = match slsqp::minimize(f, x0, &bounds, &none, (), 3000, Some(tols)) {
+            Ok((_, x, _)) => x,
+            Err((_, x, _)) => x,
+        };
+        let j = Workspace::default().evaluate(p, &x, CostEval::Exact, None);
+        if j.is_finite() {
+            best = best.min(j);
+        }
+    }
+    best
+}
+
+#[test]
+fn panoc_is_within_one_percent_of_slsqp_on_random_pairs() {
+    let mut rng = ChaCha8Rng::seed_from_u64(2020);
+    let mut solver = NboSolver::new(SolverOptions::default());
+    let mut worst: f64 = 0.0;
+    let n_instances = 60;
+    for i in 0..n_instances {
+        let p = instance(&mut rng, i % 3 == 0);
+        let n = p.n_vars();
+        let zero = vec![0.0; n];
+        let pursuit = pursuit_guess(&p);
+        let sol = solver.solve_best(&p, &[&zero, &pursuit]);
+        let mut starts = vec![zero.clone(), pursuit.clone()];
+        for _ in 0..4 {
+            starts.push(
+                (0..n)
+                    .map(|k| if k % 2 == 0 { rng.random_range(-5.0..5.0) } else { rng.random_range(-0.78..0.78) })
+                    .collect(),
+            );
+        }
+        let reference = slsqp_best(&p, &starts);
+        let ratio = sol.cost / reference;
+        worst = worst.max(ratio);
+        assert!(
+            sol.cost <= reference * 1.01 + 1e-6,
+            "instance {i}: PANOC J = {} ({:?}, {} it), SLSQP best J = {reference}",
+            sol.cost,
+            sol.status,
+            sol.iterations
+        );
+    }
+    eprintln!("worst PANOC/SLSQP cost ratio over {n_instances} instances: {worst:.6}");
+}
