@@ -20,6 +20,7 @@ pub mod graph;
 pub mod kalman;
 pub mod kinematics;
 pub mod nbo;
+pub mod scenario;
 pub mod sensor;
 pub mod target;
 

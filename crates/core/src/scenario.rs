@@ -1,0 +1,642 @@
+//! The scenario file (TOML): schema, defaults (DESIGN.md's thesis settings), validation,
+//! and the deterministic set-up every process derives from it (start states, goals,
+//! assignment, sensor graph).
+//!
+//! Unknown keys are errors; every value is validated; an error names the key. Parsing is
+//! a pure function of the text, so the orchestrator and every child agree.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::formation::{assign, Assignment, Shape, ShapeKind};
+use crate::fusion::FusionRule;
+use crate::graph::{self, Graph};
+use crate::kinematics::{ProcessNoise, UavParams, UavState};
+use crate::nbo::NboWeights;
+use crate::sensor::SensorNoise;
+use crate::target::TargetKind;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mission {
+    Formation,
+    Tracking,
+    Fusion,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ControlMode {
+    Decentralized,
+    Centralized,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Clock {
+    Lockstep,
+    Realtime,
+}
+
+/// `neighbourhood_radius`: "nearest" (the thesis), a radius in metres, or "inf".
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Neighbourhood {
+    Nearest,
+    Radius(f64),
+    All,
+}
+
+impl Serialize for Neighbourhood {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Neighbourhood::Nearest => s.serialize_str("nearest"),
+            Neighbourhood::All => s.serialize_str("inf"),
+            Neighbourhood::Radius(r) => s.serialize_f64(*r),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Neighbourhood {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Raw {
+            S(String),
+            F(f64),
+            I(i64),
+        }
+        match Raw::deserialize(d)? {
+            Raw::S(s) if s == "nearest" => Ok(Neighbourhood::Nearest),
+            Raw::S(s) if s == "inf" => Ok(Neighbourhood::All),
+            Raw::S(s) => Err(serde::de::Error::custom(format!("expected \"nearest\", \"inf\" or metres, found \"{s}\""))),
+            Raw::F(f) => Ok(Neighbourhood::Radius(f)),
+            Raw::I(i) => Ok(Neighbourhood::Radius(i as f64)),
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StartBox {
+    pub center: [f64; 2],
+    pub size: [f64; 2],
+    pub min_separation: f64,
+    /// Initial speed (m/s) and heading (rad) of every UAV.
+    pub speed: f64,
+    pub heading: f64,
+}
+
+impl Default for StartBox {
+    fn default() -> Self {
+        StartBox { center: [0.0, 0.0], size: [100.0, 100.0], min_separation: 15.0, speed: 5.0, heading: 0.785 }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct UavSection {
+    pub count: usize,
+    pub start: StartBox,
+    pub kinematics: UavParams,
+    pub noise: ProcessNoise,
+}
+
+impl Default for UavSection {
+    fn default() -> Self {
+        UavSection { count: 9, start: StartBox::default(), kinematics: UavParams::default(), noise: ProcessNoise::default() }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FormationSection {
+    pub shape: ShapeKind,
+    pub center: [f64; 2],
+    pub radius: f64,
+    /// [w, h] for rectangle and square; a square uses w for both.
+    pub size: [f64; 2],
+    pub assignment: Assignment,
+    pub arrive_tolerance: f64,
+    /// End the run once every live UAV has arrived.
+    pub stop_on_arrival: bool,
+}
+
+impl Default for FormationSection {
+    fn default() -> Self {
+        FormationSection {
+            shape: ShapeKind::Circle,
+            center: [300.0, 300.0],
+            radius: 50.0,
+            size: [160.0, 80.0],
+            assignment: Assignment::Random,
+            arrive_tolerance: 2.0,
+            stop_on_arrival: true,
+        }
+    }
+}
+
+impl FormationSection {
+    pub fn shape(&self) -> Shape {
+        match self.shape {
+            ShapeKind::Circle => Shape::Circle { center: self.center, radius: self.radius },
+            ShapeKind::Rectangle => Shape::Rectangle { center: self.center, size: self.size },
+            ShapeKind::Square => Shape::Rectangle { center: self.center, size: [self.size[0], self.size[0]] },
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NboSection {
+    pub horizon: usize,
+    pub w1: f64,
+    pub w2: f64,
+    pub d_coll: f64,
+    pub neighbourhood_radius: Neighbourhood,
+    pub max_iterations: usize,
+    pub tolerance: f64,
+}
+
+impl Default for NboSection {
+    fn default() -> Self {
+        let w = NboWeights::default();
+        NboSection {
+            horizon: w.horizon,
+            w1: w.w1,
+            w2: w.w2,
+            d_coll: w.d_coll,
+            neighbourhood_radius: Neighbourhood::Nearest,
+            max_iterations: 200,
+            tolerance: 1e-4,
+        }
+    }
+}
+
+impl NboSection {
+    pub fn weights(&self) -> NboWeights {
+        NboWeights { horizon: self.horizon, w1: self.w1, w2: self.w2, d_coll: self.d_coll, ..NboWeights::default() }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrackingSection {
+    pub targets: usize,
+    pub target_model: TargetKind,
+    /// Process-noise intensity q of the target model.
+    pub q: f64,
+    /// Target speed (m/s); with 3 targets they diverge at ±spread_deg.
+    pub target_speed: f64,
+    pub spread_deg: f64,
+    /// Initial P₀ diagonal: position and velocity (and acceleration) variances.
+    pub p0_pos: f64,
+    pub p0_vel: f64,
+    pub p0_acc: f64,
+    pub sensor: SensorNoise,
+}
+
+impl Default for TrackingSection {
+    fn default() -> Self {
+        TrackingSection {
+            targets: 1,
+            target_model: TargetKind::Nca,
+            q: 0.05,
+            target_speed: 5.0,
+            spread_deg: 40.0,
+            p0_pos: 100.0,
+            p0_vel: 25.0,
+            p0_acc: 1.0,
+            sensor: SensorNoise::default(),
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum GraphKind {
+    /// Configuration I: D-regular.
+    Regular,
+    /// Configuration II: G(n, P_e), connected.
+    Gnp,
+    /// Configuration III: N_e edges, connected.
+    Gnm,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GraphSection {
+    pub kind: GraphKind,
+    pub degree: usize,
+    pub pe: f64,
+    pub edges: usize,
+    /// Seed of the graph draw; defaults to the scenario seed.
+    pub seed: Option<u64>,
+}
+
+impl Default for GraphSection {
+    fn default() -> Self {
+        GraphSection { kind: GraphKind::Gnp, degree: 3, pe: 0.3, edges: 15, seed: None }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FusionSection {
+    pub sensors: usize,
+    pub graph: GraphSection,
+    pub algorithm: FusionRule,
+    pub alpha: f64,
+    /// M: sensing ticks, then M communication ticks.
+    pub m: usize,
+    /// Sensors sit evenly on a circle of this radius around `center`.
+    pub sensor_radius: f64,
+    pub center: [f64; 2],
+    pub target_model: TargetKind,
+    pub q: f64,
+    pub target_start: [f64; 2],
+    pub target_velocity: [f64; 2],
+    /// x̂₀ is the true start plus this offset in position; P₀ is diagonal.
+    pub x0_offset: [f64; 2],
+    pub p0_pos: f64,
+    pub p0_vel: f64,
+    pub p0_acc: f64,
+    pub sensor: SensorNoise,
+}
+
+impl Default for FusionSection {
+    fn default() -> Self {
+        FusionSection {
+            sensors: 10,
+            graph: GraphSection::default(),
+            algorithm: FusionRule::Consensus,
+            alpha: 0.5,
+            m: 3,
+            sensor_radius: 200.0,
+            center: [0.0, 0.0],
+            target_model: TargetKind::Nca,
+            q: 0.05,
+            target_start: [-100.0, -50.0],
+            target_velocity: [2.0, 1.0],
+            x0_offset: [5.0, -5.0],
+            p0_pos: 100.0,
+            p0_vel: 25.0,
+            p0_acc: 1.0,
+            sensor: SensorNoise::default(),
+        }
+    }
+}
+
+/// One `[[faults]]` entry. Kinds: kill, pause, resume, link_down, link_up, loss, delay.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Fault {
+    pub at_tick: u64,
+    pub kind: String,
+    #[serde(default)]
+    pub target: Option<String>,
+    #[serde(default)]
+    pub link: Option<[String; 2]>,
+    #[serde(default)]
+    pub p: Option<f64>,
+    #[serde(default)]
+    pub ms: Option<f64>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Scenario {
+    pub name: String,
+    pub mission: Mission,
+    pub control: ControlMode,
+    pub clock: Clock,
+    /// Realtime only: sim seconds per wall second.
+    pub speed: f64,
+    pub seed: u64,
+    pub dt: f64,
+    pub max_ticks: u64,
+    /// Lockstep: how long the world waits for a control before holding the last one.
+    pub step_deadline_ms: f64,
+    pub uav: UavSection,
+    pub formation: FormationSection,
+    pub nbo: NboSection,
+    pub tracking: TrackingSection,
+    pub fusion: FusionSection,
+    pub faults: Vec<Fault>,
+}
+
+impl Default for Scenario {
+    fn default() -> Self {
+        Scenario {
+            name: "scenario".into(),
+            mission: Mission::Formation,
+            control: ControlMode::Decentralized,
+            clock: Clock::Lockstep,
+            speed: 1.0,
+            seed: 1,
+            dt: 0.5,
+            max_ticks: 400,
+            step_deadline_ms: 2000.0,
+            uav: UavSection::default(),
+            formation: FormationSection::default(),
+            nbo: NboSection::default(),
+            tracking: TrackingSection::default(),
+            fusion: FusionSection::default(),
+            faults: vec![],
+        }
+    }
+}
+
+/// The deterministic set-up of a run, derived from the scenario alone.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Setup {
+    pub uav_starts: Vec<UavState>,
+    pub goals: Vec<[f64; 2]>,
+    pub observes: Vec<u32>,
+    pub graph: Graph,
+}
+
+impl Scenario {
+    /// Parses TOML; an error names the key (and line) but not the file, which the caller adds.
+    pub fn from_toml_str(text: &str) -> Result<Scenario, String> {
+        let s: Scenario = toml::from_str(text).map_err(|e| describe_toml_error(text, &e))?;
+        s.validate()?;
+        Ok(s)
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_default()
+    }
+
+    /// The kinematics with the scenario's dt.
+    pub fn kinematics(&self) -> UavParams {
+        UavParams { dt: self.dt, ..self.uav.kinematics }
+    }
+
+    pub fn n_uavs(&self) -> usize {
+        match self.mission {
+            Mission::Fusion => 0,
+            _ => self.uav.count,
+        }
+    }
+
+    pub fn n_sensors(&self) -> usize {
+        match self.mission {
+            Mission::Fusion => self.fusion.sensors,
+            _ => 0,
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        let pos = |k: &str, v: f64| -> Result<(), String> {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("`{k}` must be a positive number, found {v}"))
+            }
+        };
+        let nonneg = |k: &str, v: f64| -> Result<(), String> {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(format!("`{k}` must be a number ≥ 0, found {v}"))
+            }
+        };
+        if self.name.is_empty() || self.name.contains(['/', '*', '?', '#', '$']) {
+            return Err("`name` must be non-empty and free of / * ? # $".into());
+        }
+        pos("dt", self.dt)?;
+        pos("speed", self.speed)?;
+        pos("step_deadline_ms", self.step_deadline_ms)?;
+        if self.max_ticks == 0 {
+            return Err("`max_ticks` must be at least 1".into());
+        }
+        self.kinematics().validate().map_err(|e| e.replace('`', "`uav.kinematics.").replace("`uav.kinematics. ", "` "))?;
+        let n = &self.uav.noise;
+        for (k, v) in [("speed", n.speed), ("heading", n.heading), ("x", n.x), ("y", n.y)] {
+            nonneg(&format!("uav.noise.{k}"), v)?;
+        }
+        match self.mission {
+            Mission::Formation | Mission::Tracking => {
+                if self.uav.count == 0 {
+                    return Err("`uav.count` must be at least 1".into());
+                }
+                if self.uav.count > 1000 {
+                    return Err("`uav.count` must be at most 1000".into());
+                }
+                pos("uav.start.size[0]", self.uav.start.size[0])?;
+                pos("uav.start.size[1]", self.uav.start.size[1])?;
+                nonneg("uav.start.min_separation", self.uav.start.min_separation)?;
+                nonneg("uav.start.speed", self.uav.start.speed)?;
+                let w = self.nbo.weights();
+                w.validate().map_err(|e| e.replace('`', "`nbo.").replace("`nbo. ", "` "))?;
+                if let Neighbourhood::Radius(r) = self.nbo.neighbourhood_radius {
+                    pos("nbo.neighbourhood_radius", r)?;
+                }
+                if self.nbo.max_iterations == 0 {
+                    return Err("`nbo.max_iterations` must be at least 1".into());
+                }
+                pos("nbo.tolerance", self.nbo.tolerance)?;
+            }
+            Mission::Fusion => {}
+        }
+        match self.mission {
+            Mission::Formation => {
+                let f = &self.formation;
+                match f.shape {
+                    ShapeKind::Circle => pos("formation.radius", f.radius)?,
+                    _ => {
+                        pos("formation.size[0]", f.size[0])?;
+                        pos("formation.size[1]", f.size[1])?;
+                    }
+                }
+                pos("formation.arrive_tolerance", f.arrive_tolerance)?;
+            }
+            Mission::Tracking => {
+                let t = &self.tracking;
+                if t.targets == 0 || t.targets > self.uav.count {
+                    return Err("`tracking.targets` must be between 1 and `uav.count`".into());
+                }
+                nonneg("tracking.q", t.q)?;
+                pos("tracking.p0_pos", t.p0_pos)?;
+                pos("tracking.p0_vel", t.p0_vel)?;
+                pos("tracking.p0_acc", t.p0_acc)?;
+            }
+            Mission::Fusion => {
+                let f = &self.fusion;
+                if f.sensors < 2 || f.sensors > 1000 {
+                    return Err("`fusion.sensors` must be between 2 and 1000".into());
+                }
+                if f.m == 0 {
+                    return Err("`fusion.m` must be at least 1".into());
+                }
+                if !(0.0..=1.0).contains(&f.alpha) {
+                    return Err(format!("`fusion.alpha` must lie in [0, 1], found {}", f.alpha));
+                }
+                nonneg("fusion.q", f.q)?;
+                pos("fusion.p0_pos", f.p0_pos)?;
+                pos("fusion.p0_vel", f.p0_vel)?;
+                pos("fusion.p0_acc", f.p0_acc)?;
+                pos("fusion.sensor_radius", f.sensor_radius)?;
+                match f.graph.kind {
+                    GraphKind::Regular => {
+                        if f.graph.degree == 0 || f.graph.degree >= f.sensors || (f.graph.degree * f.sensors) % 2 == 1 {
+                            return Err(format!(
+                                "`fusion.graph.degree` = {} admits no regular graph on {} sensors",
+                                f.graph.degree, f.sensors
+                            ));
+                        }
+                    }
+                    GraphKind::Gnp => {
+                        if !(f.graph.pe > 0.0 && f.graph.pe <= 1.0) {
+                            return Err(format!("`fusion.graph.pe` must lie in (0, 1], found {}", f.graph.pe));
+                        }
+                    }
+                    GraphKind::Gnm => {
+                        let hi = f.sensors * (f.sensors - 1) / 2;
+                        if f.graph.edges + 1 < f.sensors || f.graph.edges > hi {
+                            return Err(format!(
+                                "`fusion.graph.edges` must lie in [{}, {hi}] for a connected graph",
+                                f.sensors - 1
+                            ));
+                        }
+                    }
+                }
+            }
+        }
+        for (i, f) in self.faults.iter().enumerate() {
+            const KINDS: [&str; 7] = ["kill", "pause", "resume", "link_down", "link_up", "loss", "delay"];
+            if !KINDS.contains(&f.kind.as_str()) {
+                return Err(format!("`faults[{i}].kind` is \"{}\"; expected one of {}", f.kind, KINDS.join(", ")));
+            }
+        }
+        Ok(())
+    }
+
+    /// Start states, goals, target assignment and sensor graph, all from the seed.
+    pub fn setup(&self) -> Result<Setup, String> {
+        let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
+        let n = self.n_uavs();
+        let starts = self.start_states(&mut rng);
+        let goals = match self.mission {
+            Mission::Formation => {
+                let points = self.formation.shape().goals(n);
+                let pos: Vec<[f64; 2]> = starts.iter().map(|s| s.pos()).collect();
+                let a = assign(self.formation.assignment, &pos, &points, &mut rng);
+                a.iter().map(|&g| points[g]).collect()
+            }
+            _ => vec![[0.0, 0.0]; n],
+        };
+        let observes = match self.mission {
+            Mission::Tracking => (0..n).map(|i| (i % self.tracking.targets) as u32).collect(),
+            _ => vec![],
+        };
+        let graph = match self.mission {
+            Mission::Fusion => {
+                let f = &self.fusion;
+                let mut grng = ChaCha8Rng::seed_from_u64(f.graph.seed.unwrap_or(self.seed) ^ 0x6772_6170_6800);
+                match f.graph.kind {
+                    GraphKind::Regular => graph::regular(f.sensors, f.graph.degree, &mut grng),
+                    GraphKind::Gnp => graph::gnp(f.sensors, f.graph.pe, &mut grng),
+                    GraphKind::Gnm => graph::gnm_connected(f.sensors, f.graph.edges, &mut grng),
+                }
+                .map_err(|e| format!("`fusion.graph`: {e}"))?
+            }
+            _ => Graph::empty(0),
+        };
+        Ok(Setup { uav_starts: starts, goals, observes, graph })
+    }
+
+    /// Uniform draws in the start box, at least `min_separation` apart (relaxed step by
+    /// step if the box is too small for it).
+    fn start_states(&self, rng: &mut ChaCha8Rng) -> Vec<UavState> {
+        let s = &self.uav.start;
+        let mut sep = s.min_separation;
+        let mut out: Vec<UavState> = Vec::with_capacity(self.n_uavs());
+        let mut tries = 0;
+        while out.len() < self.n_uavs() {
+            let x = s.center[0] + (rng.random::<f64>() - 0.5) * s.size[0];
+            let y = s.center[1] + (rng.random::<f64>() - 0.5) * s.size[1];
+            tries += 1;
+            if tries > 10_000 {
+                sep *= 0.9;
+                tries = 0;
+            }
+            if out.iter().all(|o| (o.x - x).hypot(o.y - y) >= sep) {
+                out.push(UavState { x, y, v: s.speed, heading: s.heading });
+            }
+        }
+        out
+    }
+
+    /// Sensor positions, evenly on a circle.
+    pub fn sensor_positions(&self) -> Vec<[f64; 2]> {
+        let f = &self.fusion;
+        (0..f.sensors)
+            .map(|i| {
+                let a = std::f64::consts::TAU * i as f64 / f.sensors as f64;
+                [f.center[0] + f.sensor_radius * a.cos(), f.center[1] + f.sensor_radius * a.sin()]
+            })
+            .collect()
+    }
+}
+
+/// Turns a toml error into one sentence: the line, the key on it, and the message.
+fn describe_toml_error(text: &str, e: &toml::de::Error) -> String {
+    let msg = e.message().trim().trim_end_matches('.').replace('\n', " ");
+    match e.span() {
+        Some(span) => {
+            let line_no = text[..span.start.min(text.len())].matches('\n').count() + 1;
+            let line = text.lines().nth(line_no - 1).unwrap_or("");
+            let key = line.split('=').next().unwrap_or("").trim();
+            if line.contains('=') && !key.is_empty() {
+                format!("line {line_no}: key `{key}`: {msg}")
+            } else {
+                format!("line {line_no}: {msg}")
+            }
+        }
+        None => msg,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_round_trip() {
+        let s = Scenario::default();
+        s.validate().unwrap();
+        let back = Scenario::from_toml_str(&s.to_toml()).unwrap();
+        assert_eq!(back, s);
+    }
+
+    #[test]
+    fn errors_name_the_key() {
+        let e = Scenario::from_toml_str("name = \"x\"\ncolour = 3\n").unwrap_err();
+        assert!(e.contains("colour"), "{e}");
+        let e = Scenario::from_toml_str("[uav]\ncount = \"nine\"\n").unwrap_err();
+        assert!(e.contains("count"), "{e}");
+        let e = Scenario::from_toml_str("[uav]\ncount = -3\n").unwrap_err();
+        assert!(e.contains("count"), "{e}");
+        let e = Scenario::from_toml_str("dt = -1.0\n").unwrap_err();
+        assert!(e.contains("`dt`"), "{e}");
+        let e = Scenario::from_toml_str("[nbo]\nhorizon = 0\n").unwrap_err();
+        assert!(e.contains("nbo.horizon"), "{e}");
+        let e = Scenario::from_toml_str("[uav.kinematics]\nv_max = -2.0\n").unwrap_err();
+        assert!(e.contains("uav.kinematics.v_max"), "{e}");
+    }
+
+    #[test]
+    fn setup_is_deterministic_and_separated() {
+        let s = Scenario::default();
+        let a = s.setup().unwrap();
+        assert_eq!(a, s.setup().unwrap());
+        for i in 0..9 {
+            for j in i + 1..9 {
+                assert!(a.uav_starts[i].dist(&a.uav_starts[j]) >= 15.0);
+            }
+        }
+        assert_eq!(a.goals.len(), 9);
+    }
+}

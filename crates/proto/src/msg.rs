@@ -1,0 +1,209 @@
+//! Message types. Each carries the tick it belongs to; the codec adds the version.
+
+use serde::{Deserialize, Serialize};
+
+/// UAV navigation state (x, y, v, heading) on the wire.
+pub type WireState = [f64; 4];
+
+/// `world/tick`: tick k starts at sim time t.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Tick {
+    pub tick: u64,
+    pub t: f64,
+}
+
+/// A position measurement of a target with its noise covariance R (row-major 2×2).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Measurement {
+    pub target: u32,
+    pub z: [f64; 2],
+    pub r: [f64; 4],
+}
+
+/// `uav/<i>/nav`: UAV i's own state at tick k, and what its sensor saw (tracking).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Nav {
+    pub tick: u64,
+    pub state: WireState,
+    pub meas: Option<Measurement>,
+}
+
+/// A target estimate (x̂ and row-major P) as UAVs share it when tracking.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TargetEstimate {
+    pub target: u32,
+    pub x: Vec<f64>,
+    pub p: Vec<f64>,
+}
+
+/// `uav/<i>/state`: the neighbour-state topic.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct UavStateMsg {
+    pub tick: u64,
+    pub id: u32,
+    pub state: WireState,
+    pub goal: [f64; 2],
+    pub estimate: Option<TargetEstimate>,
+}
+
+/// Solver status on the wire.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum WireStatus {
+    Converged,
+    MaxIterations,
+    Deadline,
+    Failed,
+}
+
+/// `uav/<i>/control`: the control UAV i applies at tick k.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ControlMsg {
+    pub tick: u64,
+    pub id: u32,
+    pub f: f64,
+    pub phi: f64,
+    /// Wall time of the control computation, µs (for centralized runs, the central solve).
+    pub solve_us: f64,
+    pub status: WireStatus,
+    /// Ids of the UAVs optimised jointly with this one.
+    pub neighbours: Vec<u32>,
+    /// The UAV's own target estimate's position (tracking), for the tracking error.
+    pub estimate: Option<[f64; 2]>,
+}
+
+/// `central/plan`: every UAV's control for tick k from the command centre.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Plan {
+    pub tick: u64,
+    pub controls: Vec<(u32, [f64; 2])>,
+    pub solve_us: f64,
+    pub status: WireStatus,
+}
+
+/// `sensor/<i>/meas`: z at tick k, or None in a communication tick.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SensorMeas {
+    pub tick: u64,
+    pub z: Option<[f64; 2]>,
+    pub r: [f64; 4],
+}
+
+/// `sensor/<i>/estimate` and `sensor/<i>/ack`: a sensor's estimate after tick k.
+/// `info` says whether (x, p) hold an information pair (y, Y) rather than (x̂, P).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SensorEstimate {
+    pub tick: u64,
+    pub id: u32,
+    pub degree: u32,
+    pub info: bool,
+    pub x: Vec<f64>,
+    pub p: Vec<f64>,
+}
+
+/// Per-tick figures from the world to the orchestrator (`metrics/world/0`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum WorldReport {
+    /// One tick integrated. `rows` are ticks.csv rows, already formatted and deterministic.
+    Tick {
+        tick: u64,
+        t: f64,
+        rows: Vec<String>,
+        min_pair_m: f64,
+        mean_pair_m: f64,
+        arrived: bool,
+        solve_us: Vec<f64>,
+        tracking_err_m: Option<f64>,
+        fusion_sq_err: Option<f64>,
+        fusion_pos_sq_err: Option<f64>,
+        nees: Option<f64>,
+        deadline_misses: u32,
+        fusion_lines: Vec<String>,
+    },
+    /// The run ended (max ticks, arrival, or a stop).
+    Done { ticks: u64, reason: String },
+}
+
+/// `ctl`: commands from the orchestrator.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Ctl {
+    /// All agents are up: tick 0 may start.
+    Start,
+    /// End the run; every process exits.
+    Stop,
+}
+
+/// The reply of the `config` queryable.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ConfigReply {
+    /// The resolved scenario as TOML.
+    pub scenario_toml: String,
+    /// goals[i] is UAV i's goal (formation).
+    pub goals: Vec<[f64; 2]>,
+    /// observes[i] is the target UAV i tracks (tracking).
+    pub observes: Vec<u32>,
+    /// The sensor graph's edge list (fusion).
+    pub edges: Vec<(u32, u32)>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{decode, encode, DecodeError, WIRE_VERSION};
+
+    /// Golden bytes pin the wire format: a change here is a protocol change and needs
+    /// a new WIRE_VERSION.
+    #[test]
+    fn golden_bytes() {
+        let t = Tick { tick: 3, t: 1.5 };
+        assert_eq!(encode(&t), vec![1, 3, 0, 0, 0, 0, 0, 0, 248, 63]);
+        let c = Ctl::Stop;
+        assert_eq!(encode(&c), vec![1, 1]);
+        let m = UavStateMsg { tick: 300, id: 2, state: [0.0, 1.0, 2.0, -1.0], goal: [0.5, 0.25], estimate: None };
+        let mut want = vec![1, 251, 44, 1, 2];
+        for v in [0.0f64, 1.0, 2.0, -1.0, 0.5, 0.25] {
+            want.extend_from_slice(&v.to_le_bytes());
+        }
+        want.push(0);
+        assert_eq!(encode(&m), want);
+    }
+
+    #[test]
+    fn round_trip_and_rejections() {
+        let m = ControlMsg {
+            tick: 9,
+            id: 4,
+            f: 1.0,
+            phi: -0.2,
+            solve_us: 33.0,
+            status: WireStatus::Converged,
+            neighbours: vec![3],
+            estimate: Some([1.0, 2.0]),
+        };
+        let b = encode(&m);
+        assert_eq!(decode::<ControlMsg>(&b), Ok(m.clone()));
+        let mut longer = b.clone();
+        longer.push(0);
+        assert_eq!(decode::<ControlMsg>(&longer), Err(DecodeError::Trailing(1)));
+        let mut wrong = b.clone();
+        wrong[0] = WIRE_VERSION + 1;
+        assert_eq!(decode::<ControlMsg>(&wrong), Err(DecodeError::Version(WIRE_VERSION + 1)));
+        assert_eq!(decode::<ControlMsg>(&[]), Err(DecodeError::Empty));
+        assert!(matches!(decode::<ControlMsg>(&b[..b.len() - 3]), Err(DecodeError::Body(_))));
+        // random bytes never panic
+        let mut x: u64 = 0x9e3779b97f4a7c15;
+        for _ in 0..2000 {
+            let len = (x % 64) as usize;
+            let bytes: Vec<u8> = (0..len)
+                .map(|_| {
+                    x ^= x << 13;
+                    x ^= x >> 7;
+                    x ^= x << 17;
+                    x as u8
+                })
+                .collect();
+            let _ = decode::<ControlMsg>(&bytes);
+            let _ = decode::<WorldReport>(&bytes);
+            let _ = decode::<ConfigReply>(&bytes);
+        }
+    }
+}
