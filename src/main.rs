@@ -15,14 +15,44 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run an experiment: host the router, spawn world and agents, collect the figures.
+    Run(cmd::run::Args),
+    /// The world process (ground truth); `decswarm run` starts it.
+    World(decswarm_world::WorldArgs),
+    /// An agent process; `decswarm run` starts them.
+    Agent {
+        #[command(subcommand)]
+        role: Role,
+    },
     /// Solve NBO instances from a JSON file and print one JSON line per instance.
     Solve(cmd::solve::Args),
 }
 
+#[derive(Subcommand)]
+enum Role {
+    Uav(decswarm_agents::AgentArgs),
+    Sensor(decswarm_agents::AgentArgs),
+    Central(decswarm_agents::AgentArgs),
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("DECSWARM_LOG")
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,zenoh=error")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
     let result = match cli.command {
         Command::Solve(a) => cmd::solve::run(a),
+        Command::Run(a) => cmd::run::run(a),
+        Command::World(a) => cmd::role(async move { decswarm_world::run(a).await }),
+        Command::Agent { role } => match role {
+            Role::Uav(a) => cmd::role(async move { decswarm_agents::uav::run(a).await }),
+            Role::Sensor(a) => cmd::role(async move { decswarm_agents::sensor::run(a).await }),
+            Role::Central(a) => cmd::role(async move { decswarm_agents::central::run(a).await }),
+        },
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

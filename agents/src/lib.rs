@@ -1,1 +1,13 @@
-//! placeholder
+//! The agent roles, each its own process of the `decswarm` binary:
+//! - [`uav`]: NBO over its nearest neighbour (or everyone within a radius), choosing from
+//!   the neighbour states it actually received for this tick; in centralized runs it
+//!   applies what the command centre sends.
+//! - [`sensor`]: a local Kalman filter plus the configured fusion rule over its graph edges.
+//! - [`central`]: the centralized command centre (one NBO over every UAV).
+
+pub mod central;
+mod common;
+pub mod sensor;
+pub mod uav;
+
+pub use common::AgentArgs;

@@ -1,5 +1,6 @@
 //! One file per subcommand.
 
+pub mod run;
 pub mod solve;
 
 use std::fmt;
@@ -31,4 +32,14 @@ impl From<std::io::Error> for CmdError {
     fn from(e: std::io::Error) -> Self {
         CmdError { message: e.to_string(), code: 1 }
     }
+}
+
+/// Runs a role on a small tokio runtime (two workers: the machine has two cores and a
+/// swarm runs many processes at once).
+pub fn role<F>(f: F) -> Result<(), CmdError>
+where
+    F: std::future::Future<Output = anyhow::Result<()>>,
+{
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    rt.block_on(f).map_err(|e| CmdError { message: format!("{e:#}"), code: 1 })
 }

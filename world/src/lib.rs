@@ -1,1 +1,66 @@
-//! placeholder
+//! The world process: integrates ground truth (UAV kinematics with process noise, target
+//! motion), produces every measurement, runs the tick protocol, and reports the
+//! truth-based figures to the orchestrator each tick.
+//!
+//! Lockstep: at tick k the world publishes each live UAV's navigation state (or each
+//! sensor's measurement), waits for a control from every live UAV (an acknowledgement
+//! from every live sensor) or `step_deadline_ms`, holds the last control for a miss, and
+//! integrates to k + 1. Realtime: the same, but the wait ends at the tick's wall-clock
+//! boundary, dt / speed after it started.
+
+mod fusion;
+
+mod uavs;
+
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use decswarm_core::scenario::{Mission, Scenario};
+use decswarm_net::{join, ConnectArgs};
+use decswarm_proto::{decode, Ctl};
+
+pub use decswarm_net::Liveness;
+
+#[derive(clap::Args, Clone, Debug)]
+pub struct WorldArgs {
+    /// The run id `decswarm run` printed.
+    #[arg(long = "run")]
+    pub run: String,
+    #[command(flatten)]
+    pub net: ConnectArgs,
+    /// Exit when this process (the orchestrator) is gone.
+    #[arg(long, hide = true)]
+    pub parent_pid: Option<u32>,
+}
+
+pub async fn run(args: WorldArgs) -> Result<()> {
+    if let Some(p) = args.parent_pid {
+        decswarm_net::spawn_orphan_guard(p);
+    }
+    let (session, keys, reply) = join(&args.net, &args.run, Duration::from_secs(30)).await?;
+    let sc = Scenario::from_toml_str(&reply.scenario_toml).map_err(anyhow::Error::msg).context("scenario")?;
+    let setup = sc.setup().map_err(anyhow::Error::msg)?;
+    let _token = session.liveliness().declare_token(keys.alive("world", 0)).await.map_err(anyhow::Error::msg)?;
+    let ctl = session.declare_subscriber(keys.ctl()).await.map_err(anyhow::Error::msg)?;
+    let mut live = Liveness::new(&session, &keys).await?;
+    // Wait for the orchestrator's start (every agent is up by then).
+    loop {
+        tokio::select! {
+            s = ctl.recv_async() => {
+                let s = s.map_err(anyhow::Error::msg)?;
+                match decode::<Ctl>(&s.payload().to_bytes()) {
+                    Ok(Ctl::Start) => break,
+                    Ok(Ctl::Stop) => return Ok(()),
+                    Err(_) => {}
+                }
+            }
+            _ = live.next() => {}
+        }
+    }
+    match sc.mission {
+        Mission::Formation | Mission::Tracking => {
+            uavs::run(&session, &keys, &sc, &setup, &reply, &ctl, &mut live).await
+        }
+        Mission::Fusion => fusion::run(&session, &keys, &sc, &setup, &ctl, &mut live).await,
+    }
+}

@@ -69,7 +69,9 @@ impl<'de> Deserialize<'de> for Neighbourhood {
         match Raw::deserialize(d)? {
             Raw::S(s) if s == "nearest" => Ok(Neighbourhood::Nearest),
             Raw::S(s) if s == "inf" => Ok(Neighbourhood::All),
-            Raw::S(s) => Err(serde::de::Error::custom(format!("expected \"nearest\", \"inf\" or metres, found \"{s}\""))),
+            Raw::S(s) => {
+                Err(serde::de::Error::custom(format!("expected \"nearest\", \"inf\" or metres, found \"{s}\"")))
+            }
             Raw::F(f) => Ok(Neighbourhood::Radius(f)),
             Raw::I(i) => Ok(Neighbourhood::Radius(i as f64)),
         }
@@ -104,7 +106,12 @@ pub struct UavSection {
 
 impl Default for UavSection {
     fn default() -> Self {
-        UavSection { count: 9, start: StartBox::default(), kinematics: UavParams::default(), noise: ProcessNoise::default() }
+        UavSection {
+            count: 9,
+            start: StartBox::default(),
+            kinematics: UavParams::default(),
+            noise: ProcessNoise::default(),
+        }
     }
 }
 
@@ -411,7 +418,9 @@ impl Scenario {
         if self.max_ticks == 0 {
             return Err("`max_ticks` must be at least 1".into());
         }
-        self.kinematics().validate().map_err(|e| e.replace('`', "`uav.kinematics.").replace("`uav.kinematics. ", "` "))?;
+        self.kinematics()
+            .validate()
+            .map_err(|e| e.replace('`', "`uav.kinematics.").replace("`uav.kinematics. ", "` "))?;
         let n = &self.uav.noise;
         for (k, v) in [("speed", n.speed), ("heading", n.heading), ("x", n.x), ("y", n.y)] {
             nonneg(&format!("uav.noise.{k}"), v)?;

@@ -1,1 +1,94 @@
-//! placeholder
+//! Zenoh session setup shared by every role, the child-side orphan guard, and the
+//! per-link receive filter.
+//!
+//! Multicast scouting is always off: every endpoint is explicit.
+
+use std::path::PathBuf;
+
+pub use zenoh;
+
+mod filter;
+mod join;
+mod liveness;
+pub use filter::LinkFilter;
+pub use join::{join, put};
+pub use liveness::Liveness;
+
+/// Connection flags flattened into every role (zenoh's own `CommonArgs` habit).
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct ConnectArgs {
+    /// Endpoint to connect to, e.g. tcp/127.0.0.1:40123 (repeatable).
+    #[arg(short = 'e', long = "connect")]
+    pub connect: Vec<String>,
+    /// Endpoint to listen on, e.g. tcp/0.0.0.0:7450 (repeatable).
+    #[arg(short = 'l', long = "listen")]
+    pub listen: Vec<String>,
+    /// A zenoh JSON5 configuration file (routers, TLS, authentication).
+    #[arg(long = "zenoh-config")]
+    pub zenoh_config: Option<PathBuf>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum NetError {
+    #[error("zenoh configuration: {0}")]
+    Config(String),
+    #[error("cannot open a zenoh session: {0}")]
+    Open(String),
+}
+
+/// Builds a zenoh config: the file if given, then mode, endpoints, and multicast off.
+pub fn config(args: &ConnectArgs, mode: &str) -> Result<zenoh::Config, NetError> {
+    let mut c = match &args.zenoh_config {
+        Some(p) => zenoh::Config::from_file(p).map_err(|e| NetError::Config(format!("{}: {e}", p.display())))?,
+        None => zenoh::Config::default(),
+    };
+    let set = |c: &mut zenoh::Config, k: &str, v: String| {
+        c.insert_json5(k, &v).map_err(|e| NetError::Config(format!("{k}: {e}")))
+    };
+    if args.zenoh_config.is_none() {
+        set(&mut c, "mode", format!("\"{mode}\""))?;
+    }
+    set(&mut c, "scouting/multicast/enabled", "false".into())?;
+    set(&mut c, "scouting/gossip/enabled", "false".into())?;
+    if !args.connect.is_empty() {
+        set(&mut c, "connect/endpoints", json_list(&args.connect))?;
+    }
+    if !args.listen.is_empty() {
+        set(&mut c, "listen/endpoints", json_list(&args.listen))?;
+    } else if mode != "router" && args.zenoh_config.is_none() {
+        // A client listens on nothing; peers are reached through the router.
+        set(&mut c, "listen/endpoints", "[]".into())?;
+    }
+    Ok(c)
+}
+
+fn json_list(v: &[String]) -> String {
+    let items: Vec<String> = v.iter().map(|s| format!("\"{}\"", s.replace('"', ""))).collect();
+    format!("[{}]", items.join(","))
+}
+
+pub async fn open(config: zenoh::Config) -> Result<zenoh::Session, NetError> {
+    zenoh::open(config).await.map_err(|e| NetError::Open(e.to_string()))
+}
+
+/// A free TCP port on 127.0.0.1, found by binding port 0. The port is released again,
+/// so a caller retries on the rare race with another process.
+pub fn free_loopback_port() -> std::io::Result<u16> {
+    let l = std::net::TcpListener::bind("127.0.0.1:0")?;
+    Ok(l.local_addr()?.port())
+}
+
+/// The child-side orphan guard: a thread that exits the process when its parent is gone
+/// (the parent pid changes when the orchestrator dies, even by SIGKILL).
+/// `PR_SET_PDEATHSIG` alone would fire when the parent *thread* exits, so it is not used.
+pub fn spawn_orphan_guard(parent: u32) {
+    std::thread::spawn(move || loop {
+        // SAFETY: getppid has no preconditions.
+        let ppid = unsafe { libc::getppid() } as u32;
+        if ppid != parent {
+            tracing::warn!("parent {parent} is gone (ppid now {ppid}); exiting");
+            std::process::exit(3);
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    });
+}

@@ -1,0 +1,78 @@
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use decswarm_core::kalman::Estimate;
+use decswarm_core::nbo::SolveStatus;
+use decswarm_core::scenario::Scenario;
+use decswarm_net::zenoh::Session;
+use decswarm_net::{join, ConnectArgs};
+use decswarm_proto::{ConfigReply, Keys, WireStatus};
+use nalgebra::{DMatrix, DVector};
+
+#[derive(clap::Args, Clone, Debug)]
+pub struct AgentArgs {
+    /// This agent's index (uav and sensor; central ignores it).
+    #[arg(long, default_value_t = 0)]
+    pub id: usize,
+    /// The run id `decswarm run` printed.
+    #[arg(long = "run")]
+    pub run: String,
+    #[command(flatten)]
+    pub net: ConnectArgs,
+    #[arg(long, hide = true)]
+    pub parent_pid: Option<u32>,
+}
+
+pub struct Joined {
+    pub session: Session,
+    pub keys: Keys,
+    pub reply: ConfigReply,
+    pub sc: Scenario,
+}
+
+pub async fn start(args: &AgentArgs) -> Result<Joined> {
+    if let Some(p) = args.parent_pid {
+        decswarm_net::spawn_orphan_guard(p);
+    }
+    let (session, keys, reply) = join(&args.net, &args.run, Duration::from_secs(30)).await?;
+    let sc = Scenario::from_toml_str(&reply.scenario_toml).map_err(anyhow::Error::msg).context("scenario")?;
+    Ok(Joined { session, keys, reply, sc })
+}
+
+pub fn wire_status(s: SolveStatus) -> WireStatus {
+    match s {
+        SolveStatus::Converged => WireStatus::Converged,
+        SolveStatus::MaxIterations => WireStatus::MaxIterations,
+        SolveStatus::Deadline => WireStatus::Deadline,
+        SolveStatus::Failed => WireStatus::Failed,
+    }
+}
+
+pub fn to_wire(e: &Estimate) -> (Vec<f64>, Vec<f64>) {
+    let n = e.x.len();
+    let mut p = Vec::with_capacity(n * n);
+    for r in 0..n {
+        for c in 0..n {
+            p.push(e.p[(r, c)]);
+        }
+    }
+    (e.x.as_slice().to_vec(), p)
+}
+
+pub fn from_wire(x: &[f64], p: &[f64]) -> Option<Estimate> {
+    let n = x.len();
+    if n == 0 || p.len() != n * n || x.iter().chain(p).any(|v| !v.is_finite()) {
+        return None;
+    }
+    Some(Estimate::new(DVector::from_column_slice(x), DMatrix::from_row_slice(n, n, p)))
+}
+
+/// How long an agent waits for its neighbours' messages of a tick before deciding
+/// with what it has.
+pub fn neighbour_wait(sc: &Scenario) -> Duration {
+    use decswarm_core::scenario::Clock;
+    match sc.clock {
+        Clock::Lockstep => Duration::from_secs_f64((sc.step_deadline_ms / 2e3).min(1.0)),
+        Clock::Realtime => Duration::from_secs_f64(0.3 * sc.dt / sc.speed),
+    }
+}

@@ -1,0 +1,42 @@
+//! Joining a run: open a session, fetch the resolved scenario from the orchestrator's
+//! `config` queryable, and helpers every role shares.
+
+use std::time::{Duration, Instant};
+
+use decswarm_proto::{decode, encode, ConfigReply, Keys};
+use zenoh::Session;
+
+use crate::{config, open, ConnectArgs, NetError};
+
+/// Opens a client session and fetches the run's configuration, retrying until `timeout`.
+pub async fn join(
+    args: &ConnectArgs,
+    run_id: &str,
+    timeout: Duration,
+) -> Result<(Session, Keys, ConfigReply), NetError> {
+    let session = open(config(args, "client")?).await?;
+    let keys = Keys::new(run_id);
+    let start = Instant::now();
+    loop {
+        if let Ok(replies) = session.get(keys.config()).timeout(Duration::from_millis(500)).await {
+            while let Ok(reply) = replies.recv_async().await {
+                if let Ok(sample) = reply.result() {
+                    if let Ok(c) = decode::<ConfigReply>(&sample.payload().to_bytes()) {
+                        return Ok((session, keys, c));
+                    }
+                }
+            }
+        }
+        if start.elapsed() > timeout {
+            return Err(NetError::Open(format!("no configuration for run {run_id} within {timeout:?}")));
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// Publishes one message on a key.
+pub async fn put<T: serde::Serialize>(session: &Session, key: &str, msg: &T) {
+    if let Err(e) = session.put(key, encode(msg)).await {
+        tracing::warn!("put {key}: {e}");
+    }
+}

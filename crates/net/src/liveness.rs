@@ -1,0 +1,67 @@
+//! Who is alive, from liveliness tokens: a Put is a join, a Delete a death.
+
+use std::collections::BTreeSet;
+
+use anyhow::Result;
+use decswarm_proto::Keys;
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::pubsub::Subscriber;
+use zenoh::sample::{Sample, SampleKind};
+use zenoh::Session;
+
+use crate::zenoh;
+
+pub struct Liveness {
+    keys: Keys,
+    sub: Subscriber<FifoChannelHandler<Sample>>,
+    pub uavs: BTreeSet<usize>,
+    pub sensors: BTreeSet<usize>,
+    /// Deaths seen, in order: (role, id).
+    pub deaths: Vec<(String, usize)>,
+}
+
+impl Liveness {
+    pub async fn new(session: &Session, keys: &Keys) -> Result<Self> {
+        let sub = session
+            .liveliness()
+            .declare_subscriber(keys.alive_all())
+            .history(true)
+            .await
+            .map_err(anyhow::Error::msg)?;
+        Ok(Liveness { keys: keys.clone(), sub, uavs: BTreeSet::new(), sensors: BTreeSet::new(), deaths: vec![] })
+    }
+
+    /// Waits for the next liveliness change and applies it.
+    pub async fn next(&mut self) {
+        match self.sub.recv_async().await {
+            Ok(s) => self.apply(&s),
+            Err(_) => std::future::pending().await,
+        }
+    }
+
+    /// Applies whatever changes are already queued, without waiting.
+    pub fn drain(&mut self) {
+        while let Ok(Some(s)) = self.sub.try_recv() {
+            self.apply(&s);
+        }
+    }
+
+    fn apply(&mut self, s: &Sample) {
+        let Some((role, id)) = self.keys.parse_alive(s.key_expr().as_str()) else { return };
+        let set = match role.as_str() {
+            "uav" => &mut self.uavs,
+            "sensor" => &mut self.sensors,
+            _ => return,
+        };
+        match s.kind() {
+            SampleKind::Put => {
+                set.insert(id);
+            }
+            SampleKind::Delete => {
+                if set.remove(&id) {
+                    self.deaths.push((role, id));
+                }
+            }
+        }
+    }
+}

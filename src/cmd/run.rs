@@ -1,0 +1,366 @@
+//! `decswarm run SCENARIO`: the orchestrator.
+//!
+//! It hosts the embedded Zenoh router on a free loopback port, serves the resolved
+//! scenario on the `config` queryable, spawns the world and every agent as separate
+//! processes (each in its own process group), waits for their liveliness tokens, starts
+//! tick 0, writes the output files as rows arrive, and stops the swarm with the ladder
+//! stop message → SIGTERM → SIGKILL, reaping every child before it exits.
+
+use std::collections::BTreeSet;
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::os::unix::process::CommandExt;
+use std::path::PathBuf;
+use std::process::{Child, Stdio};
+use std::time::{Duration, Instant};
+
+use decswarm_core::scenario::{ControlMode, Mission, Scenario};
+use decswarm_net::zenoh::sample::SampleKind;
+use decswarm_net::ConnectArgs;
+use decswarm_proto::{decode, encode, ConfigReply, Ctl, Keys, WorldReport};
+use serde_json::json;
+
+use super::CmdError;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// The scenario file (TOML).
+    scenario: PathBuf,
+    /// Output directory (default results/<name>-<run-id>/).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Run id (default: random). Every key of the run lives under swarm/<run-id>/.
+    #[arg(long)]
+    run_id: Option<String>,
+    #[command(flatten)]
+    net: ConnectArgs,
+}
+
+pub fn run(args: Args) -> Result<(), CmdError> {
+    let file = args.scenario.display().to_string();
+    let text =
+        std::fs::read_to_string(&args.scenario).map_err(|e| CmdError::input(format!("{file}: cannot read: {e}")))?;
+    let sc = Scenario::from_toml_str(&text).map_err(|e| CmdError::input(format!("{file}: {e}")))?;
+    let setup = sc.setup().map_err(|e| CmdError::input(format!("{file}: {e}")))?;
+    let run_id = match args.run_id.clone() {
+        Some(id) if !id.is_empty() && id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') => id,
+        Some(id) => return Err(CmdError::input(format!("--run-id `{id}` may hold only letters, digits, - and _"))),
+        None => format!("{:08x}", rand::random::<u32>()),
+    };
+    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("results").join(format!("{}-{run_id}", sc.name)));
+    let reply = ConfigReply {
+        scenario_toml: sc.to_toml(),
+        goals: setup.goals.clone(),
+        observes: setup.observes.clone(),
+        edges: setup.graph.edges().iter().map(|&(a, b)| (a as u32, b as u32)).collect(),
+    };
+    super::role(orchestrate(args, sc, reply, run_id, out))
+}
+
+struct Children {
+    procs: Vec<(String, Child)>,
+}
+
+impl Children {
+    fn all_exited(&mut self) -> bool {
+        self.procs.iter_mut().all(|(_, c)| matches!(c.try_wait(), Ok(Some(_))))
+    }
+    fn signal(&mut self, sig: i32) {
+        for (_, c) in self.procs.iter_mut() {
+            if matches!(c.try_wait(), Ok(None)) {
+                // SAFETY: kill(2) on the child's own process group (it is the group leader).
+                unsafe { libc::kill(-(c.id() as i32), sig) };
+            }
+        }
+    }
+    async fn wait_exit(&mut self, d: Duration) -> bool {
+        let until = Instant::now() + d;
+        while Instant::now() < until {
+            if self.all_exited() {
+                return true;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        self.all_exited()
+    }
+
+    /// The stop ladder's last two rungs, then reap everything.
+    async fn shutdown(&mut self, grace: Duration) {
+        if self.wait_exit(grace).await {
+            return;
+        }
+        self.signal(libc::SIGTERM);
+        if self.wait_exit(Duration::from_secs(1)).await {
+            return;
+        }
+        self.signal(libc::SIGKILL);
+        for (_, c) in self.procs.iter_mut() {
+            let _ = c.wait();
+        }
+    }
+}
+
+#[derive(Default)]
+struct Stats {
+    ticks: u64,
+    solve_us: Vec<f64>,
+    t_f: Option<f64>,
+    min_pair: f64,
+    mean_pair_sum: f64,
+    mean_pair_n: u64,
+    track: Vec<f64>,
+    fusion_sq: Vec<f64>,
+    fusion_pos: Vec<f64>,
+    nees: Vec<f64>,
+    misses: u64,
+    first_tick_at: Option<Instant>,
+}
+
+fn mean(v: &[f64]) -> Option<f64> {
+    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
+
+fn percentile(v: &[f64], q: f64) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    Some(s[((s.len() - 1) as f64 * q).round() as usize])
+}
+
+async fn orchestrate(args: Args, sc: Scenario, reply: ConfigReply, run_id: String, out: PathBuf) -> anyhow::Result<()> {
+    let t0 = Instant::now();
+    let keys = Keys::new(&run_id);
+    std::fs::create_dir_all(out.join("logs"))?;
+    // The embedded router, on a free loopback port unless --listen says otherwise.
+    let mut net = args.net.clone();
+    if net.listen.is_empty() {
+        net.listen = vec![format!("tcp/127.0.0.1:{}", decswarm_net::free_loopback_port()?)];
+    }
+    let endpoint = net.listen[0].clone();
+    let session = decswarm_net::open(decswarm_net::config(&net, "router")?).await?;
+    // A closed stdout must not end the run: its output files are what counts.
+    let _ = writeln!(std::io::stdout(), "run {run_id} at {endpoint}");
+    let _ = std::io::stdout().flush();
+
+    let queryable = session.declare_queryable(keys.config()).await.map_err(anyhow::Error::msg)?;
+    let reply_bytes = encode(&reply);
+    let config_key = keys.config();
+    tokio::spawn(async move {
+        while let Ok(q) = queryable.recv_async().await {
+            let _ = q.reply(config_key.clone(), reply_bytes.clone()).await;
+        }
+    });
+    let alive =
+        session.liveliness().declare_subscriber(keys.alive_all()).history(true).await.map_err(anyhow::Error::msg)?;
+    let metrics = session.declare_subscriber(keys.metrics_all()).await.map_err(anyhow::Error::msg)?;
+
+    std::fs::write(out.join("scenario.toml"), sc.to_toml())?;
+    let mut ticks_csv = BufWriter::new(File::create(out.join("ticks.csv"))?);
+    match sc.mission {
+        Mission::Fusion => writeln!(ticks_csv, "tick,t,agent,truth_x,truth_y,est_x,est_y,p_xx,p_yy")?,
+        _ => writeln!(ticks_csv, "tick,t,agent,x,y,v,heading,f,phi,goal_x,goal_y")?,
+    }
+    ticks_csv.flush()?;
+    let mut events = BufWriter::new(File::create(out.join("events.jsonl"))?);
+    let mut fusion_log = match sc.mission {
+        Mission::Fusion => {
+            let edges: Vec<[u32; 2]> = reply.edges.iter().map(|&(a, b)| [a, b]).collect();
+            std::fs::write(out.join("graph.json"), json!({"n": sc.fusion.sensors, "edges": edges}).to_string())?;
+            Some(BufWriter::new(File::create(out.join("fusion.jsonl"))?))
+        }
+        _ => None,
+    };
+
+    // Spawn world and agents.
+    let exe = std::env::current_exe()?;
+    let me = std::process::id().to_string();
+    let mut roles: Vec<(String, Vec<String>)> = vec![("world-0".into(), vec!["world".into()])];
+    for i in 0..sc.n_uavs() {
+        roles.push((format!("uav-{i}"), vec!["agent".into(), "uav".into(), "--id".into(), i.to_string()]));
+    }
+    for i in 0..sc.n_sensors() {
+        roles.push((format!("sensor-{i}"), vec!["agent".into(), "sensor".into(), "--id".into(), i.to_string()]));
+    }
+    if sc.control == ControlMode::Centralized && sc.mission != Mission::Fusion {
+        roles.push(("central-0".into(), vec!["agent".into(), "central".into()]));
+    }
+    let mut expected: BTreeSet<String> = roles.iter().map(|r| r.0.clone()).collect();
+    let mut children = Children { procs: vec![] };
+    for (name, role_args) in &roles {
+        let log = File::create(out.join("logs").join(format!("{name}.log")))?;
+        let mut cmd = std::process::Command::new(&exe);
+        cmd.args(role_args)
+            .args(["--run", &run_id, "--connect", &endpoint, "--parent-pid", &me])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(log)
+            .process_group(0);
+        match cmd.spawn() {
+            Ok(c) => children.procs.push((name.clone(), c)),
+            Err(e) => {
+                children.shutdown(Duration::ZERO).await;
+                anyhow::bail!("cannot start {name}: {e}");
+            }
+        }
+    }
+
+    // Wait for every liveliness token.
+    let join_deadline = Instant::now() + Duration::from_secs(60);
+    while !expected.is_empty() {
+        let left = join_deadline.saturating_duration_since(Instant::now());
+        tokio::select! {
+            s = alive.recv_async() => {
+                let s = s.map_err(anyhow::Error::msg)?;
+                if let (Some((role, id)), SampleKind::Put) = (keys.parse_alive(s.key_expr().as_str()), s.kind()) {
+                    expected.remove(&format!("{role}-{id}"));
+                }
+            }
+            _ = tokio::time::sleep(left.min(Duration::from_millis(200))) => {
+                let died: Vec<String> = children.procs.iter_mut().filter_map(|(n, c)| matches!(c.try_wait(), Ok(Some(_))).then(|| n.clone())).collect();
+                if !died.is_empty() || left.is_zero() {
+                    let missing: Vec<String> = expected.iter().cloned().collect();
+                    children.shutdown(Duration::ZERO).await;
+                    anyhow::bail!("agents did not join: {} (exited early: {}); see {}", missing.join(", "), died.join(", "), out.join("logs").display());
+                }
+            }
+        }
+    }
+    let startup_s = t0.elapsed().as_secs_f64();
+    session.put(keys.ctl(), encode(&Ctl::Start)).await.map_err(anyhow::Error::msg)?;
+    let run_started = Instant::now();
+
+    let mut st = Stats { min_pair: f64::INFINITY, ..Default::default() };
+    let mut deaths: Vec<serde_json::Value> = vec![];
+    let mut reason = String::from("unknown");
+    let mut interrupted = false;
+    let mut decode_errors = 0u64;
+    let ctrl_c = tokio::signal::ctrl_c();
+    tokio::pin!(ctrl_c);
+    let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
+    loop {
+        tokio::select! {
+            s = metrics.recv_async() => {
+                let Ok(s) = s else { break };
+                match decode::<WorldReport>(&s.payload().to_bytes()) {
+                    Ok(WorldReport::Tick { tick, t, rows, min_pair_m, mean_pair_m, arrived, solve_us, tracking_err_m, fusion_sq_err, fusion_pos_sq_err, nees, deadline_misses, fusion_lines }) => {
+                        st.first_tick_at.get_or_insert_with(Instant::now);
+                        for r in rows { writeln!(ticks_csv, "{r}")?; }
+                        ticks_csv.flush()?;
+                        if let Some(f) = fusion_log.as_mut() {
+                            for l in fusion_lines { writeln!(f, "{l}")?; }
+                            f.flush()?;
+                        }
+                        st.ticks = tick + 1;
+                        st.solve_us.extend(solve_us);
+                        if min_pair_m.is_finite() { st.min_pair = st.min_pair.min(min_pair_m); }
+                        if mean_pair_m.is_finite() { st.mean_pair_sum += mean_pair_m; st.mean_pair_n += 1; }
+                        if arrived && st.t_f.is_none() { st.t_f = Some(t); }
+                        st.track.extend(tracking_err_m);
+                        st.fusion_sq.extend(fusion_sq_err);
+                        st.fusion_pos.extend(fusion_pos_sq_err);
+                        st.nees.extend(nees);
+                        if deadline_misses > 0 {
+                            st.misses += deadline_misses as u64;
+                            writeln!(events, "{}", json!({"event": "deadline_miss", "tick": tick, "count": deadline_misses}))?;
+                            events.flush()?;
+                        }
+                    }
+                    Ok(WorldReport::Done { reason: r, .. }) => { reason = r; break; }
+                    Err(_) => decode_errors += 1,
+                }
+            }
+            s = alive.recv_async() => {
+                if let Ok(s) = s {
+                    if let (Some((role, id)), SampleKind::Delete) = (keys.parse_alive(s.key_expr().as_str()), s.kind()) {
+                        let ev = json!({"event": "death", "agent": format!("{role}-{id}"), "tick": st.ticks, "wall_s": run_started.elapsed().as_secs_f64()});
+                        writeln!(events, "{ev}")?;
+                        events.flush()?;
+                        deaths.push(json!({"id": format!("{role}-{id}"), "tick": st.ticks}));
+                        if role == "world" { reason = "world died".into(); break; }
+                    }
+                }
+            }
+            _ = &mut ctrl_c => { interrupted = true; reason = "interrupted".into(); break; }
+            _ = sigterm.recv() => { interrupted = true; reason = "interrupted".into(); break; }
+        }
+    }
+    let wall_s = st.first_tick_at.map(|t| t.elapsed().as_secs_f64()).unwrap_or(0.0);
+    let run_wall = run_started.elapsed().as_secs_f64();
+    // Stop ladder: the stop message first.
+    let _ = session.put(keys.ctl(), encode(&Ctl::Stop)).await;
+    children.shutdown(Duration::from_secs(3)).await;
+    ticks_csv.flush()?;
+    events.flush()?;
+
+    let t_c: Vec<f64> = st.solve_us.iter().map(|u| u / 1e3).collect();
+    let n = st.fusion_sq.len();
+    let summary = json!({
+        "name": sc.name,
+        "run_id": run_id,
+        "endpoint": endpoint,
+        "mission": sc.mission,
+        "control": sc.control,
+        "clock": sc.clock,
+        "seed": sc.seed,
+        "n_uavs": sc.n_uavs(),
+        "n_sensors": sc.n_sensors(),
+        "ticks": st.ticks,
+        "end_reason": reason,
+        "interrupted": interrupted,
+        "t_c_ms": mean(&t_c),
+        "t_c_p50_ms": percentile(&t_c, 0.5),
+        "t_c_p99_ms": percentile(&t_c, 0.99),
+        "t_f_s": st.t_f,
+        "min_pairwise_distance_m": st.min_pair.is_finite().then_some(st.min_pair),
+        "mean_pairwise_distance_m": (st.mean_pair_n > 0).then(|| st.mean_pair_sum / st.mean_pair_n as f64),
+        "tracking_error_m": mean(&st.track),
+        "fusion_error": mean(&st.fusion_sq),
+        "fusion_pos_rmse_m": mean(&st.fusion_pos).map(f64::sqrt),
+        "nees": mean(&st.nees),
+        "fusion_ticks": n,
+        "deaths": deaths,
+        "deadline_misses": st.misses,
+        "decode_errors": decode_errors,
+        "startup_s": startup_s,
+        "wall_s": run_wall,
+        "ticks_per_s": if wall_s > 0.0 { st.ticks as f64 / wall_s } else { 0.0 },
+    });
+    std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
+    print_table(&summary, &out);
+    if interrupted {
+        anyhow::bail!("interrupted; what was written so far is in {}", out.display());
+    }
+    Ok(())
+}
+
+fn print_table(s: &serde_json::Value, out: &std::path::Path) {
+    let f = |k: &str| match &s[k] {
+        serde_json::Value::Null => "-".to_string(),
+        serde_json::Value::Number(n) => n.as_f64().map(|v| format!("{v:.4}")).unwrap_or_default(),
+        v => v.to_string().trim_matches('"').to_string(),
+    };
+    let mut o = std::io::stdout().lock();
+    let _ = writeln!(o, "{:<26} {}", "name", f("name"));
+    for k in [
+        "mission",
+        "control",
+        "ticks",
+        "end_reason",
+        "t_c_ms",
+        "t_c_p99_ms",
+        "t_f_s",
+        "min_pairwise_distance_m",
+        "mean_pairwise_distance_m",
+        "tracking_error_m",
+        "fusion_error",
+        "nees",
+        "deadline_misses",
+        "startup_s",
+        "ticks_per_s",
+    ] {
+        let _ = writeln!(o, "{k:<26} {}", f(k));
+    }
+    let _ = writeln!(o, "{:<26} {}", "output", out.display());
+}

@@ -1,0 +1,124 @@
+//! Helpers for the integration tests: they start the real `decswarm` binary, which hosts a
+//! real Zenoh router on a free loopback port and spawns real child processes.
+#![allow(dead_code)]
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+pub fn bin() -> &'static str {
+    env!("CARGO_BIN_EXE_decswarm")
+}
+
+pub fn tmpdir(tag: &str) -> PathBuf {
+    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos();
+    let d = std::env::temp_dir().join(format!("decswarm-test-{tag}-{}-{nanos}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+pub fn launch(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("launch").join(name)
+}
+
+/// A scenario file derived from a launch file with some `key = value` lines replaced
+/// or added (in the table they belong to).
+pub fn variant(base: &str, dir: &Path, edits: &[(&str, &str)]) -> PathBuf {
+    let mut text = std::fs::read_to_string(launch(base)).unwrap();
+    for (k, v) in edits {
+        // "table.key" inserts under [table] when the key is not there yet.
+        let (table, key) = k.rsplit_once('.').map(|(t, k)| (Some(t), k)).unwrap_or((None, k));
+        let re_line = text.lines().find(|l| l.trim_start().starts_with(&format!("{key} ="))).map(str::to_string);
+        match (re_line, table) {
+            (Some(l), _) => text = text.replace(&l, &format!("{key} = {v}")),
+            (None, Some(t)) => text = text.replace(&format!("[{t}]\n"), &format!("[{t}]\n{key} = {v}\n")),
+            (None, None) => text = format!("{key} = {v}\n{text}"),
+        }
+    }
+    let p = dir.join(format!("{}-{}.toml", base.trim_end_matches(".toml"), edits.len()));
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+pub struct Finished {
+    pub code: i32,
+    pub stdout: String,
+    pub stderr: String,
+    pub out: PathBuf,
+}
+
+impl Finished {
+    pub fn summary(&self) -> serde_json::Value {
+        let s = std::fs::read_to_string(self.out.join("summary.json"))
+            .unwrap_or_else(|e| panic!("no summary ({e}): {}", self.stderr));
+        serde_json::from_str(&s).unwrap()
+    }
+}
+
+/// Runs `decswarm run` to completion with a timeout; kills it (and its group) on timeout.
+pub fn run(scenario: &Path, out: &Path, timeout: Duration) -> Finished {
+    let child = Command::new(bin())
+        .arg("run")
+        .arg(scenario)
+        .arg("--out")
+        .arg(out)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait(child, out, timeout)
+}
+
+pub fn wait(mut child: Child, out: &Path, timeout: Duration) -> Finished {
+    let start = Instant::now();
+    loop {
+        if let Some(_st) = child.try_wait().unwrap() {
+            break;
+        }
+        if start.elapsed() > timeout {
+            let _ = child.kill();
+            let o = child.wait_with_output().unwrap();
+            panic!("decswarm run timed out after {timeout:?}: {}", String::from_utf8_lossy(&o.stderr));
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let o = child.wait_with_output().unwrap();
+    Finished {
+        code: o.status.code().unwrap_or(-1),
+        stdout: String::from_utf8_lossy(&o.stdout).into(),
+        stderr: String::from_utf8_lossy(&o.stderr).into(),
+        out: out.to_path_buf(),
+    }
+}
+
+/// Pids of live (non-zombie) processes whose command line contains `needle`.
+pub fn processes_with(needle: &str) -> Vec<u32> {
+    let mut out = vec![];
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
+        let Ok(cmd) = std::fs::read(format!("/proc/{pid}/cmdline")) else { continue };
+        let cmd = String::from_utf8_lossy(&cmd).replace('\0', " ");
+        if !cmd.contains(needle) {
+            continue;
+        }
+        let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+        let state = stat.rsplit(')').next().and_then(|s| s.split_whitespace().next()).unwrap_or("");
+        if state != "Z" && state != "X" {
+            out.push(pid);
+        }
+    }
+    out
+}
+
+/// Reads the first stdout line (`run <id> at <endpoint>`) of a running `decswarm run`.
+pub fn first_line(child: &mut Child) -> String {
+    let stdout = child.stdout.take().unwrap();
+    let mut reader = BufReader::new(stdout);
+    let mut line = String::new();
+    reader.read_line(&mut line).unwrap();
+    // Keep draining, so that the run never writes into a closed pipe.
+    std::thread::spawn(move || std::io::copy(&mut reader, &mut std::io::sink()));
+    line
+}

@@ -1,0 +1,213 @@
+//! The swarm as real processes over a real Zenoh router. Each test starts `decswarm run`.
+
+mod common;
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::*;
+
+const T: Duration = Duration::from_secs(120);
+
+#[test]
+fn circle_formation_arrives_with_every_uav_its_own_process() {
+    let dir = tmpdir("circle");
+    let out = dir.join("out");
+    let mut child = Command::new(bin())
+        .arg("run")
+        .arg(launch("formation-circle.toml"))
+        .arg("--out")
+        .arg(&out)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let line = first_line(&mut child);
+    let run_id = line.split_whitespace().nth(1).unwrap().to_string();
+    assert!(line.starts_with("run ") && line.contains(" at tcp/127.0.0.1:"), "{line}");
+    // Count the UAV processes of this run while it is up.
+    let start = Instant::now();
+    let mut most = 0;
+    while start.elapsed() < Duration::from_secs(20) && child.try_wait().unwrap().is_none() {
+        let uavs = processes_with(&run_id).into_iter().filter(|&p| {
+            std::fs::read(format!("/proc/{p}/cmdline"))
+                .map(|c| String::from_utf8_lossy(&c).contains("uav"))
+                .unwrap_or(false)
+        });
+        most = most.max(uavs.count());
+        if most == 9 {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let f = wait(child, &out, T);
+    assert_eq!(f.code, 0, "{}", f.stderr);
+    assert_eq!(most, 9, "nine separate UAV processes");
+    let s = f.summary();
+    assert_eq!(s["n_uavs"], 9);
+    assert!(s["t_f_s"].as_f64().is_some(), "the formation arrives: {s}");
+    assert!(s["ticks_per_s"].as_f64().unwrap() > 0.0);
+    let csv = std::fs::read_to_string(out.join("ticks.csv")).unwrap();
+    assert_eq!(csv.lines().count() as u64, 1 + 9 * s["ticks"].as_u64().unwrap());
+}
+
+#[test]
+fn optimal_assignment_keeps_every_pair_five_metres_apart() {
+    let dir = tmpdir("optimal");
+    let sc = variant("formation-circle.toml", &dir, &[("assignment", "\"optimal\"")]);
+    let f = run(&sc, &dir.join("out"), T);
+    assert_eq!(f.code, 0, "{}", f.stderr);
+    let s = f.summary();
+    assert!(s["t_f_s"].as_f64().is_some(), "{s}");
+    let d = s["min_pairwise_distance_m"].as_f64().unwrap();
+    assert!(d >= 5.0, "closest approach {d} m");
+}
+
+#[test]
+fn centralized_twin_runs_to_the_end() {
+    let dir = tmpdir("central");
+    let sc = variant("formation-circle-central.toml", &dir, &[("max_ticks", "120")]);
+    let f = run(&sc, &dir.join("out"), T);
+    assert_eq!(f.code, 0, "{}", f.stderr);
+    let s = f.summary();
+    assert_eq!(s["control"], "centralized");
+    let ticks = s["ticks"].as_u64().unwrap();
+    assert!(ticks == 120 || s["t_f_s"].as_f64().is_some(), "{s}");
+    assert!(s["t_c_ms"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
+fn concurrent_lockstep_runs_with_one_seed_are_byte_identical() {
+    let dir = tmpdir("determinism");
+    let sc = variant("formation-square.toml", &dir, &[("max_ticks", "80"), ("formation.stop_on_arrival", "false")]);
+    let spawn = |o: &std::path::Path| {
+        Command::new(bin())
+            .arg("run")
+            .arg(&sc)
+            .arg("--out")
+            .arg(o)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let (oa, ob) = (dir.join("a"), dir.join("b"));
+    let (a, b) = (spawn(&oa), spawn(&ob));
+    let (fa, fb) = (wait(a, &oa, T), wait(b, &ob, T));
+    assert_eq!(fa.code, 0, "{}", fa.stderr);
+    assert_eq!(fb.code, 0, "{}", fb.stderr);
+    let ta = std::fs::read(oa.join("ticks.csv")).unwrap();
+    let tb = std::fs::read(ob.join("ticks.csv")).unwrap();
+    assert_eq!(fa.summary()["ticks"], 80);
+    assert!(ta == tb, "ticks.csv differs between two runs of one seed");
+    assert_ne!(fa.summary()["run_id"], fb.summary()["run_id"]);
+}
+
+#[test]
+fn kill_9_of_the_orchestrator_leaves_no_process() {
+    let dir = tmpdir("kill9");
+    let sc = variant("formation-circle.toml", &dir, &[("max_ticks", "100000"), ("formation.stop_on_arrival", "false")]);
+    let out = dir.join("out");
+    let mut child = Command::new(bin())
+        .arg("run")
+        .arg(&sc)
+        .arg("--out")
+        .arg(&out)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let line = first_line(&mut child);
+    let run_id = line.split_whitespace().nth(1).unwrap().to_string();
+    let start = Instant::now();
+    while std::fs::read_to_string(out.join("ticks.csv")).map(|s| s.lines().count()).unwrap_or(0) < 20 {
+        assert!(start.elapsed() < Duration::from_secs(30), "the run never ticked");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let before = processes_with(&run_id);
+    assert!(before.len() >= 10, "world and 9 UAVs are up: {before:?}");
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGKILL) };
+    let _ = child.wait();
+    let start = Instant::now();
+    loop {
+        let left = processes_with(&run_id);
+        if left.is_empty() {
+            break;
+        }
+        assert!(start.elapsed() < Duration::from_secs(3), "still running 3 s after kill -9: {left:?}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // What was written before the kill is kept.
+    assert!(std::fs::read_to_string(out.join("ticks.csv")).unwrap().lines().count() >= 20);
+}
+
+#[test]
+fn bad_scenarios_exit_2_naming_the_key_and_start_nothing() {
+    let dir = tmpdir("bad");
+    let cases = [
+        ("colour = \"red\"\n", "colour"),
+        ("[uav]\ncount = \"nine\"\n", "count"),
+        ("[uav]\ncount = -3\n", "count"),
+        ("[formation]\nradius = -5.0\n", "formation.radius"),
+    ];
+    for (i, (text, key)) in cases.iter().enumerate() {
+        let p = dir.join(format!("bad{i}.toml"));
+        std::fs::write(&p, format!("name = \"bad{i}\"\n{text}")).unwrap();
+        let o = Command::new(bin()).arg("run").arg(&p).arg("--out").arg(dir.join(format!("o{i}"))).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{text}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "one sentence: {err}");
+        assert!(err.contains(key) && err.contains(&p.display().to_string()), "{err} names {key} and the file");
+        assert!(o.stdout.is_empty(), "no run was started");
+        assert!(processes_with(&format!("bad{i}")).is_empty());
+    }
+}
+
+#[test]
+fn tracking_and_fusion_give_finite_errors() {
+    let dir = tmpdir("missions");
+    let tr = variant("tracking-multi.toml", &dir, &[("max_ticks", "40")]);
+    let f = run(&tr, &dir.join("tr"), T);
+    assert_eq!(f.code, 0, "{}", f.stderr);
+    let e = f.summary()["tracking_error_m"].as_f64().unwrap();
+    assert!(e.is_finite() && e > 0.0, "tracking error {e}");
+    let fu = variant("fusion-bayesian.toml", &dir, &[("max_ticks", "60")]);
+    let f = run(&fu, &dir.join("fu"), T);
+    assert_eq!(f.code, 0, "{}", f.stderr);
+    let s = f.summary();
+    assert!(s["fusion_error"].as_f64().unwrap().is_finite());
+    assert!(s["nees"].as_f64().unwrap().is_finite());
+    assert!(f.out.join("graph.json").exists());
+    let lines = std::fs::read_to_string(f.out.join("fusion.jsonl")).unwrap();
+    assert_eq!(lines.lines().count(), 60 * 10, "one line per sensor and tick");
+}
+
+#[test]
+fn centralized_kalman_filter_bounds_every_decentralized_rule() {
+    let dir = tmpdir("bound");
+    let rules = ["centralized", "consensus", "bayesian", "metropolis", "covariance_intersection", "icf"];
+    let mut mean_err = vec![];
+    for rule in rules {
+        let mut total = 0.0;
+        for seed in 1..=5 {
+            let sc = variant(
+                "fusion-consensus.toml",
+                &dir,
+                &[("algorithm", &format!("\"{rule}\"")), ("seed", &seed.to_string()), ("max_ticks", "90")],
+            );
+            let f = run(&sc, &dir.join(format!("{rule}-{seed}")), T);
+            assert_eq!(f.code, 0, "{rule}: {}", f.stderr);
+            total += f.summary()["fusion_error"].as_f64().unwrap();
+        }
+        mean_err.push((rule, total / 5.0));
+    }
+    let bound = mean_err[0].1;
+    for (rule, e) in &mean_err[1..] {
+        assert!(bound <= *e, "centralized {bound} vs {rule} {e}: {mean_err:?}");
+    }
+    eprintln!("mean fusion error over 5 seeds: {mean_err:?}");
+}

@@ -1,0 +1,234 @@
+//! The UAV missions (formation and tracking): truth, measurements and figures.
+
+use std::collections::HashMap;
+use std::time::{Duration, Instant};
+
+use anyhow::Result;
+use decswarm_core::kinematics::{step_noisy, Control, UavState};
+use decswarm_core::scenario::{Clock, Mission, Scenario, Setup};
+use decswarm_core::target::TargetModel;
+use decswarm_net::put;
+use decswarm_net::zenoh::{handlers::FifoChannelHandler, pubsub::Subscriber, sample::Sample, Session};
+use decswarm_proto::{decode, ConfigReply, ControlMsg, Ctl, Keys, Measurement, Nav, Tick, WorldReport};
+use nalgebra::{DVector, Vector2};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use decswarm_net::Liveness;
+
+type Sub = Subscriber<FifoChannelHandler<Sample>>;
+
+/// The truth of the targets (tracking).
+struct Targets {
+    model: TargetModel,
+    x: Vec<DVector<f64>>,
+}
+
+impl Targets {
+    fn new(sc: &Scenario) -> Self {
+        let t = &sc.tracking;
+        let model = TargetModel::new(t.target_model, sc.dt, t.q);
+        let x = (0..t.targets)
+            .map(|j| {
+                // one target flies along 45°; three diverge at −spread, 0, +spread around it
+                let off = if t.targets == 1 { 0.0 } else { (j as f64 - (t.targets as f64 - 1.0) / 2.0) * t.spread_deg };
+                let a = (45.0 + off).to_radians();
+                model.state([20.0 + 5.0 * j as f64, 20.0], [t.target_speed * a.cos(), t.target_speed * a.sin()])
+            })
+            .collect();
+        Targets { model, x }
+    }
+}
+
+pub async fn run(
+    session: &Session,
+    keys: &Keys,
+    sc: &Scenario,
+    setup: &Setup,
+    reply: &ConfigReply,
+    ctl: &Sub,
+    live: &mut Liveness,
+) -> Result<()> {
+    let n = sc.n_uavs();
+    let kin = sc.kinematics();
+    let controls = session.declare_subscriber(keys.control_all()).await.map_err(anyhow::Error::msg)?;
+    let report_key = keys.metrics("world", 0);
+    let mut rng = ChaCha8Rng::seed_from_u64(sc.seed ^ 0x0077_6f72_6c64);
+    let mut states: Vec<UavState> = setup.uav_starts.clone();
+    let mut held: Vec<Control> = vec![Control::default(); n];
+    let mut dead = vec![false; n];
+    let mut targets = (sc.mission == Mission::Tracking).then(|| Targets::new(sc));
+    let tick_wall = Duration::from_secs_f64(sc.dt / sc.speed);
+    let deadline = Duration::from_secs_f64(sc.step_deadline_ms / 1e3);
+    let mut done_reason = "max_ticks".to_string();
+    let mut ticks_done = 0;
+
+    for k in 0..sc.max_ticks {
+        let t = k as f64 * sc.dt;
+        let started = Instant::now();
+        live.drain();
+        for i in 0..n {
+            if !dead[i] && !live.uavs.contains(&i) && live.deaths.iter().any(|(r, d)| r == "uav" && *d == i) {
+                dead[i] = true;
+            }
+        }
+        put(session, &keys.tick(), &Tick { tick: k, t }).await;
+        for i in 0..n {
+            if dead[i] {
+                continue;
+            }
+            let meas = targets.as_ref().map(|tg| {
+                let j = reply.observes.get(i).copied().unwrap_or(0) as usize;
+                let tx = &tg.x[j];
+                let r = sc.tracking.sensor.r(states[i].pos(), [tx[0], tx[1]]);
+                let z = sample_gauss2(&mut rng, &r) + Vector2::new(tx[0], tx[1]);
+                Measurement { target: j as u32, z: [z[0], z[1]], r: [r[(0, 0)], r[(0, 1)], r[(1, 0)], r[(1, 1)]] }
+            });
+            let s = states[i];
+            put(session, &keys.nav(i), &Nav { tick: k, state: [s.x, s.y, s.v, s.heading], meas }).await;
+        }
+
+        // Collect this tick's controls.
+        let mut got: HashMap<usize, ControlMsg> = HashMap::new();
+        let wait_until = started + if sc.clock == Clock::Realtime { tick_wall } else { deadline };
+        let mut stop = false;
+        loop {
+            let waiting = (0..n).any(|i| !dead[i] && live.uavs.contains(&i) && !got.contains_key(&i));
+            if !waiting && sc.clock == Clock::Lockstep {
+                break;
+            }
+            let now = Instant::now();
+            if now >= wait_until {
+                break;
+            }
+            tokio::select! {
+                s = controls.recv_async() => {
+                    let Ok(s) = s else { break };
+                    match decode::<ControlMsg>(&s.payload().to_bytes()) {
+                        Ok(c) if c.tick == k && (c.id as usize) < n => { got.insert(c.id as usize, c); }
+                        Ok(_) => {}
+                        Err(e) => tracing::debug!("dropped a control that does not decode: {e}"),
+                    }
+                }
+                _ = live.next() => {
+                    for i in 0..n {
+                        if !live.uavs.contains(&i) && live.deaths.iter().any(|(r, d)| r == "uav" && *d == i) {
+                            dead[i] = true;
+                        }
+                    }
+                }
+                s = ctl.recv_async() => {
+                    if let Ok(s) = s {
+                        if let Ok(Ctl::Stop) = decode::<Ctl>(&s.payload().to_bytes()) { stop = true; break; }
+                    }
+                }
+                _ = tokio::time::sleep_until((wait_until).into()) => break,
+            }
+        }
+        if stop {
+            done_reason = "stopped".into();
+            break;
+        }
+
+        // Integrate to k + 1.
+        let mut misses = 0u32;
+        let mut solve_us = vec![];
+        let mut rows = Vec::with_capacity(n);
+        let mut track_err = vec![];
+        for i in 0..n {
+            if dead[i] {
+                continue;
+            }
+            let c = match got.get(&i) {
+                Some(m) => {
+                    solve_us.push(m.solve_us);
+                    if let (Some(tg), Some(e)) = (&targets, m.estimate) {
+                        let j = reply.observes.get(i).copied().unwrap_or(0) as usize;
+                        track_err.push((e[0] - tg.x[j][0]).hypot(e[1] - tg.x[j][1]));
+                    }
+                    kin.clamp_control(Control { f: m.f, phi: m.phi })
+                }
+                None => {
+                    misses += 1;
+                    held[i]
+                }
+            };
+            held[i] = c;
+            let s = states[i];
+            let g = reply.goals.get(i).copied().unwrap_or([0.0, 0.0]);
+            rows.push(format!(
+                "{k},{t:.3},uav-{i},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.3},{:.3}",
+                s.x, s.y, s.v, s.heading, c.f, c.phi, g[0], g[1]
+            ));
+            states[i] = step_noisy(&s, &c, &kin, &sc.uav.noise, &mut rng);
+        }
+        if let Some(tg) = targets.as_mut() {
+            for x in tg.x.iter_mut() {
+                *x = tg.model.step_noisy(x, &mut rng);
+            }
+        }
+        let alive: Vec<usize> = (0..n).filter(|&i| !dead[i]).collect();
+        let (mut min_d, mut sum_d, mut pairs) = (f64::INFINITY, 0.0, 0usize);
+        for (a, &i) in alive.iter().enumerate() {
+            for &j in &alive[a + 1..] {
+                let d = states[i].dist(&states[j]);
+                min_d = min_d.min(d);
+                sum_d += d;
+                pairs += 1;
+            }
+        }
+        let arrived = sc.mission == Mission::Formation
+            && !alive.is_empty()
+            && alive.iter().all(|&i| {
+                let g = reply.goals[i];
+                (states[i].x - g[0]).hypot(states[i].y - g[1]) <= sc.formation.arrive_tolerance
+            });
+        let report = WorldReport::Tick {
+            tick: k,
+            t: (k + 1) as f64 * sc.dt,
+            rows,
+            min_pair_m: if pairs > 0 { min_d } else { f64::NAN },
+            mean_pair_m: if pairs > 0 { sum_d / pairs as f64 } else { f64::NAN },
+            arrived,
+            solve_us,
+            tracking_err_m: (!track_err.is_empty()).then(|| track_err.iter().sum::<f64>() / track_err.len() as f64),
+            fusion_sq_err: None,
+            fusion_pos_sq_err: None,
+            nees: None,
+            deadline_misses: misses,
+            fusion_lines: vec![],
+        };
+        put(session, &report_key, &report).await;
+        ticks_done = k + 1;
+        if arrived && sc.formation.stop_on_arrival {
+            done_reason = "arrived".into();
+            break;
+        }
+        if sc.clock == Clock::Realtime {
+            tokio::time::sleep_until((started + tick_wall).into()).await;
+        }
+    }
+    put(session, &report_key, &WorldReport::Done { ticks: ticks_done, reason: done_reason }).await;
+    wait_for_stop(ctl).await;
+    Ok(())
+}
+
+/// After the last tick the world stays up (so the orchestrator sees it finish cleanly)
+/// until the stop, or a few seconds.
+pub async fn wait_for_stop(ctl: &Sub) {
+    let _ = tokio::time::timeout(Duration::from_secs(10), async {
+        while let Ok(s) = ctl.recv_async().await {
+            if let Ok(Ctl::Stop) = decode::<Ctl>(&s.payload().to_bytes()) {
+                return;
+            }
+        }
+    })
+    .await;
+}
+
+/// One draw of N(0, R) for a 2×2 covariance.
+pub fn sample_gauss2(rng: &mut ChaCha8Rng, r: &nalgebra::Matrix2<f64>) -> Vector2<f64> {
+    use decswarm_core::kinematics::gauss;
+    let l = r.cholesky().map(|c| c.l()).unwrap_or_else(nalgebra::Matrix2::zeros);
+    l * Vector2::new(gauss(rng, 1.0), gauss(rng, 1.0))
+}
