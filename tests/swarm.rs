@@ -101,6 +101,8 @@ fn concurrent_lockstep_runs_with_one_seed_are_byte_identical() {
     let ta = std::fs::read(oa.join("ticks.csv")).unwrap();
     let tb = std::fs::read(ob.join("ticks.csv")).unwrap();
     assert_eq!(fa.summary()["ticks"], 80);
+    assert_eq!(fa.summary()["deadline_misses"], 0);
+    assert_eq!(fb.summary()["deadline_misses"], 0);
     assert!(ta == tb, "ticks.csv differs between two runs of one seed");
     assert_ne!(fa.summary()["run_id"], fb.summary()["run_id"]);
 }

@@ -18,10 +18,11 @@ use crate::uav::{solver_options, tracking_prior};
 pub async fn run(args: AgentArgs) -> Result<()> {
     let j = start(&args).await?;
     let (session, keys, reply, sc) = (&j.session, &j.keys, &j.reply, &j.sc);
-    let _token = session.liveliness().declare_token(keys.alive("central", 0)).await.map_err(anyhow::Error::msg)?;
     let states = session.declare_subscriber(keys.state_all()).await.map_err(anyhow::Error::msg)?;
     let ctl = session.declare_subscriber(keys.ctl()).await.map_err(anyhow::Error::msg)?;
     let mut live = Liveness::new(session, keys).await?;
+    // The token goes last: once the orchestrator sees it, every subscription is in place.
+    let _token = session.liveliness().declare_token(keys.alive("central", 0)).await.map_err(anyhow::Error::msg)?;
     let model = TargetModel::new(sc.tracking.target_model, sc.dt, sc.tracking.q);
     let mut solver = NboSolver::new(solver_options(sc));
     let mut prev: Option<(Vec<usize>, Vec<f64>)> = None;
@@ -46,8 +47,8 @@ pub async fn run(args: AgentArgs) -> Result<()> {
             continue;
         }
         let ids: Vec<usize> =
-            live.uavs.iter().copied().filter(|i| latest.get(i).is_some_and(|m| m.tick == k)).collect();
-        if ids.len() < live.uavs.len() || ids.is_empty() {
+            (0..sc.n_uavs()).filter(|&i| live.uav_live(i) && latest.get(&i).is_some_and(|m| m.tick == k)).collect();
+        if ids.len() < (0..sc.n_uavs()).filter(|&i| live.uav_live(i)).count() || ids.is_empty() {
             continue;
         }
         let started = Instant::now();

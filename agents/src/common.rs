@@ -72,7 +72,9 @@ pub fn from_wire(x: &[f64], p: &[f64]) -> Option<Estimate> {
 pub fn neighbour_wait(sc: &Scenario) -> Duration {
     use decswarm_core::scenario::Clock;
     match sc.clock {
-        Clock::Lockstep => Duration::from_secs_f64((sc.step_deadline_ms / 2e3).min(1.0)),
+        // Just inside the world's own deadline: waiting shorter would make a slow tick
+        // decide on partial information, which breaks lockstep determinism.
+        Clock::Lockstep => Duration::from_secs_f64(0.9 * sc.step_deadline_ms / 1e3),
         Clock::Realtime => Duration::from_secs_f64(0.3 * sc.dt / sc.speed),
     }
 }

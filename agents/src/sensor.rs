@@ -35,7 +35,6 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         })
         .collect();
     let degree = |i: usize| reply.edges.iter().filter(|&&(a, b)| a as usize == i || b as usize == i).count();
-    let _token = session.liveliness().declare_token(keys.alive("sensor", me)).await.map_err(anyhow::Error::msg)?;
     // The centralized bound hears every measurement; the others only their own.
     let meas = if rule == FusionRule::Centralized {
         session.declare_subscriber(keys.meas_all()).await
@@ -46,6 +45,8 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     let ests = session.declare_subscriber(keys.estimate_all()).await.map_err(anyhow::Error::msg)?;
     let ctl = session.declare_subscriber(keys.ctl()).await.map_err(anyhow::Error::msg)?;
     let mut live = Liveness::new(session, keys).await?;
+    // The token goes last: once the orchestrator sees it, every subscription is in place.
+    let _token = session.liveliness().declare_token(keys.alive("sensor", me)).await.map_err(anyhow::Error::msg)?;
     let model = TargetModel::new(f.target_model, sc.dt, f.q);
     let dim = model.dim();
     let mut x0 = model.state(f.target_start, f.target_velocity);
@@ -79,7 +80,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
                     let k = m.tick;
                     let v = meas_inbox.entry(k).or_default();
                     v.push((from, m));
-                    let need = if rule == FusionRule::Centralized { live.sensors.len().max(1) } else { 1 };
+                    let need = if rule == FusionRule::Centralized { (0..n).filter(|&i| live.sensor_live(i)).count().max(1) } else { 1 };
                     if v.len() >= need || (rule == FusionRule::Centralized && v.iter().any(|(i, _)| *i == me) && v.len() >= n) {
                         let v = meas_inbox.remove(&k).unwrap_or_default();
                         meas_inbox.retain(|t, _| *t > k);
@@ -146,7 +147,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
             put(session, &keys.estimate(me), &outgoing).await;
             let since = Instant::now();
             loop {
-                let have = nbrs.iter().filter(|&&j| !live.sensors.contains(&j) || inbox.contains_key(&(k, j))).count();
+                let have = nbrs.iter().filter(|&&j| !live.sensor_live(j) || inbox.contains_key(&(k, j))).count();
                 if have == nbrs.len() || since.elapsed() >= wait {
                     break;
                 }

@@ -52,12 +52,13 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     let (session, keys, reply, sc) = (&j.session, &j.keys, &j.reply, &j.sc);
     let me = args.id;
     anyhow::ensure!(me < sc.n_uavs(), "uav id {me} is out of range (the run has {} UAVs)", sc.n_uavs());
-    let _token = session.liveliness().declare_token(keys.alive("uav", me)).await.map_err(anyhow::Error::msg)?;
     let nav = session.declare_subscriber(keys.nav(me)).await.map_err(anyhow::Error::msg)?;
     let states = session.declare_subscriber(keys.state_all()).await.map_err(anyhow::Error::msg)?;
     let plans = session.declare_subscriber(keys.plan()).await.map_err(anyhow::Error::msg)?;
     let ctl = session.declare_subscriber(keys.ctl()).await.map_err(anyhow::Error::msg)?;
     let mut live = Liveness::new(session, keys).await?;
+    // The token goes last: once the orchestrator sees it, every subscription is in place.
+    let _token = session.liveliness().declare_token(keys.alive("uav", me)).await.map_err(anyhow::Error::msg)?;
     let goal = reply.goals.get(me).copied().unwrap_or([0.0, 0.0]);
     let my_target = reply.observes.get(me).copied().unwrap_or(0);
     let centralized = sc.control == ControlMode::Centralized;
@@ -78,7 +79,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
             let ready = if centralized {
                 plan.as_ref().is_some_and(|p| p.tick == k)
             } else {
-                live.uavs.iter().filter(|&&i| i != me).all(|i| latest.get(i).is_some_and(|m| m.tick == k))
+                (0..sc.n_uavs()).filter(|&i| i != me && live.uav_live(i)).all(|i| latest.get(&i).is_some_and(|m| m.tick == k))
             };
             if ready || (expired && !centralized) {
                 let msg = if centralized {
@@ -183,7 +184,7 @@ fn decide(
     let started = Instant::now();
     let mut heard: Vec<(f64, usize)> = latest
         .iter()
-        .filter(|(i, m)| m.tick == k && live.uavs.contains(i))
+        .filter(|(i, m)| m.tick == k && live.uav_live(**i))
         .map(|(&i, m)| (me_state.dist(&state_of(&m.state)), i))
         .collect();
     heard.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));

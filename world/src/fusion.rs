@@ -64,7 +64,7 @@ pub async fn run(
             if sense {
                 zs[i] = Some([z[0], z[1]]);
             }
-            if live.sensors.contains(&i) {
+            if live.sensor_live(i) {
                 put(session, &keys.meas(i), &SensorMeas { tick: k, z: zs[i], r: rs[i] }).await;
             }
         }
@@ -72,7 +72,7 @@ pub async fn run(
         let wait_until = started + if sc.clock == Clock::Realtime { tick_wall } else { deadline };
         let mut stop = false;
         loop {
-            if sc.clock == Clock::Lockstep && live.sensors.iter().all(|i| got.contains_key(i)) {
+            if sc.clock == Clock::Lockstep && (0..n).all(|i| !live.sensor_live(i) || got.contains_key(&i)) {
                 break;
             }
             tokio::select! {
@@ -102,7 +102,7 @@ pub async fn run(
         let mut misses = 0;
         for i in 0..n {
             let Some(e) = got.get(&i) else {
-                if live.sensors.contains(&i) {
+                if live.sensor_live(i) {
                     misses += 1;
                 }
                 continue;

@@ -40,9 +40,10 @@ pub async fn run(args: WorldArgs) -> Result<()> {
     let (session, keys, reply) = join(&args.net, &args.run, Duration::from_secs(30)).await?;
     let sc = Scenario::from_toml_str(&reply.scenario_toml).map_err(anyhow::Error::msg).context("scenario")?;
     let setup = sc.setup().map_err(anyhow::Error::msg)?;
-    let _token = session.liveliness().declare_token(keys.alive("world", 0)).await.map_err(anyhow::Error::msg)?;
     let ctl = session.declare_subscriber(keys.ctl()).await.map_err(anyhow::Error::msg)?;
     let mut live = Liveness::new(&session, &keys).await?;
+    // The token goes last: once the orchestrator sees it, every subscription is in place.
+    let _token = session.liveliness().declare_token(keys.alive("world", 0)).await.map_err(anyhow::Error::msg)?;
     // Wait for the orchestrator's start (every agent is up by then).
     loop {
         tokio::select! {

@@ -68,7 +68,7 @@ pub async fn run(
         let started = Instant::now();
         live.drain();
         for i in 0..n {
-            if !dead[i] && !live.uavs.contains(&i) && live.deaths.iter().any(|(r, d)| r == "uav" && *d == i) {
+            if !dead[i] && !live.uav_live(i) {
                 dead[i] = true;
             }
         }
@@ -93,7 +93,7 @@ pub async fn run(
         let wait_until = started + if sc.clock == Clock::Realtime { tick_wall } else { deadline };
         let mut stop = false;
         loop {
-            let waiting = (0..n).any(|i| !dead[i] && live.uavs.contains(&i) && !got.contains_key(&i));
+            let waiting = (0..n).any(|i| !dead[i] && !got.contains_key(&i));
             if !waiting && sc.clock == Clock::Lockstep {
                 break;
             }
@@ -112,7 +112,7 @@ pub async fn run(
                 }
                 _ = live.next() => {
                     for i in 0..n {
-                        if !live.uavs.contains(&i) && live.deaths.iter().any(|(r, d)| r == "uav" && *d == i) {
+                        if !live.uav_live(i) {
                             dead[i] = true;
                         }
                     }

@@ -18,6 +18,8 @@ pub struct Liveness {
     pub sensors: BTreeSet<usize>,
     /// Deaths seen, in order: (role, id).
     pub deaths: Vec<(String, usize)>,
+    dead_uavs: BTreeSet<usize>,
+    dead_sensors: BTreeSet<usize>,
 }
 
 impl Liveness {
@@ -28,7 +30,27 @@ impl Liveness {
             .history(true)
             .await
             .map_err(anyhow::Error::msg)?;
-        Ok(Liveness { keys: keys.clone(), sub, uavs: BTreeSet::new(), sensors: BTreeSet::new(), deaths: vec![] })
+        Ok(Liveness {
+            keys: keys.clone(),
+            sub,
+            uavs: BTreeSet::new(),
+            sensors: BTreeSet::new(),
+            deaths: vec![],
+            dead_uavs: BTreeSet::new(),
+            dead_sensors: BTreeSet::new(),
+        })
+    }
+
+    /// Whether UAV `id` counts as live. The orchestrator starts tick 0 only when every
+    /// token is up, so an agent is live until its token's Delete is seen, whether or not
+    /// this process's own liveliness history has caught up yet. That keeps the set of
+    /// agents a lockstep tick waits for independent of message timing.
+    pub fn uav_live(&self, id: usize) -> bool {
+        !self.dead_uavs.contains(&id)
+    }
+
+    pub fn sensor_live(&self, id: usize) -> bool {
+        !self.dead_sensors.contains(&id)
     }
 
     /// Waits for the next liveliness change and applies it.
@@ -48,17 +70,19 @@ impl Liveness {
 
     fn apply(&mut self, s: &Sample) {
         let Some((role, id)) = self.keys.parse_alive(s.key_expr().as_str()) else { return };
-        let set = match role.as_str() {
-            "uav" => &mut self.uavs,
-            "sensor" => &mut self.sensors,
+        let (set, dead) = match role.as_str() {
+            "uav" => (&mut self.uavs, &mut self.dead_uavs),
+            "sensor" => (&mut self.sensors, &mut self.dead_sensors),
             _ => return,
         };
         match s.kind() {
             SampleKind::Put => {
                 set.insert(id);
+                dead.remove(&id);
             }
             SampleKind::Delete => {
                 if set.remove(&id) {
+                    dead.insert(id);
                     self.deaths.push((role, id));
                 }
             }
