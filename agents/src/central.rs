@@ -9,7 +9,7 @@ use decswarm_core::nbo::{pursuit_guess, shifted_guess, NboProblem, NboSolver, Ob
 use decswarm_core::scenario::Mission;
 use decswarm_core::target::TargetModel;
 use decswarm_core::UavState;
-use decswarm_net::{put, Liveness};
+use decswarm_net::{publisher, send, Liveness};
 use decswarm_proto::{decode, Ctl, Plan, UavStateMsg};
 
 use crate::common::{from_wire, start, wire_status, AgentArgs};
@@ -21,6 +21,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     let states = session.declare_subscriber(keys.state_all()).await.map_err(anyhow::Error::msg)?;
     let ctl = session.declare_subscriber(keys.ctl()).await.map_err(anyhow::Error::msg)?;
     let mut live = Liveness::new(session, keys).await?;
+    let plan_pub = publisher(session, keys.plan()).await?;
     // The token goes last: once the orchestrator sees it, every subscription is in place.
     let _token = session.liveliness().declare_token(keys.alive("central", 0)).await.map_err(anyhow::Error::msg)?;
     let model = TargetModel::new(sc.tracking.target_model, sc.dt, sc.tracking.q);
@@ -98,7 +99,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
             solve_us: started.elapsed().as_secs_f64() * 1e6,
             status: wire_status(sol.status),
         };
-        put(session, &keys.plan(), &plan).await;
+        send(&plan_pub, &plan).await;
         done_tick = Some(k);
     }
     Ok(())

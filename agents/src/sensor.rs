@@ -8,7 +8,7 @@ use anyhow::Result;
 use decswarm_core::fusion::{self, FusionRule, Neighbour};
 use decswarm_core::kalman::{Estimate, InfoEstimate};
 use decswarm_core::target::TargetModel;
-use decswarm_net::{put, Liveness};
+use decswarm_net::{publisher, send, Liveness};
 use decswarm_proto::{decode, Ctl, SensorEstimate, SensorMeas};
 use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
 
@@ -45,6 +45,8 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     let ests = session.declare_subscriber(keys.estimate_all()).await.map_err(anyhow::Error::msg)?;
     let ctl = session.declare_subscriber(keys.ctl()).await.map_err(anyhow::Error::msg)?;
     let mut live = Liveness::new(session, keys).await?;
+    let est_pub = publisher(session, keys.estimate(me)).await?;
+    let ack_pub = publisher(session, keys.ack(me)).await?;
     // The token goes last: once the orchestrator sees it, every subscription is in place.
     let _token = session.liveliness().declare_token(keys.alive("sensor", me)).await.map_err(anyhow::Error::msg)?;
     let model = TargetModel::new(f.target_model, sc.dt, f.q);
@@ -144,7 +146,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
                 let (x, p) = to_wire(&est);
                 SensorEstimate { tick: k, id: me as u32, degree: nbrs.len() as u32, info: false, x, p }
             };
-            put(session, &keys.estimate(me), &outgoing).await;
+            send(&est_pub, &outgoing).await;
             let since = Instant::now();
             loop {
                 let have = nbrs.iter().filter(|&&j| !live.sensor_live(j) || inbox.contains_key(&(k, j))).count();
@@ -216,9 +218,8 @@ pub async fn run(args: AgentArgs) -> Result<()> {
             icf = None;
         }
         let (x, p) = to_wire(&est);
-        put(
-            session,
-            &keys.ack(me),
+        send(
+            &ack_pub,
             &SensorEstimate { tick: k, id: me as u32, degree: nbrs.len() as u32, info: false, x, p },
         )
         .await;

@@ -11,7 +11,7 @@ use decswarm_core::nbo::{
 use decswarm_core::scenario::{Clock, ControlMode, Mission, Neighbourhood, Scenario};
 use decswarm_core::target::TargetModel;
 use decswarm_core::UavState;
-use decswarm_net::{put, Liveness};
+use decswarm_net::{publisher, send, Liveness};
 use decswarm_proto::{decode, ControlMsg, Ctl, Nav, Plan, TargetEstimate, UavStateMsg};
 use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
 
@@ -57,6 +57,8 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     let plans = session.declare_subscriber(keys.plan()).await.map_err(anyhow::Error::msg)?;
     let ctl = session.declare_subscriber(keys.ctl()).await.map_err(anyhow::Error::msg)?;
     let mut live = Liveness::new(session, keys).await?;
+    let state_pub = publisher(session, keys.state(me)).await?;
+    let control_pub = publisher(session, keys.control(me)).await?;
     // The token goes last: once the orchestrator sees it, every subscription is in place.
     let _token = session.liveliness().declare_token(keys.alive("uav", me)).await.map_err(anyhow::Error::msg)?;
     let goal = reply.goals.get(me).copied().unwrap_or([0.0, 0.0]);
@@ -113,7 +115,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
                     ))
                 };
                 if let Some(m) = msg {
-                    put(session, &keys.control(me), &m).await;
+                    send(&control_pub, &m).await;
                 }
                 pending = None;
             } else if expired && centralized {
@@ -137,7 +139,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
                     let (x, p) = to_wire(e);
                     TargetEstimate { target: my_target, x, p }
                 });
-                put(session, &keys.state(me), &UavStateMsg { tick: n.tick, id: me as u32, state: n.state, goal, estimate }).await;
+                send(&state_pub, &UavStateMsg { tick: n.tick, id: me as u32, state: n.state, goal, estimate }).await;
                 pending = Some((n.tick, st, Instant::now()));
             }
             s = states.recv_async() => {

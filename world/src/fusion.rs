@@ -8,7 +8,7 @@ use anyhow::Result;
 use decswarm_core::kalman::{spd_inverse, Estimate};
 use decswarm_core::scenario::{Clock, Scenario, Setup};
 use decswarm_core::target::TargetModel;
-use decswarm_net::put;
+use decswarm_net::{publisher, put, send};
 use decswarm_net::zenoh::{handlers::FifoChannelHandler, pubsub::Subscriber, sample::Sample, Session};
 use decswarm_proto::{decode, Ctl, Keys, SensorEstimate, SensorMeas, Tick, WorldReport};
 use nalgebra::{DMatrix, DVector, Vector2};
@@ -39,7 +39,11 @@ pub async fn run(
     let model = TargetModel::new(f.target_model, sc.dt, f.q);
     let sensors = sc.sensor_positions();
     let acks = session.declare_subscriber(keys.ack_all()).await.map_err(anyhow::Error::msg)?;
-    let report_key = keys.metrics("world", 0);
+    let report = publisher(session, keys.metrics("world", 0)).await?;
+    let mut meas = Vec::with_capacity(n);
+    for i in 0..n {
+        meas.push(publisher(session, keys.meas(i)).await?);
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(sc.seed ^ 0x6675_7369_6f6e);
     let mut x = model.state(f.target_start, f.target_velocity);
     let deadline = Duration::from_secs_f64(sc.step_deadline_ms / 1e3);
@@ -65,7 +69,7 @@ pub async fn run(
                 zs[i] = Some([z[0], z[1]]);
             }
             if live.sensor_live(i) {
-                put(session, &keys.meas(i), &SensorMeas { tick: k, z: zs[i], r: rs[i] }).await;
+                send(&meas[i], &SensorMeas { tick: k, z: zs[i], r: rs[i] }).await;
             }
         }
         let mut got: HashMap<usize, SensorEstimate> = HashMap::new();
@@ -134,7 +138,7 @@ pub async fn run(
             );
         }
         let c = cnt.max(1) as f64;
-        let report = WorldReport::Tick {
+        let tick_report = WorldReport::Tick {
             tick: k,
             t: k as f64 * sc.dt,
             rows,
@@ -149,13 +153,13 @@ pub async fn run(
             deadline_misses: misses,
             fusion_lines: lines,
         };
-        put(session, &report_key, &report).await;
+        send(&report, &tick_report).await;
         done = k + 1;
         if sc.clock == Clock::Realtime {
             tokio::time::sleep_until((started + tick_wall).into()).await;
         }
     }
-    put(session, &report_key, &WorldReport::Done { ticks: done, reason }).await;
+    send(&report, &WorldReport::Done { ticks: done, reason }).await;
     wait_for_stop(ctl).await;
     Ok(())
 }

@@ -7,7 +7,7 @@ use anyhow::Result;
 use decswarm_core::kinematics::{step_noisy, Control, UavState};
 use decswarm_core::scenario::{Clock, Mission, Scenario, Setup};
 use decswarm_core::target::TargetModel;
-use decswarm_net::put;
+use decswarm_net::{publisher, put, send};
 use decswarm_net::zenoh::{handlers::FifoChannelHandler, pubsub::Subscriber, sample::Sample, Session};
 use decswarm_proto::{decode, ConfigReply, ControlMsg, Ctl, Keys, Measurement, Nav, Tick, WorldReport};
 use nalgebra::{DVector, Vector2};
@@ -52,7 +52,11 @@ pub async fn run(
     let n = sc.n_uavs();
     let kin = sc.kinematics();
     let controls = session.declare_subscriber(keys.control_all()).await.map_err(anyhow::Error::msg)?;
-    let report_key = keys.metrics("world", 0);
+    let report = publisher(session, keys.metrics("world", 0)).await?;
+    let mut navs = Vec::with_capacity(n);
+    for i in 0..n {
+        navs.push(publisher(session, keys.nav(i)).await?);
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(sc.seed ^ 0x0077_6f72_6c64);
     let mut states: Vec<UavState> = setup.uav_starts.clone();
     let mut held: Vec<Control> = vec![Control::default(); n];
@@ -85,7 +89,7 @@ pub async fn run(
                 Measurement { target: j as u32, z: [z[0], z[1]], r: [r[(0, 0)], r[(0, 1)], r[(1, 0)], r[(1, 1)]] }
             });
             let s = states[i];
-            put(session, &keys.nav(i), &Nav { tick: k, state: [s.x, s.y, s.v, s.heading], meas }).await;
+            send(&navs[i], &Nav { tick: k, state: [s.x, s.y, s.v, s.heading], meas }).await;
         }
 
         // Collect this tick's controls.
@@ -183,7 +187,7 @@ pub async fn run(
                 let g = reply.goals[i];
                 (states[i].x - g[0]).hypot(states[i].y - g[1]) <= sc.formation.arrive_tolerance
             });
-        let report = WorldReport::Tick {
+        let tick_report = WorldReport::Tick {
             tick: k,
             t: (k + 1) as f64 * sc.dt,
             rows,
@@ -198,7 +202,7 @@ pub async fn run(
             deadline_misses: misses,
             fusion_lines: vec![],
         };
-        put(session, &report_key, &report).await;
+        send(&report, &tick_report).await;
         ticks_done = k + 1;
         if arrived && sc.formation.stop_on_arrival {
             done_reason = "arrived".into();
@@ -208,7 +212,7 @@ pub async fn run(
             tokio::time::sleep_until((started + tick_wall).into()).await;
         }
     }
-    put(session, &report_key, &WorldReport::Done { ticks: ticks_done, reason: done_reason }).await;
+    send(&report, &WorldReport::Done { ticks: ticks_done, reason: done_reason }).await;
     wait_for_stop(ctl).await;
     Ok(())
 }

@@ -40,3 +40,16 @@ pub async fn put<T: serde::Serialize>(session: &Session, key: &str, msg: &T) {
         tracing::warn!("put {key}: {e}");
     }
 }
+
+/// A declared publisher: its key expression is declared once, so every message after that
+/// travels with a numeric key id instead of a string the router has to match again.
+pub async fn publisher(session: &Session, key: String) -> anyhow::Result<zenoh::pubsub::Publisher<'static>> {
+    session.declare_publisher(key).await.map_err(anyhow::Error::msg)
+}
+
+/// Publishes one message on a declared publisher.
+pub async fn send<T: serde::Serialize>(p: &zenoh::pubsub::Publisher<'_>, msg: &T) {
+    if let Err(e) = p.put(encode(msg)).await {
+        tracing::warn!("put {}: {e}", p.key_expr());
+    }
+}

@@ -11,7 +11,7 @@ mod filter;
 mod join;
 mod liveness;
 pub use filter::LinkFilter;
-pub use join::{join, put};
+pub use join::{join, publisher, put, send};
 pub use liveness::Liveness;
 
 /// Connection flags flattened into every role (zenoh's own `CommonArgs` habit).
