@@ -218,11 +218,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
             icf = None;
         }
         let (x, p) = to_wire(&est);
-        send(
-            &ack_pub,
-            &SensorEstimate { tick: k, id: me as u32, degree: nbrs.len() as u32, info: false, x, p },
-        )
-        .await;
+        send(&ack_pub, &SensorEstimate { tick: k, id: me as u32, degree: nbrs.len() as u32, info: false, x, p }).await;
     }
     Ok(())
 }

@@ -81,7 +81,9 @@ pub async fn run(args: AgentArgs) -> Result<()> {
             let ready = if centralized {
                 plan.as_ref().is_some_and(|p| p.tick == k)
             } else {
-                (0..sc.n_uavs()).filter(|&i| i != me && live.uav_live(i)).all(|i| latest.get(&i).is_some_and(|m| m.tick == k))
+                (0..sc.n_uavs())
+                    .filter(|&i| i != me && live.uav_live(i))
+                    .all(|i| latest.get(&i).is_some_and(|m| m.tick == k))
             };
             if ready || (expired && !centralized) {
                 let msg = if centralized {
@@ -235,7 +237,14 @@ fn decide(
     let h = sc.nbo.horizon;
     let sol = match prev.as_ref() {
         Some((ids, u)) if *ids == nbrs => solver.solve(&problem, &shifted_guess(u, nbrs.len() + 1, h)),
-        _ => {
+        // A new neighbour set: keep the own plan (shifted), start the others from pursuit.
+        Some((_, u)) => {
+            let mut guess = pursuit_guess(&problem);
+            let own = shifted_guess(&u[..2 * h], 1, h);
+            guess[..2 * h].copy_from_slice(&own);
+            solver.solve(&problem, &guess)
+        }
+        None => {
             let zero = vec![0.0; problem.n_vars()];
             solver.solve_best(&problem, &[&zero, &pursuit_guess(&problem)])
         }

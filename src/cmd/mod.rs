@@ -40,6 +40,9 @@ pub fn role<F>(f: F) -> Result<(), CmdError>
 where
     F: std::future::Future<Output = anyhow::Result<()>>,
 {
-    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(std::env::var("DECSWARM_WORKERS").ok().and_then(|v| v.parse().ok()).unwrap_or(2))
+        .enable_all()
+        .build()?;
     rt.block_on(f).map_err(|e| CmdError { message: format!("{e:#}"), code: 1 })
 }

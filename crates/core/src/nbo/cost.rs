@@ -29,6 +29,11 @@ pub struct Workspace {
     /// then the gradient at the same point, and the second call reuses the forward pass.
     last_u: Vec<f64>,
     last_kin: Option<crate::kinematics::UavParams>,
+    /// When set, the odd entries of u are tan φ rather than φ. The solver searches over
+    /// tan φ (the box |φ| ≤ φ_max is |tan φ| ≤ tan φ_max, since tan is monotonic there),
+    /// which spares one tan() per UAV and step in every evaluation.
+    pub bank_as_tan: bool,
+    last_bank_as_tan: bool,
 }
 
 /// One step of the nominal Kalman recursion, kept for the reverse sweep:
@@ -85,9 +90,10 @@ impl Workspace {
         let same_start = self.states.len() == nu * (h + 1)
             && self.last_kin == Some(p.kin)
             && p.uavs.iter().enumerate().all(|(m, s)| self.states[m * (h + 1)] == *s);
-        if same_start && self.last_u == u {
+        if same_start && self.last_u == u && self.last_bank_as_tan == self.bank_as_tan {
             return;
         }
+        self.last_bank_as_tan = self.bank_as_tan;
         self.last_kin = Some(p.kin);
         self.last_u.clear();
         self.last_u.extend_from_slice(u);
@@ -102,7 +108,7 @@ impl Workspace {
                 let s = self.states[base + k];
                 let c = control(u, m, k, h);
                 let (sin, cos) = s.heading.sin_cos();
-                let tan = c.phi.tan();
+                let tan = if self.bank_as_tan { c.phi } else { c.phi.tan() };
                 self.trig[m * h + k] = [sin, cos, tan];
                 self.states[base + k + 1] = UavState {
                     x: s.x + s.v * kin.dt * cos,
@@ -276,7 +282,8 @@ impl Workspace {
                 let vt = s.v.max(kin.v_turn_min);
                 let gi = (m * h + k - 1) * 2;
                 g[gi] = if inside { lv * dt } else { 0.0 };
-                g[gi + 1] = lth * kin.g * dt * (1.0 + tan * tan) / vt;
+                let dtan = if self.bank_as_tan { 1.0 } else { 1.0 + tan * tan };
+                g[gi + 1] = lth * kin.g * dt * dtan / vt;
                 let nlv = lx * dt * cos
                     + ly * dt * sin
                     + if inside { lv } else { 0.0 }
@@ -352,6 +359,30 @@ mod tests {
             let p = NboProblem { kin, weights: NboWeights::default(), uavs, objective: Objective::Formation { goals } };
             let u = random_u(&mut rng, p.n_vars(), &kin);
             check_gradient(&p, &u, &format!("formation trial {trial}"));
+        }
+    }
+
+    #[test]
+    fn gradient_over_tan_bank_equals_central_differences() {
+        let mut rng = ChaCha8Rng::seed_from_u64(43);
+        let kin = UavParams::default();
+        for trial in 0..20 {
+            let uavs: Vec<UavState> = (0..2).map(|_| random_uav(&mut rng, 12.0)).collect();
+            let goals = (0..2).map(|_| [rng.random_range(50.0..300.0), rng.random_range(50.0..300.0)]).collect();
+            let p = NboProblem { kin, weights: NboWeights::default(), uavs, objective: Objective::Formation { goals } };
+            let u = random_u(&mut rng, p.n_vars(), &kin);
+            let mut ws = Workspace { bank_as_tan: true, ..Default::default() };
+            let mut g = vec![0.0; u.len()];
+            ws.evaluate(&p, &u, CostEval::Smooth, Some(&mut g));
+            let scale = g.iter().fold(0.0f64, |a, b| a.max(b.abs())).max(1e-6);
+            for i in 0..u.len() {
+                let (mut up, mut dn) = (u.clone(), u.clone());
+                up[i] += 1e-6;
+                dn[i] -= 1e-6;
+                let fd = (ws.evaluate(&p, &up, CostEval::Smooth, None) - ws.evaluate(&p, &dn, CostEval::Smooth, None))
+                    / 2e-6;
+                assert!((g[i] - fd).abs() / scale <= 1e-5, "trial {trial} var {i}: {} vs {fd}", g[i]);
+            }
         }
     }
 

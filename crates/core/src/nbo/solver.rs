@@ -112,15 +112,18 @@ impl NboSolver {
             self.scale = vec![0.0; n];
             self.ubuf.borrow_mut().resize(n, 0.0);
         }
+        // Even entries are f; odd ones are searched as tan φ (see Workspace::bank_as_tan).
         for i in 0..n {
-            self.scale[i] = if i % 2 == 0 { p.kin.f_max } else { p.kin.phi_max }.max(1e-12);
+            self.scale[i] = if i % 2 == 0 { p.kin.f_max } else { p.kin.phi_max.tan() }.max(1e-12);
         }
         let mut z: Vec<f64> = (0..n)
             .map(|i| {
                 let g = guess.get(i).copied().filter(|v| v.is_finite() && guess.len() == n).unwrap_or(0.0);
+                let g = if i % 2 == 0 { g } else { g.clamp(-p.kin.phi_max, p.kin.phi_max).tan() };
                 (g / self.scale[i]).clamp(-1.0, 1.0)
             })
             .collect();
+        self.ws.borrow_mut().bank_as_tan = true;
         let start_z = z.clone();
 
         let ws = &self.ws;
@@ -166,8 +169,17 @@ impl NboSolver {
                 (SolveStatus::Failed, 0)
             }
         };
-        let u: Vec<f64> = z.iter().zip(&self.scale).map(|(a, b)| a * b).collect();
-        let j = self.ws.borrow_mut().evaluate(p, &u, CostEval::Exact, None);
+        let u: Vec<f64> = z
+            .iter()
+            .zip(&self.scale)
+            .enumerate()
+            .map(|(i, (a, b))| if i % 2 == 0 { a * b } else { (a * b).atan() })
+            .collect();
+        let j = {
+            let mut ws = self.ws.borrow_mut();
+            ws.bank_as_tan = false;
+            ws.evaluate(p, &u, CostEval::Exact, None)
+        };
         let h = p.weights.horizon;
         let controls = (0..p.uavs.len())
             .map(|m| (0..h).map(|k| Control { f: u[(m * h + k) * 2], phi: u[(m * h + k) * 2 + 1] }).collect())
