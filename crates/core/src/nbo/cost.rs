@@ -9,10 +9,9 @@
 //! indicator fades out with a smoothstep over [d_coll, d_coll + smoothing] instead of
 //! jumping, so the surrogate equals J wherever d < d_coll and errs on the safe side.
 
-use nalgebra::{DMatrix, Matrix2};
+use nalgebra::{Matrix2, SMatrix, SVector};
 
 use super::{NboProblem, Objective, TrackingObjective};
-use crate::kalman::{spd_inverse, symmetrize};
 use crate::kinematics::{Control, UavState};
 
 const GOAL_EPS: f64 = 1e-3;
@@ -35,10 +34,6 @@ pub struct Workspace {
     pub bank_as_tan: bool,
     last_bank_as_tan: bool,
 }
-
-/// One step of the nominal Kalman recursion, kept for the reverse sweep:
-/// Pp⁻¹, P and each observer's (index, target − UAV, R⁻¹).
-type TapeStep = (DMatrix<f64>, DMatrix<f64>, Vec<(usize, [f64; 2], Matrix2<f64>)>);
 
 /// Which cost to evaluate.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -189,27 +184,42 @@ impl Workspace {
 
     /// Σ_k w1·Σ_t tr P_t(k), and with `want_grad` its ∂/∂pos added to dpos.
     fn tracking(&mut self, p: &NboProblem, t: &TrackingObjective, want_grad: bool) -> f64 {
+        // Fixed-size matrices: the recursion runs hundreds of times per solve, and heap
+        // matrices made it allocation-bound.
+        match t.model.dim() {
+            4 => self.tracking_fixed::<4>(p, t, want_grad),
+            6 => self.tracking_fixed::<6>(p, t, want_grad),
+            d => unreachable!("target models have 4 or 6 states, not {d}"),
+        }
+    }
+
+    fn tracking_fixed<const D: usize>(&mut self, p: &NboProblem, t: &TrackingObjective, want_grad: bool) -> f64 {
+        type M<const D: usize> = SMatrix<f64, D, D>;
+        let inv = |m: &M<D>| -> Option<M<D>> {
+            let i = m.cholesky()?.inverse();
+            Some((i + i.transpose()) * 0.5)
+        };
         let h = p.weights.horizon;
         let w1 = p.weights.w1;
-        let model = &t.model;
-        let n = model.dim();
-        let ft = model.f.transpose();
+        let f = M::<D>::from_column_slice(t.model.f.as_slice());
+        let ft = f.transpose();
+        let q = M::<D>::from_column_slice(t.model.q_mat.as_slice());
         let mut j = 0.0;
         for (ti, prior) in t.targets.iter().enumerate() {
+            if prior.x.len() != D || prior.p.nrows() != D {
+                return f64::INFINITY;
+            }
             let observers: Vec<usize> = (0..p.uavs.len()).filter(|&m| t.observes[m] == ti).collect();
             // Forward: nominal target mean, and per step Pp⁻¹, P and each observer's R⁻¹.
-            let mut xt = prior.x.clone();
-            let mut pk = prior.p.clone();
-            let mut tape: Vec<TapeStep> = Vec::with_capacity(h);
+            let mut xt = SVector::<f64, D>::from_column_slice(prior.x.as_slice());
+            let mut pk = M::<D>::from_column_slice(prior.p.as_slice());
+            let mut tape: Vec<(M<D>, M<D>)> = Vec::with_capacity(h);
+            let mut obs: Vec<(usize, [f64; 2], Matrix2<f64>)> = Vec::with_capacity(h * observers.len());
             for k in 1..=h {
-                xt = &model.f * &xt;
-                let pp = symmetrize(&model.f * &pk * &ft + &model.q_mat);
-                let pp_inv = match spd_inverse(&pp) {
-                    Ok(m) => m,
-                    Err(_) => return f64::INFINITY,
-                };
-                let mut yy = pp_inv.clone();
-                let mut obs = Vec::with_capacity(observers.len());
+                xt = f * xt;
+                let pp = f * pk * ft + q;
+                let Some(pp_inv) = inv(&pp) else { return f64::INFINITY };
+                let mut yy = pp_inv;
                 for &m in &observers {
                     let s = self.state(m, k, h);
                     let rel = [xt[0] - s.x, xt[1] - s.y];
@@ -222,25 +232,22 @@ impl Workspace {
                     }
                     obs.push((m, rel, s_inv));
                 }
-                pk = match spd_inverse(&yy) {
-                    Ok(m) => m,
-                    Err(_) => return f64::INFINITY,
-                };
+                let Some(pn) = inv(&yy) else { return f64::INFINITY };
+                pk = pn;
                 j += w1 * pk.trace();
-                if want_grad {
-                    tape.push((pp_inv, pk.clone(), obs));
-                }
+                tape.push((pp_inv, pk));
             }
             if !want_grad {
                 continue;
             }
             // Reverse: Ḡ_k = ∂J/∂P_k; Ȳ = −P Ḡ P; R̄ = −R⁻¹ (H Ȳ Hᵀ) R⁻¹; P̄p = −Pp⁻¹ Ȳ Pp⁻¹;
             // Ḡ_{k−1} = w1 I + Fᵀ P̄p F.
-            let mut gbar = DMatrix::<f64>::identity(n, n) * w1;
+            let mut gbar = M::<D>::identity() * w1;
+            let no = observers.len();
             for k in (1..=h).rev() {
-                let (pp_inv, pk, obs) = &tape[k - 1];
-                let ybar = -(pk * &gbar * pk);
-                for (m, rel, s_inv) in obs {
+                let (pp_inv, pk) = &tape[k - 1];
+                let ybar = -(pk * gbar * pk);
+                for (m, rel, s_inv) in &obs[(k - 1) * no..k * no] {
                     let sbar = Matrix2::new(ybar[(0, 0)], ybar[(0, 1)], ybar[(1, 0)], ybar[(1, 1)]);
                     let rbar = -(s_inv * sbar * s_inv);
                     let (ddx, ddy) = t.noise.r_rel_grad(rel[0], rel[1]);
@@ -249,12 +256,10 @@ impl Workspace {
                     dp[0] -= rbar.component_mul(&ddx).sum();
                     dp[1] -= rbar.component_mul(&ddy).sum();
                 }
-                let ppbar = -(pp_inv * &ybar * pp_inv);
-                gbar = &ft * ppbar * &model.f;
+                let ppbar = -(pp_inv * ybar * pp_inv);
+                gbar = ft * ppbar * f;
                 if k > 1 {
-                    for d in 0..n {
-                        gbar[(d, d)] += w1;
-                    }
+                    gbar += M::<D>::identity() * w1;
                 }
             }
         }
@@ -304,7 +309,7 @@ mod tests {
     use crate::nbo::{NboWeights, TrackingObjective};
     use crate::sensor::SensorNoise;
     use crate::target::{TargetKind, TargetModel};
-    use nalgebra::DVector;
+    use nalgebra::{DMatrix, DVector};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
