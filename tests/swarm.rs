@@ -213,3 +213,55 @@ fn centralized_kalman_filter_bounds_every_decentralized_rule() {
     }
     eprintln!("mean fusion error over 5 seeds: {mean_err:?}");
 }
+
+#[test]
+fn a_sensor_filter_can_be_recomputed_from_the_logged_files() {
+    use decswarm_core::kalman::Estimate;
+    use decswarm_core::scenario::Scenario;
+    use decswarm_core::target::TargetModel;
+    use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
+
+    let dir = tmpdir("recompute");
+    let sc = variant("fusion-consensus.toml", &dir, &[("max_ticks", "6"), ("m", "3")]);
+    let f = run(&sc, &dir.join("out"), T);
+    assert_eq!(f.code, 0, "{}", f.stderr);
+    // Everything comes from the run's own output, not from the launch file.
+    let resolved = Scenario::from_toml_str(&std::fs::read_to_string(f.out.join("scenario.toml")).unwrap()).unwrap();
+    assert_eq!(resolved.fusion.positions.len(), 10, "sensor positions are in the resolved scenario");
+    let fu = &resolved.fusion;
+    let model = TargetModel::new(fu.target_model, resolved.dt, fu.q);
+    let mut x0 = model.state(fu.target_start, fu.target_velocity);
+    x0[0] += fu.x0_offset[0];
+    x0[1] += fu.x0_offset[1];
+    let p0 = DMatrix::from_diagonal(&DVector::from_fn(model.dim(), |i, _| match i {
+        0 | 1 => fu.p0_pos,
+        2 | 3 => fu.p0_vel,
+        _ => fu.p0_acc,
+    }));
+    let mut est = Estimate::new(x0, p0);
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(f.out.join("fusion.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .filter(|v: &serde_json::Value| v["sensor"] == 4)
+        .collect();
+    // Ticks 0..3 sense only, so sensor 4's estimate is its own Kalman filter.
+    for (k, l) in lines.iter().take(3).enumerate() {
+        if k > 0 {
+            est.predict(&model);
+        }
+        let z = l["z"].as_array().unwrap();
+        let r: Vec<f64> = l["R"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        est.update(
+            &model,
+            &Vector2::new(z[0].as_f64().unwrap(), z[1].as_f64().unwrap()),
+            &Matrix2::new(r[0], r[1], r[2], r[3]),
+        )
+        .unwrap();
+        let logged: Vec<f64> = l["x_hat"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        for (a, b) in est.x.iter().zip(&logged) {
+            assert!((a - b).abs() < 1e-9, "tick {k}: recomputed {a} vs logged {b}");
+        }
+    }
+    assert!(lines[3]["z"].is_null(), "tick 3 is a communication tick");
+}

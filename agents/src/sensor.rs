@@ -8,7 +8,7 @@ use anyhow::Result;
 use decswarm_core::fusion::{self, FusionRule, Neighbour};
 use decswarm_core::kalman::{Estimate, InfoEstimate};
 use decswarm_core::target::TargetModel;
-use decswarm_net::{publisher, send, Liveness};
+use decswarm_net::{publisher, send, LinkFilter, Liveness};
 use decswarm_proto::{decode, Ctl, SensorEstimate, SensorMeas};
 use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
 
@@ -69,6 +69,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     let mut inbox: HashMap<(u64, usize), SensorEstimate> = HashMap::new();
     let mut meas_inbox: HashMap<u64, Vec<(usize, SensorMeas)>> = HashMap::new();
     let mut last_tick: Option<u64> = None;
+    let mut links = LinkFilter::new(sc.seed ^ (me as u64).wrapping_mul(0x9e37_79b9));
 
     'run: loop {
         // Wait for this tick's measurement (all of them for the centralized bound).
@@ -91,7 +92,9 @@ pub async fn run(args: AgentArgs) -> Result<()> {
                 }
                 s = ests.recv_async() => {
                     let Ok(s) = s else { break 'run };
-                    if let Ok(e) = decode::<SensorEstimate>(&s.payload().to_bytes()) { inbox.insert((e.tick, e.id as usize), e); }
+                    if let Ok(e) = decode::<SensorEstimate>(&s.payload().to_bytes()) {
+                            if links.allow(&format!("sensor-{}", e.id)) { inbox.insert((e.tick, e.id as usize), e); }
+                        }
                 }
                 s = ctl.recv_async() => {
                     let Ok(s) = s else { break 'run };
@@ -156,7 +159,9 @@ pub async fn run(args: AgentArgs) -> Result<()> {
                 tokio::select! {
                     s = ests.recv_async() => {
                         let Ok(s) = s else { break 'run };
-                        if let Ok(e) = decode::<SensorEstimate>(&s.payload().to_bytes()) { inbox.insert((e.tick, e.id as usize), e); }
+                        if let Ok(e) = decode::<SensorEstimate>(&s.payload().to_bytes()) {
+                            if links.allow(&format!("sensor-{}", e.id)) { inbox.insert((e.tick, e.id as usize), e); }
+                        }
                     }
                     _ = live.next() => {}
                     _ = tokio::time::sleep(wait.saturating_sub(since.elapsed())) => {}

@@ -11,7 +11,7 @@ use decswarm_core::nbo::{
 use decswarm_core::scenario::{Clock, ControlMode, Mission, Neighbourhood, Scenario};
 use decswarm_core::target::TargetModel;
 use decswarm_core::UavState;
-use decswarm_net::{publisher, send, Liveness};
+use decswarm_net::{publisher, send, LinkFilter, Liveness};
 use decswarm_proto::{decode, ControlMsg, Ctl, Nav, Plan, TargetEstimate, UavStateMsg};
 use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
 
@@ -73,6 +73,8 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     let mut pending: Option<(u64, UavState, Instant)> = None;
     let wait = neighbour_wait(sc);
     let mut decode_errors = 0u64;
+    // Link faults are enforced here, on the receiving side (driven by the fault issue).
+    let mut links = LinkFilter::new(sc.seed ^ (me as u64).wrapping_mul(0x9e37_79b9));
 
     loop {
         // Decide as soon as this tick's inputs are complete, or the wait ran out.
@@ -147,7 +149,9 @@ pub async fn run(args: AgentArgs) -> Result<()> {
             s = states.recv_async() => {
                 let Ok(s) = s else { break };
                 match decode::<UavStateMsg>(&s.payload().to_bytes()) {
-                    Ok(m) if m.id as usize != me && (m.id as usize) < sc.n_uavs() => { latest.insert(m.id as usize, m); }
+                    Ok(m) if m.id as usize != me && (m.id as usize) < sc.n_uavs() => {
+                        if links.allow(&format!("uav-{}", m.id)) { latest.insert(m.id as usize, m); }
+                    }
                     Ok(_) => {}
                     Err(_) => decode_errors += 1,
                 }

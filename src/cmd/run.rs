@@ -40,7 +40,7 @@ pub fn run(args: Args) -> Result<(), CmdError> {
     let file = args.scenario.display().to_string();
     let text =
         std::fs::read_to_string(&args.scenario).map_err(|e| CmdError::input(format!("{file}: cannot read: {e}")))?;
-    let sc = Scenario::from_toml_str(&text).map_err(|e| CmdError::input(format!("{file}: {e}")))?;
+    let sc = Scenario::from_toml_str(&text).map_err(|e| CmdError::input(format!("{file}: {e}")))?.resolved();
     let setup = sc.setup().map_err(|e| CmdError::input(format!("{file}: {e}")))?;
     let run_id = match args.run_id.clone() {
         Some(id) if !id.is_empty() && id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') => id,

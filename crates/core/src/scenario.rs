@@ -259,6 +259,9 @@ pub struct FusionSection {
     /// Sensors sit evenly on a circle of this radius around `center`.
     pub sensor_radius: f64,
     pub center: [f64; 2],
+    /// Explicit sensor positions; empty means evenly on the circle above. The resolved
+    /// scenario always lists them, so another tool can recompute every filter.
+    pub positions: Vec<[f64; 2]>,
     pub target_model: TargetKind,
     pub q: f64,
     pub target_start: [f64; 2],
@@ -281,6 +284,7 @@ impl Default for FusionSection {
             m: 3,
             sensor_radius: 200.0,
             center: [0.0, 0.0],
+            positions: vec![],
             target_model: TargetKind::Nca,
             q: 0.05,
             target_start: [-100.0, -50.0],
@@ -369,6 +373,16 @@ impl Scenario {
         let s: Scenario = toml::from_str(text).map_err(|e| describe_toml_error(text, &e))?;
         s.validate()?;
         Ok(s)
+    }
+
+    /// The scenario with everything derived filled in (sensor positions), as written to
+    /// `scenario.toml` and served to the children.
+    pub fn resolved(&self) -> Scenario {
+        let mut s = self.clone();
+        if s.mission == Mission::Fusion {
+            s.fusion.positions = self.sensor_positions();
+        }
+        s
     }
 
     pub fn to_toml(&self) -> String {
@@ -487,6 +501,13 @@ impl Scenario {
                 pos("fusion.p0_vel", f.p0_vel)?;
                 pos("fusion.p0_acc", f.p0_acc)?;
                 pos("fusion.sensor_radius", f.sensor_radius)?;
+                if !f.positions.is_empty() && f.positions.len() != f.sensors {
+                    return Err(format!(
+                        "`fusion.positions` lists {} positions for {} sensors",
+                        f.positions.len(),
+                        f.sensors
+                    ));
+                }
                 match f.graph.kind {
                     GraphKind::Regular => {
                         if f.graph.degree == 0 || f.graph.degree >= f.sensors || (f.graph.degree * f.sensors) % 2 == 1 {
@@ -581,6 +602,9 @@ impl Scenario {
     /// Sensor positions, evenly on a circle.
     pub fn sensor_positions(&self) -> Vec<[f64; 2]> {
         let f = &self.fusion;
+        if !f.positions.is_empty() {
+            return f.positions.clone();
+        }
         (0..f.sensors)
             .map(|i| {
                 let a = std::f64::consts::TAU * i as f64 / f.sensors as f64;
