@@ -84,7 +84,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         };
         let problem = NboProblem { kin: sc.kinematics(), weights: sc.nbo.weights(), uavs, objective };
         let sol = match prev.as_ref() {
-            Some((p, u)) if *p == ids => solver.solve(&problem, &shifted_guess(u, ids.len(), sc.nbo.horizon)),
+            Some((p, u)) if *p == ids => solver.solve_warm(&problem, &shifted_guess(u, ids.len(), sc.nbo.horizon)),
             _ => {
                 let zero = vec![0.0; problem.n_vars()];
                 solver.solve_best(&problem, &[&zero, &pursuit_guess(&problem)])

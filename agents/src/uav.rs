@@ -240,13 +240,13 @@ fn decide(
     let problem = NboProblem { kin: sc.kinematics(), weights: sc.nbo.weights(), uavs, objective };
     let h = sc.nbo.horizon;
     let sol = match prev.as_ref() {
-        Some((ids, u)) if *ids == nbrs => solver.solve(&problem, &shifted_guess(u, nbrs.len() + 1, h)),
+        Some((ids, u)) if *ids == nbrs => solver.solve_warm(&problem, &shifted_guess(u, nbrs.len() + 1, h)),
         // A new neighbour set: keep the own plan (shifted), start the others from pursuit.
         Some((_, u)) => {
             let mut guess = pursuit_guess(&problem);
             let own = shifted_guess(&u[..2 * h], 1, h);
             guess[..2 * h].copy_from_slice(&own);
-            solver.solve(&problem, &guess)
+            solver.solve_warm(&problem, &guess)
         }
         None => {
             let zero = vec![0.0; problem.n_vars()];

@@ -213,8 +213,14 @@ pub fn shifted_guess(u: &[f64], n_uavs: usize, horizon: usize) -> Vec<f64> {
 /// halved: a full pursuit sits on the box's corners, often a KKT point already, while a
 /// start inside the box leaves the projected gradient room to move either way (on the
 /// random pair instances of the SLSQP test, full pursuit ends >1 % worse than SLSQP in a
-/// third of them, halved pursuit in none).
+/// third of them, halved pursuit in none). [`NboSolver::solve_warm`] also weighs the full
+/// pursuit, which is the better start for a hovering UAV that must turn right round.
 pub fn pursuit_guess(p: &NboProblem) -> Vec<f64> {
+    pursuit_guess_scaled(p, 0.5)
+}
+
+/// The pursuit controls scaled by `strength` (1 = the full pursuit, on the box's corners).
+pub fn pursuit_guess_scaled(p: &NboProblem, strength: f64) -> Vec<f64> {
     use super::Objective;
     use crate::kinematics::{step, wrap_angle};
     let h = p.weights.horizon;
@@ -241,8 +247,8 @@ pub fn pursuit_guess(p: &NboProblem) -> Vec<f64> {
             let v_des = (dist / 2.0).min(kin.v_max);
             let f = ((v_des - s.v) / kin.dt).clamp(-kin.f_max, kin.f_max);
             let c = Control { f, phi };
-            u[(m * h + k) * 2] = 0.5 * f;
-            u[(m * h + k) * 2 + 1] = 0.5 * phi;
+            u[(m * h + k) * 2] = strength * f;
+            u[(m * h + k) * 2 + 1] = strength * phi;
             s = step(&s, &c, kin);
         }
     }
@@ -250,6 +256,37 @@ pub fn pursuit_guess(p: &NboProblem) -> Vec<f64> {
 }
 
 impl NboSolver {
+    /// The exact J of a decision vector.
+    pub fn cost_of(&self, p: &NboProblem, u: &[f64]) -> f64 {
+        let mut ws = self.ws.borrow_mut();
+        ws.bank_as_tan = false;
+        ws.evaluate(p, u, CostEval::Exact, None)
+    }
+
+    /// The per-tick solve of an agent: from the warm start, and again from the pursuit
+    /// start only when that start is already better than the warm solution. This catches
+    /// the plateau where a hovering UAV faces away from its goal: turning alone does not
+    /// move it and accelerating alone moves it the wrong way, so the gradient at the
+    /// shifted plan is zero, while the pursuit start (turn and accelerate) is far better.
+    /// It costs one cost evaluation per tick when it does not fire.
+    pub fn solve_warm(&mut self, p: &NboProblem, warm: &[f64]) -> NboSolution {
+        let sol = self.solve(p, warm);
+        let (half, full) = (pursuit_guess(p), pursuit_guess_scaled(p, 1.0));
+        let (jh, jf) = (self.cost_of(p, &half), self.cost_of(p, &full));
+        let pursuit = if jf < jh { full } else { half };
+        if jh.min(jf) < sol.cost {
+            let other = self.solve(p, &pursuit);
+            if other.cost < sol.cost {
+                return NboSolution {
+                    solve_us: sol.solve_us + other.solve_us,
+                    iterations: sol.iterations + other.iterations,
+                    ..other
+                };
+            }
+        }
+        sol
+    }
+
     /// Solves from each start and keeps the lowest exact J. The time and iteration
     /// count reported are the totals.
     pub fn solve_best(&mut self, p: &NboProblem, starts: &[&[f64]]) -> NboSolution {
