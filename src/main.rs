@@ -17,7 +17,7 @@ struct Cli {
 enum Command {
     /// Run an experiment: host the router, spawn world and agents, collect the figures.
     Run(cmd::run::Args),
-    /// The world process (ground truth); `decswarm run` starts it.
+    /// The world process (ground truth, measurements, the tick); `decswarm run` starts it.
     World(decswarm_world::WorldArgs),
     /// An agent process; `decswarm run` starts them.
     Agent {
@@ -30,8 +30,11 @@ enum Command {
 
 #[derive(Subcommand)]
 enum Role {
+    /// One UAV's on-board computer: NBO over its neighbours, or the central plan.
     Uav(decswarm_agents::AgentArgs),
+    /// One static sensor: a Kalman filter and the configured fusion rule.
     Sensor(decswarm_agents::AgentArgs),
+    /// The centralized command centre: one NBO over every UAV.
     Central(decswarm_agents::AgentArgs),
 }
 

@@ -5,7 +5,6 @@ use decswarm_core::kalman::Estimate;
 use decswarm_core::nbo::SolveStatus;
 use decswarm_core::scenario::Scenario;
 use decswarm_net::zenoh::Session;
-use decswarm_net::{join, ConnectArgs};
 use decswarm_proto::{ConfigReply, Keys, WireStatus};
 use nalgebra::{DMatrix, DVector};
 
@@ -14,13 +13,8 @@ pub struct AgentArgs {
     /// This agent's index (uav and sensor; central ignores it).
     #[arg(long, default_value_t = 0)]
     pub id: usize,
-    /// The run id `decswarm run` printed.
-    #[arg(long = "run")]
-    pub run: String,
     #[command(flatten)]
-    pub net: ConnectArgs,
-    #[arg(long, hide = true)]
-    pub parent_pid: Option<u32>,
+    pub role: decswarm_net::RoleArgs,
 }
 
 pub struct Joined {
@@ -31,10 +25,7 @@ pub struct Joined {
 }
 
 pub async fn start(args: &AgentArgs) -> Result<Joined> {
-    if let Some(p) = args.parent_pid {
-        decswarm_net::spawn_orphan_guard(p);
-    }
-    let (session, keys, reply) = join(&args.net, &args.run, Duration::from_secs(30)).await?;
+    let (session, keys, reply) = args.role.join().await?;
     let sc = Scenario::from_toml_str(&reply.scenario_toml).map_err(anyhow::Error::msg).context("scenario")?;
     Ok(Joined { session, keys, reply, sc })
 }

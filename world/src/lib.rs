@@ -12,32 +12,16 @@ mod fusion;
 
 mod uavs;
 
-use std::time::Duration;
-
 use anyhow::{Context, Result};
 use decswarm_core::scenario::{Mission, Scenario};
-use decswarm_net::{join, ConnectArgs};
 use decswarm_proto::{decode, Ctl};
 
 pub use decswarm_net::Liveness;
 
-#[derive(clap::Args, Clone, Debug)]
-pub struct WorldArgs {
-    /// The run id `decswarm run` printed.
-    #[arg(long = "run")]
-    pub run: String,
-    #[command(flatten)]
-    pub net: ConnectArgs,
-    /// Exit when this process (the orchestrator) is gone.
-    #[arg(long, hide = true)]
-    pub parent_pid: Option<u32>,
-}
+pub type WorldArgs = decswarm_net::RoleArgs;
 
 pub async fn run(args: WorldArgs) -> Result<()> {
-    if let Some(p) = args.parent_pid {
-        decswarm_net::spawn_orphan_guard(p);
-    }
-    let (session, keys, reply) = join(&args.net, &args.run, Duration::from_secs(30)).await?;
+    let (session, keys, reply) = args.join().await?;
     let sc = Scenario::from_toml_str(&reply.scenario_toml).map_err(anyhow::Error::msg).context("scenario")?;
     let setup = sc.setup().map_err(anyhow::Error::msg)?;
     let ctl = session.declare_subscriber(keys.ctl()).await.map_err(anyhow::Error::msg)?;

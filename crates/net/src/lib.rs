@@ -28,6 +28,29 @@ pub struct ConnectArgs {
     pub zenoh_config: Option<PathBuf>,
 }
 
+/// The flags every spawned role shares: which run, how to reach it, and who its parent is.
+#[derive(clap::Args, Clone, Debug)]
+pub struct RoleArgs {
+    /// The run id `decswarm run` printed.
+    #[arg(long = "run")]
+    pub run: String,
+    #[command(flatten)]
+    pub net: ConnectArgs,
+    /// Exit when this process (the orchestrator) is gone.
+    #[arg(long, hide = true)]
+    pub parent_pid: Option<u32>,
+}
+
+impl RoleArgs {
+    /// Installs the orphan guard, then joins the run.
+    pub async fn join(&self) -> Result<(zenoh::Session, decswarm_proto::Keys, decswarm_proto::ConfigReply), NetError> {
+        if let Some(p) = self.parent_pid {
+            spawn_orphan_guard(p);
+        }
+        join(&self.net, &self.run, std::time::Duration::from_secs(30)).await
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum NetError {
     #[error("zenoh configuration: {0}")]
