@@ -265,3 +265,49 @@ fn a_sensor_filter_can_be_recomputed_from_the_logged_files() {
     }
     assert!(lines[3]["z"].is_null(), "tick 3 is a communication tick");
 }
+
+fn with_faults(base: &str, dir: &std::path::Path, extra: &[(&str, &str)], faults: &str) -> std::path::PathBuf {
+    let p = variant(base, dir, extra);
+    let text = std::fs::read_to_string(&p).unwrap() + faults;
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn killing_three_of_nine_is_detected_in_the_tick_and_the_survivors_arrive() {
+    let dir = tmpdir("kill3");
+    let faults: String = [1, 4, 7]
+        .iter()
+        .map(|i| format!("\n[[faults]]\nat_tick = 20\nkind = \"kill\"\ntarget = \"uav-{i}\"\n"))
+        .collect();
+    let sc = with_faults("formation-circle.toml", &dir, &[("assignment", "\"optimal\"")], &faults);
+    let f = run(&sc, &dir.join("out"), T);
+    assert_eq!(f.code, 0, "{}", f.stderr);
+    let s = f.summary();
+    let deaths = s["deaths"].as_array().unwrap();
+    assert_eq!(deaths.len(), 3, "{s}");
+    for d in deaths {
+        assert!(d["tick"].as_u64().unwrap() <= 21, "detected within one tick: {d}");
+    }
+    assert!(s["t_f_s"].as_f64().is_some(), "the six survivors reach the formation: {s}");
+    let last_tick = s["ticks"].as_u64().unwrap() - 1;
+    let csv = std::fs::read_to_string(f.out.join("ticks.csv")).unwrap();
+    let survivors = csv.lines().filter(|l| l.starts_with(&format!("{last_tick},"))).count();
+    assert_eq!(survivors, 6);
+    let events = std::fs::read_to_string(f.out.join("events.jsonl")).unwrap();
+    assert_eq!(events.lines().filter(|l| l.contains("\"fault\"")).count(), 3);
+}
+
+#[test]
+fn pause_then_resume_counts_deadline_misses_and_completes() {
+    let dir = tmpdir("pause");
+    let faults = "\n[[faults]]\nat_tick = 10\nkind = \"pause\"\ntarget = \"uav-2\"\n\n[[faults]]\nat_tick = 30\nkind = \"resume\"\ntarget = \"uav-2\"\n";
+    let sc = with_faults("formation-circle.toml", &dir, &[("step_deadline_ms", "100.0"), ("max_ticks", "150")], faults);
+    let f = run(&sc, &dir.join("out"), T);
+    assert_eq!(f.code, 0, "{}", f.stderr);
+    let s = f.summary();
+    let misses = s["deadline_misses"].as_u64().unwrap();
+    assert!(misses >= 19, "a paused UAV misses its deadline every paused tick: {misses}");
+    assert!(s["deaths"].as_array().unwrap().is_empty(), "a paused agent is not dead");
+    assert!(s["ticks"].as_u64().unwrap() > 30, "{s}");
+}

@@ -72,6 +72,9 @@ struct Children {
 }
 
 impl Children {
+    fn pid_of(&self, name: &str) -> Option<i32> {
+        self.procs.iter().find(|(n, _)| n == name).map(|(_, c)| c.id() as i32)
+    }
     fn all_exited(&mut self) -> bool {
         self.procs.iter_mut().all(|(_, c)| matches!(c.try_wait(), Ok(Some(_))))
     }
@@ -278,6 +281,47 @@ async fn orchestrate(args: Args, sc: Scenario, reply: ConfigReply, run_id: Strin
                         }
                     }
                     Ok(WorldReport::Done { reason: r, .. }) => { reason = r; break; }
+                    Ok(WorldReport::FaultsDue { tick }) => {
+                        let injected = Instant::now();
+                        let mut killed: BTreeSet<String> = BTreeSet::new();
+                        for f in sc.faults.iter().filter(|f| f.at_tick == tick) {
+                            let target = f.target.clone().unwrap_or_default();
+                            let sig = match f.kind.as_str() {
+                                "kill" => Some(libc::SIGKILL),
+                                "pause" => Some(libc::SIGSTOP),
+                                "resume" => Some(libc::SIGCONT),
+                                _ => None,
+                            };
+                            let applied = match (sig, children.pid_of(&target)) {
+                                (Some(sig), Some(pid)) => {
+                                    // SAFETY: kill(2) on the process group of a child we spawned.
+                                    unsafe { libc::kill(-pid, sig) };
+                                    if sig == libc::SIGKILL { killed.insert(target.clone()); }
+                                    true
+                                }
+                                _ => false,
+                            };
+                            let ev = json!({"event": "fault", "kind": f.kind, "target": target, "tick": tick,
+                                "wall_s": run_started.elapsed().as_secs_f64(), "applied": applied});
+                            writeln!(events, "{ev}")?;
+                        }
+                        events.flush()?;
+                        // Wait for the liveliness Delete of every killed agent before the tick runs.
+                        let until = Instant::now() + Duration::from_secs(3);
+                        while !killed.is_empty() && Instant::now() < until {
+                            let Ok(Ok(s)) = tokio::time::timeout(until - Instant::now(), alive.recv_async()).await else { break };
+                            if let (Some((role, id)), SampleKind::Delete) = (keys.parse_alive(s.key_expr().as_str()), s.kind()) {
+                                let name = format!("{role}-{id}");
+                                killed.remove(&name);
+                                let latency = injected.elapsed().as_secs_f64();
+                                writeln!(events, "{}", json!({"event": "death", "agent": name, "tick": tick,
+                                    "wall_s": run_started.elapsed().as_secs_f64(), "detection_latency_s": latency}))?;
+                                deaths.push(json!({"id": name, "tick": tick, "detection_latency_s": latency}));
+                            }
+                        }
+                        events.flush()?;
+                        session.put(keys.ctl(), encode(&Ctl::FaultsApplied { tick })).await.map_err(anyhow::Error::msg)?;
+                    }
                     Err(_) => decode_errors += 1,
                 }
             }

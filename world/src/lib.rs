@@ -36,7 +36,7 @@ pub async fn run(args: WorldArgs) -> Result<()> {
                 match decode::<Ctl>(&s.payload().to_bytes()) {
                     Ok(Ctl::Start) => break,
                     Ok(Ctl::Stop) => return Ok(()),
-                    Err(_) => {}
+                    Ok(_) | Err(_) => {}
                 }
             }
             _ = live.next() => {}

@@ -69,6 +69,10 @@ pub async fn run(
 
     for k in 0..sc.max_ticks {
         let t = k as f64 * sc.dt;
+        if sc.faults.iter().any(|f| f.at_tick == k) {
+            send(&report, &WorldReport::FaultsDue { tick: k }).await;
+            wait_for_faults(ctl, live, k).await;
+        }
         let started = Instant::now();
         live.drain();
         for i in 0..n {
@@ -215,6 +219,24 @@ pub async fn run(
     send(&report, &WorldReport::Done { ticks: ticks_done, reason: done_reason }).await;
     wait_for_stop(ctl).await;
     Ok(())
+}
+
+/// Waits (at most 5 s) for the orchestrator to apply the faults due at tick k.
+pub async fn wait_for_faults(ctl: &Sub, live: &mut Liveness, k: u64) {
+    let _ = tokio::time::timeout(Duration::from_secs(5), async {
+        loop {
+            tokio::select! {
+                s = ctl.recv_async() => {
+                    let Ok(s) = s else { return };
+                    if let Ok(Ctl::FaultsApplied { tick }) = decode::<Ctl>(&s.payload().to_bytes()) {
+                        if tick == k { return; }
+                    }
+                }
+                _ = live.next() => {}
+            }
+        }
+    })
+    .await;
 }
 
 /// After the last tick the world stays up (so the orchestrator sees it finish cleanly)

@@ -121,6 +121,9 @@ pub enum WorldReport {
     },
     /// The run ended (max ticks, arrival, or a stop).
     Done { ticks: u64, reason: String },
+    /// Scenario faults are due at the start of this tick; the world waits for
+    /// `Ctl::FaultsApplied` before it publishes the tick, so lockstep runs stay reproducible.
+    FaultsDue { tick: u64 },
 }
 
 /// `ctl`: commands from the orchestrator.
@@ -130,6 +133,8 @@ pub enum Ctl {
     Start,
     /// End the run; every process exits.
     Stop,
+    /// The orchestrator applied the faults due at this tick (and saw the deaths they cause).
+    FaultsApplied { tick: u64 },
 }
 
 /// The reply of the `config` queryable.
