@@ -2,7 +2,7 @@
 
 mod common;
 
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use common::*;
@@ -13,16 +13,7 @@ const T: Duration = Duration::from_secs(120);
 fn circle_formation_arrives_with_every_uav_its_own_process() {
     let dir = tmpdir("circle");
     let out = dir.join("out");
-    let mut child = Command::new(bin())
-        .arg("run")
-        .arg(launch("formation-circle.toml"))
-        .arg("--out")
-        .arg(&out)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = start(&launch("formation-circle.toml"), &out);
     let line = first_line(&mut child);
     let run_id = line.split_whitespace().nth(1).unwrap().to_string();
     assert!(line.starts_with("run ") && line.contains(" at tcp/127.0.0.1:"), "{line}");
@@ -81,20 +72,8 @@ fn centralized_twin_runs_to_the_end() {
 fn concurrent_lockstep_runs_with_one_seed_are_byte_identical() {
     let dir = tmpdir("determinism");
     let sc = variant("formation-square.toml", &dir, &[("max_ticks", "80"), ("formation.stop_on_arrival", "false")]);
-    let spawn = |o: &std::path::Path| {
-        Command::new(bin())
-            .arg("run")
-            .arg(&sc)
-            .arg("--out")
-            .arg(o)
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap()
-    };
     let (oa, ob) = (dir.join("a"), dir.join("b"));
-    let (a, b) = (spawn(&oa), spawn(&ob));
+    let (a, b) = (start(&sc, &oa), start(&sc, &ob));
     let (fa, fb) = (wait(a, &oa, T), wait(b, &ob, T));
     assert_eq!(fa.code, 0, "{}", fa.stderr);
     assert_eq!(fb.code, 0, "{}", fb.stderr);
@@ -112,16 +91,7 @@ fn kill_9_of_the_orchestrator_leaves_no_process() {
     let dir = tmpdir("kill9");
     let sc = variant("formation-circle.toml", &dir, &[("max_ticks", "100000"), ("formation.stop_on_arrival", "false")]);
     let out = dir.join("out");
-    let mut child = Command::new(bin())
-        .arg("run")
-        .arg(&sc)
-        .arg("--out")
-        .arg(&out)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = start(&sc, &out);
     let line = first_line(&mut child);
     let run_id = line.split_whitespace().nth(1).unwrap().to_string();
     let start = Instant::now();

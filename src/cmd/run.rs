@@ -313,10 +313,8 @@ async fn orchestrate(args: Args, sc: Scenario, reply: ConfigReply, run_id: Strin
                             if let (Some((role, id)), SampleKind::Delete) = (keys.parse_alive(s.key_expr().as_str()), s.kind()) {
                                 let name = format!("{role}-{id}");
                                 killed.remove(&name);
-                                let latency = injected.elapsed().as_secs_f64();
-                                writeln!(events, "{}", json!({"event": "death", "agent": name, "tick": tick,
-                                    "wall_s": run_started.elapsed().as_secs_f64(), "detection_latency_s": latency}))?;
-                                deaths.push(json!({"id": name, "tick": tick, "detection_latency_s": latency}));
+                                let latency = Some(injected.elapsed().as_secs_f64());
+                                record_death(&mut events, &mut deaths, &name, tick, run_started.elapsed().as_secs_f64(), latency)?;
                             }
                         }
                         events.flush()?;
@@ -328,10 +326,8 @@ async fn orchestrate(args: Args, sc: Scenario, reply: ConfigReply, run_id: Strin
             s = alive.recv_async() => {
                 if let Ok(s) = s {
                     if let (Some((role, id)), SampleKind::Delete) = (keys.parse_alive(s.key_expr().as_str()), s.kind()) {
-                        let ev = json!({"event": "death", "agent": format!("{role}-{id}"), "tick": st.ticks, "wall_s": run_started.elapsed().as_secs_f64()});
-                        writeln!(events, "{ev}")?;
+                        record_death(&mut events, &mut deaths, &format!("{role}-{id}"), st.ticks, run_started.elapsed().as_secs_f64(), None)?;
                         events.flush()?;
-                        deaths.push(json!({"id": format!("{role}-{id}"), "tick": st.ticks}));
                         if role == "world" { reason = "world died".into(); break; }
                     }
                 }
@@ -386,6 +382,27 @@ async fn orchestrate(args: Args, sc: Scenario, reply: ConfigReply, run_id: Strin
     if interrupted {
         anyhow::bail!("interrupted; what was written so far is in {}", out.display());
     }
+    Ok(())
+}
+
+/// One death: a line in events.jsonl and an entry of summary.json's `deaths`, with the
+/// detection latency when the death followed a fault the orchestrator injected.
+fn record_death(
+    events: &mut impl Write,
+    deaths: &mut Vec<serde_json::Value>,
+    name: &str,
+    tick: u64,
+    wall_s: f64,
+    latency: Option<f64>,
+) -> std::io::Result<()> {
+    let mut ev = json!({"event": "death", "agent": name, "tick": tick, "wall_s": wall_s});
+    let mut d = json!({"id": name, "tick": tick});
+    if let Some(l) = latency {
+        ev["detection_latency_s"] = json!(l);
+        d["detection_latency_s"] = json!(l);
+    }
+    writeln!(events, "{ev}")?;
+    deaths.push(d);
     Ok(())
 }
 

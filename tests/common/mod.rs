@@ -58,7 +58,12 @@ impl Finished {
 
 /// Runs `decswarm run` to completion with a timeout; kills it (and its group) on timeout.
 pub fn run(scenario: &Path, out: &Path, timeout: Duration) -> Finished {
-    let child = Command::new(bin())
+    wait(start(scenario, out), out, timeout)
+}
+
+/// Starts `decswarm run SCENARIO --out OUT` with piped stdout and stderr.
+pub fn start(scenario: &Path, out: &Path) -> Child {
+    Command::new(bin())
         .arg("run")
         .arg(scenario)
         .arg("--out")
@@ -67,8 +72,7 @@ pub fn run(scenario: &Path, out: &Path, timeout: Duration) -> Finished {
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .unwrap();
-    wait(child, out, timeout)
+        .unwrap()
 }
 
 pub fn wait(mut child: Child, out: &Path, timeout: Duration) -> Finished {
