@@ -24,6 +24,10 @@ enum Command {
         #[command(subcommand)]
         role: Role,
     },
+    /// Inject a fault into a running experiment: kill, pause, resume, link_down, link_up, loss, delay.
+    Inject(cmd::inject::Args),
+    /// Flood a running experiment's topics with malformed, wrong-version and stale messages.
+    Flood(cmd::flood::Args),
     /// Solve NBO instances from a JSON file and print one JSON line per instance.
     Solve(cmd::solve::Args),
 }
@@ -50,6 +54,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Solve(a) => cmd::solve::run(a),
         Command::Run(a) => cmd::run::run(a),
+        Command::Inject(a) => cmd::inject::run(a),
+        Command::Flood(a) => cmd::flood::run(a),
         Command::World(a) => cmd::role(async move { decswarm_world::run(a).await }),
         Command::Agent { role } => match role {
             Role::Uav(a) => cmd::role(async move { decswarm_agents::uav::run(a).await }),

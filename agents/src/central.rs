@@ -9,10 +9,10 @@ use decswarm_core::nbo::{pursuit_guess, shifted_guess, NboProblem, NboSolver, Ob
 use decswarm_core::scenario::Mission;
 use decswarm_core::target::TargetModel;
 use decswarm_core::UavState;
-use decswarm_net::{publisher, send, Liveness};
-use decswarm_proto::{decode, Ctl, Plan, UavStateMsg};
+use decswarm_net::{publisher, send, tick_near, Errors, LinkFilter, Liveness};
+use decswarm_proto::{decode, Plan, UavStateMsg};
 
-use crate::common::{from_wire, start, wire_status, AgentArgs};
+use crate::common::{drain_ctl, from_wire, handle_ctl, start, wire_status, AgentArgs};
 use crate::uav::{solver_options, tracking_prior};
 
 pub async fn run(args: AgentArgs) -> Result<()> {
@@ -29,17 +29,31 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     let mut prev: Option<(Vec<usize>, Vec<f64>)> = None;
     let mut latest: HashMap<usize, UavStateMsg> = HashMap::new();
     let mut done_tick: Option<u64> = None;
+    let mut errors = Errors::new(keys, "central", 0);
+    let mut links = LinkFilter::new("central-0", sc.seed);
+    let names: Vec<String> = (0..sc.n_uavs()).map(|i| format!("uav-{i}")).collect();
     loop {
+        errors.report(session, false).await;
         tokio::select! {
             s = states.recv_async() => {
                 let Ok(s) = s else { break };
-                if let Ok(m) = decode::<UavStateMsg>(&s.payload().to_bytes()) {
-                    if (m.id as usize) < sc.n_uavs() { latest.insert(m.id as usize, m); }
+                if drain_ctl(&ctl, &mut links, &mut errors) { break; }
+                match decode::<UavStateMsg>(&s.payload().to_bytes()) {
+                    Ok(m) if (m.id as usize) < sc.n_uavs() => {
+                        let newer = latest.get(&(m.id as usize)).is_some_and(|o| o.tick > m.tick);
+                        if newer || !tick_near(m.tick, done_tick.map_or(0, |d| d + 1), 2, 2) {
+                            errors.stale();
+                        } else if links.allow(&names[m.id as usize], m.tick) {
+                            latest.insert(m.id as usize, m);
+                        }
+                    }
+                    Ok(_) => errors.stale(),
+                    Err(e) => errors.decode(&e),
                 }
             }
             s = ctl.recv_async() => {
                 let Ok(s) = s else { break };
-                if let Ok(Ctl::Stop) = decode::<Ctl>(&s.payload().to_bytes()) { break; }
+                if handle_ctl(&s.payload().to_bytes(), &mut links, &mut errors) { break; }
             }
             _ = live.next() => {}
         }
@@ -47,9 +61,11 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         if done_tick.is_some_and(|d| d >= k) {
             continue;
         }
+        // Plan once every live UAV whose state is not lost on a faulty link is in.
         let ids: Vec<usize> =
             (0..sc.n_uavs()).filter(|&i| live.uav_live(i) && latest.get(&i).is_some_and(|m| m.tick == k)).collect();
-        if ids.len() < (0..sc.n_uavs()).filter(|&i| live.uav_live(i)).count() || ids.is_empty() {
+        let expected = (0..sc.n_uavs()).filter(|&i| live.uav_live(i) && links.allow(&names[i], k)).count();
+        if ids.len() < expected || ids.is_empty() {
             continue;
         }
         let started = Instant::now();
@@ -102,5 +118,6 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         send(&plan_pub, &plan).await;
         done_tick = Some(k);
     }
+    errors.report(session, true).await;
     Ok(())
 }

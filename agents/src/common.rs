@@ -5,7 +5,9 @@ use decswarm_core::kalman::Estimate;
 use decswarm_core::nbo::SolveStatus;
 use decswarm_core::scenario::Scenario;
 use decswarm_net::zenoh::Session;
-use decswarm_proto::{ConfigReply, Keys, WireStatus};
+use decswarm_net::zenoh::{handlers::FifoChannelHandler, pubsub::Subscriber, sample::Sample};
+use decswarm_net::{Errors, LinkFilter};
+use decswarm_proto::{decode, ConfigReply, Ctl, Keys, WireStatus};
 use nalgebra::{DMatrix, DVector};
 
 #[derive(clap::Args, Clone, Debug)]
@@ -68,4 +70,32 @@ pub fn neighbour_wait(sc: &Scenario) -> Duration {
         Clock::Lockstep => Duration::from_secs_f64(0.9 * sc.step_deadline_ms / 1e3),
         Clock::Realtime => Duration::from_secs_f64(0.3 * sc.dt / sc.speed),
     }
+}
+
+/// Applies one `ctl` message: link faults go to the filter. Returns true on Stop.
+pub fn handle_ctl(bytes: &[u8], links: &mut LinkFilter, errors: &mut Errors) -> bool {
+    match decode::<Ctl>(bytes) {
+        Ok(Ctl::Stop) => true,
+        Ok(Ctl::Link(cmd)) => {
+            if links.apply(&cmd) {
+                tracing::info!("link fault applied: {cmd:?}");
+            }
+            false
+        }
+        Ok(_) => false,
+        Err(e) => {
+            errors.decode(&e);
+            false
+        }
+    }
+}
+
+/// Applies every `ctl` message already received, without waiting. Returns true on Stop.
+pub fn drain_ctl(ctl: &Subscriber<FifoChannelHandler<Sample>>, links: &mut LinkFilter, errors: &mut Errors) -> bool {
+    while let Ok(Some(s)) = ctl.try_recv() {
+        if handle_ctl(&s.payload().to_bytes(), links, errors) {
+            return true;
+        }
+    }
+    false
 }

@@ -8,11 +8,11 @@ use anyhow::Result;
 use decswarm_core::fusion::{self, FusionRule, Neighbour};
 use decswarm_core::kalman::{Estimate, InfoEstimate};
 use decswarm_core::target::TargetModel;
-use decswarm_net::{publisher, send, LinkFilter, Liveness};
-use decswarm_proto::{decode, Ctl, SensorEstimate, SensorMeas};
+use decswarm_net::{publisher, send, tick_near, Delayed, Errors, LinkFilter, Liveness};
+use decswarm_proto::{decode, SensorEstimate, SensorMeas};
 use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
 
-use crate::common::{from_wire, neighbour_wait, start, to_wire, AgentArgs};
+use crate::common::{drain_ctl, from_wire, handle_ctl, neighbour_wait, start, to_wire, AgentArgs};
 
 pub async fn run(args: AgentArgs) -> Result<()> {
     let j = start(&args).await?;
@@ -69,17 +69,50 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     let mut inbox: HashMap<(u64, usize), SensorEstimate> = HashMap::new();
     let mut meas_inbox: HashMap<u64, Vec<(usize, SensorMeas)>> = HashMap::new();
     let mut last_tick: Option<u64> = None;
-    let mut links = LinkFilter::new(sc.seed ^ (me as u64).wrapping_mul(0x9e37_79b9));
+    let mut links = LinkFilter::new(&format!("sensor-{me}"), sc.seed);
+    let mut errors = Errors::new(keys, "sensor", me);
+    let mut delayed: Delayed<SensorEstimate> = Delayed::default();
+    let names: Vec<String> = (0..n).map(|i| format!("sensor-{i}")).collect();
+    // An estimate from a graph neighbour: checked, then through the link filter.
+    let take = |e: SensorEstimate,
+                cur: u64,
+                links: &LinkFilter,
+                errors: &mut Errors,
+                delayed: &mut Delayed<SensorEstimate>,
+                inbox: &mut HashMap<(u64, usize), SensorEstimate>| {
+        if e.id as usize >= n || e.id as usize == me {
+            return;
+        }
+        if !tick_near(e.tick, cur, 1, 2) {
+            errors.stale();
+            return;
+        }
+        let from = &names[e.id as usize];
+        if !links.allow(from, e.tick) {
+            return;
+        }
+        match links.delay(from) {
+            Some(d) => delayed.push(Instant::now() + d, e),
+            None => {
+                inbox.insert((e.tick, e.id as usize), e);
+            }
+        }
+    };
 
     'run: loop {
+        errors.report(session, false).await;
         // Wait for this tick's measurement (all of them for the centralized bound).
         let (k, zs) = loop {
             tokio::select! {
                 s = meas.recv_async() => {
                     let Ok(s) = s else { break 'run };
                     let Some(from) = keys.parse_index(s.key_expr().as_str(), "sensor") else { continue };
-                    let Ok(m) = decode::<SensorMeas>(&s.payload().to_bytes()) else { continue };
-                    if last_tick.is_some_and(|t| m.tick <= t) { continue; }
+                    if drain_ctl(&ctl, &mut links, &mut errors) { break 'run; }
+                    let m = match decode::<SensorMeas>(&s.payload().to_bytes()) {
+                        Ok(m) => m,
+                        Err(e) => { errors.decode(&e); continue }
+                    };
+                    if !last_tick.map_or(m.tick <= 2, |t| m.tick > t && m.tick <= t + 2) { errors.stale(); continue; }
                     let k = m.tick;
                     let v = meas_inbox.entry(k).or_default();
                     v.push((from, m));
@@ -92,13 +125,14 @@ pub async fn run(args: AgentArgs) -> Result<()> {
                 }
                 s = ests.recv_async() => {
                     let Ok(s) = s else { break 'run };
-                    if let Ok(e) = decode::<SensorEstimate>(&s.payload().to_bytes()) {
-                            if links.allow(&format!("sensor-{}", e.id)) { inbox.insert((e.tick, e.id as usize), e); }
-                        }
+                    match decode::<SensorEstimate>(&s.payload().to_bytes()) {
+                        Ok(e) => take(e, last_tick.unwrap_or(0), &links, &mut errors, &mut delayed, &mut inbox),
+                        Err(e) => errors.decode(&e),
+                    }
                 }
                 s = ctl.recv_async() => {
                     let Ok(s) = s else { break 'run };
-                    if let Ok(Ctl::Stop) = decode::<Ctl>(&s.payload().to_bytes()) { break 'run; }
+                    if handle_ctl(&s.payload().to_bytes(), &mut links, &mut errors) { break 'run; }
                 }
                 _ = live.next() => {}
             }
@@ -152,19 +186,31 @@ pub async fn run(args: AgentArgs) -> Result<()> {
             send(&est_pub, &outgoing).await;
             let since = Instant::now();
             loop {
-                let have = nbrs.iter().filter(|&&j| !live.sensor_live(j) || inbox.contains_key(&(k, j))).count();
+                for e in delayed.take_due(Instant::now()) {
+                    inbox.insert((e.tick, e.id as usize), e);
+                }
+                // A neighbour whose message of this tick is lost on a faulty link is not waited for.
+                let have = nbrs
+                    .iter()
+                    .filter(|&&j| !live.sensor_live(j) || !links.allow(&names[j], k) || inbox.contains_key(&(k, j)))
+                    .count();
                 if have == nbrs.len() || since.elapsed() >= wait {
                     break;
+                }
+                let mut sleep_for = wait.saturating_sub(since.elapsed());
+                if let Some(d) = delayed.next_due() {
+                    sleep_for = sleep_for.min(d.saturating_duration_since(Instant::now()));
                 }
                 tokio::select! {
                     s = ests.recv_async() => {
                         let Ok(s) = s else { break 'run };
-                        if let Ok(e) = decode::<SensorEstimate>(&s.payload().to_bytes()) {
-                            if links.allow(&format!("sensor-{}", e.id)) { inbox.insert((e.tick, e.id as usize), e); }
+                        match decode::<SensorEstimate>(&s.payload().to_bytes()) {
+                            Ok(e) => take(e, k, &links, &mut errors, &mut delayed, &mut inbox),
+                            Err(e) => errors.decode(&e),
                         }
                     }
                     _ = live.next() => {}
-                    _ = tokio::time::sleep(wait.saturating_sub(since.elapsed())) => {}
+                    _ = tokio::time::sleep(sleep_for) => {}
                 }
             }
             let got: Vec<(usize, SensorEstimate)> =
@@ -225,5 +271,6 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         let (x, p) = to_wire(&est);
         send(&ack_pub, &SensorEstimate { tick: k, id: me as u32, degree: nbrs.len() as u32, info: false, x, p }).await;
     }
+    errors.report(session, true).await;
     Ok(())
 }

@@ -11,11 +11,11 @@ use decswarm_core::nbo::{
 use decswarm_core::scenario::{Clock, ControlMode, Mission, Neighbourhood, Scenario};
 use decswarm_core::target::TargetModel;
 use decswarm_core::UavState;
-use decswarm_net::{publisher, send, LinkFilter, Liveness};
-use decswarm_proto::{decode, ControlMsg, Ctl, Nav, Plan, TargetEstimate, UavStateMsg};
+use decswarm_net::{publisher, send, tick_near, Delayed, Errors, LinkFilter, Liveness};
+use decswarm_proto::{decode, ControlMsg, Nav, Plan, TargetEstimate, UavStateMsg};
 use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
 
-use crate::common::{from_wire, neighbour_wait, start, to_wire, wire_status, AgentArgs};
+use crate::common::{drain_ctl, from_wire, handle_ctl, neighbour_wait, start, to_wire, wire_status, AgentArgs};
 
 fn state_of(w: &[f64; 4]) -> UavState {
     UavState { x: w[0], y: w[1], v: w[2], heading: w[3] }
@@ -72,21 +72,32 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     let mut plan: Option<Plan> = None;
     let mut pending: Option<(u64, UavState, Instant)> = None;
     let wait = neighbour_wait(sc);
-    let mut decode_errors = 0u64;
-    // Link faults are enforced here, on the receiving side (driven by the fault issue).
-    let mut links = LinkFilter::new(sc.seed ^ (me as u64).wrapping_mul(0x9e37_79b9));
+    let mut errors = Errors::new(keys, "uav", me);
+    // Link faults are enforced here, on the receiving side.
+    let mut links = LinkFilter::new(&format!("uav-{me}"), sc.seed);
+    let names: Vec<String> = (0..sc.n_uavs()).map(|i| format!("uav-{i}")).collect();
+    let mut delayed: Delayed<UavStateMsg> = Delayed::default();
+    // The last tick of our own navigation: messages far from it are stale.
+    let mut cur: Option<u64> = None;
 
-    loop {
+    'run: loop {
+        errors.report(session, false).await;
+        for m in delayed.take_due(Instant::now()) {
+            take_state(&mut latest, m, &mut errors);
+        }
         // Decide as soon as this tick's inputs are complete, or the wait ran out.
         if let Some((k, me_state, since)) = pending {
             let expired = since.elapsed() >= wait;
             let ready = if centralized {
                 plan.as_ref().is_some_and(|p| p.tick == k)
             } else {
+                // A neighbour counts if it is alive and its message of this tick is not lost
+                // on a faulty link (the filter knows that in advance; see LinkFilter).
                 (0..sc.n_uavs())
-                    .filter(|&i| i != me && live.uav_live(i))
+                    .filter(|&i| i != me && live.uav_live(i) && links.allow(&names[i], k))
                     .all(|i| latest.get(&i).is_some_and(|m| m.tick == k))
             };
+            let plan_lost = centralized && !links.allow("central-0", k);
             if ready || (expired && !centralized) {
                 let msg = if centralized {
                     let p = plan.as_ref().filter(|p| p.tick == k);
@@ -122,15 +133,25 @@ pub async fn run(args: AgentArgs) -> Result<()> {
                     send(&control_pub, &m).await;
                 }
                 pending = None;
-            } else if expired && centralized {
+            } else if (expired || plan_lost) && centralized {
                 pending = None; // no plan in time: the world holds the last control
             }
         }
-        let sleep_for = pending.map(|(_, _, since)| wait.saturating_sub(since.elapsed())).unwrap_or(wait);
+        let mut sleep_for = pending.map(|(_, _, since)| wait.saturating_sub(since.elapsed())).unwrap_or(wait);
+        if let Some(d) = delayed.next_due() {
+            sleep_for = sleep_for.min(d.saturating_duration_since(Instant::now()));
+        }
         tokio::select! {
             s = nav.recv_async() => {
                 let Ok(s) = s else { break };
-                let Ok(n) = decode::<Nav>(&s.payload().to_bytes()) else { decode_errors += 1; continue };
+                // Link commands published before this tick apply to it (lockstep order).
+                if drain_ctl(&ctl, &mut links, &mut errors) { break 'run; }
+                let n = match decode::<Nav>(&s.payload().to_bytes()) {
+                    Ok(n) => n,
+                    Err(e) => { errors.decode(&e); continue }
+                };
+                if !cur.map_or(n.tick <= 2, |c| n.tick > c && n.tick <= c + 2) { errors.stale(); continue }
+                cur = Some(n.tick);
                 let st = state_of(&n.state);
                 if let Some(m) = &n.meas {
                     let z = Vector2::new(m.z[0], m.z[1]);
@@ -148,28 +169,51 @@ pub async fn run(args: AgentArgs) -> Result<()> {
             }
             s = states.recv_async() => {
                 let Ok(s) = s else { break };
+                if drain_ctl(&ctl, &mut links, &mut errors) { break 'run; }
                 match decode::<UavStateMsg>(&s.payload().to_bytes()) {
                     Ok(m) if m.id as usize != me && (m.id as usize) < sc.n_uavs() => {
-                        if links.allow(&format!("uav-{}", m.id)) { latest.insert(m.id as usize, m); }
+                        if !tick_near(m.tick, cur.unwrap_or(0), 2, 2) { errors.stale(); continue }
+                        let from = &names[m.id as usize];
+                        if !links.allow(from, m.tick) { continue }
+                        match links.delay(from) {
+                            Some(d) => delayed.push(Instant::now() + d, m),
+                            None => take_state(&mut latest, m, &mut errors),
+                        }
                     }
                     Ok(_) => {}
-                    Err(_) => decode_errors += 1,
+                    Err(e) => errors.decode(&e),
                 }
             }
             s = plans.recv_async() => {
                 let Ok(s) = s else { break };
-                match decode::<Plan>(&s.payload().to_bytes()) { Ok(p) => plan = Some(p), Err(_) => decode_errors += 1 }
+                if drain_ctl(&ctl, &mut links, &mut errors) { break 'run; }
+                match decode::<Plan>(&s.payload().to_bytes()) {
+                    Ok(p) if !tick_near(p.tick, cur.unwrap_or(0), 2, 2) => errors.stale(),
+                    Ok(p) => if links.allow("central-0", p.tick) { plan = Some(p) },
+                    Err(e) => errors.decode(&e),
+                }
             }
             s = ctl.recv_async() => {
                 let Ok(s) = s else { break };
-                if let Ok(Ctl::Stop) = decode::<Ctl>(&s.payload().to_bytes()) { break; }
+                if handle_ctl(&s.payload().to_bytes(), &mut links, &mut errors) { break; }
             }
             _ = live.next() => {}
             _ = tokio::time::sleep(sleep_for) => {}
         }
     }
-    tracing::debug!("uav {me} exits ({decode_errors} messages dropped)");
+    errors.report(session, true).await;
+    tracing::debug!("uav {me} exits ({} messages dropped)", errors.counts.total());
     Ok(())
+}
+
+/// Keeps a neighbour's state unless a newer one of that neighbour is already held.
+fn take_state(latest: &mut HashMap<usize, UavStateMsg>, m: UavStateMsg, errors: &mut Errors) {
+    match latest.get(&(m.id as usize)) {
+        Some(old) if old.tick > m.tick => errors.stale(),
+        _ => {
+            latest.insert(m.id as usize, m);
+        }
+    }
 }
 
 /// The decentralized decision: pick the neighbours among the states received for tick k,

@@ -1,5 +1,7 @@
 //! One file per subcommand.
 
+pub mod flood;
+pub mod inject;
 pub mod run;
 pub mod solve;
 

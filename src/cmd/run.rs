@@ -6,7 +6,7 @@
 //! tick 0, writes the output files as rows arrive, and stops the swarm with the ladder
 //! stop message → SIGTERM → SIGKILL, reaping every child before it exits.
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::os::unix::process::CommandExt;
@@ -17,7 +17,9 @@ use std::time::{Duration, Instant};
 use decswarm_core::scenario::{ControlMode, Mission, Scenario};
 use decswarm_net::zenoh::sample::SampleKind;
 use decswarm_net::ConnectArgs;
-use decswarm_proto::{decode, encode, ConfigReply, Ctl, Keys, WorldReport};
+use decswarm_proto::{
+    decode, encode, ConfigReply, Ctl, ErrorReport, InjectReply, InjectRequest, Keys, LinkCmd, WorldReport,
+};
 use serde_json::json;
 
 use super::CmdError;
@@ -74,6 +76,9 @@ struct Children {
 impl Children {
     fn pid_of(&self, name: &str) -> Option<i32> {
         self.procs.iter().find(|(n, _)| n == name).map(|(_, c)| c.id() as i32)
+    }
+    fn exited(&mut self, name: &str) -> bool {
+        self.procs.iter_mut().find(|(n, _)| n == name).is_some_and(|(_, c)| matches!(c.try_wait(), Ok(Some(_))))
     }
     fn all_exited(&mut self) -> bool {
         self.procs.iter_mut().all(|(_, c)| matches!(c.try_wait(), Ok(Some(_))))
@@ -168,12 +173,13 @@ async fn orchestrate(args: Args, sc: Scenario, reply: ConfigReply, run_id: Strin
     let alive =
         session.liveliness().declare_subscriber(keys.alive_all()).history(true).await.map_err(anyhow::Error::msg)?;
     let metrics = session.declare_subscriber(keys.metrics_all()).await.map_err(anyhow::Error::msg)?;
+    let inject = session.declare_queryable(keys.inject()).await.map_err(anyhow::Error::msg)?;
 
     std::fs::write(out.join("scenario.toml"), sc.to_toml())?;
     let mut ticks_csv = BufWriter::new(File::create(out.join("ticks.csv"))?);
     match sc.mission {
         Mission::Fusion => writeln!(ticks_csv, "tick,t,agent,truth_x,truth_y,est_x,est_y,p_xx,p_yy")?,
-        _ => writeln!(ticks_csv, "tick,t,agent,x,y,v,heading,f,phi,goal_x,goal_y")?,
+        _ => writeln!(ticks_csv, "tick,t,agent,x,y,v,heading,f,phi,goal_x,goal_y,neighbours")?,
     }
     ticks_csv.flush()?;
     let mut events = BufWriter::new(File::create(out.join("events.jsonl"))?);
@@ -248,7 +254,12 @@ async fn orchestrate(args: Args, sc: Scenario, reply: ConfigReply, run_id: Strin
     let mut deaths: Vec<serde_json::Value> = vec![];
     let mut reason = String::from("unknown");
     let mut interrupted = false;
-    let mut decode_errors = 0u64;
+    // Dropped messages: the orchestrator's own, and each process's latest report.
+    let mut own_errors = ErrorReport::default();
+    let mut agent_errors: BTreeMap<String, ErrorReport> = BTreeMap::new();
+    let mut faults_done: BTreeSet<u64> = BTreeSet::new();
+    // Kills not yet seen as deaths: when they were sent, for the detection latency.
+    let mut kills: HashMap<String, Instant> = HashMap::new();
     let ctrl_c = tokio::signal::ctrl_c();
     tokio::pin!(ctrl_c);
     let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
@@ -256,7 +267,11 @@ async fn orchestrate(args: Args, sc: Scenario, reply: ConfigReply, run_id: Strin
         tokio::select! {
             s = metrics.recv_async() => {
                 let Ok(s) = s else { break };
+                if take_errors(&s, &keys, &mut agent_errors, &mut own_errors, &mut events, st.ticks)? {
+                    continue;
+                }
                 match decode::<WorldReport>(&s.payload().to_bytes()) {
+                    Ok(WorldReport::Tick { tick, .. }) if tick != st.ticks => own_errors.stale += 1,
                     Ok(WorldReport::Tick { tick, t, rows, min_pair_m, mean_pair_m, arrived, solve_us, tracking_err_m, fusion_sq_err, fusion_pos_sq_err, nees, deadline_misses, fusion_lines }) => {
                         st.first_tick_at.get_or_insert_with(Instant::now);
                         for r in rows { writeln!(ticks_csv, "{r}")?; }
@@ -281,28 +296,18 @@ async fn orchestrate(args: Args, sc: Scenario, reply: ConfigReply, run_id: Strin
                         }
                     }
                     Ok(WorldReport::Done { reason: r, .. }) => { reason = r; break; }
+                    Ok(WorldReport::FaultsDue { tick }) if tick < st.ticks || faults_done.contains(&tick) || !sc.faults.iter().any(|f| f.at_tick == tick) => own_errors.stale += 1,
                     Ok(WorldReport::FaultsDue { tick }) => {
+                        faults_done.insert(tick);
                         let injected = Instant::now();
                         let mut killed: BTreeSet<String> = BTreeSet::new();
                         for f in sc.faults.iter().filter(|f| f.at_tick == tick) {
-                            let target = f.target.clone().unwrap_or_default();
-                            let sig = match f.kind.as_str() {
-                                "kill" => Some(libc::SIGKILL),
-                                "pause" => Some(libc::SIGSTOP),
-                                "resume" => Some(libc::SIGCONT),
-                                _ => None,
-                            };
-                            let applied = match (sig, children.pid_of(&target)) {
-                                (Some(sig), Some(pid)) => {
-                                    // SAFETY: kill(2) on the process group of a child we spawned.
-                                    unsafe { libc::kill(-pid, sig) };
-                                    if sig == libc::SIGKILL { killed.insert(target.clone()); }
-                                    true
-                                }
-                                _ => false,
-                            };
-                            let ev = json!({"event": "fault", "kind": f.kind, "target": target, "tick": tick,
-                                "wall_s": run_started.elapsed().as_secs_f64(), "applied": applied});
+                            let req = InjectRequest { kind: f.kind.clone(), target: f.target.clone(), link: f.link.clone().map(|[a, b]| (a, b)), p: f.p, ms: f.ms };
+                            let res = apply_fault(&req, &mut children, &session, &keys).await;
+                            if let Ok(Some(k)) = &res { killed.insert(k.clone()); }
+                            let mut ev = fault_event(&req, "scenario", tick, run_started.elapsed().as_secs_f64());
+                            ev["applied"] = json!(res.is_ok());
+                            if let Err(e) = &res { ev["error"] = json!(e); }
                             writeln!(events, "{ev}")?;
                         }
                         events.flush()?;
@@ -320,13 +325,43 @@ async fn orchestrate(args: Args, sc: Scenario, reply: ConfigReply, run_id: Strin
                         events.flush()?;
                         session.put(keys.ctl(), encode(&Ctl::FaultsApplied { tick })).await.map_err(anyhow::Error::msg)?;
                     }
-                    Err(_) => decode_errors += 1,
+                    Err(e) => own_errors.count(&e),
                 }
+            }
+            q = inject.recv_async() => {
+                let Ok(q) = q else { continue };
+                let bytes = q.payload().map(|p| p.to_bytes().to_vec()).unwrap_or_default();
+                let answer = match decode::<InjectRequest>(&bytes) {
+                    Err(e) => { own_errors.count(&e); InjectReply { applied: false, tick: st.ticks, message: format!("the request does not decode: {e}") } }
+                    Ok(req) => {
+                        let checked = sc.check_fault(&req.kind, req.target.as_deref(), req.link.as_ref().map(|(a, b)| (a.as_str(), b.as_str())), req.p, req.ms)
+                            .map_err(|e| format!("`{e}"));
+                        let res = match checked {
+                            Ok(()) => apply_fault(&req, &mut children, &session, &keys).await,
+                            Err(e) => Err(e),
+                        };
+                        let mut ev = fault_event(&req, "inject", st.ticks, run_started.elapsed().as_secs_f64());
+                        ev["applied"] = json!(res.is_ok());
+                        if let Err(e) = &res { ev["error"] = json!(e); }
+                        writeln!(events, "{ev}")?;
+                        events.flush()?;
+                        match res {
+                            Ok(killed) => {
+                                if let Some(k) = killed { kills.insert(k, Instant::now()); }
+                                InjectReply { applied: true, tick: st.ticks, message: format!("{} applied at tick {}", req.kind, st.ticks) }
+                            }
+                            Err(e) => InjectReply { applied: false, tick: st.ticks, message: e },
+                        }
+                    }
+                };
+                let _ = q.reply(keys.inject(), encode(&answer)).await;
             }
             s = alive.recv_async() => {
                 if let Ok(s) = s {
                     if let (Some((role, id)), SampleKind::Delete) = (keys.parse_alive(s.key_expr().as_str()), s.kind()) {
-                        record_death(&mut events, &mut deaths, &format!("{role}-{id}"), st.ticks, run_started.elapsed().as_secs_f64(), None)?;
+                        let name = format!("{role}-{id}");
+                        let latency = kills.remove(&name).map(|t| t.elapsed().as_secs_f64());
+                        record_death(&mut events, &mut deaths, &name, st.ticks, run_started.elapsed().as_secs_f64(), latency)?;
                         events.flush()?;
                         if role == "world" { reason = "world died".into(); break; }
                     }
@@ -341,11 +376,20 @@ async fn orchestrate(args: Args, sc: Scenario, reply: ConfigReply, run_id: Strin
     // Stop ladder: the stop message first.
     let _ = session.put(keys.ctl(), encode(&Ctl::Stop)).await;
     children.shutdown(Duration::from_secs(3)).await;
+    // The processes' last error reports, sent as they stopped.
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    while let Ok(Some(s)) = metrics.try_recv() {
+        take_errors(&s, &keys, &mut agent_errors, &mut own_errors, &mut events, st.ticks)?;
+    }
     ticks_csv.flush()?;
     events.flush()?;
 
     let t_c: Vec<f64> = st.solve_us.iter().map(|u| u / 1e3).collect();
     let n = st.fusion_sq.len();
+    let mut by_process: BTreeMap<String, u64> = agent_errors.iter().map(|(k, v)| (k.clone(), v.total())).collect();
+    if own_errors.total() > 0 {
+        by_process.insert("orchestrator".into(), own_errors.total());
+    }
     let summary = json!({
         "name": sc.name,
         "run_id": run_id,
@@ -372,7 +416,8 @@ async fn orchestrate(args: Args, sc: Scenario, reply: ConfigReply, run_id: Strin
         "fusion_ticks": n,
         "deaths": deaths,
         "deadline_misses": st.misses,
-        "decode_errors": decode_errors,
+        "decode_errors": own_errors.total() + agent_errors.values().map(|e| e.total()).sum::<u64>(),
+        "decode_errors_by_process": by_process,
         "startup_s": startup_s,
         "wall_s": run_wall,
         "ticks_per_s": if wall_s > 0.0 { st.ticks as f64 / wall_s } else { 0.0 },
@@ -383,6 +428,88 @@ async fn orchestrate(args: Args, sc: Scenario, reply: ConfigReply, run_id: Strin
         anyhow::bail!("interrupted; what was written so far is in {}", out.display());
     }
     Ok(())
+}
+
+/// Takes a process's error report (`metrics/<role>/<i>/errors`): an event when its count
+/// grew. Returns false when the sample is not an error report.
+fn take_errors(
+    s: &decswarm_net::zenoh::sample::Sample,
+    keys: &Keys,
+    agent_errors: &mut BTreeMap<String, ErrorReport>,
+    own_errors: &mut ErrorReport,
+    events: &mut impl Write,
+    tick: u64,
+) -> std::io::Result<bool> {
+    let Some((role, id)) = keys.parse_errors(s.key_expr().as_str()) else { return Ok(false) };
+    match decode::<ErrorReport>(&s.payload().to_bytes()) {
+        Ok(r) => {
+            let name = format!("{role}-{id}");
+            let before = agent_errors.get(&name).map(|e| e.total()).unwrap_or(0);
+            if r.total() > before {
+                let ev = json!({"event": "decode_errors", "agent": name, "tick": tick, "new": r.total() - before,
+                    "malformed": r.malformed, "version": r.version, "stale": r.stale});
+                writeln!(events, "{ev}")?;
+                events.flush()?;
+                agent_errors.insert(name, r);
+            }
+        }
+        Err(e) => own_errors.count(&e),
+    }
+    Ok(true)
+}
+
+/// Applies one fault. Signals go to the agent's process group; link faults go out on `ctl`
+/// to every receiver. Returns the name of a killed agent, whose death is then awaited.
+async fn apply_fault(
+    f: &InjectRequest,
+    children: &mut Children,
+    session: &decswarm_net::zenoh::Session,
+    keys: &Keys,
+) -> Result<Option<String>, String> {
+    let target = f.target.clone().unwrap_or_default();
+    let sig = match f.kind.as_str() {
+        "kill" => libc::SIGKILL,
+        "pause" => libc::SIGSTOP,
+        "resume" => libc::SIGCONT,
+        _ => {
+            let pair = f.link.clone();
+            let cmd = match (f.kind.as_str(), pair) {
+                ("link_down", Some((a, b))) => LinkCmd::Down { a, b },
+                ("link_up", Some((a, b))) => LinkCmd::Up { a, b },
+                ("loss", link) => LinkCmd::Loss { link, p: f.p.unwrap_or(0.0) },
+                ("delay", Some((a, b))) => LinkCmd::Delay { a, b, ms: f.ms.unwrap_or(0.0) },
+                (k, _) => return Err(format!("a {k} fault needs a link")),
+            };
+            session.put(keys.ctl(), encode(&Ctl::Link(cmd))).await.map_err(|e| format!("cannot publish: {e}"))?;
+            return Ok(None);
+        }
+    };
+    let Some(pid) = children.pid_of(&target) else {
+        return Err(format!("{target} is not a process this orchestrator started (remote, or unknown)"));
+    };
+    if children.exited(&target) {
+        return Err(format!("{target} has already exited"));
+    }
+    // SAFETY: kill(2) on the process group of a child we spawned and have not reaped.
+    unsafe { libc::kill(-pid, sig) };
+    Ok((sig == libc::SIGKILL).then_some(target))
+}
+
+fn fault_event(f: &InjectRequest, source: &str, tick: u64, wall_s: f64) -> serde_json::Value {
+    let mut ev = json!({"event": "fault", "kind": f.kind, "source": source, "tick": tick, "wall_s": wall_s});
+    if let Some(t) = &f.target {
+        ev["target"] = json!(t);
+    }
+    if let Some((a, b)) = &f.link {
+        ev["link"] = json!([a, b]);
+    }
+    if let Some(p) = f.p {
+        ev["p"] = json!(p);
+    }
+    if let Some(ms) = f.ms {
+        ev["ms"] = json!(ms);
+    }
+    ev
 }
 
 /// One death: a line in events.jsonl and an entry of summary.json's `deaths`, with the

@@ -126,3 +126,37 @@ pub fn first_line(child: &mut Child) -> String {
     std::thread::spawn(move || std::io::copy(&mut reader, &mut std::io::sink()));
     line
 }
+
+/// A variant of a launch file with `[[faults]]` tables appended.
+pub fn with_faults(base: &str, dir: &std::path::Path, extra: &[(&str, &str)], faults: &str) -> std::path::PathBuf {
+    let p = variant(base, dir, extra);
+    let text = std::fs::read_to_string(&p).unwrap() + faults;
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// The `run <id> at <endpoint>` line's two fields.
+pub fn run_id_and_endpoint(line: &str) -> (String, String) {
+    let w: Vec<&str> = line.split_whitespace().collect();
+    assert!(w.len() == 4 && w[0] == "run" && w[2] == "at", "unexpected first line: {line}");
+    (w[1].to_string(), w[3].to_string())
+}
+
+/// Waits until a run's ticks.csv has at least `rows` data rows.
+pub fn wait_rows(out: &Path, rows: usize, timeout: Duration) {
+    let start = Instant::now();
+    while std::fs::read_to_string(out.join("ticks.csv")).map(|s| s.lines().count()).unwrap_or(0) < rows + 1 {
+        assert!(start.elapsed() < timeout, "the run never reached {rows} rows");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// `decswarm <args>`, to completion: (exit code, stdout, stderr).
+pub fn decswarm(args: &[&str]) -> (i32, String, String) {
+    let o = Command::new(bin()).args(args).stdin(Stdio::null()).output().unwrap();
+    (
+        o.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&o.stdout).into(),
+        String::from_utf8_lossy(&o.stderr).into(),
+    )
+}

@@ -9,14 +9,14 @@ use decswarm_core::kalman::{spd_inverse, Estimate};
 use decswarm_core::scenario::{Clock, Scenario, Setup};
 use decswarm_core::target::TargetModel;
 use decswarm_net::zenoh::{handlers::FifoChannelHandler, pubsub::Subscriber, sample::Sample, Session};
-use decswarm_net::{publisher, put, send};
+use decswarm_net::{publisher, put, send, tick_near, Errors};
 use decswarm_proto::{decode, Ctl, Keys, SensorEstimate, SensorMeas, Tick, WorldReport};
 use nalgebra::{DMatrix, DVector, Vector2};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::json;
 
-use crate::uavs::{sample_gauss2, wait_for_stop};
+use crate::uavs::{sample_gauss2, wait_for_faults, wait_for_stop};
 use decswarm_net::Liveness;
 
 type Sub = Subscriber<FifoChannelHandler<Sample>>;
@@ -33,6 +33,7 @@ pub async fn run(
     _setup: &Setup,
     ctl: &Sub,
     live: &mut Liveness,
+    errors: &mut Errors,
 ) -> Result<()> {
     let f = &sc.fusion;
     let n = f.sensors;
@@ -51,6 +52,11 @@ pub async fn run(
     let mut reason = "max_ticks".to_string();
     let mut done = 0;
     for k in 0..sc.max_ticks {
+        if sc.faults.iter().any(|f| f.at_tick == k) {
+            send(&report, &WorldReport::FaultsDue { tick: k }).await;
+            wait_for_faults(ctl, live, k, errors).await;
+        }
+        errors.report(session, false).await;
         let started = Instant::now();
         if k > 0 {
             x = model.step_noisy(&x, &mut rng);
@@ -82,14 +88,21 @@ pub async fn run(
             tokio::select! {
                 s = acks.recv_async() => {
                     let Ok(s) = s else { break };
-                    if let Ok(e) = decode::<SensorEstimate>(&s.payload().to_bytes()) {
-                        if e.tick == k && (e.id as usize) < n { got.insert(e.id as usize, e); }
+                    match decode::<SensorEstimate>(&s.payload().to_bytes()) {
+                        Ok(e) if e.tick == k && (e.id as usize) < n => { got.insert(e.id as usize, e); }
+                        Ok(e) if tick_near(e.tick, k, 1, 0) && (e.id as usize) < n => {}
+                        Ok(_) => errors.stale(),
+                        Err(e) => errors.decode(&e),
                     }
                 }
                 _ = live.next() => {}
                 s = ctl.recv_async() => {
                     if let Ok(s) = s {
-                        if let Ok(Ctl::Stop) = decode::<Ctl>(&s.payload().to_bytes()) { stop = true; break; }
+                        match decode::<Ctl>(&s.payload().to_bytes()) {
+                            Ok(Ctl::Stop) => { stop = true; break; }
+                            Ok(_) => {}
+                            Err(e) => errors.decode(&e),
+                        }
                     }
                 }
                 _ = tokio::time::sleep_until(wait_until.into()) => break,

@@ -42,10 +42,13 @@ pub async fn run(args: WorldArgs) -> Result<()> {
             _ = live.next() => {}
         }
     }
-    match sc.mission {
+    let mut errors = decswarm_net::Errors::new(&keys, "world", 0);
+    let r = match sc.mission {
         Mission::Formation | Mission::Tracking => {
-            uavs::run(&session, &keys, &sc, &setup, &reply, &ctl, &mut live).await
+            uavs::run(&session, &keys, &sc, &setup, &reply, &ctl, &mut live, &mut errors).await
         }
-        Mission::Fusion => fusion::run(&session, &keys, &sc, &setup, &ctl, &mut live).await,
-    }
+        Mission::Fusion => fusion::run(&session, &keys, &sc, &setup, &ctl, &mut live, &mut errors).await,
+    };
+    errors.report(&session, true).await;
+    r
 }

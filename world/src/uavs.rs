@@ -8,7 +8,7 @@ use decswarm_core::kinematics::{step_noisy, Control, UavState};
 use decswarm_core::scenario::{Clock, Mission, Scenario, Setup};
 use decswarm_core::target::TargetModel;
 use decswarm_net::zenoh::{handlers::FifoChannelHandler, pubsub::Subscriber, sample::Sample, Session};
-use decswarm_net::{publisher, put, send};
+use decswarm_net::{publisher, put, send, tick_near, Errors};
 use decswarm_proto::{decode, ConfigReply, ControlMsg, Ctl, Keys, Measurement, Nav, Tick, WorldReport};
 use nalgebra::{DVector, Vector2};
 use rand::SeedableRng;
@@ -48,6 +48,7 @@ pub async fn run(
     reply: &ConfigReply,
     ctl: &Sub,
     live: &mut Liveness,
+    errors: &mut Errors,
 ) -> Result<()> {
     let n = sc.n_uavs();
     let kin = sc.kinematics();
@@ -71,8 +72,9 @@ pub async fn run(
         let t = k as f64 * sc.dt;
         if sc.faults.iter().any(|f| f.at_tick == k) {
             send(&report, &WorldReport::FaultsDue { tick: k }).await;
-            wait_for_faults(ctl, live, k).await;
+            wait_for_faults(ctl, live, k, errors).await;
         }
+        errors.report(session, false).await;
         let started = Instant::now();
         live.drain();
         for i in 0..n {
@@ -114,8 +116,10 @@ pub async fn run(
                     let Ok(s) = s else { break };
                     match decode::<ControlMsg>(&s.payload().to_bytes()) {
                         Ok(c) if c.tick == k && (c.id as usize) < n => { got.insert(c.id as usize, c); }
-                        Ok(_) => {}
-                        Err(e) => tracing::debug!("dropped a control that does not decode: {e}"),
+                        // one tick late is a deadline miss, already counted; further off is stale
+                        Ok(c) if tick_near(c.tick, k, 1, 0) && (c.id as usize) < n => {}
+                        Ok(_) => errors.stale(),
+                        Err(e) => errors.decode(&e),
                     }
                 }
                 _ = live.next() => {
@@ -127,7 +131,11 @@ pub async fn run(
                 }
                 s = ctl.recv_async() => {
                     if let Ok(s) = s {
-                        if let Ok(Ctl::Stop) = decode::<Ctl>(&s.payload().to_bytes()) { stop = true; break; }
+                        match decode::<Ctl>(&s.payload().to_bytes()) {
+                            Ok(Ctl::Stop) => { stop = true; break; }
+                            Ok(_) => {}
+                            Err(e) => errors.decode(&e),
+                        }
                     }
                 }
                 _ = tokio::time::sleep_until((wait_until).into()) => break,
@@ -147,8 +155,11 @@ pub async fn run(
             if dead[i] {
                 continue;
             }
+            let mut nbrs = String::new();
             let c = match got.get(&i) {
                 Some(m) => {
+                    let ids: Vec<String> = m.neighbours.iter().map(|j| j.to_string()).collect();
+                    nbrs = ids.join(";");
                     solve_us.push(m.solve_us);
                     if let (Some(tg), Some(e)) = (&targets, m.estimate) {
                         let j = reply.observes.get(i).copied().unwrap_or(0) as usize;
@@ -165,7 +176,7 @@ pub async fn run(
             let s = states[i];
             let g = reply.goals.get(i).copied().unwrap_or([0.0, 0.0]);
             rows.push(format!(
-                "{k},{t:.3},uav-{i},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.3},{:.3}",
+                "{k},{t:.3},uav-{i},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.3},{:.3},{nbrs}",
                 s.x, s.y, s.v, s.heading, c.f, c.phi, g[0], g[1]
             ));
             states[i] = step_noisy(&s, &c, &kin, &sc.uav.noise, &mut rng);
@@ -222,14 +233,17 @@ pub async fn run(
 }
 
 /// Waits (at most 5 s) for the orchestrator to apply the faults due at tick k.
-pub async fn wait_for_faults(ctl: &Sub, live: &mut Liveness, k: u64) {
+pub async fn wait_for_faults(ctl: &Sub, live: &mut Liveness, k: u64, errors: &mut Errors) {
     let _ = tokio::time::timeout(Duration::from_secs(5), async {
         loop {
             tokio::select! {
                 s = ctl.recv_async() => {
                     let Ok(s) = s else { return };
-                    if let Ok(Ctl::FaultsApplied { tick }) = decode::<Ctl>(&s.payload().to_bytes()) {
-                        if tick == k { return; }
+                    match decode::<Ctl>(&s.payload().to_bytes()) {
+                        Ok(Ctl::FaultsApplied { tick }) if tick == k => return,
+                        Ok(Ctl::FaultsApplied { .. }) => errors.stale(),
+                        Ok(_) => {}
+                        Err(e) => errors.decode(&e),
                     }
                 }
                 _ = live.next() => {}

@@ -535,9 +535,93 @@ impl Scenario {
             }
         }
         for (i, f) in self.faults.iter().enumerate() {
-            const KINDS: [&str; 7] = ["kill", "pause", "resume", "link_down", "link_up", "loss", "delay"];
-            if !KINDS.contains(&f.kind.as_str()) {
-                return Err(format!("`faults[{i}].kind` is \"{}\"; expected one of {}", f.kind, KINDS.join(", ")));
+            self.check_fault(
+                &f.kind,
+                f.target.as_deref(),
+                f.link.as_ref().map(|[a, b]| (a.as_str(), b.as_str())),
+                f.p,
+                f.ms,
+            )
+            .map_err(|e| format!("`faults[{i}].{e}"))?;
+        }
+        Ok(())
+    }
+
+    /// The agent names of this run: `uav-<i>`, `sensor-<i>`, and `central-0` when centralized.
+    pub fn agent_names(&self) -> Vec<String> {
+        let mut v: Vec<String> = (0..self.n_uavs()).map(|i| format!("uav-{i}")).collect();
+        v.extend((0..self.n_sensors()).map(|i| format!("sensor-{i}")));
+        if self.control == ControlMode::Centralized && self.mission != Mission::Fusion {
+            v.push("central-0".into());
+        }
+        v
+    }
+
+    /// Checks one fault against this run. The error starts with the offending field's name
+    /// and a backtick (`kind`, `target`, …), so a caller can prefix where the fault came from.
+    pub fn check_fault(
+        &self,
+        kind: &str,
+        target: Option<&str>,
+        link: Option<(&str, &str)>,
+        p: Option<f64>,
+        ms: Option<f64>,
+    ) -> Result<(), String> {
+        const KINDS: [&str; 7] = ["kill", "pause", "resume", "link_down", "link_up", "loss", "delay"];
+        if !KINDS.contains(&kind) {
+            return Err(format!("kind` is \"{kind}\"; expected one of {}", KINDS.join(", ")));
+        }
+        let names = self.agent_names();
+        let known = |field: &str, n: &str| -> Result<(), String> {
+            if names.iter().any(|x| x == n) {
+                Ok(())
+            } else {
+                Err(format!(
+                    "{field}` names \"{n}\", which is not an agent of this run (uav-0 … uav-{}{})",
+                    self.n_uavs().saturating_sub(1),
+                    if self.n_sensors() > 0 {
+                        format!(", sensor-0 … sensor-{}", self.n_sensors() - 1)
+                    } else {
+                        String::new()
+                    }
+                ))
+            }
+        };
+        match kind {
+            "kill" | "pause" | "resume" => match target {
+                Some(t) => known("target", t)?,
+                None => {
+                    return Err(format!("target` is missing; a {kind} fault names its agent, e.g. target = \"uav-3\""))
+                }
+            },
+            _ => match link {
+                Some((a, b)) => {
+                    known("link", a)?;
+                    known("link", b)?;
+                    if a == b {
+                        return Err(format!("link` joins \"{a}\" to itself"));
+                    }
+                }
+                None if kind == "loss" => {}
+                None => {
+                    return Err(format!(
+                        "link` is missing; a {kind} fault names two agents, e.g. link = [\"uav-1\", \"uav-2\"]"
+                    ))
+                }
+            },
+        }
+        if kind == "loss" {
+            match p {
+                Some(p) if (0.0..=1.0).contains(&p) => {}
+                Some(p) => return Err(format!("p` is {p}; expected a probability in [0, 1]")),
+                None => return Err("p` is missing; a loss fault gives its probability, e.g. p = 0.3".into()),
+            }
+        }
+        if kind == "delay" {
+            match ms {
+                Some(ms) if ms >= 0.0 && ms.is_finite() => {}
+                Some(ms) => return Err(format!("ms` is {ms}; expected a delay of 0 ms or more")),
+                None => return Err("ms` is missing; a delay fault gives its delay, e.g. ms = 50".into()),
             }
         }
         Ok(())

@@ -1,7 +1,15 @@
 //! The per-link receive filter. Link faults are enforced on the receiving side, so they
 //! hold for agents on one machine as well as across hosts.
+//!
+//! Loss is a pure function of (seed, receiver, sender, tick): whether a given message is
+//! lost does not depend on the order messages arrive in, so a lockstep run with loss is
+//! still reproducible, and a receiver knows which of a tick's messages will never come
+//! (it does not wait out a deadline for them).
 
 use std::collections::HashMap;
+use std::time::{Duration, Instant};
+
+use decswarm_proto::LinkCmd;
 
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 struct Link {
@@ -10,17 +18,18 @@ struct Link {
     delay_ms: f64,
 }
 
-/// What one process lets through from each sender ("uav-3", "sensor-1", …).
-#[derive(Clone, Debug, Default)]
+/// What one process (`me`, e.g. "uav-3") lets through from each sender.
+#[derive(Clone, Debug)]
 pub struct LinkFilter {
+    me: String,
     links: HashMap<String, Link>,
     all_loss: f64,
-    state: u64,
+    seed: u64,
 }
 
 impl LinkFilter {
-    pub fn new(seed: u64) -> Self {
-        LinkFilter { links: HashMap::new(), all_loss: 0.0, state: seed | 1 }
+    pub fn new(me: &str, seed: u64) -> Self {
+        LinkFilter { me: me.to_string(), links: HashMap::new(), all_loss: 0.0, seed: mix(seed ^ fnv(me)) }
     }
     pub fn set_down(&mut self, from: &str, down: bool) {
         self.links.entry(from.to_string()).or_default().down = down;
@@ -34,25 +43,106 @@ impl LinkFilter {
     pub fn set_delay(&mut self, from: &str, ms: f64) {
         self.links.entry(from.to_string()).or_default().delay_ms = ms;
     }
-    pub fn delay_ms(&self, from: &str) -> f64 {
-        self.links.get(from).map(|l| l.delay_ms).unwrap_or(0.0)
+
+    /// Applies a link command; returns whether it concerns this process.
+    pub fn apply(&mut self, cmd: &LinkCmd) -> bool {
+        let other = |a: &str, b: &str| -> Option<String> {
+            if a == self.me {
+                Some(b.to_string())
+            } else if b == self.me {
+                Some(a.to_string())
+            } else {
+                None
+            }
+        };
+        match cmd {
+            LinkCmd::Down { a, b } | LinkCmd::Up { a, b } => match other(a, b) {
+                Some(o) => {
+                    self.set_down(&o, matches!(cmd, LinkCmd::Down { .. }));
+                    true
+                }
+                None => false,
+            },
+            LinkCmd::Loss { link: None, p } => {
+                self.set_loss(None, *p);
+                true
+            }
+            LinkCmd::Loss { link: Some((a, b)), p } => match other(a, b) {
+                Some(o) => {
+                    self.set_loss(Some(&o), *p);
+                    true
+                }
+                None => false,
+            },
+            LinkCmd::Delay { a, b, ms } => match other(a, b) {
+                Some(o) => {
+                    self.set_delay(&o, *ms);
+                    true
+                }
+                None => false,
+            },
+        }
     }
-    /// Whether a message from `from` is delivered (a seeded draw for loss).
-    pub fn allow(&mut self, from: &str) -> bool {
+
+    /// The delay of messages from `from`, if any.
+    pub fn delay(&self, from: &str) -> Option<Duration> {
+        let ms = self.links.get(from).map(|l| l.delay_ms).unwrap_or(0.0);
+        (ms > 0.0).then(|| Duration::from_secs_f64(ms / 1e3))
+    }
+
+    /// Whether the message of tick `tick` from `from` is delivered.
+    pub fn allow(&self, from: &str, tick: u64) -> bool {
         let l = self.links.get(from).copied().unwrap_or_default();
         if l.down {
             return false;
         }
         let p = l.loss.max(self.all_loss);
-        p <= 0.0 || self.uniform() >= p
+        p <= 0.0 || uniform(mix(self.seed ^ fnv(from) ^ mix(tick))) >= p
     }
-    fn uniform(&mut self) -> f64 {
-        // xorshift64*: deterministic per process and seed
-        self.state ^= self.state >> 12;
-        self.state ^= self.state << 25;
-        self.state ^= self.state >> 27;
-        (self.state.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64
+}
+
+/// Messages held back by a link delay until they are due.
+#[derive(Debug)]
+pub struct Delayed<T> {
+    q: Vec<(Instant, T)>,
+}
+
+impl<T> Default for Delayed<T> {
+    fn default() -> Self {
+        Delayed { q: vec![] }
     }
+}
+
+impl<T> Delayed<T> {
+    pub fn push(&mut self, due: Instant, item: T) {
+        self.q.push((due, item));
+    }
+    /// The earliest due time of a held message.
+    pub fn next_due(&self) -> Option<Instant> {
+        self.q.iter().map(|(t, _)| *t).min()
+    }
+    /// Takes every message due by `now`, in due order.
+    pub fn take_due(&mut self, now: Instant) -> Vec<T> {
+        self.q.sort_by_key(|(t, _)| *t);
+        let n = self.q.iter().take_while(|(t, _)| *t <= now).count();
+        self.q.drain(..n).map(|(_, x)| x).collect()
+    }
+}
+
+fn fnv(s: &str) -> u64 {
+    s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
+}
+
+/// splitmix64's finaliser.
+fn mix(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+fn uniform(x: u64) -> f64 {
+    (x >> 11) as f64 / (1u64 << 53) as f64
 }
 
 #[cfg(test)]
@@ -60,14 +150,40 @@ mod tests {
     use super::*;
 
     #[test]
-    fn down_links_drop_and_loss_is_near_p() {
-        let mut f = LinkFilter::new(1);
-        assert!(f.allow("uav-1"));
-        f.set_down("uav-1", true);
-        assert!(!f.allow("uav-1"));
-        assert!(f.allow("uav-2"));
-        f.set_loss(None, 0.3);
-        let kept = (0..10_000).filter(|_| f.allow("uav-2")).count();
+    fn down_links_drop_and_loss_is_near_p_and_order_free() {
+        let mut f = LinkFilter::new("uav-0", 1);
+        assert!(f.allow("uav-1", 0));
+        assert!(f.apply(&LinkCmd::Down { a: "uav-1".into(), b: "uav-0".into() }));
+        assert!(!f.allow("uav-1", 0));
+        assert!(f.allow("uav-2", 0));
+        assert!(!f.apply(&LinkCmd::Down { a: "uav-1".into(), b: "uav-2".into() }), "not my link");
+        f.apply(&LinkCmd::Up { a: "uav-0".into(), b: "uav-1".into() });
+        assert!(f.allow("uav-1", 0));
+        f.apply(&LinkCmd::Loss { link: None, p: 0.3 });
+        let kept = (0..10_000).filter(|&k| f.allow("uav-2", k)).count();
         assert!((6700..7300).contains(&kept), "{kept}");
+        // the same question gets the same answer, whatever was asked in between
+        let a: Vec<bool> = (0..100).map(|k| f.allow("uav-3", k)).collect();
+        let b: Vec<bool> = (0..100).rev().map(|k| f.allow("uav-3", k)).collect();
+        assert_eq!(a, b.into_iter().rev().collect::<Vec<_>>());
+        // and another receiver draws independently
+        let g = LinkFilter { all_loss: 0.3, ..LinkFilter::new("uav-1", 1) };
+        let same = (0..1000).filter(|&k| f.allow("uav-2", k) == g.allow("uav-2", k)).count();
+        assert!(same < 800, "{same}");
+    }
+
+    #[test]
+    fn delays_release_in_order() {
+        let mut f = LinkFilter::new("sensor-0", 1);
+        f.apply(&LinkCmd::Delay { a: "sensor-0".into(), b: "sensor-4".into(), ms: 50.0 });
+        assert_eq!(f.delay("sensor-4"), Some(Duration::from_millis(50)));
+        assert_eq!(f.delay("sensor-1"), None);
+        let now = Instant::now();
+        let mut d = Delayed::default();
+        d.push(now + Duration::from_millis(20), 2);
+        d.push(now + Duration::from_millis(10), 1);
+        assert_eq!(d.next_due(), Some(now + Duration::from_millis(10)));
+        assert!(d.take_due(now).is_empty());
+        assert_eq!(d.take_due(now + Duration::from_millis(30)), vec![1, 2]);
     }
 }

@@ -7,10 +7,12 @@ use std::path::PathBuf;
 
 pub use zenoh;
 
+mod errors;
 mod filter;
 mod join;
 mod liveness;
-pub use filter::LinkFilter;
+pub use errors::{tick_near, Errors};
+pub use filter::{Delayed, LinkFilter};
 pub use join::{join, publisher, put, send};
 pub use liveness::Liveness;
 

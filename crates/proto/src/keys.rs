@@ -82,6 +82,20 @@ impl Keys {
     pub fn ctl(&self) -> String {
         self.k("ctl")
     }
+    /// The orchestrator's queryable for `decswarm inject`.
+    pub fn inject(&self) -> String {
+        self.k("ctl/inject")
+    }
+    /// Where a process reports the messages it dropped.
+    pub fn errors(&self, role: &str, i: usize) -> String {
+        self.k(&format!("metrics/{role}/{i}/errors"))
+    }
+    /// Parses `…/metrics/<role>/<i>/errors` into (role, i).
+    pub fn parse_errors(&self, key: &str) -> Option<(String, usize)> {
+        let rest = key.strip_prefix(&self.root)?.strip_prefix("/metrics/")?.strip_suffix("/errors")?;
+        let (role, id) = rest.split_once('/')?;
+        Some((role.to_string(), id.parse().ok()?))
+    }
     pub fn ctl_all(&self) -> String {
         self.k("ctl/**")
     }
@@ -116,6 +130,8 @@ mod tests {
         assert_eq!(k.state(4), "swarm/3f9c/uav/4/state");
         assert_eq!(k.parse_index(&k.state(4), "uav"), Some(4));
         assert_eq!(k.parse_alive(&k.alive("sensor", 7)), Some(("sensor".into(), 7)));
+        assert_eq!(k.parse_errors(&k.errors("uav", 2)), Some(("uav".into(), 2)));
+        assert_eq!(k.parse_errors(&k.metrics("world", 0)), None);
         assert_eq!(Keys::new("other").parse_alive(&k.alive("uav", 1)), None, "another run's key");
     }
 }

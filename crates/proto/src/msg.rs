@@ -135,6 +135,77 @@ pub enum Ctl {
     Stop,
     /// The orchestrator applied the faults due at this tick (and saw the deaths they cause).
     FaultsApplied { tick: u64 },
+    /// A link fault: every receiver it concerns applies it to its link filter.
+    Link(LinkCmd),
+}
+
+/// A link fault between agents named like `uav-3`, `sensor-1`, `central-0`. Links are
+/// symmetric: `a` stops hearing `b` and `b` stops hearing `a`. Enforced on receive.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum LinkCmd {
+    Down {
+        a: String,
+        b: String,
+    },
+    Up {
+        a: String,
+        b: String,
+    },
+    /// Loss with probability p on one link, or on every link when `link` is None.
+    Loss {
+        link: Option<(String, String)>,
+        p: f64,
+    },
+    /// Delay of every message on one link, in ms (0 clears it).
+    Delay {
+        a: String,
+        b: String,
+        ms: f64,
+    },
+}
+
+/// A fault as `decswarm inject` asks for it (the `ctl/inject` queryable's payload).
+/// `kind` is one of the `[[faults]]` kinds; the fields mean what they mean there.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct InjectRequest {
+    pub kind: String,
+    pub target: Option<String>,
+    pub link: Option<(String, String)>,
+    pub p: Option<f64>,
+    pub ms: Option<f64>,
+}
+
+/// The orchestrator's answer to an [`InjectRequest`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct InjectReply {
+    pub applied: bool,
+    /// The tick the run was at, and what happened (or why nothing did).
+    pub tick: u64,
+    pub message: String,
+}
+
+/// `metrics/<role>/<i>/errors`: the messages a process counted and dropped so far.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ErrorReport {
+    /// Did not decode (bad body, trailing bytes, empty).
+    pub malformed: u64,
+    /// Decoded the version byte, and it was not ours.
+    pub version: u64,
+    /// Decoded, but claimed a tick far from the current one.
+    pub stale: u64,
+}
+
+impl ErrorReport {
+    pub fn total(&self) -> u64 {
+        self.malformed + self.version + self.stale
+    }
+    /// Counts one decode failure by its kind.
+    pub fn count(&mut self, e: &crate::DecodeError) {
+        match e {
+            crate::DecodeError::Version(_) => self.version += 1,
+            _ => self.malformed += 1,
+        }
+    }
 }
 
 /// The reply of the `config` queryable.
@@ -163,6 +234,10 @@ mod tests {
         assert_eq!(encode(&t), vec![1, 3, 0, 0, 0, 0, 0, 0, 248, 63]);
         let c = Ctl::Stop;
         assert_eq!(encode(&c), vec![1, 1]);
+        // appended variants keep the earlier ones' bytes
+        assert_eq!(encode(&Ctl::FaultsApplied { tick: 5 }), vec![1, 2, 5]);
+        let l = Ctl::Link(LinkCmd::Down { a: "uav-1".into(), b: "uav-2".into() });
+        assert_eq!(encode(&l)[..4], [1, 3, 0, 5]);
         let m = UavStateMsg { tick: 300, id: 2, state: [0.0, 1.0, 2.0, -1.0], goal: [0.5, 0.25], estimate: None };
         let mut want = vec![1, 251, 44, 1, 2];
         for v in [0.0f64, 1.0, 2.0, -1.0, 0.5, 0.25] {

@@ -1,0 +1,51 @@
+//! Counting the messages a process drops, and reporting the counts to the orchestrator.
+
+use std::time::{Duration, Instant};
+
+use decswarm_proto::{encode, DecodeError, ErrorReport, Keys};
+use zenoh::Session;
+
+use crate::zenoh;
+
+/// A process's dropped-message counts, sent on `metrics/<role>/<i>/errors` whenever they
+/// changed (at most every 100 ms) and once more at exit.
+pub struct Errors {
+    pub counts: ErrorReport,
+    key: String,
+    sent: ErrorReport,
+    last: Instant,
+}
+
+impl Errors {
+    pub fn new(keys: &Keys, role: &str, id: usize) -> Self {
+        Errors {
+            counts: ErrorReport::default(),
+            key: keys.errors(role, id),
+            sent: ErrorReport::default(),
+            last: Instant::now(),
+        }
+    }
+    pub fn decode(&mut self, e: &DecodeError) {
+        self.counts.count(e);
+    }
+    pub fn stale(&mut self) {
+        self.counts.stale += 1;
+    }
+    /// Sends the counts if they changed and the last report is 100 ms old (or `force`).
+    pub async fn report(&mut self, session: &Session, force: bool) {
+        if self.counts == self.sent || (!force && self.last.elapsed() < Duration::from_millis(100)) {
+            return;
+        }
+        if let Err(e) = session.put(&self.key, encode(&self.counts)).await {
+            tracing::warn!("put {}: {e}", self.key);
+        }
+        self.sent = self.counts.clone();
+        self.last = Instant::now();
+    }
+}
+
+/// Whether a message claiming tick `tick` is near enough to the current tick `cur` to be
+/// taken: at most `back` ticks behind or `ahead` ticks ahead.
+pub fn tick_near(tick: u64, cur: u64, back: u64, ahead: u64) -> bool {
+    tick + back >= cur && tick <= cur.saturating_add(ahead)
+}

@@ -1,0 +1,104 @@
+//! `decswarm inject KIND [AGENT…] --run RUN_ID --connect ENDPOINT`: inject a fault into a
+//! running experiment from another terminal (or another machine).
+//!
+//! It asks the orchestrator's `ctl/inject` queryable, which checks the fault against the
+//! run, applies it (signals to the agent's process group, link faults on `ctl`), records it
+//! in `events.jsonl`, and answers. No answer means there is no such run at that endpoint.
+
+use std::time::Duration;
+
+use decswarm_net::ConnectArgs;
+use decswarm_proto::{decode, encode, InjectReply, InjectRequest, Keys};
+
+use super::CmdError;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// kill | pause | resume | link_down | link_up | loss | delay
+    kind: String,
+    /// The agent (kill, pause, resume: `uav-3`), or the two ends of a link (`uav-1 uav-2`).
+    /// `loss` without agents hits every link.
+    agents: Vec<String>,
+    /// The run id `decswarm run` printed.
+    #[arg(long = "run")]
+    run: String,
+    /// Loss probability in [0, 1] (loss).
+    #[arg(long)]
+    p: Option<f64>,
+    /// Delay in ms (delay).
+    #[arg(long)]
+    ms: Option<f64>,
+    /// How long to wait for the run to answer, in seconds.
+    #[arg(long, default_value_t = 3.0)]
+    timeout: f64,
+    #[command(flatten)]
+    net: ConnectArgs,
+}
+
+pub fn run(args: Args) -> Result<(), CmdError> {
+    let req = request(&args).map_err(CmdError::input)?;
+    if args.net.connect.is_empty() && args.net.zenoh_config.is_none() {
+        return Err(CmdError::input("give the run's endpoint with --connect (decswarm run prints it)"));
+    }
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
+    let reply = rt.block_on(ask(&args, &req))?;
+    if reply.applied {
+        println!("{}", reply.message);
+        Ok(())
+    } else {
+        Err(CmdError::input(format!("run {} refused the fault: {}", args.run, reply.message)))
+    }
+}
+
+fn request(a: &Args) -> Result<InjectRequest, String> {
+    let n = a.agents.len();
+    let (target, link) = match a.kind.as_str() {
+        "kill" | "pause" | "resume" if n == 1 => (Some(a.agents[0].clone()), None),
+        "kill" | "pause" | "resume" => return Err(format!("{} takes one agent, e.g. `uav-3`; got {n}", a.kind)),
+        "link_down" | "link_up" | "delay" | "loss" if n == 2 => {
+            (None, Some((a.agents[0].clone(), a.agents[1].clone())))
+        }
+        "loss" if n == 0 => (None, None),
+        "link_down" | "link_up" | "delay" => {
+            return Err(format!("{} takes the two ends of a link, e.g. `uav-1 uav-2`; got {n} agents", a.kind))
+        }
+        "loss" => return Err(format!("loss takes no agent (every link) or two (one link); got {n}")),
+        k => {
+            return Err(format!(
+                "unknown fault kind `{k}`; expected one of kill, pause, resume, link_down, link_up, loss, delay"
+            ))
+        }
+    };
+    if a.kind == "loss" && a.p.is_none() {
+        return Err("loss needs --p, the loss probability".into());
+    }
+    if a.kind == "delay" && a.ms.is_none() {
+        return Err("delay needs --ms, the delay in ms".into());
+    }
+    Ok(InjectRequest { kind: a.kind.clone(), target, link, p: a.p, ms: a.ms })
+}
+
+async fn ask(a: &Args, req: &InjectRequest) -> Result<InjectReply, CmdError> {
+    let endpoint = a.net.connect.join(", ");
+    let config = decswarm_net::config(&a.net, "client").map_err(|e| CmdError::input(e.to_string()))?;
+    let session =
+        decswarm_net::open(config).await.map_err(|e| CmdError::input(format!("cannot reach {endpoint}: {e}")))?;
+    let keys = Keys::new(&a.run);
+    let timeout = Duration::from_secs_f64(a.timeout.max(0.1));
+    let replies = session
+        .get(keys.inject())
+        .payload(encode(req))
+        .timeout(timeout)
+        .await
+        .map_err(|e| CmdError::input(format!("cannot query {endpoint}: {e}")))?;
+    while let Ok(r) = replies.recv_async().await {
+        if let Ok(sample) = r.result() {
+            if let Ok(reply) = decode::<InjectReply>(&sample.payload().to_bytes()) {
+                let _ = session.close().await;
+                return Ok(reply);
+            }
+        }
+    }
+    let _ = session.close().await;
+    Err(CmdError::input(format!("no run `{}` answers at {endpoint} (is it running, and is the id right?)", a.run)))
+}

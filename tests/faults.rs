@@ -1,0 +1,215 @@
+//! Breaking a running swarm on purpose: scenario faults, `decswarm inject`, link faults
+//! enforced by the receivers' link filters, and a hostile flood. Real processes, real
+//! Zenoh, real signals.
+
+mod common;
+
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use common::*;
+
+const T: Duration = Duration::from_secs(120);
+
+/// ticks.csv rows as (tick, agent, neighbours).
+fn neighbour_rows(out: &std::path::Path) -> Vec<(u64, String, Vec<String>)> {
+    let csv = std::fs::read_to_string(out.join("ticks.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = header.iter().position(|h| *h == "neighbours").expect("a neighbours column");
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            let n = f[col].split(';').filter(|s| !s.is_empty()).map(|s| format!("uav-{s}")).collect();
+            (f[0].parse().unwrap(), f[2].to_string(), n)
+        })
+        .collect()
+}
+
+#[test]
+fn link_down_between_mutual_nearest_neighbours_makes_each_pick_another() {
+    let dir = tmpdir("linkdown");
+    let base = variant("formation-circle.toml", &dir, &[("max_ticks", "25")]);
+    let f = run(&base, &dir.join("base"), T);
+    assert_eq!(f.code, 0, "{}", f.stderr);
+    let rows = neighbour_rows(&f.out);
+    let at = |k: u64, a: &str| rows.iter().find(|r| r.0 == k && r.1 == a).map(|r| r.2.clone()).unwrap_or_default();
+    let (a, b) = (0..9)
+        .map(|i| format!("uav-{i}"))
+        .find_map(|a| {
+            let n = at(20, &a);
+            (n.len() == 1 && at(20, &n[0]) == vec![a.clone()]).then(|| (a, n[0].clone()))
+        })
+        .expect("some pair is mutually nearest at tick 20");
+    let faults = format!("\n[[faults]]\nat_tick = 20\nkind = \"link_down\"\nlink = [\"{a}\", \"{b}\"]\n");
+    let sc = with_faults("formation-circle.toml", &dir, &[("max_ticks", "60")], &faults);
+    let g = run(&sc, &dir.join("cut"), T);
+    assert_eq!(g.code, 0, "{}", g.stderr);
+    let cut = neighbour_rows(&g.out);
+    // Up to the fault the runs agree; from it on neither hears the other.
+    assert_eq!(
+        cut.iter().filter(|r| r.0 < 20).collect::<Vec<_>>(),
+        rows.iter().filter(|r| r.0 < 20).collect::<Vec<_>>()
+    );
+    for (k, who, n) in cut.iter().filter(|r| r.0 >= 20) {
+        if who == &a {
+            assert!(!n.contains(&b), "tick {k}: {a} still uses {b}");
+        }
+        if who == &b {
+            assert!(!n.contains(&a), "tick {k}: {b} still uses {a}");
+        }
+        if who == &a || who == &b {
+            assert_eq!(n.len(), 1, "tick {k}: {who} picks one other neighbour: {n:?}");
+        }
+    }
+    let events = std::fs::read_to_string(g.out.join("events.jsonl")).unwrap();
+    assert!(events.lines().any(|l| l.contains("\"link_down\"") && l.contains("\"applied\":true")), "{events}");
+}
+
+#[test]
+fn thirty_percent_loss_on_every_link_completes_formation_and_fusion() {
+    let dir = tmpdir("loss");
+    let loss = "\n[[faults]]\nat_tick = 0\nkind = \"loss\"\np = 0.3\n";
+    let sc = with_faults("formation-circle.toml", &dir, &[], loss);
+    let f = run(&sc, &dir.join("formation"), T);
+    assert_eq!(f.code, 0, "{}", f.stderr);
+    let s = f.summary();
+    assert!(["arrived", "max_ticks"].contains(&s["end_reason"].as_str().unwrap()), "{s}");
+    assert!(s["ticks"].as_u64().unwrap() > 0);
+    eprintln!("30% loss: t_f {} s, min pair {} m", s["t_f_s"], s["min_pairwise_distance_m"]);
+    let sc = with_faults("fusion-consensus.toml", &dir, &[], loss);
+    let f = run(&sc, &dir.join("fusion"), T);
+    assert_eq!(f.code, 0, "{}", f.stderr);
+    let s = f.summary();
+    let e = s["fusion_error"].as_f64().expect("a fusion error");
+    assert!(e.is_finite(), "{s}");
+}
+
+#[test]
+fn a_flood_of_bad_messages_crashes_nothing_and_changes_no_row() {
+    let dir = tmpdir("flood");
+    let sc = variant("formation-circle.toml", &dir, &[("max_ticks", "300"), ("formation.stop_on_arrival", "false")]);
+    let clean = run(&sc, &dir.join("clean"), T);
+    assert_eq!(clean.code, 0, "{}", clean.stderr);
+    let out = dir.join("flooded");
+    let mut child = start(&sc, &out);
+    let (run_id, endpoint) = run_id_and_endpoint(&first_line(&mut child));
+    wait_rows(&out, 9 * 5, Duration::from_secs(30));
+    let mut flood = Command::new(bin())
+        .args(["flood", "--run", &run_id, "--connect", &endpoint, "--seconds", "60"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let f = wait(child, &out, T);
+    let _ = flood.kill();
+    let fo = flood.wait_with_output().unwrap();
+    assert_eq!(f.code, 0, "{}", f.stderr);
+    let s = f.summary();
+    assert!(
+        s["decode_errors"].as_u64().unwrap() > 0,
+        "the flood reached the run: {s} / {}",
+        String::from_utf8_lossy(&fo.stderr)
+    );
+    let events = std::fs::read_to_string(out.join("events.jsonl")).unwrap();
+    for kind in ["malformed", "version", "stale"] {
+        assert!(
+            events.lines().any(|l| l.contains("decode_errors") && !l.contains(&format!("\"{kind}\":0"))),
+            "no {kind} messages counted: {events}"
+        );
+    }
+    assert!(s["deaths"].as_array().unwrap().is_empty(), "nothing crashed: {s}");
+    let a = std::fs::read(clean.out.join("ticks.csv")).unwrap();
+    let b = std::fs::read(out.join("ticks.csv")).unwrap();
+    assert!(a == b, "the flood changed ticks.csv");
+}
+
+#[test]
+fn inject_kills_a_uav_of_a_realtime_run_from_another_process() {
+    let dir = tmpdir("inject");
+    let sc = variant("formation-circle.toml", &dir, &[("clock", "\"realtime\""), ("speed", "4.0")]);
+    let out = dir.join("out");
+    let mut child = start(&sc, &out);
+    let (run_id, endpoint) = run_id_and_endpoint(&first_line(&mut child));
+    wait_rows(&out, 9 * 8, Duration::from_secs(30));
+    let (code, stdout, stderr) = decswarm(&["inject", "kill", "uav-4", "--run", &run_id, "--connect", &endpoint]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("kill applied"), "{stdout}");
+    // Wrong target and a run that does not exist: exit 2, one line saying so.
+    let (code, _, stderr) = decswarm(&["inject", "kill", "uav-40", "--run", &run_id, "--connect", &endpoint]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("uav-40"), "{stderr}");
+    let (code, _, stderr) = decswarm(&["inject", "kill", "uav-1", "--run", "no-such-run", "--connect", &endpoint]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("no run `no-such-run`"), "{stderr}");
+    let f = wait(child, &out, T);
+    assert_eq!(f.code, 0, "{}", f.stderr);
+    let s = f.summary();
+    let deaths = s["deaths"].as_array().unwrap();
+    assert_eq!(deaths.len(), 1, "{s}");
+    assert_eq!(deaths[0]["id"], "uav-4");
+    let latency = deaths[0]["detection_latency_s"].as_f64().expect("a detection latency");
+    assert!(latency < 0.125, "detected within one realtime tick: {latency} s");
+    let events = std::fs::read_to_string(out.join("events.jsonl")).unwrap();
+    assert!(events.lines().any(|l| l.contains("\"source\":\"inject\"") && l.contains("uav-4")), "{events}");
+}
+
+#[test]
+fn two_runs_at_once_are_unaffected_by_each_others_faults() {
+    let dir = tmpdir("twofaults");
+    let clean = variant("formation-circle.toml", &dir, &[("max_ticks", "150")]);
+    let faults = "\n[[faults]]\nat_tick = 5\nkind = \"loss\"\np = 0.3\n\n[[faults]]\nat_tick = 10\nkind = \"kill\"\ntarget = \"uav-1\"\n\n[[faults]]\nat_tick = 12\nkind = \"link_down\"\nlink = [\"uav-2\", \"uav-3\"]\n";
+    let broken = with_faults("formation-circle.toml", &dir, &[("max_ticks", "150"), ("seed", "1")], faults);
+    let solo = run(&clean, &dir.join("solo"), T);
+    assert_eq!(solo.code, 0, "{}", solo.stderr);
+    let a = start(&broken, &dir.join("broken"));
+    let b = start(&clean, &dir.join("clean"));
+    let fa = wait(a, &dir.join("broken"), T);
+    let fb = wait(b, &dir.join("clean"), T);
+    assert_eq!(fa.code, 0, "{}", fa.stderr);
+    assert_eq!(fb.code, 0, "{}", fb.stderr);
+    assert_eq!(fa.summary()["deaths"].as_array().unwrap().len(), 1);
+    assert!(fb.summary()["deaths"].as_array().unwrap().is_empty());
+    let x = std::fs::read(solo.out.join("ticks.csv")).unwrap();
+    let y = std::fs::read(fb.out.join("ticks.csv")).unwrap();
+    assert!(x == y, "the clean run next to a broken one differs from the clean run alone");
+}
+
+#[test]
+fn killing_three_of_nine_is_detected_in_the_tick_and_the_survivors_arrive() {
+    let dir = tmpdir("kill3");
+    let faults: String = [1, 4, 7]
+        .iter()
+        .map(|i| format!("\n[[faults]]\nat_tick = 20\nkind = \"kill\"\ntarget = \"uav-{i}\"\n"))
+        .collect();
+    let sc = with_faults("formation-circle.toml", &dir, &[("assignment", "\"optimal\"")], &faults);
+    let f = run(&sc, &dir.join("out"), T);
+    assert_eq!(f.code, 0, "{}", f.stderr);
+    let s = f.summary();
+    let deaths = s["deaths"].as_array().unwrap();
+    assert_eq!(deaths.len(), 3, "{s}");
+    for d in deaths {
+        assert!(d["tick"].as_u64().unwrap() <= 21, "detected within one tick: {d}");
+    }
+    assert!(s["t_f_s"].as_f64().is_some(), "the six survivors reach the formation: {s}");
+    let last_tick = s["ticks"].as_u64().unwrap() - 1;
+    let csv = std::fs::read_to_string(f.out.join("ticks.csv")).unwrap();
+    let survivors = csv.lines().filter(|l| l.starts_with(&format!("{last_tick},"))).count();
+    assert_eq!(survivors, 6);
+    let events = std::fs::read_to_string(f.out.join("events.jsonl")).unwrap();
+    assert_eq!(events.lines().filter(|l| l.contains("\"fault\"")).count(), 3);
+}
+
+#[test]
+fn pause_then_resume_counts_deadline_misses_and_completes() {
+    let dir = tmpdir("pause");
+    let faults = "\n[[faults]]\nat_tick = 10\nkind = \"pause\"\ntarget = \"uav-2\"\n\n[[faults]]\nat_tick = 30\nkind = \"resume\"\ntarget = \"uav-2\"\n";
+    let sc = with_faults("formation-circle.toml", &dir, &[("step_deadline_ms", "100.0"), ("max_ticks", "150")], faults);
+    let f = run(&sc, &dir.join("out"), T);
+    assert_eq!(f.code, 0, "{}", f.stderr);
+    let s = f.summary();
+    let misses = s["deadline_misses"].as_u64().unwrap();
+    assert!(misses >= 19, "a paused UAV misses its deadline every paused tick: {misses}");
+    assert!(s["deaths"].as_array().unwrap().is_empty(), "a paused agent is not dead");
+    assert!(s["ticks"].as_u64().unwrap() > 30, "{s}");
+}
