@@ -24,6 +24,10 @@ enum Command {
         #[command(subcommand)]
         role: Role,
     },
+    /// Run a scenario over a grid of settings, then draw the figures and write report.md.
+    Sweep(cmd::sweep::Args),
+    /// Draw one run's trajectories, pairwise distances and errors into RUN_DIR/figures/.
+    Plot(cmd::plot::Args),
     /// Inject a fault into a running experiment: kill, pause, resume, link_down, link_up, loss, delay.
     Inject(cmd::inject::Args),
     /// Flood a running experiment's topics with malformed, wrong-version and stale messages.
@@ -55,6 +59,8 @@ fn main() -> ExitCode {
         Command::Solve(a) => cmd::solve::run(a),
         Command::Run(a) => cmd::run::run(a),
         Command::Inject(a) => cmd::inject::run(a),
+        Command::Sweep(a) => cmd::sweep::run(a),
+        Command::Plot(a) => cmd::plot::run(a),
         Command::Flood(a) => cmd::flood::run(a),
         Command::World(a) => cmd::role(async move { decswarm_world::run(a).await }),
         Command::Agent { role } => match role {

@@ -1,9 +1,12 @@
 //! One file per subcommand.
 
+pub mod figures;
 pub mod flood;
 pub mod inject;
+pub mod plot;
 pub mod run;
 pub mod solve;
+pub mod sweep;
 
 use std::fmt;
 

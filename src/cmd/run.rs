@@ -183,6 +183,12 @@ async fn orchestrate(args: Args, sc: Scenario, reply: ConfigReply, run_id: Strin
     }
     ticks_csv.flush()?;
     let mut events = BufWriter::new(File::create(out.join("events.jsonl"))?);
+    // Per-tick figures (wall-clock columns are last: everything before them is reproducible).
+    let mut metrics_csv = BufWriter::new(File::create(out.join("metrics.csv"))?);
+    writeln!(
+        metrics_csv,
+        "tick,t,live_uavs,min_pair_m,mean_pair_m,tracking_err_m,fusion_sq_err,fusion_pos_sq_err,nees,deadline_misses,t_c_ms_mean,t_c_ms_max"
+    )?;
     let mut fusion_log = match sc.mission {
         Mission::Fusion => {
             let edges: Vec<[u32; 2]> = reply.edges.iter().map(|&(a, b)| [a, b]).collect();
@@ -274,12 +280,21 @@ async fn orchestrate(args: Args, sc: Scenario, reply: ConfigReply, run_id: Strin
                     Ok(WorldReport::Tick { tick, .. }) if tick != st.ticks => own_errors.stale += 1,
                     Ok(WorldReport::Tick { tick, t, rows, min_pair_m, mean_pair_m, arrived, solve_us, tracking_err_m, fusion_sq_err, fusion_pos_sq_err, nees, deadline_misses, fusion_lines }) => {
                         st.first_tick_at.get_or_insert_with(Instant::now);
+                        let rows_n = rows.len();
                         for r in rows { writeln!(ticks_csv, "{r}")?; }
                         ticks_csv.flush()?;
                         if let Some(f) = fusion_log.as_mut() {
                             for l in fusion_lines { writeln!(f, "{l}")?; }
                             f.flush()?;
                         }
+                        let cell = |v: Option<f64>| v.filter(|x| x.is_finite()).map(|x| format!("{x:.6}")).unwrap_or_default();
+                        let t_c_mean = (!solve_us.is_empty()).then(|| solve_us.iter().sum::<f64>() / solve_us.len() as f64 / 1e3);
+                        let t_c_max = solve_us.iter().copied().reduce(f64::max).map(|u| u / 1e3);
+                        let live_uavs = if sc.mission == Mission::Fusion { String::new() } else { rows_n.to_string() };
+                        writeln!(metrics_csv, "{tick},{t:.3},{live_uavs},{},{},{},{},{},{},{deadline_misses},{},{}",
+                            cell(Some(min_pair_m)), cell(Some(mean_pair_m)), cell(tracking_err_m), cell(fusion_sq_err),
+                            cell(fusion_pos_sq_err), cell(nees), cell(t_c_mean), cell(t_c_max))?;
+                        metrics_csv.flush()?;
                         st.ticks = tick + 1;
                         st.solve_us.extend(solve_us);
                         if min_pair_m.is_finite() { st.min_pair = st.min_pair.min(min_pair_m); }

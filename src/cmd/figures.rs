@@ -1,0 +1,180 @@
+//! Figures drawn from one run's output files (`ticks.csv`, `metrics.csv`): shared by
+//! `decswarm plot RUN_DIR` and the per-point figures of `decswarm sweep`.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use decswarm_plot::{Chart, Series, Style};
+
+/// A CSV file as its header and rows of cells (no quoting: decswarm's own files need none).
+pub struct Csv {
+    pub header: Vec<String>,
+    pub rows: Vec<Vec<String>>,
+}
+
+impl Csv {
+    pub fn read(path: &Path) -> Result<Csv> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+        let mut lines = text.lines();
+        let header = lines.next().unwrap_or_default().split(',').map(str::to_string).collect();
+        let rows = lines.filter(|l| !l.is_empty()).map(|l| l.split(',').map(str::to_string).collect()).collect();
+        Ok(Csv { header, rows })
+    }
+    pub fn col(&self, name: &str) -> Option<usize> {
+        self.header.iter().position(|h| h == name)
+    }
+    /// The column as numbers, with each row's `key` column; empty cells are skipped.
+    pub fn numbers(&self, key: &str, name: &str) -> Vec<(f64, f64)> {
+        let (Some(k), Some(c)) = (self.col(key), self.col(name)) else { return vec![] };
+        self.rows
+            .iter()
+            .filter_map(|r| Some((r.get(k)?.parse().ok()?, r.get(c)?.parse().ok()?)))
+            .filter(|(_, v): &(f64, f64)| v.is_finite())
+            .collect()
+    }
+}
+
+/// UAV paths from ticks.csv: agent → [(t, x, y)], and each agent's goal.
+pub struct Paths {
+    pub paths: BTreeMap<String, Vec<(f64, f64, f64)>>,
+    pub goals: BTreeMap<String, (f64, f64)>,
+}
+
+pub fn paths(run: &Path) -> Result<Paths> {
+    let csv = Csv::read(&run.join("ticks.csv"))?;
+    let (Some(t), Some(a), Some(x), Some(y)) = (csv.col("t"), csv.col("agent"), csv.col("x"), csv.col("y")) else {
+        anyhow::bail!("{}: not a formation or tracking run (no x, y columns)", run.join("ticks.csv").display());
+    };
+    let (gx, gy) = (csv.col("goal_x"), csv.col("goal_y"));
+    let mut p = Paths { paths: BTreeMap::new(), goals: BTreeMap::new() };
+    for r in &csv.rows {
+        let num = |i: usize| r.get(i).and_then(|v| v.parse::<f64>().ok());
+        let (Some(tv), Some(xv), Some(yv)) = (num(t), num(x), num(y)) else { continue };
+        p.paths.entry(r[a].clone()).or_default().push((tv, xv, yv));
+        if let (Some(gx), Some(gy)) = (gx.and_then(num), gy.and_then(num)) {
+            p.goals.insert(r[a].clone(), (gx, gy));
+        }
+    }
+    Ok(p)
+}
+
+fn agent_order(a: &str) -> (String, usize) {
+    let (role, id) = a.rsplit_once('-').unwrap_or((a, "0"));
+    (role.to_string(), id.parse().unwrap_or(0))
+}
+
+pub fn trajectories(run: &Path, title: &str, formation: bool) -> Result<Chart> {
+    let p = paths(run)?;
+    let mut agents: Vec<&String> = p.paths.keys().collect();
+    agents.sort_by_key(|a| agent_order(a));
+    let mut series: Vec<Series> = agents
+        .iter()
+        .map(|a| Series::xy(a.as_str(), Style::Line, p.paths[*a].iter().map(|&(_, x, y)| (x, y))))
+        .collect();
+    let goals: Vec<(f64, f64)> = p.goals.values().copied().collect();
+    if formation && !goals.is_empty() {
+        series.push(Series::xy("goals", Style::Markers, goals));
+    }
+    Ok(Chart {
+        title: title.into(),
+        x_label: "x (m)".into(),
+        y_label: "y (m)".into(),
+        series,
+        equal_aspect: true,
+        legend: agents.len() <= 12,
+        ..Chart::default()
+    })
+}
+
+/// The distance between every pair of UAVs over time, with the collision distance.
+pub fn pairwise(run: &Path, title: &str, d_coll: f64) -> Result<Chart> {
+    let p = paths(run)?;
+    let mut agents: Vec<&String> = p.paths.keys().collect();
+    agents.sort_by_key(|a| agent_order(a));
+    let at: Vec<BTreeMap<u64, (f64, f64)>> = agents
+        .iter()
+        .map(|a| p.paths[*a].iter().map(|&(t, x, y)| ((t * 1e3).round() as u64, (x, y))).collect())
+        .collect();
+    let mut series = vec![];
+    for i in 0..agents.len() {
+        for j in i + 1..agents.len() {
+            let pts: Vec<(f64, f64)> = at[i]
+                .iter()
+                .filter_map(|(t, a)| at[j].get(t).map(|b| (*t as f64 / 1e3, (a.0 - b.0).hypot(a.1 - b.1))))
+                .collect();
+            series.push(Series::xy("", Style::Line, pts));
+        }
+    }
+    Ok(Chart {
+        title: title.into(),
+        x_label: "t (s)".into(),
+        y_label: "distance between a pair of UAVs (m)".into(),
+        series,
+        hlines: vec![(d_coll, format!("d_coll = {d_coll} m"))],
+        legend: true,
+        ..Chart::default()
+    })
+}
+
+/// One metrics.csv column over sim time.
+pub fn metric(run: &Path, col: &str) -> Result<Vec<(f64, f64)>> {
+    Ok(Csv::read(&run.join("metrics.csv"))?.numbers("t", col))
+}
+
+/// Human names of metrics.csv columns, with units.
+pub fn metric_label(col: &str) -> &str {
+    match col {
+        "tracking_err_m" => "mean tracking error (m)",
+        "t_c_ms_mean" => "T_c, mean over agents (ms)",
+        "t_c_ms_max" => "T_c, slowest agent (ms)",
+        "min_pair_m" => "closest pair (m)",
+        "mean_pair_m" => "mean pairwise distance (m)",
+        "fusion_sq_err" => "fusion error (1/n)Σ‖x̂ − x‖²",
+        "fusion_pos_sq_err" => "position error² (m²)",
+        "nees" => "NEES",
+        other => other,
+    }
+}
+
+/// `decswarm plot RUN_DIR`: every figure that fits the run, into RUN_DIR/figures/.
+pub fn plot_run(run: &Path) -> Result<Vec<std::path::PathBuf>> {
+    let sc_text = std::fs::read_to_string(run.join("scenario.toml"))
+        .with_context(|| format!("{}: not a run directory (no scenario.toml)", run.display()))?;
+    let sc = decswarm_core::scenario::Scenario::from_toml_str(&sc_text).map_err(anyhow::Error::msg)?;
+    let dir = run.join("figures");
+    let mut out = vec![];
+    let name = &sc.name;
+    use decswarm_core::scenario::Mission;
+    let mut charts: Vec<(&str, Chart)> = vec![];
+    if sc.mission != Mission::Fusion {
+        charts.push((
+            "trajectories",
+            trajectories(run, &format!("{name}: trajectories"), sc.mission == Mission::Formation)?,
+        ));
+        charts.push(("pairwise", pairwise(run, &format!("{name}: pairwise distances"), sc.nbo.d_coll)?));
+    }
+    let cols: &[&str] = match sc.mission {
+        Mission::Formation => &["t_c_ms_mean", "mean_pair_m"],
+        Mission::Tracking => &["tracking_err_m", "t_c_ms_mean"],
+        Mission::Fusion => &["fusion_sq_err", "nees"],
+    };
+    for col in cols {
+        let pts = metric(run, col)?;
+        let chart = Chart {
+            title: format!("{name}: {}", metric_label(col)),
+            x_label: "t (s)".into(),
+            y_label: metric_label(col).into(),
+            log_y: *col == "fusion_sq_err",
+            series: vec![Series::xy(*col, Style::Line, pts)],
+            ..Chart::default()
+        };
+        charts.push((col, chart));
+    }
+    for (stem, c) in charts {
+        let (png, svg) = decswarm_plot::draw(&c, &dir.join(stem))?;
+        out.push(png);
+        out.push(svg);
+    }
+    Ok(out)
+}
