@@ -28,6 +28,8 @@ enum Command {
     Sweep(cmd::sweep::Args),
     /// Draw one run's trajectories, pairwise distances and errors into RUN_DIR/figures/.
     Plot(cmd::plot::Args),
+    /// A plain Zenoh router (one per host, or in place of zenohd).
+    Router(cmd::router::Args),
     /// Inject a fault into a running experiment: kill, pause, resume, link_down, link_up, loss, delay.
     Inject(cmd::inject::Args),
     /// Flood a running experiment's topics with malformed, wrong-version and stale messages.
@@ -59,6 +61,7 @@ fn main() -> ExitCode {
         Command::Solve(a) => cmd::solve::run(a),
         Command::Run(a) => cmd::run::run(a),
         Command::Inject(a) => cmd::inject::run(a),
+        Command::Router(a) => cmd::router::run(a),
         Command::Sweep(a) => cmd::sweep::run(a),
         Command::Plot(a) => cmd::plot::run(a),
         Command::Flood(a) => cmd::flood::run(a),

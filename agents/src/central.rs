@@ -55,7 +55,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
                 let Ok(s) = s else { break };
                 if handle_ctl(&s.payload().to_bytes(), &mut links, &mut errors) { break; }
             }
-            _ = live.next() => {}
+            _ = live.next() => if live.world_gone() { break },
         }
         let Some(k) = latest.values().map(|m| m.tick).max() else { continue };
         if done_tick.is_some_and(|d| d >= k) {

@@ -134,7 +134,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
                     let Ok(s) = s else { break 'run };
                     if handle_ctl(&s.payload().to_bytes(), &mut links, &mut errors) { break 'run; }
                 }
-                _ = live.next() => {}
+                _ = live.next() => if live.world_gone() { break 'run },
             }
         };
         last_tick = Some(k);
@@ -209,7 +209,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
                             Err(e) => errors.decode(&e),
                         }
                     }
-                    _ = live.next() => {}
+                    _ = live.next() => if live.world_gone() { break 'run },
                     _ = tokio::time::sleep(sleep_for) => {}
                 }
             }

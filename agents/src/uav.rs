@@ -197,7 +197,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
                 let Ok(s) = s else { break };
                 if handle_ctl(&s.payload().to_bytes(), &mut links, &mut errors) { break; }
             }
-            _ = live.next() => {}
+            _ = live.next() => if live.world_gone() { break },
             _ = tokio::time::sleep(sleep_for) => {}
         }
     }

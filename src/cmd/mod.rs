@@ -4,6 +4,7 @@ pub mod figures;
 pub mod flood;
 pub mod inject;
 pub mod plot;
+pub mod router;
 pub mod run;
 pub mod solve;
 pub mod sweep;
@@ -39,6 +40,19 @@ impl From<std::io::Error> for CmdError {
     }
 }
 
+/// An error inside a running command that is still the user's input (exit status 2), for
+/// example agents named by `--remote` that never joined.
+#[derive(Debug)]
+pub struct InputError(pub String);
+
+impl fmt::Display for InputError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for InputError {}
+
 /// Runs a role on a small tokio runtime (two workers: the machine has two cores and a
 /// swarm runs many processes at once).
 pub fn role<F>(f: F) -> Result<(), CmdError>
@@ -49,5 +63,8 @@ where
         .worker_threads(std::env::var("DECSWARM_WORKERS").ok().and_then(|v| v.parse().ok()).unwrap_or(2))
         .enable_all()
         .build()?;
-    rt.block_on(f).map_err(|e| CmdError { message: format!("{e:#}"), code: 1 })
+    rt.block_on(f).map_err(|e| {
+        let code = if e.downcast_ref::<InputError>().is_some() { 2 } else { 1 };
+        CmdError { message: format!("{e:#}"), code }
+    })
 }

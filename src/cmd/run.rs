@@ -34,8 +34,45 @@ pub struct Args {
     /// Run id (default: random). Every key of the run lives under swarm/<run-id>/.
     #[arg(long)]
     run_id: Option<String>,
+    /// Agents that run elsewhere and join by themselves, e.g. `uav:0-4,sensor:3,world:0`.
+    /// They start with `decswarm agent uav --id 3 --run RUN_ID --connect ENDPOINT`.
+    #[arg(long)]
+    remote: Option<String>,
+    /// How long to wait for every agent's liveliness token, in seconds.
+    #[arg(long, default_value_t = 60.0)]
+    join_timeout: f64,
+    /// `--listen` sets where the embedded router listens (default a free port on
+    /// 127.0.0.1); `--connect` uses an external router (zenohd) instead of the embedded one.
     #[command(flatten)]
     net: ConnectArgs,
+}
+
+/// Parses `uav:0-4,sensor:3,world:0` (or `uav-3`) into agent names.
+fn parse_remote(s: &str, sc: &Scenario) -> Result<BTreeSet<String>, String> {
+    let mut known = sc.agent_names();
+    known.push("world-0".into());
+    let mut out = BTreeSet::new();
+    for item in s.split(',').map(str::trim).filter(|i| !i.is_empty()) {
+        let (role, ids) = item
+            .split_once(':')
+            .or_else(|| item.rsplit_once('-'))
+            .ok_or_else(|| format!("--remote `{item}`: expected role:ids, e.g. uav:0-4"))?;
+        let (lo, hi) = match ids.split_once('-') {
+            Some((a, b)) => (a.parse::<usize>(), b.parse::<usize>()),
+            None => (ids.parse(), ids.parse()),
+        };
+        let (Ok(lo), Ok(hi)) = (lo, hi) else {
+            return Err(format!("--remote `{item}`: ids must be a number or a range like 0-4"));
+        };
+        for i in lo..=hi {
+            let name = format!("{role}-{i}");
+            if !known.contains(&name) {
+                return Err(format!("--remote names {name}, which is not an agent of this run"));
+            }
+            out.insert(name);
+        }
+    }
+    Ok(out)
 }
 
 pub fn run(args: Args) -> Result<(), CmdError> {
@@ -48,6 +85,10 @@ pub fn run(args: Args) -> Result<(), CmdError> {
         Some(id) if !id.is_empty() && id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') => id,
         Some(id) => return Err(CmdError::input(format!("--run-id `{id}` may hold only letters, digits, - and _"))),
         None => format!("{:08x}", rand::random::<u32>()),
+    };
+    let remote = match &args.remote {
+        Some(r) => parse_remote(r, &sc).map_err(CmdError::input)?,
+        None => BTreeSet::new(),
     };
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from("results").join(format!("{}-{run_id}", sc.name)));
     let reply = ConfigReply {
@@ -63,7 +104,7 @@ pub fn run(args: Args) -> Result<(), CmdError> {
         // No other thread exists yet; the runtimes are created after this.
         std::env::set_var(ZENOH_RUNTIME, ZENOH_RUNTIME_DEFAULT);
     }
-    super::role(orchestrate(args, sc, reply, run_id, out))
+    super::role(orchestrate(args, sc, reply, run_id, out, remote))
 }
 
 const ZENOH_RUNTIME: &str = "ZENOH_RUNTIME";
@@ -147,17 +188,26 @@ fn percentile(v: &[f64], q: f64) -> Option<f64> {
     Some(s[((s.len() - 1) as f64 * q).round() as usize])
 }
 
-async fn orchestrate(args: Args, sc: Scenario, reply: ConfigReply, run_id: String, out: PathBuf) -> anyhow::Result<()> {
+async fn orchestrate(
+    args: Args,
+    sc: Scenario,
+    reply: ConfigReply,
+    run_id: String,
+    out: PathBuf,
+    remote: BTreeSet<String>,
+) -> anyhow::Result<()> {
     let t0 = Instant::now();
     let keys = Keys::new(&run_id);
     std::fs::create_dir_all(out.join("logs"))?;
-    // The embedded router, on a free loopback port unless --listen says otherwise.
+    // The embedded router, on a free loopback port unless --listen says otherwise; or a
+    // client of an external router given with --connect.
     let mut net = args.net.clone();
-    if net.listen.is_empty() {
+    let external = !net.connect.is_empty();
+    if net.listen.is_empty() && !external {
         net.listen = vec![format!("tcp/127.0.0.1:{}", decswarm_net::free_loopback_port()?)];
     }
-    let endpoint = net.listen[0].clone();
-    let session = decswarm_net::open(decswarm_net::config(&net, "router")?).await?;
+    let endpoint = if external { net.connect[0].clone() } else { net.listen[0].clone() };
+    let session = decswarm_net::open(decswarm_net::config(&net, if external { "client" } else { "router" })?).await?;
     // A closed stdout must not end the run: its output files are what counts.
     let _ = writeln!(std::io::stdout(), "run {run_id} at {endpoint}");
     let _ = std::io::stdout().flush();
@@ -213,15 +263,19 @@ async fn orchestrate(args: Args, sc: Scenario, reply: ConfigReply, run_id: Strin
     }
     let mut expected: BTreeSet<String> = roles.iter().map(|r| r.0.clone()).collect();
     let mut children = Children { procs: vec![] };
-    for (name, role_args) in &roles {
+    let child_endpoint = decswarm_net::local_endpoint(&endpoint);
+    for (name, role_args) in roles.iter().filter(|r| !remote.contains(&r.0)) {
         let log = File::create(out.join("logs").join(format!("{name}.log")))?;
         let mut cmd = std::process::Command::new(&exe);
         cmd.args(role_args)
-            .args(["--run", &run_id, "--connect", &endpoint, "--parent-pid", &me])
+            .args(["--run", &run_id, "--connect", &child_endpoint, "--parent-pid", &me])
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(log)
             .process_group(0);
+        if let Some(z) = &args.net.zenoh_config {
+            cmd.arg("--zenoh-config").arg(z);
+        }
         match cmd.spawn() {
             Ok(c) => children.procs.push((name.clone(), c)),
             Err(e) => {
@@ -231,8 +285,16 @@ async fn orchestrate(args: Args, sc: Scenario, reply: ConfigReply, run_id: Strin
         }
     }
 
+    if !remote.is_empty() {
+        let list: Vec<&str> = remote.iter().map(String::as_str).collect();
+        let _ = writeln!(std::io::stdout(), "waiting for remote agents: {}", list.join(", "));
+        let _ = std::io::stdout().flush();
+        writeln!(events, "{}", json!({"event": "remote", "agents": list, "endpoint": endpoint}))?;
+        events.flush()?;
+    }
     // Wait for every liveliness token.
-    let join_deadline = Instant::now() + Duration::from_secs(60);
+    let join_timeout = Duration::from_secs_f64(args.join_timeout.max(0.0));
+    let join_deadline = Instant::now() + join_timeout;
     while !expected.is_empty() {
         let left = join_deadline.saturating_duration_since(Instant::now());
         tokio::select! {
@@ -242,11 +304,29 @@ async fn orchestrate(args: Args, sc: Scenario, reply: ConfigReply, run_id: Strin
                     expected.remove(&format!("{role}-{id}"));
                 }
             }
+            q = inject.recv_async() => {
+                if let Ok(q) = q {
+                    let waiting: Vec<&str> = expected.iter().map(String::as_str).collect();
+                    let answer = InjectReply { applied: false, tick: 0, message: format!("run {run_id} has not started yet; it waits for {}", waiting.join(", ")) };
+                    let _ = q.reply(keys.inject(), encode(&answer)).await;
+                }
+            }
             _ = tokio::time::sleep(left.min(Duration::from_millis(200))) => {
                 let died: Vec<String> = children.procs.iter_mut().filter_map(|(n, c)| matches!(c.try_wait(), Ok(Some(_))).then(|| n.clone())).collect();
                 if !died.is_empty() || left.is_zero() {
                     let missing: Vec<String> = expected.iter().cloned().collect();
                     children.shutdown(Duration::ZERO).await;
+                    let ev = json!({"event": "join_failed", "missing": missing, "exited_early": died});
+                    writeln!(events, "{ev}")?;
+                    events.flush()?;
+                    let missing_remote: Vec<String> = missing.iter().filter(|m| remote.contains(*m)).cloned().collect();
+                    if died.is_empty() && missing_remote.len() == missing.len() {
+                        return Err(super::InputError(format!(
+                            "remote agents did not join run {run_id} at {endpoint} within {:.0} s: {}",
+                            join_timeout.as_secs_f64(),
+                            missing.join(", ")
+                        )).into());
+                    }
                     anyhow::bail!("agents did not join: {} (exited early: {}); see {}", missing.join(", "), died.join(", "), out.join("logs").display());
                 }
             }

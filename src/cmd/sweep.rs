@@ -130,7 +130,9 @@ fn xy() -> String {
 #[serde(deny_unknown_fields)]
 struct Check {
     /// lower | higher (series vs than, mean over x), increasing | decreasing (the series'
-    /// least-squares slope), near (the value at x within tol, relative, of expect).
+    /// least-squares slope), near (the value at x within tol, relative, of expect),
+    /// above | below (every mean of the series beyond expect), argmin (the x where the
+    /// series is lowest is x).
     kind: String,
     series: Option<String>,
     than: Option<String>,
@@ -982,6 +984,30 @@ fn check(c: &Check, table: &BTreeMap<String, Vec<(usize, f64, f64, usize)>>, ax:
                 }
                 _ => format!("{claim}no data for {series}"),
             }
+        }
+        "argmin" => {
+            let Some(v) = table.get(&series) else { return format!("{claim}no data for {series}") };
+            let Some(best) = v.iter().min_by(|a, b| a.1.total_cmp(&b.1)) else { return format!("{claim}no data") };
+            let want = c.x.as_ref().map(plain).unwrap_or_default();
+            let got = &ax.names[best.0];
+            format!(
+                "{claim}{series} is lowest at {got} ({}), the thesis says {want}: {}",
+                sig(best.1),
+                verdict(*got == want)
+            )
+        }
+        "above" | "below" => {
+            let (Some(v), Some(e)) = (table.get(&series), c.expect) else {
+                return format!("{claim}no data for {series}");
+            };
+            let worst = if c.kind == "above" {
+                v.iter().map(|x| x.1).fold(f64::INFINITY, f64::min)
+            } else {
+                v.iter().map(|x| x.1).fold(f64::NEG_INFINITY, f64::max)
+            };
+            let ok = if c.kind == "above" { worst > e } else { worst < e };
+            let word = if c.kind == "above" { "lowest" } else { "highest" };
+            format!("{claim}{series}'s {word} mean is {} against {}: {}", sig(worst), sig(e), verdict(ok))
         }
         k => format!("{claim}unknown check `{k}`"),
     }

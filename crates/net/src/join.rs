@@ -14,9 +14,19 @@ pub async fn join(
     run_id: &str,
     timeout: Duration,
 ) -> Result<(Session, Keys, ConfigReply), NetError> {
-    let session = open(config(args, "client")?).await?;
-    let keys = Keys::new(run_id);
     let start = Instant::now();
+    // The router may not be up yet (an agent on another host started first): retry.
+    let session = loop {
+        match open(config(args, "client")?).await {
+            Ok(s) => break s,
+            Err(e) if start.elapsed() >= timeout => return Err(e),
+            Err(e) => {
+                tracing::debug!("{e}; retrying");
+                tokio::time::sleep(Duration::from_millis(250)).await;
+            }
+        }
+    };
+    let keys = Keys::new(run_id);
     loop {
         if let Ok(replies) = session.get(keys.config()).timeout(Duration::from_millis(500)).await {
             while let Ok(reply) = replies.recv_async().await {

@@ -41,6 +41,9 @@ pub struct RoleArgs {
     /// Exit when this process (the orchestrator) is gone.
     #[arg(long, hide = true)]
     pub parent_pid: Option<u32>,
+    /// How long to keep trying to reach the run (its router and its config), in seconds.
+    #[arg(long, default_value_t = 30.0)]
+    pub join_timeout: f64,
 }
 
 impl RoleArgs {
@@ -49,7 +52,7 @@ impl RoleArgs {
         if let Some(p) = self.parent_pid {
             spawn_orphan_guard(p);
         }
-        join(&self.net, &self.run, std::time::Duration::from_secs(30)).await
+        join(&self.net, &self.run, std::time::Duration::from_secs_f64(self.join_timeout.max(0.0))).await
     }
 }
 
@@ -61,7 +64,9 @@ pub enum NetError {
     Open(String),
 }
 
-/// Builds a zenoh config: the file if given, then mode, endpoints, and multicast off.
+/// Builds a zenoh config: the file if given (routers, TLS, user/password), then the role's
+/// mode, the endpoints of the flags, and multicast and gossip scouting off whatever the
+/// file says. A client never listens: it reaches everyone through its router.
 pub fn config(args: &ConnectArgs, mode: &str) -> Result<zenoh::Config, NetError> {
     let mut c = match &args.zenoh_config {
         Some(p) => zenoh::Config::from_file(p).map_err(|e| NetError::Config(format!("{}: {e}", p.display())))?,
@@ -70,21 +75,24 @@ pub fn config(args: &ConnectArgs, mode: &str) -> Result<zenoh::Config, NetError>
     let set = |c: &mut zenoh::Config, k: &str, v: String| {
         c.insert_json5(k, &v).map_err(|e| NetError::Config(format!("{k}: {e}")))
     };
-    if args.zenoh_config.is_none() {
-        set(&mut c, "mode", format!("\"{mode}\""))?;
-    }
+    set(&mut c, "mode", format!("\"{mode}\""))?;
     set(&mut c, "scouting/multicast/enabled", "false".into())?;
     set(&mut c, "scouting/gossip/enabled", "false".into())?;
     if !args.connect.is_empty() {
         set(&mut c, "connect/endpoints", json_list(&args.connect))?;
     }
-    if !args.listen.is_empty() {
-        set(&mut c, "listen/endpoints", json_list(&args.listen))?;
-    } else if mode != "router" && args.zenoh_config.is_none() {
-        // A client listens on nothing; peers are reached through the router.
+    if mode == "client" {
         set(&mut c, "listen/endpoints", "[]".into())?;
+    } else if !args.listen.is_empty() {
+        set(&mut c, "listen/endpoints", json_list(&args.listen))?;
     }
     Ok(c)
+}
+
+/// The endpoint a process on the same host uses to reach a listener: a wildcard address
+/// (`0.0.0.0`, `[::]`) becomes loopback.
+pub fn local_endpoint(listen: &str) -> String {
+    listen.replacen("/0.0.0.0:", "/127.0.0.1:", 1).replacen("/[::]:", "/[::1]:", 1)
 }
 
 fn json_list(v: &[String]) -> String {

@@ -20,6 +20,8 @@ pub struct Liveness {
     pub deaths: Vec<(String, usize)>,
     dead_uavs: BTreeSet<usize>,
     dead_sensors: BTreeSet<usize>,
+    world_seen: bool,
+    world_gone: bool,
 }
 
 impl Liveness {
@@ -38,6 +40,8 @@ impl Liveness {
             deaths: vec![],
             dead_uavs: BTreeSet::new(),
             dead_sensors: BTreeSet::new(),
+            world_seen: false,
+            world_gone: false,
         })
     }
 
@@ -51,6 +55,12 @@ impl Liveness {
 
     pub fn sensor_live(&self, id: usize) -> bool {
         !self.dead_sensors.contains(&id)
+    }
+
+    /// Whether the world's token went away after it was seen: the run is over, or this
+    /// process is cut off from it (a remote agent then exits rather than wait forever).
+    pub fn world_gone(&self) -> bool {
+        self.world_gone
     }
 
     /// Waits for the next liveliness change and applies it.
@@ -73,6 +83,13 @@ impl Liveness {
         let (set, dead) = match role.as_str() {
             "uav" => (&mut self.uavs, &mut self.dead_uavs),
             "sensor" => (&mut self.sensors, &mut self.dead_sensors),
+            "world" => {
+                match s.kind() {
+                    SampleKind::Put => self.world_seen = true,
+                    SampleKind::Delete => self.world_gone = self.world_seen,
+                }
+                return;
+            }
             _ => return,
         };
         match s.kind() {

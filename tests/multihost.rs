@@ -1,0 +1,238 @@
+//! One experiment across three hosts. The test builds its own network: three network
+//! namespaces, A joined to B and to C by veth pairs, each host with its own address. The
+//! orchestrator, the world and UAVs 0–2 run in A; UAVs 3–5 in B and 6–8 in C connect to
+//! A's endpoint as remote agents. A second run cuts C off mid-run with nft drop rules.
+//!
+//! It needs root (CAP_NET_ADMIN), `ip` (iproute2) and `nft` (nftables); `.ci/run`
+//! installs nftables. Where a namespace cannot be made, the test fails and says why.
+
+mod common;
+
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::*;
+
+/// A's address towards B is 10.77.1.1, B is 10.77.1.2; towards C 10.77.2.1, C is 10.77.2.2.
+/// The addresses live only inside this test's namespaces, so concurrent runs do not clash;
+/// the namespace and veth names carry the test's pid.
+struct Hosts {
+    ns: [String; 3],
+}
+
+fn sh(args: &[&str]) -> Result<(), String> {
+    let o = Command::new(args[0]).args(&args[1..]).output().map_err(|e| format!("{}: {e}", args[0]))?;
+    if o.status.success() {
+        Ok(())
+    } else {
+        Err(format!("`{}` failed: {}", args.join(" "), String::from_utf8_lossy(&o.stderr).trim()))
+    }
+}
+
+impl Hosts {
+    fn new(tag: &str) -> Hosts {
+        let id = format!("{}{tag}", std::process::id() % 100_000);
+        let h = Hosts { ns: [format!("dsA{id}"), format!("dsB{id}"), format!("dsC{id}")] };
+        if let Err(e) = h.build(&id) {
+            panic!(
+                "cannot build the test network ({e}). This test needs root (CAP_NET_ADMIN) and iproute2's `ip`; \
+                 it makes network namespaces and veth pairs of its own."
+            );
+        }
+        h
+    }
+
+    fn build(&self, id: &str) -> Result<(), String> {
+        for n in &self.ns {
+            sh(&["ip", "netns", "add", n])?;
+            sh(&["ip", "-n", n, "link", "set", "lo", "up"])?;
+        }
+        for (peer, subnet) in [(1usize, 1), (2, 2)] {
+            let (a, b) = (format!("va{peer}{id}"), format!("vb{peer}{id}"));
+            sh(&["ip", "link", "add", &a, "type", "veth", "peer", "name", &b])?;
+            sh(&["ip", "link", "set", &a, "netns", &self.ns[0]])?;
+            sh(&["ip", "link", "set", &b, "netns", &self.ns[peer]])?;
+            sh(&["ip", "-n", &self.ns[0], "addr", "add", &format!("10.77.{subnet}.1/24"), "dev", &a])?;
+            sh(&["ip", "-n", &self.ns[peer], "addr", "add", &format!("10.77.{subnet}.2/24"), "dev", &b])?;
+            sh(&["ip", "-n", &self.ns[0], "link", "set", &a, "up"])?;
+            sh(&["ip", "-n", &self.ns[peer], "link", "set", &b, "up"])?;
+        }
+        Ok(())
+    }
+
+    fn cmd(&self, host: usize, args: &[&str]) -> Command {
+        let mut c = Command::new("ip");
+        c.args(["netns", "exec", &self.ns[host], bin()]).args(args);
+        c
+    }
+
+    fn pids(&self, host: usize) -> Vec<u32> {
+        let o = Command::new("ip").args(["netns", "pids", &self.ns[host]]).output().unwrap();
+        String::from_utf8_lossy(&o.stdout).split_whitespace().filter_map(|p| p.parse().ok()).collect()
+    }
+
+    /// Waits until no process is left in any namespace; returns what is left otherwise.
+    fn wait_empty(&self, timeout: Duration) -> Vec<(String, u32)> {
+        let start = Instant::now();
+        loop {
+            let left: Vec<(String, u32)> =
+                (0..3).flat_map(|h| self.pids(h).into_iter().map(move |p| (self.ns[h].clone(), p))).collect();
+            if left.is_empty() || start.elapsed() > timeout {
+                return left;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+}
+
+impl Drop for Hosts {
+    fn drop(&mut self) {
+        // Only processes inside this test's own namespaces, by pid.
+        for h in 0..3 {
+            for p in self.pids(h) {
+                // SAFETY: kill(2) on a process in a namespace this test made.
+                unsafe { libc::kill(p as i32, libc::SIGKILL) };
+            }
+        }
+        for n in &self.ns {
+            let _ = sh(&["ip", "netns", "del", n]);
+        }
+    }
+}
+
+fn lease_config(dir: &Path) -> String {
+    let p = dir.join("lease.json5");
+    std::fs::write(&p, "{ transport: { link: { tx: { lease: 2000, keep_alive: 4 } } } }\n").unwrap();
+    p.display().to_string()
+}
+
+/// Waits for every child to exit; false if one is still running after `timeout`.
+fn wait_all(children: &mut [Child], timeout: Duration) -> bool {
+    let start = Instant::now();
+    while start.elapsed() < timeout {
+        if children.iter_mut().all(|c| matches!(c.try_wait(), Ok(Some(_)))) {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    false
+}
+
+/// Starts the remote UAVs: ids 3–5 in B, 6–8 in C; their stderr goes to `dir`.
+fn remote_uavs(h: &Hosts, run_id: &str, zcfg: &str, dir: &Path) -> Vec<Child> {
+    let mut v = vec![];
+    for id in 3..9 {
+        let (host, ep) = if id < 6 { (1, "tcp/10.77.1.1:7447") } else { (2, "tcp/10.77.2.1:7447") };
+        let ids = id.to_string();
+        let c = h
+            .cmd(host, &["agent", "uav", "--id", &ids, "--run", run_id, "--connect", ep, "--zenoh-config", zcfg])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(dir.join(format!("{run_id}-uav-{id}.log"))).unwrap())
+            .spawn()
+            .unwrap();
+        v.push(c);
+    }
+    v
+}
+
+fn orchestrator(h: &Hosts, sc: &Path, out: &Path, run_id: &str, zcfg: &str) -> Child {
+    h.cmd(
+        0,
+        &[
+            "run",
+            sc.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--run-id",
+            run_id,
+            // A fixed port is safe here: nothing else lives in this namespace.
+            "--listen",
+            "tcp/0.0.0.0:7447",
+            "--remote",
+            "uav:3-8",
+            "--zenoh-config",
+            zcfg,
+        ],
+    )
+    .stdin(Stdio::null())
+    .stdout(Stdio::piped())
+    .stderr(Stdio::piped())
+    .spawn()
+    .unwrap()
+}
+
+fn key_set(v: &serde_json::Value) -> Vec<String> {
+    let mut k: Vec<String> = v.as_object().unwrap().keys().cloned().collect();
+    k.sort();
+    k
+}
+
+#[test]
+fn a_formation_across_three_hosts_completes_and_survives_cutting_one_off() {
+    let dir = tmpdir("multihost");
+    let h = Hosts::new("f");
+    let zcfg = lease_config(&dir);
+
+    // A local run, for the shape of summary.json.
+    let local_sc = variant("formation-circle.toml", &dir, &[("max_ticks", "30")]);
+    let local = run(&local_sc, &dir.join("local"), Duration::from_secs(60));
+    assert_eq!(local.code, 0, "{}", local.stderr);
+
+    // Run 1: 9 UAVs on three hosts, to the formation.
+    let sc = variant("formation-circle.toml", &dir, &[]);
+    let out = dir.join("spread");
+    let orch = orchestrator(&h, &sc, &out, "spread1", &zcfg);
+    let mut agents = remote_uavs(&h, "spread1", &zcfg, &dir);
+    let f = wait(orch, &out, Duration::from_secs(120));
+    assert_eq!(f.code, 0, "{}", f.stderr);
+    let s = f.summary();
+    assert!(s["t_f_s"].as_f64().is_some(), "the spread swarm arrives: {s}");
+    assert!(s["deaths"].as_array().unwrap().is_empty(), "{s}");
+    assert_eq!(key_set(&s), key_set(&local.summary()), "summary.json has the shape of a local run's");
+    let csv = std::fs::read_to_string(out.join("ticks.csv")).unwrap();
+    assert_eq!(csv.lines().count() as u64, 1 + 9 * s["ticks"].as_u64().unwrap(), "all 9 UAVs in every tick");
+    assert!(wait_all(&mut agents, Duration::from_secs(15)), "the remote agents exit after the run's stop");
+    let left = h.wait_empty(Duration::from_secs(10));
+    assert!(left.is_empty(), "processes left after run 1: {left:?}");
+
+    // Run 2: cut host C off mid-run with nft drop rules.
+    let sc = variant("formation-circle.toml", &dir, &[("max_ticks", "200"), ("formation.stop_on_arrival", "false")]);
+    let out = dir.join("cut");
+    let orch = orchestrator(&h, &sc, &out, "spread2", &zcfg);
+    let mut agents = remote_uavs(&h, "spread2", &zcfg, &dir);
+    wait_rows(&out, 9 * 20, Duration::from_secs(60));
+    let c = &h.ns[2];
+    for rule in [
+        vec!["nft", "add", "table", "inet", "dscut"],
+        vec!["nft", "add", "chain", "inet", "dscut", "in", "{ type filter hook input priority 0 ; policy drop ; }"],
+        vec!["nft", "add", "chain", "inet", "dscut", "out", "{ type filter hook output priority 0 ; policy drop ; }"],
+    ] {
+        let mut args = vec!["ip", "netns", "exec", c.as_str()];
+        args.extend(rule);
+        sh(&args).unwrap_or_else(|e| panic!("cannot cut host C off ({e}); the test needs nftables' `nft`"));
+    }
+    let cut_at = std::fs::read_to_string(out.join("ticks.csv")).unwrap().lines().count() / 9;
+    let f = wait(orch, &out, Duration::from_secs(180));
+    assert_eq!(f.code, 0, "{}", f.stderr);
+    let s = f.summary();
+    let mut dead: Vec<String> =
+        s["deaths"].as_array().unwrap().iter().map(|d| d["id"].as_str().unwrap().to_string()).collect();
+    dead.sort();
+    assert_eq!(dead, ["uav-6", "uav-7", "uav-8"], "A sees C's agents die: {s}");
+    let events = std::fs::read_to_string(out.join("events.jsonl")).unwrap();
+    for id in ["uav-6", "uav-7", "uav-8"] {
+        assert!(
+            events.lines().any(|l| l.contains("\"death\"") && l.contains(id)),
+            "{id}'s death is in events.jsonl: {events}"
+        );
+    }
+    assert_eq!(s["ticks"].as_u64().unwrap(), 200, "the survivors run on to the end: {s}");
+    let csv = std::fs::read_to_string(out.join("ticks.csv")).unwrap();
+    let last = csv.lines().filter(|l| l.starts_with("199,")).count();
+    assert_eq!(last, 6, "six survivors at the last tick (cut near tick {cut_at})");
+    assert!(wait_all(&mut agents, Duration::from_secs(30)), "every remote agent exits, the cut-off ones too");
+    let left = h.wait_empty(Duration::from_secs(15));
+    assert!(left.is_empty(), "processes left in the namespaces: {left:?}");
+}
