@@ -297,6 +297,9 @@ fn decide(
             solver.solve_best(&problem, &[&zero, &pursuit_guess(&problem)])
         }
     };
+    if !sol.cost.is_finite() || sol.status != decswarm_core::nbo::SolveStatus::Converged {
+        tracing::debug!("tick {k}: solve {:?}, J = {}, nbrs {:?}", sol.status, sol.cost, nbrs);
+    }
     *prev = Some((nbrs.clone(), sol.u.clone()));
     let c = sol.controls[0][0];
     ControlMsg {
