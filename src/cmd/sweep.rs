@@ -437,6 +437,18 @@ fn set_key(t: &mut toml::Table, key: &str, v: toml::Value) -> Result<(), String>
     Ok(())
 }
 
+/// A point's values with the last part of each key: "targets=1, control=decentralized".
+fn point_label(s: &Sweep, job: &Job) -> String {
+    let parts: Vec<String> = s
+        .spec
+        .vary
+        .iter()
+        .zip(&job.values)
+        .map(|(v, x)| format!("{}={x}", v.key.rsplit('.').next().unwrap_or(&v.key)))
+        .collect();
+    parts.join(", ")
+}
+
 /// Whether a job's varied values match a plot's `only` filter.
 fn job_matches(s: &Sweep, job: &Job, only: &toml::Table) -> bool {
     only.iter().all(|(k, v)| {
@@ -806,7 +818,7 @@ fn figures_and_report(s: &Sweep, fig_dir: &Path, report_path: &Path) -> anyhow::
                         .collect();
                     let all: Vec<f64> = by_t.values().flatten().copied().collect();
                     let (m, sd) = mean_sd(&all);
-                    let label = job.values.join(", ");
+                    let label = point_label(s, job);
                     lines.push(format!("| {label} | {} ± {} |", sig(m), sig(sd)));
                     series.push(Series::new(label, Style::Line, pts));
                 }
@@ -839,7 +851,7 @@ fn figures_and_report(s: &Sweep, fig_dir: &Path, report_path: &Path) -> anyhow::
                 // one figure per point, from the first seed's run
                 let mut imgs = vec![];
                 for job in s.jobs.iter().filter(|j| j.rep == 0 && job_matches(s, j, &p.only)) {
-                    let label = job.values.join(", ");
+                    let label = point_label(s, job);
                     let slug: String =
                         job.values.join("-").chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '-' }).collect();
                     let title = format!("{}: {label}", p.title);
