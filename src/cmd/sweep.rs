@@ -580,6 +580,8 @@ fn clock(s: f64) -> String {
 static RESULTS_LOCK: Mutex<()> = Mutex::new(());
 
 /// One `decswarm run`; appends its row to results.csv when it finished (not interrupted).
+/// Returns false when there is no row to write (it did not start, crashed before its
+/// summary, or was interrupted): those are retried by the next run of the sweep.
 fn run_one(exe: &Path, s: &Sweep, job: &Job) -> bool {
     let _ = std::fs::remove_dir_all(&job.dir);
     if std::fs::create_dir_all(&job.dir).is_err() {
@@ -626,7 +628,10 @@ fn run_one(exe: &Path, s: &Sweep, job: &Job) -> bool {
     }
     line += &row.iter().map(|c| csv_cell(c)).collect::<Vec<_>>().join(",");
     line.push('\n');
-    f.write_all(line.as_bytes()).is_ok() && status.is_ok_and(|st| st.success())
+    // A run that wrote a summary and was not interrupted counts as done, whatever its exit
+    // status: its `end_reason` column says how it ended.
+    let _ = status;
+    f.write_all(line.as_bytes()).is_ok()
 }
 
 /// The x position of a varied value: its number, its `at`, or its index (categorical).
