@@ -70,7 +70,10 @@ pub fn trajectories(run: &Path, title: &str, formation: bool) -> Result<Chart> {
     agents.sort_by_key(|a| agent_order(a));
     let mut series: Vec<Series> = agents
         .iter()
-        .map(|a| Series::xy(a.as_str(), Style::Line, p.paths[*a].iter().map(|&(_, x, y)| (x, y))))
+        .map(|a| {
+            let style = if a.starts_with("target") { Style::Dashed } else { Style::Line };
+            Series::xy(a.as_str(), style, p.paths[*a].iter().map(|&(_, x, y)| (x, y)))
+        })
         .collect();
     let goals: Vec<(f64, f64)> = p.goals.values().copied().collect();
     if formation && !goals.is_empty() {
@@ -90,7 +93,7 @@ pub fn trajectories(run: &Path, title: &str, formation: bool) -> Result<Chart> {
 /// The distance between every pair of UAVs over time, with the collision distance.
 pub fn pairwise(run: &Path, title: &str, d_coll: f64) -> Result<Chart> {
     let p = paths(run)?;
-    let mut agents: Vec<&String> = p.paths.keys().collect();
+    let mut agents: Vec<&String> = p.paths.keys().filter(|a| a.starts_with("uav")).collect();
     agents.sort_by_key(|a| agent_order(a));
     let at: Vec<BTreeMap<u64, (f64, f64)>> = agents
         .iter()

@@ -862,7 +862,11 @@ fn figures_and_report(s: &Sweep, fig_dir: &Path, report_path: &Path) -> anyhow::
                     let title = format!("{}: {label}", p.title);
                     let sc = Scenario::from_toml_str(&job.scenario).map_err(anyhow::Error::msg)?;
                     let chart = if kind == "trajectories" {
-                        figures::trajectories(&job.dir, &title, true)?
+                        figures::trajectories(
+                            &job.dir,
+                            &title,
+                            sc.mission == decswarm_core::scenario::Mission::Formation,
+                        )?
                     } else {
                         figures::pairwise(&job.dir, &title, p.hline.unwrap_or(sc.nbo.d_coll))?
                     };

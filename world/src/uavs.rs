@@ -182,8 +182,23 @@ pub async fn run(
             states[i] = step_noisy(&s, &c, &kin, &sc.uav.noise, &mut rng);
         }
         if let Some(tg) = targets.as_mut() {
+            // The targets' truth, as rows of their own (no control, goal or neighbours).
+            for (j, x) in tg.x.iter().enumerate() {
+                let (vx, vy) = (x[2], x[3]);
+                rows.push(format!(
+                    "{k},{t:.3},target-{j},{:.6},{:.6},{:.6},{:.6},,,,,",
+                    x[0],
+                    x[1],
+                    vx.hypot(vy),
+                    vy.atan2(vx)
+                ));
+            }
+            // Constant speed, as the thesis and DESIGN.md have it: the truth moves without
+            // process noise. The trackers' filters still model it as NCA with q (their
+            // assumed noise); with that noise in the truth too, a target's speed random-walks
+            // to over 100 m/s within the 75-s run and no 20-m/s UAV can follow.
             for x in tg.x.iter_mut() {
-                *x = tg.model.step_noisy(x, &mut rng);
+                *x = tg.model.predict(x);
             }
         }
         let alive: Vec<usize> = (0..n).filter(|&i| !dead[i]).collect();
