@@ -96,3 +96,23 @@ fn a_bad_sweep_file_exits_2_naming_the_key_and_runs_nothing() {
     assert!(stderr.contains("bad.toml") && stderr.contains("sensor_count"), "{stderr}");
     assert!(!out.join("bad/results.csv").exists());
 }
+
+#[test]
+fn plot_draws_a_runs_figures_from_its_files() {
+    let dir = tmpdir("plot");
+    let sc = variant("tracking-multi.toml", &dir, &[("max_ticks", "30")]);
+    let f = run(&sc, &dir.join("out"), std::time::Duration::from_secs(60));
+    assert_eq!(f.code, 0, "{}", f.stderr);
+    let (code, stdout, stderr) = decswarm(&["plot", f.out.to_str().unwrap()]);
+    assert_eq!(code, 0, "{stderr}");
+    for stem in ["trajectories", "pairwise", "tracking_err_m", "t_c_ms_mean"] {
+        let png = std::fs::read(f.out.join("figures").join(format!("{stem}.png"))).unwrap();
+        assert_eq!(&png[..4], b"\x89PNG", "{stem}");
+        assert!(stdout.contains(&format!("{stem}.svg")), "{stdout}");
+    }
+    // The targets' truth is drawn with the UAVs.
+    let svg = std::fs::read_to_string(f.out.join("figures/trajectories.svg")).unwrap();
+    assert!(svg.contains("target-2") && svg.contains("uav-4"), "legend names targets and UAVs");
+    let (code, _, stderr) = decswarm(&["plot", dir.to_str().unwrap()]);
+    assert_eq!(code, 2, "not a run directory: {stderr}");
+}

@@ -766,11 +766,7 @@ fn figures_and_report(s: &Sweep, fig_dir: &Path, report_path: &Path) -> anyhow::
                     legend: true,
                     ..Chart::default()
                 };
-                let (png, _) = decswarm_plot::draw(&chart, &fig_dir.join(&p.file))?;
-                writeln!(md, "![{}]({})\n", p.title, rel(report_dir, &png))?;
-                if !p.thesis.is_empty() {
-                    writeln!(md, "**Thesis.** {}\n", p.thesis.trim())?;
-                }
+                figure(&mut md, p, &chart, fig_dir, report_dir)?;
                 // The measured table: x down, series across.
                 writeln!(md, "**decswarm** ({yk}, mean ± sd over seeds, n runs):\n")?;
                 let cols: Vec<&String> = series_vals.iter().collect();
@@ -837,11 +833,7 @@ fn figures_and_report(s: &Sweep, fig_dir: &Path, report_path: &Path) -> anyhow::
                     legend: true,
                     ..Chart::default()
                 };
-                let (png, _) = decswarm_plot::draw(&chart, &fig_dir.join(&p.file))?;
-                writeln!(md, "![{}]({})\n", p.title, rel(report_dir, &png))?;
-                if !p.thesis.is_empty() {
-                    writeln!(md, "**Thesis.** {}\n", p.thesis.trim())?;
-                }
+                figure(&mut md, p, &chart, fig_dir, report_dir)?;
                 writeln!(
                     md,
                     "**decswarm** ({yk} over all ticks, mean ± sd; seeds averaged per tick in the figure):\n"
@@ -935,6 +927,16 @@ fn figures_and_report(s: &Sweep, fig_dir: &Path, report_path: &Path) -> anyhow::
         }
     }
     Ok(md)
+}
+
+/// Draws a plot's chart, and puts it and the thesis's claim into the report.
+fn figure(md: &mut String, p: &PlotSpec, chart: &Chart, fig_dir: &Path, report_dir: &Path) -> anyhow::Result<()> {
+    let (png, _) = decswarm_plot::draw(chart, &fig_dir.join(&p.file))?;
+    writeln!(md, "![{}]({})\n", p.title, rel(report_dir, &png))?;
+    if !p.thesis.is_empty() {
+        writeln!(md, "**Thesis.** {}\n", p.thesis.trim())?;
+    }
+    Ok(())
 }
 
 /// 3 significant digits.
