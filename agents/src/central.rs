@@ -41,7 +41,9 @@ pub async fn run(args: AgentArgs) -> Result<()> {
                 match decode::<UavStateMsg>(&s.payload().to_bytes()) {
                     Ok(m) if (m.id as usize) < sc.n_uavs() => {
                         let newer = latest.get(&(m.id as usize)).is_some_and(|o| o.tick > m.tick);
-                        if newer || !tick_near(m.tick, done_tick.map_or(0, |d| d + 1), 2, 2) {
+                        // Far behind is stale; ahead is allowed a long way: a central solve slower than a
+                        // realtime tick lets the UAVs run ahead, and it must be able to catch up.
+                        if newer || !tick_near(m.tick, done_tick.map_or(0, |d| d + 1), 2, 10_000) {
                             errors.stale();
                         } else if links.allow(&names[m.id as usize], m.tick) {
                             latest.insert(m.id as usize, m);
