@@ -123,10 +123,11 @@ fn wait_all(children: &mut [Child], timeout: Duration) -> bool {
 fn remote_uavs(h: &Hosts, run_id: &str, zcfg: &str, dir: &Path) -> Vec<Child> {
     let mut v = vec![];
     for id in 3..9 {
-        let (host, ep) = if id < 6 { (1, "tcp/10.77.1.1:7447") } else { (2, "tcp/10.77.2.1:7447") };
+        let (host, a) = if id < 6 { (1, "10.77.1.1") } else { (2, "10.77.2.1") };
+        let ep = format!("tcp/{a}:{}", port());
         let ids = id.to_string();
         let c = h
-            .cmd(host, &["agent", "uav", "--id", &ids, "--run", run_id, "--connect", ep, "--zenoh-config", zcfg])
+            .cmd(host, &["agent", "uav", "--id", &ids, "--run", run_id, "--connect", &ep, "--zenoh-config", zcfg])
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(std::fs::File::create(dir.join(format!("{run_id}-uav-{id}.log"))).unwrap())
@@ -137,7 +138,14 @@ fn remote_uavs(h: &Hosts, run_id: &str, zcfg: &str, dir: &Path) -> Vec<Child> {
     v
 }
 
+/// The router's port inside host A. Nothing else lives in that namespace, so any port is
+/// free there; it is derived from the pid only so that no port number is written down.
+fn port() -> u16 {
+    20_000 + (std::process::id() % 20_000) as u16
+}
+
 fn orchestrator(h: &Hosts, sc: &Path, out: &Path, run_id: &str, zcfg: &str) -> Child {
+    let listen = format!("tcp/0.0.0.0:{}", port());
     h.cmd(
         0,
         &[
@@ -147,9 +155,8 @@ fn orchestrator(h: &Hosts, sc: &Path, out: &Path, run_id: &str, zcfg: &str) -> C
             out.to_str().unwrap(),
             "--run-id",
             run_id,
-            // A fixed port is safe here: nothing else lives in this namespace.
             "--listen",
-            "tcp/0.0.0.0:7447",
+            &listen,
             "--remote",
             "uav:3-8",
             "--zenoh-config",

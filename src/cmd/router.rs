@@ -16,7 +16,7 @@ pub struct Args {
 
 pub fn run(args: Args) -> Result<(), CmdError> {
     if args.net.listen.is_empty() && args.net.zenoh_config.is_none() {
-        return Err(CmdError::input("give the router an endpoint with --listen, e.g. tcp/0.0.0.0:7447"));
+        return Err(CmdError::input("give the router an endpoint with --listen, e.g. tcp/0.0.0.0:<port>"));
     }
     super::role(async move {
         let config = decswarm_net::config(&args.net, "router")?;
