@@ -14,27 +14,12 @@ fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }
 
-/// `decswarm run` with extra flags, stdout and stderr piped.
-fn run_with(sc: &std::path::Path, out: &std::path::Path, flags: &[&str]) -> std::process::Child {
-    Command::new(bin())
-        .arg("run")
-        .arg(sc)
-        .arg("--out")
-        .arg(out)
-        .args(flags)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap()
-}
-
 #[test]
 fn a_remote_agent_joins_by_run_id_and_endpoint_alone() {
     let dir = tmpdir("remote");
     let sc = variant("formation-circle.toml", &dir, &[("max_ticks", "40")]);
     let out = dir.join("out");
-    let mut orch = run_with(&sc, &out, &["--remote", "uav:7-8", "--run-id", "joinme"]);
+    let mut orch = start_with(&sc, &out, &["--remote", "uav:7-8", "--run-id", "joinme"]);
     let (run_id, endpoint) = run_id_and_endpoint(&first_line(&mut orch));
     assert_eq!(run_id, "joinme");
     let agents: Vec<_> = [7, 8]
@@ -63,7 +48,7 @@ fn remote_agents_that_never_join_exit_2_listing_them_and_leave_nothing() {
     let dir = tmpdir("nojoin");
     let sc = variant("formation-circle.toml", &dir, &[]);
     let out = dir.join("out");
-    let child = run_with(&sc, &out, &["--remote", "uav:3-4", "--join-timeout", "3", "--run-id", "nojoin-run"]);
+    let child = start_with(&sc, &out, &["--remote", "uav:3-4", "--join-timeout", "3", "--run-id", "nojoin-run"]);
     let f = wait(child, &out, T);
     assert_eq!(f.code, 2, "{}", f.stderr);
     assert!(f.stderr.contains("uav-3, uav-4") && f.stderr.contains("within 3 s"), "{}", f.stderr);
@@ -88,7 +73,7 @@ fn a_run_works_through_an_external_router() {
     assert!(first_line(&mut router).starts_with("router "), "the router is up");
     let sc = variant("formation-circle.toml", &dir, &[("max_ticks", "40")]);
     let out = dir.join("out");
-    let f = wait(run_with(&sc, &out, &["--connect", &ep]), &out, T);
+    let f = wait(start_with(&sc, &out, &["--connect", &ep]), &out, T);
     // SAFETY: kill(2) on our own child.
     unsafe { libc::kill(router.id() as i32, libc::SIGTERM) };
     let _ = router.wait();
@@ -120,7 +105,7 @@ fn without_the_password_an_agent_cannot_join_nor_inject() {
     let sc = variant("formation-circle.toml", &dir, &[]);
     let out = dir.join("out");
     let cfg = router_cfg.to_str().unwrap();
-    let mut orch = run_with(
+    let mut orch = start_with(
         &sc,
         &out,
         &["--zenoh-config", cfg, "--remote", "uav:8", "--join-timeout", "8", "--run-id", "authrun"],

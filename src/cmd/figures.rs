@@ -7,7 +7,7 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use decswarm_plot::{Chart, Series, Style};
 
-/// A CSV file as its header and rows of cells (no quoting: decswarm's own files need none).
+/// A CSV file as its header and rows of cells; a cell may be quoted ("a,b", "say ""x""").
 pub struct Csv {
     pub header: Vec<String>,
     pub rows: Vec<Vec<String>>,
@@ -17,8 +17,8 @@ impl Csv {
     pub fn read(path: &Path) -> Result<Csv> {
         let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
         let mut lines = text.lines();
-        let header = lines.next().unwrap_or_default().split(',').map(str::to_string).collect();
-        let rows = lines.filter(|l| !l.is_empty()).map(|l| l.split(',').map(str::to_string).collect()).collect();
+        let header = split_csv(lines.next().unwrap_or_default());
+        let rows = lines.filter(|l| !l.is_empty()).map(split_csv).collect();
         Ok(Csv { header, rows })
     }
     pub fn col(&self, name: &str) -> Option<usize> {
@@ -33,6 +33,27 @@ impl Csv {
             .filter(|(_, v): &(f64, f64)| v.is_finite())
             .collect()
     }
+}
+
+/// Splits one CSV line; `""` inside quotes is a quote.
+fn split_csv(line: &str) -> Vec<String> {
+    let mut out = vec![];
+    let mut cur = String::new();
+    let mut quoted = false;
+    let mut chars = line.chars().peekable();
+    while let Some(c) = chars.next() {
+        match (c, quoted) {
+            ('"', true) if chars.peek() == Some(&'"') => {
+                cur.push('"');
+                chars.next();
+            }
+            ('"', _) => quoted = !quoted,
+            (',', false) => out.push(std::mem::take(&mut cur)),
+            _ => cur.push(c),
+        }
+    }
+    out.push(cur);
+    out
 }
 
 /// UAV paths from ticks.csv: agent → [(t, x, y)], and each agent's goal.

@@ -22,7 +22,7 @@ use decswarm_core::scenario::Scenario;
 use decswarm_plot::{mean_sd, Chart, Point, Series, Style};
 use serde::Deserialize;
 
-use super::figures;
+use super::figures::{self, Csv};
 use super::CmdError;
 
 #[derive(clap::Args)]
@@ -479,34 +479,16 @@ fn csv_cell(s: &str) -> String {
     }
 }
 
-/// Splits one results.csv line (cells may be quoted).
-fn split_csv(line: &str) -> Vec<String> {
-    let mut out = vec![];
-    let mut cur = String::new();
-    let mut quoted = false;
-    let mut chars = line.chars().peekable();
-    while let Some(c) = chars.next() {
-        match (c, quoted) {
-            ('"', true) if chars.peek() == Some(&'"') => {
-                cur.push('"');
-                chars.next();
-            }
-            ('"', _) => quoted = !quoted,
-            (',', false) => out.push(std::mem::take(&mut cur)),
-            _ => cur.push(c),
-        }
-    }
-    out.push(cur);
-    out
-}
-
 fn read_results(s: &Sweep) -> Result<Vec<BTreeMap<String, String>>, CmdError> {
     let path = s.dir.join("results.csv");
-    let Ok(text) = std::fs::read_to_string(&path) else { return Ok(vec![]) };
-    let mut lines = text.lines();
-    let Some(h) = lines.next() else { return Ok(vec![]) };
-    let h = split_csv(h);
-    if h != header(s) {
+    if !path.exists() {
+        return Ok(vec![]);
+    }
+    let csv = Csv::read(&path).map_err(|e| input_err(&path, e))?;
+    if csv.header.is_empty() || csv.header == [""] {
+        return Ok(vec![]);
+    }
+    if csv.header != header(s) {
         return Err(input_err(
             &path,
             format!(
@@ -515,7 +497,7 @@ fn read_results(s: &Sweep) -> Result<Vec<BTreeMap<String, String>>, CmdError> {
             ),
         ));
     }
-    Ok(lines.filter(|l| !l.is_empty()).map(|l| h.iter().cloned().zip(split_csv(l)).collect()).collect())
+    Ok(csv.rows.into_iter().map(|r| csv.header.iter().cloned().zip(r).collect()).collect())
 }
 
 fn done_runs(s: &Sweep) -> Result<BTreeSet<(String, u64)>, CmdError> {
@@ -592,7 +574,9 @@ fn run_one(exe: &Path, s: &Sweep, job: &Job) -> bool {
         return false;
     }
     let log = std::fs::File::create(job.dir.with_extension("log")).ok();
-    let status = Command::new(exe)
+    // How the run exited does not matter here: a summary that is not interrupted is a
+    // finished run, and its `end_reason` column says how it ended.
+    let _ = Command::new(exe)
         .arg("run")
         .arg(&sc_path)
         .arg("--out")
@@ -628,9 +612,6 @@ fn run_one(exe: &Path, s: &Sweep, job: &Job) -> bool {
     }
     line += &row.iter().map(|c| csv_cell(c)).collect::<Vec<_>>().join(",");
     line.push('\n');
-    // A run that wrote a summary and was not interrupted counts as done, whatever its exit
-    // status: its `end_reason` column says how it ended.
-    let _ = status;
     f.write_all(line.as_bytes()).is_ok()
 }
 

@@ -63,11 +63,17 @@ pub fn run(scenario: &Path, out: &Path, timeout: Duration) -> Finished {
 
 /// Starts `decswarm run SCENARIO --out OUT` with piped stdout and stderr.
 pub fn start(scenario: &Path, out: &Path) -> Child {
+    start_with(scenario, out, &[])
+}
+
+/// `start` with extra flags for `decswarm run`.
+pub fn start_with(scenario: &Path, out: &Path, flags: &[&str]) -> Child {
     Command::new(bin())
         .arg("run")
         .arg(scenario)
         .arg("--out")
         .arg(out)
+        .args(flags)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
