@@ -36,6 +36,11 @@ enum Command {
     Flood(cmd::flood::Args),
     /// Solve NBO instances from a JSON file and print one JSON line per instance.
     Solve(cmd::solve::Args),
+    /// The tick protocol alone (no model, no computation) over real processes: the floor for ticks/s.
+    Echo(cmd::echo::Args),
+    /// One process of `decswarm echo`.
+    #[command(hide = true)]
+    EchoNode(cmd::echo::NodeArgs),
 }
 
 #[derive(Subcommand)]
@@ -49,6 +54,7 @@ enum Role {
 }
 
 fn main() -> ExitCode {
+    cmd::set_zenoh_runtime();
     let cli = Cli::parse();
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -59,6 +65,8 @@ fn main() -> ExitCode {
         .init();
     let result = match cli.command {
         Command::Solve(a) => cmd::solve::run(a),
+        Command::Echo(a) => cmd::echo::run(a),
+        Command::EchoNode(a) => cmd::echo::node(a),
         Command::Run(a) => cmd::run::run(a),
         Command::Inject(a) => cmd::inject::run(a),
         Command::Router(a) => cmd::router::run(a),

@@ -1,5 +1,6 @@
 //! One file per subcommand.
 
+pub mod echo;
 pub mod figures;
 pub mod flood;
 pub mod inject;
@@ -52,6 +53,22 @@ impl fmt::Display for InputError {
 }
 
 impl std::error::Error for InputError {}
+
+/// zenoh's runtimes, for every process: receive and transmit hand their work to one
+/// application thread, so a message costs no thread hop inside zenoh, and with the agents'
+/// callbacks a process's whole hot path is that one thread. `decswarm echo` (the protocol
+/// alone, 9 UAVs): 710 ticks/s with the rx handover alone → 880 with this. It is safe only
+/// because TCP links do not linger on close (`.cargo/config.toml`): a lingering close() of
+/// a link to a cut-off host blocked the one thread for 10 s.
+pub const ZENOH_RUNTIME: &str = "(rx: (handover: app), tx: (handover: app), app: (worker_threads: 1))";
+
+/// Sets ZENOH_RUNTIME unless the user did (children inherit it). Call before any thread
+/// exists: zenoh reads it when it creates its runtimes, on first use.
+pub fn set_zenoh_runtime() {
+    if std::env::var_os("ZENOH_RUNTIME").is_none() {
+        std::env::set_var("ZENOH_RUNTIME", ZENOH_RUNTIME);
+    }
+}
 
 /// Runs a role on a small tokio runtime (two workers: the machine has two cores and a
 /// swarm runs many processes at once).

@@ -97,18 +97,8 @@ pub fn run(args: Args) -> Result<(), CmdError> {
         observes: setup.observes.clone(),
         edges: setup.graph.edges().iter().map(|&(a, b)| (a as u32, b as u32)).collect(),
     };
-    // Zenoh's receive runtime hands its work to the application runtime: one thread hop
-    // less per message. Measured on the 9-UAV lockstep formation (1000 ticks): ~410 → ~470
-    // ticks/s. A user's own ZENOH_RUNTIME wins; children inherit the environment.
-    if std::env::var_os(ZENOH_RUNTIME).is_none() {
-        // No other thread exists yet; the runtimes are created after this.
-        std::env::set_var(ZENOH_RUNTIME, ZENOH_RUNTIME_DEFAULT);
-    }
     super::role(orchestrate(args, sc, reply, run_id, out, remote))
 }
-
-const ZENOH_RUNTIME: &str = "ZENOH_RUNTIME";
-const ZENOH_RUNTIME_DEFAULT: &str = "(rx: (handover: app), app: (worker_threads: 2))";
 
 struct Children {
     procs: Vec<(String, Child)>,

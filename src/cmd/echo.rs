@@ -1,0 +1,265 @@
+//! `decswarm echo`: the tick protocol alone, with no model and no computation, as a floor
+//! for `ticks_per_s`. It hosts a router on a free loopback port, spawns one world and N UAV
+//! processes, and runs the formation's three hops per tick: the world sends every UAV its
+//! navigation, each UAV sends its state to every other, and once it holds all N − 1 states
+//! of the tick it sends its control; the world starts the next tick when it holds all N
+//! controls. Messages are the size of the real ones.
+//!
+//! `--delivery channel` hands each sample to the process's own task through a channel (as
+//! the agents did up to 0.3); `--delivery callback` handles it on zenoh's receive thread.
+
+use std::process::Stdio;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use decswarm_net::zenoh::Wait;
+use decswarm_net::ConnectArgs;
+
+use super::CmdError;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Number of UAV processes.
+    #[arg(long, default_value_t = 9)]
+    uavs: usize,
+    /// Ticks to run (the first 10 warm up and are not timed).
+    #[arg(long, default_value_t = 2000)]
+    ticks: u64,
+    /// How a process takes its samples: `channel` or `callback`.
+    #[arg(long, default_value = "callback")]
+    delivery: String,
+}
+
+#[derive(clap::Args)]
+pub struct NodeArgs {
+    #[arg(long)]
+    role: String,
+    #[arg(long, default_value_t = 0)]
+    id: usize,
+    #[arg(long)]
+    uavs: usize,
+    #[arg(long)]
+    ticks: u64,
+    #[arg(long)]
+    delivery: String,
+    #[arg(long)]
+    prefix: String,
+    #[command(flatten)]
+    net: ConnectArgs,
+}
+
+const WARMUP: u64 = 10;
+
+pub fn run(args: Args) -> Result<(), CmdError> {
+    if args.uavs < 2 || args.ticks <= WARMUP {
+        return Err(CmdError::input(format!("--uavs must be at least 2 and --ticks more than {WARMUP}")));
+    }
+    if !matches!(args.delivery.as_str(), "channel" | "callback") {
+        return Err(CmdError::input(format!("--delivery `{}`: use `channel` or `callback`", args.delivery)));
+    }
+    super::role(async move {
+        let port = decswarm_net::free_loopback_port()?;
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let net = ConnectArgs { listen: vec![endpoint.clone()], ..Default::default() };
+        let _router = decswarm_net::open(decswarm_net::config(&net, "router")?).await?;
+        let prefix = format!("echo/{:08x}", rand::random::<u32>());
+        let exe = std::env::current_exe()?;
+        let mut children = vec![];
+        for (role, id) in std::iter::once(("world", 0)).chain((0..args.uavs).map(|i| ("uav", i))) {
+            let mut c = tokio::process::Command::new(&exe);
+            c.args(["echo-node", "--role", role, "--id", &id.to_string(), "--uavs", &args.uavs.to_string()])
+                .args(["--ticks", &args.ticks.to_string(), "--delivery", &args.delivery, "--prefix", &prefix])
+                .args(["--connect", &endpoint])
+                .stdout(if role == "world" { Stdio::inherit() } else { Stdio::null() })
+                .kill_on_drop(true)
+                .process_group(0);
+            children.push(c.spawn()?);
+        }
+        // The world prints the figure and exits; then the UAVs are stopped.
+        let world = tokio::time::timeout(Duration::from_secs(120), children[0].wait()).await;
+        for c in children.iter_mut() {
+            let _ = c.start_kill();
+            let _ = c.wait().await;
+        }
+        match world {
+            Ok(Ok(status)) if status.success() => Ok(()),
+            Ok(Ok(status)) => anyhow::bail!("the echo world failed ({status})"),
+            _ => anyhow::bail!("the echo world did not finish within 120 s"),
+        }
+    })
+}
+
+/// Sizes of the real messages (bincode): nav ≈ 50 B, state ≈ 60 B, control ≈ 70 B.
+fn payload(tick: u64, id: usize, len: usize) -> Vec<u8> {
+    let mut v = vec![0u8; len];
+    v[..8].copy_from_slice(&tick.to_le_bytes());
+    v[8..16].copy_from_slice(&(id as u64).to_le_bytes());
+    v
+}
+
+fn header(b: &[u8]) -> (u64, usize) {
+    (u64::from_le_bytes(b[..8].try_into().unwrap()), u64::from_le_bytes(b[8..16].try_into().unwrap()) as usize)
+}
+
+pub fn node(args: NodeArgs) -> Result<(), CmdError> {
+    super::role(async move {
+        let session = decswarm_net::open(decswarm_net::config(&args.net, "client")?).await?;
+        let p = args.prefix.clone();
+        let n = args.uavs;
+        let ready = session.liveliness().declare_subscriber(format!("{p}/alive/*")).history(true).await;
+        let ready = ready.map_err(anyhow::Error::msg)?;
+        if args.role == "world" {
+            let navs: Vec<_> = (0..n).map(|i| session.declare_publisher(format!("{p}/nav/{i}")).wait()).collect();
+            let navs = navs.into_iter().collect::<Result<Vec<_>, _>>().map_err(anyhow::Error::msg)?;
+            let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<u64>();
+            // The controls of the current tick, counted where they arrive.
+            let count = Arc::new(Mutex::new((0u64, 0usize)));
+            let _sub;
+            let _sub2;
+            if args.delivery == "callback" {
+                let c = count.clone();
+                _sub = Some(
+                    session
+                        .declare_subscriber(format!("{p}/control/*"))
+                        .callback(move |s| {
+                            let (tick, _) = header(&s.payload().to_bytes());
+                            let mut g = c.lock().unwrap();
+                            if tick == g.0 {
+                                g.1 += 1;
+                                if g.1 == n {
+                                    let _ = tx.send(tick);
+                                }
+                            }
+                        })
+                        .await
+                        .map_err(anyhow::Error::msg)?,
+                );
+                _sub2 = None;
+            } else {
+                let sub = session.declare_subscriber(format!("{p}/control/*")).await.map_err(anyhow::Error::msg)?;
+                let c = count.clone();
+                tokio::spawn(async move {
+                    while let Ok(s) = sub.recv_async().await {
+                        let (tick, _) = header(&s.payload().to_bytes());
+                        let mut g = c.lock().unwrap();
+                        if tick == g.0 {
+                            g.1 += 1;
+                            if g.1 == n {
+                                let _ = tx.send(tick);
+                            }
+                        }
+                    }
+                });
+                _sub = None;
+                _sub2 = Some(());
+            }
+            // Wait for every UAV's token.
+            let mut seen = std::collections::BTreeSet::new();
+            while seen.len() < n {
+                let s = ready.recv_async().await.map_err(anyhow::Error::msg)?;
+                seen.insert(s.key_expr().as_str().to_string());
+            }
+            tokio::time::sleep(Duration::from_millis(200)).await;
+            let mut t0 = Instant::now();
+            for k in 0..args.ticks {
+                if k == WARMUP {
+                    t0 = Instant::now();
+                }
+                *count.lock().unwrap() = (k, 0);
+                for (i, nav) in navs.iter().enumerate() {
+                    nav.put(payload(k, i, 50)).wait().map_err(anyhow::Error::msg)?;
+                }
+                loop {
+                    match tokio::time::timeout(Duration::from_secs(5), rx.recv()).await {
+                        Ok(Some(t)) if t == k => break,
+                        Ok(Some(_)) => continue,
+                        _ => anyhow::bail!("tick {k}: the controls did not arrive"),
+                    }
+                }
+            }
+            let s = t0.elapsed().as_secs_f64();
+            println!(
+                "echo: {n} UAVs, {} ticks, delivery {}: {:.0} ticks/s ({:.0} µs per tick)",
+                args.ticks - WARMUP,
+                args.delivery,
+                (args.ticks - WARMUP) as f64 / s,
+                s * 1e6 / (args.ticks - WARMUP) as f64
+            );
+            return Ok(());
+        }
+        // A UAV.
+        let me = args.id;
+        let state_pub = session.declare_publisher(format!("{p}/state/{me}")).await.map_err(anyhow::Error::msg)?;
+        let control_pub = session.declare_publisher(format!("{p}/control/{me}")).await.map_err(anyhow::Error::msg)?;
+        let state_pub = Arc::new(state_pub);
+        let control_pub = Arc::new(control_pub);
+        // (tick, states of that tick, nav seen)
+        let st = Arc::new(Mutex::new((u64::MAX, 0usize, false)));
+        let on_nav = {
+            let (st, sp, cp) = (st.clone(), state_pub.clone(), control_pub.clone());
+            move |b: &[u8]| {
+                let (tick, _) = header(b);
+                let done = {
+                    let mut g = st.lock().unwrap();
+                    if g.0 != tick {
+                        *g = (tick, 0, true);
+                    } else {
+                        g.2 = true;
+                    }
+                    g.1 == n - 1
+                };
+                let _ = sp.put(payload(tick, me, 60)).wait();
+                if done {
+                    let _ = cp.put(payload(tick, me, 70)).wait();
+                }
+            }
+        };
+        let on_state = {
+            let (st, cp) = (st.clone(), control_pub.clone());
+            move |b: &[u8]| {
+                let (tick, from) = header(b);
+                if from == me {
+                    return;
+                }
+                let done = {
+                    let mut g = st.lock().unwrap();
+                    if g.0 != tick {
+                        *g = (tick, 0, false);
+                    }
+                    g.1 += 1;
+                    g.1 == n - 1 && g.2
+                };
+                if done {
+                    let _ = cp.put(payload(tick, me, 70)).wait();
+                }
+            }
+        };
+        let _subs;
+        if args.delivery == "callback" {
+            let a = session
+                .declare_subscriber(format!("{p}/nav/{me}"))
+                .callback(move |s| on_nav(&s.payload().to_bytes()))
+                .await
+                .map_err(anyhow::Error::msg)?;
+            let b = session
+                .declare_subscriber(format!("{p}/state/*"))
+                .callback(move |s| on_state(&s.payload().to_bytes()))
+                .await
+                .map_err(anyhow::Error::msg)?;
+            _subs = (a, b);
+            let _token = session.liveliness().declare_token(format!("{p}/alive/{me}")).await;
+            std::future::pending::<()>().await;
+        } else {
+            let nav = session.declare_subscriber(format!("{p}/nav/{me}")).await.map_err(anyhow::Error::msg)?;
+            let states = session.declare_subscriber(format!("{p}/state/*")).await.map_err(anyhow::Error::msg)?;
+            let _token = session.liveliness().declare_token(format!("{p}/alive/{me}")).await;
+            loop {
+                tokio::select! {
+                    s = nav.recv_async() => { let Ok(s) = s else { break }; on_nav(&s.payload().to_bytes()) }
+                    s = states.recv_async() => { let Ok(s) = s else { break }; on_state(&s.payload().to_bytes()) }
+                }
+            }
+        }
+        Ok(())
+    })
+}
