@@ -1,7 +1,8 @@
 //! `decswarm agent uav`: one UAV's on-board computer.
 
-use std::collections::HashMap;
-use std::time::Instant;
+use std::collections::{BTreeSet, HashMap};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
 
 use anyhow::Result;
 use decswarm_core::kalman::Estimate;
@@ -11,11 +12,13 @@ use decswarm_core::nbo::{
 use decswarm_core::scenario::{Clock, ControlMode, Mission, Neighbourhood, Scenario};
 use decswarm_core::target::TargetModel;
 use decswarm_core::UavState;
+use decswarm_net::zenoh::{pubsub::Publisher, Wait};
 use decswarm_net::{publisher, send, tick_near, Delayed, Errors, LinkFilter, Liveness};
-use decswarm_proto::{decode, ControlMsg, Nav, Plan, TargetEstimate, UavStateMsg};
+use decswarm_proto::{decode, encode, ControlMsg, Nav, Plan, TargetEstimate, UavStateMsg};
 use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
+use tokio::sync::Notify;
 
-use crate::common::{drain_ctl, from_wire, handle_ctl, neighbour_wait, start, to_wire, wire_status, AgentArgs};
+use crate::common::{from_wire, handle_ctl, neighbour_wait, start, to_wire, wire_status, AgentArgs};
 
 fn state_of(w: &[f64; 4]) -> UavState {
     UavState { x: w[0], y: w[1], v: w[2], heading: w[3] }
@@ -47,162 +50,346 @@ pub fn tracking_prior(sc: &Scenario, model: &TargetModel, first_z: [f64; 2]) -> 
     Estimate::new(x, DMatrix::from_diagonal(&diag))
 }
 
+/// Everything one UAV knows. zenoh's receive callbacks (navigation, neighbour states,
+/// plans, `ctl`) update it and make the decision on the spot, so a message costs no hop
+/// to another thread; the agent's own task only looks after timers and deaths.
+struct Uav {
+    sc: Scenario,
+    me: usize,
+    goal: [f64; 2],
+    my_target: u32,
+    centralized: bool,
+    model: TargetModel,
+    kf: Option<Estimate>,
+    solver: NboSolver,
+    prev: Option<(Vec<usize>, Vec<f64>)>,
+    latest: HashMap<usize, UavStateMsg>,
+    plan: Option<Plan>,
+    /// The tick waiting for its decision: (tick, own state, when its navigation came).
+    pending: Option<(u64, UavState, Instant)>,
+    wait: Duration,
+    errors: Errors,
+    /// Link faults are enforced here, on the receiving side.
+    links: LinkFilter,
+    names: Vec<String>,
+    delayed: Delayed<UavStateMsg>,
+    /// The last tick of our own navigation: messages far from it are stale.
+    cur: Option<u64>,
+    /// UAVs whose liveliness token went away.
+    dead: BTreeSet<usize>,
+    stop: bool,
+    /// When the agent's task next looks at the timers; a callback that needs it sooner
+    /// wakes it.
+    armed: Instant,
+}
+
+/// How often the agent's task wakes at the latest (error reports go out this often).
+const IDLE_WAKE: Duration = Duration::from_millis(100);
+
+impl Uav {
+    /// Navigation of a new tick: update the tracking filter; the own state message to send.
+    fn on_nav(&mut self, bytes: &[u8]) -> Option<UavStateMsg> {
+        let n = match decode::<Nav>(bytes) {
+            Ok(n) => n,
+            Err(e) => {
+                self.errors.decode(&e);
+                return None;
+            }
+        };
+        if !self.cur.map_or(n.tick <= 2, |c| n.tick > c && n.tick <= c + 2) {
+            self.errors.stale();
+            return None;
+        }
+        self.cur = Some(n.tick);
+        if let Some(m) = &n.meas {
+            let z = Vector2::new(m.z[0], m.z[1]);
+            let r = Matrix2::new(m.r[0], m.r[1], m.r[2], m.r[3]);
+            let (sc, model) = (&self.sc, &self.model);
+            let e = self.kf.get_or_insert_with(|| tracking_prior(sc, model, m.z));
+            if n.tick > 0 {
+                e.predict(model);
+            }
+            if e.update(model, &z, &r).is_err() {
+                tracing::warn!("singular innovation at tick {}", n.tick);
+            }
+        }
+        let estimate = self.kf.as_ref().map(|e| {
+            let (x, p) = to_wire(e);
+            TargetEstimate { target: self.my_target, x, p }
+        });
+        self.pending = Some((n.tick, state_of(&n.state), Instant::now()));
+        Some(UavStateMsg { tick: n.tick, id: self.me as u32, state: n.state, goal: self.goal, estimate })
+    }
+
+    /// A neighbour's state. Returns true if the agent's task must wake sooner (a delay fault
+    /// holds the message).
+    fn on_state(&mut self, bytes: &[u8]) -> bool {
+        match decode::<UavStateMsg>(bytes) {
+            Ok(m) if m.id as usize != self.me && (m.id as usize) < self.sc.n_uavs() => {
+                if !tick_near(m.tick, self.cur.unwrap_or(0), 2, 2) {
+                    self.errors.stale();
+                    return false;
+                }
+                let from = &self.names[m.id as usize];
+                if !self.links.allow(from, m.tick) {
+                    return false;
+                }
+                match self.links.delay(from) {
+                    Some(d) => {
+                        let due = Instant::now() + d;
+                        self.delayed.push(due, m);
+                        due < self.armed
+                    }
+                    None => {
+                        take_state(&mut self.latest, m, &mut self.errors);
+                        false
+                    }
+                }
+            }
+            Ok(_) => false,
+            Err(e) => {
+                self.errors.decode(&e);
+                false
+            }
+        }
+    }
+
+    fn on_plan(&mut self, bytes: &[u8]) {
+        match decode::<Plan>(bytes) {
+            Ok(p) if !tick_near(p.tick, self.cur.unwrap_or(0), 2, 2) => self.errors.stale(),
+            Ok(p) => {
+                if self.links.allow("central-0", p.tick) {
+                    self.plan = Some(p)
+                }
+            }
+            Err(e) => self.errors.decode(&e),
+        }
+    }
+
+    /// Decides the pending tick as soon as its inputs are complete, or its wait ran out.
+    fn step(&mut self) -> Option<ControlMsg> {
+        for m in self.delayed.take_due(Instant::now()) {
+            take_state(&mut self.latest, m, &mut self.errors);
+        }
+        let (k, me_state, since) = self.pending?;
+        let expired = since.elapsed() >= self.wait;
+        let ready = if self.centralized {
+            self.plan.as_ref().is_some_and(|p| p.tick == k)
+        } else {
+            // A neighbour counts if it is alive and its message of this tick is not lost
+            // on a faulty link (the filter knows that in advance; see LinkFilter).
+            (0..self.sc.n_uavs())
+                .filter(|&i| i != self.me && !self.dead.contains(&i) && self.links.allow(&self.names[i], k))
+                .all(|i| self.latest.get(&i).is_some_and(|m| m.tick == k))
+        };
+        let plan_lost = self.centralized && !self.links.allow("central-0", k);
+        if ready || (expired && !self.centralized) {
+            self.pending = None;
+            if self.centralized {
+                let p = self.plan.as_ref().filter(|p| p.tick == k)?;
+                let c = p.controls.iter().find(|(i, _)| *i as usize == self.me)?.1;
+                Some(ControlMsg {
+                    tick: k,
+                    id: self.me as u32,
+                    f: c[0],
+                    phi: c[1],
+                    solve_us: p.solve_us,
+                    status: p.status,
+                    neighbours: vec![],
+                    estimate: self.kf.as_ref().map(|e| [e.x[0], e.x[1]]),
+                })
+            } else {
+                Some(decide(
+                    &self.sc,
+                    self.me,
+                    me_state,
+                    self.goal,
+                    self.my_target,
+                    &self.kf,
+                    &self.model,
+                    &self.latest,
+                    &self.dead,
+                    k,
+                    &mut self.solver,
+                    &mut self.prev,
+                ))
+            }
+        } else {
+            if (expired || plan_lost) && self.centralized {
+                self.pending = None; // no plan in time: the world holds the last control
+            }
+            None
+        }
+    }
+
+    /// When the agent's task must look next: the pending tick's wait, a held message, or
+    /// the idle wake.
+    fn next_wake(&self) -> Instant {
+        let mut t = Instant::now() + IDLE_WAKE;
+        if let Some((_, _, since)) = self.pending {
+            t = t.min(since + self.wait);
+        }
+        if let Some(d) = self.delayed.next_due() {
+            t = t.min(d);
+        }
+        t
+    }
+}
+
+fn lock(u: &Mutex<Uav>) -> std::sync::MutexGuard<'_, Uav> {
+    u.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn put_now(p: &Publisher<'static>, bytes: Vec<u8>) {
+    if let Err(e) = p.put(bytes).wait() {
+        tracing::warn!("put {}: {e}", p.key_expr());
+    }
+}
+
 pub async fn run(args: AgentArgs) -> Result<()> {
     let j = start(&args).await?;
     let (session, keys, reply, sc) = (&j.session, &j.keys, &j.reply, &j.sc);
     let me = args.id;
     anyhow::ensure!(me < sc.n_uavs(), "uav id {me} is out of range (the run has {} UAVs)", sc.n_uavs());
-    let nav = session.declare_subscriber(keys.nav(me)).await.map_err(anyhow::Error::msg)?;
-    let states = session.declare_subscriber(keys.state_all()).await.map_err(anyhow::Error::msg)?;
-    let plans = session.declare_subscriber(keys.plan()).await.map_err(anyhow::Error::msg)?;
-    let ctl = session.declare_subscriber(keys.ctl()).await.map_err(anyhow::Error::msg)?;
     let mut live = Liveness::new(session, keys).await?;
-    let state_pub = publisher(session, keys.state(me)).await?;
-    let control_pub = publisher(session, keys.control(me)).await?;
+    let state_pub = Arc::new(publisher(session, keys.state(me)).await?);
+    let control_pub = Arc::new(publisher(session, keys.control(me)).await?);
+    let uav = Arc::new(Mutex::new(Uav {
+        sc: sc.clone(),
+        me,
+        goal: reply.goals.get(me).copied().unwrap_or([0.0, 0.0]),
+        my_target: reply.observes.get(me).copied().unwrap_or(0),
+        centralized: sc.control == ControlMode::Centralized,
+        model: TargetModel::new(sc.tracking.target_model, sc.dt, sc.tracking.q),
+        kf: None,
+        solver: NboSolver::new(solver_options(sc)),
+        prev: None,
+        latest: HashMap::new(),
+        plan: None,
+        pending: None,
+        wait: neighbour_wait(sc),
+        errors: Errors::new(keys, "uav", me),
+        links: LinkFilter::new(&format!("uav-{me}"), sc.seed),
+        names: (0..sc.n_uavs()).map(|i| format!("uav-{i}")).collect(),
+        delayed: Delayed::default(),
+        cur: None,
+        dead: BTreeSet::new(),
+        stop: false,
+        armed: Instant::now(),
+    }));
+    let wake = Arc::new(Notify::new());
+    // Callbacks run on zenoh's receive thread, in the order the messages arrived: a link
+    // fault published before tick k's navigation applies to tick k (lockstep order).
+    let decide_and_send = {
+        let (uav, control_pub) = (uav.clone(), control_pub.clone());
+        move || {
+            let c = lock(&uav).step();
+            if let Some(c) = c {
+                put_now(&control_pub, encode(&c));
+            }
+        }
+    };
+    let _nav = {
+        let (uav, state_pub, wake, decide) = (uav.clone(), state_pub.clone(), wake.clone(), decide_and_send.clone());
+        session
+            .declare_subscriber(keys.nav(me))
+            .callback(move |s| {
+                let (msg, sooner) = {
+                    let mut u = lock(&uav);
+                    let m = u.on_nav(&s.payload().to_bytes());
+                    let sooner = u.pending.is_some_and(|(_, _, t)| t + u.wait < u.armed);
+                    (m, sooner)
+                };
+                // The own state goes out before the decision, so that no neighbour waits on it.
+                if let Some(m) = msg {
+                    put_now(&state_pub, encode(&m));
+                    decide();
+                }
+                if sooner {
+                    wake.notify_one();
+                }
+            })
+            .await
+            .map_err(anyhow::Error::msg)?
+    };
+    let _states = {
+        let (uav, wake, decide) = (uav.clone(), wake.clone(), decide_and_send.clone());
+        session
+            .declare_subscriber(keys.state_all())
+            .callback(move |s| {
+                if lock(&uav).on_state(&s.payload().to_bytes()) {
+                    wake.notify_one();
+                }
+                decide();
+            })
+            .await
+            .map_err(anyhow::Error::msg)?
+    };
+    let _plans = {
+        let (uav, decide) = (uav.clone(), decide_and_send.clone());
+        session
+            .declare_subscriber(keys.plan())
+            .callback(move |s| {
+                lock(&uav).on_plan(&s.payload().to_bytes());
+                decide();
+            })
+            .await
+            .map_err(anyhow::Error::msg)?
+    };
+    let _ctl = {
+        let (uav, wake) = (uav.clone(), wake.clone());
+        session
+            .declare_subscriber(keys.ctl())
+            .callback(move |s| {
+                let mut u = lock(&uav);
+                let u = &mut *u;
+                if handle_ctl(&s.payload().to_bytes(), &mut u.links, &mut u.errors) {
+                    u.stop = true;
+                    wake.notify_one();
+                }
+            })
+            .await
+            .map_err(anyhow::Error::msg)?
+    };
     // The token goes last: once the orchestrator sees it, every subscription is in place.
     let _token = session.liveliness().declare_token(keys.alive("uav", me)).await.map_err(anyhow::Error::msg)?;
-    let goal = reply.goals.get(me).copied().unwrap_or([0.0, 0.0]);
-    let my_target = reply.observes.get(me).copied().unwrap_or(0);
-    let centralized = sc.control == ControlMode::Centralized;
-    let model = TargetModel::new(sc.tracking.target_model, sc.dt, sc.tracking.q);
-    let mut kf: Option<Estimate> = None;
-    let mut solver = NboSolver::new(solver_options(sc));
-    let mut prev: Option<(Vec<usize>, Vec<f64>)> = None;
-    let mut latest: HashMap<usize, UavStateMsg> = HashMap::new();
-    let mut plan: Option<Plan> = None;
-    let mut pending: Option<(u64, UavState, Instant)> = None;
-    let wait = neighbour_wait(sc);
-    let mut errors = Errors::new(keys, "uav", me);
-    // Link faults are enforced here, on the receiving side.
-    let mut links = LinkFilter::new(&format!("uav-{me}"), sc.seed);
-    let names: Vec<String> = (0..sc.n_uavs()).map(|i| format!("uav-{i}")).collect();
-    let mut delayed: Delayed<UavStateMsg> = Delayed::default();
-    // The last tick of our own navigation: messages far from it are stale.
-    let mut cur: Option<u64> = None;
 
-    'run: loop {
-        errors.report(session, false).await;
-        for m in delayed.take_due(Instant::now()) {
-            take_state(&mut latest, m, &mut errors);
-        }
-        // Decide as soon as this tick's inputs are complete, or the wait ran out.
-        if let Some((k, me_state, since)) = pending {
-            let expired = since.elapsed() >= wait;
-            let ready = if centralized {
-                plan.as_ref().is_some_and(|p| p.tick == k)
-            } else {
-                // A neighbour counts if it is alive and its message of this tick is not lost
-                // on a faulty link (the filter knows that in advance; see LinkFilter).
-                (0..sc.n_uavs())
-                    .filter(|&i| i != me && live.uav_live(i) && links.allow(&names[i], k))
-                    .all(|i| latest.get(&i).is_some_and(|m| m.tick == k))
-            };
-            let plan_lost = centralized && !links.allow("central-0", k);
-            if ready || (expired && !centralized) {
-                let msg = if centralized {
-                    let p = plan.as_ref().filter(|p| p.tick == k);
-                    p.and_then(|p| p.controls.iter().find(|(i, _)| *i as usize == me).map(|(_, c)| (p, *c))).map(
-                        |(p, c)| ControlMsg {
-                            tick: k,
-                            id: me as u32,
-                            f: c[0],
-                            phi: c[1],
-                            solve_us: p.solve_us,
-                            status: p.status,
-                            neighbours: vec![],
-                            estimate: kf.as_ref().map(|e| [e.x[0], e.x[1]]),
-                        },
-                    )
-                } else {
-                    Some(decide(
-                        sc,
-                        me,
-                        me_state,
-                        goal,
-                        my_target,
-                        &kf,
-                        &model,
-                        &latest,
-                        &live,
-                        k,
-                        &mut solver,
-                        &mut prev,
-                    ))
-                };
-                if let Some(m) = msg {
-                    send(&control_pub, &m).await;
-                }
-                pending = None;
-            } else if (expired || plan_lost) && centralized {
-                pending = None; // no plan in time: the world holds the last control
+    loop {
+        let until = {
+            let mut u = lock(&uav);
+            if u.stop {
+                break;
             }
-        }
-        let mut sleep_for = pending.map(|(_, _, since)| wait.saturating_sub(since.elapsed())).unwrap_or(wait);
-        if let Some(d) = delayed.next_due() {
-            sleep_for = sleep_for.min(d.saturating_duration_since(Instant::now()));
-        }
+            u.armed = u.next_wake();
+            u.armed
+        };
         tokio::select! {
-            s = nav.recv_async() => {
-                let Ok(s) = s else { break };
-                // Link commands published before this tick apply to it (lockstep order).
-                if drain_ctl(&ctl, &mut links, &mut errors) { break 'run; }
-                let n = match decode::<Nav>(&s.payload().to_bytes()) {
-                    Ok(n) => n,
-                    Err(e) => { errors.decode(&e); continue }
-                };
-                if !cur.map_or(n.tick <= 2, |c| n.tick > c && n.tick <= c + 2) { errors.stale(); continue }
-                cur = Some(n.tick);
-                let st = state_of(&n.state);
-                if let Some(m) = &n.meas {
-                    let z = Vector2::new(m.z[0], m.z[1]);
-                    let r = Matrix2::new(m.r[0], m.r[1], m.r[2], m.r[3]);
-                    let e = kf.get_or_insert_with(|| tracking_prior(sc, &model, m.z));
-                    if n.tick > 0 { e.predict(&model); }
-                    if e.update(&model, &z, &r).is_err() { tracing::warn!("singular innovation at tick {}", n.tick); }
-                }
-                let estimate = kf.as_ref().map(|e| {
-                    let (x, p) = to_wire(e);
-                    TargetEstimate { target: my_target, x, p }
-                });
-                send(&state_pub, &UavStateMsg { tick: n.tick, id: me as u32, state: n.state, goal, estimate }).await;
-                pending = Some((n.tick, st, Instant::now()));
+            _ = live.next() => {
+                if live.world_gone() { break }
+                lock(&uav).dead = live.dead_uavs().clone();
             }
-            s = states.recv_async() => {
-                let Ok(s) = s else { break };
-                if drain_ctl(&ctl, &mut links, &mut errors) { break 'run; }
-                match decode::<UavStateMsg>(&s.payload().to_bytes()) {
-                    Ok(m) if m.id as usize != me && (m.id as usize) < sc.n_uavs() => {
-                        if !tick_near(m.tick, cur.unwrap_or(0), 2, 2) { errors.stale(); continue }
-                        let from = &names[m.id as usize];
-                        if !links.allow(from, m.tick) { continue }
-                        match links.delay(from) {
-                            Some(d) => delayed.push(Instant::now() + d, m),
-                            None => take_state(&mut latest, m, &mut errors),
-                        }
-                    }
-                    Ok(_) => {}
-                    Err(e) => errors.decode(&e),
-                }
-            }
-            s = plans.recv_async() => {
-                let Ok(s) = s else { break };
-                if drain_ctl(&ctl, &mut links, &mut errors) { break 'run; }
-                match decode::<Plan>(&s.payload().to_bytes()) {
-                    Ok(p) if !tick_near(p.tick, cur.unwrap_or(0), 2, 2) => errors.stale(),
-                    Ok(p) => if links.allow("central-0", p.tick) { plan = Some(p) },
-                    Err(e) => errors.decode(&e),
-                }
-            }
-            s = ctl.recv_async() => {
-                let Ok(s) = s else { break };
-                if handle_ctl(&s.payload().to_bytes(), &mut links, &mut errors) { break; }
-            }
-            _ = live.next() => if live.world_gone() { break },
-            _ = tokio::time::sleep(sleep_for) => {}
+            _ = wake.notified() => {}
+            _ = tokio::time::sleep_until(until.into()) => {}
+        }
+        let (control, report) = {
+            let mut u = lock(&uav);
+            (u.step(), u.errors.due(false))
+        };
+        if let Some(c) = control {
+            send(&control_pub, &c).await;
+        }
+        if let Some((key, bytes)) = report {
+            let _ = session.put(key, bytes).await;
         }
     }
-    errors.report(session, true).await;
-    tracing::debug!("uav {me} exits ({} messages dropped)", errors.counts.total());
+    let (report, dropped) = {
+        let mut u = lock(&uav);
+        (u.errors.due(true), u.errors.counts.total())
+    };
+    if let Some((key, bytes)) = report {
+        let _ = session.put(key, bytes).await;
+    }
+    tracing::debug!("uav {me} exits ({dropped} messages dropped)");
     Ok(())
 }
 
@@ -228,7 +415,7 @@ fn decide(
     kf: &Option<Estimate>,
     model: &TargetModel,
     latest: &HashMap<usize, UavStateMsg>,
-    live: &Liveness,
+    dead: &BTreeSet<usize>,
     k: u64,
     solver: &mut NboSolver,
     prev: &mut Option<(Vec<usize>, Vec<f64>)>,
@@ -236,7 +423,7 @@ fn decide(
     let started = Instant::now();
     let mut heard: Vec<(f64, usize)> = latest
         .iter()
-        .filter(|(i, m)| m.tick == k && live.uav_live(**i))
+        .filter(|(i, m)| m.tick == k && !dead.contains(*i))
         .map(|(&i, m)| (me_state.dist(&state_of(&m.state)), i))
         .collect();
     heard.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));

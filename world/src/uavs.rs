@@ -1,6 +1,7 @@
 //! The UAV missions (formation and tracking): truth, measurements and figures.
 
 use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::Result;
@@ -9,14 +10,52 @@ use decswarm_core::scenario::{Clock, Mission, Scenario, Setup};
 use decswarm_core::target::TargetModel;
 use decswarm_net::zenoh::{handlers::FifoChannelHandler, pubsub::Subscriber, sample::Sample, Session};
 use decswarm_net::{publisher, put, send, tick_near, Errors};
-use decswarm_proto::{decode, ConfigReply, ControlMsg, Ctl, Keys, Measurement, Nav, Tick, WorldReport};
+use decswarm_proto::{decode, ConfigReply, ControlMsg, Ctl, ErrorReport, Keys, Measurement, Nav, Tick, WorldReport};
 use nalgebra::{DVector, Vector2};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use tokio::sync::Notify;
 
 use decswarm_net::Liveness;
 
 type Sub = Subscriber<FifoChannelHandler<Sample>>;
+
+/// This tick's controls, filled by the subscriber's callback.
+struct Inbox {
+    tick: u64,
+    /// Whether the world still waits for `tick`'s controls.
+    open: bool,
+    /// The UAVs a control is expected from (the live ones).
+    expect: Vec<bool>,
+    got: HashMap<usize, ControlMsg>,
+    dropped: ErrorReport,
+}
+
+impl Inbox {
+    /// Takes one control message. Returns true when it completes the tick.
+    fn take(&mut self, bytes: &[u8]) -> bool {
+        let n = self.expect.len();
+        match decode::<ControlMsg>(bytes) {
+            Ok(c) if self.open && c.tick == self.tick && (c.id as usize) < n => {
+                self.got.insert(c.id as usize, c);
+                return self.complete();
+            }
+            // One tick late (or this tick's, once it is closed) is a deadline miss, already
+            // counted; further off is stale.
+            Ok(c) if (c.id as usize) < n && tick_near(c.tick, self.tick, 1, 0) => {}
+            Ok(_) => self.dropped.stale += 1,
+            Err(e) => self.dropped.count(&e),
+        }
+        false
+    }
+    fn complete(&self) -> bool {
+        self.expect.iter().enumerate().all(|(i, &e)| !e || self.got.contains_key(&i))
+    }
+}
+
+fn lock(m: &Mutex<Inbox>) -> std::sync::MutexGuard<'_, Inbox> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
 
 /// The truth of the targets (tracking).
 struct Targets {
@@ -52,7 +91,28 @@ pub async fn run(
 ) -> Result<()> {
     let n = sc.n_uavs();
     let kin = sc.kinematics();
-    let controls = session.declare_subscriber(keys.control_all()).await.map_err(anyhow::Error::msg)?;
+    // The controls are taken on zenoh's receive thread; this task wakes once per tick,
+    // when the last one is in, rather than once per control.
+    let inbox = Arc::new(Mutex::new(Inbox {
+        tick: 0,
+        open: false,
+        expect: vec![false; n],
+        got: HashMap::new(),
+        dropped: ErrorReport::default(),
+    }));
+    let complete = Arc::new(Notify::new());
+    let _controls = {
+        let (inbox, complete) = (inbox.clone(), complete.clone());
+        session
+            .declare_subscriber(keys.control_all())
+            .callback(move |s| {
+                if lock(&inbox).take(&s.payload().to_bytes()) {
+                    complete.notify_one();
+                }
+            })
+            .await
+            .map_err(anyhow::Error::msg)?
+    };
     let report = publisher(session, keys.metrics("world", 0)).await?;
     let mut navs = Vec::with_capacity(n);
     for i in 0..n {
@@ -82,6 +142,13 @@ pub async fn run(
                 dead[i] = true;
             }
         }
+        {
+            let mut b = lock(&inbox);
+            b.tick = k;
+            b.open = true;
+            b.got.clear();
+            b.expect = dead.iter().map(|d| !d).collect();
+        }
         put(session, &keys.tick(), &Tick { tick: k, t }).await;
         for i in 0..n {
             if dead[i] {
@@ -99,12 +166,10 @@ pub async fn run(
         }
 
         // Collect this tick's controls.
-        let mut got: HashMap<usize, ControlMsg> = HashMap::new();
         let wait_until = started + if sc.clock == Clock::Realtime { tick_wall } else { deadline };
         let mut stop = false;
         loop {
-            let waiting = (0..n).any(|i| !dead[i] && !got.contains_key(&i));
-            if !waiting && sc.clock == Clock::Lockstep {
+            if lock(&inbox).complete() && sc.clock == Clock::Lockstep {
                 break;
             }
             let now = Instant::now();
@@ -112,22 +177,14 @@ pub async fn run(
                 break;
             }
             tokio::select! {
-                s = controls.recv_async() => {
-                    let Ok(s) = s else { break };
-                    match decode::<ControlMsg>(&s.payload().to_bytes()) {
-                        Ok(c) if c.tick == k && (c.id as usize) < n => { got.insert(c.id as usize, c); }
-                        // one tick late is a deadline miss, already counted; further off is stale
-                        Ok(c) if tick_near(c.tick, k, 1, 0) && (c.id as usize) < n => {}
-                        Ok(_) => errors.stale(),
-                        Err(e) => errors.decode(&e),
-                    }
-                }
+                _ = complete.notified() => {}
                 _ = live.next() => {
                     for i in 0..n {
                         if !live.uav_live(i) {
                             dead[i] = true;
                         }
                     }
+                    lock(&inbox).expect = dead.iter().map(|d| !d).collect();
                 }
                 s = ctl.recv_async() => {
                     if let Ok(s) = s {
@@ -141,6 +198,15 @@ pub async fn run(
                 _ = tokio::time::sleep_until((wait_until).into()) => break,
             }
         }
+        let got = {
+            let mut b = lock(&inbox);
+            b.open = false;
+            let d = std::mem::take(&mut b.dropped);
+            errors.counts.malformed += d.malformed;
+            errors.counts.version += d.version;
+            errors.counts.stale += d.stale;
+            std::mem::take(&mut b.got)
+        };
         if stop {
             done_reason = "stopped".into();
             break;

@@ -33,14 +33,21 @@ impl Errors {
     }
     /// Sends the counts if they changed and the last report is 100 ms old (or `force`).
     pub async fn report(&mut self, session: &Session, force: bool) {
-        if self.counts == self.sent || (!force && self.last.elapsed() < Duration::from_millis(100)) {
-            return;
+        if let Some((key, bytes)) = self.due(force) {
+            if let Err(e) = session.put(&key, bytes).await {
+                tracing::warn!("put {key}: {e}");
+            }
         }
-        if let Err(e) = session.put(&self.key, encode(&self.counts)).await {
-            tracing::warn!("put {}: {e}", self.key);
+    }
+    /// The report to send now, if one is due (see `report`), marked as sent: for a caller
+    /// that holds the counts under a lock and sends after releasing it.
+    pub fn due(&mut self, force: bool) -> Option<(String, Vec<u8>)> {
+        if self.counts == self.sent || (!force && self.last.elapsed() < Duration::from_millis(100)) {
+            return None;
         }
         self.sent = self.counts.clone();
         self.last = Instant::now();
+        Some((self.key.clone(), encode(&self.counts)))
     }
 }
 

@@ -53,6 +53,11 @@ impl Liveness {
         !self.dead_uavs.contains(&id)
     }
 
+    /// The UAVs whose token's Delete was seen.
+    pub fn dead_uavs(&self) -> &BTreeSet<usize> {
+        &self.dead_uavs
+    }
+
     pub fn sensor_live(&self, id: usize) -> bool {
         !self.dead_sensors.contains(&id)
     }
