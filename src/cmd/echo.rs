@@ -6,7 +6,8 @@
 //! controls. Messages are the size of the real ones.
 //!
 //! `--delivery channel` hands each sample to the process's own task through a channel (as
-//! the agents did up to 0.3); `--delivery callback` handles it on zenoh's receive thread.
+//! the agents did before they took callbacks); `--delivery callback` handles it on zenoh's
+//! receive thread.
 
 use std::process::Stdio;
 use std::sync::{Arc, Mutex};
@@ -102,6 +103,8 @@ fn header(b: &[u8]) -> (u64, usize) {
 }
 
 pub fn node(args: NodeArgs) -> Result<(), CmdError> {
+    // Exit with the parent, even if it was killed.
+    decswarm_net::spawn_orphan_guard(std::os::unix::process::parent_id());
     super::role(async move {
         let session = decswarm_net::open(decswarm_net::config(&args.net, "client")?).await?;
         let p = args.prefix.clone();
@@ -112,46 +115,40 @@ pub fn node(args: NodeArgs) -> Result<(), CmdError> {
             let navs: Vec<_> = (0..n).map(|i| session.declare_publisher(format!("{p}/nav/{i}")).wait()).collect();
             let navs = navs.into_iter().collect::<Result<Vec<_>, _>>().map_err(anyhow::Error::msg)?;
             let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<u64>();
-            // The controls of the current tick, counted where they arrive.
+            // The controls of the current tick, counted where they arrive; the tick's number
+            // goes to the loop below when the last is in.
             let count = Arc::new(Mutex::new((0u64, 0usize)));
-            let _sub;
-            let _sub2;
-            if args.delivery == "callback" {
+            let on_control = {
                 let c = count.clone();
+                move |b: &[u8]| {
+                    let (tick, _) = header(b);
+                    let mut g = c.lock().unwrap();
+                    if tick == g.0 {
+                        g.1 += 1;
+                        if g.1 == n {
+                            let _ = tx.send(tick);
+                        }
+                    }
+                }
+            };
+            // Held for the run (a callback subscriber lives as long as its handle).
+            let _sub;
+            if args.delivery == "callback" {
                 _sub = Some(
                     session
                         .declare_subscriber(format!("{p}/control/*"))
-                        .callback(move |s| {
-                            let (tick, _) = header(&s.payload().to_bytes());
-                            let mut g = c.lock().unwrap();
-                            if tick == g.0 {
-                                g.1 += 1;
-                                if g.1 == n {
-                                    let _ = tx.send(tick);
-                                }
-                            }
-                        })
+                        .callback(move |s| on_control(&s.payload().to_bytes()))
                         .await
                         .map_err(anyhow::Error::msg)?,
                 );
-                _sub2 = None;
             } else {
                 let sub = session.declare_subscriber(format!("{p}/control/*")).await.map_err(anyhow::Error::msg)?;
-                let c = count.clone();
                 tokio::spawn(async move {
                     while let Ok(s) = sub.recv_async().await {
-                        let (tick, _) = header(&s.payload().to_bytes());
-                        let mut g = c.lock().unwrap();
-                        if tick == g.0 {
-                            g.1 += 1;
-                            if g.1 == n {
-                                let _ = tx.send(tick);
-                            }
-                        }
+                        on_control(&s.payload().to_bytes());
                     }
                 });
                 _sub = None;
-                _sub2 = Some(());
             }
             // Wait for every UAV's token.
             let mut seen = std::collections::BTreeSet::new();

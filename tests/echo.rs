@@ -1,0 +1,33 @@
+//! `decswarm echo`, the tick protocol alone, on real processes: it runs with both ways of
+//! taking messages, prints its figure, leaves no process behind, and refuses bad input.
+
+mod common;
+
+use std::time::{Duration, Instant};
+
+use common::*;
+
+#[test]
+fn the_protocol_alone_runs_both_ways_and_cleans_up() {
+    for delivery in ["callback", "channel"] {
+        let (code, out, err) = decswarm(&["echo", "--uavs", "4", "--ticks", "60", "--delivery", delivery]);
+        assert_eq!(code, 0, "{err}");
+        let line = out.lines().find(|l| l.starts_with("echo: 4 UAVs, 50 ticks")).unwrap_or_else(|| panic!("{out}"));
+        let rate: f64 = line.split(": ").last().unwrap().split_whitespace().next().unwrap().parse().unwrap();
+        assert!(rate > 0.0 && line.contains(&format!("delivery {delivery}")), "{line}");
+    }
+    let start = Instant::now();
+    while !processes_with("echo-node").is_empty() {
+        assert!(start.elapsed() < Duration::from_secs(3), "echo processes left: {:?}", processes_with("echo-node"));
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+#[test]
+fn bad_echo_arguments_exit_2() {
+    for args in [&["echo", "--uavs", "1"][..], &["echo", "--ticks", "5"], &["echo", "--delivery", "carrier-pigeon"]] {
+        let (code, _, err) = decswarm(args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(err.contains("--"), "{err}");
+    }
+}
