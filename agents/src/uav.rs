@@ -13,7 +13,7 @@ use decswarm_core::scenario::{Clock, ControlMode, Mission, Neighbourhood, Scenar
 use decswarm_core::target::TargetModel;
 use decswarm_core::UavState;
 use decswarm_net::zenoh::{pubsub::Publisher, Wait};
-use decswarm_net::{publisher, send, tick_near, Delayed, Errors, LinkFilter, Liveness};
+use decswarm_net::{lock, publisher, send, tick_near, Delayed, Errors, LinkFilter, Liveness};
 use decswarm_proto::{decode, encode, ControlMsg, Nav, Plan, TargetEstimate, UavStateMsg};
 use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
 use tokio::sync::Notify;
@@ -234,10 +234,6 @@ impl Uav {
         }
         t
     }
-}
-
-fn lock(u: &Mutex<Uav>) -> std::sync::MutexGuard<'_, Uav> {
-    u.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 fn put_now(p: &Publisher<'static>, bytes: Vec<u8>) {

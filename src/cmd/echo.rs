@@ -122,7 +122,7 @@ pub fn node(args: NodeArgs) -> Result<(), CmdError> {
                 let c = count.clone();
                 move |b: &[u8]| {
                     let (tick, _) = header(b);
-                    let mut g = c.lock().unwrap();
+                    let mut g = decswarm_net::lock(&c);
                     if tick == g.0 {
                         g.1 += 1;
                         if g.1 == n {
@@ -162,7 +162,7 @@ pub fn node(args: NodeArgs) -> Result<(), CmdError> {
                 if k == WARMUP {
                     t0 = Instant::now();
                 }
-                *count.lock().unwrap() = (k, 0);
+                *decswarm_net::lock(&count) = (k, 0);
                 for (i, nav) in navs.iter().enumerate() {
                     nav.put(payload(k, i, 50)).wait().map_err(anyhow::Error::msg)?;
                 }
@@ -197,7 +197,7 @@ pub fn node(args: NodeArgs) -> Result<(), CmdError> {
             move |b: &[u8]| {
                 let (tick, _) = header(b);
                 let done = {
-                    let mut g = st.lock().unwrap();
+                    let mut g = decswarm_net::lock(&st);
                     if g.0 != tick {
                         *g = (tick, 0, true);
                     } else {
@@ -219,7 +219,7 @@ pub fn node(args: NodeArgs) -> Result<(), CmdError> {
                     return;
                 }
                 let done = {
-                    let mut g = st.lock().unwrap();
+                    let mut g = decswarm_net::lock(&st);
                     if g.0 != tick {
                         *g = (tick, 0, false);
                     }

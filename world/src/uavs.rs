@@ -9,7 +9,7 @@ use decswarm_core::kinematics::{step_noisy, Control, UavState};
 use decswarm_core::scenario::{Clock, Mission, Scenario, Setup};
 use decswarm_core::target::TargetModel;
 use decswarm_net::zenoh::{handlers::FifoChannelHandler, pubsub::Subscriber, sample::Sample, Session};
-use decswarm_net::{publisher, put, send, tick_near, Errors};
+use decswarm_net::{lock, publisher, put, send, tick_near, Errors};
 use decswarm_proto::{decode, ConfigReply, ControlMsg, Ctl, ErrorReport, Keys, Measurement, Nav, Tick, WorldReport};
 use nalgebra::{DVector, Vector2};
 use rand::SeedableRng;
@@ -51,10 +51,6 @@ impl Inbox {
     fn complete(&self) -> bool {
         self.expect.iter().enumerate().all(|(i, &e)| !e || self.got.contains_key(&i))
     }
-}
-
-fn lock(m: &Mutex<Inbox>) -> std::sync::MutexGuard<'_, Inbox> {
-    m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 /// The truth of the targets (tracking).

@@ -104,6 +104,12 @@ pub async fn open(config: zenoh::Config) -> Result<zenoh::Session, NetError> {
     zenoh::open(config).await.map_err(|e| NetError::Open(e.to_string()))
 }
 
+/// Locks state shared with zenoh's receive callbacks. A callback that panicked leaves the
+/// lock poisoned; the state is plain data and stays usable, so the poison is ignored.
+pub fn lock<T>(m: &std::sync::Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// A free TCP port on 127.0.0.1, found by binding port 0. The port is released again,
 /// so a caller retries on the rare race with another process.
 pub fn free_loopback_port() -> std::io::Result<u16> {
