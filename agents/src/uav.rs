@@ -12,9 +12,8 @@ use decswarm_core::nbo::{
 use decswarm_core::scenario::{Clock, ControlMode, Mission, Neighbourhood, Scenario};
 use decswarm_core::target::TargetModel;
 use decswarm_core::UavState;
-use decswarm_net::zenoh::{pubsub::Publisher, Wait};
-use decswarm_net::{lock, publisher, send, tick_near, Delayed, Errors, LinkFilter, Liveness};
-use decswarm_proto::{decode, encode, ControlMsg, Nav, Plan, TargetEstimate, UavStateMsg};
+use decswarm_net::{lock, publisher, send, send_now, tick_near, Delayed, Errors, LinkFilter, Liveness};
+use decswarm_proto::{decode, ControlMsg, Nav, Plan, TargetEstimate, UavStateMsg};
 use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
 use tokio::sync::Notify;
 
@@ -236,12 +235,6 @@ impl Uav {
     }
 }
 
-fn put_now(p: &Publisher<'static>, bytes: Vec<u8>) {
-    if let Err(e) = p.put(bytes).wait() {
-        tracing::warn!("put {}: {e}", p.key_expr());
-    }
-}
-
 pub async fn run(args: AgentArgs) -> Result<()> {
     let j = start(&args).await?;
     let (session, keys, reply, sc) = (&j.session, &j.keys, &j.reply, &j.sc);
@@ -281,7 +274,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         move || {
             let c = lock(&uav).step();
             if let Some(c) = c {
-                put_now(&control_pub, encode(&c));
+                send_now(&control_pub, &c);
             }
         }
     };
@@ -298,7 +291,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
                 };
                 // The own state goes out before the decision, so that no neighbour waits on it.
                 if let Some(m) = msg {
-                    put_now(&state_pub, encode(&m));
+                    send_now(&state_pub, &m);
                     decide();
                 }
                 if sooner {

@@ -60,7 +60,7 @@ impl std::error::Error for InputError {}
 /// alone, 9 UAVs): 710 ticks/s with the rx handover alone → 880 with this. It is safe only
 /// because TCP links do not linger on close (`.cargo/config.toml`): a lingering close() of
 /// a link to a cut-off host blocked the one thread for 10 s.
-pub const ZENOH_RUNTIME: &str = "(rx: (handover: app), tx: (handover: app), app: (worker_threads: 1))";
+const ZENOH_RUNTIME: &str = "(rx: (handover: app), tx: (handover: app), app: (worker_threads: 1))";
 
 /// Sets ZENOH_RUNTIME unless the user did (children inherit it). Call before any thread
 /// exists: zenoh reads it when it creates its runtimes, on first use.

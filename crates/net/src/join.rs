@@ -63,3 +63,12 @@ pub async fn send<T: serde::Serialize>(p: &zenoh::pubsub::Publisher<'_>, msg: &T
         tracing::warn!("put {}: {e}", p.key_expr());
     }
 }
+
+/// Publishes one message on a declared publisher without awaiting: for zenoh's receive
+/// callbacks, which are not async.
+pub fn send_now<T: serde::Serialize>(p: &zenoh::pubsub::Publisher<'_>, msg: &T) {
+    use zenoh::Wait;
+    if let Err(e) = p.put(encode(msg)).wait() {
+        tracing::warn!("put {}: {e}", p.key_expr());
+    }
+}

@@ -13,7 +13,7 @@ mod join;
 mod liveness;
 pub use errors::{tick_near, Errors};
 pub use filter::{Delayed, LinkFilter};
-pub use join::{join, publisher, put, send};
+pub use join::{join, publisher, put, send, send_now};
 pub use liveness::Liveness;
 
 /// Connection flags flattened into every role (zenoh's own `CommonArgs` habit).
