@@ -1,0 +1,122 @@
+//! Golden outputs: every launch file, cut to a short run, gives the same bytes as when the
+//! hashes below were taken. A change of output that is meant has to change this table, in
+//! the commit that means it.
+//!
+//! Pinned per launch file: sha256 of `ticks.csv`, of `fusion.jsonl` (fusion runs), of
+//! `metrics.csv` without its wall-clock columns (`t_c_ms_mean`, `t_c_ms_max`, the last two),
+//! and of the non-wall-clock keys of `summary.json` (the keys of [`REPRODUCIBLE`], as
+//! compact JSON in that order). `DECSWARM_GOLDEN_PRINT=1` prints the table for the current
+//! code instead of checking it.
+
+mod common;
+
+use std::path::Path;
+use std::time::Duration;
+
+use common::*;
+use sha2::{Digest, Sha256};
+
+/// The short run: long enough that every fusion phase and the first formation moves show.
+const TICKS: &str = "40";
+
+/// summary.json keys that do not depend on wall-clock time.
+const REPRODUCIBLE: &[&str] = &[
+    "name",
+    "mission",
+    "control",
+    "clock",
+    "seed",
+    "n_uavs",
+    "n_sensors",
+    "ticks",
+    "end_reason",
+    "interrupted",
+    "t_f_s",
+    "min_pairwise_distance_m",
+    "mean_pairwise_distance_m",
+    "tracking_error_m",
+    "fusion_error",
+    "fusion_pos_rmse_m",
+    "nees",
+    "fusion_ticks",
+    "deaths",
+    "deadline_misses",
+    "decode_errors",
+    "decode_errors_by_process",
+];
+
+/// (launch file, ticks.csv, fusion.jsonl or "-", metrics.csv prefix, summary keys), 16 hex
+/// digits of each sha256.
+const GOLDEN: &[(&str, &str, &str, &str, &str)] = &[
+    ("formation-circle-central.toml", "59a802328a45c45b", "-", "d64cfc586560c105", "6526236da31911ef"),
+    ("formation-circle.toml", "9d9accdd5d78ecf2", "-", "d1610c51536d10c1", "12ac87d7a47aca68"),
+    ("formation-rectangle-central.toml", "19cd777f68e70910", "-", "d5a41df82c707819", "61f01afe5c1add64"),
+    ("formation-rectangle.toml", "b3cf15af5f3c124d", "-", "a3b670cdc2f5401d", "588f65cf17eb454f"),
+    ("formation-square-central.toml", "07446e8bfa2b6a75", "-", "a0635e0930af0f3a", "2f028a58780ad841"),
+    ("formation-square.toml", "2789ecd022cea94d", "-", "4114d994e6d8038f", "14e43264f28eed51"),
+    ("fusion-bayesian.toml", "bbdfeadf7276ef95", "2a525de4969dc684", "17e2007851eb874d", "d5b2d3fbf20b2370"),
+    ("fusion-consensus.toml", "79c052f37fa6ecca", "8201cf0a4041566d", "d49416aa79d38cf9", "4969ffa6960b0620"),
+    ("tracking-multi-central.toml", "e2072a480b736091", "-", "dbe950920f04922d", "745d5815e2763578"),
+    ("tracking-multi.toml", "d8a02f17975c0e3c", "-", "5828f6c4e2840b3f", "35cb659f2af5a12f"),
+    ("tracking-single-central.toml", "ed4aa1e1f66bebca", "-", "ee766c1a20164a07", "f81002519544d983"),
+    ("tracking-single.toml", "b7b03676909d6772", "-", "40c2bc152bacb5f8", "5b38f026f4f9f4c8"),
+];
+
+fn sha(bytes: &[u8]) -> String {
+    let d = Sha256::digest(bytes);
+    d.iter().take(8).map(|b| format!("{b:02x}")).collect()
+}
+
+fn hashes(out: &Path) -> (String, String, String, String) {
+    let read = |f: &str| std::fs::read(out.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
+    let ticks = sha(&read("ticks.csv"));
+    let fusion = if out.join("fusion.jsonl").exists() { sha(&read("fusion.jsonl")) } else { "-".into() };
+    let metrics = String::from_utf8(read("metrics.csv")).unwrap();
+    let cut: String = metrics
+        .lines()
+        .map(|l| {
+            let cells: Vec<&str> = l.split(',').collect();
+            cells[..cells.len() - 2].join(",") + "\n"
+        })
+        .collect();
+    let s: serde_json::Value = serde_json::from_slice(&read("summary.json")).unwrap();
+    let keys: Vec<String> = REPRODUCIBLE
+        .iter()
+        .map(|k| format!("{}:{}", serde_json::to_string(k).unwrap(), s.get(*k).unwrap_or(&serde_json::Value::Null)))
+        .collect();
+    (ticks, fusion, sha(cut.as_bytes()), sha(keys.join(",").as_bytes()))
+}
+
+#[test]
+fn every_launch_file_gives_its_golden_outputs() {
+    let dir = tmpdir("golden");
+    let mut files: Vec<String> = std::fs::read_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join("launch"))
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".toml"))
+        .collect();
+    files.sort();
+    let print = std::env::var_os("DECSWARM_GOLDEN_PRINT").is_some();
+    let mut table = String::new();
+    let mut wrong = vec![];
+    for f in &files {
+        let sc = variant(f, &dir, &[("max_ticks", TICKS)]);
+        let out = dir.join(f.trim_end_matches(".toml"));
+        let r = run(&sc, &out, Duration::from_secs(120));
+        assert_eq!(r.code, 0, "{f}: {}", r.stderr);
+        let (t, fu, m, s) = hashes(&out);
+        table += &format!("    (\"{f}\", \"{t}\", \"{fu}\", \"{m}\", \"{s}\"),\n");
+        match GOLDEN.iter().find(|g| g.0 == f) {
+            Some(g) if (g.1, g.2, g.3, g.4) == (t.as_str(), fu.as_str(), m.as_str(), s.as_str()) => {}
+            Some(g) => wrong.push(format!("{f}: want {g:?}, got ({t}, {fu}, {m}, {s}); outputs in {}", out.display())),
+            None => wrong.push(format!("{f}: no golden entry")),
+        }
+    }
+    if print {
+        println!("const GOLDEN: &[(&str, &str, &str, &str, &str)] = &[\n{table}];");
+        return;
+    }
+    assert!(wrong.is_empty(), "golden outputs differ:\n{}\nthe current table:\n{table}", wrong.join("\n"));
+    assert_eq!(GOLDEN.len(), files.len(), "a golden entry for every launch file and no more");
+}
