@@ -8,6 +8,7 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use common::*;
+use decswarm_core::ids::EndReason;
 
 const T: Duration = Duration::from_secs(120);
 
@@ -74,15 +75,15 @@ fn thirty_percent_loss_on_every_link_completes_formation_and_fusion() {
     let f = run(&sc, &dir.join("formation"), T);
     assert_eq!(f.code, 0, "{}", f.stderr);
     let s = f.summary();
-    assert!(["arrived", "max_ticks"].contains(&s["end_reason"].as_str().unwrap()), "{s}");
-    assert!(s["ticks"].as_u64().unwrap() > 0);
-    eprintln!("30% loss: t_f {} s, min pair {} m", s["t_f_s"], s["min_pairwise_distance_m"]);
+    assert!([EndReason::Arrived, EndReason::MaxTicks].contains(&s.end_reason), "{s:?}");
+    assert!(s.ticks > 0);
+    eprintln!("30% loss: t_f {:?} s, min pair {:?} m", s.t_f_s, s.min_pairwise_distance_m);
     let sc = with_faults("fusion-consensus.toml", &dir, &[], loss);
     let f = run(&sc, &dir.join("fusion"), T);
     assert_eq!(f.code, 0, "{}", f.stderr);
     let s = f.summary();
-    let e = s["fusion_error"].as_f64().expect("a fusion error");
-    assert!(e.is_finite(), "{s}");
+    let e = s.fusion_error.expect("a fusion error");
+    assert!(e.is_finite(), "{s:?}");
 }
 
 #[test]
@@ -107,8 +108,8 @@ fn a_flood_of_bad_messages_crashes_nothing_and_changes_no_row() {
     assert_eq!(f.code, 0, "{}", f.stderr);
     let s = f.summary();
     assert!(
-        s["decode_errors"].as_u64().unwrap() > 0,
-        "the flood reached the run: {s} / {}",
+        s.decode_errors > 0,
+        "the flood reached the run: {s:?} / {}",
         String::from_utf8_lossy(&fo.stderr)
     );
     let events = std::fs::read_to_string(out.join("events.jsonl")).unwrap();
@@ -118,7 +119,7 @@ fn a_flood_of_bad_messages_crashes_nothing_and_changes_no_row() {
             "no {kind} messages counted: {events}"
         );
     }
-    assert!(s["deaths"].as_array().unwrap().is_empty(), "nothing crashed: {s}");
+    assert!(s.deaths.is_empty(), "nothing crashed: {s:?}");
     let a = std::fs::read(clean.out.join("ticks.csv")).unwrap();
     let b = std::fs::read(out.join("ticks.csv")).unwrap();
     assert!(a == b, "the flood changed ticks.csv");
@@ -145,10 +146,10 @@ fn inject_kills_a_uav_of_a_realtime_run_from_another_process() {
     let f = wait(child, &out, T);
     assert_eq!(f.code, 0, "{}", f.stderr);
     let s = f.summary();
-    let deaths = s["deaths"].as_array().unwrap();
-    assert_eq!(deaths.len(), 1, "{s}");
-    assert_eq!(deaths[0]["id"], "uav-4");
-    let latency = deaths[0]["detection_latency_s"].as_f64().expect("a detection latency");
+    let deaths = &s.deaths;
+    assert_eq!(deaths.len(), 1, "{s:?}");
+    assert_eq!(deaths[0].id.to_string(), "uav-4");
+    let latency = deaths[0].detection_latency_s.expect("a detection latency");
     assert!(latency < 0.125, "detected within one realtime tick: {latency} s");
     let events = std::fs::read_to_string(out.join("events.jsonl")).unwrap();
     assert!(events.lines().any(|l| l.contains("\"source\":\"inject\"") && l.contains("uav-4")), "{events}");
@@ -168,8 +169,8 @@ fn two_runs_at_once_are_unaffected_by_each_others_faults() {
     let fb = wait(b, &dir.join("clean"), T);
     assert_eq!(fa.code, 0, "{}", fa.stderr);
     assert_eq!(fb.code, 0, "{}", fb.stderr);
-    assert_eq!(fa.summary()["deaths"].as_array().unwrap().len(), 1);
-    assert!(fb.summary()["deaths"].as_array().unwrap().is_empty());
+    assert_eq!(fa.summary().deaths.len(), 1);
+    assert!(fb.summary().deaths.is_empty());
     let x = std::fs::read(solo.out.join("ticks.csv")).unwrap();
     let y = std::fs::read(fb.out.join("ticks.csv")).unwrap();
     assert!(x == y, "the clean run next to a broken one differs from the clean run alone");
@@ -186,13 +187,13 @@ fn killing_three_of_nine_is_detected_in_the_tick_and_the_survivors_arrive() {
     let f = run(&sc, &dir.join("out"), T);
     assert_eq!(f.code, 0, "{}", f.stderr);
     let s = f.summary();
-    let deaths = s["deaths"].as_array().unwrap();
-    assert_eq!(deaths.len(), 3, "{s}");
+    let deaths = &s.deaths;
+    assert_eq!(deaths.len(), 3, "{s:?}");
     for d in deaths {
-        assert!(d["tick"].as_u64().unwrap() <= 21, "detected within one tick: {d}");
+        assert!(d.tick <= 21, "detected within one tick: {d:?}");
     }
-    assert!(s["t_f_s"].as_f64().is_some(), "the six survivors reach the formation: {s}");
-    let last_tick = s["ticks"].as_u64().unwrap() - 1;
+    assert!(s.t_f_s.is_some(), "the six survivors reach the formation: {s:?}");
+    let last_tick = s.ticks - 1;
     let csv = std::fs::read_to_string(f.out.join("ticks.csv")).unwrap();
     let survivors = csv.lines().filter(|l| l.starts_with(&format!("{last_tick},"))).count();
     assert_eq!(survivors, 6);
@@ -208,8 +209,8 @@ fn pause_then_resume_counts_deadline_misses_and_completes() {
     let f = run(&sc, &dir.join("out"), T);
     assert_eq!(f.code, 0, "{}", f.stderr);
     let s = f.summary();
-    let misses = s["deadline_misses"].as_u64().unwrap();
+    let misses = s.deadline_misses;
     assert!(misses >= 19, "a paused UAV misses its deadline every paused tick: {misses}");
-    assert!(s["deaths"].as_array().unwrap().is_empty(), "a paused agent is not dead");
-    assert!(s["ticks"].as_u64().unwrap() > 30, "{s}");
+    assert!(s.deaths.is_empty(), "a paused agent is not dead");
+    assert!(s.ticks > 30, "{s:?}");
 }

@@ -4,7 +4,8 @@
 //! A's endpoint as remote agents. A second run cuts C off mid-run with nft drop rules.
 //!
 //! It needs root (CAP_NET_ADMIN), `ip` (iproute2) and `nft` (nftables); `.ci/run`
-//! installs nftables. Where a namespace cannot be made, the test fails and says why.
+//! installs them and sets CI=true. Without them the test prints that it was skipped and
+//! why; with CI=true it fails instead.
 
 mod common;
 
@@ -27,6 +28,36 @@ fn sh(args: &[&str]) -> Result<(), String> {
         Ok(())
     } else {
         Err(format!("`{}` failed: {}", args.join(" "), String::from_utf8_lossy(&o.stderr).trim()))
+    }
+}
+
+/// What the namespace tests need, or why they cannot run here.
+fn prerequisites() -> Result<(), String> {
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 {
+        return Err("it is not running as root (network namespaces need CAP_NET_ADMIN)".into());
+    }
+    for (tool, arg, package) in [("ip", "-V", "iproute2"), ("nft", "--version", "nftables")] {
+        match Command::new(tool).arg(arg).output() {
+            Ok(o) if o.status.success() => {}
+            _ => return Err(format!("`{tool}` is missing (Debian package {package})")),
+        }
+    }
+    Ok(())
+}
+
+/// The hosts, or None when this machine cannot make them. Then the test is skipped, loudly;
+/// with CI=true it fails instead, since CI must run it (`.ci/run` installs what it needs).
+fn hosts_or_skip(tag: &str, test: &str) -> Option<Hosts> {
+    match prerequisites() {
+        Ok(()) => Some(Hosts::new(tag)),
+        Err(why) if std::env::var("CI").is_ok_and(|v| v == "true") => {
+            panic!("{test} cannot run: {why}; with CI=true the namespace tests are required")
+        }
+        Err(why) => {
+            eprintln!("\n=== SKIPPED {test}: {why}. It needs root, iproute2 and nftables; run it as root, or set CI=true to make it required. ===\n");
+            None
+        }
     }
 }
 
@@ -170,7 +201,9 @@ fn orchestrator(h: &Hosts, sc: &Path, out: &Path, run_id: &str, zcfg: &str) -> C
     .unwrap()
 }
 
-fn key_set(v: &serde_json::Value) -> Vec<String> {
+/// The keys of a run's summary.json, as the file has them.
+fn key_set(out: &Path) -> Vec<String> {
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     let mut k: Vec<String> = v.as_object().unwrap().keys().cloned().collect();
     k.sort();
     k
@@ -178,8 +211,10 @@ fn key_set(v: &serde_json::Value) -> Vec<String> {
 
 #[test]
 fn a_formation_across_three_hosts_completes_and_survives_cutting_one_off() {
+    let Some(h) = hosts_or_skip("f", "a_formation_across_three_hosts_completes_and_survives_cutting_one_off") else {
+        return;
+    };
     let dir = tmpdir("multihost");
-    let h = Hosts::new("f");
     let zcfg = lease_config(&dir);
 
     // A local run, for the shape of summary.json.
@@ -195,11 +230,11 @@ fn a_formation_across_three_hosts_completes_and_survives_cutting_one_off() {
     let f = wait(orch, &out, Duration::from_secs(120));
     assert_eq!(f.code, 0, "{}", f.stderr);
     let s = f.summary();
-    assert!(s["t_f_s"].as_f64().is_some(), "the spread swarm arrives: {s}");
-    assert!(s["deaths"].as_array().unwrap().is_empty(), "{s}");
-    assert_eq!(key_set(&s), key_set(&local.summary()), "summary.json has the shape of a local run's");
+    assert!(s.t_f_s.is_some(), "the spread swarm arrives: {s:?}");
+    assert!(s.deaths.is_empty(), "{s:?}");
+    assert_eq!(key_set(&out), key_set(&local.out), "summary.json has the shape of a local run's");
     let csv = std::fs::read_to_string(out.join("ticks.csv")).unwrap();
-    assert_eq!(csv.lines().count() as u64, 1 + 9 * s["ticks"].as_u64().unwrap(), "all 9 UAVs in every tick");
+    assert_eq!(csv.lines().count() as u64, 1 + 9 * s.ticks, "all 9 UAVs in every tick");
     assert!(wait_all(&mut agents, Duration::from_secs(15)), "the remote agents exit after the run's stop");
     let left = h.wait_empty(Duration::from_secs(10));
     assert!(left.is_empty(), "processes left after run 1: {left:?}");
@@ -225,9 +260,9 @@ fn a_formation_across_three_hosts_completes_and_survives_cutting_one_off() {
     assert_eq!(f.code, 0, "{}", f.stderr);
     let s = f.summary();
     let mut dead: Vec<String> =
-        s["deaths"].as_array().unwrap().iter().map(|d| d["id"].as_str().unwrap().to_string()).collect();
+        s.deaths.iter().map(|d| d.id.to_string()).collect();
     dead.sort();
-    assert_eq!(dead, ["uav-6", "uav-7", "uav-8"], "A sees C's agents die: {s}");
+    assert_eq!(dead, ["uav-6", "uav-7", "uav-8"], "A sees C's agents die: {s:?}");
     let events = std::fs::read_to_string(out.join("events.jsonl")).unwrap();
     for id in ["uav-6", "uav-7", "uav-8"] {
         assert!(
@@ -235,7 +270,7 @@ fn a_formation_across_three_hosts_completes_and_survives_cutting_one_off() {
             "{id}'s death is in events.jsonl: {events}"
         );
     }
-    assert_eq!(s["ticks"].as_u64().unwrap(), 200, "the survivors run on to the end: {s}");
+    assert_eq!(s.ticks, 200, "the survivors run on to the end: {s:?}");
     let csv = std::fs::read_to_string(out.join("ticks.csv")).unwrap();
     let last = csv.lines().filter(|l| l.starts_with("199,")).count();
     assert_eq!(last, 6, "six survivors at the last tick (cut near tick {cut_at})");

@@ -79,7 +79,7 @@ fn a_run_works_through_an_external_router() {
     let _ = router.wait();
     assert_eq!(f.code, 0, "{}", f.stderr);
     assert!(f.stdout.contains(&format!("at {ep}")), "{}", f.stdout);
-    assert_eq!(f.summary()["ticks"], 40);
+    assert_eq!(f.summary().ticks, 40);
 }
 
 #[test]

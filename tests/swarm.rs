@@ -6,6 +6,7 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use common::*;
+use decswarm_core::scenario::ControlMode;
 
 const T: Duration = Duration::from_secs(120);
 
@@ -36,11 +37,11 @@ fn circle_formation_arrives_with_every_uav_its_own_process() {
     assert_eq!(f.code, 0, "{}", f.stderr);
     assert_eq!(most, 9, "nine separate UAV processes");
     let s = f.summary();
-    assert_eq!(s["n_uavs"], 9);
-    assert!(s["t_f_s"].as_f64().is_some(), "the formation arrives: {s}");
-    assert!(s["ticks_per_s"].as_f64().unwrap() > 0.0);
+    assert_eq!(s.n_uavs, 9);
+    assert!(s.t_f_s.is_some(), "the formation arrives: {s:?}");
+    assert!(s.ticks_per_s > 0.0);
     let csv = std::fs::read_to_string(out.join("ticks.csv")).unwrap();
-    assert_eq!(csv.lines().count() as u64, 1 + 9 * s["ticks"].as_u64().unwrap());
+    assert_eq!(csv.lines().count() as u64, 1 + 9 * s.ticks);
 }
 
 #[test]
@@ -50,8 +51,8 @@ fn optimal_assignment_keeps_every_pair_five_metres_apart() {
     let f = run(&sc, &dir.join("out"), T);
     assert_eq!(f.code, 0, "{}", f.stderr);
     let s = f.summary();
-    assert!(s["t_f_s"].as_f64().is_some(), "{s}");
-    let d = s["min_pairwise_distance_m"].as_f64().unwrap();
+    assert!(s.t_f_s.is_some(), "{s:?}");
+    let d = s.min_pairwise_distance_m.unwrap();
     assert!(d >= 5.0, "closest approach {d} m");
 }
 
@@ -62,10 +63,10 @@ fn centralized_twin_runs_to_the_end() {
     let f = run(&sc, &dir.join("out"), T);
     assert_eq!(f.code, 0, "{}", f.stderr);
     let s = f.summary();
-    assert_eq!(s["control"], "centralized");
-    let ticks = s["ticks"].as_u64().unwrap();
-    assert!(ticks == 120 || s["t_f_s"].as_f64().is_some(), "{s}");
-    assert!(s["t_c_ms"].as_f64().unwrap() > 0.0);
+    assert_eq!(s.control, ControlMode::Centralized);
+    let ticks = s.ticks;
+    assert!(ticks == 120 || s.t_f_s.is_some(), "{s:?}");
+    assert!(s.t_c_ms.unwrap() > 0.0);
 }
 
 #[test]
@@ -79,11 +80,11 @@ fn concurrent_lockstep_runs_with_one_seed_are_byte_identical() {
     assert_eq!(fb.code, 0, "{}", fb.stderr);
     let ta = std::fs::read(oa.join("ticks.csv")).unwrap();
     let tb = std::fs::read(ob.join("ticks.csv")).unwrap();
-    assert_eq!(fa.summary()["ticks"], 80);
-    assert_eq!(fa.summary()["deadline_misses"], 0);
-    assert_eq!(fb.summary()["deadline_misses"], 0);
+    assert_eq!(fa.summary().ticks, 80);
+    assert_eq!(fa.summary().deadline_misses, 0);
+    assert_eq!(fb.summary().deadline_misses, 0);
     assert!(ta == tb, "ticks.csv differs between two runs of one seed");
-    assert_ne!(fa.summary()["run_id"], fb.summary()["run_id"]);
+    assert_ne!(fa.summary().run_id, fb.summary().run_id);
 }
 
 #[test]
@@ -145,14 +146,14 @@ fn tracking_and_fusion_give_finite_errors() {
     let tr = variant("tracking-multi.toml", &dir, &[("max_ticks", "40")]);
     let f = run(&tr, &dir.join("tr"), T);
     assert_eq!(f.code, 0, "{}", f.stderr);
-    let e = f.summary()["tracking_error_m"].as_f64().unwrap();
+    let e = f.summary().tracking_error_m.unwrap();
     assert!(e.is_finite() && e > 0.0, "tracking error {e}");
     let fu = variant("fusion-bayesian.toml", &dir, &[("max_ticks", "60")]);
     let f = run(&fu, &dir.join("fu"), T);
     assert_eq!(f.code, 0, "{}", f.stderr);
     let s = f.summary();
-    assert!(s["fusion_error"].as_f64().unwrap().is_finite());
-    assert!(s["nees"].as_f64().unwrap().is_finite());
+    assert!(s.fusion_error.unwrap().is_finite());
+    assert!(s.nees.unwrap().is_finite());
     assert!(f.out.join("graph.json").exists());
     let lines = std::fs::read_to_string(f.out.join("fusion.jsonl")).unwrap();
     assert_eq!(lines.lines().count(), 60 * 10, "one line per sensor and tick");
@@ -173,7 +174,7 @@ fn centralized_kalman_filter_bounds_every_decentralized_rule() {
             );
             let f = run(&sc, &dir.join(format!("{rule}-{seed}")), T);
             assert_eq!(f.code, 0, "{rule}: {}", f.stderr);
-            total += f.summary()["fusion_error"].as_f64().unwrap();
+            total += f.summary().fusion_error.unwrap();
         }
         mean_err.push((rule, total / 5.0));
     }

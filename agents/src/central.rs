@@ -2,18 +2,14 @@
 //! solves one NBO over all of them, and sends every UAV its control.
 
 use std::collections::HashMap;
-use std::time::Instant;
 
 use anyhow::Result;
-use decswarm_core::nbo::{pursuit_guess, shifted_guess, NboProblem, NboSolver, Objective, TrackingObjective};
-use decswarm_core::scenario::Mission;
-use decswarm_core::target::TargetModel;
-use decswarm_core::UavState;
+use decswarm_core::ids::AgentId;
 use decswarm_net::{publisher, send, tick_near, Errors, LinkFilter, Liveness};
-use decswarm_proto::{decode, Plan, UavStateMsg};
+use decswarm_proto::{decode, UavStateMsg};
 
-use crate::common::{drain_ctl, from_wire, handle_ctl, start, wire_status, AgentArgs};
-use crate::uav::{solver_options, tracking_prior};
+use crate::common::{drain_ctl, handle_ctl, start, AgentArgs};
+use crate::decide::CentralPlanner;
 
 pub async fn run(args: AgentArgs) -> Result<()> {
     let j = start(&args).await?;
@@ -23,15 +19,12 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     let mut live = Liveness::new(session, keys).await?;
     let plan_pub = publisher(session, keys.plan()).await?;
     // The token goes last: once the orchestrator sees it, every subscription is in place.
-    let _token = session.liveliness().declare_token(keys.alive("central", 0)).await.map_err(anyhow::Error::msg)?;
-    let model = TargetModel::new(sc.tracking.target_model, sc.dt, sc.tracking.q);
-    let mut solver = NboSolver::new(solver_options(sc));
-    let mut prev: Option<(Vec<usize>, Vec<f64>)> = None;
+    let _token = session.liveliness().declare_token(keys.alive(AgentId::CENTRAL)).await.map_err(anyhow::Error::msg)?;
+    let mut planner = CentralPlanner::new(sc, reply.observes.clone());
     let mut latest: HashMap<usize, UavStateMsg> = HashMap::new();
     let mut done_tick: Option<u64> = None;
-    let mut errors = Errors::new(keys, "central", 0);
-    let mut links = LinkFilter::new("central-0", sc.seed);
-    let names: Vec<String> = (0..sc.n_uavs()).map(|i| format!("uav-{i}")).collect();
+    let mut errors = Errors::new(keys, AgentId::CENTRAL);
+    let mut links = LinkFilter::new(AgentId::CENTRAL, sc.seed);
     loop {
         errors.report(session, false).await;
         tokio::select! {
@@ -45,7 +38,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
                         // realtime tick lets the UAVs run ahead, and it must be able to catch up.
                         if newer || !tick_near(m.tick, done_tick.map_or(0, |d| d + 1), 2, 10_000) {
                             errors.stale();
-                        } else if links.allow(&names[m.id as usize], m.tick) {
+                        } else if links.allow(AgentId::uav(m.id as usize), m.tick) {
                             latest.insert(m.id as usize, m);
                         }
                     }
@@ -66,57 +59,11 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         // Plan once every live UAV whose state is not lost on a faulty link is in.
         let ids: Vec<usize> =
             (0..sc.n_uavs()).filter(|&i| live.uav_live(i) && latest.get(&i).is_some_and(|m| m.tick == k)).collect();
-        let expected = (0..sc.n_uavs()).filter(|&i| live.uav_live(i) && links.allow(&names[i], k)).count();
+        let expected = (0..sc.n_uavs()).filter(|&i| live.uav_live(i) && links.allow(AgentId::uav(i), k)).count();
         if ids.len() < expected || ids.is_empty() {
             continue;
         }
-        let started = Instant::now();
-        let uavs: Vec<UavState> = ids
-            .iter()
-            .map(|i| {
-                let s = latest[i].state;
-                UavState { x: s[0], y: s[1], v: s[2], heading: s[3] }
-            })
-            .collect();
-        let objective = match sc.mission {
-            Mission::Tracking => {
-                let nt = sc.tracking.targets;
-                let targets = (0..nt)
-                    .map(|t| {
-                        ids.iter()
-                            .filter_map(|i| latest[i].estimate.as_ref())
-                            .find(|e| e.target as usize == t)
-                            .and_then(|e| from_wire(&e.x, &e.p))
-                            .unwrap_or_else(|| tracking_prior(sc, &model, [uavs[0].x, uavs[0].y]))
-                    })
-                    .collect();
-                let observes = ids.iter().map(|&i| reply.observes.get(i).copied().unwrap_or(0) as usize).collect();
-                Objective::Tracking(TrackingObjective {
-                    model: model.clone(),
-                    noise: sc.tracking.sensor,
-                    targets,
-                    observes,
-                })
-            }
-            _ => Objective::Formation { goals: ids.iter().map(|i| latest[i].goal).collect() },
-        };
-        let problem = NboProblem { kin: sc.kinematics(), weights: sc.nbo.weights(), uavs, objective };
-        let sol = match prev.as_ref() {
-            Some((p, u)) if *p == ids => solver.solve_warm(&problem, &shifted_guess(u, ids.len(), sc.nbo.horizon)),
-            _ => {
-                let zero = vec![0.0; problem.n_vars()];
-                solver.solve_best(&problem, &[&zero, &pursuit_guess(&problem)])
-            }
-        };
-        prev = Some((ids.clone(), sol.u.clone()));
-        let controls =
-            ids.iter().enumerate().map(|(m, &i)| (i as u32, [sol.controls[m][0].f, sol.controls[m][0].phi])).collect();
-        let plan = Plan {
-            tick: k,
-            controls,
-            solve_us: started.elapsed().as_secs_f64() * 1e6,
-            status: wire_status(sol.status),
-        };
+        let plan = planner.plan(k, &ids, &latest);
         send(&plan_pub, &plan).await;
         done_tick = Some(k);
     }

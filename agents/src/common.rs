@@ -1,14 +1,11 @@
 use std::time::Duration;
 
 use anyhow::{Context, Result};
-use decswarm_core::kalman::Estimate;
-use decswarm_core::nbo::SolveStatus;
 use decswarm_core::scenario::Scenario;
 use decswarm_net::zenoh::Session;
 use decswarm_net::zenoh::{handlers::FifoChannelHandler, pubsub::Subscriber, sample::Sample};
 use decswarm_net::{Errors, LinkFilter};
-use decswarm_proto::{decode, ConfigReply, Ctl, Keys, WireStatus};
-use nalgebra::{DMatrix, DVector};
+use decswarm_proto::{decode, ConfigReply, Ctl, Keys};
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct AgentArgs {
@@ -30,34 +27,6 @@ pub async fn start(args: &AgentArgs) -> Result<Joined> {
     let (session, keys, reply) = args.role.join().await?;
     let sc = Scenario::from_toml_str(&reply.scenario_toml).map_err(anyhow::Error::msg).context("scenario")?;
     Ok(Joined { session, keys, reply, sc })
-}
-
-pub fn wire_status(s: SolveStatus) -> WireStatus {
-    match s {
-        SolveStatus::Converged => WireStatus::Converged,
-        SolveStatus::MaxIterations => WireStatus::MaxIterations,
-        SolveStatus::Deadline => WireStatus::Deadline,
-        SolveStatus::Failed => WireStatus::Failed,
-    }
-}
-
-pub fn to_wire(e: &Estimate) -> (Vec<f64>, Vec<f64>) {
-    let n = e.x.len();
-    let mut p = Vec::with_capacity(n * n);
-    for r in 0..n {
-        for c in 0..n {
-            p.push(e.p[(r, c)]);
-        }
-    }
-    (e.x.as_slice().to_vec(), p)
-}
-
-pub fn from_wire(x: &[f64], p: &[f64]) -> Option<Estimate> {
-    let n = x.len();
-    if n == 0 || p.len() != n * n || x.iter().chain(p).any(|v| !v.is_finite()) {
-        return None;
-    }
-    Some(Estimate::new(DVector::from_column_slice(x), DMatrix::from_row_slice(n, n, p)))
 }
 
 /// How long an agent waits for its neighbours' messages of a tick before deciding
@@ -82,7 +51,7 @@ pub fn handle_ctl(bytes: &[u8], links: &mut LinkFilter, errors: &mut Errors) -> 
             }
             false
         }
-        Ok(_) => false,
+        Ok(Ctl::Start | Ctl::FaultsApplied { .. }) => false,
         Err(e) => {
             errors.decode(&e);
             false

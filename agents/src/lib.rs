@@ -4,9 +4,11 @@
 //!   applies what the command centre sends.
 //! - [`sensor`]: a local Kalman filter plus the configured fusion rule over its graph edges.
 //! - [`central`]: the centralized command centre (one NBO over every UAV).
+//! - [`decide`]: the decisions of both, as pure functions of what they know.
 
 pub mod central;
 mod common;
+pub mod decide;
 pub mod sensor;
 pub mod uav;
 

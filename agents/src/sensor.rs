@@ -1,18 +1,51 @@
 //! `decswarm agent sensor`: a static sensor with a local Kalman filter and the configured
-//! fusion rule over its graph edges (one exchange per communication tick).
+//! fusion rule over its graph edges (one exchange per communication tick). The filter and
+//! the exchange are [`FusionNode`]'s (pure); this file moves the bytes.
 
 use std::collections::HashMap;
 use std::time::Instant;
 
 use anyhow::Result;
-use decswarm_core::fusion::{self, FusionRule, Neighbour};
-use decswarm_core::kalman::{Estimate, InfoEstimate};
-use decswarm_core::target::TargetModel;
+use decswarm_core::fusion::FusionRule;
+use decswarm_core::fusion_node::{FusionNode, Heard, Meas, Shared};
+use decswarm_core::ids::AgentId;
+use decswarm_net::zenoh::{handlers::FifoChannelHandler, pubsub::Subscriber, sample::Sample};
 use decswarm_net::{publisher, send, tick_near, Delayed, Errors, LinkFilter, Liveness};
-use decswarm_proto::{decode, SensorEstimate, SensorMeas};
-use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
+use decswarm_proto::{decode, Keys, SensorEstimate, SensorMeas};
 
-use crate::common::{drain_ctl, from_wire, handle_ctl, neighbour_wait, start, to_wire, AgentArgs};
+use crate::common::{drain_ctl, handle_ctl, neighbour_wait, start, AgentArgs};
+
+type Sub = Subscriber<FifoChannelHandler<Sample>>;
+
+/// The zenoh side of one sensor.
+struct Sensor {
+    me: usize,
+    n: usize,
+    rule: FusionRule,
+    /// Graph neighbours, and every sensor's degree.
+    nbrs: Vec<usize>,
+    degrees: Vec<usize>,
+    keys: Keys,
+    meas: Sub,
+    ests: Sub,
+    ctl: Sub,
+    live: Liveness,
+    links: LinkFilter,
+    errors: Errors,
+    delayed: Delayed<SensorEstimate>,
+    /// Neighbours' estimates by (tick, sensor).
+    inbox: HashMap<(u64, usize), SensorEstimate>,
+    /// Measurements by tick, with the sensor they are for (the centralized bound hears all).
+    meas_inbox: HashMap<u64, Vec<(usize, SensorMeas)>>,
+    last_tick: Option<u64>,
+    wait: std::time::Duration,
+}
+
+/// How a wait ended without its input.
+enum Interrupt {
+    /// Stop, the world gone, or a closed subscriber: the sensor exits.
+    Exit,
+}
 
 pub async fn run(args: AgentArgs) -> Result<()> {
     let j = start(&args).await?;
@@ -20,257 +53,179 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     let me = args.id;
     let f = &sc.fusion;
     anyhow::ensure!(me < f.sensors, "sensor id {me} is out of range (the run has {} sensors)", f.sensors);
-    let rule = f.algorithm;
-    let nbrs: Vec<usize> = reply
-        .edges
-        .iter()
-        .filter_map(|&(a, b)| {
-            if a as usize == me {
-                Some(b as usize)
-            } else if b as usize == me {
-                Some(a as usize)
-            } else {
-                None
-            }
-        })
-        .collect();
-    let degree = |i: usize| reply.edges.iter().filter(|&&(a, b)| a as usize == i || b as usize == i).count();
+    let n = f.sensors;
+    let ends = |&(a, b): &(u32, u32)| [a as usize, b as usize];
+    let nbrs: Vec<usize> = reply.edges.iter().map(ends).filter(|e| e.contains(&me)).map(|[a, b]| a + b - me).collect();
+    let degrees: Vec<usize> = (0..n).map(|i| reply.edges.iter().map(ends).filter(|e| e.contains(&i)).count()).collect();
     // The centralized bound hears every measurement; the others only their own.
-    let meas = if rule == FusionRule::Centralized {
-        session.declare_subscriber(keys.meas_all()).await
-    } else {
-        session.declare_subscriber(keys.meas(me)).await
-    }
-    .map_err(anyhow::Error::msg)?;
+    let meas_key = if f.algorithm == FusionRule::Centralized { keys.meas_all() } else { keys.meas(me) };
+    let meas = session.declare_subscriber(meas_key).await.map_err(anyhow::Error::msg)?;
     let ests = session.declare_subscriber(keys.estimate_all()).await.map_err(anyhow::Error::msg)?;
     let ctl = session.declare_subscriber(keys.ctl()).await.map_err(anyhow::Error::msg)?;
-    let mut live = Liveness::new(session, keys).await?;
+    let live = Liveness::new(session, keys).await?;
     let est_pub = publisher(session, keys.estimate(me)).await?;
     let ack_pub = publisher(session, keys.ack(me)).await?;
+    let who = AgentId::sensor(me);
     // The token goes last: once the orchestrator sees it, every subscription is in place.
-    let _token = session.liveliness().declare_token(keys.alive("sensor", me)).await.map_err(anyhow::Error::msg)?;
-    let model = TargetModel::new(f.target_model, sc.dt, f.q);
-    let dim = model.dim();
-    let mut x0 = model.state(f.target_start, f.target_velocity);
-    x0[0] += f.x0_offset[0];
-    x0[1] += f.x0_offset[1];
-    let p0 = DMatrix::from_diagonal(&DVector::from_fn(dim, |i, _| match i {
-        0 | 1 => f.p0_pos,
-        2 | 3 => f.p0_vel,
-        _ => f.p0_acc,
-    }));
-    let mut est = Estimate::new(x0.clone(), p0.clone());
-    // ICF: the shared prior (last consensus estimate, predicted without measurements) and
-    // the consensus variable during a communication phase.
-    let mut prior = Estimate::new(x0, p0);
-    let mut icf: Option<InfoEstimate> = None;
-    let n = f.sensors;
-    let wait = neighbour_wait(sc);
-    let mut inbox: HashMap<(u64, usize), SensorEstimate> = HashMap::new();
-    let mut meas_inbox: HashMap<u64, Vec<(usize, SensorMeas)>> = HashMap::new();
-    let mut last_tick: Option<u64> = None;
-    let mut links = LinkFilter::new(&format!("sensor-{me}"), sc.seed);
-    let mut errors = Errors::new(keys, "sensor", me);
-    let mut delayed: Delayed<SensorEstimate> = Delayed::default();
-    let names: Vec<String> = (0..n).map(|i| format!("sensor-{i}")).collect();
-    // An estimate from a graph neighbour: checked, then through the link filter.
-    let take = |e: SensorEstimate,
-                cur: u64,
-                links: &LinkFilter,
-                errors: &mut Errors,
-                delayed: &mut Delayed<SensorEstimate>,
-                inbox: &mut HashMap<(u64, usize), SensorEstimate>| {
-        if e.id as usize >= n || e.id as usize == me {
+    let _token = session.liveliness().declare_token(keys.alive(who)).await.map_err(anyhow::Error::msg)?;
+    let mut node = FusionNode::new(f, sc.dt, nbrs.len());
+    let mut s = Sensor {
+        me,
+        n,
+        rule: f.algorithm,
+        nbrs,
+        degrees,
+        keys: keys.clone(),
+        meas,
+        ests,
+        ctl,
+        live,
+        links: LinkFilter::new(who, sc.seed),
+        errors: Errors::new(keys, who),
+        delayed: Delayed::default(),
+        inbox: HashMap::new(),
+        meas_inbox: HashMap::new(),
+        last_tick: None,
+        wait: neighbour_wait(sc),
+    };
+    loop {
+        s.errors.report(session, false).await;
+        let Ok((k, mut zs)) = s.next_meas().await else { break };
+        s.last_tick = Some(k);
+        zs.sort_by_key(|(i, _)| *i);
+        let meas: Vec<Meas> = zs.iter().map(|(_, m)| Meas { z: m.z, r: m.r }).collect();
+        if let Some(shared) = node.begin(k, &meas) {
+            let Shared { info, x, p } = shared;
+            send(&est_pub, &SensorEstimate { tick: k, id: me as u32, degree: s.nbrs.len() as u32, info, x, p }).await;
+            let Ok(heard) = s.neighbours(k).await else { break };
+            node.exchange(&heard);
+        }
+        let (x, p) = node.estimate().to_row_major();
+        send(&ack_pub, &SensorEstimate { tick: k, id: me as u32, degree: s.nbrs.len() as u32, info: false, x, p }).await;
+    }
+    s.errors.report(session, true).await;
+    Ok(())
+}
+
+impl Sensor {
+    /// Waits for the next tick's measurement (all of them for the centralized bound),
+    /// taking neighbours' estimates and `ctl` meanwhile.
+    async fn next_meas(&mut self) -> Result<(u64, Vec<(usize, SensorMeas)>), Interrupt> {
+        loop {
+            tokio::select! {
+                s = self.meas.recv_async() => {
+                    let s = s.map_err(|_| Interrupt::Exit)?;
+                    let Some(from) = self.keys.parse_index(s.key_expr().as_str(), "sensor") else { continue };
+                    if drain_ctl(&self.ctl, &mut self.links, &mut self.errors) {
+                        return Err(Interrupt::Exit);
+                    }
+                    if let Some(done) = self.take_meas(from, &s.payload().to_bytes()) {
+                        return Ok(done);
+                    }
+                }
+                s = self.ests.recv_async() => {
+                    let s = s.map_err(|_| Interrupt::Exit)?;
+                    self.take_estimate(&s.payload().to_bytes(), self.last_tick.unwrap_or(0));
+                }
+                s = self.ctl.recv_async() => {
+                    let s = s.map_err(|_| Interrupt::Exit)?;
+                    if handle_ctl(&s.payload().to_bytes(), &mut self.links, &mut self.errors) {
+                        return Err(Interrupt::Exit);
+                    }
+                }
+                _ = self.live.next() => if self.live.world_gone() { return Err(Interrupt::Exit) },
+            }
+        }
+    }
+
+    /// One measurement; the tick's set when it is complete.
+    fn take_meas(&mut self, from: usize, bytes: &[u8]) -> Option<(u64, Vec<(usize, SensorMeas)>)> {
+        let m = match decode::<SensorMeas>(bytes) {
+            Ok(m) => m,
+            Err(e) => {
+                self.errors.decode(&e);
+                return None;
+            }
+        };
+        if !self.last_tick.map_or(m.tick <= 2, |t| m.tick > t && m.tick <= t + 2) {
+            self.errors.stale();
+            return None;
+        }
+        let k = m.tick;
+        let v = self.meas_inbox.entry(k).or_default();
+        v.push((from, m));
+        let central = self.rule == FusionRule::Centralized;
+        let need = if central { (0..self.n).filter(|&i| self.live.sensor_live(i)).count().max(1) } else { 1 };
+        if v.len() >= need || (central && v.iter().any(|(i, _)| *i == self.me) && v.len() >= self.n) {
+            let v = self.meas_inbox.remove(&k).unwrap_or_default();
+            self.meas_inbox.retain(|t, _| *t > k);
+            return Some((k, v));
+        }
+        None
+    }
+
+    /// An estimate from a graph neighbour: checked, then through the link filter.
+    fn take_estimate(&mut self, bytes: &[u8], cur: u64) {
+        let e = match decode::<SensorEstimate>(bytes) {
+            Ok(e) => e,
+            Err(e) => return self.errors.decode(&e),
+        };
+        if e.id as usize >= self.n || e.id as usize == self.me {
             return;
         }
         if !tick_near(e.tick, cur, 1, 2) {
-            errors.stale();
+            return self.errors.stale();
+        }
+        let from = AgentId::sensor(e.id as usize);
+        if !self.links.allow(from, e.tick) {
             return;
         }
-        let from = &names[e.id as usize];
-        if !links.allow(from, e.tick) {
-            return;
-        }
-        match links.delay(from) {
-            Some(d) => delayed.push(Instant::now() + d, e),
+        match self.links.delay(from) {
+            Some(d) => self.delayed.push(Instant::now() + d, e),
             None => {
-                inbox.insert((e.tick, e.id as usize), e);
+                self.inbox.insert((e.tick, e.id as usize), e);
             }
         }
-    };
-
-    'run: loop {
-        errors.report(session, false).await;
-        // Wait for this tick's measurement (all of them for the centralized bound).
-        let (k, zs) = loop {
-            tokio::select! {
-                s = meas.recv_async() => {
-                    let Ok(s) = s else { break 'run };
-                    let Some(from) = keys.parse_index(s.key_expr().as_str(), "sensor") else { continue };
-                    if drain_ctl(&ctl, &mut links, &mut errors) { break 'run; }
-                    let m = match decode::<SensorMeas>(&s.payload().to_bytes()) {
-                        Ok(m) => m,
-                        Err(e) => { errors.decode(&e); continue }
-                    };
-                    if !last_tick.map_or(m.tick <= 2, |t| m.tick > t && m.tick <= t + 2) { errors.stale(); continue; }
-                    let k = m.tick;
-                    let v = meas_inbox.entry(k).or_default();
-                    v.push((from, m));
-                    let need = if rule == FusionRule::Centralized { (0..n).filter(|&i| live.sensor_live(i)).count().max(1) } else { 1 };
-                    if v.len() >= need || (rule == FusionRule::Centralized && v.iter().any(|(i, _)| *i == me) && v.len() >= n) {
-                        let v = meas_inbox.remove(&k).unwrap_or_default();
-                        meas_inbox.retain(|t, _| *t > k);
-                        break (k, v);
-                    }
-                }
-                s = ests.recv_async() => {
-                    let Ok(s) = s else { break 'run };
-                    match decode::<SensorEstimate>(&s.payload().to_bytes()) {
-                        Ok(e) => take(e, last_tick.unwrap_or(0), &links, &mut errors, &mut delayed, &mut inbox),
-                        Err(e) => errors.decode(&e),
-                    }
-                }
-                s = ctl.recv_async() => {
-                    let Ok(s) = s else { break 'run };
-                    if handle_ctl(&s.payload().to_bytes(), &mut links, &mut errors) { break 'run; }
-                }
-                _ = live.next() => if live.world_gone() { break 'run },
-            }
-        };
-        last_tick = Some(k);
-        if k > 0 {
-            est.predict(&model);
-            prior.predict(&model);
-        }
-        let mut sensed = false;
-        let mut zs = zs;
-        zs.sort_by_key(|(i, _)| *i);
-        for (_, m) in &zs {
-            if let Some(z) = m.z {
-                let r = Matrix2::new(m.r[0], m.r[1], m.r[2], m.r[3]);
-                if est.update(&model, &Vector2::new(z[0], z[1]), &r).is_ok() {
-                    sensed = true;
-                }
-            }
-        }
-        let comm = !sensed && zs.iter().all(|(_, m)| m.z.is_none());
-        if comm && rule != FusionRule::Centralized {
-            // One exchange with the graph neighbours.
-            let outgoing = if rule == FusionRule::Icf {
-                let v = match icf.take() {
-                    Some(v) => {
-                        // predicted through the tick: re-derive from its estimate
-                        let e = fusion::icf_estimate(&v, n).ok();
-                        e.and_then(|mut e| {
-                            e.predict(&model);
-                            fusion::icf_from_estimate(&e, n).ok()
-                        })
-                    }
-                    None => fusion::icf_enter(&prior, &est, n).ok(),
-                };
-                let v = v.unwrap_or_else(|| InfoEstimate { y: est.x.clone(), yy: DMatrix::identity(dim, dim) });
-                let out = SensorEstimate {
-                    tick: k,
-                    id: me as u32,
-                    degree: nbrs.len() as u32,
-                    info: true,
-                    x: v.y.as_slice().to_vec(),
-                    p: v.yy.transpose().as_slice().to_vec(),
-                };
-                icf = Some(v);
-                out
-            } else {
-                let (x, p) = to_wire(&est);
-                SensorEstimate { tick: k, id: me as u32, degree: nbrs.len() as u32, info: false, x, p }
-            };
-            send(&est_pub, &outgoing).await;
-            let since = Instant::now();
-            loop {
-                for e in delayed.take_due(Instant::now()) {
-                    inbox.insert((e.tick, e.id as usize), e);
-                }
-                // A neighbour whose message of this tick is lost on a faulty link is not waited for.
-                let have = nbrs
-                    .iter()
-                    .filter(|&&j| !live.sensor_live(j) || !links.allow(&names[j], k) || inbox.contains_key(&(k, j)))
-                    .count();
-                if have == nbrs.len() || since.elapsed() >= wait {
-                    break;
-                }
-                let mut sleep_for = wait.saturating_sub(since.elapsed());
-                if let Some(d) = delayed.next_due() {
-                    sleep_for = sleep_for.min(d.saturating_duration_since(Instant::now()));
-                }
-                tokio::select! {
-                    s = ests.recv_async() => {
-                        let Ok(s) = s else { break 'run };
-                        match decode::<SensorEstimate>(&s.payload().to_bytes()) {
-                            Ok(e) => take(e, k, &links, &mut errors, &mut delayed, &mut inbox),
-                            Err(e) => errors.decode(&e),
-                        }
-                    }
-                    _ = live.next() => if live.world_gone() { break 'run },
-                    _ = tokio::time::sleep(sleep_for) => {}
-                }
-            }
-            let got: Vec<(usize, SensorEstimate)> =
-                nbrs.iter().filter_map(|&j| inbox.remove(&(k, j)).map(|e| (j, e))).collect();
-            inbox.retain(|(t, _), _| *t > k);
-            match rule {
-                FusionRule::Icf => {
-                    if let Some(v) = icf.as_ref() {
-                        let infos: Vec<(InfoEstimate, usize)> = got
-                            .iter()
-                            .filter(|(_, e)| e.x.len() == dim && e.p.len() == dim * dim)
-                            .map(|(j, e)| {
-                                (
-                                    InfoEstimate {
-                                        y: DVector::from_column_slice(&e.x),
-                                        yy: DMatrix::from_row_slice(dim, dim, &e.p),
-                                    },
-                                    degree(*j),
-                                )
-                            })
-                            .collect();
-                        let nb: Vec<Neighbour<'_, InfoEstimate>> =
-                            infos.iter().map(|(e, d)| Neighbour { est: e, degree: *d }).collect();
-                        let v2 = fusion::icf_consensus(v, nbrs.len(), &nb);
-                        if let Ok(e) = fusion::icf_estimate(&v2, n) {
-                            est = e.clone();
-                            prior = e;
-                        }
-                        icf = Some(v2);
-                    }
-                }
-                _ => {
-                    let others: Vec<(Estimate, usize)> = got
-                        .iter()
-                        .filter_map(|(j, e)| {
-                            from_wire(&e.x, &e.p).filter(|e| e.x.len() == dim).map(|e| (e, degree(*j)))
-                        })
-                        .collect();
-                    let refs: Vec<&Estimate> = others.iter().map(|(e, _)| e).collect();
-                    est = match rule {
-                        FusionRule::Consensus => fusion::average_consensus(&est, &refs, f.alpha),
-                        FusionRule::Bayesian => fusion::bayesian(&est, &refs).unwrap_or(est),
-                        FusionRule::Metropolis => {
-                            let nb: Vec<Neighbour<'_, Estimate>> =
-                                others.iter().map(|(e, d)| Neighbour { est: e, degree: *d }).collect();
-                            fusion::metropolis(&est, nbrs.len(), &nb)
-                        }
-                        FusionRule::CovarianceIntersection => {
-                            fusion::covariance_intersection(&est, &refs).unwrap_or(est)
-                        }
-                        FusionRule::Icf | FusionRule::Centralized => est,
-                    };
-                }
-            }
-        } else if !comm {
-            icf = None;
-        }
-        let (x, p) = to_wire(&est);
-        send(&ack_pub, &SensorEstimate { tick: k, id: me as u32, degree: nbrs.len() as u32, info: false, x, p }).await;
     }
-    errors.report(session, true).await;
-    Ok(())
+
+    /// Waits for the neighbours' estimates of tick k, or the neighbour wait. A neighbour
+    /// that is dead, or whose message of this tick is lost on a faulty link, is not waited
+    /// for.
+    async fn neighbours(&mut self, k: u64) -> Result<Vec<Heard>, Interrupt> {
+        let since = Instant::now();
+        loop {
+            for e in self.delayed.take_due(Instant::now()) {
+                self.inbox.insert((e.tick, e.id as usize), e);
+            }
+            let settled = |j: &&usize| {
+                let j = **j;
+                !self.live.sensor_live(j)
+                    || !self.links.allow(AgentId::sensor(j), k)
+                    || self.inbox.contains_key(&(k, j))
+            };
+            if self.nbrs.iter().filter(settled).count() == self.nbrs.len() || since.elapsed() >= self.wait {
+                break;
+            }
+            let mut sleep_for = self.wait.saturating_sub(since.elapsed());
+            if let Some(d) = self.delayed.next_due() {
+                sleep_for = sleep_for.min(d.saturating_duration_since(Instant::now()));
+            }
+            tokio::select! {
+                s = self.ests.recv_async() => {
+                    let s = s.map_err(|_| Interrupt::Exit)?;
+                    self.take_estimate(&s.payload().to_bytes(), k);
+                }
+                _ = self.live.next() => if self.live.world_gone() { return Err(Interrupt::Exit) },
+                _ = tokio::time::sleep(sleep_for) => {}
+            }
+        }
+        let heard = self
+            .nbrs
+            .iter()
+            .filter_map(|&j| self.inbox.remove(&(k, j)).map(|e| (j, e)))
+            .map(|(j, e)| Heard { shared: Shared { info: e.info, x: e.x, p: e.p }, degree: self.degrees[j] })
+            .collect();
+        self.inbox.retain(|(t, _), _| *t > k);
+        Ok(heard)
+    }
 }

@@ -5,49 +5,19 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::Result;
+use decswarm_core::ids::AgentId;
 use decswarm_core::kalman::Estimate;
-use decswarm_core::nbo::{
-    pursuit_guess, shifted_guess, NboProblem, NboSolver, Objective, SolverOptions, TrackingObjective,
-};
-use decswarm_core::scenario::{Clock, ControlMode, Mission, Neighbourhood, Scenario};
+use decswarm_core::scenario::{ControlMode, Scenario};
+use decswarm_core::sensor::from_row_major;
 use decswarm_core::target::TargetModel;
 use decswarm_core::UavState;
 use decswarm_net::{lock, publisher, send, send_now, tick_near, Delayed, Errors, LinkFilter, Liveness};
 use decswarm_proto::{decode, ControlMsg, Nav, Plan, TargetEstimate, UavStateMsg};
-use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
+use nalgebra::Vector2;
 use tokio::sync::Notify;
 
-use crate::common::{from_wire, handle_ctl, neighbour_wait, start, to_wire, wire_status, AgentArgs};
-
-fn state_of(w: &[f64; 4]) -> UavState {
-    UavState { x: w[0], y: w[1], v: w[2], heading: w[3] }
-}
-
-/// The solver options an agent uses: no wall-clock deadline in lockstep, so that the
-/// same seed gives the same trajectory; half a tick's wall time in realtime.
-pub fn solver_options(sc: &Scenario) -> SolverOptions {
-    SolverOptions {
-        max_iterations: sc.nbo.max_iterations,
-        tolerance: sc.nbo.tolerance,
-        deadline_ms: match sc.clock {
-            Clock::Lockstep => 0.0,
-            Clock::Realtime => 500.0 * sc.dt / sc.speed,
-        },
-        ..SolverOptions::default()
-    }
-}
-
-/// The tracking prior of a target: truth-free, from the scenario's P₀ around the start.
-pub fn tracking_prior(sc: &Scenario, model: &TargetModel, first_z: [f64; 2]) -> Estimate {
-    let t = &sc.tracking;
-    let x = model.state(first_z, [0.0, 0.0]);
-    let diag = DVector::from_fn(model.dim(), |i, _| match i {
-        0 | 1 => t.p0_pos,
-        2 | 3 => t.p0_vel,
-        _ => t.p0_acc,
-    });
-    Estimate::new(x, DMatrix::from_diagonal(&diag))
-}
+use crate::common::{handle_ctl, neighbour_wait, start, AgentArgs};
+use crate::decide::{state_of, tracking_prior, Decider, Known};
 
 /// Everything one UAV knows. zenoh's receive callbacks (navigation, neighbour states,
 /// plans, `ctl`) update it and make the decision on the spot, so a message costs no hop
@@ -60,8 +30,7 @@ struct Uav {
     centralized: bool,
     model: TargetModel,
     kf: Option<Estimate>,
-    solver: NboSolver,
-    prev: Option<(Vec<usize>, Vec<f64>)>,
+    decider: Decider,
     latest: HashMap<usize, UavStateMsg>,
     plan: Option<Plan>,
     /// The tick waiting for its decision: (tick, own state, when its navigation came).
@@ -70,7 +39,6 @@ struct Uav {
     errors: Errors,
     /// Link faults are enforced here, on the receiving side.
     links: LinkFilter,
-    names: Vec<String>,
     delayed: Delayed<UavStateMsg>,
     /// The last tick of our own navigation: messages far from it are stale.
     cur: Option<u64>,
@@ -102,7 +70,7 @@ impl Uav {
         self.cur = Some(n.tick);
         if let Some(m) = &n.meas {
             let z = Vector2::new(m.z[0], m.z[1]);
-            let r = Matrix2::new(m.r[0], m.r[1], m.r[2], m.r[3]);
+            let r = from_row_major(&m.r);
             let (sc, model) = (&self.sc, &self.model);
             let e = self.kf.get_or_insert_with(|| tracking_prior(sc, model, m.z));
             if n.tick > 0 {
@@ -113,7 +81,7 @@ impl Uav {
             }
         }
         let estimate = self.kf.as_ref().map(|e| {
-            let (x, p) = to_wire(e);
+            let (x, p) = e.to_row_major();
             TargetEstimate { target: self.my_target, x, p }
         });
         self.pending = Some((n.tick, state_of(&n.state), Instant::now()));
@@ -129,7 +97,7 @@ impl Uav {
                     self.errors.stale();
                     return false;
                 }
-                let from = &self.names[m.id as usize];
+                let from = AgentId::uav(m.id as usize);
                 if !self.links.allow(from, m.tick) {
                     return false;
                 }
@@ -157,7 +125,7 @@ impl Uav {
         match decode::<Plan>(bytes) {
             Ok(p) if !tick_near(p.tick, self.cur.unwrap_or(0), 2, 2) => self.errors.stale(),
             Ok(p) => {
-                if self.links.allow("central-0", p.tick) {
+                if self.links.allow(AgentId::CENTRAL, p.tick) {
                     self.plan = Some(p)
                 }
             }
@@ -178,10 +146,10 @@ impl Uav {
             // A neighbour counts if it is alive and its message of this tick is not lost
             // on a faulty link (the filter knows that in advance; see LinkFilter).
             (0..self.sc.n_uavs())
-                .filter(|&i| i != self.me && !self.dead.contains(&i) && self.links.allow(&self.names[i], k))
+                .filter(|&i| i != self.me && !self.dead.contains(&i) && self.links.allow(AgentId::uav(i), k))
                 .all(|i| self.latest.get(&i).is_some_and(|m| m.tick == k))
         };
-        let plan_lost = self.centralized && !self.links.allow("central-0", k);
+        let plan_lost = self.centralized && !self.links.allow(AgentId::CENTRAL, k);
         if ready || (expired && !self.centralized) {
             self.pending = None;
             if self.centralized {
@@ -198,20 +166,17 @@ impl Uav {
                     estimate: self.kf.as_ref().map(|e| [e.x[0], e.x[1]]),
                 })
             } else {
-                Some(decide(
-                    &self.sc,
-                    self.me,
-                    me_state,
-                    self.goal,
-                    self.my_target,
-                    &self.kf,
-                    &self.model,
-                    &self.latest,
-                    &self.dead,
-                    k,
-                    &mut self.solver,
-                    &mut self.prev,
-                ))
+                let known = Known {
+                    me: self.me,
+                    tick: k,
+                    state: me_state,
+                    goal: self.goal,
+                    my_target: self.my_target,
+                    kf: self.kf.as_ref(),
+                    heard: &self.latest,
+                    dead: &self.dead,
+                };
+                Some(self.decider.decide(&known))
             }
         } else {
             if (expired || plan_lost) && self.centralized {
@@ -251,15 +216,13 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         centralized: sc.control == ControlMode::Centralized,
         model: TargetModel::new(sc.tracking.target_model, sc.dt, sc.tracking.q),
         kf: None,
-        solver: NboSolver::new(solver_options(sc)),
-        prev: None,
+        decider: Decider::new(sc),
         latest: HashMap::new(),
         plan: None,
         pending: None,
         wait: neighbour_wait(sc),
-        errors: Errors::new(keys, "uav", me),
-        links: LinkFilter::new(&format!("uav-{me}"), sc.seed),
-        names: (0..sc.n_uavs()).map(|i| format!("uav-{i}")).collect(),
+        errors: Errors::new(keys, AgentId::uav(me)),
+        links: LinkFilter::new(AgentId::uav(me), sc.seed),
         delayed: Delayed::default(),
         cur: None,
         dead: BTreeSet::new(),
@@ -341,7 +304,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
             .map_err(anyhow::Error::msg)?
     };
     // The token goes last: once the orchestrator sees it, every subscription is in place.
-    let _token = session.liveliness().declare_token(keys.alive("uav", me)).await.map_err(anyhow::Error::msg)?;
+    let _token = session.liveliness().declare_token(keys.alive(AgentId::uav(me))).await.map_err(anyhow::Error::msg)?;
 
     loop {
         let until = {
@@ -389,103 +352,5 @@ fn take_state(latest: &mut HashMap<usize, UavStateMsg>, m: UavStateMsg, errors: 
         _ => {
             latest.insert(m.id as usize, m);
         }
-    }
-}
-
-/// The decentralized decision: pick the neighbours among the states received for tick k,
-/// solve NBO over them jointly, apply only the own first control.
-#[allow(clippy::too_many_arguments)]
-fn decide(
-    sc: &Scenario,
-    me: usize,
-    me_state: UavState,
-    goal: [f64; 2],
-    my_target: u32,
-    kf: &Option<Estimate>,
-    model: &TargetModel,
-    latest: &HashMap<usize, UavStateMsg>,
-    dead: &BTreeSet<usize>,
-    k: u64,
-    solver: &mut NboSolver,
-    prev: &mut Option<(Vec<usize>, Vec<f64>)>,
-) -> ControlMsg {
-    let started = Instant::now();
-    let mut heard: Vec<(f64, usize)> = latest
-        .iter()
-        .filter(|(i, m)| m.tick == k && !dead.contains(*i))
-        .map(|(&i, m)| (me_state.dist(&state_of(&m.state)), i))
-        .collect();
-    heard.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-    let nbrs: Vec<usize> = match sc.nbo.neighbourhood_radius {
-        Neighbourhood::Nearest => heard.iter().take(1).map(|h| h.1).collect(),
-        Neighbourhood::Radius(r) => heard.iter().filter(|h| h.0 <= r).map(|h| h.1).collect(),
-        Neighbourhood::All => heard.iter().map(|h| h.1).collect(),
-    };
-    let mut uavs = vec![me_state];
-    uavs.extend(nbrs.iter().map(|i| state_of(&latest[i].state)));
-    let objective = match sc.mission {
-        Mission::Tracking => {
-            let mine = kf.clone().unwrap_or_else(|| tracking_prior(sc, model, [me_state.x, me_state.y]));
-            let mut targets = vec![mine];
-            let mut ids = vec![my_target];
-            let mut observes = vec![0usize];
-            for i in &nbrs {
-                let m = &latest[i];
-                let (t, est) = match &m.estimate {
-                    Some(e) => (e.target, from_wire(&e.x, &e.p)),
-                    None => (my_target, None),
-                };
-                match ids.iter().position(|&x| x == t) {
-                    Some(p) => observes.push(p),
-                    None => {
-                        ids.push(t);
-                        targets.push(est.unwrap_or_else(|| targets[0].clone()));
-                        observes.push(targets.len() - 1);
-                    }
-                }
-            }
-            Objective::Tracking(TrackingObjective {
-                model: model.clone(),
-                noise: sc.tracking.sensor,
-                targets,
-                observes,
-            })
-        }
-        _ => {
-            let mut goals = vec![goal];
-            goals.extend(nbrs.iter().map(|i| latest[i].goal));
-            Objective::Formation { goals }
-        }
-    };
-    let problem = NboProblem { kin: sc.kinematics(), weights: sc.nbo.weights(), uavs, objective };
-    let h = sc.nbo.horizon;
-    let sol = match prev.as_ref() {
-        Some((ids, u)) if *ids == nbrs => solver.solve_warm(&problem, &shifted_guess(u, nbrs.len() + 1, h)),
-        // A new neighbour set: keep the own plan (shifted), start the others from pursuit.
-        Some((_, u)) => {
-            let mut guess = pursuit_guess(&problem);
-            let own = shifted_guess(&u[..2 * h], 1, h);
-            guess[..2 * h].copy_from_slice(&own);
-            solver.solve_warm(&problem, &guess)
-        }
-        None => {
-            let zero = vec![0.0; problem.n_vars()];
-            solver.solve_best(&problem, &[&zero, &pursuit_guess(&problem)])
-        }
-    };
-    if !sol.cost.is_finite() || sol.status != decswarm_core::nbo::SolveStatus::Converged {
-        tracing::debug!("tick {k}: solve {:?}, J = {}, nbrs {:?}", sol.status, sol.cost, nbrs);
-    }
-    *prev = Some((nbrs.clone(), sol.u.clone()));
-    let c = sol.controls[0][0];
-    ControlMsg {
-        tick: k,
-        id: me as u32,
-        f: c.f,
-        phi: c.phi,
-        solve_us: started.elapsed().as_secs_f64() * 1e6,
-        status: wire_status(sol.status),
-        neighbours: nbrs.iter().map(|&i| i as u32).collect(),
-        estimate: kf.as_ref().map(|e| [e.x[0], e.x[1]]),
     }
 }

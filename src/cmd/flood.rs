@@ -7,11 +7,12 @@
 
 use std::time::{Duration, Instant};
 
+use decswarm_core::ids::AgentId;
 use decswarm_core::scenario::Scenario;
 use decswarm_net::zenoh::sample::SampleKind;
 use decswarm_net::ConnectArgs;
 use decswarm_proto::{
-    encode, ControlMsg, Ctl, Keys, Nav, Plan, SensorEstimate, SensorMeas, Tick, UavStateMsg, WireStatus, WorldReport,
+    encode, ControlMsg, Ctl, Keys, MissionTick, Nav, Plan, SensorEstimate, SensorMeas, UavStateMsg, WireStatus, WorldReport,
     WIRE_VERSION,
 };
 use rand::{Rng, SeedableRng};
@@ -106,29 +107,20 @@ fn forged(keys: &Keys, n_uavs: usize, n_sensors: usize, rng: &mut ChaCha8Rng) ->
         push(&mut v, keys.estimate(i), ticks.iter().map(|&t| encode(&est(t))).collect());
         push(&mut v, keys.ack(i), ticks.iter().map(|&t| encode(&est(t))).collect());
     }
-    push(&mut v, keys.tick(), ticks.iter().map(|&tick| encode(&Tick { tick, t: 0.0 })).collect());
     push(&mut v, keys.ctl(), vec![encode(&Ctl::FaultsApplied { tick: 0 })]);
     let report = |tick| WorldReport::Tick {
         tick,
         t: 0.0,
-        rows: vec!["forged".into()],
-        min_pair_m: 0.0,
-        mean_pair_m: 0.0,
-        arrived: true,
+        mission: MissionTick::Formation { uavs: vec![], separation: None, arrived: true },
         solve_us: vec![],
-        tracking_err_m: None,
-        fusion_sq_err: None,
-        fusion_pos_sq_err: None,
-        nees: None,
         deadline_misses: 0,
-        fusion_lines: vec![],
     };
-    push(&mut v, keys.metrics("world", 0), ticks.iter().map(|&t| encode(&report(t))).collect());
+    push(&mut v, keys.world_report(), ticks.iter().map(|&t| encode(&report(t))).collect());
     // The same messages with a wrong version, then random bytes on every key seen.
     let n = v.len();
     for j in 0..n {
         let (k, mut b) = v[j].clone();
-        b[0] = rng.random_range(2..=255);
+        b[0] = WIRE_VERSION.wrapping_add(rng.random_range(1..=255));
         v.push((k.clone(), b));
         // random bytes, and random bytes behind the right version byte (a bad body); at
         // least 3 bytes, so never by chance the 2-byte `Ctl::Stop` or `Ctl::Start`
@@ -153,7 +145,7 @@ async fn flood(args: Args) -> anyhow::Result<()> {
     let sc = Scenario::from_toml_str(&reply.scenario_toml).map_err(anyhow::Error::msg)?;
     let world = session
         .liveliness()
-        .declare_subscriber(keys.alive("world", 0))
+        .declare_subscriber(keys.alive(AgentId::WORLD))
         .history(true)
         .await
         .map_err(anyhow::Error::msg)?;

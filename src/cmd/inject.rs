@@ -7,6 +7,7 @@
 
 use std::time::Duration;
 
+use decswarm_core::ids::{AgentId, FaultKind, FaultScope};
 use decswarm_net::ConnectArgs;
 use decswarm_proto::{decode, encode, InjectReply, InjectRequest, Keys};
 
@@ -51,31 +52,25 @@ pub fn run(args: Args) -> Result<(), CmdError> {
 }
 
 fn request(a: &Args) -> Result<InjectRequest, String> {
-    let n = a.agents.len();
-    let (target, link) = match a.kind.as_str() {
-        "kill" | "pause" | "resume" if n == 1 => (Some(a.agents[0].clone()), None),
-        "kill" | "pause" | "resume" => return Err(format!("{} takes one agent, e.g. `uav-3`; got {n}", a.kind)),
-        "link_down" | "link_up" | "delay" | "loss" if n == 2 => {
-            (None, Some((a.agents[0].clone(), a.agents[1].clone())))
+    let kind: FaultKind = a.kind.parse()?;
+    let agents: Vec<AgentId> = a.agents.iter().map(|s| s.parse()).collect::<Result<_, _>>()?;
+    let n = agents.len();
+    let (target, link) = match (kind.scope(), agents.as_slice()) {
+        (FaultScope::Agent, &[t]) => (Some(t), None),
+        (FaultScope::Agent, _) => return Err(format!("{kind} takes one agent, e.g. `uav-3`; got {n}")),
+        (FaultScope::Link | FaultScope::LinkOrAll, &[x, y]) => (None, Some([x, y])),
+        (FaultScope::LinkOrAll, &[]) => (None, None),
+        (FaultScope::Link, _) => {
+            return Err(format!("{kind} takes the two ends of a link, e.g. `uav-1 uav-2`; got {n} agents"))
         }
-        "loss" if n == 0 => (None, None),
-        "link_down" | "link_up" | "delay" => {
-            return Err(format!("{} takes the two ends of a link, e.g. `uav-1 uav-2`; got {n} agents", a.kind))
-        }
-        "loss" => return Err(format!("loss takes no agent (every link) or two (one link); got {n}")),
-        k => {
-            return Err(format!(
-                "unknown fault kind `{k}`; expected one of kill, pause, resume, link_down, link_up, loss, delay"
-            ))
-        }
+        (FaultScope::LinkOrAll, _) => return Err(format!("{kind} takes no agent (every link) or two (one link); got {n}")),
     };
-    if a.kind == "loss" && a.p.is_none() {
-        return Err("loss needs --p, the loss probability".into());
+    match kind {
+        FaultKind::Loss if a.p.is_none() => return Err("loss needs --p, the loss probability".into()),
+        FaultKind::Delay if a.ms.is_none() => return Err("delay needs --ms, the delay in ms".into()),
+        _ => {}
     }
-    if a.kind == "delay" && a.ms.is_none() {
-        return Err("delay needs --ms, the delay in ms".into());
-    }
-    Ok(InjectRequest { kind: a.kind.clone(), target, link, p: a.p, ms: a.ms })
+    Ok(InjectRequest { kind, target, link, p: a.p, ms: a.ms })
 }
 
 async fn ask(a: &Args, req: &InjectRequest) -> Result<InjectReply, CmdError> {

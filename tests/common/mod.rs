@@ -7,6 +7,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+pub use decswarm_proto::Summary;
+
 pub fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_decswarm")
 }
@@ -49,10 +51,10 @@ pub struct Finished {
 }
 
 impl Finished {
-    pub fn summary(&self) -> serde_json::Value {
+    pub fn summary(&self) -> Summary {
         let s = std::fs::read_to_string(self.out.join("summary.json"))
             .unwrap_or_else(|e| panic!("no summary ({e}): {}", self.stderr));
-        serde_json::from_str(&s).unwrap()
+        serde_json::from_str(&s).unwrap_or_else(|e| panic!("summary.json does not parse ({e}): {s}"))
     }
 }
 

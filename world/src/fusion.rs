@@ -1,125 +1,104 @@
-//! The fusion mission: one target, n static sensors, M sensing ticks then M
-//! communication ticks; the world measures and scores every sensor's estimate.
+//! The fusion mission's truth, as pure steps: one target, n static sensors, M sensing ticks
+//! then M communication ticks; each tick's measurements, then the score of every sensor's
+//! estimate against the truth. No zenoh here; the driver moves the bytes.
 
 use std::collections::HashMap;
-use std::time::{Duration, Instant};
 
-use anyhow::Result;
-use decswarm_core::kalman::{spd_inverse, Estimate};
-use decswarm_core::scenario::{Clock, Scenario, Setup};
+use decswarm_core::kalman::spd_inverse;
+use decswarm_core::scenario::Scenario;
+use decswarm_core::sensor::{row_major, SensorNoise};
 use decswarm_core::target::TargetModel;
-use decswarm_net::zenoh::{handlers::FifoChannelHandler, pubsub::Subscriber, sample::Sample, Session};
-use decswarm_net::{publisher, put, send, tick_near, Errors};
-use decswarm_proto::{decode, Ctl, Keys, SensorEstimate, SensorMeas, Tick, WorldReport};
+use decswarm_proto::{MissionTick, SensorEstimate, SensorMeas, SensorRow};
 use nalgebra::{DMatrix, DVector, Vector2};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde_json::json;
 
-use crate::uavs::{sample_gauss2, wait_for_faults, wait_for_stop};
-use decswarm_net::Liveness;
-
-type Sub = Subscriber<FifoChannelHandler<Sample>>;
+use crate::sample_gauss2;
 
 /// Whether tick k is a sensing tick: ticks [0, M) sense, [M, 2M) communicate, and so on.
 pub fn sensing(k: u64, m: usize) -> bool {
     (k / m as u64) % 2 == 0
 }
 
-pub async fn run(
-    session: &Session,
-    keys: &Keys,
-    sc: &Scenario,
-    _setup: &Setup,
-    ctl: &Sub,
-    live: &mut Liveness,
-    errors: &mut Errors,
-) -> Result<()> {
-    let f = &sc.fusion;
-    let n = f.sensors;
-    let model = TargetModel::new(f.target_model, sc.dt, f.q);
-    let sensors = sc.sensor_positions();
-    let acks = session.declare_subscriber(keys.ack_all()).await.map_err(anyhow::Error::msg)?;
-    let report = publisher(session, keys.metrics("world", 0)).await?;
-    let mut meas = Vec::with_capacity(n);
-    for i in 0..n {
-        meas.push(publisher(session, keys.meas(i)).await?);
+/// What one scored tick gives.
+pub struct Scored {
+    pub mission: MissionTick,
+    pub misses: u32,
+}
+
+pub struct FusionWorld {
+    dt: f64,
+    model: TargetModel,
+    noise: SensorNoise,
+    m: usize,
+    sensors: Vec<[f64; 2]>,
+    rng: ChaCha8Rng,
+    /// The target's true state.
+    x: DVector<f64>,
+    /// This tick's measurements (None in a communication tick) and their R, per sensor.
+    zs: Vec<Option<[f64; 2]>>,
+    rs: Vec<[f64; 4]>,
+}
+
+impl FusionWorld {
+    pub fn new(sc: &Scenario) -> Self {
+        let f = &sc.fusion;
+        let model = TargetModel::new(f.target_model, sc.dt, f.q);
+        let x = model.state(f.target_start, f.target_velocity);
+        let sensors = sc.sensor_positions();
+        let n = sensors.len();
+        FusionWorld {
+            dt: sc.dt,
+            model,
+            noise: f.sensor,
+            m: f.m,
+            sensors,
+            rng: ChaCha8Rng::seed_from_u64(sc.seed ^ 0x6675_7369_6f6e),
+            x,
+            zs: vec![None; n],
+            rs: vec![[0.0; 4]; n],
+        }
     }
-    let mut rng = ChaCha8Rng::seed_from_u64(sc.seed ^ 0x6675_7369_6f6e);
-    let mut x = model.state(f.target_start, f.target_velocity);
-    let deadline = Duration::from_secs_f64(sc.step_deadline_ms / 1e3);
-    let tick_wall = Duration::from_secs_f64(sc.dt / sc.speed);
-    let mut reason = "max_ticks".to_string();
-    let mut done = 0;
-    for k in 0..sc.max_ticks {
-        if sc.faults.iter().any(|f| f.at_tick == k) {
-            send(&report, &WorldReport::FaultsDue { tick: k }).await;
-            wait_for_faults(ctl, live, k, errors).await;
-        }
-        errors.report(session, false).await;
-        let started = Instant::now();
+
+    pub fn n(&self) -> usize {
+        self.sensors.len()
+    }
+
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    /// Tick k begins: the target moves (from tick 1 on), then every sensor's measurement
+    /// is drawn, live or not, so the noise sequence does not depend on who is alive. The
+    /// live sensors get theirs (z is None in a communication tick).
+    pub fn measurements(&mut self, k: u64, dead: &[bool]) -> Vec<(usize, SensorMeas)> {
         if k > 0 {
-            x = model.step_noisy(&x, &mut rng);
+            self.x = self.model.step_noisy(&self.x, &mut self.rng);
         }
-        live.drain();
-        put(session, &keys.tick(), &Tick { tick: k, t: k as f64 * sc.dt }).await;
-        let sense = sensing(k, f.m);
-        let mut zs = vec![None; n];
-        let mut rs = vec![[0.0; 4]; n];
-        for i in 0..n {
-            let r = f.sensor.r(sensors[i], [x[0], x[1]]);
-            rs[i] = [r[(0, 0)], r[(0, 1)], r[(1, 0)], r[(1, 1)]];
-            // Draw for every sensor every tick, so the noise sequence does not depend on who is alive.
-            let z = sample_gauss2(&mut rng, &r) + Vector2::new(x[0], x[1]);
-            if sense {
-                zs[i] = Some([z[0], z[1]]);
-            }
-            if live.sensor_live(i) {
-                send(&meas[i], &SensorMeas { tick: k, z: zs[i], r: rs[i] }).await;
+        let sense = sensing(k, self.m);
+        let mut out = Vec::with_capacity(self.n());
+        for i in 0..self.n() {
+            let r = self.noise.r(self.sensors[i], [self.x[0], self.x[1]]);
+            self.rs[i] = row_major(&r);
+            let z = sample_gauss2(&mut self.rng, &r) + Vector2::new(self.x[0], self.x[1]);
+            self.zs[i] = sense.then_some([z[0], z[1]]);
+            if !dead[i] {
+                out.push((i, SensorMeas { tick: k, z: self.zs[i], r: self.rs[i] }));
             }
         }
-        let mut got: HashMap<usize, SensorEstimate> = HashMap::new();
-        let wait_until = started + if sc.clock == Clock::Realtime { tick_wall } else { deadline };
-        let mut stop = false;
-        loop {
-            if sc.clock == Clock::Lockstep && (0..n).all(|i| !live.sensor_live(i) || got.contains_key(&i)) {
-                break;
-            }
-            tokio::select! {
-                s = acks.recv_async() => {
-                    let Ok(s) = s else { break };
-                    match decode::<SensorEstimate>(&s.payload().to_bytes()) {
-                        Ok(e) if e.tick == k && (e.id as usize) < n => { got.insert(e.id as usize, e); }
-                        Ok(e) if tick_near(e.tick, k, 1, 0) && (e.id as usize) < n => {}
-                        Ok(_) => errors.stale(),
-                        Err(e) => errors.decode(&e),
-                    }
-                }
-                _ = live.next() => {}
-                s = ctl.recv_async() => {
-                    if let Ok(s) = s {
-                        match decode::<Ctl>(&s.payload().to_bytes()) {
-                            Ok(Ctl::Stop) => { stop = true; break; }
-                            Ok(_) => {}
-                            Err(e) => errors.decode(&e),
-                        }
-                    }
-                }
-                _ = tokio::time::sleep_until(wait_until.into()) => break,
-            }
-        }
-        if stop {
-            reason = "stopped".into();
-            break;
-        }
-        let dim = model.dim();
+        out
+    }
+
+    /// Scores tick k's estimates against the truth: squared error, its position part and
+    /// NEES, averaged over the sensors that answered with an estimate of the right size.
+    pub fn score(&self, got: &HashMap<usize, SensorEstimate>, dead: &[bool]) -> Scored {
+        let dim = self.model.dim();
         let (mut sq, mut pos_sq, mut nees, mut cnt) = (0.0, 0.0, 0.0, 0usize);
-        let mut rows = vec![];
-        let mut lines = vec![];
+        let mut sensors = vec![];
         let mut misses = 0;
-        for i in 0..n {
+        for i in 0..self.n() {
             let Some(e) = got.get(&i) else {
-                if live.sensor_live(i) {
+                if !dead[i] {
                     misses += 1;
                 }
                 continue;
@@ -127,52 +106,65 @@ pub async fn run(
             if e.x.len() != dim || e.p.len() != dim * dim {
                 continue;
             }
-            let est = Estimate::new(DVector::from_column_slice(&e.x), DMatrix::from_row_slice(dim, dim, &e.p));
-            let err = &est.x - &x;
+            let p = DMatrix::from_row_slice(dim, dim, &e.p);
+            let err = DVector::from_column_slice(&e.x) - &self.x;
             sq += err.norm_squared();
             pos_sq += err[0] * err[0] + err[1] * err[1];
-            if let Ok(inv) = spd_inverse(&est.p) {
+            if let Ok(inv) = spd_inverse(&p) {
                 nees += (err.transpose() * inv * &err)[(0, 0)];
             }
             cnt += 1;
-            rows.push(format!(
-                "{k},{:.3},sensor-{i},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6}",
-                k as f64 * sc.dt,
-                x[0],
-                x[1],
-                est.x[0],
-                est.x[1],
-                est.p[(0, 0)],
-                est.p[(1, 1)]
-            ));
-            lines.push(
-                json!({"tick": k, "sensor": i, "z": zs[i], "R": rs[i], "x_hat": e.x, "P": e.p, "truth": x.as_slice()})
-                    .to_string(),
-            );
+            sensors.push(SensorRow {
+                id: i as u32,
+                z: self.zs[i],
+                r: self.rs[i],
+                x_hat: e.x.clone(),
+                p: e.p.clone(),
+                truth: self.x.as_slice().to_vec(),
+            });
         }
         let c = cnt.max(1) as f64;
-        let tick_report = WorldReport::Tick {
-            tick: k,
-            t: k as f64 * sc.dt,
-            rows,
-            min_pair_m: f64::NAN,
-            mean_pair_m: f64::NAN,
-            arrived: false,
-            solve_us: vec![],
-            tracking_err_m: None,
-            fusion_sq_err: (cnt > 0).then_some(sq / c),
-            fusion_pos_sq_err: (cnt > 0).then_some(pos_sq / c),
-            nees: (cnt > 0).then_some(nees / c),
-            deadline_misses: misses,
-            fusion_lines: lines,
-        };
-        send(&report, &tick_report).await;
-        done = k + 1;
-        if sc.clock == Clock::Realtime {
-            tokio::time::sleep_until((started + tick_wall).into()).await;
-        }
+        let mean = |v: f64| (cnt > 0).then_some(v / c);
+        Scored { mission: MissionTick::Fusion { sensors, sq_err: mean(sq), pos_sq_err: mean(pos_sq), nees: mean(nees) }, misses }
     }
-    send(&report, &WorldReport::Done { ticks: done, reason }).await;
-    wait_for_stop(ctl).await;
-    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use decswarm_core::scenario::Mission;
+
+    fn world() -> FusionWorld {
+        let mut sc = Scenario { mission: Mission::Fusion, ..Scenario::default() };
+        sc.fusion.sensors = 3;
+        sc.fusion.m = 2;
+        FusionWorld::new(&sc)
+    }
+
+    #[test]
+    fn ticks_alternate_sensing_and_communication() {
+        let mut w = world();
+        let sensed: Vec<bool> = (0..6).map(|k| w.measurements(k, &[false; 3])[0].1.z.is_some()).collect();
+        assert_eq!(sensed, [true, true, false, false, true, true]);
+        assert_eq!(w.measurements(6, &[false, true, false]).len(), 2, "the dead sensor gets nothing");
+    }
+
+    #[test]
+    fn scores_are_the_means_over_the_answering_sensors() {
+        let mut w = world();
+        w.measurements(0, &[false; 3]);
+        let dim = w.model.dim();
+        let mut x = w.x.as_slice().to_vec();
+        x[0] += 3.0;
+        x[1] += 4.0;
+        let eye: Vec<f64> = (0..dim * dim).map(|i| if i % (dim + 1) == 0 { 1.0 } else { 0.0 }).collect();
+        let est = |id: u32, x: Vec<f64>| SensorEstimate { tick: 0, id, degree: 1, info: false, x, p: eye.clone() };
+        let got = HashMap::from([(0, est(0, x.clone())), (1, est(1, vec![0.0; 2]))]);
+        let s = w.score(&got, &[false, false, false]);
+        assert_eq!(s.misses, 1, "sensor 2 did not answer");
+        let MissionTick::Fusion { sensors, sq_err, pos_sq_err, nees } = s.mission else { panic!("fusion") };
+        assert_eq!(sensors.len(), 1, "the wrongly sized estimate is not scored");
+        assert_eq!((sq_err, pos_sq_err, nees), (Some(25.0), Some(25.0), Some(25.0)), "P = I: NEES = ‖e‖²");
+        assert_eq!(sensors[0].truth, w.x.as_slice());
+    }
 }

@@ -2,19 +2,22 @@
 //! motion), produces every measurement, runs the tick protocol, and reports the
 //! truth-based figures to the orchestrator each tick.
 //!
-//! Lockstep: at tick k the world publishes each live UAV's navigation state (or each
-//! sensor's measurement), waits for a control from every live UAV (an acknowledgement
-//! from every live sensor) or `step_deadline_ms`, holds the last control for a miss, and
-//! integrates to k + 1. Realtime: the same, but the wait ends at the tick's wall-clock
-//! boundary, dt / speed after it started.
+//! The missions' truth is pure ([`uavs::UavWorld`] for formation and tracking,
+//! [`fusion::FusionWorld`]); [`driver`] is the one zenoh tick loop around them. The whole
+//! per-tick sequence is in `docs/tick.md`.
 
-mod fusion;
-
-mod uavs;
+mod driver;
+pub mod fusion;
+mod inbox;
+pub mod uavs;
 
 use anyhow::{Context, Result};
+use decswarm_core::ids::AgentId;
+use decswarm_core::kinematics::gauss;
 use decswarm_core::scenario::{Mission, Scenario};
 use decswarm_proto::{decode, Ctl};
+use nalgebra::{Matrix2, Vector2};
+use rand_chacha::ChaCha8Rng;
 
 pub use decswarm_net::Liveness;
 
@@ -27,7 +30,7 @@ pub async fn run(args: WorldArgs) -> Result<()> {
     let ctl = session.declare_subscriber(keys.ctl()).await.map_err(anyhow::Error::msg)?;
     let mut live = Liveness::new(&session, &keys).await?;
     // The token goes last: once the orchestrator sees it, every subscription is in place.
-    let _token = session.liveliness().declare_token(keys.alive("world", 0)).await.map_err(anyhow::Error::msg)?;
+    let _token = session.liveliness().declare_token(keys.alive(AgentId::WORLD)).await.map_err(anyhow::Error::msg)?;
     // Wait for the orchestrator's start (every agent is up by then).
     loop {
         tokio::select! {
@@ -36,19 +39,27 @@ pub async fn run(args: WorldArgs) -> Result<()> {
                 match decode::<Ctl>(&s.payload().to_bytes()) {
                     Ok(Ctl::Start) => break,
                     Ok(Ctl::Stop) => return Ok(()),
-                    Ok(_) | Err(_) => {}
+                    Ok(Ctl::FaultsApplied { .. } | Ctl::Link(_)) | Err(_) => {}
                 }
             }
             _ = live.next() => {}
         }
     }
-    let mut errors = decswarm_net::Errors::new(&keys, "world", 0);
+    let mut errors = decswarm_net::Errors::new(&keys, AgentId::WORLD);
+    let driver =
+        driver::Driver { session: &session, keys: &keys, sc: &sc, ctl: &ctl, live: &mut live, errors: &mut errors };
     let r = match sc.mission {
         Mission::Formation | Mission::Tracking => {
-            uavs::run(&session, &keys, &sc, &setup, &reply, &ctl, &mut live, &mut errors).await
+            driver.run(uavs::UavWorld::new(&sc, setup.uav_starts, reply.goals.clone(), reply.observes.clone())).await
         }
-        Mission::Fusion => fusion::run(&session, &keys, &sc, &setup, &ctl, &mut live, &mut errors).await,
+        Mission::Fusion => driver.run(fusion::FusionWorld::new(&sc)).await,
     };
     errors.report(&session, true).await;
     r
+}
+
+/// One draw of N(0, R) for a 2×2 covariance.
+pub fn sample_gauss2(rng: &mut ChaCha8Rng, r: &Matrix2<f64>) -> Vector2<f64> {
+    let l = r.cholesky().map(|c| c.l()).unwrap_or_else(Matrix2::zeros);
+    l * Vector2::new(gauss(rng, 1.0), gauss(rng, 1.0))
 }

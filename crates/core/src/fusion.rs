@@ -46,22 +46,17 @@ pub enum FusionRule {
 }
 
 impl FusionRule {
-    pub const DECENTRALIZED: [FusionRule; 5] = [
-        FusionRule::Consensus,
-        FusionRule::Bayesian,
-        FusionRule::Metropolis,
-        FusionRule::CovarianceIntersection,
-        FusionRule::Icf,
-    ];
-
-    pub fn name(&self) -> &'static str {
+    /// One exchange of the covariance-form rules: the own estimate (its degree `own_degree`)
+    /// with the neighbours' that came. ICF keeps a state of its own
+    /// ([`crate::fusion_node::FusionNode`] runs it); the centralized bound does not exchange.
+    pub fn fuse(self, own: &Estimate, own_degree: usize, nbrs: &[Neighbour<'_, Estimate>], alpha: f64) -> Estimate {
+        let refs: Vec<&Estimate> = nbrs.iter().map(|n| n.est).collect();
         match self {
-            FusionRule::Consensus => "consensus",
-            FusionRule::Bayesian => "bayesian",
-            FusionRule::Metropolis => "metropolis",
-            FusionRule::CovarianceIntersection => "covariance_intersection",
-            FusionRule::Icf => "icf",
-            FusionRule::Centralized => "centralized",
+            FusionRule::Consensus => average_consensus(own, &refs, alpha),
+            FusionRule::Bayesian => bayesian(own, &refs).unwrap_or_else(|_| own.clone()),
+            FusionRule::Metropolis => metropolis(own, own_degree, nbrs),
+            FusionRule::CovarianceIntersection => covariance_intersection(own, &refs).unwrap_or_else(|_| own.clone()),
+            FusionRule::Icf | FusionRule::Centralized => own.clone(),
         }
     }
 }

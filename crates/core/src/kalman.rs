@@ -51,9 +51,29 @@ fn r_dyn(r: &Matrix2<f64>) -> DMatrix<f64> {
     DMatrix::from_row_slice(2, 2, &[r[(0, 0)], r[(0, 1)], r[(1, 0)], r[(1, 1)]])
 }
 
+/// A matrix's entries row by row, as the wire carries them.
+pub fn row_major(m: &DMatrix<f64>) -> Vec<f64> {
+    m.transpose().as_slice().to_vec()
+}
+
 impl Estimate {
     pub fn new(x: DVector<f64>, p: DMatrix<f64>) -> Self {
         Estimate { x, p }
+    }
+
+    /// From x̂ and a row-major P as they travel: None unless the sizes fit and every
+    /// number is finite.
+    pub fn from_row_major(x: &[f64], p: &[f64]) -> Option<Estimate> {
+        let n = x.len();
+        if n == 0 || p.len() != n * n || x.iter().chain(p).any(|v| !v.is_finite()) {
+            return None;
+        }
+        Some(Estimate::new(DVector::from_column_slice(x), DMatrix::from_row_slice(n, n, p)))
+    }
+
+    /// (x̂, row-major P), as they travel.
+    pub fn to_row_major(&self) -> (Vec<f64>, Vec<f64>) {
+        (self.x.as_slice().to_vec(), row_major(&self.p))
     }
 
     pub fn predict(&mut self, m: &TargetModel) {

@@ -10,13 +10,17 @@
 //! - [`sensor`]: range- and bearing-dependent measurement noise R.
 //! - [`kalman`]: Kalman filter in covariance and information form.
 //! - [`formation`]: formation shapes and goal assignment (random, bottleneck-optimal).
+//! - [`ids`]: agent names, roles, fault kinds and end reasons, typed.
 //! - [`graph`]: seeded sensor-graph generators (thesis configurations I, II, III).
 //! - [`fusion`]: fusion rules as pure functions of own and neighbour estimates.
+//! - [`fusion_node`]: one sensor's filter and exchange, as a pure state machine.
 //! - [`nbo`]: the NBO cost, its analytic gradient and the PANOC solver.
 
 pub mod formation;
 pub mod fusion;
+pub mod fusion_node;
 pub mod graph;
+pub mod ids;
 pub mod kalman;
 pub mod kinematics;
 pub mod nbo;
@@ -25,3 +29,8 @@ pub mod sensor;
 pub mod target;
 
 pub use kinematics::{Control, UavParams, UavState};
+
+/// FNV-1a of a string: a stable 64-bit hash (seeds derived from names, run ids).
+pub fn fnv(s: &str) -> u64 {
+    s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
+}

@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 use crate::formation::{assign, Assignment, Shape, ShapeKind};
 use crate::fusion::FusionRule;
 use crate::graph::{self, Graph};
+use crate::ids::{AgentId, FaultKind, FaultScope};
 use crate::kinematics::{ProcessNoise, UavParams, UavState};
 use crate::nbo::NboWeights;
 use crate::sensor::SensorNoise;
@@ -298,19 +299,36 @@ impl Default for FusionSection {
     }
 }
 
-/// One `[[faults]]` entry. Kinds: kill, pause, resume, link_down, link_up, loss, delay.
+/// One `[[faults]]` entry: a [`FaultAction`] due at the start of tick `at_tick`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Fault {
     pub at_tick: u64,
-    pub kind: String,
+    pub kind: FaultKind,
     #[serde(default)]
-    pub target: Option<String>,
+    pub target: Option<AgentId>,
     #[serde(default)]
-    pub link: Option<[String; 2]>,
+    pub link: Option<[AgentId; 2]>,
     #[serde(default)]
     pub p: Option<f64>,
     #[serde(default)]
+    pub ms: Option<f64>,
+}
+
+impl Fault {
+    pub fn action(&self) -> FaultAction {
+        FaultAction { kind: self.kind, target: self.target, link: self.link, p: self.p, ms: self.ms }
+    }
+}
+
+/// A fault to apply now: what a `[[faults]]` entry or `decswarm inject` asks for. The
+/// fields a kind does not use are None; [`Scenario::check_fault`] says which it needs.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FaultAction {
+    pub kind: FaultKind,
+    pub target: Option<AgentId>,
+    pub link: Option<[AgentId; 2]>,
+    pub p: Option<f64>,
     pub ms: Option<f64>,
 }
 
@@ -535,45 +553,33 @@ impl Scenario {
             }
         }
         for (i, f) in self.faults.iter().enumerate() {
-            self.check_fault(
-                &f.kind,
-                f.target.as_deref(),
-                f.link.as_ref().map(|[a, b]| (a.as_str(), b.as_str())),
-                f.p,
-                f.ms,
-            )
-            .map_err(|e| format!("`faults[{i}].{e}"))?;
+            self.check_fault(&f.action()).map_err(|e| format!("`faults[{i}].{e}"))?;
         }
         Ok(())
     }
 
-    /// The agent names of this run: `uav-<i>`, `sensor-<i>`, and `central-0` when centralized.
-    pub fn agent_names(&self) -> Vec<String> {
-        let mut v: Vec<String> = (0..self.n_uavs()).map(|i| format!("uav-{i}")).collect();
-        v.extend((0..self.n_sensors()).map(|i| format!("sensor-{i}")));
-        if self.control == ControlMode::Centralized && self.mission != Mission::Fusion {
-            v.push("central-0".into());
+    /// The agents of this run: every UAV, every sensor, and the central agent when centralized.
+    pub fn agents(&self) -> Vec<AgentId> {
+        let mut v: Vec<AgentId> = (0..self.n_uavs()).map(AgentId::uav).collect();
+        v.extend((0..self.n_sensors()).map(AgentId::sensor));
+        if self.has_central() {
+            v.push(AgentId::CENTRAL);
         }
         v
     }
 
+    /// Whether the run has a central agent (centralized UAV missions).
+    pub fn has_central(&self) -> bool {
+        self.control == ControlMode::Centralized && self.mission != Mission::Fusion
+    }
+
     /// Checks one fault against this run. The error starts with the offending field's name
-    /// and a backtick (`kind`, `target`, …), so a caller can prefix where the fault came from.
-    pub fn check_fault(
-        &self,
-        kind: &str,
-        target: Option<&str>,
-        link: Option<(&str, &str)>,
-        p: Option<f64>,
-        ms: Option<f64>,
-    ) -> Result<(), String> {
-        const KINDS: [&str; 7] = ["kill", "pause", "resume", "link_down", "link_up", "loss", "delay"];
-        if !KINDS.contains(&kind) {
-            return Err(format!("kind` is \"{kind}\"; expected one of {}", KINDS.join(", ")));
-        }
-        let names = self.agent_names();
-        let known = |field: &str, n: &str| -> Result<(), String> {
-            if names.iter().any(|x| x == n) {
+    /// and a backtick (`target`, `link`, …), so a caller can prefix where the fault came from.
+    pub fn check_fault(&self, f: &FaultAction) -> Result<(), String> {
+        let kind = f.kind;
+        let agents = self.agents();
+        let known = |field: &str, n: AgentId| -> Result<(), String> {
+            if agents.contains(&n) {
                 Ok(())
             } else {
                 Err(format!(
@@ -587,42 +593,37 @@ impl Scenario {
                 ))
             }
         };
-        match kind {
-            "kill" | "pause" | "resume" => match target {
-                Some(t) => known("target", t)?,
-                None => {
-                    return Err(format!("target` is missing; a {kind} fault names its agent, e.g. target = \"uav-3\""))
+        match (kind.scope(), f.target, f.link) {
+            (FaultScope::Agent, Some(t), _) => known("target", t)?,
+            (FaultScope::Agent, None, _) => {
+                return Err(format!("target` is missing; a {kind} fault names its agent, e.g. target = \"uav-3\""))
+            }
+            (FaultScope::Link | FaultScope::LinkOrAll, _, Some([a, b])) => {
+                known("link", a)?;
+                known("link", b)?;
+                if a == b {
+                    return Err(format!("link` joins \"{a}\" to itself"));
                 }
-            },
-            _ => match link {
-                Some((a, b)) => {
-                    known("link", a)?;
-                    known("link", b)?;
-                    if a == b {
-                        return Err(format!("link` joins \"{a}\" to itself"));
-                    }
-                }
-                None if kind == "loss" => {}
-                None => {
-                    return Err(format!(
-                        "link` is missing; a {kind} fault names two agents, e.g. link = [\"uav-1\", \"uav-2\"]"
-                    ))
-                }
-            },
+            }
+            (FaultScope::LinkOrAll, _, None) => {}
+            (FaultScope::Link, _, None) => {
+                return Err(format!(
+                    "link` is missing; a {kind} fault names two agents, e.g. link = [\"uav-1\", \"uav-2\"]"
+                ))
+            }
         }
-        if kind == "loss" {
-            match p {
+        match kind {
+            FaultKind::Loss => match f.p {
                 Some(p) if (0.0..=1.0).contains(&p) => {}
                 Some(p) => return Err(format!("p` is {p}; expected a probability in [0, 1]")),
                 None => return Err("p` is missing; a loss fault gives its probability, e.g. p = 0.3".into()),
-            }
-        }
-        if kind == "delay" {
-            match ms {
+            },
+            FaultKind::Delay => match f.ms {
                 Some(ms) if ms >= 0.0 && ms.is_finite() => {}
                 Some(ms) => return Err(format!("ms` is {ms}; expected a delay of 0 ms or more")),
                 None => return Err("ms` is missing; a delay fault gives its delay, e.g. ms = 50".into()),
-            }
+            },
+            FaultKind::Kill | FaultKind::Pause | FaultKind::Resume | FaultKind::LinkDown | FaultKind::LinkUp => {}
         }
         Ok(())
     }

@@ -20,6 +20,16 @@
 use nalgebra::Matrix2;
 use serde::{Deserialize, Serialize};
 
+/// A 2×2 matrix as the wire carries it: row-major.
+pub fn row_major(m: &Matrix2<f64>) -> [f64; 4] {
+    [m[(0, 0)], m[(0, 1)], m[(1, 0)], m[(1, 1)]]
+}
+
+/// The inverse of [`row_major`].
+pub fn from_row_major(r: &[f64; 4]) -> Matrix2<f64> {
+    Matrix2::new(r[0], r[1], r[2], r[3])
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SensorNoise {

@@ -98,6 +98,16 @@ impl TargetModel {
         next
     }
 
+    /// A diagonal prior covariance: `pos` on the positions, `vel` on the velocities and
+    /// `acc` on the accelerations (the last only in the 6-state model).
+    pub fn p0(&self, pos: f64, vel: f64, acc: f64) -> DMatrix<f64> {
+        DMatrix::from_diagonal(&DVector::from_fn(self.dim(), |i, _| match i {
+            0 | 1 => pos,
+            2 | 3 => vel,
+            _ => acc,
+        }))
+    }
+
     /// A state with the given position and velocity, zero acceleration.
     pub fn state(&self, pos: [f64; 2], vel: [f64; 2]) -> DVector<f64> {
         let mut x = DVector::zeros(self.dim());

@@ -2,6 +2,7 @@
 
 use std::time::{Duration, Instant};
 
+use decswarm_core::ids::AgentId;
 use decswarm_proto::{encode, DecodeError, ErrorReport, Keys};
 use zenoh::Session;
 
@@ -17,10 +18,10 @@ pub struct Errors {
 }
 
 impl Errors {
-    pub fn new(keys: &Keys, role: &str, id: usize) -> Self {
+    pub fn new(keys: &Keys, who: AgentId) -> Self {
         Errors {
             counts: ErrorReport::default(),
-            key: keys.errors(role, id),
+            key: keys.errors(who),
             sent: ErrorReport::default(),
             last: Instant::now(),
         }
@@ -30,6 +31,12 @@ impl Errors {
     }
     pub fn stale(&mut self) {
         self.counts.stale += 1;
+    }
+    /// Adds counts gathered elsewhere (a callback's own tally).
+    pub fn add(&mut self, d: &ErrorReport) {
+        self.counts.malformed += d.malformed;
+        self.counts.version += d.version;
+        self.counts.stale += d.stale;
     }
     /// Sends the counts if they changed and the last report is 100 ms old (or `force`).
     pub async fn report(&mut self, session: &Session, force: bool) {

@@ -9,6 +9,8 @@
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
+use decswarm_core::fnv;
+use decswarm_core::ids::AgentId;
 use decswarm_proto::LinkCmd;
 
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -18,39 +20,40 @@ struct Link {
     delay_ms: f64,
 }
 
-/// What one process (`me`, e.g. "uav-3") lets through from each sender.
+/// What one process (`me`, e.g. uav-3) lets through from each sender.
 #[derive(Clone, Debug)]
 pub struct LinkFilter {
-    me: String,
-    links: HashMap<String, Link>,
+    me: AgentId,
+    links: HashMap<AgentId, Link>,
     all_loss: f64,
     seed: u64,
 }
 
 impl LinkFilter {
-    pub fn new(me: &str, seed: u64) -> Self {
-        LinkFilter { me: me.to_string(), links: HashMap::new(), all_loss: 0.0, seed: mix(seed ^ fnv(me)) }
+    pub fn new(me: AgentId, seed: u64) -> Self {
+        LinkFilter { me, links: HashMap::new(), all_loss: 0.0, seed: mix(seed ^ fnv(&me.to_string())) }
     }
-    pub fn set_down(&mut self, from: &str, down: bool) {
-        self.links.entry(from.to_string()).or_default().down = down;
+    pub fn set_down(&mut self, from: AgentId, down: bool) {
+        self.links.entry(from).or_default().down = down;
     }
-    pub fn set_loss(&mut self, from: Option<&str>, p: f64) {
+    pub fn set_loss(&mut self, from: Option<AgentId>, p: f64) {
         match from {
-            Some(f) => self.links.entry(f.to_string()).or_default().loss = p,
+            Some(f) => self.links.entry(f).or_default().loss = p,
             None => self.all_loss = p,
         }
     }
-    pub fn set_delay(&mut self, from: &str, ms: f64) {
-        self.links.entry(from.to_string()).or_default().delay_ms = ms;
+    pub fn set_delay(&mut self, from: AgentId, ms: f64) {
+        self.links.entry(from).or_default().delay_ms = ms;
     }
 
     /// Applies a link command; returns whether it concerns this process.
     pub fn apply(&mut self, cmd: &LinkCmd) -> bool {
-        let other = |a: &str, b: &str| -> Option<String> {
-            if a == self.me {
-                Some(b.to_string())
-            } else if b == self.me {
-                Some(a.to_string())
+        let me = self.me;
+        let other = |a: &AgentId, b: &AgentId| -> Option<AgentId> {
+            if *a == me {
+                Some(*b)
+            } else if *b == me {
+                Some(*a)
             } else {
                 None
             }
@@ -58,7 +61,7 @@ impl LinkFilter {
         match cmd {
             LinkCmd::Down { a, b } | LinkCmd::Up { a, b } => match other(a, b) {
                 Some(o) => {
-                    self.set_down(&o, matches!(cmd, LinkCmd::Down { .. }));
+                    self.set_down(o, matches!(cmd, LinkCmd::Down { .. }));
                     true
                 }
                 None => false,
@@ -69,14 +72,14 @@ impl LinkFilter {
             }
             LinkCmd::Loss { link: Some((a, b)), p } => match other(a, b) {
                 Some(o) => {
-                    self.set_loss(Some(&o), *p);
+                    self.set_loss(Some(o), *p);
                     true
                 }
                 None => false,
             },
             LinkCmd::Delay { a, b, ms } => match other(a, b) {
                 Some(o) => {
-                    self.set_delay(&o, *ms);
+                    self.set_delay(o, *ms);
                     true
                 }
                 None => false,
@@ -85,19 +88,19 @@ impl LinkFilter {
     }
 
     /// The delay of messages from `from`, if any.
-    pub fn delay(&self, from: &str) -> Option<Duration> {
-        let ms = self.links.get(from).map(|l| l.delay_ms).unwrap_or(0.0);
+    pub fn delay(&self, from: AgentId) -> Option<Duration> {
+        let ms = self.links.get(&from).map(|l| l.delay_ms).unwrap_or(0.0);
         (ms > 0.0).then(|| Duration::from_secs_f64(ms / 1e3))
     }
 
     /// Whether the message of tick `tick` from `from` is delivered.
-    pub fn allow(&self, from: &str, tick: u64) -> bool {
-        let l = self.links.get(from).copied().unwrap_or_default();
+    pub fn allow(&self, from: AgentId, tick: u64) -> bool {
+        let l = self.links.get(&from).copied().unwrap_or_default();
         if l.down {
             return false;
         }
         let p = l.loss.max(self.all_loss);
-        p <= 0.0 || uniform(mix(self.seed ^ fnv(from) ^ mix(tick))) >= p
+        p <= 0.0 || uniform(mix(self.seed ^ fnv(&from.to_string()) ^ mix(tick))) >= p
     }
 }
 
@@ -129,10 +132,6 @@ impl<T> Delayed<T> {
     }
 }
 
-fn fnv(s: &str) -> u64 {
-    s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
-}
-
 /// splitmix64's finaliser.
 fn mix(mut z: u64) -> u64 {
     z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
@@ -148,36 +147,44 @@ fn uniform(x: u64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use decswarm_core::ids::AgentId;
+
+    fn u(i: usize) -> AgentId {
+        AgentId::uav(i)
+    }
+    fn s(i: usize) -> AgentId {
+        AgentId::sensor(i)
+    }
 
     #[test]
     fn down_links_drop_and_loss_is_near_p_and_order_free() {
-        let mut f = LinkFilter::new("uav-0", 1);
-        assert!(f.allow("uav-1", 0));
-        assert!(f.apply(&LinkCmd::Down { a: "uav-1".into(), b: "uav-0".into() }));
-        assert!(!f.allow("uav-1", 0));
-        assert!(f.allow("uav-2", 0));
-        assert!(!f.apply(&LinkCmd::Down { a: "uav-1".into(), b: "uav-2".into() }), "not my link");
-        f.apply(&LinkCmd::Up { a: "uav-0".into(), b: "uav-1".into() });
-        assert!(f.allow("uav-1", 0));
+        let mut f = LinkFilter::new(u(0), 1);
+        assert!(f.allow(u(1), 0));
+        assert!(f.apply(&LinkCmd::Down { a: u(1), b: u(0) }));
+        assert!(!f.allow(u(1), 0));
+        assert!(f.allow(u(2), 0));
+        assert!(!f.apply(&LinkCmd::Down { a: u(1), b: u(2) }), "not my link");
+        f.apply(&LinkCmd::Up { a: u(0), b: u(1) });
+        assert!(f.allow(u(1), 0));
         f.apply(&LinkCmd::Loss { link: None, p: 0.3 });
-        let kept = (0..10_000).filter(|&k| f.allow("uav-2", k)).count();
+        let kept = (0..10_000).filter(|&k| f.allow(u(2), k)).count();
         assert!((6700..7300).contains(&kept), "{kept}");
         // the same question gets the same answer, whatever was asked in between
-        let a: Vec<bool> = (0..100).map(|k| f.allow("uav-3", k)).collect();
-        let b: Vec<bool> = (0..100).rev().map(|k| f.allow("uav-3", k)).collect();
+        let a: Vec<bool> = (0..100).map(|k| f.allow(u(3), k)).collect();
+        let b: Vec<bool> = (0..100).rev().map(|k| f.allow(u(3), k)).collect();
         assert_eq!(a, b.into_iter().rev().collect::<Vec<_>>());
         // and another receiver draws independently
-        let g = LinkFilter { all_loss: 0.3, ..LinkFilter::new("uav-1", 1) };
-        let same = (0..1000).filter(|&k| f.allow("uav-2", k) == g.allow("uav-2", k)).count();
+        let g = LinkFilter { all_loss: 0.3, ..LinkFilter::new(u(1), 1) };
+        let same = (0..1000).filter(|&k| f.allow(u(2), k) == g.allow(u(2), k)).count();
         assert!(same < 800, "{same}");
     }
 
     #[test]
     fn delays_release_in_order() {
-        let mut f = LinkFilter::new("sensor-0", 1);
-        f.apply(&LinkCmd::Delay { a: "sensor-0".into(), b: "sensor-4".into(), ms: 50.0 });
-        assert_eq!(f.delay("sensor-4"), Some(Duration::from_millis(50)));
-        assert_eq!(f.delay("sensor-1"), None);
+        let mut f = LinkFilter::new(s(0), 1);
+        f.apply(&LinkCmd::Delay { a: s(0), b: s(4), ms: 50.0 });
+        assert_eq!(f.delay(s(4)), Some(Duration::from_millis(50)));
+        assert_eq!(f.delay(s(1)), None);
         let now = Instant::now();
         let mut d = Delayed::default();
         d.push(now + Duration::from_millis(20), 2);

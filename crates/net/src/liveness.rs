@@ -3,6 +3,7 @@
 use std::collections::BTreeSet;
 
 use anyhow::Result;
+use decswarm_core::ids::Role;
 use decswarm_proto::Keys;
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::Subscriber;
@@ -16,8 +17,6 @@ pub struct Liveness {
     sub: Subscriber<FifoChannelHandler<Sample>>,
     pub uavs: BTreeSet<usize>,
     pub sensors: BTreeSet<usize>,
-    /// Deaths seen, in order: (role, id).
-    pub deaths: Vec<(String, usize)>,
     dead_uavs: BTreeSet<usize>,
     dead_sensors: BTreeSet<usize>,
     world_seen: bool,
@@ -37,7 +36,6 @@ impl Liveness {
             sub,
             uavs: BTreeSet::new(),
             sensors: BTreeSet::new(),
-            deaths: vec![],
             dead_uavs: BTreeSet::new(),
             dead_sensors: BTreeSet::new(),
             world_seen: false,
@@ -84,18 +82,19 @@ impl Liveness {
     }
 
     fn apply(&mut self, s: &Sample) {
-        let Some((role, id)) = self.keys.parse_alive(s.key_expr().as_str()) else { return };
-        let (set, dead) = match role.as_str() {
-            "uav" => (&mut self.uavs, &mut self.dead_uavs),
-            "sensor" => (&mut self.sensors, &mut self.dead_sensors),
-            "world" => {
+        let Some(who) = self.keys.parse_alive(s.key_expr().as_str()) else { return };
+        let id = who.index;
+        let (set, dead) = match who.role {
+            Role::Uav => (&mut self.uavs, &mut self.dead_uavs),
+            Role::Sensor => (&mut self.sensors, &mut self.dead_sensors),
+            Role::World => {
                 match s.kind() {
                     SampleKind::Put => self.world_seen = true,
                     SampleKind::Delete => self.world_gone = self.world_seen,
                 }
                 return;
             }
-            _ => return,
+            Role::Central => return,
         };
         match s.kind() {
             SampleKind::Put => {
@@ -105,7 +104,6 @@ impl Liveness {
             SampleKind::Delete => {
                 if set.remove(&id) {
                     dead.insert(id);
-                    self.deaths.push((role, id));
                 }
             }
         }

@@ -3,7 +3,6 @@
 //! | key | from → to |
 //! |---|---|
 //! | `config` (queryable) | orchestrator → all |
-//! | `world/tick` | world → all |
 //! | `uav/<i>/nav` | world → uav i |
 //! | `uav/<i>/state` | uav i → neighbours |
 //! | `uav/<i>/control` | uav i → world |
@@ -15,6 +14,8 @@
 //! | `ctl/**` | orchestrator or `decswarm inject` → all |
 //! | `alive/<role>/<i>` | liveliness tokens |
 
+use decswarm_core::ids::{AgentId, Role};
+
 /// The key builder of one run.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Keys {
@@ -25,17 +26,11 @@ impl Keys {
     pub fn new(run_id: &str) -> Self {
         Keys { root: format!("swarm/{run_id}") }
     }
-    pub fn root(&self) -> &str {
-        &self.root
-    }
     fn k(&self, rest: &str) -> String {
         format!("{}/{rest}", self.root)
     }
     pub fn config(&self) -> String {
         self.k("config")
-    }
-    pub fn tick(&self) -> String {
-        self.k("world/tick")
     }
     pub fn nav(&self, i: usize) -> String {
         self.k(&format!("uav/{i}/nav"))
@@ -73,8 +68,9 @@ impl Keys {
     pub fn ack_all(&self) -> String {
         self.k("sensor/*/ack")
     }
-    pub fn metrics(&self, role: &str, i: usize) -> String {
-        self.k(&format!("metrics/{role}/{i}"))
+    /// The world's per-tick reports.
+    pub fn world_report(&self) -> String {
+        self.k("metrics/world/0")
     }
     pub fn metrics_all(&self) -> String {
         self.k("metrics/**")
@@ -87,30 +83,24 @@ impl Keys {
         self.k("ctl/inject")
     }
     /// Where a process reports the messages it dropped.
-    pub fn errors(&self, role: &str, i: usize) -> String {
-        self.k(&format!("metrics/{role}/{i}/errors"))
+    pub fn errors(&self, who: AgentId) -> String {
+        self.k(&format!("metrics/{}/{}/errors", who.role, who.index))
     }
-    /// Parses `…/metrics/<role>/<i>/errors` into (role, i).
-    pub fn parse_errors(&self, key: &str) -> Option<(String, usize)> {
+    /// Parses `…/metrics/<role>/<i>/errors` into the agent.
+    pub fn parse_errors(&self, key: &str) -> Option<AgentId> {
         let rest = key.strip_prefix(&self.root)?.strip_prefix("/metrics/")?.strip_suffix("/errors")?;
-        let (role, id) = rest.split_once('/')?;
-        Some((role.to_string(), id.parse().ok()?))
+        agent_of(rest)
     }
-    pub fn ctl_all(&self) -> String {
-        self.k("ctl/**")
-    }
-    pub fn alive(&self, role: &str, i: usize) -> String {
-        self.k(&format!("alive/{role}/{i}"))
+    pub fn alive(&self, who: AgentId) -> String {
+        self.k(&format!("alive/{}/{}", who.role, who.index))
     }
     pub fn alive_all(&self) -> String {
         self.k("alive/**")
     }
 
-    /// Parses `…/alive/<role>/<i>` back into (role, i).
-    pub fn parse_alive(&self, key: &str) -> Option<(String, usize)> {
-        let rest = key.strip_prefix(&self.root)?.strip_prefix("/alive/")?;
-        let (role, id) = rest.split_once('/')?;
-        Some((role.to_string(), id.parse().ok()?))
+    /// Parses `…/alive/<role>/<i>` back into the agent.
+    pub fn parse_alive(&self, key: &str) -> Option<AgentId> {
+        agent_of(key.strip_prefix(&self.root)?.strip_prefix("/alive/")?)
     }
 
     /// Parses `…/<kind>/<i>/<leaf>` (for example `uav/3/state`) into i.
@@ -118,6 +108,13 @@ impl Keys {
         let rest = key.strip_prefix(&self.root)?.strip_prefix('/')?.strip_prefix(kind)?.strip_prefix('/')?;
         rest.split('/').next()?.parse().ok()
     }
+}
+
+/// `<role>/<i>` as an agent: a known role and a plain index (the name's own rules).
+fn agent_of(rest: &str) -> Option<AgentId> {
+    let (role, id) = rest.split_once('/')?;
+    let role: Role = role.parse().ok()?;
+    format!("{role}-{id}").parse().ok()
 }
 
 #[cfg(test)]
@@ -129,9 +126,11 @@ mod tests {
         let k = Keys::new("3f9c");
         assert_eq!(k.state(4), "swarm/3f9c/uav/4/state");
         assert_eq!(k.parse_index(&k.state(4), "uav"), Some(4));
-        assert_eq!(k.parse_alive(&k.alive("sensor", 7)), Some(("sensor".into(), 7)));
-        assert_eq!(k.parse_errors(&k.errors("uav", 2)), Some(("uav".into(), 2)));
-        assert_eq!(k.parse_errors(&k.metrics("world", 0)), None);
-        assert_eq!(Keys::new("other").parse_alive(&k.alive("uav", 1)), None, "another run's key");
+        assert_eq!(k.parse_alive(&k.alive(AgentId::sensor(7))), Some(AgentId::sensor(7)));
+        assert_eq!(k.parse_errors(&k.errors(AgentId::uav(2))), Some(AgentId::uav(2)));
+        assert_eq!(k.parse_errors(&k.world_report()), None);
+        assert_eq!(k.parse_alive("swarm/3f9c/alive/drone/1"), None, "no such role");
+        assert_eq!(k.parse_alive("swarm/3f9c/alive/uav/01"), None, "not a plain index");
+        assert_eq!(Keys::new("other").parse_alive(&k.alive(AgentId::uav(1))), None, "another run's key");
     }
 }

@@ -9,7 +9,9 @@
 mod codec;
 pub mod keys;
 mod msg;
+pub mod summary;
 
 pub use codec::{decode, encode, DecodeError, WIRE_VERSION};
 pub use keys::Keys;
 pub use msg::*;
+pub use summary::{Death, Summary};

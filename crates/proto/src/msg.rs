@@ -1,16 +1,10 @@
 //! Message types. Each carries the tick it belongs to; the codec adds the version.
 
+use decswarm_core::ids::{AgentId, EndReason, FaultKind};
 use serde::{Deserialize, Serialize};
 
 /// UAV navigation state (x, y, v, heading) on the wire.
 pub type WireState = [f64; 4];
-
-/// `world/tick`: tick k starts at sim time t.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Tick {
-    pub tick: u64,
-    pub t: f64,
-}
 
 /// A position measurement of a target with its noise covariance R (row-major 2×2).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -100,27 +94,85 @@ pub struct SensorEstimate {
     pub p: Vec<f64>,
 }
 
-/// Per-tick figures from the world to the orchestrator (`metrics/world/0`).
+/// One live UAV's row of a tick: the state it started the tick in, the control it flew,
+/// its goal, and the UAVs it optimised jointly with (empty when its control was held).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct UavRow {
+    pub id: u32,
+    pub state: WireState,
+    pub control: [f64; 2],
+    pub goal: [f64; 2],
+    pub neighbours: Vec<u32>,
+}
+
+/// One target's truth at the start of a tick (tracking): position, speed and heading.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TargetRow {
+    pub id: u32,
+    pub pos: [f64; 2],
+    pub speed: f64,
+    pub heading: f64,
+}
+
+/// One sensor's estimate after a tick (fusion), with what it measured and the truth.
+/// `x_hat` and row-major `p` are the sensor's (x̂, P); `truth` is the target's state.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SensorRow {
+    pub id: u32,
+    pub z: Option<[f64; 2]>,
+    pub r: [f64; 4],
+    pub x_hat: Vec<f64>,
+    pub p: Vec<f64>,
+    pub truth: Vec<f64>,
+}
+
+/// Pairwise distances between the live UAVs at the end of a tick (two or more live).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Separation {
+    pub min_m: f64,
+    pub mean_m: f64,
+}
+
+/// A tick's rows and truth-based figures, one variant per mission.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum MissionTick {
+    Formation {
+        uavs: Vec<UavRow>,
+        separation: Option<Separation>,
+        /// Every live UAV is within `arrive_tolerance` of its goal.
+        arrived: bool,
+    },
+    Tracking {
+        uavs: Vec<UavRow>,
+        targets: Vec<TargetRow>,
+        separation: Option<Separation>,
+        /// Mean over the UAVs that reported an estimate of ‖estimate − truth‖ (position).
+        tracking_err_m: Option<f64>,
+    },
+    Fusion {
+        sensors: Vec<SensorRow>,
+        /// Means over the sensors scored this tick: ‖x̂ − x‖², its position part, and NEES.
+        sq_err: Option<f64>,
+        pos_sq_err: Option<f64>,
+        nees: Option<f64>,
+    },
+}
+
+/// Per-tick figures from the world to the orchestrator (`metrics/world/0`). Only the
+/// orchestrator turns them into files.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum WorldReport {
-    /// One tick integrated. `rows` are ticks.csv rows, already formatted and deterministic.
+    /// One tick integrated; `t` is the sim time it reached.
     Tick {
         tick: u64,
         t: f64,
-        rows: Vec<String>,
-        min_pair_m: f64,
-        mean_pair_m: f64,
-        arrived: bool,
+        mission: MissionTick,
+        /// Wall time of each control computation received this tick, µs.
         solve_us: Vec<f64>,
-        tracking_err_m: Option<f64>,
-        fusion_sq_err: Option<f64>,
-        fusion_pos_sq_err: Option<f64>,
-        nees: Option<f64>,
         deadline_misses: u32,
-        fusion_lines: Vec<String>,
     },
     /// The run ended (max ticks, arrival, or a stop).
-    Done { ticks: u64, reason: String },
+    Done { ticks: u64, reason: EndReason },
     /// Scenario faults are due at the start of this tick; the world waits for
     /// `Ctl::FaultsApplied` before it publishes the tick, so lockstep runs stay reproducible.
     FaultsDue { tick: u64 },
@@ -139,41 +191,50 @@ pub enum Ctl {
     Link(LinkCmd),
 }
 
-/// A link fault between agents named like `uav-3`, `sensor-1`, `central-0`. Links are
-/// symmetric: `a` stops hearing `b` and `b` stops hearing `a`. Enforced on receive.
+/// A link fault between two agents. Links are symmetric: `a` stops hearing `b` and `b`
+/// stops hearing `a`. Enforced on receive.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum LinkCmd {
     Down {
-        a: String,
-        b: String,
+        a: AgentId,
+        b: AgentId,
     },
     Up {
-        a: String,
-        b: String,
+        a: AgentId,
+        b: AgentId,
     },
     /// Loss with probability p on one link, or on every link when `link` is None.
     Loss {
-        link: Option<(String, String)>,
+        link: Option<(AgentId, AgentId)>,
         p: f64,
     },
     /// Delay of every message on one link, in ms (0 clears it).
     Delay {
-        a: String,
-        b: String,
+        a: AgentId,
+        b: AgentId,
         ms: f64,
     },
 }
 
-/// A fault as `decswarm inject` asks for it (the `ctl/inject` queryable's payload).
-/// `kind` is one of the `[[faults]]` kinds; the fields mean what they mean there.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct InjectRequest {
-    pub kind: String,
-    pub target: Option<String>,
-    pub link: Option<(String, String)>,
-    pub p: Option<f64>,
-    pub ms: Option<f64>,
+impl LinkCmd {
+    /// The link command of a link fault; None for agent faults (kill, pause, resume) and
+    /// for a link fault without the link it needs (`Scenario::check_fault` rejects those).
+    pub fn of(f: &InjectRequest) -> Option<LinkCmd> {
+        let link = f.link.map(|[a, b]| (a, b));
+        match (f.kind, link) {
+            (FaultKind::LinkDown, Some((a, b))) => Some(LinkCmd::Down { a, b }),
+            (FaultKind::LinkUp, Some((a, b))) => Some(LinkCmd::Up { a, b }),
+            (FaultKind::Loss, link) => Some(LinkCmd::Loss { link, p: f.p.unwrap_or(0.0) }),
+            (FaultKind::Delay, Some((a, b))) => Some(LinkCmd::Delay { a, b, ms: f.ms.unwrap_or(0.0) }),
+            (FaultKind::LinkDown | FaultKind::LinkUp | FaultKind::Delay, None) => None,
+            (FaultKind::Kill | FaultKind::Pause | FaultKind::Resume, _) => None,
+        }
+    }
 }
+
+/// A fault as `decswarm inject` asks for it (the `ctl/inject` queryable's payload): the
+/// same fields as a `[[faults]]` entry, without the tick.
+pub type InjectRequest = decswarm_core::scenario::FaultAction;
 
 /// The orchestrator's answer to an [`InjectRequest`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -225,21 +286,24 @@ pub struct ConfigReply {
 mod tests {
     use super::*;
     use crate::{decode, encode, DecodeError, WIRE_VERSION};
+    use decswarm_core::ids::{AgentId, EndReason};
 
     /// Golden bytes pin the wire format: a change here is a protocol change and needs
     /// a new WIRE_VERSION.
     #[test]
     fn golden_bytes() {
-        let t = Tick { tick: 3, t: 1.5 };
-        assert_eq!(encode(&t), vec![1, 3, 0, 0, 0, 0, 0, 0, 248, 63]);
+        let v = WIRE_VERSION;
         let c = Ctl::Stop;
-        assert_eq!(encode(&c), vec![1, 1]);
+        assert_eq!(encode(&c), vec![v, 1]);
         // appended variants keep the earlier ones' bytes
-        assert_eq!(encode(&Ctl::FaultsApplied { tick: 5 }), vec![1, 2, 5]);
-        let l = Ctl::Link(LinkCmd::Down { a: "uav-1".into(), b: "uav-2".into() });
-        assert_eq!(encode(&l)[..4], [1, 3, 0, 5]);
+        assert_eq!(encode(&Ctl::FaultsApplied { tick: 5 }), vec![v, 2, 5]);
+        // an agent id goes as its name: "uav-1" is a 5-byte string
+        let l = Ctl::Link(LinkCmd::Down { a: AgentId::uav(1), b: AgentId::uav(2) });
+        assert_eq!(encode(&l)[..9], [v, 3, 0, 5, b'u', b'a', b'v', b'-', b'1']);
+        let r = WorldReport::Done { ticks: 7, reason: EndReason::Arrived };
+        assert_eq!(encode(&r), vec![v, 1, 7, 1]);
         let m = UavStateMsg { tick: 300, id: 2, state: [0.0, 1.0, 2.0, -1.0], goal: [0.5, 0.25], estimate: None };
-        let mut want = vec![1, 251, 44, 1, 2];
+        let mut want = vec![v, 251, 44, 1, 2];
         for v in [0.0f64, 1.0, 2.0, -1.0, 0.5, 0.25] {
             want.extend_from_slice(&v.to_le_bytes());
         }

@@ -1,0 +1,50 @@
+//! Applying a fault: a signal to an agent's process group, or a link command on `ctl` for
+//! every receiver to enforce.
+
+use decswarm_core::ids::{AgentId, FaultKind};
+use decswarm_net::zenoh::Session;
+use decswarm_proto::{encode, Ctl, InjectRequest, Keys, LinkCmd};
+use serde_json::json;
+
+use super::children::Children;
+
+/// Applies one fault (already checked against the scenario). Returns the agent it
+/// killed, whose death is then awaited.
+pub async fn apply(
+    f: &InjectRequest,
+    children: &mut Children,
+    session: &Session,
+    keys: &Keys,
+) -> Result<Option<AgentId>, String> {
+    let sig = match f.kind {
+        FaultKind::Kill => libc::SIGKILL,
+        FaultKind::Pause => libc::SIGSTOP,
+        FaultKind::Resume => libc::SIGCONT,
+        FaultKind::LinkDown | FaultKind::LinkUp | FaultKind::Loss | FaultKind::Delay => {
+            let cmd = LinkCmd::of(f).ok_or_else(|| format!("a {} fault needs a link", f.kind))?;
+            session.put(keys.ctl(), encode(&Ctl::Link(cmd))).await.map_err(|e| format!("cannot publish: {e}"))?;
+            return Ok(None);
+        }
+    };
+    let target = f.target.ok_or_else(|| format!("a {} fault needs a target", f.kind))?;
+    children.signal_one(target, sig)?;
+    Ok((f.kind == FaultKind::Kill).then_some(target))
+}
+
+/// The `events.jsonl` line of a fault, before its outcome is added.
+pub fn event(f: &InjectRequest, source: &str, tick: u64, wall_s: f64) -> serde_json::Value {
+    let mut ev = json!({"event": "fault", "kind": f.kind, "source": source, "tick": tick, "wall_s": wall_s});
+    if let Some(t) = &f.target {
+        ev["target"] = json!(t);
+    }
+    if let Some([a, b]) = &f.link {
+        ev["link"] = json!([a, b]);
+    }
+    if let Some(p) = f.p {
+        ev["p"] = json!(p);
+    }
+    if let Some(ms) = f.ms {
+        ev["ms"] = json!(ms);
+    }
+    ev
+}

@@ -1,0 +1,399 @@
+//! `decswarm run SCENARIO`: the orchestrator.
+//!
+//! It hosts the embedded Zenoh router on a free loopback port, serves the resolved
+//! scenario on the `config` queryable, spawns the world and every agent as separate
+//! processes (each in its own process group), waits for their liveliness tokens, starts
+//! tick 0, writes the output files as rows arrive, and stops the swarm with the ladder
+//! stop message → SIGTERM → SIGKILL, reaping every child before it exits.
+//!
+//! Files: [`children`] (spawning and the stop ladder), [`join`] (`--remote` and the wait
+//! for the tokens), [`faults`], [`outputs`] (every file but the summary), [`summary`].
+
+mod children;
+mod faults;
+mod join;
+mod outputs;
+mod summary;
+
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use decswarm_core::ids::{AgentId, EndReason, Role};
+use decswarm_core::scenario::Scenario;
+use decswarm_net::zenoh::{handlers::FifoChannelHandler, query::Query, sample::Sample, sample::SampleKind, Session};
+use decswarm_net::ConnectArgs;
+use decswarm_proto::{decode, encode, ConfigReply, Ctl, Death, ErrorReport, InjectReply, InjectRequest, Keys, WorldReport};
+use serde_json::json;
+
+use super::CmdError;
+use children::{Children, Spawn};
+use outputs::{Outputs, TickReport};
+use summary::{Ending, Stats};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// The scenario file (TOML).
+    scenario: PathBuf,
+    /// Output directory (default results/<name>-<run-id>/).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Run id (default: random). Every key of the run lives under swarm/<run-id>/.
+    #[arg(long)]
+    run_id: Option<String>,
+    /// Agents that run elsewhere and join by themselves, e.g. `uav:0-4,sensor:3,world:0`.
+    /// They start with `decswarm agent uav --id 3 --run RUN_ID --connect ENDPOINT`.
+    #[arg(long)]
+    remote: Option<String>,
+    /// How long to wait for every agent's liveliness token, in seconds.
+    #[arg(long, default_value_t = 60.0)]
+    join_timeout: f64,
+    /// `--listen` sets where the embedded router listens (default a free port on
+    /// 127.0.0.1); `--connect` uses an external router (zenohd) instead of the embedded one.
+    #[command(flatten)]
+    net: ConnectArgs,
+}
+
+/// A run, checked and set up, before anything is started.
+struct Plan {
+    args: Args,
+    sc: Scenario,
+    reply: ConfigReply,
+    run_id: String,
+    out: PathBuf,
+    remote: BTreeSet<AgentId>,
+}
+
+pub fn run(args: Args) -> Result<(), CmdError> {
+    let file = args.scenario.display().to_string();
+    let text =
+        std::fs::read_to_string(&args.scenario).map_err(|e| CmdError::input(format!("{file}: cannot read: {e}")))?;
+    let sc = Scenario::from_toml_str(&text).map_err(|e| CmdError::input(format!("{file}: {e}")))?.resolved();
+    let setup = sc.setup().map_err(|e| CmdError::input(format!("{file}: {e}")))?;
+    let run_id = match args.run_id.clone() {
+        Some(id) if !id.is_empty() && id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') => id,
+        Some(id) => return Err(CmdError::input(format!("--run-id `{id}` may hold only letters, digits, - and _"))),
+        None => format!("{:08x}", rand::random::<u32>()),
+    };
+    let remote = match &args.remote {
+        Some(r) => join::parse_remote(r, &sc).map_err(CmdError::input)?,
+        None => BTreeSet::new(),
+    };
+    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("results").join(format!("{}-{run_id}", sc.name)));
+    let reply = ConfigReply {
+        scenario_toml: sc.to_toml(),
+        goals: setup.goals.clone(),
+        observes: setup.observes.clone(),
+        edges: setup.graph.edges().iter().map(|&(a, b)| (a as u32, b as u32)).collect(),
+    };
+    super::role(orchestrate(Plan { args, sc, reply, run_id, out, remote }))
+}
+
+/// The processes of a run: the world, then the agents.
+fn processes(sc: &Scenario) -> Vec<AgentId> {
+    let mut v = vec![AgentId::WORLD];
+    v.extend(sc.agents());
+    v
+}
+
+/// The session: the embedded router, on a free loopback port unless --listen says
+/// otherwise; or a client of an external router given with --connect. Returns it with the
+/// endpoint the children (and remote agents) use.
+async fn open_session(net: &ConnectArgs) -> anyhow::Result<(Session, String)> {
+    let mut net = net.clone();
+    let external = !net.connect.is_empty();
+    if net.listen.is_empty() && !external {
+        net.listen = vec![format!("tcp/127.0.0.1:{}", decswarm_net::free_loopback_port()?)];
+    }
+    let endpoint = if external { net.connect[0].clone() } else { net.listen[0].clone() };
+    let session = decswarm_net::open(decswarm_net::config(&net, if external { "client" } else { "router" })?).await?;
+    Ok((session, endpoint))
+}
+
+/// Prints a line; a closed stdout must not end the run: its output files are what counts.
+fn say(line: &str) {
+    let _ = writeln!(std::io::stdout(), "{line}");
+    let _ = std::io::stdout().flush();
+}
+
+async fn orchestrate(p: Plan) -> anyhow::Result<()> {
+    let t0 = Instant::now();
+    let keys = Keys::new(&p.run_id);
+    std::fs::create_dir_all(p.out.join("logs"))?;
+    let (session, endpoint) = open_session(&p.args.net).await?;
+    say(&format!("run {} at {endpoint}", p.run_id));
+
+    let queryable = session.declare_queryable(keys.config()).await.map_err(anyhow::Error::msg)?;
+    let (reply_bytes, config_key) = (encode(&p.reply), keys.config());
+    tokio::spawn(async move {
+        while let Ok(q) = queryable.recv_async().await {
+            let _ = q.reply(config_key.clone(), reply_bytes.clone()).await;
+        }
+    });
+    let alive =
+        session.liveliness().declare_subscriber(keys.alive_all()).history(true).await.map_err(anyhow::Error::msg)?;
+    let metrics = session.declare_subscriber(keys.metrics_all()).await.map_err(anyhow::Error::msg)?;
+    let inject = session.declare_queryable(keys.inject()).await.map_err(anyhow::Error::msg)?;
+    let mut out = Outputs::create(&p.out, &p.sc, &p.reply.edges)?;
+
+    let child_endpoint = decswarm_net::local_endpoint(&endpoint);
+    let logs = p.out.join("logs");
+    let how =
+        Spawn { run_id: &p.run_id, endpoint: &child_endpoint, zenoh_config: p.args.net.zenoh_config.as_deref(), logs: &logs };
+    let mut children = Children::default();
+    for who in processes(&p.sc).into_iter().filter(|a| !p.remote.contains(a)) {
+        if let Err(e) = children.spawn(who, &how) {
+            children.shutdown(Duration::ZERO).await;
+            anyhow::bail!("cannot start {who}: {e}");
+        }
+    }
+    if !p.remote.is_empty() {
+        let list: Vec<String> = p.remote.iter().map(AgentId::to_string).collect();
+        say(&format!("waiting for remote agents: {}", list.join(", ")));
+        out.event(&json!({"event": "remote", "agents": list, "endpoint": endpoint}))?;
+    }
+    let join = join::Join {
+        keys: &keys,
+        run_id: &p.run_id,
+        endpoint: &endpoint,
+        remote: &p.remote,
+        timeout: Duration::from_secs_f64(p.args.join_timeout.max(0.0)),
+        logs: &logs,
+    };
+    join.wait(processes(&p.sc).into_iter().collect(), &alive, &inject, &mut children, &mut out).await?;
+    let startup_s = t0.elapsed().as_secs_f64();
+    session.put(keys.ctl(), encode(&Ctl::Start)).await.map_err(anyhow::Error::msg)?;
+
+    let mut o = Orchestrator {
+        sc: &p.sc,
+        keys: &keys,
+        session: &session,
+        alive: &alive,
+        children,
+        out,
+        st: Stats::default(),
+        run_started: Instant::now(),
+        deaths: vec![],
+        own_errors: ErrorReport::default(),
+        agent_errors: BTreeMap::new(),
+        faults_done: BTreeSet::new(),
+        kills: HashMap::new(),
+    };
+    let (reason, interrupted) = o.ticks(&metrics, &inject).await?;
+    let wall_s = o.run_started.elapsed().as_secs_f64();
+    let ticking_s = o.st.first_tick_at.map(|t| t.elapsed().as_secs_f64()).unwrap_or(0.0);
+    // Stop ladder: the stop message first.
+    let _ = session.put(keys.ctl(), encode(&Ctl::Stop)).await;
+    o.children.shutdown(Duration::from_secs(3)).await;
+    // The processes' last error reports, sent as they stopped.
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    while let Ok(Some(s)) = metrics.try_recv() {
+        o.take_errors(&s)?;
+    }
+    o.out.flush()?;
+
+    let ending = Ending {
+        run_id: p.run_id.clone(),
+        endpoint,
+        reason,
+        interrupted,
+        deaths: std::mem::take(&mut o.deaths),
+        own_errors: o.own_errors.clone(),
+        agent_errors: std::mem::take(&mut o.agent_errors),
+        startup_s,
+        wall_s,
+        ticking_s,
+    };
+    summary::write(&summary::summary(&p.sc, &o.st, ending), &p.out)?;
+    if interrupted {
+        anyhow::bail!("interrupted; what was written so far is in {}", p.out.display());
+    }
+    Ok(())
+}
+
+type Sub = decswarm_net::zenoh::pubsub::Subscriber<FifoChannelHandler<Sample>>;
+type Inject = decswarm_net::zenoh::query::Queryable<FifoChannelHandler<Query>>;
+
+/// The running part of a run: from the start message to the world's Done.
+struct Orchestrator<'a> {
+    sc: &'a Scenario,
+    keys: &'a Keys,
+    session: &'a Session,
+    alive: &'a Sub,
+    children: Children,
+    out: Outputs,
+    st: Stats,
+    run_started: Instant,
+    deaths: Vec<Death>,
+    own_errors: ErrorReport,
+    agent_errors: BTreeMap<String, ErrorReport>,
+    faults_done: BTreeSet<u64>,
+    /// Kills not yet seen as deaths: when they were sent, for the detection latency.
+    kills: HashMap<AgentId, Instant>,
+}
+
+impl Orchestrator<'_> {
+    fn wall(&self) -> f64 {
+        self.run_started.elapsed().as_secs_f64()
+    }
+
+    /// Takes the world's reports, inject requests and deaths until the run ends. Returns
+    /// why it ended and whether a signal interrupted it.
+    async fn ticks(&mut self, metrics: &Sub, inject: &Inject) -> anyhow::Result<(EndReason, bool)> {
+        let ctrl_c = tokio::signal::ctrl_c();
+        tokio::pin!(ctrl_c);
+        let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
+        loop {
+            tokio::select! {
+                s = metrics.recv_async() => {
+                    let Ok(s) = s else { return Ok((EndReason::Unknown, false)) };
+                    if let Some(reason) = self.on_metrics(&s).await? {
+                        return Ok((reason, false));
+                    }
+                }
+                q = inject.recv_async() => {
+                    if let Ok(q) = q {
+                        self.on_inject(&q).await?;
+                    }
+                }
+                s = self.alive.recv_async() => {
+                    if let Ok(s) = s {
+                        if self.on_alive(&s)? {
+                            return Ok((EndReason::WorldDied, false));
+                        }
+                    }
+                }
+                _ = &mut ctrl_c => return Ok((EndReason::Interrupted, true)),
+                _ = sigterm.recv() => return Ok((EndReason::Interrupted, true)),
+            }
+        }
+    }
+
+    /// One sample on `metrics/**`: an error report, or a world report. Some when the run
+    /// is over.
+    async fn on_metrics(&mut self, s: &Sample) -> anyhow::Result<Option<EndReason>> {
+        if self.take_errors(s)? {
+            return Ok(None);
+        }
+        match decode::<WorldReport>(&s.payload().to_bytes()) {
+            Ok(WorldReport::Tick { tick, .. }) if tick != self.st.ticks => self.own_errors.stale += 1,
+            Ok(WorldReport::Tick { tick, t, mission, solve_us, deadline_misses }) => {
+                let r = TickReport { tick, t, mission: &mission, solve_us: &solve_us, deadline_misses };
+                self.out.tick(&r, &mut self.st)?;
+            }
+            Ok(WorldReport::Done { reason, .. }) => return Ok(Some(reason)),
+            Ok(WorldReport::FaultsDue { tick })
+                if tick < self.st.ticks
+                    || self.faults_done.contains(&tick)
+                    || !self.sc.faults.iter().any(|f| f.at_tick == tick) =>
+            {
+                self.own_errors.stale += 1
+            }
+            Ok(WorldReport::FaultsDue { tick }) => self.faults_due(tick).await?,
+            Err(e) => self.own_errors.count(&e),
+        }
+        Ok(None)
+    }
+
+    /// Applies the scenario's faults of tick k, waits for the deaths they cause, and lets
+    /// the world go on (`Ctl::FaultsApplied`).
+    async fn faults_due(&mut self, tick: u64) -> anyhow::Result<()> {
+        self.faults_done.insert(tick);
+        let injected = Instant::now();
+        let mut killed: BTreeSet<AgentId> = BTreeSet::new();
+        let due: Vec<InjectRequest> = self.sc.faults.iter().filter(|f| f.at_tick == tick).map(|f| f.action()).collect();
+        for req in &due {
+            let res = faults::apply(req, &mut self.children, self.session, self.keys).await;
+            if let Ok(Some(k)) = &res {
+                killed.insert(*k);
+            }
+            let mut ev = faults::event(req, "scenario", tick, self.wall());
+            ev["applied"] = json!(res.is_ok());
+            if let Err(e) = &res {
+                ev["error"] = json!(e);
+            }
+            self.out.event(&ev)?;
+        }
+        // Wait for the liveliness Delete of every killed agent before the tick runs.
+        let until = Instant::now() + Duration::from_secs(3);
+        while !killed.is_empty() && Instant::now() < until {
+            let Ok(Ok(s)) = tokio::time::timeout(until - Instant::now(), self.alive.recv_async()).await else { break };
+            if let (Some(who), SampleKind::Delete) = (self.keys.parse_alive(s.key_expr().as_str()), s.kind()) {
+                killed.remove(&who);
+                let latency = Some(injected.elapsed().as_secs_f64());
+                let d = self.out.death(who, tick, self.wall(), latency)?;
+                self.deaths.push(d);
+            }
+        }
+        self.session.put(self.keys.ctl(), encode(&Ctl::FaultsApplied { tick })).await.map_err(anyhow::Error::msg)?;
+        Ok(())
+    }
+
+    /// A `decswarm inject` request: checked against the scenario, applied, recorded and
+    /// answered.
+    async fn on_inject(&mut self, q: &Query) -> anyhow::Result<()> {
+        let bytes = q.payload().map(|p| p.to_bytes().to_vec()).unwrap_or_default();
+        let tick = self.st.ticks;
+        let answer = match decode::<InjectRequest>(&bytes) {
+            Err(e) => {
+                self.own_errors.count(&e);
+                InjectReply { applied: false, tick, message: format!("the request does not decode: {e}") }
+            }
+            Ok(req) => {
+                let res = match self.sc.check_fault(&req).map_err(|e| format!("`{e}")) {
+                    Ok(()) => faults::apply(&req, &mut self.children, self.session, self.keys).await,
+                    Err(e) => Err(e),
+                };
+                let mut ev = faults::event(&req, "inject", tick, self.wall());
+                ev["applied"] = json!(res.is_ok());
+                if let Err(e) = &res {
+                    ev["error"] = json!(e);
+                }
+                self.out.event(&ev)?;
+                match res {
+                    Ok(killed) => {
+                        if let Some(k) = killed {
+                            self.kills.insert(k, Instant::now());
+                        }
+                        InjectReply { applied: true, tick, message: format!("{} applied at tick {tick}", req.kind) }
+                    }
+                    Err(e) => InjectReply { applied: false, tick, message: e },
+                }
+            }
+        };
+        let _ = q.reply(self.keys.inject(), encode(&answer)).await;
+        Ok(())
+    }
+
+    /// A liveliness change: a Delete is a death. True when the world died.
+    fn on_alive(&mut self, s: &Sample) -> anyhow::Result<bool> {
+        let (Some(who), SampleKind::Delete) = (self.keys.parse_alive(s.key_expr().as_str()), s.kind()) else {
+            return Ok(false);
+        };
+        let latency = self.kills.remove(&who).map(|t| t.elapsed().as_secs_f64());
+        let d = self.out.death(who, self.st.ticks, self.wall(), latency)?;
+        self.deaths.push(d);
+        Ok(who.role == Role::World)
+    }
+
+    /// Takes a process's error report (`metrics/<role>/<i>/errors`): an event when its
+    /// count grew. Returns false when the sample is not an error report.
+    fn take_errors(&mut self, s: &Sample) -> std::io::Result<bool> {
+        let Some(who) = self.keys.parse_errors(s.key_expr().as_str()) else { return Ok(false) };
+        match decode::<ErrorReport>(&s.payload().to_bytes()) {
+            Ok(r) => {
+                let name = who.to_string();
+                let before = self.agent_errors.get(&name).map(|e| e.total()).unwrap_or(0);
+                if r.total() > before {
+                    let ev = json!({"event": "decode_errors", "agent": name, "tick": self.st.ticks, "new": r.total() - before,
+                        "malformed": r.malformed, "version": r.version, "stale": r.stale});
+                    self.out.event(&ev)?;
+                    self.agent_errors.insert(name, r);
+                }
+            }
+            Err(e) => self.own_errors.count(&e),
+        }
+        Ok(true)
+    }
+}

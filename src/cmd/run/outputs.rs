@@ -1,0 +1,177 @@
+//! The run's files. Only the orchestrator formats them: the world sends typed rows. Every
+//! row is flushed as it is written, so an interrupted run keeps what it did.
+//!
+//! `ticks.csv` keeps its own fixed-precision formatting (6 decimals for states and
+//! controls, 3 for times and goals), which makes it byte-reproducible.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::Path;
+
+use decswarm_core::ids::AgentId;
+use decswarm_core::scenario::{Mission, Scenario};
+use decswarm_proto::{Death, MissionTick, SensorRow, TargetRow, UavRow};
+use serde_json::json;
+
+use super::summary::Stats;
+
+pub struct Outputs {
+    ticks: BufWriter<File>,
+    metrics: BufWriter<File>,
+    pub events: BufWriter<File>,
+    fusion: Option<BufWriter<File>>,
+    dt: f64,
+}
+
+const UAV_HEADER: &str = "tick,t,agent,x,y,v,heading,f,phi,goal_x,goal_y,neighbours";
+const SENSOR_HEADER: &str = "tick,t,agent,truth_x,truth_y,est_x,est_y,p_xx,p_yy";
+/// Wall-clock columns are last: everything before them is reproducible.
+const METRICS_HEADER: &str = "tick,t,live_uavs,min_pair_m,mean_pair_m,tracking_err_m,fusion_sq_err,fusion_pos_sq_err,nees,deadline_misses,t_c_ms_mean,t_c_ms_max";
+
+/// One tick's report, as the world sent it.
+pub struct TickReport<'a> {
+    pub tick: u64,
+    pub t: f64,
+    pub mission: &'a MissionTick,
+    pub solve_us: &'a [f64],
+    pub deadline_misses: u32,
+}
+
+impl Outputs {
+    /// Creates the files of a run in `out` (which exists), with their headers.
+    pub fn create(out: &Path, sc: &Scenario, edges: &[(u32, u32)]) -> std::io::Result<Outputs> {
+        std::fs::write(out.join("scenario.toml"), sc.to_toml())?;
+        let mut ticks = BufWriter::new(File::create(out.join("ticks.csv"))?);
+        let fusion = match sc.mission {
+            Mission::Formation | Mission::Tracking => {
+                writeln!(ticks, "{UAV_HEADER}")?;
+                None
+            }
+            Mission::Fusion => {
+                writeln!(ticks, "{SENSOR_HEADER}")?;
+                let edges: Vec<[u32; 2]> = edges.iter().map(|&(a, b)| [a, b]).collect();
+                std::fs::write(out.join("graph.json"), json!({"n": sc.fusion.sensors, "edges": edges}).to_string())?;
+                Some(BufWriter::new(File::create(out.join("fusion.jsonl"))?))
+            }
+        };
+        ticks.flush()?;
+        let events = BufWriter::new(File::create(out.join("events.jsonl"))?);
+        let mut metrics = BufWriter::new(File::create(out.join("metrics.csv"))?);
+        writeln!(metrics, "{METRICS_HEADER}")?;
+        metrics.flush()?;
+        Ok(Outputs { ticks, metrics, events, fusion, dt: sc.dt })
+    }
+
+    /// One line of `events.jsonl`, flushed.
+    pub fn event(&mut self, ev: &serde_json::Value) -> std::io::Result<()> {
+        writeln!(self.events, "{ev}")?;
+        self.events.flush()
+    }
+
+    /// One death: a line in events.jsonl and an entry of the summary's `deaths`, with the
+    /// detection latency when the death followed a kill the orchestrator sent.
+    pub fn death(&mut self, who: AgentId, tick: u64, wall_s: f64, latency: Option<f64>) -> std::io::Result<Death> {
+        let mut ev = json!({"event": "death", "agent": who, "tick": tick, "wall_s": wall_s});
+        if let Some(l) = latency {
+            ev["detection_latency_s"] = json!(l);
+        }
+        self.event(&ev)?;
+        Ok(Death { id: who, tick, detection_latency_s: latency })
+    }
+
+    /// Writes one tick: its ticks.csv rows, its fusion.jsonl lines, its metrics.csv row and
+    /// a deadline-miss event; and adds it to the run's figures.
+    pub fn tick(&mut self, r: &TickReport, st: &mut Stats) -> std::io::Result<()> {
+        let (k, row_t) = (r.tick, r.tick as f64 * self.dt);
+        let rows = match r.mission {
+            MissionTick::Formation { uavs, .. } => self.uav_rows(k, row_t, uavs)?,
+            MissionTick::Tracking { uavs, targets, .. } => {
+                self.uav_rows(k, row_t, uavs)? + self.target_rows(k, row_t, targets)?
+            }
+            MissionTick::Fusion { sensors, .. } => self.sensor_rows(k, row_t, sensors)?,
+        };
+        self.ticks.flush()?;
+        if let Some(f) = self.fusion.as_mut() {
+            f.flush()?;
+        }
+        self.metrics_row(r, rows)?;
+        st.add(r);
+        if r.deadline_misses > 0 {
+            self.event(&json!({"event": "deadline_miss", "tick": k, "count": r.deadline_misses}))?;
+        }
+        Ok(())
+    }
+
+    fn uav_rows(&mut self, k: u64, t: f64, uavs: &[UavRow]) -> std::io::Result<usize> {
+        for u in uavs {
+            let ([x, y, v, h], [f, phi], [gx, gy]) = (u.state, u.control, u.goal);
+            let nbrs: Vec<String> = u.neighbours.iter().map(|j| j.to_string()).collect();
+            let (id, nbrs) = (AgentId::uav(u.id as usize), nbrs.join(";"));
+            writeln!(self.ticks, "{k},{t:.3},{id},{x:.6},{y:.6},{v:.6},{h:.6},{f:.6},{phi:.6},{gx:.3},{gy:.3},{nbrs}")?;
+        }
+        Ok(uavs.len())
+    }
+
+    fn target_rows(&mut self, k: u64, t: f64, targets: &[TargetRow]) -> std::io::Result<usize> {
+        for g in targets {
+            let ([x, y], j) = (g.pos, g.id);
+            writeln!(self.ticks, "{k},{t:.3},target-{j},{x:.6},{y:.6},{:.6},{:.6},,,,,", g.speed, g.heading)?;
+        }
+        Ok(targets.len())
+    }
+
+    fn sensor_rows(&mut self, k: u64, t: f64, sensors: &[SensorRow]) -> std::io::Result<usize> {
+        for s in sensors {
+            let dim = s.x_hat.len();
+            let id = AgentId::sensor(s.id as usize);
+            let (tx, ty, ex, ey) = (s.truth[0], s.truth[1], s.x_hat[0], s.x_hat[1]);
+            let (pxx, pyy) = (s.p[0], s.p[dim + 1]);
+            writeln!(self.ticks, "{k},{t:.3},{id},{tx:.6},{ty:.6},{ex:.6},{ey:.6},{pxx:.6},{pyy:.6}")?;
+            if let Some(f) = self.fusion.as_mut() {
+                let line =
+                    json!({"tick": k, "sensor": s.id, "z": s.z, "R": s.r, "x_hat": s.x_hat, "P": s.p, "truth": s.truth});
+                writeln!(f, "{line}")?;
+            }
+        }
+        Ok(sensors.len())
+    }
+
+    /// metrics.csv: the mission's figures, empty where the mission has none.
+    fn metrics_row(&mut self, r: &TickReport, rows: usize) -> std::io::Result<()> {
+        let cell = |v: Option<f64>| v.filter(|x| x.is_finite()).map(|x| format!("{x:.6}")).unwrap_or_default();
+        let (live, sep, track, fusion) = match r.mission {
+            MissionTick::Formation { separation, .. } => (rows.to_string(), *separation, None, None),
+            MissionTick::Tracking { separation, tracking_err_m, .. } => {
+                (rows.to_string(), *separation, *tracking_err_m, None)
+            }
+            MissionTick::Fusion { sq_err, pos_sq_err, nees, .. } => {
+                (String::new(), None, None, Some((*sq_err, *pos_sq_err, *nees)))
+            }
+        };
+        let (fsq, fpos, nees) = fusion.unwrap_or((None, None, None));
+        let us = r.solve_us;
+        let t_c_mean = (!us.is_empty()).then(|| us.iter().sum::<f64>() / us.len() as f64 / 1e3);
+        let t_c_max = us.iter().copied().reduce(f64::max).map(|u| u / 1e3);
+        writeln!(
+            self.metrics,
+            "{},{:.3},{live},{},{},{},{},{},{},{},{},{}",
+            r.tick,
+            r.t,
+            cell(sep.map(|s| s.min_m)),
+            cell(sep.map(|s| s.mean_m)),
+            cell(track),
+            cell(fsq),
+            cell(fpos),
+            cell(nees),
+            r.deadline_misses,
+            cell(t_c_mean),
+            cell(t_c_max)
+        )?;
+        self.metrics.flush()
+    }
+
+    pub fn flush(&mut self) -> std::io::Result<()> {
+        self.ticks.flush()?;
+        self.events.flush()
+    }
+}

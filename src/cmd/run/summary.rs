@@ -1,0 +1,191 @@
+//! The run's figures as ticks arrive, and `summary.json` at the end.
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::Path;
+use std::time::Instant;
+
+use decswarm_core::ids::EndReason;
+use decswarm_core::scenario::Scenario;
+use decswarm_proto::{Death, ErrorReport, MissionTick, Summary};
+
+use super::outputs::TickReport;
+
+/// What the ticks add up to.
+pub struct Stats {
+    pub ticks: u64,
+    solve_us: Vec<f64>,
+    t_f: Option<f64>,
+    min_pair: f64,
+    mean_pair_sum: f64,
+    mean_pair_n: u64,
+    track: Vec<f64>,
+    fusion_sq: Vec<f64>,
+    fusion_pos: Vec<f64>,
+    nees: Vec<f64>,
+    misses: u64,
+    pub first_tick_at: Option<Instant>,
+}
+
+impl Default for Stats {
+    fn default() -> Self {
+        Stats {
+            ticks: 0,
+            solve_us: vec![],
+            t_f: None,
+            min_pair: f64::INFINITY,
+            mean_pair_sum: 0.0,
+            mean_pair_n: 0,
+            track: vec![],
+            fusion_sq: vec![],
+            fusion_pos: vec![],
+            nees: vec![],
+            misses: 0,
+            first_tick_at: None,
+        }
+    }
+}
+
+fn mean(v: &[f64]) -> Option<f64> {
+    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
+
+fn percentile(v: &[f64], q: f64) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    Some(s[((s.len() - 1) as f64 * q).round() as usize])
+}
+
+impl Stats {
+    pub fn add(&mut self, r: &TickReport) {
+        self.first_tick_at.get_or_insert_with(Instant::now);
+        self.ticks = r.tick + 1;
+        self.solve_us.extend_from_slice(r.solve_us);
+        self.misses += r.deadline_misses as u64;
+        let sep = match r.mission {
+            MissionTick::Formation { separation, arrived, .. } => {
+                if *arrived && self.t_f.is_none() {
+                    self.t_f = Some(r.t);
+                }
+                *separation
+            }
+            MissionTick::Tracking { separation, tracking_err_m, .. } => {
+                self.track.extend(*tracking_err_m);
+                *separation
+            }
+            MissionTick::Fusion { sq_err, pos_sq_err, nees, .. } => {
+                self.fusion_sq.extend(*sq_err);
+                self.fusion_pos.extend(*pos_sq_err);
+                self.nees.extend(*nees);
+                None
+            }
+        };
+        if let Some(s) = sep {
+            if s.min_m.is_finite() {
+                self.min_pair = self.min_pair.min(s.min_m);
+            }
+            if s.mean_m.is_finite() {
+                self.mean_pair_sum += s.mean_m;
+                self.mean_pair_n += 1;
+            }
+        }
+    }
+}
+
+/// How the run went, besides its ticks.
+pub struct Ending {
+    pub run_id: String,
+    pub endpoint: String,
+    pub reason: EndReason,
+    pub interrupted: bool,
+    pub deaths: Vec<Death>,
+    /// Dropped messages: the orchestrator's own, and each process's latest report.
+    pub own_errors: ErrorReport,
+    pub agent_errors: BTreeMap<String, ErrorReport>,
+    pub startup_s: f64,
+    /// From the start message to the end of the loop.
+    pub wall_s: f64,
+    /// From the first tick's report to the end of the loop.
+    pub ticking_s: f64,
+}
+
+pub fn summary(sc: &Scenario, st: &Stats, e: Ending) -> Summary {
+    let t_c: Vec<f64> = st.solve_us.iter().map(|u| u / 1e3).collect();
+    let mut by_process: BTreeMap<String, u64> = e.agent_errors.iter().map(|(k, v)| (k.clone(), v.total())).collect();
+    if e.own_errors.total() > 0 {
+        by_process.insert("orchestrator".into(), e.own_errors.total());
+    }
+    Summary {
+        name: sc.name.clone(),
+        run_id: e.run_id,
+        endpoint: e.endpoint,
+        mission: sc.mission,
+        control: sc.control,
+        clock: sc.clock,
+        seed: sc.seed,
+        n_uavs: sc.n_uavs(),
+        n_sensors: sc.n_sensors(),
+        ticks: st.ticks,
+        end_reason: e.reason,
+        interrupted: e.interrupted,
+        t_c_ms: mean(&t_c),
+        t_c_p50_ms: percentile(&t_c, 0.5),
+        t_c_p99_ms: percentile(&t_c, 0.99),
+        t_f_s: st.t_f,
+        min_pairwise_distance_m: st.min_pair.is_finite().then_some(st.min_pair),
+        mean_pairwise_distance_m: (st.mean_pair_n > 0).then(|| st.mean_pair_sum / st.mean_pair_n as f64),
+        tracking_error_m: mean(&st.track),
+        fusion_error: mean(&st.fusion_sq),
+        fusion_pos_rmse_m: mean(&st.fusion_pos).map(f64::sqrt),
+        nees: mean(&st.nees),
+        fusion_ticks: st.fusion_sq.len(),
+        deaths: e.deaths,
+        deadline_misses: st.misses,
+        decode_errors: e.own_errors.total() + e.agent_errors.values().map(|x| x.total()).sum::<u64>(),
+        decode_errors_by_process: by_process,
+        startup_s: e.startup_s,
+        wall_s: e.wall_s,
+        ticks_per_s: if e.ticking_s > 0.0 { st.ticks as f64 / e.ticking_s } else { 0.0 },
+    }
+}
+
+/// Writes `summary.json`, its keys in alphabetical order, and prints the short table.
+pub fn write(s: &Summary, out: &Path) -> anyhow::Result<()> {
+    let v = serde_json::to_value(s)?;
+    std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&v)? + "\n")?;
+    print_table(&v, out);
+    Ok(())
+}
+
+fn print_table(s: &serde_json::Value, out: &Path) {
+    let f = |k: &str| match &s[k] {
+        serde_json::Value::Null => "-".to_string(),
+        serde_json::Value::Number(n) => n.as_f64().map(|v| format!("{v:.4}")).unwrap_or_default(),
+        v => v.to_string().trim_matches('"').to_string(),
+    };
+    let mut o = std::io::stdout().lock();
+    let _ = writeln!(o, "{:<26} {}", "name", f("name"));
+    for k in [
+        "mission",
+        "control",
+        "ticks",
+        "end_reason",
+        "t_c_ms",
+        "t_c_p99_ms",
+        "t_f_s",
+        "min_pairwise_distance_m",
+        "mean_pairwise_distance_m",
+        "tracking_error_m",
+        "fusion_error",
+        "nees",
+        "deadline_misses",
+        "startup_s",
+        "ticks_per_s",
+    ] {
+        let _ = writeln!(o, "{k:<26} {}", f(k));
+    }
+    let _ = writeln!(o, "{:<26} {}", "output", out.display());
+}

@@ -1,0 +1,272 @@
+//! The world's tick loop, shared by every mission: the fault handshake, the liveness
+//! drain, publishing the tick's inputs, the wait for the agents' answers (all of them in
+//! lockstep, or the deadline; the tick's wall-clock end in realtime), the mission's pure
+//! step, the report, and Done. `docs/tick.md` has the whole sequence.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::Result;
+use decswarm_core::ids::{EndReason, Role};
+use decswarm_core::scenario::{Clock, Scenario};
+use decswarm_net::zenoh::{handlers::FifoChannelHandler, pubsub::Publisher, pubsub::Subscriber, sample::Sample, Session};
+use decswarm_net::{lock, publisher, send, Errors, Liveness};
+use decswarm_proto::{decode, ControlMsg, Ctl, Keys, MissionTick, SensorEstimate, WorldReport};
+use tokio::sync::Notify;
+
+use crate::fusion::FusionWorld;
+use crate::inbox::{Inbound, Inbox};
+use crate::uavs::UavWorld;
+
+pub type CtlSub = Subscriber<FifoChannelHandler<Sample>>;
+
+/// A mission's truth as the driver sees it: the inputs of a tick out, the answers in.
+pub trait MissionWorld {
+    /// What the agents answer a tick with.
+    type Answer: Inbound + Send + 'static;
+    /// The agents that answer: UAVs or sensors.
+    const ROLE: Role;
+    fn n(&self) -> usize;
+    /// The keys the answers come on, and the key of agent i's input.
+    fn answers_key(keys: &Keys) -> String;
+    fn input_key(keys: &Keys, i: usize) -> String;
+    /// Tick k's inputs, one per live agent, already encoded.
+    fn inputs(&mut self, k: u64, dead: &[bool]) -> Vec<(usize, Vec<u8>)>;
+    /// Integrates (or scores) tick k with the answers that came. The report's `t`, and
+    /// whether the run ends here.
+    fn step(&mut self, k: u64, got: &HashMap<usize, Self::Answer>, dead: &[bool]) -> (Step, Option<EndReason>);
+}
+
+pub struct Step {
+    pub t: f64,
+    pub mission: MissionTick,
+    pub solve_us: Vec<f64>,
+    pub misses: u32,
+}
+
+impl MissionWorld for UavWorld {
+    type Answer = ControlMsg;
+    const ROLE: Role = Role::Uav;
+    fn n(&self) -> usize {
+        UavWorld::n(self)
+    }
+    fn answers_key(keys: &Keys) -> String {
+        keys.control_all()
+    }
+    fn input_key(keys: &Keys, i: usize) -> String {
+        keys.nav(i)
+    }
+    fn inputs(&mut self, k: u64, dead: &[bool]) -> Vec<(usize, Vec<u8>)> {
+        self.navs(k, dead).into_iter().map(|(i, n)| (i, decswarm_proto::encode(&n))).collect()
+    }
+    fn step(&mut self, k: u64, got: &HashMap<usize, ControlMsg>, dead: &[bool]) -> (Step, Option<EndReason>) {
+        let s = UavWorld::step(self, got, dead);
+        let end = (s.arrived && self.stop_on_arrival()).then_some(EndReason::Arrived);
+        let t = (k + 1) as f64 * self.dt();
+        (Step { t, mission: s.mission, solve_us: s.solve_us, misses: s.misses }, end)
+    }
+}
+
+impl MissionWorld for FusionWorld {
+    type Answer = SensorEstimate;
+    const ROLE: Role = Role::Sensor;
+    fn n(&self) -> usize {
+        FusionWorld::n(self)
+    }
+    fn answers_key(keys: &Keys) -> String {
+        keys.ack_all()
+    }
+    fn input_key(keys: &Keys, i: usize) -> String {
+        keys.meas(i)
+    }
+    fn inputs(&mut self, k: u64, dead: &[bool]) -> Vec<(usize, Vec<u8>)> {
+        self.measurements(k, dead).into_iter().map(|(i, m)| (i, decswarm_proto::encode(&m))).collect()
+    }
+    fn step(&mut self, k: u64, got: &HashMap<usize, SensorEstimate>, dead: &[bool]) -> (Step, Option<EndReason>) {
+        let s = self.score(got, dead);
+        (Step { t: k as f64 * self.dt(), mission: s.mission, solve_us: vec![], misses: s.misses }, None)
+    }
+}
+
+/// The zenoh side of one run of the world.
+pub struct Driver<'a> {
+    pub session: &'a Session,
+    pub keys: &'a Keys,
+    pub sc: &'a Scenario,
+    pub ctl: &'a CtlSub,
+    pub live: &'a mut Liveness,
+    pub errors: &'a mut Errors,
+}
+
+/// Where the world waits for a tick's answers.
+struct Waiting<M> {
+    inbox: Arc<Mutex<Inbox<M>>>,
+    complete: Arc<Notify>,
+}
+
+impl Driver<'_> {
+    pub async fn run<W: MissionWorld>(mut self, mut world: W) -> Result<()> {
+        let n = world.n();
+        // The subscriber lives as long as the loop.
+        let (_answers, wait) = self.answers::<W>(n).await?;
+        let report = publisher(self.session, self.keys.world_report()).await?;
+        let mut inputs: Vec<Publisher<'static>> = Vec::with_capacity(n);
+        for i in 0..n {
+            inputs.push(publisher(self.session, W::input_key(self.keys, i)).await?);
+        }
+        let sc = self.sc;
+        let tick_wall = Duration::from_secs_f64(sc.dt / sc.speed);
+        let mut dead = vec![false; n];
+        let mut reason = EndReason::MaxTicks;
+        let mut ticks_done = 0;
+        for k in 0..sc.max_ticks {
+            if sc.faults.iter().any(|f| f.at_tick == k) {
+                send(&report, &WorldReport::FaultsDue { tick: k }).await;
+                self.wait_for_faults(k).await;
+            }
+            self.errors.report(self.session, false).await;
+            let started = Instant::now();
+            self.live.drain();
+            self.refresh_dead(W::ROLE, &mut dead);
+            lock(&wait.inbox).open(k, &dead);
+            for (i, bytes) in world.inputs(k, &dead) {
+                if let Err(e) = inputs[i].put(bytes).await {
+                    tracing::warn!("put {}: {e}", inputs[i].key_expr());
+                }
+            }
+            let stopped = self.collect(W::ROLE, &wait, started, &mut dead).await;
+            let (got, dropped) = lock(&wait.inbox).close();
+            self.errors.add(&dropped);
+            if stopped {
+                reason = EndReason::Stopped;
+                break;
+            }
+            let (step, end) = world.step(k, &got, &dead);
+            let tick = WorldReport::Tick {
+                tick: k,
+                t: step.t,
+                mission: step.mission,
+                solve_us: step.solve_us,
+                deadline_misses: step.misses,
+            };
+            send(&report, &tick).await;
+            ticks_done = k + 1;
+            if let Some(r) = end {
+                reason = r;
+                break;
+            }
+            if sc.clock == Clock::Realtime {
+                tokio::time::sleep_until((started + tick_wall).into()).await;
+            }
+        }
+        send(&report, &WorldReport::Done { ticks: ticks_done, reason }).await;
+        self.wait_for_stop().await;
+        Ok(())
+    }
+
+    /// The answers' subscriber: it takes them on zenoh's receive thread, and the loop
+    /// wakes once per tick, when the last one is in, rather than once per answer.
+    async fn answers<W: MissionWorld>(
+        &self,
+        n: usize,
+    ) -> Result<(decswarm_net::zenoh::pubsub::Subscriber<()>, Waiting<W::Answer>)> {
+        let wait = Waiting { inbox: Arc::new(Mutex::new(Inbox::<W::Answer>::new(n))), complete: Arc::new(Notify::new()) };
+        let (inbox, complete) = (wait.inbox.clone(), wait.complete.clone());
+        let sub = self
+            .session
+            .declare_subscriber(W::answers_key(self.keys))
+            .callback(move |s| {
+                if lock(&inbox).take(&s.payload().to_bytes()) {
+                    complete.notify_one();
+                }
+            })
+            .await
+            .map_err(anyhow::Error::msg)?;
+        Ok((sub, wait))
+    }
+
+    /// Marks the agents whose token went away. A UAV stays dead (the world stops flying
+    /// it); a sensor whose token comes back counts again.
+    fn refresh_dead(&self, role: Role, dead: &mut [bool]) {
+        for (i, d) in dead.iter_mut().enumerate() {
+            *d = match role {
+                Role::Uav => *d || !self.live.uav_live(i),
+                Role::Sensor => !self.live.sensor_live(i),
+                Role::World | Role::Central => false,
+            };
+        }
+    }
+
+    /// Waits for the tick's answers: in lockstep until every live agent answered or the
+    /// deadline passed, in realtime until the tick's wall-clock end. True on a stop.
+    async fn collect<M: Inbound>(&mut self, role: Role, wait: &Waiting<M>, started: Instant, dead: &mut [bool]) -> bool {
+        let sc = self.sc;
+        let until = started
+            + match sc.clock {
+                Clock::Realtime => Duration::from_secs_f64(sc.dt / sc.speed),
+                Clock::Lockstep => Duration::from_secs_f64(sc.step_deadline_ms / 1e3),
+            };
+        loop {
+            if sc.clock == Clock::Lockstep && lock(&wait.inbox).complete() {
+                return false;
+            }
+            if Instant::now() >= until {
+                return false;
+            }
+            tokio::select! {
+                _ = wait.complete.notified() => {}
+                _ = self.live.next() => {
+                    self.refresh_dead(role, dead);
+                    lock(&wait.inbox).expect_live(dead);
+                }
+                s = self.ctl.recv_async() => {
+                    if let Ok(s) = s {
+                        match decode::<Ctl>(&s.payload().to_bytes()) {
+                            Ok(Ctl::Stop) => return true,
+                            Ok(Ctl::Start | Ctl::FaultsApplied { .. } | Ctl::Link(_)) => {}
+                            Err(e) => self.errors.decode(&e),
+                        }
+                    }
+                }
+                _ = tokio::time::sleep_until(until.into()) => return false,
+            }
+        }
+    }
+
+    /// Waits (at most 5 s) for the orchestrator to apply the faults due at tick k.
+    async fn wait_for_faults(&mut self, k: u64) {
+        let (ctl, live, errors) = (self.ctl, &mut *self.live, &mut *self.errors);
+        let _ = tokio::time::timeout(Duration::from_secs(5), async {
+            loop {
+                tokio::select! {
+                    s = ctl.recv_async() => {
+                        let Ok(s) = s else { return };
+                        match decode::<Ctl>(&s.payload().to_bytes()) {
+                            Ok(Ctl::FaultsApplied { tick }) if tick == k => return,
+                            Ok(Ctl::FaultsApplied { .. }) => errors.stale(),
+                            Ok(Ctl::Start | Ctl::Stop | Ctl::Link(_)) => {}
+                            Err(e) => errors.decode(&e),
+                        }
+                    }
+                    _ = live.next() => {}
+                }
+            }
+        })
+        .await;
+    }
+
+    /// After the last tick the world stays up (so the orchestrator sees it finish cleanly)
+    /// until the stop, or a few seconds.
+    async fn wait_for_stop(&self) {
+        let ctl = self.ctl;
+        let _ = tokio::time::timeout(Duration::from_secs(10), async {
+            while let Ok(s) = ctl.recv_async().await {
+                if let Ok(Ctl::Stop) = decode::<Ctl>(&s.payload().to_bytes()) {
+                    return;
+                }
+            }
+        })
+        .await;
+    }
+}

@@ -1,0 +1,124 @@
+//! One tick's inputs from the agents (controls, or sensor acknowledgements), taken as they
+//! arrive on zenoh's receive thread. Pure: no zenoh in it, so it is tested alone.
+
+use std::collections::HashMap;
+
+use decswarm_net::tick_near;
+use decswarm_proto::{decode, ControlMsg, ErrorReport, SensorEstimate};
+use serde::de::DeserializeOwned;
+
+/// A message that answers one tick for one agent.
+pub trait Inbound: DeserializeOwned {
+    fn tick(&self) -> u64;
+    fn id(&self) -> u32;
+}
+
+impl Inbound for ControlMsg {
+    fn tick(&self) -> u64 {
+        self.tick
+    }
+    fn id(&self) -> u32 {
+        self.id
+    }
+}
+
+impl Inbound for SensorEstimate {
+    fn tick(&self) -> u64 {
+        self.tick
+    }
+    fn id(&self) -> u32 {
+        self.id
+    }
+}
+
+/// The inputs of the tick the world waits for.
+pub struct Inbox<M> {
+    tick: u64,
+    /// Whether the world still waits for `tick`'s inputs.
+    open: bool,
+    /// The agents an input is expected from (the live ones).
+    expect: Vec<bool>,
+    got: HashMap<usize, M>,
+    pub dropped: ErrorReport,
+}
+
+impl<M: Inbound> Inbox<M> {
+    pub fn new(n: usize) -> Self {
+        Inbox { tick: 0, open: false, expect: vec![false; n], got: HashMap::new(), dropped: ErrorReport::default() }
+    }
+
+    /// Opens tick k, expecting an input from every agent not dead.
+    pub fn open(&mut self, k: u64, dead: &[bool]) {
+        self.tick = k;
+        self.open = true;
+        self.got.clear();
+        self.expect_live(dead);
+    }
+
+    pub fn expect_live(&mut self, dead: &[bool]) {
+        self.expect = dead.iter().map(|d| !d).collect();
+    }
+
+    /// Closes the tick: what came, and the messages dropped since the last close.
+    pub fn close(&mut self) -> (HashMap<usize, M>, ErrorReport) {
+        self.open = false;
+        (std::mem::take(&mut self.got), std::mem::take(&mut self.dropped))
+    }
+
+    /// Takes one message. Returns true when it completes the tick.
+    pub fn take(&mut self, bytes: &[u8]) -> bool {
+        let n = self.expect.len();
+        match decode::<M>(bytes) {
+            Ok(c) if self.open && c.tick() == self.tick && (c.id() as usize) < n => {
+                self.got.insert(c.id() as usize, c);
+                return self.complete();
+            }
+            // One tick late (or this tick's, once it is closed) is a deadline miss, already
+            // counted; further off is stale.
+            Ok(c) if (c.id() as usize) < n && tick_near(c.tick(), self.tick, 1, 0) => {}
+            Ok(_) => self.dropped.stale += 1,
+            Err(e) => self.dropped.count(&e),
+        }
+        false
+    }
+
+    pub fn complete(&self) -> bool {
+        self.expect.iter().enumerate().all(|(i, &e)| !e || self.got.contains_key(&i))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use decswarm_proto::{encode, WireStatus};
+
+    fn control(tick: u64, id: u32) -> Vec<u8> {
+        encode(&ControlMsg {
+            tick,
+            id,
+            f: 0.0,
+            phi: 0.0,
+            solve_us: 1.0,
+            status: WireStatus::Converged,
+            neighbours: vec![],
+            estimate: None,
+        })
+    }
+
+    #[test]
+    fn a_tick_completes_with_every_live_agent_and_counts_the_rest() {
+        let mut b: Inbox<ControlMsg> = Inbox::new(3);
+        b.open(5, &[false, true, false]);
+        assert!(!b.take(&control(5, 0)));
+        assert!(!b.take(&control(4, 2)), "last tick's: a miss already counted, not stale");
+        assert!(!b.take(&control(9, 2)), "far ahead: stale");
+        assert!(!b.take(&control(5, 7)), "no such agent: stale");
+        assert!(!b.take(b"\x02\xff"), "malformed");
+        assert!(b.take(&control(5, 2)), "uav 1 is dead, so 0 and 2 complete the tick");
+        let (got, dropped) = b.close();
+        assert_eq!(got.len(), 2);
+        assert_eq!((dropped.stale, dropped.malformed), (2, 1));
+        assert!(!b.take(&control(5, 1)), "after the close: ignored");
+        assert_eq!(b.close().1.total(), 0);
+    }
+}
