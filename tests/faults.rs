@@ -107,11 +107,7 @@ fn a_flood_of_bad_messages_crashes_nothing_and_changes_no_row() {
     let fo = flood.wait_with_output().unwrap();
     assert_eq!(f.code, 0, "{}", f.stderr);
     let s = f.summary();
-    assert!(
-        s.decode_errors > 0,
-        "the flood reached the run: {s:?} / {}",
-        String::from_utf8_lossy(&fo.stderr)
-    );
+    assert!(s.decode_errors > 0, "the flood reached the run: {s:?} / {}", String::from_utf8_lossy(&fo.stderr));
     let events = std::fs::read_to_string(out.join("events.jsonl")).unwrap();
     for kind in ["malformed", "version", "stale"] {
         assert!(

@@ -203,7 +203,8 @@ fn orchestrator(h: &Hosts, sc: &Path, out: &Path, run_id: &str, zcfg: &str) -> C
 
 /// The keys of a run's summary.json, as the file has them.
 fn key_set(out: &Path) -> Vec<String> {
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     let mut k: Vec<String> = v.as_object().unwrap().keys().cloned().collect();
     k.sort();
     k
@@ -259,8 +260,7 @@ fn a_formation_across_three_hosts_completes_and_survives_cutting_one_off() {
     let f = wait(orch, &out, Duration::from_secs(180));
     assert_eq!(f.code, 0, "{}", f.stderr);
     let s = f.summary();
-    let mut dead: Vec<String> =
-        s.deaths.iter().map(|d| d.id.to_string()).collect();
+    let mut dead: Vec<String> = s.deaths.iter().map(|d| d.id.to_string()).collect();
     dead.sort();
     assert_eq!(dead, ["uav-6", "uav-7", "uav-8"], "A sees C's agents die: {s:?}");
     let events = std::fs::read_to_string(out.join("events.jsonl")).unwrap();

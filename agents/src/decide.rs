@@ -151,7 +151,12 @@ impl Decider {
                 }
             }
         }
-        Objective::Tracking(TrackingObjective { model: self.model.clone(), noise: sc.tracking.sensor, targets, observes })
+        Objective::Tracking(TrackingObjective {
+            model: self.model.clone(),
+            noise: sc.tracking.sensor,
+            targets,
+            observes,
+        })
     }
 
     /// Warm-starts from the previous plan: shifted when the neighbours are the same; the
@@ -207,7 +212,12 @@ impl CentralPlanner {
                     })
                     .collect();
                 let observes = ids.iter().map(|&i| self.observes.get(i).copied().unwrap_or(0) as usize).collect();
-                Objective::Tracking(TrackingObjective { model: self.model.clone(), noise: sc.tracking.sensor, targets, observes })
+                Objective::Tracking(TrackingObjective {
+                    model: self.model.clone(),
+                    noise: sc.tracking.sensor,
+                    targets,
+                    observes,
+                })
             }
             Mission::Fusion => unreachable!("the fusion mission has no UAVs"),
         };
@@ -220,7 +230,8 @@ impl CentralPlanner {
             }
         };
         self.prev = Some((ids.to_vec(), sol.u.clone()));
-        let controls = ids.iter().enumerate().map(|(m, &i)| (i as u32, [sol.controls[m][0].f, sol.controls[m][0].phi])).collect();
+        let controls =
+            ids.iter().enumerate().map(|(m, &i)| (i as u32, [sol.controls[m][0].f, sol.controls[m][0].phi])).collect();
         Plan { tick, controls, solve_us: started.elapsed().as_secs_f64() * 1e6, status: wire_status(sol.status) }
     }
 }

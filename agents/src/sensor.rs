@@ -101,7 +101,8 @@ pub async fn run(args: AgentArgs) -> Result<()> {
             node.exchange(&heard);
         }
         let (x, p) = node.estimate().to_row_major();
-        send(&ack_pub, &SensorEstimate { tick: k, id: me as u32, degree: s.nbrs.len() as u32, info: false, x, p }).await;
+        send(&ack_pub, &SensorEstimate { tick: k, id: me as u32, degree: s.nbrs.len() as u32, info: false, x, p })
+            .await;
     }
     s.errors.report(session, true).await;
     Ok(())

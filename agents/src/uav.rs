@@ -11,8 +11,9 @@ use decswarm_core::scenario::{ControlMode, Scenario};
 use decswarm_core::sensor::from_row_major;
 use decswarm_core::target::TargetModel;
 use decswarm_core::UavState;
+use decswarm_net::zenoh::{pubsub::Publisher, pubsub::Subscriber, sample::Sample, Session};
 use decswarm_net::{lock, publisher, send, send_now, tick_near, Delayed, Errors, LinkFilter, Liveness};
-use decswarm_proto::{decode, ControlMsg, Nav, Plan, TargetEstimate, UavStateMsg};
+use decswarm_proto::{decode, ControlMsg, Keys, Nav, Plan, TargetEstimate, UavStateMsg};
 use nalgebra::Vector2;
 use tokio::sync::Notify;
 
@@ -206,8 +207,10 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     let me = args.id;
     anyhow::ensure!(me < sc.n_uavs(), "uav id {me} is out of range (the run has {} UAVs)", sc.n_uavs());
     let mut live = Liveness::new(session, keys).await?;
-    let state_pub = Arc::new(publisher(session, keys.state(me)).await?);
-    let control_pub = Arc::new(publisher(session, keys.control(me)).await?);
+    let pubs = Pubs {
+        state: Arc::new(publisher(session, keys.state(me)).await?),
+        control: Arc::new(publisher(session, keys.control(me)).await?),
+    };
     let uav = Arc::new(Mutex::new(Uav {
         sc: sc.clone(),
         me,
@@ -230,110 +233,10 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         armed: Instant::now(),
     }));
     let wake = Arc::new(Notify::new());
-    // Callbacks run on zenoh's receive thread, in the order the messages arrived: a link
-    // fault published before tick k's navigation applies to tick k (lockstep order).
-    let decide_and_send = {
-        let (uav, control_pub) = (uav.clone(), control_pub.clone());
-        move || {
-            let c = lock(&uav).step();
-            if let Some(c) = c {
-                send_now(&control_pub, &c);
-            }
-        }
-    };
-    let _nav = {
-        let (uav, state_pub, wake, decide) = (uav.clone(), state_pub.clone(), wake.clone(), decide_and_send.clone());
-        session
-            .declare_subscriber(keys.nav(me))
-            .callback(move |s| {
-                let (msg, sooner) = {
-                    let mut u = lock(&uav);
-                    let m = u.on_nav(&s.payload().to_bytes());
-                    let sooner = u.pending.is_some_and(|(_, _, t)| t + u.wait < u.armed);
-                    (m, sooner)
-                };
-                // The own state goes out before the decision, so that no neighbour waits on it.
-                if let Some(m) = msg {
-                    send_now(&state_pub, &m);
-                    decide();
-                }
-                if sooner {
-                    wake.notify_one();
-                }
-            })
-            .await
-            .map_err(anyhow::Error::msg)?
-    };
-    let _states = {
-        let (uav, wake, decide) = (uav.clone(), wake.clone(), decide_and_send.clone());
-        session
-            .declare_subscriber(keys.state_all())
-            .callback(move |s| {
-                if lock(&uav).on_state(&s.payload().to_bytes()) {
-                    wake.notify_one();
-                }
-                decide();
-            })
-            .await
-            .map_err(anyhow::Error::msg)?
-    };
-    let _plans = {
-        let (uav, decide) = (uav.clone(), decide_and_send.clone());
-        session
-            .declare_subscriber(keys.plan())
-            .callback(move |s| {
-                lock(&uav).on_plan(&s.payload().to_bytes());
-                decide();
-            })
-            .await
-            .map_err(anyhow::Error::msg)?
-    };
-    let _ctl = {
-        let (uav, wake) = (uav.clone(), wake.clone());
-        session
-            .declare_subscriber(keys.ctl())
-            .callback(move |s| {
-                let mut u = lock(&uav);
-                let u = &mut *u;
-                if handle_ctl(&s.payload().to_bytes(), &mut u.links, &mut u.errors) {
-                    u.stop = true;
-                    wake.notify_one();
-                }
-            })
-            .await
-            .map_err(anyhow::Error::msg)?
-    };
+    let _subs = subscribe(session, keys, me, &uav, &pubs, &wake).await?;
     // The token goes last: once the orchestrator sees it, every subscription is in place.
     let _token = session.liveliness().declare_token(keys.alive(AgentId::uav(me))).await.map_err(anyhow::Error::msg)?;
-
-    loop {
-        let until = {
-            let mut u = lock(&uav);
-            if u.stop {
-                break;
-            }
-            u.armed = u.next_wake();
-            u.armed
-        };
-        tokio::select! {
-            _ = live.next() => {
-                if live.world_gone() { break }
-                lock(&uav).dead = live.dead_uavs().clone();
-            }
-            _ = wake.notified() => {}
-            _ = tokio::time::sleep_until(until.into()) => {}
-        }
-        let (control, report) = {
-            let mut u = lock(&uav);
-            (u.step(), u.errors.due(false))
-        };
-        if let Some(c) = control {
-            send(&control_pub, &c).await;
-        }
-        if let Some((key, bytes)) = report {
-            let _ = session.put(key, bytes).await;
-        }
-    }
+    tend(session, &uav, &pubs, &wake, &mut live).await;
     let (report, dropped) = {
         let mut u = lock(&uav);
         (u.errors.due(true), u.errors.counts.total())
@@ -343,6 +246,122 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     }
     tracing::debug!("uav {me} exits ({dropped} messages dropped)");
     Ok(())
+}
+
+/// The UAV's two publishers, shared with the callbacks.
+struct Pubs {
+    state: Arc<Publisher<'static>>,
+    control: Arc<Publisher<'static>>,
+}
+
+/// Declares the UAV's subscriptions. Callbacks run on zenoh's receive thread, in the order
+/// the messages arrived: a link fault published before tick k's navigation applies to
+/// tick k (lockstep order).
+async fn subscribe(
+    session: &Session,
+    keys: &Keys,
+    me: usize,
+    uav: &Arc<Mutex<Uav>>,
+    pubs: &Pubs,
+    wake: &Arc<Notify>,
+) -> Result<Vec<Subscriber<()>>> {
+    let decide_and_send = {
+        let (uav, control_pub) = (uav.clone(), pubs.control.clone());
+        move || {
+            let c = lock(&uav).step();
+            if let Some(c) = c {
+                send_now(&control_pub, &c);
+            }
+        }
+    };
+    let nav = {
+        let (uav, state_pub, wake, decide) = (uav.clone(), pubs.state.clone(), wake.clone(), decide_and_send.clone());
+        move |s: Sample| {
+            let (msg, sooner) = {
+                let mut u = lock(&uav);
+                let m = u.on_nav(&s.payload().to_bytes());
+                let sooner = u.pending.is_some_and(|(_, _, t)| t + u.wait < u.armed);
+                (m, sooner)
+            };
+            // The own state goes out before the decision, so that no neighbour waits on it.
+            if let Some(m) = msg {
+                send_now(&state_pub, &m);
+                decide();
+            }
+            if sooner {
+                wake.notify_one();
+            }
+        }
+    };
+    let states = {
+        let (uav, wake, decide) = (uav.clone(), wake.clone(), decide_and_send.clone());
+        move |s: Sample| {
+            if lock(&uav).on_state(&s.payload().to_bytes()) {
+                wake.notify_one();
+            }
+            decide();
+        }
+    };
+    let plans = {
+        let (uav, decide) = (uav.clone(), decide_and_send);
+        move |s: Sample| {
+            lock(&uav).on_plan(&s.payload().to_bytes());
+            decide();
+        }
+    };
+    let ctl = {
+        let (uav, wake) = (uav.clone(), wake.clone());
+        move |s: Sample| {
+            let mut u = lock(&uav);
+            let u = &mut *u;
+            if handle_ctl(&s.payload().to_bytes(), &mut u.links, &mut u.errors) {
+                u.stop = true;
+                wake.notify_one();
+            }
+        }
+    };
+    let declare = |key: String, cb: Box<dyn Fn(Sample) + Send + Sync>| async move {
+        session.declare_subscriber(key).callback(cb).await.map_err(anyhow::Error::msg)
+    };
+    Ok(vec![
+        declare(keys.nav(me), Box::new(nav)).await?,
+        declare(keys.state_all(), Box::new(states)).await?,
+        declare(keys.plan(), Box::new(plans)).await?,
+        declare(keys.ctl(), Box::new(ctl)).await?,
+    ])
+}
+
+/// The agent's own task: what has no message behind it. The neighbour wait running out,
+/// link-delay releases, deaths, and error reports.
+async fn tend(session: &Session, uav: &Arc<Mutex<Uav>>, pubs: &Pubs, wake: &Notify, live: &mut Liveness) {
+    loop {
+        let until = {
+            let mut u = lock(uav);
+            if u.stop {
+                break;
+            }
+            u.armed = u.next_wake();
+            u.armed
+        };
+        tokio::select! {
+            _ = live.next() => {
+                if live.world_gone() { break }
+                lock(uav).dead = live.dead_uavs().clone();
+            }
+            _ = wake.notified() => {}
+            _ = tokio::time::sleep_until(until.into()) => {}
+        }
+        let (control, report) = {
+            let mut u = lock(uav);
+            (u.step(), u.errors.due(false))
+        };
+        if let Some(c) = control {
+            send(&pubs.control, &c).await;
+        }
+        if let Some((key, bytes)) = report {
+            let _ = session.put(key, bytes).await;
+        }
+    }
 }
 
 /// Keeps a neighbour's state unless a newer one of that neighbour is already held.

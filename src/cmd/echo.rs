@@ -13,7 +13,7 @@ use std::process::Stdio;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use decswarm_net::zenoh::Wait;
+use decswarm_net::zenoh::{pubsub::Subscriber, Session, Wait};
 use decswarm_net::ConnectArgs;
 
 use super::CmdError;
@@ -107,156 +107,148 @@ pub fn node(args: NodeArgs) -> Result<(), CmdError> {
     decswarm_net::spawn_orphan_guard(std::os::unix::process::parent_id());
     super::role(async move {
         let session = decswarm_net::open(decswarm_net::config(&args.net, "client")?).await?;
-        let p = args.prefix.clone();
-        let n = args.uavs;
-        let ready = session.liveliness().declare_subscriber(format!("{p}/alive/*")).history(true).await;
-        let ready = ready.map_err(anyhow::Error::msg)?;
         if args.role == "world" {
-            let navs: Vec<_> = (0..n).map(|i| session.declare_publisher(format!("{p}/nav/{i}")).wait()).collect();
-            let navs = navs.into_iter().collect::<Result<Vec<_>, _>>().map_err(anyhow::Error::msg)?;
-            let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<u64>();
-            // The controls of the current tick, counted where they arrive; the tick's number
-            // goes to the loop below when the last is in.
-            let count = Arc::new(Mutex::new((0u64, 0usize)));
-            let on_control = {
-                let c = count.clone();
-                move |b: &[u8]| {
-                    let (tick, _) = header(b);
-                    let mut g = decswarm_net::lock(&c);
-                    if tick == g.0 {
-                        g.1 += 1;
-                        if g.1 == n {
-                            let _ = tx.send(tick);
-                        }
-                    }
-                }
-            };
-            // Held for the run (a callback subscriber lives as long as its handle).
-            let _sub;
-            if args.delivery == "callback" {
-                _sub = Some(
-                    session
-                        .declare_subscriber(format!("{p}/control/*"))
-                        .callback(move |s| on_control(&s.payload().to_bytes()))
-                        .await
-                        .map_err(anyhow::Error::msg)?,
-                );
-            } else {
-                let sub = session.declare_subscriber(format!("{p}/control/*")).await.map_err(anyhow::Error::msg)?;
-                tokio::spawn(async move {
-                    while let Ok(s) = sub.recv_async().await {
-                        on_control(&s.payload().to_bytes());
-                    }
-                });
-                _sub = None;
-            }
-            // Wait for every UAV's token.
-            let mut seen = std::collections::BTreeSet::new();
-            while seen.len() < n {
-                let s = ready.recv_async().await.map_err(anyhow::Error::msg)?;
-                seen.insert(s.key_expr().as_str().to_string());
-            }
-            tokio::time::sleep(Duration::from_millis(200)).await;
-            let mut t0 = Instant::now();
-            for k in 0..args.ticks {
-                if k == WARMUP {
-                    t0 = Instant::now();
-                }
-                *decswarm_net::lock(&count) = (k, 0);
-                for (i, nav) in navs.iter().enumerate() {
-                    nav.put(payload(k, i, 50)).wait().map_err(anyhow::Error::msg)?;
-                }
-                loop {
-                    match tokio::time::timeout(Duration::from_secs(5), rx.recv()).await {
-                        Ok(Some(t)) if t == k => break,
-                        Ok(Some(_)) => continue,
-                        _ => anyhow::bail!("tick {k}: the controls did not arrive"),
-                    }
-                }
-            }
-            let s = t0.elapsed().as_secs_f64();
-            println!(
-                "echo: {n} UAVs, {} ticks, delivery {}: {:.0} ticks/s ({:.0} µs per tick)",
-                args.ticks - WARMUP,
-                args.delivery,
-                (args.ticks - WARMUP) as f64 / s,
-                s * 1e6 / (args.ticks - WARMUP) as f64
-            );
-            return Ok(());
-        }
-        // A UAV.
-        let me = args.id;
-        let state_pub = session.declare_publisher(format!("{p}/state/{me}")).await.map_err(anyhow::Error::msg)?;
-        let control_pub = session.declare_publisher(format!("{p}/control/{me}")).await.map_err(anyhow::Error::msg)?;
-        let state_pub = Arc::new(state_pub);
-        let control_pub = Arc::new(control_pub);
-        // (tick, states of that tick, nav seen)
-        let st = Arc::new(Mutex::new((u64::MAX, 0usize, false)));
-        let on_nav = {
-            let (st, sp, cp) = (st.clone(), state_pub.clone(), control_pub.clone());
-            move |b: &[u8]| {
-                let (tick, _) = header(b);
-                let done = {
-                    let mut g = decswarm_net::lock(&st);
-                    if g.0 != tick {
-                        *g = (tick, 0, true);
-                    } else {
-                        g.2 = true;
-                    }
-                    g.1 == n - 1
-                };
-                let _ = sp.put(payload(tick, me, 60)).wait();
-                if done {
-                    let _ = cp.put(payload(tick, me, 70)).wait();
-                }
-            }
-        };
-        let on_state = {
-            let (st, cp) = (st.clone(), control_pub.clone());
-            move |b: &[u8]| {
-                let (tick, from) = header(b);
-                if from == me {
-                    return;
-                }
-                let done = {
-                    let mut g = decswarm_net::lock(&st);
-                    if g.0 != tick {
-                        *g = (tick, 0, false);
-                    }
-                    g.1 += 1;
-                    g.1 == n - 1 && g.2
-                };
-                if done {
-                    let _ = cp.put(payload(tick, me, 70)).wait();
-                }
-            }
-        };
-        let _subs;
-        if args.delivery == "callback" {
-            let a = session
-                .declare_subscriber(format!("{p}/nav/{me}"))
-                .callback(move |s| on_nav(&s.payload().to_bytes()))
-                .await
-                .map_err(anyhow::Error::msg)?;
-            let b = session
-                .declare_subscriber(format!("{p}/state/*"))
-                .callback(move |s| on_state(&s.payload().to_bytes()))
-                .await
-                .map_err(anyhow::Error::msg)?;
-            _subs = (a, b);
-            let _token = session.liveliness().declare_token(format!("{p}/alive/{me}")).await;
-            std::future::pending::<()>().await;
+            echo_world(&session, &args).await
         } else {
-            let nav = session.declare_subscriber(format!("{p}/nav/{me}")).await.map_err(anyhow::Error::msg)?;
-            let states = session.declare_subscriber(format!("{p}/state/*")).await.map_err(anyhow::Error::msg)?;
-            let _token = session.liveliness().declare_token(format!("{p}/alive/{me}")).await;
-            loop {
-                tokio::select! {
-                    s = nav.recv_async() => { let Ok(s) = s else { break }; on_nav(&s.payload().to_bytes()) }
-                    s = states.recv_async() => { let Ok(s) = s else { break }; on_state(&s.payload().to_bytes()) }
+            echo_uav(&session, &args).await
+        }
+    })
+}
+
+/// Takes every sample on `key` into `f`: in zenoh's receive callback, or from a channel in
+/// a task of its own. The returned subscriber (callback delivery) must be held.
+async fn deliver(
+    session: &Session,
+    key: String,
+    callback: bool,
+    f: impl Fn(&[u8]) + Send + Sync + 'static,
+) -> anyhow::Result<Option<Subscriber<()>>> {
+    if callback {
+        let sub = session.declare_subscriber(key).callback(move |s| f(&s.payload().to_bytes())).await;
+        return Ok(Some(sub.map_err(anyhow::Error::msg)?));
+    }
+    let sub = session.declare_subscriber(key).await.map_err(anyhow::Error::msg)?;
+    tokio::spawn(async move {
+        while let Ok(s) = sub.recv_async().await {
+            f(&s.payload().to_bytes());
+        }
+    });
+    Ok(None)
+}
+
+/// The echo's world: publishes the navigations, counts the controls, times the ticks.
+async fn echo_world(session: &Session, args: &NodeArgs) -> anyhow::Result<()> {
+    let (p, n) = (&args.prefix, args.uavs);
+    let ready = session.liveliness().declare_subscriber(format!("{p}/alive/*")).history(true).await;
+    let ready = ready.map_err(anyhow::Error::msg)?;
+    let navs: Vec<_> = (0..n).map(|i| session.declare_publisher(format!("{p}/nav/{i}")).wait()).collect();
+    let navs = navs.into_iter().collect::<Result<Vec<_>, _>>().map_err(anyhow::Error::msg)?;
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<u64>();
+    // The controls of the current tick, counted where they arrive; the tick's number goes
+    // to the loop below when the last is in.
+    let count = Arc::new(Mutex::new((0u64, 0usize)));
+    let on_control = {
+        let c = count.clone();
+        move |b: &[u8]| {
+            let (tick, _) = header(b);
+            let mut g = decswarm_net::lock(&c);
+            if tick == g.0 {
+                g.1 += 1;
+                if g.1 == n {
+                    let _ = tx.send(tick);
                 }
             }
         }
-        Ok(())
-    })
+    };
+    let _sub = deliver(session, format!("{p}/control/*"), args.delivery == "callback", on_control).await?;
+    // Wait for every UAV's token.
+    let mut seen = std::collections::BTreeSet::new();
+    while seen.len() < n {
+        let s = ready.recv_async().await.map_err(anyhow::Error::msg)?;
+        seen.insert(s.key_expr().as_str().to_string());
+    }
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let mut t0 = Instant::now();
+    for k in 0..args.ticks {
+        if k == WARMUP {
+            t0 = Instant::now();
+        }
+        *decswarm_net::lock(&count) = (k, 0);
+        for (i, nav) in navs.iter().enumerate() {
+            nav.put(payload(k, i, 50)).wait().map_err(anyhow::Error::msg)?;
+        }
+        loop {
+            match tokio::time::timeout(Duration::from_secs(5), rx.recv()).await {
+                Ok(Some(t)) if t == k => break,
+                Ok(Some(_)) => continue,
+                _ => anyhow::bail!("tick {k}: the controls did not arrive"),
+            }
+        }
+    }
+    let s = t0.elapsed().as_secs_f64();
+    let ticks = (args.ticks - WARMUP) as f64;
+    println!(
+        "echo: {n} UAVs, {} ticks, delivery {}: {:.0} ticks/s ({:.0} µs per tick)",
+        args.ticks - WARMUP,
+        args.delivery,
+        ticks / s,
+        s * 1e6 / ticks
+    );
+    Ok(())
+}
+
+/// An echo UAV: on its navigation it sends its state, and once it has every other UAV's
+/// state of the tick, its control.
+async fn echo_uav(session: &Session, args: &NodeArgs) -> anyhow::Result<()> {
+    let (p, n, me) = (&args.prefix, args.uavs, args.id);
+    let state_pub = session.declare_publisher(format!("{p}/state/{me}")).await.map_err(anyhow::Error::msg)?;
+    let control_pub = session.declare_publisher(format!("{p}/control/{me}")).await.map_err(anyhow::Error::msg)?;
+    let (state_pub, control_pub) = (Arc::new(state_pub), Arc::new(control_pub));
+    // (tick, states of that tick, nav seen)
+    let st = Arc::new(Mutex::new((u64::MAX, 0usize, false)));
+    let on_nav = {
+        let (st, sp, cp) = (st.clone(), state_pub.clone(), control_pub.clone());
+        move |b: &[u8]| {
+            let (tick, _) = header(b);
+            let done = {
+                let mut g = decswarm_net::lock(&st);
+                if g.0 != tick {
+                    *g = (tick, 0, true);
+                } else {
+                    g.2 = true;
+                }
+                g.1 == n - 1
+            };
+            let _ = sp.put(payload(tick, me, 60)).wait();
+            if done {
+                let _ = cp.put(payload(tick, me, 70)).wait();
+            }
+        }
+    };
+    let on_state = {
+        let (st, cp) = (st.clone(), control_pub.clone());
+        move |b: &[u8]| {
+            let (tick, from) = header(b);
+            if from == me {
+                return;
+            }
+            let done = {
+                let mut g = decswarm_net::lock(&st);
+                if g.0 != tick {
+                    *g = (tick, 0, false);
+                }
+                g.1 += 1;
+                g.1 == n - 1 && g.2
+            };
+            if done {
+                let _ = cp.put(payload(tick, me, 70)).wait();
+            }
+        }
+    };
+    let callback = args.delivery == "callback";
+    let _nav = deliver(session, format!("{p}/nav/{me}"), callback, on_nav).await?;
+    let _states = deliver(session, format!("{p}/state/*"), callback, on_state).await?;
+    let _token = session.liveliness().declare_token(format!("{p}/alive/{me}")).await;
+    std::future::pending::<()>().await;
+    Ok(())
 }

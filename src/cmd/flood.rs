@@ -12,8 +12,8 @@ use decswarm_core::scenario::Scenario;
 use decswarm_net::zenoh::sample::SampleKind;
 use decswarm_net::ConnectArgs;
 use decswarm_proto::{
-    encode, ControlMsg, Ctl, Keys, MissionTick, Nav, Plan, SensorEstimate, SensorMeas, UavStateMsg, WireStatus, WorldReport,
-    WIRE_VERSION,
+    encode, ControlMsg, Ctl, Keys, MissionTick, Nav, Plan, SensorEstimate, SensorMeas, UavStateMsg, WireStatus,
+    WorldReport, WIRE_VERSION,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -44,79 +44,66 @@ pub fn run(args: Args) -> Result<(), CmdError> {
     super::role(flood(args))
 }
 
-/// One forged message of each kind for a topic: (key, bytes).
-fn forged(keys: &Keys, n_uavs: usize, n_sensors: usize, rng: &mut ChaCha8Rng) -> Vec<(String, Vec<u8>)> {
-    let mut v: Vec<(String, Vec<u8>)> = vec![];
-    // Ticks far from any current one: the past (the run is past tick 3 when a flood
-    // starts) and the far future.
-    let ticks = [0u64, 1 << 40];
-    let state = [1e3, -1e3, 30.0, 1.0];
-    let push = |v: &mut Vec<(String, Vec<u8>)>, key: String, msgs: Vec<Vec<u8>>| {
-        for m in msgs {
-            v.push((key.clone(), m));
-        }
-    };
-    for i in 0..n_uavs {
-        push(&mut v, keys.nav(i), ticks.iter().map(|&tick| encode(&Nav { tick, state, meas: None })).collect());
-        push(
-            &mut v,
-            keys.state(i),
-            ticks
-                .iter()
-                .map(|&tick| encode(&UavStateMsg { tick, id: i as u32, state, goal: [0.0, 0.0], estimate: None }))
-                .collect(),
-        );
-        push(
-            &mut v,
-            keys.control(i),
-            ticks
-                .iter()
-                .map(|&tick| {
-                    encode(&ControlMsg {
-                        tick,
-                        id: i as u32,
-                        f: 1e3,
-                        phi: 1.0,
-                        solve_us: 0.0,
-                        status: WireStatus::Converged,
-                        neighbours: vec![],
-                        estimate: None,
-                    })
-                })
-                .collect(),
-        );
+/// Ticks far from any current one: the past (the run is past tick 3 when a flood starts)
+/// and the far future.
+const TICKS: [u64; 2] = [0, 1 << 40];
+
+/// One message per forged tick on a key: (key, bytes) pairs.
+fn each_tick(v: &mut Vec<(String, Vec<u8>)>, key: String, msg: impl Fn(u64) -> Vec<u8>) {
+    for t in TICKS {
+        v.push((key.clone(), msg(t)));
     }
-    let plan = |tick| Plan {
-        tick,
-        controls: (0..n_uavs as u32).map(|i| (i, [1e3, 1.0])).collect(),
-        solve_us: 0.0,
-        status: WireStatus::Converged,
-    };
-    push(&mut v, keys.plan(), ticks.iter().map(|&t| encode(&plan(t))).collect());
+}
+
+/// Well-formed but stale messages on every key a run listens to.
+fn well_formed(keys: &Keys, n_uavs: usize, n_sensors: usize) -> Vec<(String, Vec<u8>)> {
+    let mut v = vec![];
+    let state = [1e3, -1e3, 30.0, 1.0];
+    for i in 0..n_uavs {
+        let id = i as u32;
+        each_tick(&mut v, keys.nav(i), |tick| encode(&Nav { tick, state, meas: None }));
+        each_tick(&mut v, keys.state(i), |tick| {
+            encode(&UavStateMsg { tick, id, state, goal: [0.0, 0.0], estimate: None })
+        });
+        each_tick(&mut v, keys.control(i), |tick| {
+            let status = WireStatus::Converged;
+            encode(&ControlMsg {
+                tick,
+                id,
+                f: 1e3,
+                phi: 1.0,
+                solve_us: 0.0,
+                status,
+                neighbours: vec![],
+                estimate: None,
+            })
+        });
+    }
+    each_tick(&mut v, keys.plan(), |tick| {
+        let controls = (0..n_uavs as u32).map(|i| (i, [1e3, 1.0])).collect();
+        encode(&Plan { tick, controls, solve_us: 0.0, status: WireStatus::Converged })
+    });
     for i in 0..n_sensors {
-        push(
-            &mut v,
-            keys.meas(i),
-            ticks
-                .iter()
-                .map(|&tick| encode(&SensorMeas { tick, z: Some([1e3, 1e3]), r: [1.0, 0.0, 0.0, 1.0] }))
-                .collect(),
-        );
+        each_tick(&mut v, keys.meas(i), |tick| {
+            encode(&SensorMeas { tick, z: Some([1e3, 1e3]), r: [1.0, 0.0, 0.0, 1.0] })
+        });
         let est =
             |tick| SensorEstimate { tick, id: i as u32, degree: 1, info: false, x: vec![1e3; 4], p: vec![1.0; 16] };
-        push(&mut v, keys.estimate(i), ticks.iter().map(|&t| encode(&est(t))).collect());
-        push(&mut v, keys.ack(i), ticks.iter().map(|&t| encode(&est(t))).collect());
+        each_tick(&mut v, keys.estimate(i), |t| encode(&est(t)));
+        each_tick(&mut v, keys.ack(i), |t| encode(&est(t)));
     }
-    push(&mut v, keys.ctl(), vec![encode(&Ctl::FaultsApplied { tick: 0 })]);
-    let report = |tick| WorldReport::Tick {
-        tick,
-        t: 0.0,
-        mission: MissionTick::Formation { uavs: vec![], separation: None, arrived: true },
-        solve_us: vec![],
-        deadline_misses: 0,
-    };
-    push(&mut v, keys.world_report(), ticks.iter().map(|&t| encode(&report(t))).collect());
-    // The same messages with a wrong version, then random bytes on every key seen.
+    v.push((keys.ctl(), encode(&Ctl::FaultsApplied { tick: 0 })));
+    each_tick(&mut v, keys.world_report(), |tick| {
+        let mission = MissionTick::Formation { uavs: vec![], separation: None, arrived: true };
+        encode(&WorldReport::Tick { tick, t: 0.0, mission, solve_us: vec![], deadline_misses: 0 })
+    });
+    v
+}
+
+/// One forged message of each kind for a topic: (key, bytes). The well-formed ones, then
+/// each with a wrong version, random bytes, a bad body, cut short, and with a trailing byte.
+fn forged(keys: &Keys, n_uavs: usize, n_sensors: usize, rng: &mut ChaCha8Rng) -> Vec<(String, Vec<u8>)> {
+    let mut v = well_formed(keys, n_uavs, n_sensors);
     let n = v.len();
     for j in 0..n {
         let (k, mut b) = v[j].clone();

@@ -7,7 +7,7 @@
 
 use std::time::Duration;
 
-use decswarm_core::ids::{AgentId, FaultKind, FaultScope};
+use decswarm_core::ids::{AgentId, FaultKind, FaultParam, FaultScope};
 use decswarm_net::ConnectArgs;
 use decswarm_proto::{decode, encode, InjectReply, InjectRequest, Keys};
 
@@ -63,12 +63,14 @@ fn request(a: &Args) -> Result<InjectRequest, String> {
         (FaultScope::Link, _) => {
             return Err(format!("{kind} takes the two ends of a link, e.g. `uav-1 uav-2`; got {n} agents"))
         }
-        (FaultScope::LinkOrAll, _) => return Err(format!("{kind} takes no agent (every link) or two (one link); got {n}")),
+        (FaultScope::LinkOrAll, _) => {
+            return Err(format!("{kind} takes no agent (every link) or two (one link); got {n}"))
+        }
     };
-    match kind {
-        FaultKind::Loss if a.p.is_none() => return Err("loss needs --p, the loss probability".into()),
-        FaultKind::Delay if a.ms.is_none() => return Err("delay needs --ms, the delay in ms".into()),
-        _ => {}
+    match kind.param() {
+        Some(FaultParam::P) if a.p.is_none() => return Err(format!("{kind} needs --p, the loss probability")),
+        Some(FaultParam::Ms) if a.ms.is_none() => return Err(format!("{kind} needs --ms, the delay in ms")),
+        Some(FaultParam::P | FaultParam::Ms) | None => {}
     }
     Ok(InjectRequest { kind, target, link, p: a.p, ms: a.ms })
 }

@@ -10,7 +10,9 @@ use std::time::{Duration, Instant};
 use anyhow::Result;
 use decswarm_core::ids::{EndReason, Role};
 use decswarm_core::scenario::{Clock, Scenario};
-use decswarm_net::zenoh::{handlers::FifoChannelHandler, pubsub::Publisher, pubsub::Subscriber, sample::Sample, Session};
+use decswarm_net::zenoh::{
+    handlers::FifoChannelHandler, pubsub::Publisher, pubsub::Subscriber, sample::Sample, Session,
+};
 use decswarm_net::{lock, publisher, send, Errors, Liveness};
 use decswarm_proto::{decode, ControlMsg, Ctl, Keys, MissionTick, SensorEstimate, WorldReport};
 use tokio::sync::Notify;
@@ -171,7 +173,8 @@ impl Driver<'_> {
         &self,
         n: usize,
     ) -> Result<(decswarm_net::zenoh::pubsub::Subscriber<()>, Waiting<W::Answer>)> {
-        let wait = Waiting { inbox: Arc::new(Mutex::new(Inbox::<W::Answer>::new(n))), complete: Arc::new(Notify::new()) };
+        let wait =
+            Waiting { inbox: Arc::new(Mutex::new(Inbox::<W::Answer>::new(n))), complete: Arc::new(Notify::new()) };
         let (inbox, complete) = (wait.inbox.clone(), wait.complete.clone());
         let sub = self
             .session
@@ -200,7 +203,13 @@ impl Driver<'_> {
 
     /// Waits for the tick's answers: in lockstep until every live agent answered or the
     /// deadline passed, in realtime until the tick's wall-clock end. True on a stop.
-    async fn collect<M: Inbound>(&mut self, role: Role, wait: &Waiting<M>, started: Instant, dead: &mut [bool]) -> bool {
+    async fn collect<M: Inbound>(
+        &mut self,
+        role: Role,
+        wait: &Waiting<M>,
+        started: Instant,
+        dead: &mut [bool],
+    ) -> bool {
         let sc = self.sc;
         let until = started
             + match sc.clock {

@@ -125,7 +125,10 @@ impl FusionWorld {
         }
         let c = cnt.max(1) as f64;
         let mean = |v: f64| (cnt > 0).then_some(v / c);
-        Scored { mission: MissionTick::Fusion { sensors, sq_err: mean(sq), pos_sq_err: mean(pos_sq), nees: mean(nees) }, misses }
+        Scored {
+            mission: MissionTick::Fusion { sensors, sq_err: mean(sq), pos_sq_err: mean(pos_sq), nees: mean(nees) },
+            misses,
+        }
     }
 }
 

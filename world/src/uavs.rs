@@ -188,7 +188,8 @@ impl UavWorld {
             Some(tg) => {
                 let targets = tg.rows();
                 tg.advance();
-                let tracking_err_m = (!track_err.is_empty()).then(|| track_err.iter().sum::<f64>() / track_err.len() as f64);
+                let tracking_err_m =
+                    (!track_err.is_empty()).then(|| track_err.iter().sum::<f64>() / track_err.len() as f64);
                 (MissionTick::Tracking { uavs: rows, targets, separation, tracking_err_m }, false)
             }
         };
@@ -242,7 +243,10 @@ mod tests {
         let mut sc = Scenario { mission, ..Scenario::default() };
         sc.uav.noise = ProcessNoise { speed: 0.0, heading: 0.0, x: 0.0, y: 0.0 };
         sc.formation.arrive_tolerance = 1.0;
-        let starts = vec![UavState { x: 0.0, y: 0.0, v: 10.0, heading: 0.0 }, UavState { x: 0.0, y: 30.0, v: 0.0, heading: 0.0 }];
+        let starts = vec![
+            UavState { x: 0.0, y: 0.0, v: 10.0, heading: 0.0 },
+            UavState { x: 0.0, y: 30.0, v: 0.0, heading: 0.0 },
+        ];
         UavWorld::new(&sc, starts, vec![[100.0, 0.0], [0.0, 30.0]], vec![0, 0])
     }
 

@@ -135,10 +135,14 @@ impl FusionNode {
                 .filter(|h| h.shared.x.len() == dim && h.shared.p.len() == dim * dim)
                 .map(|h| {
                     let (x, p) = (&h.shared.x, &h.shared.p);
-                    (InfoEstimate { y: DVector::from_column_slice(x), yy: DMatrix::from_row_slice(dim, dim, p) }, h.degree)
+                    (
+                        InfoEstimate { y: DVector::from_column_slice(x), yy: DMatrix::from_row_slice(dim, dim, p) },
+                        h.degree,
+                    )
                 })
                 .collect();
-            let nb: Vec<Neighbour<'_, InfoEstimate>> = infos.iter().map(|(e, d)| Neighbour { est: e, degree: *d }).collect();
+            let nb: Vec<Neighbour<'_, InfoEstimate>> =
+                infos.iter().map(|(e, d)| Neighbour { est: e, degree: *d }).collect();
             let v2 = fusion::icf_consensus(v, self.degree, &nb);
             if let Ok(e) = fusion::icf_estimate(&v2, self.n) {
                 self.est = e.clone();
@@ -183,7 +187,10 @@ mod tests {
         assert!(!shared.info);
         assert_eq!(shared.x, s.estimate().x.as_slice());
         assert_eq!(shared.p, row_major(&s.estimate().p));
-        assert!(node(FusionRule::Centralized, 1).begin(0, &[Meas { z: None, r: [0.0; 4] }]).is_none(), "the bound never exchanges");
+        assert!(
+            node(FusionRule::Centralized, 1).begin(0, &[Meas { z: None, r: [0.0; 4] }]).is_none(),
+            "the bound never exchanges"
+        );
     }
 
     #[test]
@@ -194,7 +201,11 @@ mod tests {
         let mut bad = shared.clone();
         bad.x[0] = f64::NAN;
         let short = Shared { info: false, x: vec![1.0], p: vec![1.0] };
-        a.exchange(&[Heard { shared, degree: 1 }, Heard { shared: bad, degree: 1 }, Heard { shared: short, degree: 1 }]);
+        a.exchange(&[
+            Heard { shared, degree: 1 },
+            Heard { shared: bad, degree: 1 },
+            Heard { shared: short, degree: 1 },
+        ]);
         assert!((&a.estimate().x - &before.x).norm() < 1e-12, "the average of two equal estimates");
     }
 

@@ -133,6 +133,13 @@ pub enum FaultScope {
     LinkOrAll,
 }
 
+/// A fault's number: `p`, a loss probability in [0, 1], or `ms`, a delay of 0 ms or more.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FaultParam {
+    P,
+    Ms,
+}
+
 impl FaultKind {
     pub const ALL: [FaultKind; 7] = [
         FaultKind::Kill,
@@ -161,6 +168,15 @@ impl FaultKind {
             FaultKind::Kill | FaultKind::Pause | FaultKind::Resume => FaultScope::Agent,
             FaultKind::LinkDown | FaultKind::LinkUp | FaultKind::Delay => FaultScope::Link,
             FaultKind::Loss => FaultScope::LinkOrAll,
+        }
+    }
+
+    /// The number the fault needs besides its agent or link.
+    pub fn param(self) -> Option<FaultParam> {
+        match self {
+            FaultKind::Loss => Some(FaultParam::P),
+            FaultKind::Delay => Some(FaultParam::Ms),
+            FaultKind::Kill | FaultKind::Pause | FaultKind::Resume | FaultKind::LinkDown | FaultKind::LinkUp => None,
         }
     }
 

@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use crate::formation::{assign, Assignment, Shape, ShapeKind};
 use crate::fusion::FusionRule;
 use crate::graph::{self, Graph};
-use crate::ids::{AgentId, FaultKind, FaultScope};
+use crate::ids::{AgentId, FaultKind, FaultParam, FaultScope};
 use crate::kinematics::{ProcessNoise, UavParams, UavState};
 use crate::nbo::NboWeights;
 use crate::sensor::SensorNoise;
@@ -376,6 +376,101 @@ impl Default for Scenario {
     }
 }
 
+fn pos(k: &str, v: f64) -> Result<(), String> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(format!("`{k}` must be a positive number, found {v}"))
+    }
+}
+
+fn nonneg(k: &str, v: f64) -> Result<(), String> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(format!("`{k}` must be a number ≥ 0, found {v}"))
+    }
+}
+
+impl FormationSection {
+    fn validate(&self) -> Result<(), String> {
+        match self.shape {
+            ShapeKind::Circle => pos("formation.radius", self.radius)?,
+            ShapeKind::Rectangle | ShapeKind::Square => {
+                pos("formation.size[0]", self.size[0])?;
+                pos("formation.size[1]", self.size[1])?;
+            }
+        }
+        pos("formation.arrive_tolerance", self.arrive_tolerance)
+    }
+}
+
+impl TrackingSection {
+    fn validate(&self, uavs: usize) -> Result<(), String> {
+        if self.targets == 0 || self.targets > uavs {
+            return Err("`tracking.targets` must be between 1 and `uav.count`".into());
+        }
+        nonneg("tracking.q", self.q)?;
+        pos("tracking.p0_pos", self.p0_pos)?;
+        pos("tracking.p0_vel", self.p0_vel)?;
+        pos("tracking.p0_acc", self.p0_acc)
+    }
+}
+
+impl FusionSection {
+    fn validate(&self) -> Result<(), String> {
+        let f = self;
+        if f.sensors < 2 || f.sensors > 1000 {
+            return Err("`fusion.sensors` must be between 2 and 1000".into());
+        }
+        if f.m == 0 {
+            return Err("`fusion.m` must be at least 1".into());
+        }
+        if !(0.0..=1.0).contains(&f.alpha) {
+            return Err(format!("`fusion.alpha` must lie in [0, 1], found {}", f.alpha));
+        }
+        nonneg("fusion.q", f.q)?;
+        pos("fusion.p0_pos", f.p0_pos)?;
+        pos("fusion.p0_vel", f.p0_vel)?;
+        pos("fusion.p0_acc", f.p0_acc)?;
+        pos("fusion.sensor_radius", f.sensor_radius)?;
+        if !f.positions.is_empty() && f.positions.len() != f.sensors {
+            return Err(format!("`fusion.positions` lists {} positions for {} sensors", f.positions.len(), f.sensors));
+        }
+        f.graph.validate(f.sensors)
+    }
+}
+
+impl GraphSection {
+    fn validate(&self, sensors: usize) -> Result<(), String> {
+        match self.kind {
+            GraphKind::Regular => {
+                if self.degree == 0 || self.degree >= sensors || (self.degree * sensors) % 2 == 1 {
+                    return Err(format!(
+                        "`fusion.graph.degree` = {} admits no regular graph on {sensors} sensors",
+                        self.degree
+                    ));
+                }
+            }
+            GraphKind::Gnp => {
+                if !(self.pe > 0.0 && self.pe <= 1.0) {
+                    return Err(format!("`fusion.graph.pe` must lie in (0, 1], found {}", self.pe));
+                }
+            }
+            GraphKind::Gnm => {
+                let hi = sensors * (sensors - 1) / 2;
+                if self.edges + 1 < sensors || self.edges > hi {
+                    return Err(format!(
+                        "`fusion.graph.edges` must lie in [{}, {hi}] for a connected graph",
+                        sensors - 1
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
 /// The deterministic set-up of a run, derived from the scenario alone.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Setup {
@@ -427,20 +522,6 @@ impl Scenario {
     }
 
     pub fn validate(&self) -> Result<(), String> {
-        let pos = |k: &str, v: f64| -> Result<(), String> {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(format!("`{k}` must be a positive number, found {v}"))
-            }
-        };
-        let nonneg = |k: &str, v: f64| -> Result<(), String> {
-            if v.is_finite() && v >= 0.0 {
-                Ok(())
-            } else {
-                Err(format!("`{k}` must be a number ≥ 0, found {v}"))
-            }
-        };
         if self.name.is_empty() || self.name.contains(['/', '*', '?', '#', '$']) {
             return Err("`name` must be non-empty and free of / * ? # $".into());
         }
@@ -458,104 +539,43 @@ impl Scenario {
             nonneg(&format!("uav.noise.{k}"), v)?;
         }
         match self.mission {
-            Mission::Formation | Mission::Tracking => {
-                if self.uav.count == 0 {
-                    return Err("`uav.count` must be at least 1".into());
-                }
-                if self.uav.count > 1000 {
-                    return Err("`uav.count` must be at most 1000".into());
-                }
-                pos("uav.start.size[0]", self.uav.start.size[0])?;
-                pos("uav.start.size[1]", self.uav.start.size[1])?;
-                nonneg("uav.start.min_separation", self.uav.start.min_separation)?;
-                nonneg("uav.start.speed", self.uav.start.speed)?;
-                let w = self.nbo.weights();
-                w.validate().map_err(|e| e.replace('`', "`nbo.").replace("`nbo. ", "` "))?;
-                if let Neighbourhood::Radius(r) = self.nbo.neighbourhood_radius {
-                    pos("nbo.neighbourhood_radius", r)?;
-                }
-                if self.nbo.max_iterations == 0 {
-                    return Err("`nbo.max_iterations` must be at least 1".into());
-                }
-                pos("nbo.tolerance", self.nbo.tolerance)?;
-            }
-            Mission::Fusion => {}
-        }
-        match self.mission {
             Mission::Formation => {
-                let f = &self.formation;
-                match f.shape {
-                    ShapeKind::Circle => pos("formation.radius", f.radius)?,
-                    _ => {
-                        pos("formation.size[0]", f.size[0])?;
-                        pos("formation.size[1]", f.size[1])?;
-                    }
-                }
-                pos("formation.arrive_tolerance", f.arrive_tolerance)?;
+                self.validate_uavs()?;
+                self.formation.validate()?;
             }
             Mission::Tracking => {
-                let t = &self.tracking;
-                if t.targets == 0 || t.targets > self.uav.count {
-                    return Err("`tracking.targets` must be between 1 and `uav.count`".into());
-                }
-                nonneg("tracking.q", t.q)?;
-                pos("tracking.p0_pos", t.p0_pos)?;
-                pos("tracking.p0_vel", t.p0_vel)?;
-                pos("tracking.p0_acc", t.p0_acc)?;
+                self.validate_uavs()?;
+                self.tracking.validate(self.uav.count)?;
             }
-            Mission::Fusion => {
-                let f = &self.fusion;
-                if f.sensors < 2 || f.sensors > 1000 {
-                    return Err("`fusion.sensors` must be between 2 and 1000".into());
-                }
-                if f.m == 0 {
-                    return Err("`fusion.m` must be at least 1".into());
-                }
-                if !(0.0..=1.0).contains(&f.alpha) {
-                    return Err(format!("`fusion.alpha` must lie in [0, 1], found {}", f.alpha));
-                }
-                nonneg("fusion.q", f.q)?;
-                pos("fusion.p0_pos", f.p0_pos)?;
-                pos("fusion.p0_vel", f.p0_vel)?;
-                pos("fusion.p0_acc", f.p0_acc)?;
-                pos("fusion.sensor_radius", f.sensor_radius)?;
-                if !f.positions.is_empty() && f.positions.len() != f.sensors {
-                    return Err(format!(
-                        "`fusion.positions` lists {} positions for {} sensors",
-                        f.positions.len(),
-                        f.sensors
-                    ));
-                }
-                match f.graph.kind {
-                    GraphKind::Regular => {
-                        if f.graph.degree == 0 || f.graph.degree >= f.sensors || (f.graph.degree * f.sensors) % 2 == 1 {
-                            return Err(format!(
-                                "`fusion.graph.degree` = {} admits no regular graph on {} sensors",
-                                f.graph.degree, f.sensors
-                            ));
-                        }
-                    }
-                    GraphKind::Gnp => {
-                        if !(f.graph.pe > 0.0 && f.graph.pe <= 1.0) {
-                            return Err(format!("`fusion.graph.pe` must lie in (0, 1], found {}", f.graph.pe));
-                        }
-                    }
-                    GraphKind::Gnm => {
-                        let hi = f.sensors * (f.sensors - 1) / 2;
-                        if f.graph.edges + 1 < f.sensors || f.graph.edges > hi {
-                            return Err(format!(
-                                "`fusion.graph.edges` must lie in [{}, {hi}] for a connected graph",
-                                f.sensors - 1
-                            ));
-                        }
-                    }
-                }
-            }
+            Mission::Fusion => self.fusion.validate()?,
         }
         for (i, f) in self.faults.iter().enumerate() {
             self.check_fault(&f.action()).map_err(|e| format!("`faults[{i}].{e}"))?;
         }
         Ok(())
+    }
+
+    /// The UAV missions' `[uav]` and `[nbo]`.
+    fn validate_uavs(&self) -> Result<(), String> {
+        if self.uav.count == 0 {
+            return Err("`uav.count` must be at least 1".into());
+        }
+        if self.uav.count > 1000 {
+            return Err("`uav.count` must be at most 1000".into());
+        }
+        pos("uav.start.size[0]", self.uav.start.size[0])?;
+        pos("uav.start.size[1]", self.uav.start.size[1])?;
+        nonneg("uav.start.min_separation", self.uav.start.min_separation)?;
+        nonneg("uav.start.speed", self.uav.start.speed)?;
+        let w = self.nbo.weights();
+        w.validate().map_err(|e| e.replace('`', "`nbo.").replace("`nbo. ", "` "))?;
+        if let Neighbourhood::Radius(r) = self.nbo.neighbourhood_radius {
+            pos("nbo.neighbourhood_radius", r)?;
+        }
+        if self.nbo.max_iterations == 0 {
+            return Err("`nbo.max_iterations` must be at least 1".into());
+        }
+        pos("nbo.tolerance", self.nbo.tolerance)
     }
 
     /// The agents of this run: every UAV, every sensor, and the central agent when centralized.
@@ -612,18 +632,18 @@ impl Scenario {
                 ))
             }
         }
-        match kind {
-            FaultKind::Loss => match f.p {
+        match kind.param() {
+            Some(FaultParam::P) => match f.p {
                 Some(p) if (0.0..=1.0).contains(&p) => {}
                 Some(p) => return Err(format!("p` is {p}; expected a probability in [0, 1]")),
-                None => return Err("p` is missing; a loss fault gives its probability, e.g. p = 0.3".into()),
+                None => return Err(format!("p` is missing; a {kind} fault gives its probability, e.g. p = 0.3")),
             },
-            FaultKind::Delay => match f.ms {
+            Some(FaultParam::Ms) => match f.ms {
                 Some(ms) if ms >= 0.0 && ms.is_finite() => {}
                 Some(ms) => return Err(format!("ms` is {ms}; expected a delay of 0 ms or more")),
-                None => return Err("ms` is missing; a delay fault gives its delay, e.g. ms = 50".into()),
+                None => return Err(format!("ms` is missing; a {kind} fault gives its delay, e.g. ms = 50")),
             },
-            FaultKind::Kill | FaultKind::Pause | FaultKind::Resume | FaultKind::LinkDown | FaultKind::LinkUp => {}
+            None => {}
         }
         Ok(())
     }

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Once;
 
 use anyhow::{anyhow, Result};
+use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -131,12 +132,9 @@ fn ty(log: bool, y: f64, sd: f64) -> Option<(f64, f64, f64)> {
     }
 }
 
-fn render<DB: DrawingBackend>(c: &Chart, root: &DrawingArea<DB, Shift>) -> Result<()>
-where
-    DB::ErrorType: 'static,
-{
-    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing {}: {e:?}", c.title);
-    root.fill(&WHITE).map_err(err)?;
+/// The plotted range: every point with its error bar and every reference line, the
+/// categorical labels' span, an equal aspect when asked, and a 6 % margin.
+fn bounds(c: &Chart) -> (f64, f64, f64, f64) {
     let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
     for s in &c.series {
         for p in &s.points {
@@ -176,40 +174,17 @@ where
     };
     let (x0, x1) = pad(x0, x1);
     let (y0, y1) = pad(y0, y1);
-    let mut chart = ChartBuilder::on(root)
-        .caption(&c.title, ("sans-serif", 22))
-        .margin(14)
-        .x_label_area_size(48)
-        .y_label_area_size(72)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(err)?;
-    let labels = c.x_labels.clone();
-    let x_fmt = move |v: &f64| match &labels {
-        Some(l) => {
-            let i = v.round();
-            if (v - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < l.len() {
-                l[i as usize].clone()
-            } else {
-                String::new()
-            }
-        }
-        None => short(*v),
-    };
-    let log = c.log_y;
-    let y_fmt = move |v: &f64| if log { short(10f64.powf(*v)) } else { short(*v) };
-    let mut mesh = chart.configure_mesh();
-    mesh.x_desc(&c.x_label)
-        .y_desc(&c.y_label)
-        .axis_desc_style(("sans-serif", 16))
-        .label_style(("sans-serif", 13))
-        .x_label_formatter(&x_fmt)
-        .y_label_formatter(&y_fmt)
-        .light_line_style(RGBColor(235, 235, 235));
-    if let Some(l) = &c.x_labels {
-        mesh.x_labels(l.len().max(2));
-    }
-    mesh.draw().map_err(err)?;
+    (x0, x1, y0, y1)
+}
 
+type Plane<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// The reference lines and the series, each with its legend entry.
+fn draw_data<DB: DrawingBackend>(chart: &mut Plane<'_, DB>, c: &Chart, x0: f64, x1: f64) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing {}: {e:?}", c.title);
     for (y, label) in &c.hlines {
         let Some((v, _, _)) = ty(c.log_y, *y, 0.0) else { continue };
         let style = ShapeStyle { color: BLACK.mix(0.7), filled: false, stroke_width: 1 };
@@ -254,6 +229,51 @@ where
                 .map_err(err)?;
         }
     }
+    Ok(())
+}
+
+fn render<DB: DrawingBackend>(c: &Chart, root: &DrawingArea<DB, Shift>) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing {}: {e:?}", c.title);
+    root.fill(&WHITE).map_err(err)?;
+    let (x0, x1, y0, y1) = bounds(c);
+    let mut chart = ChartBuilder::on(root)
+        .caption(&c.title, ("sans-serif", 22))
+        .margin(14)
+        .x_label_area_size(48)
+        .y_label_area_size(72)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(err)?;
+    let labels = c.x_labels.clone();
+    let x_fmt = move |v: &f64| match &labels {
+        Some(l) => {
+            let i = v.round();
+            if (v - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < l.len() {
+                l[i as usize].clone()
+            } else {
+                String::new()
+            }
+        }
+        None => short(*v),
+    };
+    let log = c.log_y;
+    let y_fmt = move |v: &f64| if log { short(10f64.powf(*v)) } else { short(*v) };
+    let mut mesh = chart.configure_mesh();
+    mesh.x_desc(&c.x_label)
+        .y_desc(&c.y_label)
+        .axis_desc_style(("sans-serif", 16))
+        .label_style(("sans-serif", 13))
+        .x_label_formatter(&x_fmt)
+        .y_label_formatter(&y_fmt)
+        .light_line_style(RGBColor(235, 235, 235));
+    if let Some(l) = &c.x_labels {
+        mesh.x_labels(l.len().max(2));
+    }
+    mesh.draw().map_err(err)?;
+
+    draw_data(&mut chart, c, x0, x1)?;
     if c.legend {
         chart
             .configure_series_labels()

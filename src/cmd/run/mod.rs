@@ -24,7 +24,9 @@ use decswarm_core::ids::{AgentId, EndReason, Role};
 use decswarm_core::scenario::Scenario;
 use decswarm_net::zenoh::{handlers::FifoChannelHandler, query::Query, sample::Sample, sample::SampleKind, Session};
 use decswarm_net::ConnectArgs;
-use decswarm_proto::{decode, encode, ConfigReply, Ctl, Death, ErrorReport, InjectReply, InjectRequest, Keys, WorldReport};
+use decswarm_proto::{
+    decode, encode, ConfigReply, Ctl, Death, ErrorReport, InjectReply, InjectRequest, Keys, WorldReport,
+};
 use serde_json::json;
 
 use super::CmdError;
@@ -137,31 +139,8 @@ async fn orchestrate(p: Plan) -> anyhow::Result<()> {
     let inject = session.declare_queryable(keys.inject()).await.map_err(anyhow::Error::msg)?;
     let mut out = Outputs::create(&p.out, &p.sc, &p.reply.edges)?;
 
-    let child_endpoint = decswarm_net::local_endpoint(&endpoint);
-    let logs = p.out.join("logs");
-    let how =
-        Spawn { run_id: &p.run_id, endpoint: &child_endpoint, zenoh_config: p.args.net.zenoh_config.as_deref(), logs: &logs };
     let mut children = Children::default();
-    for who in processes(&p.sc).into_iter().filter(|a| !p.remote.contains(a)) {
-        if let Err(e) = children.spawn(who, &how) {
-            children.shutdown(Duration::ZERO).await;
-            anyhow::bail!("cannot start {who}: {e}");
-        }
-    }
-    if !p.remote.is_empty() {
-        let list: Vec<String> = p.remote.iter().map(AgentId::to_string).collect();
-        say(&format!("waiting for remote agents: {}", list.join(", ")));
-        out.event(&json!({"event": "remote", "agents": list, "endpoint": endpoint}))?;
-    }
-    let join = join::Join {
-        keys: &keys,
-        run_id: &p.run_id,
-        endpoint: &endpoint,
-        remote: &p.remote,
-        timeout: Duration::from_secs_f64(p.args.join_timeout.max(0.0)),
-        logs: &logs,
-    };
-    join.wait(processes(&p.sc).into_iter().collect(), &alive, &inject, &mut children, &mut out).await?;
+    start_swarm(&p, &keys, &endpoint, &alive, &inject, &mut children, &mut out).await?;
     let startup_s = t0.elapsed().as_secs_f64();
     session.put(keys.ctl(), encode(&Ctl::Start)).await.map_err(anyhow::Error::msg)?;
 
@@ -210,6 +189,46 @@ async fn orchestrate(p: Plan) -> anyhow::Result<()> {
         anyhow::bail!("interrupted; what was written so far is in {}", p.out.display());
     }
     Ok(())
+}
+
+/// Spawns the local processes and waits until every process, remote ones too, is up.
+async fn start_swarm(
+    p: &Plan,
+    keys: &Keys,
+    endpoint: &str,
+    alive: &Sub,
+    inject: &Inject,
+    children: &mut Children,
+    out: &mut Outputs,
+) -> anyhow::Result<()> {
+    let child_endpoint = decswarm_net::local_endpoint(endpoint);
+    let logs = p.out.join("logs");
+    let how = Spawn {
+        run_id: &p.run_id,
+        endpoint: &child_endpoint,
+        zenoh_config: p.args.net.zenoh_config.as_deref(),
+        logs: &logs,
+    };
+    for who in processes(&p.sc).into_iter().filter(|a| !p.remote.contains(a)) {
+        if let Err(e) = children.spawn(who, &how) {
+            children.shutdown(Duration::ZERO).await;
+            anyhow::bail!("cannot start {who}: {e}");
+        }
+    }
+    if !p.remote.is_empty() {
+        let list: Vec<String> = p.remote.iter().map(AgentId::to_string).collect();
+        say(&format!("waiting for remote agents: {}", list.join(", ")));
+        out.event(&json!({"event": "remote", "agents": list, "endpoint": endpoint}))?;
+    }
+    let join = join::Join {
+        keys,
+        run_id: &p.run_id,
+        endpoint,
+        remote: &p.remote,
+        timeout: Duration::from_secs_f64(p.args.join_timeout.max(0.0)),
+        logs: &logs,
+    };
+    join.wait(processes(&p.sc).into_iter().collect(), alive, inject, children, out).await
 }
 
 type Sub = decswarm_net::zenoh::pubsub::Subscriber<FifoChannelHandler<Sample>>;

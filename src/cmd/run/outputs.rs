@@ -128,8 +128,7 @@ impl Outputs {
             let (pxx, pyy) = (s.p[0], s.p[dim + 1]);
             writeln!(self.ticks, "{k},{t:.3},{id},{tx:.6},{ty:.6},{ex:.6},{ey:.6},{pxx:.6},{pyy:.6}")?;
             if let Some(f) = self.fusion.as_mut() {
-                let line =
-                    json!({"tick": k, "sensor": s.id, "z": s.z, "R": s.r, "x_hat": s.x_hat, "P": s.p, "truth": s.truth});
+                let line = json!({"tick": k, "sensor": s.id, "z": s.z, "R": s.r, "x_hat": s.x_hat, "P": s.p, "truth": s.truth});
                 writeln!(f, "{line}")?;
             }
         }

@@ -93,16 +93,9 @@ impl NboSolver {
         }
     }
 
-    pub fn options(&self) -> &SolverOptions {
-        &self.opts
-    }
-
-    /// Solves from `guess` (length 2·H·|U|, clamped into the box; zeros if the length is wrong).
-    ///
-    /// PANOC works on scaled variables z = u / bound ∈ [−1, 1]²ᴴᵁ: f spans ±5 m/s² and φ
-    /// ±0.79 rad, and equalising them conditions the problem much better for L-BFGS.
-    pub fn solve(&mut self, p: &NboProblem, guess: &[f64]) -> NboSolution {
-        let start = Instant::now();
+    /// Sizes the workspace for the problem and maps the guess into the solver's box
+    /// [−1, 1]: f / f_max, and tan φ / tan φ_max.
+    fn scaled_start(&mut self, p: &NboProblem, guess: &[f64]) -> Vec<f64> {
         let n = p.n_vars();
         if n != self.n {
             self.n = n;
@@ -116,13 +109,42 @@ impl NboSolver {
         for i in 0..n {
             self.scale[i] = if i % 2 == 0 { p.kin.f_max } else { p.kin.phi_max.tan() }.max(1e-12);
         }
-        let mut z: Vec<f64> = (0..n)
+        (0..n)
             .map(|i| {
                 let g = guess.get(i).copied().filter(|v| v.is_finite() && guess.len() == n).unwrap_or(0.0);
                 let g = if i % 2 == 0 { g } else { g.clamp(-p.kin.phi_max, p.kin.phi_max).tan() };
                 (g / self.scale[i]).clamp(-1.0, 1.0)
             })
+            .collect()
+    }
+
+    /// The solver's point back in controls, and the thesis's exact cost of it.
+    fn unscaled(&self, p: &NboProblem, z: &[f64]) -> (Vec<f64>, Vec<Vec<Control>>, f64) {
+        let u: Vec<f64> = z
+            .iter()
+            .zip(&self.scale)
+            .enumerate()
+            .map(|(i, (a, b))| if i % 2 == 0 { a * b } else { (a * b).atan() })
             .collect();
+        let j = {
+            let mut ws = self.ws.borrow_mut();
+            ws.bank_as_tan = false;
+            ws.evaluate(p, &u, CostEval::Exact, None)
+        };
+        let h = p.weights.horizon;
+        let controls = (0..p.uavs.len())
+            .map(|m| (0..h).map(|k| Control { f: u[(m * h + k) * 2], phi: u[(m * h + k) * 2 + 1] }).collect())
+            .collect();
+        (u, controls, j)
+    }
+
+    /// Solves from `guess` (length 2·H·|U|, clamped into the box; zeros if the length is wrong).
+    ///
+    /// PANOC works on scaled variables z = u / bound ∈ [−1, 1]²ᴴᵁ: f spans ±5 m/s² and φ
+    /// ±0.79 rad, and equalising them conditions the problem much better for L-BFGS.
+    pub fn solve(&mut self, p: &NboProblem, guess: &[f64]) -> NboSolution {
+        let start = Instant::now();
+        let mut z = self.scaled_start(p, guess);
         self.ws.borrow_mut().bank_as_tan = true;
         let start_z = z.clone();
 
@@ -169,21 +191,7 @@ impl NboSolver {
                 (SolveStatus::Failed, 0)
             }
         };
-        let u: Vec<f64> = z
-            .iter()
-            .zip(&self.scale)
-            .enumerate()
-            .map(|(i, (a, b))| if i % 2 == 0 { a * b } else { (a * b).atan() })
-            .collect();
-        let j = {
-            let mut ws = self.ws.borrow_mut();
-            ws.bank_as_tan = false;
-            ws.evaluate(p, &u, CostEval::Exact, None)
-        };
-        let h = p.weights.horizon;
-        let controls = (0..p.uavs.len())
-            .map(|m| (0..h).map(|k| Control { f: u[(m * h + k) * 2], phi: u[(m * h + k) * 2 + 1] }).collect())
-            .collect();
+        let (u, controls, j) = self.unscaled(p, &z);
         NboSolution { u, controls, cost: j, solve_us: start.elapsed().as_secs_f64() * 1e6, iterations, status }
     }
 }

@@ -1,0 +1,356 @@
+//! The figures (PNG and SVG) and the report's section for one sweep, from results.csv and
+//! the runs' own files.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use decswarm_core::scenario::{Mission, Scenario};
+use decswarm_plot::{mean_sd, Chart, Point, Series, Style};
+
+use super::checks::{self, Cell, Table};
+use super::grid::{plain, value_name, Job};
+use super::results::{self, num, Row};
+use super::spec::{PlotKind, PlotSpec, Sweep, TableSpec, Vary};
+use crate::cmd::figures;
+
+/// The x position of a varied value: its number, its `at`, or its index (categorical).
+pub struct Axis {
+    pub numeric: bool,
+    pub names: Vec<String>,
+    pub at: Vec<f64>,
+}
+
+pub fn axis(v: &Vary) -> Axis {
+    let names: Vec<String> = (0..v.values.len()).map(|i| value_name(v, i)).collect();
+    if !v.at.is_empty() {
+        return Axis { numeric: true, names, at: v.at.clone() };
+    }
+    let nums: Option<Vec<f64>> = v
+        .values
+        .iter()
+        .map(|x| match x {
+            toml::Value::Integer(n) => Some(*n as f64),
+            toml::Value::Float(f) => Some(*f),
+            _ => None,
+        })
+        .collect();
+    match nums {
+        Some(at) => Axis { numeric: true, names, at },
+        None => Axis { numeric: false, at: (0..names.len()).map(|i| i as f64).collect(), names },
+    }
+}
+
+/// Where figures go, and where the report that links them is.
+struct Out<'a> {
+    fig_dir: &'a Path,
+    report_dir: &'a Path,
+}
+
+/// The report's section for one sweep.
+pub fn section(s: &Sweep, fig_dir: &Path, report_path: &Path) -> anyhow::Result<String> {
+    let rows = results::read(s).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let out = Out { fig_dir, report_dir: report_path.parent().unwrap_or(Path::new(".")) };
+    let mut md = String::new();
+    let title = s.spec.title.clone().unwrap_or_else(|| s.spec.name.clone());
+    let wall: f64 = rows.iter().filter_map(|r| num(r, "wall_s")).sum();
+    writeln!(
+        md,
+        "\n## {title}\n\n`{}`: {} runs ({} points × {} seeds), {:.0} s of run time.\n",
+        s.file.display(),
+        rows.len(),
+        s.jobs.len() as u64 / s.spec.seeds.max(1),
+        s.spec.seeds,
+        wall
+    )?;
+    if !s.spec.about.is_empty() {
+        writeln!(md, "{}\n", s.spec.about.trim())?;
+    }
+    for p in &s.spec.plot {
+        let keep = |r: &&Row| p.only.iter().all(|(k, v)| r.get(k).is_some_and(|x| *x == plain(v)));
+        let rows: Vec<&Row> = rows.iter().filter(keep).collect();
+        writeln!(md, "### {}\n", p.title)?;
+        match p.kind {
+            PlotKind::Xy => xy(&mut md, s, p, &rows, &out)?,
+            PlotKind::Series => series(&mut md, s, p, &out)?,
+            PlotKind::Trajectories | PlotKind::Pairwise => per_point(&mut md, s, p, &out)?,
+        }
+        if !p.note.is_empty() {
+            writeln!(md, "**Why.** {}\n", p.note.trim())?;
+        }
+    }
+    for t in &s.spec.table {
+        table(&mut md, s, t, &rows)?;
+    }
+    Ok(md)
+}
+
+fn vary_of<'a>(s: &'a Sweep, k: &str) -> Option<&'a Vary> {
+    s.spec.vary.iter().find(|v| v.key == k)
+}
+
+/// A results.csv column against a varied key: one line per series value, mean ± sd over
+/// seeds, optional polynomial fits; the measured table; the checks.
+fn xy(md: &mut String, s: &Sweep, p: &PlotSpec, rows: &[&Row], out: &Out) -> anyhow::Result<()> {
+    let xk = p.x.as_deref().unwrap_or_default();
+    let yk = p.y.as_deref().unwrap_or_default();
+    let ax = axis(vary_of(s, xk).ok_or_else(|| anyhow::anyhow!("plot `{}`: x is not a varied key", p.title))?);
+    let series_vals: Vec<String> = match p.series.as_deref().and_then(|k| vary_of(s, k)) {
+        Some(v) => (0..v.values.len()).map(|i| value_name(v, i)).collect(),
+        None => vec![String::new()],
+    };
+    let mut table = Table::new();
+    let mut chart_series = vec![];
+    let mut fits = vec![];
+    for sv in &series_vals {
+        let mut pts = vec![];
+        let mut raw = vec![];
+        for (xi, xn) in ax.names.iter().enumerate() {
+            let ys: Vec<f64> = rows
+                .iter()
+                .filter(|r| r.get(xk) == Some(xn))
+                .filter(|r| p.series.as_ref().is_none_or(|k| r.get(k) == Some(sv)))
+                .filter_map(|r| num(r, yk))
+                .collect();
+            raw.extend(ys.iter().map(|&y| (ax.at[xi], y)));
+            if ys.is_empty() {
+                continue;
+            }
+            let (m, sd) = mean_sd(&ys);
+            pts.push(Point { x: ax.at[xi], y: m, sd });
+            table.entry(sv.clone()).or_default().push(Cell { xi, mean: m, sd, n: ys.len() });
+        }
+        let label = if sv.is_empty() { yk.to_string() } else { sv.clone() };
+        if let Some(f) = fit(p, sv, &label, &raw, &ax) {
+            fits.push(f);
+        }
+        chart_series.push(Series::new(label, Style::LineMarkers, pts));
+    }
+    chart_series.extend(fits);
+    let chart = Chart {
+        title: p.title.clone(),
+        x_label: p.x_label.clone(),
+        y_label: p.y_label.clone(),
+        series: chart_series,
+        log_y: p.log_y,
+        hlines: p.hline.map(|h| vec![(h, p.hline_label.clone())]).unwrap_or_default(),
+        x_labels: (!ax.numeric).then(|| ax.names.clone()),
+        legend: true,
+        ..Chart::default()
+    };
+    figure(md, p, &chart, out)?;
+    measured(md, xk, yk, &series_vals, &table, &ax)?;
+    for c in &p.check {
+        writeln!(md, "- {}", checks::check(c, &table, &ax))?;
+    }
+    if !p.check.is_empty() {
+        writeln!(md)?;
+    }
+    Ok(())
+}
+
+/// The plot's least-squares polynomial of one series, when it asks for one.
+fn fit(p: &PlotSpec, sv: &str, label: &str, raw: &[(f64, f64)], ax: &Axis) -> Option<Series> {
+    let deg = p.fit?;
+    if !p.fit_series.is_empty() && !p.fit_series.iter().any(|f| f == sv) {
+        return None;
+    }
+    let f = decswarm_plot::polyfit(raw, deg)?;
+    let lo = ax.at.iter().cloned().fold(f64::INFINITY, f64::min);
+    let hi = ax.at.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    let xs: Vec<f64> = (0..=60).map(|i| lo + (hi - lo) * i as f64 / 60.0).collect();
+    Some(Series::xy(format!("{label}: degree-{deg} fit"), Style::Dashed, xs.iter().map(|&x| (x, f(x)))))
+}
+
+/// The measured table of an xy plot: x down, series across.
+fn measured(md: &mut String, xk: &str, yk: &str, cols: &[String], table: &Table, ax: &Axis) -> std::fmt::Result {
+    writeln!(md, "**decswarm** ({yk}, mean ± sd over seeds, n runs):\n")?;
+    let head: Vec<String> = cols.iter().map(|c| if c.is_empty() { yk.to_string() } else { c.to_string() }).collect();
+    writeln!(md, "| {xk} | {} |", head.join(" | "))?;
+    writeln!(md, "|---|{}", "---|".repeat(cols.len()))?;
+    for (xi, xn) in ax.names.iter().enumerate() {
+        let cells: Vec<String> = cols
+            .iter()
+            .map(|c| {
+                table
+                    .get(c)
+                    .and_then(|v| v.iter().find(|e| e.xi == xi))
+                    .map(|e| format!("{} ± {} ({})", sig(e.mean), sig(e.sd), e.n))
+                    .unwrap_or_else(|| "–".into())
+            })
+            .collect();
+        writeln!(md, "| {xn} | {} |", cells.join(" | "))?;
+    }
+    writeln!(md)
+}
+
+/// A metrics.csv column over time, one line per point (seeds averaged tick by tick).
+fn series(md: &mut String, s: &Sweep, p: &PlotSpec, out: &Out) -> anyhow::Result<()> {
+    let yk = p.y.as_deref().unwrap_or_default();
+    let mut series = vec![];
+    let mut lines = vec![];
+    for job in s.jobs.iter().filter(|j| j.rep == 0 && job_matches(s, j, &p.only)) {
+        let mut by_t: BTreeMap<i64, Vec<f64>> = BTreeMap::new();
+        for j in s.jobs.iter().filter(|j| j.point == job.point) {
+            for (t, v) in figures::metric(&j.dir, yk).unwrap_or_default() {
+                by_t.entry((t * 1e3).round() as i64).or_default().push(v);
+            }
+        }
+        let pts: Vec<Point> =
+            by_t.iter().map(|(t, v)| Point { x: *t as f64 / 1e3, y: mean_sd(v).0, sd: 0.0 }).collect();
+        let all: Vec<f64> = by_t.values().flatten().copied().collect();
+        let (m, sd) = mean_sd(&all);
+        let label = point_label(s, job);
+        lines.push(format!("| {label} | {} ± {} |", sig(m), sig(sd)));
+        series.push(Series::new(label, Style::Line, pts));
+    }
+    let chart = Chart {
+        title: p.title.clone(),
+        x_label: if p.x_label.is_empty() { "t (s)".into() } else { p.x_label.clone() },
+        y_label: if p.y_label.is_empty() { figures::metric_label(yk).into() } else { p.y_label.clone() },
+        series,
+        log_y: p.log_y,
+        hlines: p.hline.map(|h| vec![(h, p.hline_label.clone())]).unwrap_or_default(),
+        legend: true,
+        ..Chart::default()
+    };
+    figure(md, p, &chart, out)?;
+    writeln!(md, "**decswarm** ({yk} over all ticks, mean ± sd; seeds averaged per tick in the figure):\n")?;
+    writeln!(md, "| point | {yk} |\n|---|---|")?;
+    for l in lines {
+        writeln!(md, "{l}")?;
+    }
+    writeln!(md)?;
+    Ok(())
+}
+
+/// One figure per point, from the first seed's run: trajectories or pairwise distances.
+fn per_point(md: &mut String, s: &Sweep, p: &PlotSpec, out: &Out) -> anyhow::Result<()> {
+    let mut imgs = vec![];
+    for job in s.jobs.iter().filter(|j| j.rep == 0 && job_matches(s, j, &p.only)) {
+        let label = point_label(s, job);
+        let slug: String =
+            job.values.join("-").chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '-' }).collect();
+        let title = format!("{}: {label}", p.title);
+        let sc = Scenario::from_toml_str(&job.scenario).map_err(anyhow::Error::msg)?;
+        let chart = match p.kind {
+            PlotKind::Trajectories => figures::trajectories(&job.dir, &title, sc.mission == Mission::Formation)?,
+            PlotKind::Pairwise => figures::pairwise(&job.dir, &title, p.hline.unwrap_or(sc.nbo.d_coll))?,
+            PlotKind::Xy | PlotKind::Series => unreachable!("one figure per point only for trajectories and pairwise"),
+        };
+        let (png, _) = decswarm_plot::draw(&chart, &out.fig_dir.join(format!("{}-{slug}", p.file)))?;
+        imgs.push(format!("![{title}]({})", rel(out.report_dir, &png)));
+    }
+    writeln!(md, "{}\n", imgs.join("\n"))?;
+    if !p.thesis.is_empty() {
+        writeln!(md, "**Thesis.** {}\n", p.thesis.trim())?;
+    }
+    Ok(())
+}
+
+/// A `[[table]]`: rows and columns two varied keys, decswarm's means next to the thesis's.
+fn table(md: &mut String, s: &Sweep, t: &TableSpec, rows: &[Row]) -> anyhow::Result<()> {
+    let (Some(rv), Some(cv)) = (vary_of(s, &t.rows), vary_of(s, &t.cols)) else {
+        anyhow::bail!("table `{}`: rows and cols must be varied keys", t.title);
+    };
+    writeln!(md, "### {}\n", t.title)?;
+    if !t.thesis.is_empty() {
+        writeln!(md, "**Thesis.** {}\n", t.thesis.trim())?;
+    }
+    let cols: Vec<String> = (0..cv.values.len()).map(|i| value_name(cv, i)).collect();
+    let head: Vec<String> = cols.iter().map(|c| format!("{c} (decswarm) | {c} (thesis)")).collect();
+    writeln!(md, "| {} | {} |", t.rows, head.join(" | "))?;
+    writeln!(md, "|---|{}", "---|---|".repeat(cols.len()))?;
+    for ri in 0..rv.values.len() {
+        let rn = value_name(rv, ri);
+        let cells: Vec<String> = cols.iter().map(|c| table_cell(t, rows, &rn, c)).collect();
+        writeln!(md, "| {rn} | {} |", cells.join(" | "))?;
+    }
+    writeln!(md)?;
+    if !t.note.is_empty() {
+        writeln!(md, "**Why.** {}\n", t.note.trim())?;
+    }
+    Ok(())
+}
+
+fn table_cell(t: &TableSpec, rows: &[Row], rn: &str, c: &str) -> String {
+    let here: Vec<&Row> = rows
+        .iter()
+        .filter(|r| r.get(&t.rows).is_some_and(|x| x == rn) && r.get(&t.cols).is_some_and(|x| x == c))
+        .collect();
+    let ys: Vec<f64> = here.iter().filter_map(|r| num(r, &t.value)).collect();
+    let n_all = here.len();
+    let m = if ys.is_empty() {
+        format!("none of {n_all}")
+    } else {
+        let (m, sd) = mean_sd(&ys);
+        let missing =
+            if ys.len() < n_all { format!(", {} of {n_all} had none", n_all - ys.len()) } else { String::new() };
+        format!("{} ± {} {}{missing}", sig(m), sig(sd), t.unit)
+    };
+    let e = t.expect.iter().find(|e| e.row == rn && e.col == c).map(|e| format!("{} {}", sig(e.value), t.unit));
+    format!("{m} | {}", e.unwrap_or_else(|| "–".into()))
+}
+
+/// A point's values with the last part of each key: "targets=1, control=decentralized".
+fn point_label(s: &Sweep, job: &Job) -> String {
+    let parts: Vec<String> = s
+        .spec
+        .vary
+        .iter()
+        .zip(&job.values)
+        .map(|(v, x)| format!("{}={x}", v.key.rsplit('.').next().unwrap_or(&v.key)))
+        .collect();
+    parts.join(", ")
+}
+
+/// Whether a job's varied values match a plot's `only` filter.
+fn job_matches(s: &Sweep, job: &Job, only: &toml::Table) -> bool {
+    only.iter().all(|(k, v)| {
+        let i = s.spec.vary.iter().position(|x| &x.key == k);
+        i.is_some_and(|i| job.values[i] == plain(v))
+    })
+}
+
+/// Draws a plot's chart, and puts it and the thesis's claim into the report.
+fn figure(md: &mut String, p: &PlotSpec, chart: &Chart, out: &Out) -> anyhow::Result<()> {
+    let (png, _) = decswarm_plot::draw(chart, &out.fig_dir.join(&p.file))?;
+    writeln!(md, "![{}]({})\n", p.title, rel(out.report_dir, &png))?;
+    if !p.thesis.is_empty() {
+        writeln!(md, "**Thesis.** {}\n", p.thesis.trim())?;
+    }
+    Ok(())
+}
+
+/// 3 significant digits.
+pub fn sig(v: f64) -> String {
+    if !v.is_finite() {
+        return "–".into();
+    }
+    if v == 0.0 {
+        return "0".into();
+    }
+    let a = v.abs();
+    if !(1e-3..1e6).contains(&a) {
+        return format!("{v:.2e}");
+    }
+    let d = (2 - a.log10().floor() as i32).max(0) as usize;
+    format!("{v:.d$}")
+}
+
+fn rel(from: &Path, to: &Path) -> String {
+    // Both paths are relative to the working directory, or both absolute.
+    let abs = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+    let (f, t) = (abs(from), abs(to));
+    let fc: Vec<_> = f.components().collect();
+    let tc: Vec<_> = t.components().collect();
+    let common = fc.iter().zip(&tc).take_while(|(a, b)| a == b).count();
+    let mut p = PathBuf::new();
+    for _ in common..fc.len() {
+        p.push("..");
+    }
+    for c in &tc[common..] {
+        p.push(c);
+    }
+    p.display().to_string()
+}

@@ -1,0 +1,142 @@
+//! `results.csv`: one row per finished run, appended as runs finish (so an interrupted
+//! sweep resumes), read back for the figures and the report. Written and read with the
+//! `csv` crate, so a cell with a comma, a quote or a newline survives.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
+use std::sync::Mutex;
+
+use decswarm_proto::Summary;
+
+use super::grid::Job;
+use super::input_err;
+use super::spec::Sweep;
+use crate::cmd::CmdError;
+
+/// Summary keys copied into results.csv.
+pub const FIGURES: [&str; 15] = [
+    "ticks",
+    "end_reason",
+    "t_c_ms",
+    "t_c_p99_ms",
+    "t_f_s",
+    "min_pairwise_distance_m",
+    "mean_pairwise_distance_m",
+    "tracking_error_m",
+    "fusion_error",
+    "fusion_pos_rmse_m",
+    "nees",
+    "deaths",
+    "deadline_misses",
+    "decode_errors",
+    "wall_s",
+];
+
+/// One finished run's row: a null is empty, a list is its length (`deaths`), a number is
+/// written as summary.json writes it.
+pub type Row = BTreeMap<String, String>;
+
+pub fn header(s: &Sweep) -> Vec<String> {
+    let mut h = vec!["point".to_string(), "rep".into(), "run_id".into(), "seed".into()];
+    h.extend(s.spec.vary.iter().map(|v| v.key.clone()));
+    h.extend(FIGURES.iter().map(|f| f.to_string()));
+    h
+}
+
+fn cells(job: &Job, sum: &Summary) -> Vec<String> {
+    let v = serde_json::to_value(sum).unwrap_or_default();
+    let mut row = vec![job.point.clone(), job.rep.to_string(), job.run_id.clone(), job.seed.to_string()];
+    row.extend(job.values.iter().cloned());
+    for f in FIGURES {
+        row.push(match &v[f] {
+            serde_json::Value::Null => String::new(),
+            serde_json::Value::String(x) => x.clone(),
+            serde_json::Value::Array(a) => a.len().to_string(),
+            x => x.to_string(),
+        });
+    }
+    row
+}
+
+static RESULTS_LOCK: Mutex<()> = Mutex::new(());
+
+/// Appends a finished run's row (with the header when the file is new).
+pub fn append(s: &Sweep, job: &Job, sum: &Summary) -> Result<(), csv::Error> {
+    let _g = RESULTS_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    let path = s.dir.join("results.csv");
+    let fresh = !path.exists();
+    let f = std::fs::OpenOptions::new().create(true).append(true).open(&path)?;
+    let mut w = csv::WriterBuilder::new().has_headers(false).from_writer(f);
+    if fresh {
+        w.write_record(header(s))?;
+    }
+    w.write_record(cells(job, sum))?;
+    w.flush()?;
+    Ok(())
+}
+
+/// The rows of results.csv; none when it does not exist yet. A file with other columns
+/// was written by another version of the sweep file, and is an error.
+pub fn read(s: &Sweep) -> Result<Vec<Row>, CmdError> {
+    let path = s.dir.join("results.csv");
+    if !path.exists() {
+        return Ok(vec![]);
+    }
+    read_file(&path, &header(s), &s.file)
+}
+
+fn read_file(path: &Path, want: &[String], sweep_file: &Path) -> Result<Vec<Row>, CmdError> {
+    let mut r = csv::ReaderBuilder::new().flexible(true).from_path(path).map_err(|e| input_err(path, e))?;
+    let head: Vec<String> = r.headers().map_err(|e| input_err(path, e))?.iter().map(str::to_string).collect();
+    if head.is_empty() || head == [""] {
+        return Ok(vec![]);
+    }
+    if head != want {
+        return Err(input_err(
+            path,
+            format!(
+                "was written by a different version of {} (its columns differ); move it away or use another --out",
+                sweep_file.display()
+            ),
+        ));
+    }
+    let mut rows = vec![];
+    for rec in r.records() {
+        let rec = rec.map_err(|e| input_err(path, e))?;
+        rows.push(head.iter().cloned().zip(rec.iter().map(str::to_string)).collect());
+    }
+    Ok(rows)
+}
+
+/// The (point, rep) pairs already in results.csv.
+pub fn done(s: &Sweep) -> Result<BTreeSet<(String, u64)>, CmdError> {
+    Ok(read(s)?.into_iter().filter_map(|r| Some((r.get("point")?.clone(), r.get("rep")?.parse().ok()?))).collect())
+}
+
+/// A finite number in a row.
+pub fn num(r: &Row, k: &str) -> Option<f64> {
+    r.get(k).and_then(|v| v.parse::<f64>().ok()).filter(|v| v.is_finite())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_quoted_newline_and_comma_survive_the_round_trip() {
+        let dir = std::env::temp_dir().join(format!("decswarm-results-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("results.csv");
+        let head = vec!["point".to_string(), "note".into()];
+        let mut w = csv::Writer::from_path(&path).unwrap();
+        w.write_record(&head).unwrap();
+        w.write_record(["a=1", "two\nlines, \"quoted\""]).unwrap();
+        w.flush().unwrap();
+        let rows = read_file(&path, &head, Path::new("x.toml")).unwrap();
+        assert_eq!(rows.len(), 1);
+        assert_eq!(rows[0]["note"], "two\nlines, \"quoted\"");
+        let other = vec!["point".to_string()];
+        assert!(read_file(&path, &other, Path::new("x.toml")).is_err(), "other columns");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -1,0 +1,310 @@
+//! The sweep file: its schema, and the checks made before anything runs.
+
+use std::path::{Path, PathBuf};
+
+use decswarm_core::scenario::Scenario;
+use serde::Deserialize;
+
+use super::grid::{self, Job};
+use super::input_err;
+use crate::cmd::CmdError;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepFile {
+    pub name: String,
+    pub title: Option<String>,
+    /// The base scenario, relative to the sweep file.
+    pub base: PathBuf,
+    /// Seeds (and so graphs) per point: seed = the base seed + 0, 1, ….
+    #[serde(default = "one")]
+    pub seeds: u64,
+    /// Fixed overrides, as dotted keys: `"fusion.sensors" = 10`.
+    #[serde(default)]
+    pub set: toml::Table,
+    #[serde(default)]
+    pub vary: Vec<Vary>,
+    #[serde(default)]
+    pub plot: Vec<PlotSpec>,
+    #[serde(default)]
+    pub table: Vec<TableSpec>,
+    /// Text for the report, under the sweep's title.
+    #[serde(default)]
+    pub about: String,
+}
+
+fn one() -> u64 {
+    1
+}
+
+#[derive(Deserialize, Clone)]
+#[serde(deny_unknown_fields)]
+pub struct Vary {
+    pub key: String,
+    pub values: Vec<toml::Value>,
+    /// Display names for the values (needed when they are tables or arrays).
+    #[serde(default)]
+    pub names: Vec<String>,
+    /// The numbers to plot the values at (for example the number of kills of a fault list).
+    #[serde(default)]
+    pub at: Vec<f64>,
+}
+
+/// What a plot draws.
+#[derive(Deserialize, Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum PlotKind {
+    /// A results.csv column against a varied key (the default).
+    #[default]
+    Xy,
+    /// A metrics.csv column over time, one line per point.
+    Series,
+    /// One figure per point: the paths flown.
+    Trajectories,
+    /// One figure per point: every pair's distance over time.
+    Pairwise,
+}
+
+impl PlotKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            PlotKind::Xy => "xy",
+            PlotKind::Series => "series",
+            PlotKind::Trajectories => "trajectories",
+            PlotKind::Pairwise => "pairwise",
+        }
+    }
+}
+
+#[derive(Deserialize, Clone)]
+#[serde(deny_unknown_fields)]
+pub struct PlotSpec {
+    pub file: String,
+    pub title: String,
+    #[serde(default)]
+    pub kind: PlotKind,
+    pub x: Option<String>,
+    pub y: Option<String>,
+    pub series: Option<String>,
+    #[serde(default)]
+    pub x_label: String,
+    #[serde(default)]
+    pub y_label: String,
+    #[serde(default)]
+    pub log_y: bool,
+    /// Only rows where these varied keys have these values.
+    #[serde(default)]
+    pub only: toml::Table,
+    /// A least-squares polynomial of this degree per series (in `fit_series`, or all).
+    pub fit: Option<usize>,
+    #[serde(default)]
+    pub fit_series: Vec<String>,
+    pub hline: Option<f64>,
+    #[serde(default)]
+    pub hline_label: String,
+    #[serde(default)]
+    pub thesis: String,
+    #[serde(default)]
+    pub note: String,
+    #[serde(default)]
+    pub check: Vec<Check>,
+}
+
+/// A claim checked against the measured means (see `checks.rs`).
+#[derive(Deserialize, Clone, Debug, PartialEq)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum Check {
+    /// `series` below `than` (means over x).
+    Lower {
+        series: String,
+        than: String,
+        #[serde(default)]
+        claim: String,
+    },
+    /// `series` above `than` (means over x).
+    Higher {
+        series: String,
+        than: String,
+        #[serde(default)]
+        claim: String,
+    },
+    /// The series' least-squares slope is positive.
+    Increasing {
+        #[serde(default)]
+        series: String,
+        #[serde(default)]
+        claim: String,
+    },
+    /// The series' least-squares slope is negative.
+    Decreasing {
+        #[serde(default)]
+        series: String,
+        #[serde(default)]
+        claim: String,
+    },
+    /// The value at `x` within `tol` (relative) of `expect`.
+    Near {
+        #[serde(default)]
+        series: String,
+        x: toml::Value,
+        expect: f64,
+        #[serde(default = "tol")]
+        tol: f64,
+        #[serde(default)]
+        claim: String,
+    },
+    /// Every mean of the series above `expect`.
+    Above {
+        #[serde(default)]
+        series: String,
+        expect: f64,
+        #[serde(default)]
+        claim: String,
+    },
+    /// Every mean of the series below `expect`.
+    Below {
+        #[serde(default)]
+        series: String,
+        expect: f64,
+        #[serde(default)]
+        claim: String,
+    },
+    /// The series is lowest at `x`.
+    Argmin {
+        #[serde(default)]
+        series: String,
+        x: toml::Value,
+        #[serde(default)]
+        claim: String,
+    },
+}
+
+fn tol() -> f64 {
+    0.2
+}
+
+#[derive(Deserialize, Clone)]
+#[serde(deny_unknown_fields)]
+pub struct TableSpec {
+    pub title: String,
+    pub rows: String,
+    pub cols: String,
+    pub value: String,
+    #[serde(default)]
+    pub unit: String,
+    #[serde(default)]
+    pub thesis: String,
+    #[serde(default)]
+    pub note: String,
+    /// The thesis's numbers: { row = "circle", col = "decentralized", value = 16.7 }.
+    #[serde(default)]
+    pub expect: Vec<Expect>,
+}
+
+#[derive(Deserialize, Clone)]
+#[serde(deny_unknown_fields)]
+pub struct Expect {
+    pub row: String,
+    pub col: String,
+    pub value: f64,
+}
+
+/// A sweep file, read and checked, with every run of its grid.
+pub struct Sweep {
+    pub file: PathBuf,
+    pub spec: SweepFile,
+    pub jobs: Vec<Job>,
+    pub dir: PathBuf,
+}
+
+fn one_line(s: &str) -> String {
+    s.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+/// Reads a sweep file and its base scenario, checks every point and seed, and lays out
+/// the runs under `out/<name>/`.
+pub fn load(file: &Path, out: &Path) -> Result<Sweep, CmdError> {
+    let text = std::fs::read_to_string(file).map_err(|e| input_err(file, format!("cannot read: {e}")))?;
+    let spec: SweepFile = toml::from_str(&text).map_err(|e| input_err(file, one_line(&e.to_string())))?;
+    if spec.name.is_empty() || !spec.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
+        return Err(input_err(file, format!("`name` is \"{}\"; use letters, digits, - and _", spec.name)));
+    }
+    let base_path = file.parent().unwrap_or(Path::new(".")).join(&spec.base);
+    let base_text = std::fs::read_to_string(&base_path)
+        .map_err(|e| input_err(file, format!("`base` {}: {e}", base_path.display())))?;
+    let mut base: toml::Table =
+        toml::from_str(&base_text).map_err(|e| input_err(&base_path, one_line(&e.to_string())))?;
+    for (k, v) in &spec.set {
+        grid::set_key(&mut base, k, v.clone()).map_err(|e| input_err(file, format!("`set.{k}`: {e}")))?;
+    }
+    check_vary(&spec).map_err(|e| input_err(file, e))?;
+    check_plots(&spec).map_err(|e| input_err(file, e))?;
+    let dir = out.join(&spec.name);
+    let jobs = grid::jobs(&spec, &base, &dir).map_err(|e| input_err(file, e))?;
+    for j in &jobs {
+        let sc = Scenario::from_toml_str(&j.scenario).map_err(|e| input_err(file, format!("at {}: {e}", j.at())))?;
+        sc.resolved().setup().map_err(|e| input_err(file, format!("at {}: {e}", j.point)))?;
+    }
+    Ok(Sweep { file: file.to_path_buf(), spec, jobs, dir })
+}
+
+fn check_vary(spec: &SweepFile) -> Result<(), String> {
+    for (i, v) in spec.vary.iter().enumerate() {
+        if v.values.is_empty() {
+            return Err(format!("`vary[{i}].values` is empty"));
+        }
+        let all_plain = v.values.iter().all(|x| !matches!(x, toml::Value::Array(_) | toml::Value::Table(_)));
+        if !all_plain && v.names.len() != v.values.len() {
+            return Err(format!("`vary[{i}].names` must name each of the {} values", v.values.len()));
+        }
+        if !v.at.is_empty() && v.at.len() != v.values.len() {
+            return Err(format!("`vary[{i}].at` must give one number per value"));
+        }
+    }
+    Ok(())
+}
+
+fn check_plots(spec: &SweepFile) -> Result<(), String> {
+    let keys: Vec<&str> = spec.vary.iter().map(|v| v.key.as_str()).collect();
+    for (i, p) in spec.plot.iter().enumerate() {
+        for (field, k) in [("x", &p.x), ("series", &p.series)] {
+            if let Some(k) = k {
+                if !keys.contains(&k.as_str()) {
+                    return Err(format!("`plot[{i}].{field}` is \"{k}\", which is not a varied key"));
+                }
+            }
+        }
+        let missing = match p.kind {
+            PlotKind::Xy => p.x.is_none() || p.y.is_none(),
+            PlotKind::Series => p.y.is_none(),
+            PlotKind::Trajectories | PlotKind::Pairwise => false,
+        };
+        if missing {
+            return Err(format!("`plot[{i}]` of kind {} needs x and y", p.kind.name()));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_sweep_file_of_the_reproduction_loads() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("launch/sweeps");
+        let mut n = 0;
+        for e in std::fs::read_dir(&dir).unwrap().flatten() {
+            let s = load(&e.path(), Path::new("/nonexistent")).unwrap_or_else(|e| panic!("{e}"));
+            assert!(!s.jobs.is_empty());
+            n += 1;
+        }
+        assert!(n >= 13, "{n} sweep files");
+    }
+
+    #[test]
+    fn a_bad_plot_kind_names_itself() {
+        let bad: Result<PlotSpec, _> = toml::from_str("file = \"f\"\ntitle = \"t\"\nkind = \"pie\"");
+        assert!(bad.err().unwrap().to_string().contains("pie"));
+    }
+}
