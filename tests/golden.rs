@@ -56,10 +56,10 @@ const GOLDEN: &[(&str, &str, &str, &str, &str)] = &[
     ("formation-square.toml", "2789ecd022cea94d", "-", "4114d994e6d8038f", "14e43264f28eed51"),
     ("fusion-bayesian.toml", "bbdfeadf7276ef95", "2a525de4969dc684", "17e2007851eb874d", "d5b2d3fbf20b2370"),
     ("fusion-consensus.toml", "79c052f37fa6ecca", "8201cf0a4041566d", "d49416aa79d38cf9", "4969ffa6960b0620"),
-    ("tracking-multi-central.toml", "e2072a480b736091", "-", "dbe950920f04922d", "745d5815e2763578"),
-    ("tracking-multi.toml", "d8a02f17975c0e3c", "-", "5828f6c4e2840b3f", "35cb659f2af5a12f"),
-    ("tracking-single-central.toml", "ed4aa1e1f66bebca", "-", "ee766c1a20164a07", "f81002519544d983"),
-    ("tracking-single.toml", "b7b03676909d6772", "-", "40c2bc152bacb5f8", "5b38f026f4f9f4c8"),
+    ("tracking-multi-central.toml", "e2072a480b736091", "-", "e7e2ae8c3e131be8", "745d5815e2763578"),
+    ("tracking-multi.toml", "d8a02f17975c0e3c", "-", "6284a08abae1627b", "35cb659f2af5a12f"),
+    ("tracking-single-central.toml", "ed4aa1e1f66bebca", "-", "3573a6357485b102", "f81002519544d983"),
+    ("tracking-single.toml", "b7b03676909d6772", "-", "3918673b0ea7e293", "5b38f026f4f9f4c8"),
 ];
 
 fn sha(bytes: &[u8]) -> String {

@@ -6,7 +6,7 @@
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use decswarm_core::ids::AgentId;
 use decswarm_core::scenario::{Mission, Scenario};
@@ -21,6 +21,13 @@ pub struct Outputs {
     pub events: BufWriter<File>,
     fusion: Option<BufWriter<File>>,
     dt: f64,
+    dir: PathBuf,
+}
+
+/// An error writing one of the run's files, naming it.
+fn writing(dir: &Path, file: &str) -> impl FnOnce(std::io::Error) -> std::io::Error {
+    let path = dir.join(file);
+    move |e| std::io::Error::new(e.kind(), format!("cannot write {}: {e}", path.display()))
 }
 
 const UAV_HEADER: &str = "tick,t,agent,x,y,v,heading,f,phi,goal_x,goal_y,neighbours";
@@ -59,13 +66,12 @@ impl Outputs {
         let mut metrics = BufWriter::new(File::create(out.join("metrics.csv"))?);
         writeln!(metrics, "{METRICS_HEADER}")?;
         metrics.flush()?;
-        Ok(Outputs { ticks, metrics, events, fusion, dt: sc.dt })
+        Ok(Outputs { ticks, metrics, events, fusion, dt: sc.dt, dir: out.to_path_buf() })
     }
 
     /// One line of `events.jsonl`, flushed.
     pub fn event(&mut self, ev: &serde_json::Value) -> std::io::Result<()> {
-        writeln!(self.events, "{ev}")?;
-        self.events.flush()
+        writeln!(self.events, "{ev}").and_then(|()| self.events.flush()).map_err(writing(&self.dir, "events.jsonl"))
     }
 
     /// One death: a line in events.jsonl and an entry of the summary's `deaths`, with the
@@ -82,45 +88,52 @@ impl Outputs {
     /// Writes one tick: its ticks.csv rows, its fusion.jsonl lines, its metrics.csv row and
     /// a deadline-miss event; and adds it to the run's figures.
     pub fn tick(&mut self, r: &TickReport, st: &mut Stats) -> std::io::Result<()> {
-        let (k, row_t) = (r.tick, r.tick as f64 * self.dt);
-        let rows = match r.mission {
-            MissionTick::Formation { uavs, .. } => self.uav_rows(k, row_t, uavs)?,
-            MissionTick::Tracking { uavs, targets, .. } => {
-                self.uav_rows(k, row_t, uavs)? + self.target_rows(k, row_t, targets)?
-            }
-            MissionTick::Fusion { sensors, .. } => self.sensor_rows(k, row_t, sensors)?,
-        };
-        self.ticks.flush()?;
-        if let Some(f) = self.fusion.as_mut() {
-            f.flush()?;
-        }
-        self.metrics_row(r, rows)?;
+        let dir = self.dir.clone();
+        self.rows(r).map_err(writing(&dir, "ticks.csv, fusion.jsonl"))?;
+        self.metrics_row(r).map_err(writing(&dir, "metrics.csv"))?;
         st.add(r);
         if r.deadline_misses > 0 {
-            self.event(&json!({"event": "deadline_miss", "tick": k, "count": r.deadline_misses}))?;
+            self.event(&json!({"event": "deadline_miss", "tick": r.tick, "count": r.deadline_misses}))?;
         }
         Ok(())
     }
 
-    fn uav_rows(&mut self, k: u64, t: f64, uavs: &[UavRow]) -> std::io::Result<usize> {
+    fn rows(&mut self, r: &TickReport) -> std::io::Result<()> {
+        let (k, row_t) = (r.tick, r.tick as f64 * self.dt);
+        match r.mission {
+            MissionTick::Formation { uavs, .. } => self.uav_rows(k, row_t, uavs)?,
+            MissionTick::Tracking { uavs, targets, .. } => {
+                self.uav_rows(k, row_t, uavs)?;
+                self.target_rows(k, row_t, targets)?;
+            }
+            MissionTick::Fusion { sensors, .. } => self.sensor_rows(k, row_t, sensors)?,
+        }
+        self.ticks.flush()?;
+        if let Some(f) = self.fusion.as_mut() {
+            f.flush()?;
+        }
+        Ok(())
+    }
+
+    fn uav_rows(&mut self, k: u64, t: f64, uavs: &[UavRow]) -> std::io::Result<()> {
         for u in uavs {
             let ([x, y, v, h], [f, phi], [gx, gy]) = (u.state, u.control, u.goal);
             let nbrs: Vec<String> = u.neighbours.iter().map(|j| j.to_string()).collect();
             let (id, nbrs) = (AgentId::uav(u.id as usize), nbrs.join(";"));
             writeln!(self.ticks, "{k},{t:.3},{id},{x:.6},{y:.6},{v:.6},{h:.6},{f:.6},{phi:.6},{gx:.3},{gy:.3},{nbrs}")?;
         }
-        Ok(uavs.len())
+        Ok(())
     }
 
-    fn target_rows(&mut self, k: u64, t: f64, targets: &[TargetRow]) -> std::io::Result<usize> {
+    fn target_rows(&mut self, k: u64, t: f64, targets: &[TargetRow]) -> std::io::Result<()> {
         for g in targets {
             let ([x, y], j) = (g.pos, g.id);
             writeln!(self.ticks, "{k},{t:.3},target-{j},{x:.6},{y:.6},{:.6},{:.6},,,,,", g.speed, g.heading)?;
         }
-        Ok(targets.len())
+        Ok(())
     }
 
-    fn sensor_rows(&mut self, k: u64, t: f64, sensors: &[SensorRow]) -> std::io::Result<usize> {
+    fn sensor_rows(&mut self, k: u64, t: f64, sensors: &[SensorRow]) -> std::io::Result<()> {
         for s in sensors {
             let dim = s.x_hat.len();
             let id = AgentId::sensor(s.id as usize);
@@ -132,16 +145,16 @@ impl Outputs {
                 writeln!(f, "{line}")?;
             }
         }
-        Ok(sensors.len())
+        Ok(())
     }
 
     /// metrics.csv: the mission's figures, empty where the mission has none.
-    fn metrics_row(&mut self, r: &TickReport, rows: usize) -> std::io::Result<()> {
+    fn metrics_row(&mut self, r: &TickReport) -> std::io::Result<()> {
         let cell = |v: Option<f64>| v.filter(|x| x.is_finite()).map(|x| format!("{x:.6}")).unwrap_or_default();
         let (live, sep, track, fusion) = match r.mission {
-            MissionTick::Formation { separation, .. } => (rows.to_string(), *separation, None, None),
-            MissionTick::Tracking { separation, tracking_err_m, .. } => {
-                (rows.to_string(), *separation, *tracking_err_m, None)
+            MissionTick::Formation { uavs, separation, .. } => (uavs.len().to_string(), *separation, None, None),
+            MissionTick::Tracking { uavs, separation, tracking_err_m, .. } => {
+                (uavs.len().to_string(), *separation, *tracking_err_m, None)
             }
             MissionTick::Fusion { sq_err, pos_sq_err, nees, .. } => {
                 (String::new(), None, None, Some((*sq_err, *pos_sq_err, *nees)))
