@@ -53,7 +53,20 @@ enum Role {
     Central(decswarm_agents::AgentArgs),
 }
 
+/// A panic anywhere, a zenoh receive callback included, ends the process. zenoh does not
+/// catch panics in callbacks: without this, a process whose callback panicked keeps its
+/// liveliness token and hears nothing more, a deaf zombie the run cannot see. Aborting
+/// closes its sessions, so the token goes and the run records a death.
+fn abort_on_panic() {
+    let report = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        report(info);
+        std::process::abort();
+    }));
+}
+
 fn main() -> ExitCode {
+    abort_on_panic();
     cmd::set_zenoh_runtime();
     let cli = Cli::parse();
     tracing_subscriber::fmt()

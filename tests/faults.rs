@@ -139,6 +139,14 @@ fn inject_kills_a_uav_of_a_realtime_run_from_another_process() {
     let (code, _, stderr) = decswarm(&["inject", "kill", "uav-1", "--run", "no-such-run", "--connect", &endpoint]);
     assert_eq!(code, 2);
     assert!(stderr.contains("no run `no-such-run`"), "{stderr}");
+    // A delay no Duration holds, and a malformed name: refused, exit 2, and no UAV panics.
+    let (code, _, stderr) =
+        decswarm(&["inject", "delay", "uav-1", "uav-2", "--ms", "1e23", "--run", &run_id, "--connect", &endpoint]);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(stderr.contains("60000"), "{stderr}");
+    let (code, _, stderr) = decswarm(&["inject", "kill", "uav-01", "--run", &run_id, "--connect", &endpoint]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("uav-01"), "{stderr}");
     let f = wait(child, &out, T);
     assert_eq!(f.code, 0, "{}", f.stderr);
     let s = f.summary();
@@ -209,4 +217,59 @@ fn pause_then_resume_counts_deadline_misses_and_completes() {
     assert!(misses >= 19, "a paused UAV misses its deadline every paused tick: {misses}");
     assert!(s.deaths.is_empty(), "a paused agent is not dead");
     assert!(s.ticks > 30, "{s:?}");
+}
+
+#[test]
+fn forgeries_of_the_current_tick_are_dropped_and_change_no_row() {
+    let dir = tmpdir("steer");
+    let sc = variant("tracking-single.toml", &dir, &[("max_ticks", "60")]);
+    let clean = run(&sc, &dir.join("clean"), T);
+    assert_eq!(clean.code, 0, "{}", clean.stderr);
+    // uav-4 joins by hand, after the forger is listening: so the forger sees every tick.
+    let out = dir.join("forged");
+    let mut child = start_with(&sc, &out, &["--remote", "uav:4"]);
+    let (run_id, endpoint) = run_id_and_endpoint(&first_line(&mut child));
+    let mut flood = Command::new(bin())
+        .args(["flood", "--steer", "--run", &run_id, "--connect", &endpoint, "--seconds", "60", "--rate", "200"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let said = first_line(&mut flood);
+    assert!(said.starts_with("flooding run"), "{said}");
+    let mut uav4 = Command::new(bin())
+        .args(["agent", "uav", "--id", "4", "--run", &run_id, "--connect", &endpoint])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let f = wait(child, &out, T);
+    let _ = flood.kill();
+    let _ = flood.wait();
+    let _ = uav4.wait();
+    assert_eq!(f.code, 0, "{}", f.stderr);
+    let s = f.summary();
+    assert!(s.decode_errors > 0, "the forgeries reached the run: {s:?}");
+    assert!(s.deaths.is_empty(), "no phantom death, nothing crashed: {s:?}");
+    assert_eq!(s.end_reason, EndReason::MaxTicks, "a forged Done on another key ends nothing");
+    let a = std::fs::read_to_string(clean.out.join("ticks.csv")).unwrap();
+    let b = std::fs::read_to_string(out.join("ticks.csv")).unwrap();
+    assert!(!b.to_lowercase().contains("nan"), "a NaN reached the truth");
+    assert!(a == b, "the forgeries changed ticks.csv");
+}
+
+#[test]
+fn a_write_error_mid_run_stops_the_swarm_reaps_every_child_and_names_the_file() {
+    let dir = tmpdir("diskfull");
+    let sc = variant("fusion-consensus.toml", &dir, &[("max_ticks", "100")]);
+    let out = dir.join("out");
+    std::fs::create_dir_all(&out).unwrap();
+    // fusion.jsonl is first written at the end of tick 0, with every child running.
+    std::os::unix::fs::symlink("/dev/full", out.join("fusion.jsonl")).unwrap();
+    let run_id = format!("diskfull{}", std::process::id());
+    let f = wait(start_with(&sc, &out, &["--run-id", &run_id]), &out, T);
+    assert_eq!(f.code, 1, "{}", f.stderr);
+    assert!(f.stderr.contains("fusion.jsonl") && f.stderr.contains("No space left"), "names the file: {}", f.stderr);
+    let s = f.summary();
+    assert_eq!((s.end_reason, s.interrupted), (EndReason::Failed, true), "{s:?}");
+    assert!(processes_with(&run_id).is_empty(), "every child reaped");
 }

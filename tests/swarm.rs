@@ -126,8 +126,15 @@ fn bad_scenarios_exit_2_naming_the_key_and_start_nothing() {
         ("[uav]\ncount = \"nine\"\n", "count"),
         ("[uav]\ncount = -3\n", "count"),
         ("[formation]\nradius = -5.0\n", "formation.radius"),
+        // values that used to hang or crash a run (issue 12)
+        ("[uav]\nstart = { center = [nan, 0.0] }\n", "uav.start.center"),
+        ("step_deadline_ms = 1e23\n", "step_deadline_ms"),
+        ("clock = \"realtime\"\nspeed = 1e-30\n", "speed"),
+        ("[formation]\ncenter = [1e200, 0.0]\nassignment = \"optimal\"\n", "formation.center"),
+        ("mission = \"fusion\"\n[fusion]\nsensors = 1000\ngraph = { kind = \"gnp\", pe = 1e-9 }\n", "fusion.graph"),
     ];
     for (i, (text, key)) in cases.iter().enumerate() {
+        let started = Instant::now();
         let p = dir.join(format!("bad{i}.toml"));
         std::fs::write(&p, format!("name = \"bad{i}\"\n{text}")).unwrap();
         let o = Command::new(bin()).arg("run").arg(&p).arg("--out").arg(dir.join(format!("o{i}"))).output().unwrap();
@@ -137,6 +144,11 @@ fn bad_scenarios_exit_2_naming_the_key_and_start_nothing() {
         assert!(err.contains(key) && err.contains(&p.display().to_string()), "{err} names {key} and the file");
         assert!(o.stdout.is_empty(), "no run was started");
         assert!(processes_with(&format!("bad{i}")).is_empty());
+        assert!(
+            started.elapsed() < Duration::from_secs(5),
+            "{text}: refused within 5 s, not after {:?}",
+            started.elapsed()
+        );
     }
 }
 

@@ -5,6 +5,7 @@ use std::collections::HashMap;
 
 use anyhow::Result;
 use decswarm_core::ids::AgentId;
+use decswarm_core::scenario::Clock;
 use decswarm_net::{publisher, send, tick_near, Errors, LinkFilter, Liveness};
 use decswarm_proto::{decode, UavStateMsg};
 
@@ -21,6 +22,13 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     // The token goes last: once the orchestrator sees it, every subscription is in place.
     let _token = session.liveliness().declare_token(keys.alive(AgentId::CENTRAL)).await.map_err(anyhow::Error::msg)?;
     let mut planner = CentralPlanner::new(sc, reply.observes.clone());
+    // How far ahead of the last plan a state may be: two ticks in lockstep, a minute of
+    // ticks in realtime.
+    let ahead = match sc.clock {
+        Clock::Lockstep => 2,
+        Clock::Realtime => (60.0 * sc.speed / sc.dt).ceil() as u64,
+    };
+    let dim = decswarm_core::target::TargetModel::new(sc.tracking.target_model, sc.dt, sc.tracking.q).dim();
     let mut latest: HashMap<usize, UavStateMsg> = HashMap::new();
     let mut done_tick: Option<u64> = None;
     let mut errors = Errors::new(keys, AgentId::CENTRAL);
@@ -31,12 +39,15 @@ pub async fn run(args: AgentArgs) -> Result<()> {
             s = states.recv_async() => {
                 let Ok(s) = s else { break };
                 if drain_ctl(&ctl, &mut links, &mut errors) { break; }
+                // The sender is who its key says, and its numbers are in range.
+                let from = keys.parse_index(s.key_expr().as_str(), "uav");
                 match decode::<UavStateMsg>(&s.payload().to_bytes()) {
+                    Ok(m) if from != Some(m.id as usize) || !m.valid(dim) => errors.malformed(),
                     Ok(m) if (m.id as usize) < sc.n_uavs() => {
                         let newer = latest.get(&(m.id as usize)).is_some_and(|o| o.tick > m.tick);
-                        // Far behind is stale; ahead is allowed a long way: a central solve slower than a
-                        // realtime tick lets the UAVs run ahead, and it must be able to catch up.
-                        if newer || !tick_near(m.tick, done_tick.map_or(0, |d| d + 1), 2, 10_000) {
+                        // Far behind is stale; ahead is allowed further in realtime, where a central
+                        // solve slower than a tick lets the UAVs run ahead and it must catch up.
+                        if newer || !tick_near(m.tick, done_tick.map_or(0, |d| d.saturating_add(1)), 2, ahead) {
                             errors.stale();
                         } else if links.allow(AgentId::uav(m.id as usize), m.tick) {
                             latest.insert(m.id as usize, m);

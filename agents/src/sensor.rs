@@ -39,6 +39,8 @@ struct Sensor {
     meas_inbox: HashMap<u64, Vec<(usize, SensorMeas)>>,
     last_tick: Option<u64>,
     wait: std::time::Duration,
+    /// The filter's state dimension: the size every estimate must have.
+    dim: usize,
 }
 
 /// How a wait ended without its input.
@@ -87,6 +89,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         meas_inbox: HashMap::new(),
         last_tick: None,
         wait: neighbour_wait(sc),
+        dim: node.dim(),
     };
     loop {
         s.errors.report(session, false).await;
@@ -126,7 +129,7 @@ impl Sensor {
                 }
                 s = self.ests.recv_async() => {
                     let s = s.map_err(|_| Interrupt::Exit)?;
-                    self.take_estimate(&s.payload().to_bytes(), self.last_tick.unwrap_or(0));
+                    self.take_estimate(&s, self.last_tick.unwrap_or(0));
                 }
                 s = self.ctl.recv_async() => {
                     let s = s.map_err(|_| Interrupt::Exit)?;
@@ -142,13 +145,17 @@ impl Sensor {
     /// One measurement; the tick's set when it is complete.
     fn take_meas(&mut self, from: usize, bytes: &[u8]) -> Option<(u64, Vec<(usize, SensorMeas)>)> {
         let m = match decode::<SensorMeas>(bytes) {
+            Ok(m) if !m.valid() => {
+                self.errors.malformed();
+                return None;
+            }
             Ok(m) => m,
             Err(e) => {
                 self.errors.decode(&e);
                 return None;
             }
         };
-        if !self.last_tick.map_or(m.tick <= 2, |t| m.tick > t && m.tick <= t + 2) {
+        if !self.last_tick.map_or(m.tick <= 2, |t| m.tick > t && m.tick <= t.saturating_add(2)) {
             self.errors.stale();
             return None;
         }
@@ -165,13 +172,19 @@ impl Sensor {
         None
     }
 
-    /// An estimate from a graph neighbour: checked, then through the link filter.
-    fn take_estimate(&mut self, bytes: &[u8], cur: u64) {
-        let e = match decode::<SensorEstimate>(bytes) {
+    /// An estimate from a graph neighbour: checked (the sender is who its key says, its
+    /// numbers finite and of the filter's size), then through the link filter.
+    fn take_estimate(&mut self, s: &Sample, cur: u64) {
+        let from = self.keys.parse_index(s.key_expr().as_str(), "sensor");
+        if from == Some(self.me) {
+            return;
+        }
+        let e = match decode::<SensorEstimate>(&s.payload().to_bytes()) {
+            Ok(e) if from != Some(e.id as usize) || !e.valid(self.dim) => return self.errors.malformed(),
             Ok(e) => e,
             Err(e) => return self.errors.decode(&e),
         };
-        if e.id as usize >= self.n || e.id as usize == self.me {
+        if e.id as usize >= self.n {
             return;
         }
         if !tick_near(e.tick, cur, 1, 2) {
@@ -182,7 +195,11 @@ impl Sensor {
             return;
         }
         match self.links.delay(from) {
-            Some(d) => self.delayed.push(Instant::now() + d, e),
+            Some(d) => {
+                if !self.delayed.push(Instant::now() + d, e) {
+                    self.errors.stale();
+                }
+            }
             None => {
                 self.inbox.insert((e.tick, e.id as usize), e);
             }
@@ -214,7 +231,7 @@ impl Sensor {
             tokio::select! {
                 s = self.ests.recv_async() => {
                     let s = s.map_err(|_| Interrupt::Exit)?;
-                    self.take_estimate(&s.payload().to_bytes(), k);
+                    self.take_estimate(&s, k);
                 }
                 _ = self.live.next() => if self.live.world_gone() { return Err(Interrupt::Exit) },
                 _ = tokio::time::sleep(sleep_for) => {}

@@ -58,13 +58,17 @@ impl Uav {
     /// Navigation of a new tick: update the tracking filter; the own state message to send.
     fn on_nav(&mut self, bytes: &[u8]) -> Option<UavStateMsg> {
         let n = match decode::<Nav>(bytes) {
-            Ok(n) => n,
+            Ok(n) if n.valid() => n,
+            Ok(_) => {
+                self.errors.malformed();
+                return None;
+            }
             Err(e) => {
                 self.errors.decode(&e);
                 return None;
             }
         };
-        if !self.cur.map_or(n.tick <= 2, |c| n.tick > c && n.tick <= c + 2) {
+        if !self.cur.map_or(n.tick <= 2, |c| n.tick > c && n.tick <= c.saturating_add(2)) {
             self.errors.stale();
             return None;
         }
@@ -89,11 +93,19 @@ impl Uav {
         Some(UavStateMsg { tick: n.tick, id: self.me as u32, state: n.state, goal: self.goal, estimate })
     }
 
-    /// A neighbour's state. Returns true if the agent's task must wake sooner (a delay fault
-    /// holds the message).
-    fn on_state(&mut self, bytes: &[u8]) -> bool {
+    /// A neighbour's state, from UAV `key_id`'s key. Returns true if the agent's task must
+    /// wake sooner (a delay fault holds the message).
+    fn on_state(&mut self, key_id: Option<usize>, bytes: &[u8]) -> bool {
+        if key_id == Some(self.me) {
+            return false; // our own, back from the router
+        }
         match decode::<UavStateMsg>(bytes) {
-            Ok(m) if m.id as usize != self.me && (m.id as usize) < self.sc.n_uavs() => {
+            // The sender is who its key says, and its numbers are in range.
+            Ok(m) if key_id != Some(m.id as usize) || !m.valid(self.model.dim()) => {
+                self.errors.malformed();
+                false
+            }
+            Ok(m) if (m.id as usize) < self.sc.n_uavs() => {
                 if !tick_near(m.tick, self.cur.unwrap_or(0), 2, 2) {
                     self.errors.stale();
                     return false;
@@ -105,7 +117,9 @@ impl Uav {
                 match self.links.delay(from) {
                     Some(d) => {
                         let due = Instant::now() + d;
-                        self.delayed.push(due, m);
+                        if !self.delayed.push(due, m) {
+                            self.errors.stale(); // the delay queue is full: as good as lost
+                        }
                         due < self.armed
                     }
                     None => {
@@ -124,6 +138,7 @@ impl Uav {
 
     fn on_plan(&mut self, bytes: &[u8]) {
         match decode::<Plan>(bytes) {
+            Ok(p) if !p.valid(self.sc.n_uavs()) => self.errors.malformed(),
             Ok(p) if !tick_near(p.tick, self.cur.unwrap_or(0), 2, 2) => self.errors.stale(),
             Ok(p) => {
                 if self.links.allow(AgentId::CENTRAL, p.tick) {
@@ -295,8 +310,10 @@ async fn subscribe(
     };
     let states = {
         let (uav, wake, decide) = (uav.clone(), wake.clone(), decide_and_send.clone());
+        let keys = keys.clone();
         move |s: Sample| {
-            if lock(&uav).on_state(&s.payload().to_bytes()) {
+            let from = keys.parse_index(s.key_expr().as_str(), "uav");
+            if lock(&uav).on_state(from, &s.payload().to_bytes()) {
                 wake.notify_one();
             }
             decide();

@@ -4,16 +4,24 @@
 //! messages with a wrong format version, and well-formed messages whose tick is far in the
 //! past or the future. Every process must count and drop them; a lockstep run's
 //! `ticks.csv` must not change. It stops after `--seconds`, or when the run's world exits.
+//!
+//! `--steer` adds forgeries of the current tick, as a client that listens to the
+//! navigations would make them: for each UAV's navigation, a NaN control on its own key,
+//! a control and a state on the next UAV's key that claim to be this one, a NaN state, and
+//! (tracking) a state whose target estimate has the wrong dimension; plus a world report
+//! on a key that is not the world's, and liveliness tokens of agents the run does not have.
+//! Each is to be dropped and counted, and none may change a row.
 
 use std::time::{Duration, Instant};
 
-use decswarm_core::ids::AgentId;
+use decswarm_core::ids::{AgentId, EndReason};
 use decswarm_core::scenario::Scenario;
-use decswarm_net::zenoh::sample::SampleKind;
+use decswarm_net::zenoh::liveliness::LivelinessToken;
+use decswarm_net::zenoh::{pubsub::Subscriber, sample::SampleKind, Session, Wait};
 use decswarm_net::ConnectArgs;
 use decswarm_proto::{
-    encode, ControlMsg, Ctl, Keys, MissionTick, Nav, Plan, SensorEstimate, SensorMeas, UavStateMsg, WireStatus,
-    WorldReport, WIRE_VERSION,
+    decode, encode, ControlMsg, Ctl, Keys, MissionTick, Nav, Plan, SensorEstimate, SensorMeas, TargetEstimate,
+    UavStateMsg, WireStatus, WorldReport, WIRE_VERSION,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -33,6 +41,9 @@ pub struct Args {
     rate: f64,
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Also forge messages of the current tick (see the module doc).
+    #[arg(long)]
+    steer: bool,
     #[command(flatten)]
     net: ConnectArgs,
 }
@@ -44,28 +55,92 @@ pub fn run(args: Args) -> Result<(), CmdError> {
     super::role(flood(args))
 }
 
+/// What `--steer` holds for the run: the navigation subscriber and the phantom tokens.
+struct Steering {
+    _navs: Subscriber<()>,
+    _tokens: Vec<LivelinessToken>,
+}
+
+/// Forges, for each UAV's navigation of tick k, messages of tick k that must be dropped.
+async fn steer(session: &Session, keys: &Keys, n: usize) -> anyhow::Result<Steering> {
+    let s2 = session.clone();
+    let k2 = keys.clone();
+    let navs = session
+        .declare_subscriber(keys.nav_all())
+        .callback(move |s| {
+            let (Some(i), Ok(nav)) =
+                (k2.parse_index(s.key_expr().as_str(), "uav"), decode::<Nav>(&s.payload().to_bytes()))
+            else {
+                return;
+            };
+            for (key, bytes) in steered(&k2, n, i, &nav) {
+                let _ = s2.put(key, bytes).wait();
+            }
+        })
+        .await
+        .map_err(anyhow::Error::msg)?;
+    let mut tokens = vec![];
+    for phantom in [AgentId::uav(n + 3), AgentId::sensor(999)] {
+        tokens.push(session.liveliness().declare_token(keys.alive(phantom)).await.map_err(anyhow::Error::msg)?);
+    }
+    let done = WorldReport::Done { ticks: 0, reason: EndReason::Arrived };
+    let not_world = keys.world_report().replace("metrics/world/0", "metrics/x/0");
+    session.put(not_world, encode(&done)).await.map_err(anyhow::Error::msg)?;
+    Ok(Steering { _navs: navs, _tokens: tokens })
+}
+
+/// The forgeries for UAV i's navigation.
+fn steered(keys: &Keys, n: usize, i: usize, nav: &Nav) -> Vec<(String, Vec<u8>)> {
+    let (tick, id, next) = (nav.tick, i as u32, (i + 1) % n);
+    let control = |f: f64| ControlMsg {
+        tick,
+        id,
+        f,
+        phi: f,
+        solve_us: 1.0,
+        status: WireStatus::Converged,
+        neighbours: vec![],
+        estimate: None,
+    };
+    let mut far = nav.state;
+    far[0] += 1e3;
+    let state = |state: [f64; 4], estimate| UavStateMsg { tick, id, state, goal: [0.0, 0.0], estimate };
+    let wrong_dim = TargetEstimate { target: 0, x: vec![1.0; 3], p: vec![1.0; 9] };
+    vec![
+        (keys.control(i), encode(&control(f64::NAN))),
+        (keys.control(next), encode(&control(1.0))),
+        (keys.state(next), encode(&state(far, None))),
+        (keys.state(i), encode(&state([f64::NAN; 4], None))),
+        (keys.state(i), encode(&state(nav.state, Some(wrong_dim)))),
+    ]
+}
+
 /// Ticks far from any current one: the past (the run is past tick 3 when a flood starts)
 /// and the far future.
 const TICKS: [u64; 2] = [0, 1 << 40];
 
+/// With `--steer` the flood may join before tick 0, which is then not the past: only the
+/// far future, and the end of time.
+const STEER_TICKS: [u64; 2] = [1 << 40, u64::MAX];
+
 /// One message per forged tick on a key: (key, bytes) pairs.
-fn each_tick(v: &mut Vec<(String, Vec<u8>)>, key: String, msg: impl Fn(u64) -> Vec<u8>) {
-    for t in TICKS {
+fn each_tick(v: &mut Vec<(String, Vec<u8>)>, ticks: &[u64], key: String, msg: impl Fn(u64) -> Vec<u8>) {
+    for &t in ticks {
         v.push((key.clone(), msg(t)));
     }
 }
 
 /// Well-formed but stale messages on every key a run listens to.
-fn well_formed(keys: &Keys, n_uavs: usize, n_sensors: usize) -> Vec<(String, Vec<u8>)> {
+fn well_formed(keys: &Keys, n_uavs: usize, n_sensors: usize, ticks: &[u64]) -> Vec<(String, Vec<u8>)> {
     let mut v = vec![];
     let state = [1e3, -1e3, 30.0, 1.0];
     for i in 0..n_uavs {
         let id = i as u32;
-        each_tick(&mut v, keys.nav(i), |tick| encode(&Nav { tick, state, meas: None }));
-        each_tick(&mut v, keys.state(i), |tick| {
+        each_tick(&mut v, ticks, keys.nav(i), |tick| encode(&Nav { tick, state, meas: None }));
+        each_tick(&mut v, ticks, keys.state(i), |tick| {
             encode(&UavStateMsg { tick, id, state, goal: [0.0, 0.0], estimate: None })
         });
-        each_tick(&mut v, keys.control(i), |tick| {
+        each_tick(&mut v, ticks, keys.control(i), |tick| {
             let status = WireStatus::Converged;
             encode(&ControlMsg {
                 tick,
@@ -79,21 +154,21 @@ fn well_formed(keys: &Keys, n_uavs: usize, n_sensors: usize) -> Vec<(String, Vec
             })
         });
     }
-    each_tick(&mut v, keys.plan(), |tick| {
+    each_tick(&mut v, ticks, keys.plan(), |tick| {
         let controls = (0..n_uavs as u32).map(|i| (i, [1e3, 1.0])).collect();
         encode(&Plan { tick, controls, solve_us: 0.0, status: WireStatus::Converged })
     });
     for i in 0..n_sensors {
-        each_tick(&mut v, keys.meas(i), |tick| {
+        each_tick(&mut v, ticks, keys.meas(i), |tick| {
             encode(&SensorMeas { tick, z: Some([1e3, 1e3]), r: [1.0, 0.0, 0.0, 1.0] })
         });
         let est =
             |tick| SensorEstimate { tick, id: i as u32, degree: 1, info: false, x: vec![1e3; 4], p: vec![1.0; 16] };
-        each_tick(&mut v, keys.estimate(i), |t| encode(&est(t)));
-        each_tick(&mut v, keys.ack(i), |t| encode(&est(t)));
+        each_tick(&mut v, ticks, keys.estimate(i), |t| encode(&est(t)));
+        each_tick(&mut v, ticks, keys.ack(i), |t| encode(&est(t)));
     }
     v.push((keys.ctl(), encode(&Ctl::FaultsApplied { tick: 0 })));
-    each_tick(&mut v, keys.world_report(), |tick| {
+    each_tick(&mut v, ticks, keys.world_report(), |tick| {
         let mission = MissionTick::Formation { uavs: vec![], separation: None, arrived: true };
         encode(&WorldReport::Tick { tick, t: 0.0, mission, solve_us: vec![], deadline_misses: 0 })
     });
@@ -102,8 +177,8 @@ fn well_formed(keys: &Keys, n_uavs: usize, n_sensors: usize) -> Vec<(String, Vec
 
 /// One forged message of each kind for a topic: (key, bytes). The well-formed ones, then
 /// each with a wrong version, random bytes, a bad body, cut short, and with a trailing byte.
-fn forged(keys: &Keys, n_uavs: usize, n_sensors: usize, rng: &mut ChaCha8Rng) -> Vec<(String, Vec<u8>)> {
-    let mut v = well_formed(keys, n_uavs, n_sensors);
+fn forged(keys: &Keys, n_uavs: usize, n_sensors: usize, ticks: &[u64], rng: &mut ChaCha8Rng) -> Vec<(String, Vec<u8>)> {
+    let mut v = well_formed(keys, n_uavs, n_sensors, ticks);
     let n = v.len();
     for j in 0..n {
         let (k, mut b) = v[j].clone();
@@ -136,13 +211,19 @@ async fn flood(args: Args) -> anyhow::Result<()> {
         .history(true)
         .await
         .map_err(anyhow::Error::msg)?;
+    let _steering = match args.steer {
+        true => Some(steer(&session, &keys, sc.n_uavs()).await?),
+        false => None,
+    };
+    println!("flooding run {}", args.run);
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
     let gap = Duration::from_secs_f64(1.0 / args.rate.max(1.0));
     let until = Instant::now() + Duration::from_secs_f64(args.seconds);
     let mut sent = 0u64;
     let mut seen_world = false;
     'flood: while Instant::now() < until {
-        for (key, bytes) in forged(&keys, sc.n_uavs(), sc.n_sensors(), &mut rng) {
+        let ticks: &[u64] = if args.steer { &STEER_TICKS } else { &TICKS };
+        for (key, bytes) in forged(&keys, sc.n_uavs(), sc.n_sensors(), ticks, &mut rng) {
             while let Ok(Some(s)) = world.try_recv() {
                 match s.kind() {
                     SampleKind::Put => seen_world = true,

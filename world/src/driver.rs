@@ -30,6 +30,8 @@ pub trait MissionWorld {
     /// The agents that answer: UAVs or sensors.
     const ROLE: Role;
     fn n(&self) -> usize;
+    /// The state dimension of the answers' estimates (fusion), 0 when they carry none.
+    fn dim(&self) -> usize;
     /// The keys the answers come on, and the key of agent i's input.
     fn answers_key(keys: &Keys) -> String;
     fn input_key(keys: &Keys, i: usize) -> String;
@@ -53,6 +55,9 @@ impl MissionWorld for UavWorld {
     fn n(&self) -> usize {
         UavWorld::n(self)
     }
+    fn dim(&self) -> usize {
+        0
+    }
     fn answers_key(keys: &Keys) -> String {
         keys.control_all()
     }
@@ -75,6 +80,9 @@ impl MissionWorld for FusionWorld {
     const ROLE: Role = Role::Sensor;
     fn n(&self) -> usize {
         FusionWorld::n(self)
+    }
+    fn dim(&self) -> usize {
+        FusionWorld::dim(self)
     }
     fn answers_key(keys: &Keys) -> String {
         keys.ack_all()
@@ -111,7 +119,7 @@ impl Driver<'_> {
     pub async fn run<W: MissionWorld>(mut self, mut world: W) -> Result<()> {
         let n = world.n();
         // The subscriber lives as long as the loop.
-        let (_answers, wait) = self.answers::<W>(n).await?;
+        let (_answers, wait) = self.answers::<W>(n, world.dim()).await?;
         let report = publisher(self.session, self.keys.world_report()).await?;
         let mut inputs: Vec<Publisher<'static>> = Vec::with_capacity(n);
         for i in 0..n {
@@ -172,15 +180,18 @@ impl Driver<'_> {
     async fn answers<W: MissionWorld>(
         &self,
         n: usize,
+        dim: usize,
     ) -> Result<(decswarm_net::zenoh::pubsub::Subscriber<()>, Waiting<W::Answer>)> {
-        let wait =
-            Waiting { inbox: Arc::new(Mutex::new(Inbox::<W::Answer>::new(n))), complete: Arc::new(Notify::new()) };
-        let (inbox, complete) = (wait.inbox.clone(), wait.complete.clone());
+        let inbox = Arc::new(Mutex::new(Inbox::<W::Answer>::new(n, dim)));
+        let wait = Waiting { inbox, complete: Arc::new(Notify::new()) };
+        let (inbox, complete, keys) = (wait.inbox.clone(), wait.complete.clone(), self.keys.clone());
         let sub = self
             .session
             .declare_subscriber(W::answers_key(self.keys))
             .callback(move |s| {
-                if lock(&inbox).take(&s.payload().to_bytes()) {
+                // The sender is who its key says.
+                let from = keys.parse_index(s.key_expr().as_str(), W::ROLE.as_str());
+                if lock(&inbox).take(from, &s.payload().to_bytes()) {
                     complete.notify_one();
                 }
             })

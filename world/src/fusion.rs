@@ -68,6 +68,11 @@ impl FusionWorld {
         self.dt
     }
 
+    /// The target state's dimension (of the sensors' estimates).
+    pub fn dim(&self) -> usize {
+        self.model.dim()
+    }
+
     /// Tick k begins: the target moves (from tick 1 on), then every sensor's measurement
     /// is drawn, live or not, so the noise sequence does not depend on who is alive. The
     /// live sensors get theirs (z is None in a communication tick).

@@ -11,6 +11,8 @@ use serde::de::DeserializeOwned;
 pub trait Inbound: DeserializeOwned {
     fn tick(&self) -> u64;
     fn id(&self) -> u32;
+    /// Whether its numbers are in range (`dim`: the fusion filter's state dimension).
+    fn valid(&self, dim: usize) -> bool;
 }
 
 impl Inbound for ControlMsg {
@@ -20,6 +22,9 @@ impl Inbound for ControlMsg {
     fn id(&self) -> u32 {
         self.id
     }
+    fn valid(&self, _dim: usize) -> bool {
+        ControlMsg::valid(self)
+    }
 }
 
 impl Inbound for SensorEstimate {
@@ -28,6 +33,9 @@ impl Inbound for SensorEstimate {
     }
     fn id(&self) -> u32 {
         self.id
+    }
+    fn valid(&self, dim: usize) -> bool {
+        SensorEstimate::valid(self, dim)
     }
 }
 
@@ -40,11 +48,14 @@ pub struct Inbox<M> {
     expect: Vec<bool>,
     got: HashMap<usize, M>,
     pub dropped: ErrorReport,
+    /// The fusion filter's state dimension (sizes of estimates).
+    dim: usize,
 }
 
 impl<M: Inbound> Inbox<M> {
-    pub fn new(n: usize) -> Self {
-        Inbox { tick: 0, open: false, expect: vec![false; n], got: HashMap::new(), dropped: ErrorReport::default() }
+    pub fn new(n: usize, dim: usize) -> Self {
+        let (expect, got, dropped) = (vec![false; n], HashMap::new(), ErrorReport::default());
+        Inbox { tick: 0, open: false, expect, got, dropped, dim }
     }
 
     /// Opens tick k, expecting an input from every agent not dead.
@@ -65,10 +76,15 @@ impl<M: Inbound> Inbox<M> {
         (std::mem::take(&mut self.got), std::mem::take(&mut self.dropped))
     }
 
-    /// Takes one message. Returns true when it completes the tick.
-    pub fn take(&mut self, bytes: &[u8]) -> bool {
+    /// Takes one message that came on agent `from`'s key. A body that claims another agent,
+    /// or holds numbers out of range, is dropped as malformed. Returns true when it
+    /// completes the tick.
+    pub fn take(&mut self, from: Option<usize>, bytes: &[u8]) -> bool {
         let n = self.expect.len();
         match decode::<M>(bytes) {
+            Ok(c) if from != Some(c.id() as usize) || !c.valid(self.dim) => {
+                self.dropped.malformed = self.dropped.malformed.saturating_add(1)
+            }
             Ok(c) if self.open && c.tick() == self.tick && (c.id() as usize) < n => {
                 self.got.insert(c.id() as usize, c);
                 return self.complete();
@@ -76,7 +92,7 @@ impl<M: Inbound> Inbox<M> {
             // One tick late (or this tick's, once it is closed) is a deadline miss, already
             // counted; further off is stale.
             Ok(c) if (c.id() as usize) < n && tick_near(c.tick(), self.tick, 1, 0) => {}
-            Ok(_) => self.dropped.stale += 1,
+            Ok(_) => self.dropped.stale = self.dropped.stale.saturating_add(1),
             Err(e) => self.dropped.count(&e),
         }
         false
@@ -93,10 +109,14 @@ mod tests {
     use decswarm_proto::{encode, WireStatus};
 
     fn control(tick: u64, id: u32) -> Vec<u8> {
+        control_f(tick, id, 0.0)
+    }
+
+    fn control_f(tick: u64, id: u32, f: f64) -> Vec<u8> {
         encode(&ControlMsg {
             tick,
             id,
-            f: 0.0,
+            f,
             phi: 0.0,
             solve_us: 1.0,
             status: WireStatus::Converged,
@@ -107,18 +127,33 @@ mod tests {
 
     #[test]
     fn a_tick_completes_with_every_live_agent_and_counts_the_rest() {
-        let mut b: Inbox<ControlMsg> = Inbox::new(3);
+        let mut b: Inbox<ControlMsg> = Inbox::new(3, 0);
         b.open(5, &[false, true, false]);
-        assert!(!b.take(&control(5, 0)));
-        assert!(!b.take(&control(4, 2)), "last tick's: a miss already counted, not stale");
-        assert!(!b.take(&control(9, 2)), "far ahead: stale");
-        assert!(!b.take(&control(5, 7)), "no such agent: stale");
-        assert!(!b.take(b"\x02\xff"), "malformed");
-        assert!(b.take(&control(5, 2)), "uav 1 is dead, so 0 and 2 complete the tick");
+        assert!(!b.take(Some(0), &control(5, 0)));
+        assert!(!b.take(Some(2), &control(4, 2)), "last tick's: a miss already counted, not stale");
+        assert!(!b.take(Some(2), &control(9, 2)), "far ahead: stale");
+        assert!(!b.take(Some(2), &control(u64::MAX, 2)), "the end of time: stale, no overflow");
+        assert!(!b.take(Some(7), &control(5, 7)), "no such agent: stale");
+        assert!(!b.take(Some(0), b"\x02\xff"), "malformed");
+        assert!(!b.take(Some(0), &control(5, 2)), "uav 0's key, uav 2's body: malformed");
+        assert!(!b.take(Some(2), &control_f(5, 2, f64::NAN)), "a NaN control: malformed");
+        assert!(!b.take(Some(2), &control_f(5, 2, f64::INFINITY)), "an infinite one too");
+        assert!(b.take(Some(2), &control(5, 2)), "uav 1 is dead, so 0 and 2 complete the tick");
         let (got, dropped) = b.close();
         assert_eq!(got.len(), 2);
-        assert_eq!((dropped.stale, dropped.malformed), (2, 1));
-        assert!(!b.take(&control(5, 1)), "after the close: ignored");
+        assert_eq!((dropped.stale, dropped.malformed), (3, 4));
+        assert!(!b.take(Some(1), &control(5, 1)), "after the close: ignored");
         assert_eq!(b.close().1.total(), 0);
+    }
+
+    #[test]
+    fn estimates_of_the_wrong_size_are_dropped() {
+        let est = |x: Vec<f64>, p: Vec<f64>| encode(&SensorEstimate { tick: 0, id: 1, degree: 1, info: false, x, p });
+        let mut b: Inbox<SensorEstimate> = Inbox::new(2, 2);
+        b.open(0, &[true, false]);
+        assert!(!b.take(Some(1), &est(vec![0.0; 3], vec![0.0; 9])), "3 states where the filter has 2");
+        assert!(!b.take(Some(1), &est(vec![0.0; 2], vec![f64::NAN; 4])), "a NaN P");
+        assert!(b.take(Some(1), &est(vec![0.0; 2], vec![1.0, 0.0, 0.0, 1.0])));
+        assert_eq!(b.close().1.malformed, 2);
     }
 }

@@ -111,6 +111,15 @@ impl Graph {
 
 const MAX_ATTEMPTS: usize = 1_000_000;
 
+/// Random draws a generator may spend before it gives up (about a second here): a graph the
+/// parameters make too unlikely is an error, not a hang.
+const MAX_DRAWS: usize = 100_000_000;
+
+/// Attempts within the draw budget, for attempts of `per` draws each, at most `cap`.
+fn attempts(per: usize, cap: usize) -> usize {
+    (MAX_DRAWS / per.max(1)).clamp(1, cap)
+}
+
 /// Configuration I: random D-regular graph.
 ///
 /// The pairing model with rejection succeeds with probability ≈ exp(−(D² − 1)/4), so for
@@ -123,7 +132,8 @@ pub fn regular<R: Rng + ?Sized>(n: usize, d: usize, rng: &mut R) -> Result<Graph
     let want_connected = d >= 2;
     let complement = 2 * d > n - 1;
     let k = if complement { n - 1 - d } else { d };
-    for _ in 0..MAX_ATTEMPTS {
+    let budget = attempts(n * d, MAX_ATTEMPTS);
+    for _ in 0..budget {
         let Some(mut g) = pairing(n, k, rng) else { continue };
         if complement {
             g = g.complement();
@@ -132,7 +142,7 @@ pub fn regular<R: Rng + ?Sized>(n: usize, d: usize, rng: &mut R) -> Result<Graph
             return Ok(g);
         }
     }
-    Err(GraphError::GaveUp(MAX_ATTEMPTS))
+    Err(GraphError::GaveUp(budget))
 }
 
 /// One draw of the pairing model; None if it made a loop or a multi-edge.
@@ -155,7 +165,8 @@ pub fn gnp<R: Rng + ?Sized>(n: usize, pe: f64, rng: &mut R) -> Result<Graph, Gra
     if !(pe > 0.0 && pe <= 1.0) {
         return Err(GraphError::BadProbability(pe));
     }
-    for _ in 0..MAX_ATTEMPTS * 10 {
+    let budget = attempts(n * n.saturating_sub(1) / 2, MAX_ATTEMPTS * 10);
+    for _ in 0..budget {
         let mut g = Graph::empty(n);
         for a in 0..n {
             for b in a + 1..n {
@@ -168,7 +179,7 @@ pub fn gnp<R: Rng + ?Sized>(n: usize, pe: f64, rng: &mut R) -> Result<Graph, Gra
             return Ok(g);
         }
     }
-    Err(GraphError::GaveUp(MAX_ATTEMPTS * 10))
+    Err(GraphError::GaveUp(budget))
 }
 
 /// Configuration III: a connected graph with exactly `m` edges.

@@ -223,6 +223,9 @@ pub enum EndReason {
     /// The world never said (it cannot happen on a run that started).
     #[serde(rename = "unknown")]
     Unknown,
+    /// The orchestrator could not go on (a file it could not write); it stopped the swarm.
+    #[serde(rename = "failed")]
+    Failed,
 }
 
 #[cfg(test)]

@@ -299,6 +299,9 @@ impl Default for FusionSection {
     }
 }
 
+/// The longest link delay a fault may set: a minute.
+pub const MAX_DELAY_MS: f64 = 60_000.0;
+
 /// One `[[faults]]` entry: a [`FaultAction`] due at the start of tick `at_tick`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -384,6 +387,25 @@ fn pos(k: &str, v: f64) -> Result<(), String> {
     }
 }
 
+/// The largest coordinate a position may have, in metres: far beyond any swarm, and small
+/// enough that squares and sums of distances stay finite and exact to a millimetre.
+pub const MAX_COORD_M: f64 = 1e6;
+
+/// A number within [lo, hi] (NaN is not).
+fn within(k: &str, v: f64, lo: f64, hi: f64) -> Result<(), String> {
+    if (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(format!("`{k}` must lie in [{lo}, {hi}], found {v}"))
+    }
+}
+
+/// A point with finite coordinates within ±MAX_COORD_M.
+fn point(k: &str, p: [f64; 2]) -> Result<(), String> {
+    within(&format!("{k}[0]"), p[0], -MAX_COORD_M, MAX_COORD_M)?;
+    within(&format!("{k}[1]"), p[1], -MAX_COORD_M, MAX_COORD_M)
+}
+
 fn nonneg(k: &str, v: f64) -> Result<(), String> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
@@ -394,6 +416,9 @@ fn nonneg(k: &str, v: f64) -> Result<(), String> {
 
 impl FormationSection {
     fn validate(&self) -> Result<(), String> {
+        point("formation.center", self.center)?;
+        within("formation.radius", self.radius, 0.0, MAX_COORD_M)?;
+        point("formation.size", self.size)?;
         match self.shape {
             ShapeKind::Circle => pos("formation.radius", self.radius)?,
             ShapeKind::Rectangle | ShapeKind::Square => {
@@ -411,6 +436,8 @@ impl TrackingSection {
             return Err("`tracking.targets` must be between 1 and `uav.count`".into());
         }
         nonneg("tracking.q", self.q)?;
+        within("tracking.target_speed", self.target_speed, 0.0, 1e3)?;
+        within("tracking.spread_deg", self.spread_deg, -360.0, 360.0)?;
         pos("tracking.p0_pos", self.p0_pos)?;
         pos("tracking.p0_vel", self.p0_vel)?;
         pos("tracking.p0_acc", self.p0_acc)
@@ -434,6 +461,15 @@ impl FusionSection {
         pos("fusion.p0_vel", f.p0_vel)?;
         pos("fusion.p0_acc", f.p0_acc)?;
         pos("fusion.sensor_radius", f.sensor_radius)?;
+        within("fusion.sensor_radius", f.sensor_radius, 0.0, MAX_COORD_M)?;
+        point("fusion.center", f.center)?;
+        point("fusion.target_start", f.target_start)?;
+        within("fusion.target_velocity[0]", f.target_velocity[0], -1e3, 1e3)?;
+        within("fusion.target_velocity[1]", f.target_velocity[1], -1e3, 1e3)?;
+        point("fusion.x0_offset", f.x0_offset)?;
+        for (i, p) in f.positions.iter().enumerate() {
+            point(&format!("fusion.positions[{i}]"), *p)?;
+        }
         if !f.positions.is_empty() && f.positions.len() != f.sensors {
             return Err(format!("`fusion.positions` lists {} positions for {} sensors", f.positions.len(), f.sensors));
         }
@@ -526,10 +562,12 @@ impl Scenario {
             return Err("`name` must be non-empty and free of / * ? # $".into());
         }
         pos("dt", self.dt)?;
-        pos("speed", self.speed)?;
+        within("dt", self.dt, 0.0, 60.0)?;
+        within("speed", self.speed, 1e-3, 1e3)?;
         pos("step_deadline_ms", self.step_deadline_ms)?;
-        if self.max_ticks == 0 {
-            return Err("`max_ticks` must be at least 1".into());
+        within("step_deadline_ms", self.step_deadline_ms, 0.0, 3.6e6)?;
+        if self.max_ticks == 0 || self.max_ticks > 100_000_000 {
+            return Err(format!("`max_ticks` must lie in [1, 100000000], found {}", self.max_ticks));
         }
         self.kinematics()
             .validate()
@@ -563,17 +601,24 @@ impl Scenario {
         if self.uav.count > 1000 {
             return Err("`uav.count` must be at most 1000".into());
         }
-        pos("uav.start.size[0]", self.uav.start.size[0])?;
-        pos("uav.start.size[1]", self.uav.start.size[1])?;
-        nonneg("uav.start.min_separation", self.uav.start.min_separation)?;
-        nonneg("uav.start.speed", self.uav.start.speed)?;
+        let st = &self.uav.start;
+        point("uav.start.center", st.center)?;
+        pos("uav.start.size[0]", st.size[0])?;
+        pos("uav.start.size[1]", st.size[1])?;
+        point("uav.start.size", st.size)?;
+        within("uav.start.min_separation", st.min_separation, 0.0, 1e4)?;
+        nonneg("uav.start.speed", st.speed)?;
+        within("uav.start.heading", st.heading, -1e3, 1e3)?;
         let w = self.nbo.weights();
         w.validate().map_err(|e| e.replace('`', "`nbo.").replace("`nbo. ", "` "))?;
         if let Neighbourhood::Radius(r) = self.nbo.neighbourhood_radius {
             pos("nbo.neighbourhood_radius", r)?;
         }
-        if self.nbo.max_iterations == 0 {
-            return Err("`nbo.max_iterations` must be at least 1".into());
+        if self.nbo.max_iterations == 0 || self.nbo.max_iterations > 1_000_000 {
+            return Err(format!("`nbo.max_iterations` must lie in [1, 1000000], found {}", self.nbo.max_iterations));
+        }
+        if self.nbo.horizon > 100 {
+            return Err(format!("`nbo.horizon` must be at most 100, found {}", self.nbo.horizon));
         }
         pos("nbo.tolerance", self.nbo.tolerance)
     }
@@ -639,8 +684,8 @@ impl Scenario {
                 None => return Err(format!("p` is missing; a {kind} fault gives its probability, e.g. p = 0.3")),
             },
             Some(FaultParam::Ms) => match f.ms {
-                Some(ms) if ms >= 0.0 && ms.is_finite() => {}
-                Some(ms) => return Err(format!("ms` is {ms}; expected a delay of 0 ms or more")),
+                Some(ms) if (0.0..=MAX_DELAY_MS).contains(&ms) => {}
+                Some(ms) => return Err(format!("ms` is {ms}; expected a delay from 0 to {MAX_DELAY_MS} ms")),
                 None => return Err(format!("ms` is missing; a {kind} fault gives its delay, e.g. ms = 50")),
             },
             None => {}

@@ -30,13 +30,17 @@ impl Errors {
         self.counts.count(e);
     }
     pub fn stale(&mut self) {
-        self.counts.stale += 1;
+        self.counts.stale = self.counts.stale.saturating_add(1);
+    }
+    /// A message that decoded but is not what its key says, or holds numbers out of range.
+    pub fn malformed(&mut self) {
+        self.counts.malformed = self.counts.malformed.saturating_add(1);
     }
     /// Adds counts gathered elsewhere (a callback's own tally).
     pub fn add(&mut self, d: &ErrorReport) {
-        self.counts.malformed += d.malformed;
-        self.counts.version += d.version;
-        self.counts.stale += d.stale;
+        self.counts.malformed = self.counts.malformed.saturating_add(d.malformed);
+        self.counts.version = self.counts.version.saturating_add(d.version);
+        self.counts.stale = self.counts.stale.saturating_add(d.stale);
     }
     /// Sends the counts if they changed and the last report is 100 ms old (or `force`).
     pub async fn report(&mut self, session: &Session, force: bool) {
@@ -61,5 +65,5 @@ impl Errors {
 /// Whether a message claiming tick `tick` is near enough to the current tick `cur` to be
 /// taken: at most `back` ticks behind or `ahead` ticks ahead.
 pub fn tick_near(tick: u64, cur: u64, back: u64, ahead: u64) -> bool {
-    tick + back >= cur && tick <= cur.saturating_add(ahead)
+    tick.saturating_add(back) >= cur && tick <= cur.saturating_add(ahead)
 }

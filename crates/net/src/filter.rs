@@ -59,6 +59,9 @@ impl LinkFilter {
             }
         };
         match cmd {
+            // Out of range (a forged command; the orchestrator checks its own): ignored.
+            LinkCmd::Loss { p, .. } if !(0.0..=1.0).contains(p) => false,
+            LinkCmd::Delay { ms, .. } if !(0.0..=60_000.0).contains(ms) => false,
             LinkCmd::Down { a, b } | LinkCmd::Up { a, b } => match other(a, b) {
                 Some(o) => {
                     self.set_down(o, matches!(cmd, LinkCmd::Down { .. }));
@@ -90,7 +93,8 @@ impl LinkFilter {
     /// The delay of messages from `from`, if any.
     pub fn delay(&self, from: AgentId) -> Option<Duration> {
         let ms = self.links.get(&from).map(|l| l.delay_ms).unwrap_or(0.0);
-        (ms > 0.0).then(|| Duration::from_secs_f64(ms / 1e3))
+        // Checked: a delay from the wire that no Duration holds is no delay at all.
+        (ms > 0.0).then(|| Duration::try_from_secs_f64(ms / 1e3).ok()).flatten()
     }
 
     /// Whether the message of tick `tick` from `from` is delivered.
@@ -103,6 +107,10 @@ impl LinkFilter {
         p <= 0.0 || uniform(mix(self.seed ^ fnv(&from.to_string()) ^ mix(tick))) >= p
     }
 }
+
+/// The most messages a delay queue holds: a minute's delay of 9 UAVs' states at 60 ticks/s
+/// is 32,000; beyond this the link is as good as lost.
+pub const MAX_HELD: usize = 65_536;
 
 /// Messages held back by a link delay until they are due.
 #[derive(Debug)]
@@ -117,8 +125,14 @@ impl<T> Default for Delayed<T> {
 }
 
 impl<T> Delayed<T> {
-    pub fn push(&mut self, due: Instant, item: T) {
+    /// Holds a message until `due`. A full queue drops it (and says so): a delay cannot make
+    /// a process hold more than [`MAX_HELD`] messages.
+    pub fn push(&mut self, due: Instant, item: T) -> bool {
+        if self.q.len() >= MAX_HELD {
+            return false;
+        }
         self.q.push((due, item));
+        true
     }
     /// The earliest due time of a held message.
     pub fn next_due(&self) -> Option<Instant> {
@@ -177,6 +191,16 @@ mod tests {
         let g = LinkFilter { all_loss: 0.3, ..LinkFilter::new(u(1), 1) };
         let same = (0..1000).filter(|&k| f.allow(u(2), k) == g.allow(u(2), k)).count();
         assert!(same < 800, "{same}");
+    }
+
+    #[test]
+    fn out_of_range_link_commands_are_ignored() {
+        let mut f = LinkFilter::new(u(0), 1);
+        assert!(!f.apply(&LinkCmd::Delay { a: u(0), b: u(1), ms: 1e23 }));
+        assert!(!f.apply(&LinkCmd::Delay { a: u(0), b: u(1), ms: f64::NAN }));
+        assert!(!f.apply(&LinkCmd::Loss { link: None, p: 2.0 }));
+        assert_eq!(f.delay(u(1)), None);
+        assert!(f.allow(u(1), 0));
     }
 
     #[test]

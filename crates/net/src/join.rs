@@ -27,21 +27,33 @@ pub async fn join(
         }
     };
     let keys = Keys::new(run_id);
+    let mut refused = None;
     loop {
         if let Ok(replies) = session.get(keys.config()).timeout(Duration::from_millis(500)).await {
             while let Ok(reply) = replies.recv_async().await {
-                if let Ok(sample) = reply.result() {
-                    if let Ok(c) = decode::<ConfigReply>(&sample.payload().to_bytes()) {
-                        return Ok((session, keys, c));
-                    }
+                let Ok(sample) = reply.result() else { continue };
+                let Ok(c) = decode::<ConfigReply>(&sample.payload().to_bytes()) else { continue };
+                // An incoherent reply is refused; a coherent one (the orchestrator's) may follow.
+                match coherent(&c) {
+                    Ok(()) => return Ok((session, keys, c)),
+                    Err(e) => refused = Some(e),
                 }
             }
         }
         if start.elapsed() > timeout {
-            return Err(NetError::Open(format!("no configuration for run {run_id} within {timeout:?}")));
+            return Err(NetError::Open(match refused {
+                Some(e) => format!("run {run_id}'s configuration was refused: {e}"),
+                None => format!("no configuration for run {run_id} within {timeout:?}"),
+            }));
         }
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
+}
+
+/// A configuration reply that parses and fits its scenario.
+fn coherent(c: &ConfigReply) -> Result<(), String> {
+    let sc = decswarm_core::scenario::Scenario::from_toml_str(&c.scenario_toml)?;
+    c.check(&sc)
 }
 
 /// Publishes one message on a key.

@@ -35,6 +35,9 @@ impl Keys {
     pub fn nav(&self, i: usize) -> String {
         self.k(&format!("uav/{i}/nav"))
     }
+    pub fn nav_all(&self) -> String {
+        self.k("uav/*/nav")
+    }
     pub fn state(&self, i: usize) -> String {
         self.k(&format!("uav/{i}/state"))
     }

@@ -245,6 +245,61 @@ pub struct InjectReply {
     pub message: String,
 }
 
+/// Whether every number is finite.
+fn finite(v: &[f64]) -> bool {
+    v.iter().all(|x| x.is_finite())
+}
+
+/// Whether `x` and a row-major `p` are a finite estimate of dimension `dim`.
+pub fn estimate_ok(x: &[f64], p: &[f64], dim: usize) -> bool {
+    x.len() == dim && p.len() == dim * dim && finite(x) && finite(p)
+}
+
+impl Nav {
+    /// Finite state and measurement.
+    pub fn valid(&self) -> bool {
+        finite(&self.state) && self.meas.as_ref().is_none_or(|m| finite(&m.z) && finite(&m.r))
+    }
+}
+
+impl UavStateMsg {
+    /// Finite state and goal, and a finite estimate of dimension `dim` if any.
+    pub fn valid(&self, dim: usize) -> bool {
+        finite(&self.state) && finite(&self.goal) && self.estimate.as_ref().is_none_or(|e| estimate_ok(&e.x, &e.p, dim))
+    }
+}
+
+impl ControlMsg {
+    /// A finite control and a finite, non-negative solve time; an estimate, if any, finite.
+    pub fn valid(&self) -> bool {
+        self.f.is_finite()
+            && self.phi.is_finite()
+            && self.solve_us.is_finite()
+            && self.solve_us >= 0.0
+            && self.estimate.is_none_or(|e| finite(&e))
+    }
+}
+
+impl Plan {
+    /// Finite controls, each for a UAV below `n`.
+    pub fn valid(&self, n: usize) -> bool {
+        self.solve_us.is_finite() && self.controls.iter().all(|(i, c)| (*i as usize) < n && finite(c))
+    }
+}
+
+impl SensorMeas {
+    pub fn valid(&self) -> bool {
+        finite(&self.r) && self.z.is_none_or(|z| finite(&z))
+    }
+}
+
+impl SensorEstimate {
+    /// A finite estimate (or information pair) of dimension `dim`.
+    pub fn valid(&self, dim: usize) -> bool {
+        estimate_ok(&self.x, &self.p, dim)
+    }
+}
+
 /// `metrics/<role>/<i>/errors`: the messages a process counted and dropped so far.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ErrorReport {
@@ -258,13 +313,13 @@ pub struct ErrorReport {
 
 impl ErrorReport {
     pub fn total(&self) -> u64 {
-        self.malformed + self.version + self.stale
+        self.malformed.saturating_add(self.version).saturating_add(self.stale)
     }
     /// Counts one decode failure by its kind.
     pub fn count(&mut self, e: &crate::DecodeError) {
         match e {
-            crate::DecodeError::Version(_) => self.version += 1,
-            _ => self.malformed += 1,
+            crate::DecodeError::Version(_) => self.version = self.version.saturating_add(1),
+            _ => self.malformed = self.malformed.saturating_add(1),
         }
     }
 }
@@ -280,6 +335,39 @@ pub struct ConfigReply {
     pub observes: Vec<u32>,
     /// The sensor graph's edge list (fusion).
     pub edges: Vec<(u32, u32)>,
+}
+
+impl ConfigReply {
+    /// Whether the reply fits its own scenario: one finite goal per UAV (within the
+    /// scenario's coordinate bound), a tracked target per UAV among the scenario's targets
+    /// (tracking), and graph edges between distinct sensors of the run (fusion). Agents
+    /// refuse an incoherent reply rather than index out of range later.
+    pub fn check(&self, sc: &decswarm_core::scenario::Scenario) -> Result<(), String> {
+        use decswarm_core::scenario::{Mission, MAX_COORD_M};
+        let n = sc.n_uavs();
+        if self.goals.len() != n {
+            return Err(format!("{} goals for {n} UAVs", self.goals.len()));
+        }
+        if let Some(g) = self.goals.iter().find(|g| !g.iter().all(|v| v.is_finite() && v.abs() <= MAX_COORD_M)) {
+            return Err(format!("a goal out of range: {g:?}"));
+        }
+        match sc.mission {
+            Mission::Tracking => {
+                if self.observes.len() != n {
+                    return Err(format!("{} tracked targets for {n} UAVs", self.observes.len()));
+                }
+                if let Some(t) = self.observes.iter().find(|&&t| t as usize >= sc.tracking.targets) {
+                    return Err(format!("target {t} of {}", sc.tracking.targets));
+                }
+            }
+            Mission::Formation | Mission::Fusion => {}
+        }
+        let m = sc.n_sensors();
+        if let Some(e) = self.edges.iter().find(|(a, b)| a == b || *a as usize >= m || *b as usize >= m) {
+            return Err(format!("edge {e:?} in a graph of {m} sensors"));
+        }
+        Ok(())
+    }
 }
 
 #[cfg(test)]
@@ -309,6 +397,52 @@ mod tests {
         }
         want.push(0);
         assert_eq!(encode(&m), want);
+    }
+
+    #[test]
+    fn an_incoherent_config_reply_is_refused() {
+        use decswarm_core::scenario::{Mission, Scenario};
+        let mut sc = Scenario { mission: Mission::Tracking, ..Scenario::default() };
+        sc.uav.count = 2;
+        sc.tracking.targets = 1;
+        let good =
+            ConfigReply { scenario_toml: String::new(), goals: vec![[0.0; 2]; 2], observes: vec![0, 0], edges: vec![] };
+        assert_eq!(good.check(&sc), Ok(()));
+        let short = ConfigReply { goals: vec![[0.0; 2]], ..good.clone() };
+        assert!(short.check(&sc).unwrap_err().contains("1 goals for 2 UAVs"));
+        let nan = ConfigReply { goals: vec![[f64::NAN, 0.0]; 2], ..good.clone() };
+        assert!(nan.check(&sc).is_err());
+        let target = ConfigReply { observes: vec![0, 7], ..good.clone() };
+        assert!(target.check(&sc).unwrap_err().contains("target 7"));
+        let edge = ConfigReply { edges: vec![(0, 1)], ..good };
+        assert!(edge.check(&sc).unwrap_err().contains("0 sensors"), "no sensors in a tracking run");
+    }
+
+    #[test]
+    fn numbers_from_the_wire_are_checked() {
+        let c = |f: f64| ControlMsg {
+            tick: 0,
+            id: 0,
+            f,
+            phi: 0.0,
+            solve_us: 1.0,
+            status: WireStatus::Converged,
+            neighbours: vec![],
+            estimate: None,
+        };
+        assert!(c(1.0).valid() && !c(f64::NAN).valid() && !c(f64::NEG_INFINITY).valid());
+        let s = |x: Vec<f64>, p: Vec<f64>| UavStateMsg {
+            tick: 0,
+            id: 0,
+            state: [0.0; 4],
+            goal: [0.0; 2],
+            estimate: Some(TargetEstimate { target: 0, x, p }),
+        };
+        assert!(s(vec![0.0; 4], vec![0.0; 16]).valid(4));
+        assert!(!s(vec![0.0; 3], vec![0.0; 9]).valid(4), "the wrong dimension");
+        assert!(!s(vec![0.0; 4], vec![f64::NAN; 16]).valid(4));
+        let plan = Plan { tick: 0, controls: vec![(5, [0.0, 0.0])], solve_us: 0.0, status: WireStatus::Converged };
+        assert!(!plan.valid(3), "a control for a UAV the run does not have");
     }
 
     #[test]

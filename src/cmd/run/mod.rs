@@ -140,7 +140,10 @@ async fn orchestrate(p: Plan) -> anyhow::Result<()> {
     let mut out = Outputs::create(&p.out, &p.sc, &p.reply.edges)?;
 
     let mut children = Children::default();
-    start_swarm(&p, &keys, &endpoint, &alive, &inject, &mut children, &mut out).await?;
+    if let Err(e) = start_swarm(&p, &keys, &endpoint, &alive, &inject, &mut children, &mut out).await {
+        children.shutdown(Duration::ZERO).await;
+        return Err(e);
+    }
     let startup_s = t0.elapsed().as_secs_f64();
     session.put(keys.ctl(), encode(&Ctl::Start)).await.map_err(anyhow::Error::msg)?;
 
@@ -158,19 +161,27 @@ async fn orchestrate(p: Plan) -> anyhow::Result<()> {
         agent_errors: BTreeMap::new(),
         faults_done: BTreeSet::new(),
         kills: HashMap::new(),
+        known: processes(&p.sc).into_iter().collect(),
     };
-    let (reason, interrupted) = o.ticks(&metrics, &inject).await?;
+    let ticked = o.ticks(&metrics, &inject).await;
     let wall_s = o.run_started.elapsed().as_secs_f64();
     let ticking_s = o.st.first_tick_at.map(|t| t.elapsed().as_secs_f64()).unwrap_or(0.0);
-    // Stop ladder: the stop message first.
+    // Stop ladder: the stop message first. It runs whatever ended the ticks, a write
+    // error (a full disk) included, so no child outlives the run.
     let _ = session.put(keys.ctl(), encode(&Ctl::Stop)).await;
     o.children.shutdown(Duration::from_secs(3)).await;
+    // A failure is written down as far as it can be, and counts as an interrupted run
+    // (a sweep runs it again).
+    let (reason, interrupted, failure) = match ticked {
+        Ok((reason, interrupted)) => (reason, interrupted, None),
+        Err(e) => (EndReason::Failed, true, Some(e)),
+    };
     // The processes' last error reports, sent as they stopped.
     tokio::time::sleep(Duration::from_millis(50)).await;
     while let Ok(Some(s)) = metrics.try_recv() {
         o.take_errors(&s)?;
     }
-    o.out.flush()?;
+    let _ = o.out.flush();
 
     let ending = Ending {
         run_id: p.run_id.clone(),
@@ -184,7 +195,11 @@ async fn orchestrate(p: Plan) -> anyhow::Result<()> {
         wall_s,
         ticking_s,
     };
-    summary::write(&summary::summary(&p.sc, &o.st, ending), &p.out)?;
+    let written = summary::write(&summary::summary(&p.sc, &o.st, ending), &p.out);
+    if let Some(e) = failure {
+        return Err(e.context(format!("the swarm was stopped; what could be written is in {}", p.out.display())));
+    }
+    written?;
     if interrupted {
         anyhow::bail!("interrupted; what was written so far is in {}", p.out.display());
     }
@@ -250,6 +265,8 @@ struct Orchestrator<'a> {
     faults_done: BTreeSet<u64>,
     /// Kills not yet seen as deaths: when they were sent, for the detection latency.
     kills: HashMap<AgentId, Instant>,
+    /// The processes of the run.
+    known: BTreeSet<AgentId>,
 }
 
 impl Orchestrator<'_> {
@@ -293,6 +310,11 @@ impl Orchestrator<'_> {
     /// is over.
     async fn on_metrics(&mut self, s: &Sample) -> anyhow::Result<Option<EndReason>> {
         if self.take_errors(s)? {
+            return Ok(None);
+        }
+        // Only `metrics/world/0` carries world reports.
+        if s.key_expr().as_str() != self.keys.world_report() {
+            self.own_errors.malformed = self.own_errors.malformed.saturating_add(1);
             return Ok(None);
         }
         match decode::<WorldReport>(&s.payload().to_bytes()) {
@@ -390,6 +412,10 @@ impl Orchestrator<'_> {
         let (Some(who), SampleKind::Delete) = (self.keys.parse_alive(s.key_expr().as_str()), s.kind()) else {
             return Ok(false);
         };
+        // A token of a name that is not a process of this run is nobody's death.
+        if !self.known.contains(&who) {
+            return Ok(false);
+        }
         let latency = self.kills.remove(&who).map(|t| t.elapsed().as_secs_f64());
         let d = self.out.death(who, self.st.ticks, self.wall(), latency)?;
         self.deaths.push(d);
@@ -400,6 +426,11 @@ impl Orchestrator<'_> {
     /// count grew. Returns false when the sample is not an error report.
     fn take_errors(&mut self, s: &Sample) -> std::io::Result<bool> {
         let Some(who) = self.keys.parse_errors(s.key_expr().as_str()) else { return Ok(false) };
+        // Per-sender counts only for processes of the run, so the map stays bounded.
+        if !self.known.contains(&who) {
+            self.own_errors.malformed = self.own_errors.malformed.saturating_add(1);
+            return Ok(true);
+        }
         match decode::<ErrorReport>(&s.payload().to_bytes()) {
             Ok(r) => {
                 let name = who.to_string();
