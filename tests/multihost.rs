@@ -55,7 +55,12 @@ fn hosts_or_skip(tag: &str, test: &str) -> Option<Hosts> {
             panic!("{test} cannot run: {why}; with CI=true the namespace tests are required")
         }
         Err(why) => {
-            eprintln!("\n=== SKIPPED {test}: {why}. It needs root, iproute2 and nftables; run it as root, or set CI=true to make it required. ===\n");
+            // Straight to stderr: libtest hides what a passing test prints with eprintln!.
+            use std::io::Write;
+            let _ = writeln!(
+                std::io::stderr(),
+                "\n=== SKIPPED {test}: {why}. It needs root, iproute2 and nftables; run it as root, or set CI=true to make it required. ===\n"
+            );
             None
         }
     }

@@ -150,3 +150,53 @@ fn without_the_password_an_agent_cannot_join_nor_inject() {
     assert!(!events.contains("\"kill\""), "no kill got through: {events}");
     assert!(processes_with("authrun").is_empty());
 }
+
+#[test]
+fn an_agent_refuses_a_config_reply_that_does_not_fit_its_scenario() {
+    use decswarm_core::scenario::Scenario;
+    use decswarm_proto::{encode, ConfigReply, Keys};
+    let port = free_port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let mut router = Command::new(bin())
+        .args(["router", "--listen", &ep])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    assert!(first_line(&mut router).starts_with("router "), "the router is up");
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();
+    let out = rt.block_on(async {
+        // A real zenoh client that answers `config` with two goals for nine UAVs.
+        let net = decswarm_net::ConnectArgs { connect: vec![ep.clone()], ..Default::default() };
+        let session = decswarm_net::open(decswarm_net::config(&net, "client").unwrap()).await.unwrap();
+        let keys = Keys::new("badconfig");
+        let text = std::fs::read_to_string(launch("formation-circle.toml")).unwrap();
+        let sc = Scenario::from_toml_str(&text).unwrap();
+        let reply =
+            ConfigReply { scenario_toml: sc.to_toml(), goals: vec![[0.0, 0.0]; 2], observes: vec![], edges: vec![] };
+        let bytes = encode(&reply);
+        let queryable = session.declare_queryable(keys.config()).await.unwrap();
+        let key = keys.config();
+        tokio::spawn(async move {
+            while let Ok(q) = queryable.recv_async().await {
+                let _ = q.reply(key.clone(), bytes.clone()).await;
+            }
+        });
+        let ep2 = ep.clone();
+        let agent = ["agent", "uav", "--id", "0", "--run", "badconfig", "--connect", &ep2, "--join-timeout", "3"]
+            .map(String::from);
+        let out = tokio::task::spawn_blocking(move || Command::new(bin()).args(agent).stdin(Stdio::null()).output())
+            .await
+            .unwrap()
+            .unwrap();
+        let _ = session.close().await;
+        out
+    });
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(router.id() as i32, libc::SIGTERM) };
+    let _ = router.wait();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("configuration was refused") && err.contains("2 goals for 9 UAVs"), "{err}");
+}

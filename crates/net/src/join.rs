@@ -41,10 +41,10 @@ pub async fn join(
             }
         }
         if start.elapsed() > timeout {
-            return Err(NetError::Open(match refused {
-                Some(e) => format!("run {run_id}'s configuration was refused: {e}"),
-                None => format!("no configuration for run {run_id} within {timeout:?}"),
-            }));
+            return Err(match refused {
+                Some(e) => NetError::Refused(format!("run {run_id}'s configuration was refused: {e}")),
+                None => NetError::Open(format!("no configuration for run {run_id} within {timeout:?}")),
+            });
         }
         tokio::time::sleep(Duration::from_millis(50)).await;
     }

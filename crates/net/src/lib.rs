@@ -62,6 +62,9 @@ pub enum NetError {
     Config(String),
     #[error("cannot open a zenoh session: {0}")]
     Open(String),
+    /// The run answered, with a configuration that does not fit its own scenario.
+    #[error("{0}")]
+    Refused(String),
 }
 
 /// Builds a zenoh config: the file if given (routers, TLS, user/password), then the role's
