@@ -33,6 +33,7 @@ const REPRODUCIBLE: &[&str] = &[
     "interrupted",
     "t_f_s",
     "min_pairwise_distance_m",
+    "min_pairwise_distance_sampled_m",
     "mean_pairwise_distance_m",
     "tracking_error_m",
     "fusion_error",
@@ -48,18 +49,18 @@ const REPRODUCIBLE: &[&str] = &[
 /// (launch file, ticks.csv, fusion.jsonl or "-", metrics.csv prefix, summary keys), 16 hex
 /// digits of each sha256.
 const GOLDEN: &[(&str, &str, &str, &str, &str)] = &[
-    ("formation-circle-central.toml", "59a802328a45c45b", "-", "d64cfc586560c105", "6526236da31911ef"),
-    ("formation-circle.toml", "9d9accdd5d78ecf2", "-", "d1610c51536d10c1", "12ac87d7a47aca68"),
-    ("formation-rectangle-central.toml", "19cd777f68e70910", "-", "d5a41df82c707819", "61f01afe5c1add64"),
-    ("formation-rectangle.toml", "b3cf15af5f3c124d", "-", "a3b670cdc2f5401d", "588f65cf17eb454f"),
-    ("formation-square-central.toml", "07446e8bfa2b6a75", "-", "a0635e0930af0f3a", "2f028a58780ad841"),
-    ("formation-square.toml", "2789ecd022cea94d", "-", "4114d994e6d8038f", "14e43264f28eed51"),
-    ("fusion-bayesian.toml", "bbdfeadf7276ef95", "2a525de4969dc684", "17e2007851eb874d", "d5b2d3fbf20b2370"),
-    ("fusion-consensus.toml", "79c052f37fa6ecca", "8201cf0a4041566d", "d49416aa79d38cf9", "4969ffa6960b0620"),
-    ("tracking-multi-central.toml", "e2072a480b736091", "-", "e7e2ae8c3e131be8", "745d5815e2763578"),
-    ("tracking-multi.toml", "d8a02f17975c0e3c", "-", "6284a08abae1627b", "35cb659f2af5a12f"),
-    ("tracking-single-central.toml", "ed4aa1e1f66bebca", "-", "3573a6357485b102", "f81002519544d983"),
-    ("tracking-single.toml", "b7b03676909d6772", "-", "3918673b0ea7e293", "5b38f026f4f9f4c8"),
+    ("formation-circle-central.toml", "59a802328a45c45b", "-", "1726d49ee57a2931", "6fdf96e63331a039"),
+    ("formation-circle.toml", "9d9accdd5d78ecf2", "-", "72d4a6805a040ef7", "3e90c4097092448c"),
+    ("formation-rectangle-central.toml", "19cd777f68e70910", "-", "4c3934a6787a7ea3", "7854020b8a7e188a"),
+    ("formation-rectangle.toml", "b3cf15af5f3c124d", "-", "112f3f255dcc997d", "555e284fdde2d3b4"),
+    ("formation-square-central.toml", "07446e8bfa2b6a75", "-", "34882d0685e15998", "a5f4917ec9eb7338"),
+    ("formation-square.toml", "2789ecd022cea94d", "-", "7e75d59722daeaae", "2623edd9566aea42"),
+    ("fusion-bayesian.toml", "bbdfeadf7276ef95", "2a525de4969dc684", "50485d65fa603a1c", "6c789bdabbd8ecc5"),
+    ("fusion-consensus.toml", "79c052f37fa6ecca", "8201cf0a4041566d", "6957ebda581b7ff8", "d5f7da550c069e58"),
+    ("tracking-multi-central.toml", "e2072a480b736091", "-", "e2021e45ffead20c", "669f1364b8ffa818"),
+    ("tracking-multi.toml", "d8a02f17975c0e3c", "-", "c72d3c19546715da", "dd9003232a4eb79d"),
+    ("tracking-single-central.toml", "ed4aa1e1f66bebca", "-", "2cf1075a32958c88", "85d6aee61dd88e23"),
+    ("tracking-single.toml", "b7b03676909d6772", "-", "58c6efdf61385d86", "b0512dc58a5982f9"),
 ];
 
 fn sha(bytes: &[u8]) -> String {

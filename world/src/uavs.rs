@@ -58,6 +58,17 @@ impl Targets {
     }
 }
 
+/// The closest two points come while each moves at constant velocity from `a0` to `a1`
+/// (and `b0` to `b1`) over the same interval: the relative position d(s) = d0 + s·(d1 − d0),
+/// s ∈ [0, 1], is nearest the origin at s* = −d0·Δ / |Δ|², clamped to [0, 1].
+pub fn closest_pass(a0: [f64; 2], a1: [f64; 2], b0: [f64; 2], b1: [f64; 2]) -> f64 {
+    let d0 = [a0[0] - b0[0], a0[1] - b0[1]];
+    let dd = [(a1[0] - b1[0]) - d0[0], (a1[1] - b1[1]) - d0[1]];
+    let len2 = dd[0] * dd[0] + dd[1] * dd[1];
+    let s = if len2 > 0.0 { (-(d0[0] * dd[0] + d0[1] * dd[1]) / len2).clamp(0.0, 1.0) } else { 0.0 };
+    (d0[0] + s * dd[0]).hypot(d0[1] + s * dd[1])
+}
+
 /// What one tick's integration gives.
 pub struct Stepped {
     pub mission: MissionTick,
@@ -151,6 +162,8 @@ impl UavWorld {
         let mut solve_us = vec![];
         let mut rows = Vec::with_capacity(self.n());
         let mut track_err = vec![];
+        // The states at the start of the tick: each UAV flies a straight segment from here.
+        let before = self.states.clone();
         for i in (0..self.n()).filter(|&i| !dead[i]) {
             let mut neighbours = vec![];
             let c = match got.get(&i) {
@@ -179,7 +192,7 @@ impl UavWorld {
             });
             self.states[i] = step_noisy(&s, &c, &self.kin, &self.noise, &mut self.rng);
         }
-        let separation = self.separation(dead);
+        let separation = self.separation(&before, dead);
         let (mission, arrived) = match self.targets.as_mut() {
             None => {
                 let arrived = self.arrived(dead);
@@ -196,19 +209,23 @@ impl UavWorld {
         Stepped { mission, solve_us, misses, arrived }
     }
 
-    /// The live UAVs' pairwise distances at the end of the tick.
-    fn separation(&self, dead: &[bool]) -> Option<Separation> {
+    /// The live UAVs' pairwise distances: sampled at the end of the tick, and the closest
+    /// pass over the tick, in which each UAV flies the straight segment from its state
+    /// before the tick to its state after it (the explicit-Euler motion, noise included).
+    fn separation(&self, before: &[UavState], dead: &[bool]) -> Option<Separation> {
         let alive: Vec<usize> = (0..self.n()).filter(|&i| !dead[i]).collect();
-        let (mut min_m, mut sum, mut pairs) = (f64::INFINITY, 0.0, 0usize);
+        let (mut min_m, mut min_segment_m, mut sum, mut pairs) = (f64::INFINITY, f64::INFINITY, 0.0, 0usize);
         for (a, &i) in alive.iter().enumerate() {
             for &j in &alive[a + 1..] {
                 let d = self.states[i].dist(&self.states[j]);
                 min_m = min_m.min(d);
                 sum += d;
                 pairs += 1;
+                let seg = closest_pass(before[i].pos(), self.states[i].pos(), before[j].pos(), self.states[j].pos());
+                min_segment_m = min_segment_m.min(seg);
             }
         }
-        (pairs > 0).then(|| Separation { min_m, mean_m: sum / pairs as f64 })
+        (pairs > 0).then(|| Separation { min_m, mean_m: sum / pairs as f64, min_segment_m })
     }
 
     fn arrived(&self, dead: &[bool]) -> bool {
@@ -272,6 +289,19 @@ mod tests {
         let s = w.step(&HashMap::new(), &[true, false]);
         assert!(s.arrived);
         assert!(matches!(s.mission, MissionTick::Formation { separation: None, .. }), "one UAV: no pairs");
+    }
+
+    #[test]
+    fn the_closest_pass_is_found_between_the_ticks() {
+        // head-on along x, 40 m apart, passing through each other in the middle
+        assert!(closest_pass([-20.0, 0.0], [20.0, 0.0], [20.0, 0.0], [-20.0, 0.0]) < 1e-12);
+        // the same with a 3 m lateral offset: 3 m, though both ends are 40 m apart
+        let d = closest_pass([-20.0, 0.0], [20.0, 0.0], [20.0, 3.0], [-20.0, 3.0]);
+        assert!((d - 3.0).abs() < 1e-12, "{d}");
+        // moving apart: the start is the closest
+        assert_eq!(closest_pass([0.0, 0.0], [-1.0, 0.0], [5.0, 0.0], [6.0, 0.0]), 5.0);
+        // parallel, same velocity: constant
+        assert_eq!(closest_pass([0.0, 0.0], [1.0, 0.0], [0.0, 4.0], [1.0, 4.0]), 4.0);
     }
 
     #[test]

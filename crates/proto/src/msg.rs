@@ -126,11 +126,14 @@ pub struct SensorRow {
     pub truth: Vec<f64>,
 }
 
-/// Pairwise distances between the live UAVs at the end of a tick (two or more live).
+/// Pairwise distances between the live UAVs of a tick (two or more live): the closest and
+/// the mean at the end of the tick, and the closest pass during it, over each UAV's straight
+/// segment from its state before the tick to its state after.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Separation {
     pub min_m: f64,
     pub mean_m: f64,
+    pub min_segment_m: f64,
 }
 
 /// A tick's rows and truth-based figures, one variant per mission.

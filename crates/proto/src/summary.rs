@@ -40,8 +40,12 @@ pub struct Summary {
     pub t_c_p99_ms: Option<f64>,
     /// Sim seconds until every live UAV is within `arrive_tolerance` of its goal.
     pub t_f_s: Option<f64>,
-    /// The closest pair of live UAVs, sampled at the ticks.
+    /// The closest pass of two live UAVs in continuous time: over each tick's straight
+    /// segments (the explicit-Euler motion), not only at the ticks.
     pub min_pairwise_distance_m: Option<f64>,
+    /// The closest pair sampled at the ticks only (what `min_pairwise_distance_m` was before).
+    #[serde(default)]
+    pub min_pairwise_distance_sampled_m: Option<f64>,
     pub mean_pairwise_distance_m: Option<f64>,
     pub tracking_error_m: Option<f64>,
     /// The thesis's (1/Z)(1/n) Σ Σ ‖x̂ − x‖².

@@ -33,7 +33,7 @@ fn writing(dir: &Path, file: &str) -> impl FnOnce(std::io::Error) -> std::io::Er
 const UAV_HEADER: &str = "tick,t,agent,x,y,v,heading,f,phi,goal_x,goal_y,neighbours";
 const SENSOR_HEADER: &str = "tick,t,agent,truth_x,truth_y,est_x,est_y,p_xx,p_yy";
 /// Wall-clock columns are last: everything before them is reproducible.
-const METRICS_HEADER: &str = "tick,t,live_uavs,min_pair_m,mean_pair_m,tracking_err_m,fusion_sq_err,fusion_pos_sq_err,nees,deadline_misses,t_c_ms_mean,t_c_ms_max";
+const METRICS_HEADER: &str = "tick,t,live_uavs,min_pair_m,min_pass_m,mean_pair_m,tracking_err_m,fusion_sq_err,fusion_pos_sq_err,nees,deadline_misses,t_c_ms_mean,t_c_ms_max";
 
 /// One tick's report, as the world sent it.
 pub struct TickReport<'a> {
@@ -166,10 +166,11 @@ impl Outputs {
         let t_c_max = us.iter().copied().reduce(f64::max).map(|u| u / 1e3);
         writeln!(
             self.metrics,
-            "{},{:.3},{live},{},{},{},{},{},{},{},{},{}",
+            "{},{:.3},{live},{},{},{},{},{},{},{},{},{},{}",
             r.tick,
             r.t,
             cell(sep.map(|s| s.min_m)),
+            cell(sep.map(|s| s.min_segment_m)),
             cell(sep.map(|s| s.mean_m)),
             cell(track),
             cell(fsq),

@@ -17,6 +17,7 @@ pub struct Stats {
     solve_us: Vec<f64>,
     t_f: Option<f64>,
     min_pair: f64,
+    min_segment: f64,
     mean_pair_sum: f64,
     mean_pair_n: u64,
     track: Vec<f64>,
@@ -34,6 +35,7 @@ impl Default for Stats {
             solve_us: vec![],
             t_f: None,
             min_pair: f64::INFINITY,
+            min_segment: f64::INFINITY,
             mean_pair_sum: 0.0,
             mean_pair_n: 0,
             track: vec![],
@@ -87,6 +89,9 @@ impl Stats {
             if s.min_m.is_finite() {
                 self.min_pair = self.min_pair.min(s.min_m);
             }
+            if s.min_segment_m.is_finite() {
+                self.min_segment = self.min_segment.min(s.min_segment_m);
+            }
             if s.mean_m.is_finite() {
                 self.mean_pair_sum += s.mean_m;
                 self.mean_pair_n += 1;
@@ -135,7 +140,8 @@ pub fn summary(sc: &Scenario, st: &Stats, e: Ending) -> Summary {
         t_c_p50_ms: percentile(&t_c, 0.5),
         t_c_p99_ms: percentile(&t_c, 0.99),
         t_f_s: st.t_f,
-        min_pairwise_distance_m: st.min_pair.is_finite().then_some(st.min_pair),
+        min_pairwise_distance_m: st.min_segment.is_finite().then_some(st.min_segment),
+        min_pairwise_distance_sampled_m: st.min_pair.is_finite().then_some(st.min_pair),
         mean_pairwise_distance_m: (st.mean_pair_n > 0).then(|| st.mean_pair_sum / st.mean_pair_n as f64),
         tracking_error_m: mean(&st.track),
         fusion_error: mean(&st.fusion_sq),
@@ -177,6 +183,7 @@ fn print_table(s: &serde_json::Value, out: &Path) {
         "t_c_p99_ms",
         "t_f_s",
         "min_pairwise_distance_m",
+        "min_pairwise_distance_sampled_m",
         "mean_pairwise_distance_m",
         "tracking_error_m",
         "fusion_error",

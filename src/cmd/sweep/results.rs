@@ -14,13 +14,14 @@ use super::spec::Sweep;
 use crate::cmd::CmdError;
 
 /// Summary keys copied into results.csv.
-pub const FIGURES: [&str; 15] = [
+pub const FIGURES: [&str; 16] = [
     "ticks",
     "end_reason",
     "t_c_ms",
     "t_c_p99_ms",
     "t_f_s",
     "min_pairwise_distance_m",
+    "min_pairwise_distance_sampled_m",
     "mean_pairwise_distance_m",
     "tracking_error_m",
     "fusion_error",
