@@ -58,11 +58,9 @@ fn remote_agents_that_never_join_exit_2_listing_them_and_leave_nothing() {
     assert!(stderr.contains("uav-12"), "{stderr}");
 }
 
-#[test]
-fn a_run_works_through_an_external_router() {
-    let dir = tmpdir("extrouter");
-    let port = free_port();
-    let ep = format!("tcp/127.0.0.1:{port}");
+/// A `decswarm router` on a free loopback port, up: the child and its endpoint.
+fn plain_router() -> (std::process::Child, String) {
+    let ep = format!("tcp/127.0.0.1:{}", free_port());
     let mut router = Command::new(bin())
         .args(["router", "--listen", &ep])
         .stdin(Stdio::null())
@@ -71,6 +69,13 @@ fn a_run_works_through_an_external_router() {
         .spawn()
         .unwrap();
     assert!(first_line(&mut router).starts_with("router "), "the router is up");
+    (router, ep)
+}
+
+#[test]
+fn a_run_works_through_an_external_router() {
+    let dir = tmpdir("extrouter");
+    let (mut router, ep) = plain_router();
     let sc = variant("formation-circle.toml", &dir, &[("max_ticks", "40")]);
     let out = dir.join("out");
     let f = wait(start_with(&sc, &out, &["--connect", &ep]), &out, T);
@@ -155,16 +160,7 @@ fn without_the_password_an_agent_cannot_join_nor_inject() {
 fn an_agent_refuses_a_config_reply_that_does_not_fit_its_scenario() {
     use decswarm_core::scenario::Scenario;
     use decswarm_proto::{encode, ConfigReply, Keys};
-    let port = free_port();
-    let ep = format!("tcp/127.0.0.1:{port}");
-    let mut router = Command::new(bin())
-        .args(["router", "--listen", &ep])
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    assert!(first_line(&mut router).starts_with("router "), "the router is up");
+    let (mut router, ep) = plain_router();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();
     let out = rt.block_on(async {
         // A real zenoh client that answers `config` with two goals for nine UAVs.

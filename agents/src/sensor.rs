@@ -43,12 +43,6 @@ struct Sensor {
     dim: usize,
 }
 
-/// How a wait ended without its input.
-enum Interrupt {
-    /// Stop, the world gone, or a closed subscriber: the sensor exits.
-    Exit,
-}
-
 pub async fn run(args: AgentArgs) -> Result<()> {
     let j = start(&args).await?;
     let (session, keys, reply, sc) = (&j.session, &j.keys, &j.reply, &j.sc);
@@ -93,14 +87,14 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     };
     loop {
         s.errors.report(session, false).await;
-        let Ok((k, mut zs)) = s.next_meas().await else { break };
+        let Some((k, mut zs)) = s.next_meas().await else { break };
         s.last_tick = Some(k);
         zs.sort_by_key(|(i, _)| *i);
         let meas: Vec<Meas> = zs.iter().map(|(_, m)| Meas { z: m.z, r: m.r }).collect();
         if let Some(shared) = node.begin(k, &meas) {
             let Shared { info, x, p } = shared;
             send(&est_pub, &SensorEstimate { tick: k, id: me as u32, degree: s.nbrs.len() as u32, info, x, p }).await;
-            let Ok(heard) = s.neighbours(k).await else { break };
+            let Some(heard) = s.neighbours(k).await else { break };
             node.exchange(&heard);
         }
         let (x, p) = node.estimate().to_row_major();
@@ -113,31 +107,32 @@ pub async fn run(args: AgentArgs) -> Result<()> {
 
 impl Sensor {
     /// Waits for the next tick's measurement (all of them for the centralized bound),
-    /// taking neighbours' estimates and `ctl` meanwhile.
-    async fn next_meas(&mut self) -> Result<(u64, Vec<(usize, SensorMeas)>), Interrupt> {
+    /// taking neighbours' estimates and `ctl` meanwhile. None when the sensor is to exit
+    /// (a stop, the world gone, a closed subscriber); so for `neighbours`.
+    async fn next_meas(&mut self) -> Option<(u64, Vec<(usize, SensorMeas)>)> {
         loop {
             tokio::select! {
                 s = self.meas.recv_async() => {
-                    let s = s.map_err(|_| Interrupt::Exit)?;
+                    let s = s.ok()?;
                     let Some(from) = self.keys.parse_index(s.key_expr().as_str(), "sensor") else { continue };
                     if drain_ctl(&self.ctl, &mut self.links, &mut self.errors) {
-                        return Err(Interrupt::Exit);
+                        return None;
                     }
                     if let Some(done) = self.take_meas(from, &s.payload().to_bytes()) {
-                        return Ok(done);
+                        return Some(done);
                     }
                 }
                 s = self.ests.recv_async() => {
-                    let s = s.map_err(|_| Interrupt::Exit)?;
+                    let s = s.ok()?;
                     self.take_estimate(&s, self.last_tick.unwrap_or(0));
                 }
                 s = self.ctl.recv_async() => {
-                    let s = s.map_err(|_| Interrupt::Exit)?;
+                    let s = s.ok()?;
                     if handle_ctl(&s.payload().to_bytes(), &mut self.links, &mut self.errors) {
-                        return Err(Interrupt::Exit);
+                        return None;
                     }
                 }
-                _ = self.live.next() => if self.live.world_gone() { return Err(Interrupt::Exit) },
+                _ = self.live.next() => if self.live.world_gone() { return None },
             }
         }
     }
@@ -161,6 +156,12 @@ impl Sensor {
         }
         let k = m.tick;
         let v = self.meas_inbox.entry(k).or_default();
+        // One measurement per sensor of the run and tick: a second, or one on the key of a
+        // sensor the run does not have, is not the world's.
+        if from >= self.n || v.iter().any(|(i, _)| *i == from) {
+            self.errors.malformed();
+            return None;
+        }
         v.push((from, m));
         let central = self.rule == FusionRule::Centralized;
         let need = if central { (0..self.n).filter(|&i| self.live.sensor_live(i)).count().max(1) } else { 1 };
@@ -209,7 +210,7 @@ impl Sensor {
     /// Waits for the neighbours' estimates of tick k, or the neighbour wait. A neighbour
     /// that is dead, or whose message of this tick is lost on a faulty link, is not waited
     /// for.
-    async fn neighbours(&mut self, k: u64) -> Result<Vec<Heard>, Interrupt> {
+    async fn neighbours(&mut self, k: u64) -> Option<Vec<Heard>> {
         let since = Instant::now();
         loop {
             for e in self.delayed.take_due(Instant::now()) {
@@ -230,10 +231,10 @@ impl Sensor {
             }
             tokio::select! {
                 s = self.ests.recv_async() => {
-                    let s = s.map_err(|_| Interrupt::Exit)?;
+                    let s = s.ok()?;
                     self.take_estimate(&s, k);
                 }
-                _ = self.live.next() => if self.live.world_gone() { return Err(Interrupt::Exit) },
+                _ = self.live.next() => if self.live.world_gone() { return None },
                 _ = tokio::time::sleep(sleep_for) => {}
             }
         }
@@ -244,6 +245,6 @@ impl Sensor {
             .map(|(j, e)| Heard { shared: Shared { info: e.info, x: e.x, p: e.p }, degree: self.degrees[j] })
             .collect();
         self.inbox.retain(|(t, _), _| *t > k);
-        Ok(heard)
+        Some(heard)
     }
 }

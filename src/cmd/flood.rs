@@ -49,6 +49,7 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<(), CmdError> {
+    decswarm_net::seconds("--seconds", args.seconds).map_err(CmdError::input)?;
     if args.net.connect.is_empty() && args.net.zenoh_config.is_none() {
         return Err(CmdError::input("give the run's endpoint with --connect (decswarm run prints it)"));
     }
@@ -218,7 +219,7 @@ async fn flood(args: Args) -> anyhow::Result<()> {
     println!("flooding run {}", args.run);
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
     let gap = Duration::from_secs_f64(1.0 / args.rate.max(1.0));
-    let until = Instant::now() + Duration::from_secs_f64(args.seconds);
+    let until = Instant::now() + decswarm_net::seconds("--seconds", args.seconds).map_err(anyhow::Error::msg)?;
     let mut sent = 0u64;
     let mut seen_world = false;
     'flood: while Instant::now() < until {

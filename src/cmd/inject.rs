@@ -81,7 +81,8 @@ async fn ask(a: &Args, req: &InjectRequest) -> Result<InjectReply, CmdError> {
     let session =
         decswarm_net::open(config).await.map_err(|e| CmdError::input(format!("cannot reach {endpoint}: {e}")))?;
     let keys = Keys::new(&a.run);
-    let timeout = Duration::from_secs_f64(a.timeout.max(0.1));
+    let timeout =
+        decswarm_net::seconds("--timeout", a.timeout).map_err(CmdError::input)?.max(Duration::from_millis(100));
     let replies = session
         .get(keys.inject())
         .payload(encode(req))

@@ -4,12 +4,12 @@
 
 use std::collections::HashMap;
 
-use decswarm_core::kalman::spd_inverse;
+use decswarm_core::kalman::Estimate;
 use decswarm_core::scenario::Scenario;
 use decswarm_core::sensor::{row_major, SensorNoise};
 use decswarm_core::target::TargetModel;
 use decswarm_proto::{MissionTick, SensorEstimate, SensorMeas, SensorRow};
-use nalgebra::{DMatrix, DVector, Vector2};
+use nalgebra::{DVector, Vector2};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -111,27 +111,24 @@ impl FusionWorld {
             if e.x.len() != dim || e.p.len() != dim * dim {
                 continue;
             }
-            let p = DMatrix::from_row_slice(dim, dim, &e.p);
-            let err = DVector::from_column_slice(&e.x) - &self.x;
+            let Some(est) = Estimate::from_row_major(&e.x, &e.p) else { continue };
+            let err = &est.x - &self.x;
             sq += err.norm_squared();
             pos_sq += err[0] * err[0] + err[1] * err[1];
-            if let Ok(inv) = spd_inverse(&p) {
-                nees += (err.transpose() * inv * &err)[(0, 0)];
-            }
+            nees += est.nees(&self.x).unwrap_or(0.0);
             cnt += 1;
-            sensors.push(SensorRow {
-                id: i as u32,
-                z: self.zs[i],
-                r: self.rs[i],
-                x_hat: e.x.clone(),
-                p: e.p.clone(),
-                truth: self.x.as_slice().to_vec(),
-            });
+            sensors.push(SensorRow { id: i as u32, z: self.zs[i], r: self.rs[i], x_hat: e.x.clone(), p: e.p.clone() });
         }
         let c = cnt.max(1) as f64;
         let mean = |v: f64| (cnt > 0).then_some(v / c);
         Scored {
-            mission: MissionTick::Fusion { sensors, sq_err: mean(sq), pos_sq_err: mean(pos_sq), nees: mean(nees) },
+            mission: MissionTick::Fusion {
+                truth: self.x.as_slice().to_vec(),
+                sensors,
+                sq_err: mean(sq),
+                pos_sq_err: mean(pos_sq),
+                nees: mean(nees),
+            },
             misses,
         }
     }
@@ -170,9 +167,9 @@ mod tests {
         let got = HashMap::from([(0, est(0, x.clone())), (1, est(1, vec![0.0; 2]))]);
         let s = w.score(&got, &[false, false, false]);
         assert_eq!(s.misses, 1, "sensor 2 did not answer");
-        let MissionTick::Fusion { sensors, sq_err, pos_sq_err, nees } = s.mission else { panic!("fusion") };
+        let MissionTick::Fusion { truth, sensors, sq_err, pos_sq_err, nees } = s.mission else { panic!("fusion") };
         assert_eq!(sensors.len(), 1, "the wrongly sized estimate is not scored");
         assert_eq!((sq_err, pos_sq_err, nees), (Some(25.0), Some(25.0), Some(25.0)), "P = I: NEES = ‖e‖²");
-        assert_eq!(sensors[0].truth, w.x.as_slice());
+        assert_eq!(truth, w.x.as_slice());
     }
 }

@@ -82,9 +82,7 @@ impl<M: Inbound> Inbox<M> {
     pub fn take(&mut self, from: Option<usize>, bytes: &[u8]) -> bool {
         let n = self.expect.len();
         match decode::<M>(bytes) {
-            Ok(c) if from != Some(c.id() as usize) || !c.valid(self.dim) => {
-                self.dropped.malformed = self.dropped.malformed.saturating_add(1)
-            }
+            Ok(c) if from != Some(c.id() as usize) || !c.valid(self.dim) => self.dropped.add_malformed(),
             Ok(c) if self.open && c.tick() == self.tick && (c.id() as usize) < n => {
                 self.got.insert(c.id() as usize, c);
                 return self.complete();
@@ -92,7 +90,7 @@ impl<M: Inbound> Inbox<M> {
             // One tick late (or this tick's, once it is closed) is a deadline miss, already
             // counted; further off is stale.
             Ok(c) if (c.id() as usize) < n && tick_near(c.tick(), self.tick, 1, 0) => {}
-            Ok(_) => self.dropped.stale = self.dropped.stale.saturating_add(1),
+            Ok(_) => self.dropped.add_stale(),
             Err(e) => self.dropped.count(&e),
         }
         false

@@ -30,11 +30,11 @@ impl Errors {
         self.counts.count(e);
     }
     pub fn stale(&mut self) {
-        self.counts.stale = self.counts.stale.saturating_add(1);
+        self.counts.add_stale();
     }
     /// A message that decoded but is not what its key says, or holds numbers out of range.
     pub fn malformed(&mut self) {
-        self.counts.malformed = self.counts.malformed.saturating_add(1);
+        self.counts.add_malformed();
     }
     /// Adds counts gathered elsewhere (a callback's own tally).
     pub fn add(&mut self, d: &ErrorReport) {

@@ -52,7 +52,8 @@ impl RoleArgs {
         if let Some(p) = self.parent_pid {
             spawn_orphan_guard(p);
         }
-        join(&self.net, &self.run, std::time::Duration::from_secs_f64(self.join_timeout.max(0.0))).await
+        let timeout = seconds("--join-timeout", self.join_timeout).map_err(NetError::Config)?;
+        join(&self.net, &self.run, timeout).await
     }
 }
 
@@ -113,6 +114,16 @@ pub fn lock<T>(m: &std::sync::Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// A command-line duration in seconds, checked: from 0 to a day. `Duration::from_secs_f64`
+/// panics on a negative, infinite or NaN value, and a flag must get an error instead.
+pub fn seconds(flag: &str, v: f64) -> Result<std::time::Duration, String> {
+    if (0.0..=86_400.0).contains(&v) {
+        Ok(std::time::Duration::from_secs_f64(v))
+    } else {
+        Err(format!("{flag} is {v}; expected seconds from 0 to 86400"))
+    }
+}
+
 /// A free TCP port on 127.0.0.1, found by binding port 0. The port is released again,
 /// so a caller retries on the rare race with another process.
 pub fn free_loopback_port() -> std::io::Result<u16> {
@@ -133,4 +144,17 @@ pub fn spawn_orphan_guard(parent: u32) {
         }
         std::thread::sleep(std::time::Duration::from_millis(100));
     });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn flag_seconds_are_checked_not_panicked_on() {
+        assert_eq!(seconds("--t", 1.5), Ok(std::time::Duration::from_millis(1500)));
+        for bad in [-1.0, f64::NAN, f64::INFINITY, 1e23] {
+            assert!(seconds("--t", bad).unwrap_err().contains("--t"), "{bad}");
+        }
+    }
 }

@@ -114,8 +114,8 @@ pub struct TargetRow {
     pub heading: f64,
 }
 
-/// One sensor's estimate after a tick (fusion), with what it measured and the truth.
-/// `x_hat` and row-major `p` are the sensor's (x̂, P); `truth` is the target's state.
+/// One sensor's estimate after a tick (fusion), with what it measured. `x_hat` and
+/// row-major `p` are the sensor's (x̂, P).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SensorRow {
     pub id: u32,
@@ -123,7 +123,6 @@ pub struct SensorRow {
     pub r: [f64; 4],
     pub x_hat: Vec<f64>,
     pub p: Vec<f64>,
-    pub truth: Vec<f64>,
 }
 
 /// Pairwise distances between the live UAVs of a tick (two or more live): the closest and
@@ -153,12 +152,29 @@ pub enum MissionTick {
         tracking_err_m: Option<f64>,
     },
     Fusion {
+        /// The target's true state, the same for every sensor.
+        truth: Vec<f64>,
         sensors: Vec<SensorRow>,
         /// Means over the sensors scored this tick: ‖x̂ − x‖², its position part, and NEES.
         sq_err: Option<f64>,
         pos_sq_err: Option<f64>,
         nees: Option<f64>,
     },
+}
+
+impl MissionTick {
+    /// Whether the rows have the sizes the files are written from: a fusion truth of at
+    /// least a position, and every estimate of its dimension. A report from the wire that
+    /// fails this is dropped, so no row can index out of range.
+    pub fn valid(&self) -> bool {
+        match self {
+            MissionTick::Formation { .. } | MissionTick::Tracking { .. } => true,
+            MissionTick::Fusion { truth, sensors, .. } => {
+                let d = truth.len();
+                d >= 2 && sensors.iter().all(|s| s.x_hat.len() == d && s.p.len() == d * d)
+            }
+        }
+    }
 }
 
 /// Per-tick figures from the world to the orchestrator (`metrics/world/0`). Only the
@@ -318,11 +334,20 @@ impl ErrorReport {
     pub fn total(&self) -> u64 {
         self.malformed.saturating_add(self.version).saturating_add(self.stale)
     }
+    /// Counts one message that decoded but is not what its key says, or holds numbers out
+    /// of range.
+    pub fn add_malformed(&mut self) {
+        self.malformed = self.malformed.saturating_add(1);
+    }
+    /// Counts one message of a tick too far from the current one.
+    pub fn add_stale(&mut self) {
+        self.stale = self.stale.saturating_add(1);
+    }
     /// Counts one decode failure by its kind.
     pub fn count(&mut self, e: &crate::DecodeError) {
         match e {
             crate::DecodeError::Version(_) => self.version = self.version.saturating_add(1),
-            _ => self.malformed = self.malformed.saturating_add(1),
+            _ => self.add_malformed(),
         }
     }
 }

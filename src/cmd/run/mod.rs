@@ -65,6 +65,7 @@ struct Plan {
     run_id: String,
     out: PathBuf,
     remote: BTreeSet<AgentId>,
+    join_timeout: Duration,
 }
 
 pub fn run(args: Args) -> Result<(), CmdError> {
@@ -78,6 +79,7 @@ pub fn run(args: Args) -> Result<(), CmdError> {
         Some(id) => return Err(CmdError::input(format!("--run-id `{id}` may hold only letters, digits, - and _"))),
         None => format!("{:08x}", rand::random::<u32>()),
     };
+    let join_timeout = decswarm_net::seconds("--join-timeout", args.join_timeout).map_err(CmdError::input)?;
     let remote = match &args.remote {
         Some(r) => join::parse_remote(r, &sc).map_err(CmdError::input)?,
         None => BTreeSet::new(),
@@ -89,7 +91,7 @@ pub fn run(args: Args) -> Result<(), CmdError> {
         observes: setup.observes.clone(),
         edges: setup.graph.edges().iter().map(|&(a, b)| (a as u32, b as u32)).collect(),
     };
-    super::role(orchestrate(Plan { args, sc, reply, run_id, out, remote }))
+    super::role(orchestrate(Plan { args, sc, reply, run_id, out, remote, join_timeout }))
 }
 
 /// The processes of a run: the world, then the agents.
@@ -235,14 +237,8 @@ async fn start_swarm(
         say(&format!("waiting for remote agents: {}", list.join(", ")));
         out.event(&json!({"event": "remote", "agents": list, "endpoint": endpoint}))?;
     }
-    let join = join::Join {
-        keys,
-        run_id: &p.run_id,
-        endpoint,
-        remote: &p.remote,
-        timeout: Duration::from_secs_f64(p.args.join_timeout.max(0.0)),
-        logs: &logs,
-    };
+    let join =
+        join::Join { keys, run_id: &p.run_id, endpoint, remote: &p.remote, timeout: p.join_timeout, logs: &logs };
     join.wait(processes(&p.sc).into_iter().collect(), alive, inject, children, out).await
 }
 
@@ -314,11 +310,13 @@ impl Orchestrator<'_> {
         }
         // Only `metrics/world/0` carries world reports.
         if s.key_expr().as_str() != self.keys.world_report() {
-            self.own_errors.malformed = self.own_errors.malformed.saturating_add(1);
+            self.own_errors.add_malformed();
             return Ok(None);
         }
         match decode::<WorldReport>(&s.payload().to_bytes()) {
-            Ok(WorldReport::Tick { tick, .. }) if tick != self.st.ticks => self.own_errors.stale += 1,
+            Ok(WorldReport::Tick { tick, .. }) if tick != self.st.ticks => self.own_errors.add_stale(),
+            // Rows of the wrong size would index out of range in the writers.
+            Ok(WorldReport::Tick { mission, .. }) if !mission.valid() => self.own_errors.add_malformed(),
             Ok(WorldReport::Tick { tick, t, mission, solve_us, deadline_misses }) => {
                 let r = TickReport { tick, t, mission: &mission, solve_us: &solve_us, deadline_misses };
                 self.out.tick(&r, &mut self.st)?;
@@ -329,7 +327,7 @@ impl Orchestrator<'_> {
                     || self.faults_done.contains(&tick)
                     || !self.sc.faults.iter().any(|f| f.at_tick == tick) =>
             {
-                self.own_errors.stale += 1
+                self.own_errors.add_stale()
             }
             Ok(WorldReport::FaultsDue { tick }) => self.faults_due(tick).await?,
             Err(e) => self.own_errors.count(&e),
@@ -428,7 +426,7 @@ impl Orchestrator<'_> {
         let Some(who) = self.keys.parse_errors(s.key_expr().as_str()) else { return Ok(false) };
         // Per-sender counts only for processes of the run, so the map stays bounded.
         if !self.known.contains(&who) {
-            self.own_errors.malformed = self.own_errors.malformed.saturating_add(1);
+            self.own_errors.add_malformed();
             return Ok(true);
         }
         match decode::<ErrorReport>(&s.payload().to_bytes()) {

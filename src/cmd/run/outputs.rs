@@ -24,10 +24,9 @@ pub struct Outputs {
     dir: PathBuf,
 }
 
-/// An error writing one of the run's files, naming it.
-fn writing(dir: &Path, file: &str) -> impl FnOnce(std::io::Error) -> std::io::Error {
-    let path = dir.join(file);
-    move |e| std::io::Error::new(e.kind(), format!("cannot write {}: {e}", path.display()))
+/// An error writing one of the run's files, naming it (built only when there is one).
+fn named(e: std::io::Error, dir: &Path, file: &str) -> std::io::Error {
+    std::io::Error::new(e.kind(), format!("cannot write {}: {e}", dir.join(file).display()))
 }
 
 const UAV_HEADER: &str = "tick,t,agent,x,y,v,heading,f,phi,goal_x,goal_y,neighbours";
@@ -71,7 +70,9 @@ impl Outputs {
 
     /// One line of `events.jsonl`, flushed.
     pub fn event(&mut self, ev: &serde_json::Value) -> std::io::Result<()> {
-        writeln!(self.events, "{ev}").and_then(|()| self.events.flush()).map_err(writing(&self.dir, "events.jsonl"))
+        writeln!(self.events, "{ev}")
+            .and_then(|()| self.events.flush())
+            .map_err(|e| named(e, &self.dir, "events.jsonl"))
     }
 
     /// One death: a line in events.jsonl and an entry of the summary's `deaths`, with the
@@ -88,9 +89,8 @@ impl Outputs {
     /// Writes one tick: its ticks.csv rows, its fusion.jsonl lines, its metrics.csv row and
     /// a deadline-miss event; and adds it to the run's figures.
     pub fn tick(&mut self, r: &TickReport, st: &mut Stats) -> std::io::Result<()> {
-        let dir = self.dir.clone();
-        self.rows(r).map_err(writing(&dir, "ticks.csv, fusion.jsonl"))?;
-        self.metrics_row(r).map_err(writing(&dir, "metrics.csv"))?;
+        self.rows(r).map_err(|e| named(e, &self.dir, "ticks.csv, fusion.jsonl"))?;
+        self.metrics_row(r).map_err(|e| named(e, &self.dir, "metrics.csv"))?;
         st.add(r);
         if r.deadline_misses > 0 {
             self.event(&json!({"event": "deadline_miss", "tick": r.tick, "count": r.deadline_misses}))?;
@@ -106,7 +106,7 @@ impl Outputs {
                 self.uav_rows(k, row_t, uavs)?;
                 self.target_rows(k, row_t, targets)?;
             }
-            MissionTick::Fusion { sensors, .. } => self.sensor_rows(k, row_t, sensors)?,
+            MissionTick::Fusion { truth, sensors, .. } => self.sensor_rows(k, row_t, truth, sensors)?,
         }
         self.ticks.flush()?;
         if let Some(f) = self.fusion.as_mut() {
@@ -133,15 +133,17 @@ impl Outputs {
         Ok(())
     }
 
-    fn sensor_rows(&mut self, k: u64, t: f64, sensors: &[SensorRow]) -> std::io::Result<()> {
+    /// Fusion rows; `MissionTick::valid` made sure every estimate has the truth's dimension.
+    fn sensor_rows(&mut self, k: u64, t: f64, truth: &[f64], sensors: &[SensorRow]) -> std::io::Result<()> {
+        let dim = truth.len();
         for s in sensors {
-            let dim = s.x_hat.len();
             let id = AgentId::sensor(s.id as usize);
-            let (tx, ty, ex, ey) = (s.truth[0], s.truth[1], s.x_hat[0], s.x_hat[1]);
+            let (tx, ty, ex, ey) = (truth[0], truth[1], s.x_hat[0], s.x_hat[1]);
             let (pxx, pyy) = (s.p[0], s.p[dim + 1]);
             writeln!(self.ticks, "{k},{t:.3},{id},{tx:.6},{ty:.6},{ex:.6},{ey:.6},{pxx:.6},{pyy:.6}")?;
             if let Some(f) = self.fusion.as_mut() {
-                let line = json!({"tick": k, "sensor": s.id, "z": s.z, "R": s.r, "x_hat": s.x_hat, "P": s.p, "truth": s.truth});
+                let line =
+                    json!({"tick": k, "sensor": s.id, "z": s.z, "R": s.r, "x_hat": s.x_hat, "P": s.p, "truth": truth});
                 writeln!(f, "{line}")?;
             }
         }

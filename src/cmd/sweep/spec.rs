@@ -248,7 +248,18 @@ pub fn load(file: &Path, out: &Path) -> Result<Sweep, CmdError> {
     Ok(Sweep { file: file.to_path_buf(), spec, jobs, dir })
 }
 
+/// The most runs one sweep file may ask for (points × seeds): the grid is laid out in memory
+/// before anything runs.
+const MAX_RUNS: u64 = 1_000_000;
+
 fn check_vary(spec: &SweepFile) -> Result<(), String> {
+    if spec.seeds > MAX_RUNS {
+        return Err(format!("`seeds` is {}; at most {MAX_RUNS}", spec.seeds));
+    }
+    let runs = spec.vary.iter().fold(spec.seeds.max(1), |n, v| n.saturating_mul(v.values.len() as u64));
+    if runs > MAX_RUNS {
+        return Err(format!("the grid asks for {runs} runs; at most {MAX_RUNS}"));
+    }
     for (i, v) in spec.vary.iter().enumerate() {
         if v.values.is_empty() {
             return Err(format!("`vary[{i}].values` is empty"));
@@ -273,6 +284,9 @@ fn check_plots(spec: &SweepFile) -> Result<(), String> {
                     return Err(format!("`plot[{i}].{field}` is \"{k}\", which is not a varied key"));
                 }
             }
+        }
+        if p.fit.is_some_and(|d| d > 10) {
+            return Err(format!("`plot[{i}].fit` asks for a polynomial of degree over 10"));
         }
         let missing = match p.kind {
             PlotKind::Xy => p.x.is_none() || p.y.is_none(),
@@ -300,6 +314,15 @@ mod tests {
             n += 1;
         }
         assert!(n >= 13, "{n} sweep files");
+    }
+
+    #[test]
+    fn a_grid_too_large_to_lay_out_is_refused() {
+        let spec: SweepFile = toml::from_str("name = \"big\"\nbase = \"x.toml\"\nseeds = 1000000000").unwrap();
+        assert!(check_vary(&spec).unwrap_err().contains("`seeds`"));
+        let text = "name = \"big\"\nbase = \"x.toml\"\nseeds = 1000\n[[vary]]\nkey = \"seed\"\nvalues = [1, 2]\n[[vary]]\nkey = \"dt\"\nvalues = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]";
+        let spec: SweepFile = toml::from_str(text).unwrap();
+        assert_eq!(check_vary(&spec), Ok(()), "20,000 runs are fine");
     }
 
     #[test]
