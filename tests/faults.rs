@@ -98,6 +98,7 @@ fn a_flood_of_bad_messages_crashes_nothing_and_changes_no_row() {
     wait_rows(&out, 9 * 5, Duration::from_secs(30));
     let mut flood = Command::new(bin())
         .args(["flood", "--run", &run_id, "--connect", &endpoint, "--seconds", "60"])
+        .args(["--zenoh-config", &creds(&out, "uav-5")])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -129,6 +130,12 @@ fn inject_kills_a_uav_of_a_realtime_run_from_another_process() {
     let mut child = start(&sc, &out);
     let (run_id, endpoint) = run_id_and_endpoint(&first_line(&mut child));
     wait_rows(&out, 9 * 8, Duration::from_secs(30));
+    let inject = creds(&out, "inject");
+    let decswarm = |args: &[&str]| {
+        let mut v = args.to_vec();
+        v.extend(["--zenoh-config", inject.as_str()]);
+        decswarm(&v)
+    };
     let (code, stdout, stderr) = decswarm(&["inject", "kill", "uav-4", "--run", &run_id, "--connect", &endpoint]);
     assert_eq!(code, 0, "{stderr}");
     assert!(stdout.contains("kill applied"), "{stdout}");
@@ -219,18 +226,16 @@ fn pause_then_resume_counts_deadline_misses_and_completes() {
     assert!(s.ticks > 30, "{s:?}");
 }
 
-#[test]
-fn forgeries_of_the_current_tick_are_dropped_and_change_no_row() {
-    let dir = tmpdir("steer");
-    let sc = variant("tracking-single.toml", &dir, &[("max_ticks", "60")]);
-    let clean = run(&sc, &dir.join("clean"), T);
-    assert_eq!(clean.code, 0, "{}", clean.stderr);
-    // uav-4 joins by hand, after the forger is listening: so the forger sees every tick.
-    let out = dir.join("forged");
-    let mut child = start_with(&sc, &out, &["--remote", "uav:4"]);
+/// A tracking run with uav-4 joining by hand after `decswarm flood --steer` (holding
+/// `flood_creds`, or none) is listening, so that the forger sees every tick.
+fn steered_run(sc: &std::path::Path, out: &std::path::Path, flags: &[&str], flood_creds: Option<&str>) -> Finished {
+    let mut flags = flags.to_vec();
+    flags.extend(["--remote", "uav:4"]);
+    let mut child = start_with(sc, out, &flags);
     let (run_id, endpoint) = run_id_and_endpoint(&first_line(&mut child));
     let mut flood = Command::new(bin())
         .args(["flood", "--steer", "--run", &run_id, "--connect", &endpoint, "--seconds", "60", "--rate", "200"])
+        .args(flood_creds.map(|c| vec!["--zenoh-config".to_string(), creds(out, c)]).unwrap_or_default())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -239,22 +244,46 @@ fn forgeries_of_the_current_tick_are_dropped_and_change_no_row() {
     assert!(said.starts_with("flooding run"), "{said}");
     let mut uav4 = Command::new(bin())
         .args(["agent", "uav", "--id", "4", "--run", &run_id, "--connect", &endpoint])
+        .args(if flags.contains(&"--open") { vec![] } else { vec!["--zenoh-config".to_string(), creds(out, "uav-4")] })
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    let f = wait(child, &out, T);
+    let f = wait(child, out, T);
     let _ = flood.kill();
     let _ = flood.wait();
+    let _ = uav4.kill();
     let _ = uav4.wait();
+    f
+}
+
+#[test]
+fn an_insider_cannot_stop_end_or_steer_a_closed_run_and_its_forgeries_change_no_row() {
+    let dir = tmpdir("steer");
+    let sc = variant("tracking-single.toml", &dir, &[("max_ticks", "60")]);
+    let clean = run(&sc, &dir.join("clean"), T);
+    assert_eq!(clean.code, 0, "{}", clean.stderr);
+    // The forger holds uav-4's own credentials: it stops the run on `ctl`, ends it with a
+    // Done on the world's key, forges the other UAVs' controls and states and phantom
+    // tokens (all dropped at the router by the run's rules), and sends NaN and wrong-size
+    // messages on uav-4's own keys (dropped and counted by the receivers).
+    let f = steered_run(&sc, &dir.join("forged"), &[], Some("uav-4"));
     assert_eq!(f.code, 0, "{}", f.stderr);
     let s = f.summary();
-    assert!(s.decode_errors > 0, "the forgeries reached the run: {s:?}");
+    assert!(s.decode_errors > 0, "the forgeries on its own keys reached the run: {s:?}");
     assert!(s.deaths.is_empty(), "no phantom death, nothing crashed: {s:?}");
-    assert_eq!(s.end_reason, EndReason::MaxTicks, "a forged Done on another key ends nothing");
+    assert_eq!((s.end_reason, s.ticks), (EndReason::MaxTicks, 60), "neither the stop nor the Done got through");
     let a = std::fs::read_to_string(clean.out.join("ticks.csv")).unwrap();
-    let b = std::fs::read_to_string(out.join("ticks.csv")).unwrap();
+    let b = std::fs::read_to_string(f.out.join("ticks.csv")).unwrap();
     assert!(!b.to_lowercase().contains("nan"), "a NaN reached the truth");
     assert!(a == b, "the forgeries changed ticks.csv");
+    // The same forger against an --open run, with no credentials at all: it stops the run.
+    // (It stops before tick 0, and the run fails to start; or it ends early.)
+    let f = steered_run(&sc, &dir.join("open"), &["--open"], None);
+    let stopped = f.code != 0 || {
+        let s = f.summary();
+        s.end_reason != EndReason::MaxTicks || s.ticks < 60
+    };
+    assert!(stopped, "an open run is at the mercy of any client: {} {}", f.code, f.stderr);
 }
 
 #[test]

@@ -3,6 +3,10 @@
 //! orchestrator, the world and UAVs 0–2 run in A; UAVs 3–5 in B and 6–8 in C connect to
 //! A's endpoint as remote agents. A second run cuts C off mid-run with nft drop rules.
 //!
+//! Every link is TLS (`tls/…` endpoints, certificates made here with rcgen: a CA and a
+//! server certificate for A's addresses), and the runs are closed: each remote agent logs
+//! in with its own credentials from the run's `access/` directory, which travel inside TLS.
+//!
 //! It needs root (CAP_NET_ADMIN), `ip` (iproute2) and `nft` (nftables); `.ci/run`
 //! installs them and sets CI=true. Without them the test prints that it was skipped and
 //! why; with CI=true it fails instead.
@@ -137,10 +141,46 @@ impl Drop for Hosts {
     }
 }
 
-fn lease_config(dir: &Path) -> String {
-    let p = dir.join("lease.json5");
-    std::fs::write(&p, "{ transport: { link: { tx: { lease: 2000, keep_alive: 4 } } } }\n").unwrap();
+/// The hosts' zenoh configuration: a short lease, and TLS with a CA and a certificate for
+/// A's addresses (and loopback, for A's own children), made for this test.
+fn tls_config(dir: &Path) -> String {
+    use rcgen::{BasicConstraints, CertificateParams, DnType, IsCa, KeyPair, SanType};
+    let ca_key = KeyPair::generate().unwrap();
+    let mut ca = CertificateParams::new(Vec::<String>::new()).unwrap();
+    ca.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
+    ca.distinguished_name.push(DnType::CommonName, "decswarm multihost test CA");
+    let ca = ca.self_signed(&ca_key).unwrap();
+    let key = KeyPair::generate().unwrap();
+    let mut server = CertificateParams::new(vec!["localhost".to_string()]).unwrap();
+    for ip in ["10.77.1.1", "10.77.2.1", "127.0.0.1"] {
+        server.subject_alt_names.push(SanType::IpAddress(ip.parse().unwrap()));
+    }
+    server.distinguished_name.push(DnType::CommonName, "decswarm host A");
+    let server = server.signed_by(&key, &ca, &ca_key).unwrap();
+    let files = [("ca.crt", ca.pem()), ("server.crt", server.pem()), ("server.key", key.serialize_pem())];
+    for (name, pem) in &files {
+        std::fs::write(dir.join(name), pem).unwrap();
+    }
+    let path = |n: &str| dir.join(n).display().to_string();
+    let p = dir.join("tls.json5");
+    let cfg = format!(
+        "{{ transport: {{ link: {{ tx: {{ lease: 2000, keep_alive: 4 }}, tls: {{ listen_private_key: \"{}\", \
+         listen_certificate: \"{}\", root_ca_certificate: \"{}\" }} }} }} }}\n",
+        path("server.key"),
+        path("server.crt"),
+        path("ca.crt")
+    );
+    std::fs::write(&p, cfg).unwrap();
     p.display().to_string()
+}
+
+/// Waits for a closed run's access directory (written before its router opens).
+fn wait_access(out: &Path) {
+    let start = Instant::now();
+    while !out.join("access").join("users.txt").exists() {
+        assert!(start.elapsed() < Duration::from_secs(30), "the run wrote no access directory in {}", out.display());
+        std::thread::sleep(Duration::from_millis(20));
+    }
 }
 
 /// Waits for every child to exit; false if one is still running after `timeout`.
@@ -155,15 +195,19 @@ fn wait_all(children: &mut [Child], timeout: Duration) -> bool {
     false
 }
 
-/// Starts the remote UAVs: ids 3–5 in B, 6–8 in C; their stderr goes to `dir`.
-fn remote_uavs(h: &Hosts, run_id: &str, zcfg: &str, dir: &Path) -> Vec<Child> {
+/// Starts the remote UAVs: ids 3–5 in B, 6–8 in C, each with the TLS configuration and its
+/// own credentials from the run's access directory; their stderr goes to `dir`.
+fn remote_uavs(h: &Hosts, run_id: &str, zcfg: &str, out: &Path, dir: &Path) -> Vec<Child> {
+    wait_access(out);
     let mut v = vec![];
     for id in 3..9 {
         let (host, a) = if id < 6 { (1, "10.77.1.1") } else { (2, "10.77.2.1") };
-        let ep = format!("tcp/{a}:{}", port());
+        let ep = format!("tls/{a}:{}", port());
         let ids = id.to_string();
+        let me = creds(out, &format!("uav-{id}"));
         let c = h
             .cmd(host, &["agent", "uav", "--id", &ids, "--run", run_id, "--connect", &ep, "--zenoh-config", zcfg])
+            .args(["--zenoh-config", &me])
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(std::fs::File::create(dir.join(format!("{run_id}-uav-{id}.log"))).unwrap())
@@ -181,7 +225,7 @@ fn port() -> u16 {
 }
 
 fn orchestrator(h: &Hosts, sc: &Path, out: &Path, run_id: &str, zcfg: &str) -> Child {
-    let listen = format!("tcp/0.0.0.0:{}", port());
+    let listen = format!("tls/0.0.0.0:{}", port());
     h.cmd(
         0,
         &[
@@ -221,7 +265,7 @@ fn a_formation_across_three_hosts_completes_and_survives_cutting_one_off() {
         return;
     };
     let dir = tmpdir("multihost");
-    let zcfg = lease_config(&dir);
+    let zcfg = tls_config(&dir);
 
     // A local run, for the shape of summary.json.
     let local_sc = variant("formation-circle.toml", &dir, &[("max_ticks", "30")]);
@@ -232,9 +276,10 @@ fn a_formation_across_three_hosts_completes_and_survives_cutting_one_off() {
     let sc = variant("formation-circle.toml", &dir, &[]);
     let out = dir.join("spread");
     let orch = orchestrator(&h, &sc, &out, "spread1", &zcfg);
-    let mut agents = remote_uavs(&h, "spread1", &zcfg, &dir);
+    let mut agents = remote_uavs(&h, "spread1", &zcfg, &out, &dir);
     let f = wait(orch, &out, Duration::from_secs(120));
     assert_eq!(f.code, 0, "{}", f.stderr);
+    assert!(f.stdout.contains(&format!("at tls/0.0.0.0:{}", port())), "the run listens on TLS only: {}", f.stdout);
     let s = f.summary();
     assert!(s.t_f_s.is_some(), "the spread swarm arrives: {s:?}");
     assert!(s.deaths.is_empty(), "{s:?}");
@@ -249,7 +294,7 @@ fn a_formation_across_three_hosts_completes_and_survives_cutting_one_off() {
     let sc = variant("formation-circle.toml", &dir, &[("max_ticks", "200"), ("formation.stop_on_arrival", "false")]);
     let out = dir.join("cut");
     let orch = orchestrator(&h, &sc, &out, "spread2", &zcfg);
-    let mut agents = remote_uavs(&h, "spread2", &zcfg, &dir);
+    let mut agents = remote_uavs(&h, "spread2", &zcfg, &out, &dir);
     wait_rows(&out, 9 * 20, Duration::from_secs(60));
     let c = &h.ns[2];
     for rule in [

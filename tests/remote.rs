@@ -1,5 +1,6 @@
-//! Agents that join from elsewhere: `--remote`, the join timeout, an external router, and
-//! user/password authentication. Real processes and real Zenoh sessions on loopback.
+//! Agents that join from elsewhere: `--remote`, the join timeout, a host router, an external
+//! router, and closed runs (per-run credentials and access rules). Real processes and real
+//! Zenoh sessions on loopback.
 
 mod common;
 
@@ -14,27 +15,47 @@ fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }
 
+/// A remote agent of a closed run: its id, the endpoint it connects to, and its credentials.
+fn remote_uav(run_id: &str, id: usize, endpoint: &str, out: &std::path::Path) -> std::process::Child {
+    Command::new(bin())
+        .args(["agent", "uav", "--id", &id.to_string(), "--run", run_id, "--connect", endpoint])
+        .args(["--zenoh-config", &creds(out, &format!("uav-{id}"))])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
 #[test]
-fn a_remote_agent_joins_by_run_id_and_endpoint_alone() {
+fn remote_agents_join_with_their_credentials_directly_and_through_a_host_router() {
     let dir = tmpdir("remote");
     let sc = variant("formation-circle.toml", &dir, &[("max_ticks", "40")]);
     let out = dir.join("out");
     let mut orch = start_with(&sc, &out, &["--remote", "uav:7-8", "--run-id", "joinme"]);
     let (run_id, endpoint) = run_id_and_endpoint(&first_line(&mut orch));
     assert_eq!(run_id, "joinme");
-    let agents: Vec<_> = [7, 8]
-        .iter()
-        .map(|id| {
-            Command::new(bin())
-                .args(["agent", "uav", "--id", &id.to_string(), "--run", &run_id, "--connect", &endpoint])
-                .stdin(Stdio::null())
-                .stdout(Stdio::null())
-                .stderr(Stdio::null())
-                .spawn()
-                .unwrap()
-        })
-        .collect();
+    // A router is closed by default too.
+    let (code, _, stderr) = decswarm(&["router", "--listen", "tcp/127.0.0.1:1"]);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(stderr.contains("--access") && stderr.contains("--open"), "{stderr}");
+    // uav-7 connects to the run's router; uav-8 to a host router holding the run's rules,
+    // which logs in to the run's router as the `router` user.
+    let host = format!("tcp/127.0.0.1:{}", free_port());
+    let access = out.join("access").display().to_string();
+    let mut router = Command::new(bin())
+        .args(["router", "--listen", &host, "--connect", &endpoint, "--access", &access])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    assert!(first_line(&mut router).starts_with("router "), "the host router is up");
+    let agents = [remote_uav(&run_id, 7, &endpoint, &out), remote_uav(&run_id, 8, &host, &out)];
     let f = wait(orch, &out, T);
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(router.id() as i32, libc::SIGTERM) };
+    let _ = router.wait();
     assert_eq!(f.code, 0, "{}", f.stderr);
     let csv = std::fs::read_to_string(out.join("ticks.csv")).unwrap();
     assert_eq!(csv.lines().count(), 1 + 9 * 40, "nine UAVs, two of them remote");
@@ -62,7 +83,7 @@ fn remote_agents_that_never_join_exit_2_listing_them_and_leave_nothing() {
 fn plain_router() -> (std::process::Child, String) {
     let ep = format!("tcp/127.0.0.1:{}", free_port());
     let mut router = Command::new(bin())
-        .args(["router", "--listen", &ep])
+        .args(["router", "--listen", &ep, "--open"])
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -78,7 +99,11 @@ fn a_run_works_through_an_external_router() {
     let (mut router, ep) = plain_router();
     let sc = variant("formation-circle.toml", &dir, &[("max_ticks", "40")]);
     let out = dir.join("out");
-    let f = wait(start_with(&sc, &out, &["--connect", &ep]), &out, T);
+    // An external router enforces its own rules, so the run says so and wants --open.
+    let (code, _, stderr) = decswarm(&["run", sc.to_str().unwrap(), "--connect", &ep]);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(stderr.contains("--open"), "{stderr}");
+    let f = wait(start_with(&sc, &out, &["--connect", &ep, "--open"]), &out, T);
     // SAFETY: kill(2) on our own child.
     unsafe { libc::kill(router.id() as i32, libc::SIGTERM) };
     let _ = router.wait();
@@ -88,53 +113,56 @@ fn a_run_works_through_an_external_router() {
 }
 
 #[test]
-fn without_the_password_an_agent_cannot_join_nor_inject() {
+fn a_closed_run_admits_only_its_users_each_as_itself() {
     let dir = tmpdir("auth");
-    std::fs::write(dir.join("users.txt"), "decswarm:s3cret\n").unwrap();
-    let router_cfg = dir.join("router.json5");
-    std::fs::write(
-        &router_cfg,
-        format!(
-            "{{ transport: {{ auth: {{ usrpwd: {{ user: \"decswarm\", password: \"s3cret\", dictionary_file: \"{}\" }} }} }} }}\n",
-            dir.join("users.txt").display()
-        ),
-    )
-    .unwrap();
-    let wrong = dir.join("wrong.json5");
-    std::fs::write(&wrong, "{ transport: { auth: { usrpwd: { user: \"decswarm\", password: \"guess\" } } } }\n")
-        .unwrap();
-    let right = dir.join("right.json5");
-    std::fs::write(&right, "{ transport: { auth: { usrpwd: { user: \"decswarm\", password: \"s3cret\" } } } }\n")
-        .unwrap();
-
     let sc = variant("formation-circle.toml", &dir, &[]);
     let out = dir.join("out");
-    let cfg = router_cfg.to_str().unwrap();
-    let mut orch = start_with(
-        &sc,
-        &out,
-        &["--zenoh-config", cfg, "--remote", "uav:8", "--join-timeout", "8", "--run-id", "authrun"],
-    );
+    let mut orch = start_with(&sc, &out, &["--remote", "uav:8", "--join-timeout", "10", "--run-id", "authrun"]);
     let (run_id, endpoint) = run_id_and_endpoint(&first_line(&mut orch));
-    // The wrong password: the session is refused, so the agent never joins.
-    let agent = Command::new(bin())
-        .args(["agent", "uav", "--id", "8", "--run", &run_id, "--connect", &endpoint, "--join-timeout", "2"])
-        .args(["--zenoh-config", wrong.to_str().unwrap()])
+    let wrong = dir.join("wrong.json5");
+    let right = std::fs::read_to_string(creds(&out, "uav-8")).unwrap();
+    let pw = right.split("\"password\": \"").nth(1).unwrap().split('"').next().unwrap();
+    std::fs::write(&wrong, right.replace(pw, "guess")).unwrap();
+    let uav8 = |extra: &[&str]| {
+        Command::new(bin())
+            .args(["agent", "uav", "--id", "8", "--run", &run_id, "--connect", &endpoint, "--join-timeout", "2"])
+            .args(extra)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .output()
+            .unwrap()
+    };
+    // No credentials, or a wrong password: the session itself is refused.
+    for extra in [vec![], vec!["--zenoh-config", wrong.to_str().unwrap()]] {
+        let o = uav8(&extra);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains("cannot open a zenoh session"), "{extra:?}: {err}");
+    }
+    // Nor can anyone inject without the credentials, or with wrong ones; and an agent's
+    // credentials may not query `ctl/inject`: no answer comes.
+    for (extra, says) in [
+        (vec![], "inject.json5"),
+        (vec!["--zenoh-config", wrong.to_str().unwrap()], "cannot reach"),
+        (vec!["--zenoh-config", &creds(&out, "uav-3")], "no run `authrun` answers"),
+    ] {
+        let mut args = vec!["inject", "kill", "uav-0", "--run", &run_id, "--connect", &endpoint, "--timeout", "1"];
+        args.extend(extra.iter().copied());
+        let (code, _, stderr) = decswarm(&args);
+        assert_eq!(code, 2, "{extra:?}: inject is refused: {stderr}");
+        assert!(stderr.contains(says), "{extra:?}: {stderr}");
+    }
+    // uav-3's credentials open a session but may not act as uav-8: its liveliness token
+    // is dropped at the router, so it does not satisfy the join.
+    let mut phantom = Command::new(bin())
+        .args(["agent", "uav", "--id", "8", "--run", &run_id, "--connect", &endpoint])
+        .args(["--zenoh-config", &creds(&out, "uav-3")])
         .stdin(Stdio::null())
         .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .output()
+        .stderr(Stdio::null())
+        .spawn()
         .unwrap();
-    assert!(!agent.status.success(), "an agent with a wrong password exits with an error");
-    // Nor can anyone inject without the credentials, or with wrong ones.
-    for extra in [vec![], vec!["--zenoh-config", wrong.to_str().unwrap()]] {
-        let mut args = vec!["inject", "kill", "uav-0", "--run", &run_id, "--connect", &endpoint];
-        args.extend(extra);
-        let (code, _, stderr) = decswarm(&args);
-        assert_eq!(code, 2, "inject without the password is refused: {stderr}");
-        assert!(stderr.contains("cannot reach"), "the session itself is refused: {stderr}");
-    }
-    // With the password, inject reaches the run (which has not started: uav-8 is missing).
+    // With its own credentials, inject reaches the run (which waits for uav-8).
     let (code, _, stderr) = decswarm(&[
         "inject",
         "kill",
@@ -144,12 +172,14 @@ fn without_the_password_an_agent_cannot_join_nor_inject() {
         "--connect",
         &endpoint,
         "--zenoh-config",
-        right.to_str().unwrap(),
+        &creds(&out, "inject"),
     ]);
     assert_eq!(code, 2, "{stderr}");
     assert!(stderr.contains("has not started yet") && stderr.contains("uav-8"), "{stderr}");
     let f = wait(orch, &out, T);
-    assert_eq!(f.code, 2, "the run reports the agent missing: {}", f.stderr);
+    let _ = phantom.kill();
+    let _ = phantom.wait();
+    assert_eq!(f.code, 2, "the run reports uav-8 missing, the impostor notwithstanding: {}", f.stderr);
     assert!(f.stderr.contains("uav-8"), "{}", f.stderr);
     let events = std::fs::read_to_string(out.join("events.jsonl")).unwrap();
     assert!(!events.contains("\"kill\""), "no kill got through: {events}");

@@ -9,8 +9,15 @@
 //! navigations would make them: for each UAV's navigation, a NaN control on its own key,
 //! a control and a state on the next UAV's key that claim to be this one, a NaN state, and
 //! (tracking) a state whose target estimate has the wrong dimension; plus a world report
-//! on a key that is not the world's, and liveliness tokens of agents the run does not have.
+//! on a key that is not the world's, and liveliness tokens of agents the run does not have;
+//! and, once, a stop on `ctl` and an arrival on the world's own report key.
 //! Each is to be dropped and counted, and none may change a row.
+//!
+//! A run is closed by default, so the flood is an insider: it joins with one agent's
+//! credentials (`--zenoh-config RUN_DIR/access/uav-4.json5`). The run's access rules then
+//! drop at its router everything on keys that are not that agent's own, and the agents and
+//! the world drop what reaches them on its own keys. On an `--open` run the stop and the
+//! arrival go through: that is what `--open` means.
 
 use std::time::{Duration, Instant};
 
@@ -50,7 +57,7 @@ pub struct Args {
 
 pub fn run(args: Args) -> Result<(), CmdError> {
     decswarm_net::seconds("--seconds", args.seconds).map_err(CmdError::input)?;
-    if args.net.connect.is_empty() && args.net.zenoh_config.is_none() {
+    if args.net.connect.is_empty() && args.net.zenoh_config.is_empty() {
         return Err(CmdError::input("give the run's endpoint with --connect (decswarm run prints it)"));
     }
     super::role(flood(args))
@@ -58,28 +65,29 @@ pub fn run(args: Args) -> Result<(), CmdError> {
 
 /// What `--steer` holds for the run: the navigation subscriber and the phantom tokens.
 struct Steering {
-    _navs: Subscriber<()>,
+    _navs: Vec<Subscriber<()>>,
     _tokens: Vec<LivelinessToken>,
 }
 
 /// Forges, for each UAV's navigation of tick k, messages of tick k that must be dropped.
 async fn steer(session: &Session, keys: &Keys, n: usize) -> anyhow::Result<Steering> {
-    let s2 = session.clone();
-    let k2 = keys.clone();
-    let navs = session
-        .declare_subscriber(keys.nav_all())
-        .callback(move |s| {
-            let (Some(i), Ok(nav)) =
-                (k2.parse_index(s.key_expr().as_str(), "uav"), decode::<Nav>(&s.payload().to_bytes()))
-            else {
-                return;
-            };
-            for (key, bytes) in steered(&k2, n, i, &nav) {
-                let _ = s2.put(key, bytes).wait();
-            }
-        })
-        .await
-        .map_err(anyhow::Error::msg)?;
+    // One subscription per UAV: an insider's access rules admit its own navigation only,
+    // and a wildcard that covers others' would be refused whole.
+    let mut navs = vec![];
+    for i in 0..n {
+        let (s2, k2) = (session.clone(), keys.clone());
+        let sub = session
+            .declare_subscriber(keys.nav(i))
+            .callback(move |s| {
+                let Ok(nav) = decode::<Nav>(&s.payload().to_bytes()) else { return };
+                for (key, bytes) in steered(&k2, n, i, &nav) {
+                    let _ = s2.put(key, bytes).wait();
+                }
+            })
+            .await
+            .map_err(anyhow::Error::msg)?;
+        navs.push(sub);
+    }
     let mut tokens = vec![];
     for phantom in [AgentId::uav(n + 3), AgentId::sensor(999)] {
         tokens.push(session.liveliness().declare_token(keys.alive(phantom)).await.map_err(anyhow::Error::msg)?);
@@ -87,6 +95,8 @@ async fn steer(session: &Session, keys: &Keys, n: usize) -> anyhow::Result<Steer
     let done = WorldReport::Done { ticks: 0, reason: EndReason::Arrived };
     let not_world = keys.world_report().replace("metrics/world/0", "metrics/x/0");
     session.put(not_world, encode(&done)).await.map_err(anyhow::Error::msg)?;
+    session.put(keys.world_report(), encode(&done)).await.map_err(anyhow::Error::msg)?;
+    session.put(keys.ctl(), encode(&Ctl::Stop)).await.map_err(anyhow::Error::msg)?;
     Ok(Steering { _navs: navs, _tokens: tokens })
 }
 
@@ -204,7 +214,13 @@ fn forged(keys: &Keys, n_uavs: usize, n_sensors: usize, ticks: &[u64], rng: &mut
 }
 
 async fn flood(args: Args) -> anyhow::Result<()> {
-    let (session, keys, reply) = decswarm_net::join(&args.net, &args.run, Duration::from_secs(10)).await?;
+    let (session, keys, reply) =
+        decswarm_net::join(&args.net, &args.run, Duration::from_secs(10)).await.map_err(|e| {
+            anyhow::anyhow!(
+                "{e}; a run is closed by default: an insider floods with an agent's credentials, \
+             --zenoh-config RUN_DIR/access/uav-<i>.json5"
+            )
+        })?;
     let sc = Scenario::from_toml_str(&reply.scenario_toml).map_err(anyhow::Error::msg)?;
     let world = session
         .liveliness()

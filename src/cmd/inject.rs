@@ -4,6 +4,9 @@
 //! It asks the orchestrator's `ctl/inject` queryable, which checks the fault against the
 //! run, applies it (signals to the agent's process group, link faults on `ctl`), records it
 //! in `events.jsonl`, and answers. No answer means there is no such run at that endpoint.
+//!
+//! A closed run (the default) admits `inject` only with its credentials,
+//! `--zenoh-config RUN_DIR/access/inject.json5`, and lets it do nothing but ask.
 
 use std::time::Duration;
 
@@ -36,9 +39,13 @@ pub struct Args {
     net: ConnectArgs,
 }
 
+/// What a refused session most likely means.
+const CLOSED: &str = "a run is closed by default and admits only its own users: give the run's \
+    credentials with --zenoh-config RUN_DIR/access/inject.json5";
+
 pub fn run(args: Args) -> Result<(), CmdError> {
     let req = request(&args).map_err(CmdError::input)?;
-    if args.net.connect.is_empty() && args.net.zenoh_config.is_none() {
+    if args.net.connect.is_empty() && args.net.zenoh_config.is_empty() {
         return Err(CmdError::input("give the run's endpoint with --connect (decswarm run prints it)"));
     }
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
@@ -78,8 +85,9 @@ fn request(a: &Args) -> Result<InjectRequest, String> {
 async fn ask(a: &Args, req: &InjectRequest) -> Result<InjectReply, CmdError> {
     let endpoint = a.net.connect.join(", ");
     let config = decswarm_net::config(&a.net, "client").map_err(|e| CmdError::input(e.to_string()))?;
-    let session =
-        decswarm_net::open(config).await.map_err(|e| CmdError::input(format!("cannot reach {endpoint}: {e}")))?;
+    let session = decswarm_net::open(config)
+        .await
+        .map_err(|e| CmdError::input(format!("cannot reach {endpoint}: {e}; {CLOSED}")))?;
     let keys = Keys::new(&a.run);
     let timeout =
         decswarm_net::seconds("--timeout", a.timeout).map_err(CmdError::input)?.max(Duration::from_millis(100));

@@ -1,6 +1,12 @@
-//! `decswarm router --listen tcp/ADDR:PORT`: a plain Zenoh router, for a host that runs
-//! agents but no orchestrator (one router per host), or as a stand-in for `zenohd`. It
-//! speaks the same protocol as zenohd and takes the same JSON5 configuration.
+//! `decswarm router --listen tcp/ADDR:PORT --access RUN_DIR/access`: a Zenoh router for a
+//! host that runs agents but no orchestrator (one router per host), or a stand-in for
+//! `zenohd`. It speaks the same protocol as zenohd and takes the same JSON5 configuration.
+//!
+//! It is closed by default: `--access` gives it a run's access directory, so that it
+//! admits only that run's users, applies the run's rules to its own clients, and logs in
+//! to the run's router (`--connect`) as the `router` user. `--open` (unsafe) admits anyone.
+
+use std::path::PathBuf;
 
 use decswarm_net::ConnectArgs;
 
@@ -9,17 +15,33 @@ use super::CmdError;
 #[derive(clap::Args)]
 pub struct Args {
     /// `--listen` where agents connect, `--connect` other routers, `--zenoh-config` for
-    /// authentication or TLS.
+    /// a lease or TLS.
     #[command(flatten)]
     net: ConnectArgs,
+    /// A run's access directory (`RUN_DIR/access`, written by `decswarm run`).
+    #[arg(long, conflicts_with = "open")]
+    access: Option<PathBuf>,
+    /// UNSAFE: no authentication and no access control; any client may do anything.
+    #[arg(long)]
+    open: bool,
 }
 
 pub fn run(args: Args) -> Result<(), CmdError> {
-    if args.net.listen.is_empty() && args.net.zenoh_config.is_none() {
+    if args.net.listen.is_empty() && args.net.zenoh_config.is_empty() {
         return Err(CmdError::input("give the router an endpoint with --listen, e.g. tcp/0.0.0.0:<port>"));
     }
+    if args.access.is_none() && !args.open {
+        return Err(CmdError::input(
+            "a router is closed by default: give it the run's access directory with --access RUN_DIR/access, \
+             or --open (unsafe: anyone may join)",
+        ));
+    }
+    let mut config = decswarm_net::config(&args.net, "router").map_err(|e| CmdError::input(e.to_string()))?;
+    if let Some(dir) = &args.access {
+        decswarm_net::access::close(&mut config, dir, decswarm_net::access::Side::Host)
+            .map_err(|e| CmdError::input(e.to_string()))?;
+    }
     super::role(async move {
-        let config = decswarm_net::config(&args.net, "router")?;
         let session = decswarm_net::open(config).await?;
         println!("router {} listening on {}", session.zid(), args.net.listen.join(", "));
         let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;

@@ -168,3 +168,9 @@ pub fn decswarm(args: &[&str]) -> (i32, String, String) {
         String::from_utf8_lossy(&o.stderr).into(),
     )
 }
+
+/// A closed run's credentials for one user (`uav-3`, `inject`): `OUT/access/<who>.json5`,
+/// the path as a string for a command line.
+pub fn creds(out: &Path, who: &str) -> String {
+    out.join("access").join(format!("{who}.json5")).display().to_string()
+}

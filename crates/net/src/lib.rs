@@ -7,6 +7,7 @@ use std::path::PathBuf;
 
 pub use zenoh;
 
+pub mod access;
 mod errors;
 mod filter;
 mod join;
@@ -25,9 +26,10 @@ pub struct ConnectArgs {
     /// Endpoint to listen on, e.g. tcp/0.0.0.0:7450 (repeatable).
     #[arg(short = 'l', long = "listen")]
     pub listen: Vec<String>,
-    /// A zenoh JSON5 configuration file (routers, TLS, authentication).
+    /// A zenoh JSON5 configuration file (lease, TLS, credentials such as a run's
+    /// `access/<agent>.json5`). Repeat it to layer files: a later file's values win, key by key.
     #[arg(long = "zenoh-config")]
-    pub zenoh_config: Option<PathBuf>,
+    pub zenoh_config: Vec<PathBuf>,
 }
 
 /// The flags every spawned role shares: which run, how to reach it, and who its parent is.
@@ -68,14 +70,22 @@ pub enum NetError {
     Refused(String),
 }
 
-/// Builds a zenoh config: the file if given (routers, TLS, user/password), then the role's
-/// mode, the endpoints of the flags, and multicast and gossip scouting off whatever the
-/// file says. A client never listens: it reaches everyone through its router.
+/// Builds a zenoh config: the files if given (routers, TLS, user/password), each layered
+/// on the one before, then the role's mode, the endpoints of the flags, and multicast and
+/// gossip scouting off whatever the files say. A client never listens: it reaches everyone
+/// through its router.
 pub fn config(args: &ConnectArgs, mode: &str) -> Result<zenoh::Config, NetError> {
-    let mut c = match &args.zenoh_config {
-        Some(p) => zenoh::Config::from_file(p).map_err(|e| NetError::Config(format!("{}: {e}", p.display())))?,
-        None => zenoh::Config::default(),
-    };
+    let mut c = zenoh::Config::default();
+    for (n, p) in args.zenoh_config.iter().enumerate() {
+        let bad = |e: String| NetError::Config(format!("{}: {e}", p.display()));
+        if n == 0 {
+            c = zenoh::Config::from_file(p).map_err(|e| bad(e.to_string()))?;
+            continue;
+        }
+        let text = std::fs::read_to_string(p).map_err(|e| bad(format!("cannot read: {e}")))?;
+        let v: serde_json::Value = json5::from_str(&text).map_err(|e| bad(e.to_string()))?;
+        layer(&mut c, &v).map_err(bad)?;
+    }
     let set = |c: &mut zenoh::Config, k: &str, v: String| {
         c.insert_json5(k, &v).map_err(|e| NetError::Config(format!("{k}: {e}")))
     };
@@ -91,6 +101,26 @@ pub fn config(args: &ConnectArgs, mode: &str) -> Result<zenoh::Config, NetError>
         set(&mut c, "listen/endpoints", json_list(&args.listen))?;
     }
     Ok(c)
+}
+
+/// Sets every leaf of a JSON object (a zenoh configuration fragment) in `c`, by its path:
+/// `{transport: {auth: {usrpwd: {user: "a"}}}}` sets `transport/auth/usrpwd/user`. Arrays
+/// are leaves, so a later list replaces an earlier one whole.
+pub fn layer(c: &mut zenoh::Config, v: &serde_json::Value) -> Result<(), String> {
+    fn walk(c: &mut zenoh::Config, path: &str, v: &serde_json::Value) -> Result<(), String> {
+        match v {
+            serde_json::Value::Object(m) if !m.is_empty() => {
+                for (k, v) in m {
+                    let p = if path.is_empty() { k.clone() } else { format!("{path}/{k}") };
+                    walk(c, &p, v)?;
+                }
+                Ok(())
+            }
+            _ if path.is_empty() => Err("expected an object".into()),
+            _ => c.insert_json5(path, &v.to_string()).map_err(|e| format!("{path}: {e}")),
+        }
+    }
+    walk(c, "", v)
 }
 
 /// The endpoint a process on the same host uses to reach a listener: a wildcard address

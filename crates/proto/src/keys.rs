@@ -29,6 +29,10 @@ impl Keys {
     fn k(&self, rest: &str) -> String {
         format!("{}/{rest}", self.root)
     }
+    /// Every key of the run.
+    pub fn all(&self) -> String {
+        self.k("**")
+    }
     pub fn config(&self) -> String {
         self.k("config")
     }

@@ -30,7 +30,9 @@ pub struct Children {
 pub struct Spawn<'a> {
     pub run_id: &'a str,
     pub endpoint: &'a str,
-    pub zenoh_config: Option<&'a Path>,
+    /// The run's own zenoh files, then (closed runs) the child's credentials from here.
+    pub zenoh_config: &'a [std::path::PathBuf],
+    pub access: Option<&'a Path>,
     pub logs: &'a Path,
 }
 
@@ -47,8 +49,11 @@ impl Children {
             .stdout(Stdio::null())
             .stderr(log)
             .process_group(0);
-        if let Some(z) = how.zenoh_config {
+        for z in how.zenoh_config {
             cmd.arg("--zenoh-config").arg(z);
+        }
+        if let Some(dir) = how.access {
+            cmd.arg("--zenoh-config").arg(dir.join(format!("{who}.json5")));
         }
         self.procs.push((who, cmd.spawn()?));
         Ok(())

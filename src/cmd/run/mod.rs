@@ -6,6 +6,11 @@
 //! tick 0, writes the output files as rows arrive, and stops the swarm with the ladder
 //! stop message → SIGTERM → SIGKILL, reaping every child before it exits.
 //!
+//! A run is closed by default: it writes per-run credentials and access rules to
+//! `RUN_DIR/access/` ([`decswarm_net::access`]) before its router opens, the router admits
+//! only those users and lets each put and read only its own keys, and every local child
+//! gets its own credentials. `--open` opts out.
+//!
 //! Files: [`children`] (spawning and the stop ladder), [`join`] (`--remote` and the wait
 //! for the tokens), [`faults`], [`outputs`] (every file but the summary), [`summary`].
 
@@ -17,7 +22,7 @@ mod summary;
 
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use decswarm_core::ids::{AgentId, EndReason, Role};
@@ -48,6 +53,11 @@ pub struct Args {
     /// They start with `decswarm agent uav --id 3 --run RUN_ID --connect ENDPOINT`.
     #[arg(long)]
     remote: Option<String>,
+    /// UNSAFE: run without authentication and access control, so that any client that
+    /// reaches the router can join, stop or steer the run. Needed with an external router
+    /// (`--connect`), which enforces its own rules.
+    #[arg(long)]
+    open: bool,
     /// How long to wait for every agent's liveliness token, in seconds.
     #[arg(long, default_value_t = 60.0)]
     join_timeout: f64,
@@ -80,6 +90,12 @@ pub fn run(args: Args) -> Result<(), CmdError> {
         None => format!("{:08x}", rand::random::<u32>()),
     };
     let join_timeout = decswarm_net::seconds("--join-timeout", args.join_timeout).map_err(CmdError::input)?;
+    if !args.net.connect.is_empty() && !args.open {
+        return Err(CmdError::input(
+            "--connect runs through an external router, which enforces its own access rules, not the run's: \
+             add --open to run through it (the run is then only as closed as that router)",
+        ));
+    }
     let remote = match &args.remote {
         Some(r) => join::parse_remote(r, &sc).map_err(CmdError::input)?,
         None => BTreeSet::new(),
@@ -94,6 +110,13 @@ pub fn run(args: Args) -> Result<(), CmdError> {
     super::role(orchestrate(Plan { args, sc, reply, run_id, out, remote, join_timeout }))
 }
 
+impl Plan {
+    /// Where a closed run keeps its credentials and rules; None for an `--open` run.
+    fn access_dir(&self) -> Option<PathBuf> {
+        (!self.args.open).then(|| self.out.join("access"))
+    }
+}
+
 /// The processes of a run: the world, then the agents.
 fn processes(sc: &Scenario) -> Vec<AgentId> {
     let mut v = vec![AgentId::WORLD];
@@ -103,15 +126,20 @@ fn processes(sc: &Scenario) -> Vec<AgentId> {
 
 /// The session: the embedded router, on a free loopback port unless --listen says
 /// otherwise; or a client of an external router given with --connect. Returns it with the
-/// endpoint the children (and remote agents) use.
-async fn open_session(net: &ConnectArgs) -> anyhow::Result<(Session, String)> {
+/// endpoint the children (and remote agents) use. A closed run's router takes the rules of
+/// its access directory.
+async fn open_session(net: &ConnectArgs, access: Option<&Path>) -> anyhow::Result<(Session, String)> {
     let mut net = net.clone();
     let external = !net.connect.is_empty();
     if net.listen.is_empty() && !external {
         net.listen = vec![format!("tcp/127.0.0.1:{}", decswarm_net::free_loopback_port()?)];
     }
     let endpoint = if external { net.connect[0].clone() } else { net.listen[0].clone() };
-    let session = decswarm_net::open(decswarm_net::config(&net, if external { "client" } else { "router" })?).await?;
+    let mut config = decswarm_net::config(&net, if external { "client" } else { "router" })?;
+    if let Some(dir) = access {
+        decswarm_net::access::close(&mut config, dir, decswarm_net::access::Side::Run)?;
+    }
+    let session = decswarm_net::open(config).await?;
     Ok((session, endpoint))
 }
 
@@ -125,7 +153,11 @@ async fn orchestrate(p: Plan) -> anyhow::Result<()> {
     let t0 = Instant::now();
     let keys = Keys::new(&p.run_id);
     std::fs::create_dir_all(p.out.join("logs"))?;
-    let (session, endpoint) = open_session(&p.args.net).await?;
+    let access = p.access_dir();
+    if let Some(dir) = &access {
+        decswarm_net::access::write(dir, &p.run_id, &processes(&p.sc), decswarm_net::access::Reads::of(&p.sc))?;
+    }
+    let (session, endpoint) = open_session(&p.args.net, access.as_deref()).await?;
     say(&format!("run {} at {endpoint}", p.run_id));
 
     let queryable = session.declare_queryable(keys.config()).await.map_err(anyhow::Error::msg)?;
@@ -140,6 +172,10 @@ async fn orchestrate(p: Plan) -> anyhow::Result<()> {
     let metrics = session.declare_subscriber(keys.metrics_all()).await.map_err(anyhow::Error::msg)?;
     let inject = session.declare_queryable(keys.inject()).await.map_err(anyhow::Error::msg)?;
     let mut out = Outputs::create(&p.out, &p.sc, &p.reply.edges)?;
+    out.event(&match &access {
+        Some(dir) => json!({"event": "access", "closed": true, "dir": dir}),
+        None => json!({"event": "access", "closed": false}),
+    })?;
 
     let mut children = Children::default();
     if let Err(e) = start_swarm(&p, &keys, &endpoint, &alive, &inject, &mut children, &mut out).await {
@@ -219,11 +255,13 @@ async fn start_swarm(
     out: &mut Outputs,
 ) -> anyhow::Result<()> {
     let child_endpoint = decswarm_net::local_endpoint(endpoint);
+    let access = p.access_dir();
     let logs = p.out.join("logs");
     let how = Spawn {
         run_id: &p.run_id,
         endpoint: &child_endpoint,
-        zenoh_config: p.args.net.zenoh_config.as_deref(),
+        zenoh_config: &p.args.net.zenoh_config,
+        access: access.as_deref(),
         logs: &logs,
     };
     for who in processes(&p.sc).into_iter().filter(|a| !p.remote.contains(a)) {
@@ -235,6 +273,9 @@ async fn start_swarm(
     if !p.remote.is_empty() {
         let list: Vec<String> = p.remote.iter().map(AgentId::to_string).collect();
         say(&format!("waiting for remote agents: {}", list.join(", ")));
+        if let Some(dir) = &access {
+            say(&format!("each starts with --zenoh-config {}/<agent>.json5, its own credentials", dir.display()));
+        }
         out.event(&json!({"event": "remote", "agents": list, "endpoint": endpoint}))?;
     }
     let join =

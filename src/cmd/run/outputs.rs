@@ -70,6 +70,8 @@ impl Outputs {
 
     /// One line of `events.jsonl`, flushed.
     pub fn event(&mut self, ev: &serde_json::Value) -> std::io::Result<()> {
+        let mut ev = ev.clone();
+        truncate_strings(&mut ev);
         writeln!(self.events, "{ev}")
             .and_then(|()| self.events.flush())
             .map_err(|e| named(e, &self.dir, "events.jsonl"))
@@ -188,5 +190,33 @@ impl Outputs {
     pub fn flush(&mut self) -> std::io::Result<()> {
         self.ticks.flush()?;
         self.events.flush()
+    }
+}
+
+/// The longest string an `events.jsonl` value keeps, in characters: a message quoted from
+/// the wire (an error, a name) never makes a line grow without bound.
+const MAX_EVENT_STRING: usize = 256;
+
+fn truncate_strings(v: &mut serde_json::Value) {
+    match v {
+        serde_json::Value::String(s) if s.chars().count() > MAX_EVENT_STRING => {
+            let cut: String = s.chars().take(MAX_EVENT_STRING).collect();
+            *s = format!("{cut}…");
+        }
+        serde_json::Value::Array(a) => a.iter_mut().for_each(truncate_strings),
+        serde_json::Value::Object(m) => m.values_mut().for_each(truncate_strings),
+        _ => {}
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn event_strings_are_cut_to_a_bound() {
+        let mut v = serde_json::json!({"error": "x".repeat(10_000), "list": ["y".repeat(300), "short"]});
+        super::truncate_strings(&mut v);
+        assert_eq!(v["error"].as_str().unwrap().chars().count(), super::MAX_EVENT_STRING + 1);
+        assert_eq!(v["list"][0].as_str().unwrap().chars().count(), super::MAX_EVENT_STRING + 1);
+        assert_eq!(v["list"][1], "short");
     }
 }

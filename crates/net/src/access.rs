@@ -1,0 +1,327 @@
+//! Closed runs: per-run credentials and zenoh's own access control.
+//!
+//! A run writes its access directory, `RUN_DIR/access/`, before its router opens:
+//!
+//! - `users.txt`: one `user:password` line per user, the router's user/password dictionary;
+//! - `<agent>.json5` (`uav-3.json5`, `world-0.json5`, …) and `inject.json5`: a zenoh client
+//!   configuration holding that user's credentials, and nothing else;
+//! - `run-router.json5`: the run's own router: its zenoh id, and `access_control` with
+//!   `default_permission: "deny"` and one policy per user;
+//! - `router.json5`: the same rules for a host router (`decswarm router --access
+//!   RUN_DIR/access`) that logs in to the run's router as the `router` user, whose
+//!   credentials it holds. It trusts its upstream, the run's router, by that router's
+//!   zenoh id: usrpwd authenticates only the side that connects, so the upstream link
+//!   carries no user name. A zenoh id is a claim, not a proof; zenoh refuses a second
+//!   session with the id of one that is up, but a user of the host router that claims it
+//!   while the upstream link is down would get the upstream's rights there. Mutual TLS
+//!   with `cert_common_names` subjects would close that; until then, agents that connect
+//!   straight to the run's router are bound by their rules whatever they claim.
+//!
+//! Every file is mode 0600, the directory 0700. Passwords are 128 random bits.
+//!
+//! What each user may do, under `swarm/<run>/` (`R`); ingress is what the user sends, egress
+//! what the router passes to it:
+//!
+//! | user | puts | subscribes to (and receives) |
+//! |---|---|---|
+//! | `uav-i` | `uav/i/state`, `uav/i/control` | `uav/i/nav`, `uav/*/state`, `central/plan` |
+//! | `sensor-i` | `sensor/i/estimate`, `sensor/i/ack` | `sensor/i/meas` (every sensor's under the centralized bound, which hears all), `sensor/*/estimate` |
+//! | `central-0` | `central/plan` | `uav/*/state` |
+//! | `world-0` | `uav/*/nav`, `sensor/*/meas`, `metrics/world/0` | `uav/*/control`, `sensor/*/ack` |
+//! | every agent | `metrics/<role>/<i>/errors`, token `alive/<role>/<i>` | `ctl`, `config` (query), tokens `alive/**` |
+//! | `inject` | (queries `ctl/inject` only) | its replies |
+//! | `router` | everything under `R` (a host router, which enforces these rules on its own clients) | |
+//!
+//! The orchestrator is the embedded router's own session, which zenoh does not filter:
+//! only it puts `ctl` and answers `config` and `ctl/inject`. Declarations (which keys have
+//! subscribers and queryables) pass to every agent, as they carry no data.
+
+use std::io::{Read, Write};
+use std::os::unix::fs::{DirBuilderExt, OpenOptionsExt};
+use std::path::{Path, PathBuf};
+
+use decswarm_core::ids::{AgentId, Role};
+use decswarm_proto::Keys;
+use serde_json::{json, Value};
+
+use crate::NetError;
+
+/// The `decswarm inject` user: it may only query `ctl/inject`.
+pub const INJECT: &str = "inject";
+/// A host router's user: it may do anything under the run's root.
+pub const ROUTER: &str = "router";
+
+/// Who a set of credentials belongs to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum User {
+    Agent(AgentId),
+    Inject,
+    Router,
+}
+
+impl User {
+    pub fn name(self) -> String {
+        match self {
+            User::Agent(a) => a.to_string(),
+            User::Inject => INJECT.into(),
+            User::Router => ROUTER.into(),
+        }
+    }
+}
+
+/// One permission: a message kind in one direction, on some key expressions.
+struct Grant {
+    flow: &'static str,
+    message: &'static str,
+    keys: Vec<String>,
+}
+
+fn grant(flow: &'static str, message: &'static str, keys: &[String]) -> Grant {
+    Grant { flow, message, keys: keys.to_vec() }
+}
+
+/// What a run's roles read beyond the usual: the centralized fusion bound, whose every
+/// sensor hears every measurement.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Reads {
+    pub sensors_hear_all: bool,
+}
+
+impl Reads {
+    pub fn of(sc: &decswarm_core::scenario::Scenario) -> Self {
+        let central = sc.mission == decswarm_core::scenario::Mission::Fusion
+            && sc.fusion.algorithm == decswarm_core::fusion::FusionRule::Centralized;
+        Reads { sensors_hear_all: central }
+    }
+}
+
+/// What a user may send (ingress) and receive (egress). See the module's table.
+fn grants(user: User, k: &Keys, reads: Reads) -> Vec<Grant> {
+    const IN: &str = "ingress";
+    const OUT: &str = "egress";
+    let all = k.all();
+    let agent = match user {
+        User::Router => {
+            let messages = [
+                "put",
+                "delete",
+                "declare_subscriber",
+                "query",
+                "declare_queryable",
+                "reply",
+                "liveliness_token",
+                "declare_liveliness_subscriber",
+                "liveliness_query",
+            ];
+            return [IN, OUT]
+                .into_iter()
+                .flat_map(|f| messages.into_iter().map(move |m| (f, m)))
+                .map(|(f, m)| grant(f, m, std::slice::from_ref(&all)))
+                .collect();
+        }
+        User::Inject => {
+            let inject = [k.inject()];
+            return vec![
+                grant(IN, "query", &inject),
+                grant(OUT, "reply", &inject),
+                grant(OUT, "declare_queryable", &inject),
+            ];
+        }
+        User::Agent(a) => a,
+    };
+    let i = agent.index;
+    // (puts, subscriptions) of the role.
+    let (puts, reads): (Vec<String>, Vec<String>) = match agent.role {
+        Role::Uav => (vec![k.state(i), k.control(i)], vec![k.nav(i), k.state_all(), k.plan()]),
+        Role::Sensor => {
+            let meas = if reads.sensors_hear_all { k.meas_all() } else { k.meas(i) };
+            (vec![k.estimate(i), k.ack(i)], vec![meas, k.estimate_all()])
+        }
+        Role::Central => (vec![k.plan()], vec![k.state_all()]),
+        Role::World => (vec![k.nav_all(), k.meas_all(), k.world_report()], vec![k.control_all(), k.ack_all()]),
+    };
+    let mut puts = puts;
+    puts.push(k.errors(agent));
+    let mut subs = reads.clone();
+    subs.push(k.ctl());
+    let mut received = reads;
+    received.push(k.ctl());
+    let alive = [k.alive_all()];
+    vec![
+        grant(IN, "put", &puts),
+        grant(IN, "declare_subscriber", &subs),
+        grant(IN, "liveliness_token", &[k.alive(agent)]),
+        grant(IN, "declare_liveliness_subscriber", &alive),
+        grant(IN, "liveliness_query", &alive),
+        grant(IN, "query", &[k.config()]),
+        grant(OUT, "put", &received),
+        grant(OUT, "reply", &[k.config()]),
+        grant(OUT, "liveliness_token", &alive),
+        grant(OUT, "declare_subscriber", std::slice::from_ref(&all)),
+        grant(OUT, "declare_queryable", std::slice::from_ref(&all)),
+    ]
+}
+
+/// The `access_control` section for these users: default deny, one subject (by username)
+/// and one policy per user; with `upstream`, also a subject of that zenoh id with the
+/// `router` user's rights (a host router's link to the run's router).
+pub fn access_control(users: &[User], keys: &Keys, reads: Reads, upstream: Option<&str>) -> Value {
+    let (mut rules, mut subjects, mut policies) = (vec![], vec![], vec![]);
+    if let Some(zid) = upstream {
+        let ids: Vec<String> = (0..grants(User::Router, keys, reads).len()).map(|j| format!("{ROUTER}/{j}")).collect();
+        subjects.push(json!({"id": "upstream", "zids": [zid]}));
+        policies.push(json!({"id": "upstream", "rules": ids, "subjects": ["upstream"]}));
+    }
+    for &u in users {
+        let name = u.name();
+        let mut ids = vec![];
+        for (j, g) in grants(u, keys, reads).into_iter().enumerate() {
+            let id = format!("{name}/{j}");
+            rules.push(json!({"id": id, "messages": [g.message], "flows": [g.flow], "permission": "allow",
+                "key_exprs": g.keys}));
+            ids.push(id);
+        }
+        subjects.push(json!({"id": name, "usernames": [name]}));
+        policies.push(json!({"id": name, "rules": ids, "subjects": [name]}));
+    }
+    json!({"enabled": true, "default_permission": "deny", "rules": rules, "subjects": subjects,
+        "policies": policies})
+}
+
+/// Every user of a run with these agents: the agents, `inject` and `router`.
+pub fn users(agents: &[AgentId]) -> Vec<User> {
+    let mut v: Vec<User> = agents.iter().copied().map(User::Agent).collect();
+    v.extend([User::Inject, User::Router]);
+    v
+}
+
+fn password() -> std::io::Result<String> {
+    let mut b = [0u8; 16];
+    std::fs::File::open("/dev/urandom")?.read_exact(&mut b)?;
+    Ok(b.iter().map(|x| format!("{x:02x}")).collect())
+}
+
+/// Writes a file only its owner can read.
+fn private(path: &Path, text: &str) -> std::io::Result<()> {
+    let mut f = std::fs::OpenOptions::new().write(true).create(true).truncate(true).mode(0o600).open(path)?;
+    f.write_all(text.as_bytes())
+}
+
+/// A client configuration holding one user's credentials.
+fn client_file(user: &str, password: &str) -> String {
+    let v = json!({"transport": {"auth": {"usrpwd": {"user": user, "password": password}}}});
+    format!("// decswarm: the credentials of `{user}` for this run only. Keep it private.\n{v:#}\n")
+}
+
+/// Writes a run's access directory (see the module doc) and returns its path.
+pub fn write(dir: &Path, run_id: &str, agents: &[AgentId], reads: Reads) -> std::io::Result<PathBuf> {
+    std::fs::DirBuilder::new().recursive(true).mode(0o700).create(dir)?;
+    let keys = Keys::new(run_id);
+    let users = users(agents);
+    let mut dictionary = String::new();
+    let mut router_password = String::new();
+    for &u in &users {
+        let (name, pw) = (u.name(), password()?);
+        dictionary.push_str(&format!("{name}:{pw}\n"));
+        if u == User::Router {
+            router_password = pw.clone();
+        }
+        private(&dir.join(format!("{name}.json5")), &client_file(&name, &pw))?;
+    }
+    private(&dir.join("users.txt"), &dictionary)?;
+    // A zenoh id: 16 random bytes in hex, never all zero.
+    let zid = format!("1{}", &password()?[1..]);
+    let run_router = json!({"id": zid, "access_control": access_control(&users, &keys, reads, None)});
+    let text = format!("// decswarm: run {run_id}'s router and its access rules.\n{run_router:#}\n");
+    private(&dir.join("run-router.json5"), &text)?;
+    let router = json!({
+        "transport": {"auth": {"usrpwd": {"user": ROUTER, "password": router_password}}},
+        "access_control": access_control(&users, &keys, reads, Some(&zid)),
+    });
+    let text = format!("// decswarm: run {run_id}'s access rules, for a host router.\n{router:#}\n");
+    private(&dir.join("router.json5"), &text)?;
+    Ok(dir.to_path_buf())
+}
+
+/// Which router a configuration is closed for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Side {
+    /// The run's own router (the orchestrator's).
+    Run,
+    /// A host router that connects to the run's router.
+    Host,
+}
+
+/// Closes a router's configuration with a run's access directory: the dictionary of
+/// `users.txt` checks every session that opens, and the rules of `run-router.json5` (the
+/// run's router) or `router.json5` (a host router) apply to each by its user name.
+pub fn close(config: &mut zenoh::Config, dir: &Path, side: Side) -> Result<(), NetError> {
+    let rules = dir.join(match side {
+        Side::Run => "run-router.json5",
+        Side::Host => "router.json5",
+    });
+    let text = std::fs::read_to_string(&rules).map_err(|e| {
+        NetError::Config(format!("{}: cannot read: {e} (is it a run's access directory?)", rules.display()))
+    })?;
+    let v: Value = json5::from_str(&text).map_err(|e| NetError::Config(format!("{}: {e}", rules.display())))?;
+    crate::layer(config, &v).map_err(|e| NetError::Config(format!("{}: {e}", rules.display())))?;
+    let users = std::path::absolute(dir.join("users.txt")).map_err(|e| NetError::Config(e.to_string()))?;
+    crate::layer(config, &json!({"transport": {"auth": {"usrpwd": {"dictionary_file": users}}}}))
+        .map_err(NetError::Config)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rules_of(v: &Value, user: &str) -> Vec<(String, String, Vec<String>)> {
+        v["rules"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|r| r["id"].as_str().unwrap().starts_with(&format!("{user}/")))
+            .map(|r| {
+                let keys = r["key_exprs"].as_array().unwrap().iter().map(|k| k.as_str().unwrap().to_string());
+                (r["flows"][0].as_str().unwrap().into(), r["messages"][0].as_str().unwrap().into(), keys.collect())
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_uav_may_put_only_its_own_keys_and_zenoh_takes_the_rules() {
+        let keys = Keys::new("r1");
+        let agents = [AgentId::WORLD, AgentId::uav(0), AgentId::uav(3)];
+        let v = access_control(&users(&agents), &keys, Reads::default(), None);
+        let r = rules_of(&v, "uav-3");
+        let puts: Vec<&String> = r.iter().filter(|(f, m, _)| f == "ingress" && m == "put").flat_map(|g| &g.2).collect();
+        assert_eq!(puts, ["swarm/r1/uav/3/state", "swarm/r1/uav/3/control", "swarm/r1/metrics/uav/3/errors"]);
+        let ingress: Vec<&String> = r.iter().filter(|(f, _, _)| f == "ingress").flat_map(|g| &g.2).collect();
+        assert!(!ingress.iter().any(|k| k.contains("/uav/0/")), "nothing of uav-0's: {ingress:?}");
+        let inject = rules_of(&v, "inject");
+        assert_eq!(inject.len(), 3, "{inject:?}");
+        // zenoh accepts the section, with default deny.
+        let mut c = zenoh::Config::default();
+        crate::layer(&mut c, &json!({ "access_control": v })).unwrap();
+    }
+
+    #[test]
+    fn the_access_directory_is_private_and_closes_a_router_config() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = std::env::temp_dir().join(format!("decswarm-access-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        write(&dir, "r2", &[AgentId::WORLD, AgentId::uav(0)], Reads::default()).unwrap();
+        for f in ["users.txt", "router.json5", "run-router.json5", "uav-0.json5", "world-0.json5", "inject.json5"] {
+            let mode = std::fs::metadata(dir.join(f)).unwrap().permissions().mode() & 0o777;
+            assert_eq!(mode, 0o600, "{f}");
+        }
+        let users = std::fs::read_to_string(dir.join("users.txt")).unwrap();
+        assert_eq!(users.lines().count(), 4, "world, uav-0, inject, router");
+        // A client file is a zenoh configuration as it stands.
+        zenoh::Config::from_file(dir.join("uav-0.json5")).unwrap();
+        for side in [Side::Run, Side::Host] {
+            let mut c = zenoh::Config::default();
+            close(&mut c, &dir, side).unwrap();
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
