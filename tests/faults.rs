@@ -302,3 +302,28 @@ fn a_write_error_mid_run_stops_the_swarm_reaps_every_child_and_names_the_file() 
     assert_eq!((s.end_reason, s.interrupted), (EndReason::Failed, true), "{s:?}");
     assert!(processes_with(&run_id).is_empty(), "every child reaped");
 }
+
+#[test]
+fn a_panic_in_a_receive_callback_is_a_death_not_a_deaf_process() {
+    let dir = tmpdir("panic");
+    let sc = variant("formation-circle.toml", &dir, &[("max_ticks", "40")]);
+    let out = dir.join("out");
+    // uav-3 panics inside its zenoh navigation callback at tick 10 (see agents/src/uav.rs).
+    let child = Command::new(bin())
+        .args(["run", sc.to_str().unwrap(), "--out", out.to_str().unwrap()])
+        .env("DECSWARM_PANIC", "uav-3@10")
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let f = wait(child, &out, T);
+    assert_eq!(f.code, 0, "{}", f.stderr);
+    let s = f.summary();
+    let dead: Vec<String> = s.deaths.iter().map(|d| format!("{}@{}", d.id, d.tick)).collect();
+    assert_eq!(dead, ["uav-3@10"], "the panic is seen as a death in its tick: {s:?}");
+    assert_eq!(s.ticks, 40, "the survivors fly on: {s:?}");
+    assert!(s.deadline_misses <= 1, "no deaf process for the world to wait on: {s:?}");
+    let log = std::fs::read_to_string(out.join("logs").join("uav-3.log")).unwrap();
+    assert!(log.contains("a panic on purpose"), "{log}");
+}

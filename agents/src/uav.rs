@@ -49,6 +49,17 @@ struct Uav {
     /// When the agent's task next looks at the timers; a callback that needs it sooner
     /// wakes it.
     armed: Instant,
+    /// A panic on purpose in the navigation callback at this tick (`DECSWARM_PANIC`).
+    panic_at: Option<u64>,
+}
+
+/// `DECSWARM_PANIC=uav-3@5` makes uav-3 panic inside its zenoh navigation callback at
+/// tick 5: a check, from the environment and never from the wire, that a panic in a
+/// callback ends the process, so that the run records a death.
+fn panic_at(me: usize) -> Option<u64> {
+    let v = std::env::var("DECSWARM_PANIC").ok()?;
+    let (who, tick) = v.split_once('@')?;
+    (who.parse::<AgentId>().ok()? == AgentId::uav(me)).then(|| tick.parse().ok()).flatten()
 }
 
 /// How often the agent's task wakes at the latest (error reports go out this often).
@@ -73,6 +84,9 @@ impl Uav {
             return None;
         }
         self.cur = Some(n.tick);
+        if self.panic_at == Some(n.tick) {
+            panic!("DECSWARM_PANIC: a panic on purpose at tick {}", n.tick);
+        }
         if let Some(m) = &n.meas {
             let z = Vector2::new(m.z[0], m.z[1]);
             let r = from_row_major(&m.r);
@@ -246,6 +260,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         dead: BTreeSet::new(),
         stop: false,
         armed: Instant::now(),
+        panic_at: panic_at(me),
     }));
     let wake = Arc::new(Notify::new());
     let _subs = subscribe(session, keys, me, &uav, &pubs, &wake).await?;
