@@ -35,6 +35,8 @@ const REPRODUCIBLE: &[&str] = &[
     "min_pairwise_distance_m",
     "min_pairwise_distance_sampled_m",
     "mean_pairwise_distance_m",
+    "t_f_lower_bound_s",
+    "target_max_range_m",
     "tracking_error_m",
     "fusion_error",
     "fusion_pos_rmse_m",
@@ -49,18 +51,18 @@ const REPRODUCIBLE: &[&str] = &[
 /// (launch file, ticks.csv, fusion.jsonl or "-", metrics.csv prefix, summary keys), 16 hex
 /// digits of each sha256.
 const GOLDEN: &[(&str, &str, &str, &str, &str)] = &[
-    ("formation-circle-central.toml", "59a802328a45c45b", "-", "1726d49ee57a2931", "6fdf96e63331a039"),
-    ("formation-circle.toml", "9d9accdd5d78ecf2", "-", "72d4a6805a040ef7", "3e90c4097092448c"),
-    ("formation-rectangle-central.toml", "19cd777f68e70910", "-", "4c3934a6787a7ea3", "7854020b8a7e188a"),
-    ("formation-rectangle.toml", "b3cf15af5f3c124d", "-", "112f3f255dcc997d", "555e284fdde2d3b4"),
-    ("formation-square-central.toml", "07446e8bfa2b6a75", "-", "34882d0685e15998", "a5f4917ec9eb7338"),
-    ("formation-square.toml", "2789ecd022cea94d", "-", "7e75d59722daeaae", "2623edd9566aea42"),
-    ("fusion-bayesian.toml", "bbdfeadf7276ef95", "2a525de4969dc684", "50485d65fa603a1c", "6c789bdabbd8ecc5"),
-    ("fusion-consensus.toml", "79c052f37fa6ecca", "8201cf0a4041566d", "6957ebda581b7ff8", "d5f7da550c069e58"),
-    ("tracking-multi-central.toml", "e2072a480b736091", "-", "e2021e45ffead20c", "669f1364b8ffa818"),
-    ("tracking-multi.toml", "d8a02f17975c0e3c", "-", "c72d3c19546715da", "dd9003232a4eb79d"),
-    ("tracking-single-central.toml", "ed4aa1e1f66bebca", "-", "2cf1075a32958c88", "85d6aee61dd88e23"),
-    ("tracking-single.toml", "b7b03676909d6772", "-", "58c6efdf61385d86", "b0512dc58a5982f9"),
+    ("formation-circle-central.toml", "59a802328a45c45b", "-", "1726d49ee57a2931", "92b2b04bf2047ccf"),
+    ("formation-circle.toml", "9d9accdd5d78ecf2", "-", "72d4a6805a040ef7", "d2f05cd0e14011e1"),
+    ("formation-rectangle-central.toml", "19cd777f68e70910", "-", "4c3934a6787a7ea3", "b66f593bc6dceda7"),
+    ("formation-rectangle.toml", "b3cf15af5f3c124d", "-", "112f3f255dcc997d", "4e2776749855dfe0"),
+    ("formation-square-central.toml", "07446e8bfa2b6a75", "-", "34882d0685e15998", "e6594cfa1d585ed7"),
+    ("formation-square.toml", "2789ecd022cea94d", "-", "7e75d59722daeaae", "6f078266e497382d"),
+    ("fusion-bayesian.toml", "993bbd10b70dafb0", "2fce4e9ac31b1e10", "9073449637c10c21", "542caefb58bc8a72"),
+    ("fusion-consensus.toml", "71fc4334b58b6680", "9c8d1a93bdecdfc3", "f3cd186a57a5ce15", "5050aa040fa157ac"),
+    ("tracking-multi-central.toml", "e2072a480b736091", "-", "e2021e45ffead20c", "ef569c12837e277c"),
+    ("tracking-multi.toml", "d8a02f17975c0e3c", "-", "c72d3c19546715da", "d9bd86d0523fea52"),
+    ("tracking-single-central.toml", "ed4aa1e1f66bebca", "-", "2cf1075a32958c88", "b0a68be5f19d623a"),
+    ("tracking-single.toml", "b7b03676909d6772", "-", "58c6efdf61385d86", "4493f22c0d047da6"),
 ];
 
 fn sha(bytes: &[u8]) -> String {

@@ -18,3 +18,43 @@ fn every_launch_file_parses() {
     }
     assert!(n >= 12, "{n} launch files");
 }
+
+/// Every fusion launch file's target stays inside the sensor field, within 2 × sensor_radius
+/// of its centre, for the whole run and for every seed a sweep gives it (1–10). The truth is
+/// stepped by the world's own code, with no processes.
+#[test]
+fn every_fusion_target_stays_in_the_sensor_field() {
+    use decswarm_core::scenario::Mission;
+    use decswarm_world::fusion::FusionWorld;
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("launch");
+    let mut checked = 0;
+    for e in std::fs::read_dir(&dir).unwrap().flatten() {
+        let p = e.path();
+        if p.extension().is_none_or(|x| x != "toml") {
+            continue;
+        }
+        let base = Scenario::from_toml_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+        if base.mission != Mission::Fusion {
+            continue;
+        }
+        for seed in 1..=10 {
+            let sc = Scenario { seed, ..base.clone() }.resolved();
+            let (c, r) = (sc.fusion.center, sc.fusion.sensor_radius);
+            let mut w = FusionWorld::new(&sc);
+            let dead = vec![false; w.n()];
+            let mut farthest: f64 = 0.0;
+            for k in 0..sc.max_ticks {
+                w.measurements(k, &dead);
+                let [x, y] = w.truth_pos();
+                farthest = farthest.max((x - c[0]).hypot(y - c[1]));
+            }
+            assert!(
+                farthest <= 2.0 * r,
+                "{} seed {seed}: the target goes {farthest:.1} m out, past 2 × {r} m",
+                p.display()
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked >= 20, "{checked} fusion runs checked");
+}

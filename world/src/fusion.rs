@@ -28,6 +28,7 @@ pub struct Scored {
 
 pub struct FusionWorld {
     dt: f64,
+    /// The truth's model: the filters' F, with the truth's own noise (`fusion.truth_q`).
     model: TargetModel,
     noise: SensorNoise,
     m: usize,
@@ -43,7 +44,7 @@ pub struct FusionWorld {
 impl FusionWorld {
     pub fn new(sc: &Scenario) -> Self {
         let f = &sc.fusion;
-        let model = TargetModel::new(f.target_model, sc.dt, f.q);
+        let model = TargetModel::new(f.target_model, sc.dt, f.truth_q);
         let x = model.state(f.target_start, f.target_velocity);
         let sensors = sc.sensor_positions();
         let n = sensors.len();
@@ -62,6 +63,11 @@ impl FusionWorld {
 
     pub fn n(&self) -> usize {
         self.sensors.len()
+    }
+
+    /// The target's true position.
+    pub fn truth_pos(&self) -> [f64; 2] {
+        [self.x[0], self.x[1]]
     }
 
     pub fn dt(&self) -> f64 {

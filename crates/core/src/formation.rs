@@ -224,8 +224,52 @@ pub fn hungarian(c: &[Vec<f64>]) -> Vec<usize> {
     a
 }
 
+/// The least time to cover `d` metres from speed `v0`, with acceleration at most `f_max`
+/// and speed at most `v_max`: full thrust to `v_max`, then cruise. Turning only adds time,
+/// so for a UAV `d` metres from its slot this is a lower bound on its arrival time:
+///
+/// t = (√(v0² + 2·f_max·d) − v0) / f_max            when d ≤ d_acc,
+/// t = t_acc + (d − d_acc) / v_max                   otherwise,
+///
+/// with t_acc = (v_max − v0) / f_max and d_acc = (v0 + v_max)·t_acc / 2.
+pub fn min_travel_time(d: f64, v0: f64, v_max: f64, f_max: f64) -> f64 {
+    let v0 = v0.clamp(0.0, v_max);
+    let d = d.max(0.0);
+    let t_acc = (v_max - v0) / f_max;
+    let d_acc = (v0 + v_max) * t_acc / 2.0;
+    if d <= d_acc {
+        ((v0 * v0 + 2.0 * f_max * d).sqrt() - v0) / f_max
+    } else {
+        t_acc + (d - d_acc) / v_max
+    }
+}
+
+/// A lower bound on T_f: the largest of every UAV's [`min_travel_time`] to within
+/// `tolerance` of its goal, from its start speed.
+pub fn t_f_lower_bound(starts: &[([f64; 2], f64)], goals: &[[f64; 2]], tolerance: f64, v_max: f64, f_max: f64) -> f64 {
+    starts
+        .iter()
+        .zip(goals)
+        .map(|(&(p, v0), g)| {
+            let d = (p[0] - g[0]).hypot(p[1] - g[1]) - tolerance;
+            min_travel_time(d, v0, v_max, f_max)
+        })
+        .fold(0.0, f64::max)
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_travel_time_bound_ramps_then_cruises() {
+        use super::min_travel_time;
+        // 5 → 20 m/s at 5 m/s² takes 3 s and 37.5 m; then 462.5 m at 20 m/s: 26.125 s.
+        assert!((min_travel_time(500.0, 5.0, 20.0, 5.0) - 26.125).abs() < 1e-12);
+        // Inside the ramp: 5 t + 2.5 t² = 10 at t = (√125 − 5)/5.
+        assert!((min_travel_time(10.0, 5.0, 20.0, 5.0) - (125f64.sqrt() - 5.0) / 5.0).abs() < 1e-12);
+        assert_eq!(min_travel_time(-3.0, 5.0, 20.0, 5.0), 0.0, "already there");
+        assert!((min_travel_time(40.0, 20.0, 20.0, 5.0) - 2.0).abs() < 1e-12, "at v_max from the start");
+    }
+
     use super::*;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;

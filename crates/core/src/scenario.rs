@@ -263,8 +263,15 @@ pub struct FusionSection {
     /// Explicit sensor positions; empty means evenly on the circle above. The resolved
     /// scenario always lists them, so another tool can recompute every filter.
     pub positions: Vec<[f64; 2]>,
+    /// The filters' model and their process-noise intensity q.
     pub target_model: TargetKind,
     pub q: f64,
+    /// The truth's own process-noise intensity, in the same model: 0 (the default) moves
+    /// the target at exactly constant velocity, the thesis's "constant velocity model",
+    /// so that it stays inside the sensor field. With the filters' q = 0.05 instead, the
+    /// jerk noise random-walked its speed until it left the field (12.6 km out after 300
+    /// ticks, seed 1). Ours: the thesis gives no value.
+    pub truth_q: f64,
     pub target_start: [f64; 2],
     pub target_velocity: [f64; 2],
     /// x̂₀ is the true start plus this offset in position; P₀ is diagonal.
@@ -288,6 +295,7 @@ impl Default for FusionSection {
             positions: vec![],
             target_model: TargetKind::Nca,
             q: 0.05,
+            truth_q: 0.0,
             target_start: [-100.0, -50.0],
             target_velocity: [2.0, 1.0],
             x0_offset: [5.0, -5.0],
@@ -457,6 +465,9 @@ impl FusionSection {
             return Err(format!("`fusion.alpha` must lie in [0, 1], found {}", f.alpha));
         }
         nonneg("fusion.q", f.q)?;
+        nonneg("fusion.truth_q", f.truth_q)?;
+        within("fusion.q", f.q, 0.0, 1e6)?;
+        within("fusion.truth_q", f.truth_q, 0.0, 1e6)?;
         pos("fusion.p0_pos", f.p0_pos)?;
         pos("fusion.p0_vel", f.p0_vel)?;
         pos("fusion.p0_acc", f.p0_acc)?;

@@ -47,6 +47,14 @@ pub struct Summary {
     #[serde(default)]
     pub min_pairwise_distance_sampled_m: Option<f64>,
     pub mean_pairwise_distance_m: Option<f64>,
+    /// Formation: the farthest UAV's least time to within the arrival tolerance of its
+    /// slot, at full thrust to v_max from its start speed in a straight line
+    /// (`decswarm_core::formation::t_f_lower_bound`). No run can arrive sooner.
+    #[serde(default)]
+    pub t_f_lower_bound_s: Option<f64>,
+    /// Fusion: the target's farthest distance from the sensor field's centre.
+    #[serde(default)]
+    pub target_max_range_m: Option<f64>,
     pub tracking_error_m: Option<f64>,
     /// The thesis's (1/Z)(1/n) Σ Σ ‖x̂ − x‖².
     pub fusion_error: Option<f64>,

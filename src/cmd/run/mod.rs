@@ -76,6 +76,8 @@ struct Plan {
     out: PathBuf,
     remote: BTreeSet<AgentId>,
     join_timeout: Duration,
+    /// Formation: no run can arrive sooner than this (see `Summary::t_f_lower_bound_s`).
+    t_f_bound: Option<f64>,
 }
 
 pub fn run(args: Args) -> Result<(), CmdError> {
@@ -107,7 +109,18 @@ pub fn run(args: Args) -> Result<(), CmdError> {
         observes: setup.observes.clone(),
         edges: setup.graph.edges().iter().map(|&(a, b)| (a as u32, b as u32)).collect(),
     };
-    super::role(orchestrate(Plan { args, sc, reply, run_id, out, remote, join_timeout }))
+    let t_f_bound = (sc.mission == decswarm_core::scenario::Mission::Formation).then(|| {
+        let k = &sc.uav.kinematics;
+        let starts: Vec<([f64; 2], f64)> = setup.uav_starts.iter().map(|u| (u.pos(), u.v)).collect();
+        decswarm_core::formation::t_f_lower_bound(
+            &starts,
+            &setup.goals,
+            sc.formation.arrive_tolerance,
+            k.v_max,
+            k.f_max,
+        )
+    });
+    super::role(orchestrate(Plan { args, sc, reply, run_id, out, remote, join_timeout, t_f_bound }))
 }
 
 impl Plan {
@@ -192,7 +205,7 @@ async fn orchestrate(p: Plan) -> anyhow::Result<()> {
         alive: &alive,
         children,
         out,
-        st: Stats::default(),
+        st: Stats::centred(p.sc.fusion.center),
         run_started: Instant::now(),
         deaths: vec![],
         own_errors: ErrorReport::default(),
@@ -230,6 +243,7 @@ async fn orchestrate(p: Plan) -> anyhow::Result<()> {
         own_errors: o.own_errors.clone(),
         agent_errors: std::mem::take(&mut o.agent_errors),
         startup_s,
+        t_f_lower_bound_s: p.t_f_bound,
         wall_s,
         ticking_s,
     };

@@ -25,6 +25,9 @@ pub struct Stats {
     fusion_pos: Vec<f64>,
     nees: Vec<f64>,
     misses: u64,
+    /// The fusion target's farthest distance from `center`.
+    target_range: Option<f64>,
+    center: [f64; 2],
     pub first_tick_at: Option<Instant>,
 }
 
@@ -43,6 +46,8 @@ impl Default for Stats {
             fusion_pos: vec![],
             nees: vec![],
             misses: 0,
+            target_range: None,
+            center: [0.0, 0.0],
             first_tick_at: None,
         }
     }
@@ -62,6 +67,11 @@ fn percentile(v: &[f64], q: f64) -> Option<f64> {
 }
 
 impl Stats {
+    /// Empty, with the sensor field's centre for the fusion target's range.
+    pub fn centred(center: [f64; 2]) -> Self {
+        Stats { center, ..Stats::default() }
+    }
+
     pub fn add(&mut self, r: &TickReport) {
         self.first_tick_at.get_or_insert_with(Instant::now);
         self.ticks = r.tick + 1;
@@ -78,7 +88,9 @@ impl Stats {
                 self.track.extend(*tracking_err_m);
                 *separation
             }
-            MissionTick::Fusion { sq_err, pos_sq_err, nees, .. } => {
+            MissionTick::Fusion { truth, sq_err, pos_sq_err, nees, .. } => {
+                let r = (truth[0] - self.center[0]).hypot(truth[1] - self.center[1]);
+                self.target_range = Some(self.target_range.map_or(r, |m| m.max(r)));
                 self.fusion_sq.extend(*sq_err);
                 self.fusion_pos.extend(*pos_sq_err);
                 self.nees.extend(*nees);
@@ -111,6 +123,7 @@ pub struct Ending {
     pub own_errors: ErrorReport,
     pub agent_errors: BTreeMap<String, ErrorReport>,
     pub startup_s: f64,
+    pub t_f_lower_bound_s: Option<f64>,
     /// From the start message to the end of the loop.
     pub wall_s: f64,
     /// From the first tick's report to the end of the loop.
@@ -143,6 +156,8 @@ pub fn summary(sc: &Scenario, st: &Stats, e: Ending) -> Summary {
         min_pairwise_distance_m: st.min_segment.is_finite().then_some(st.min_segment),
         min_pairwise_distance_sampled_m: st.min_pair.is_finite().then_some(st.min_pair),
         mean_pairwise_distance_m: (st.mean_pair_n > 0).then(|| st.mean_pair_sum / st.mean_pair_n as f64),
+        t_f_lower_bound_s: e.t_f_lower_bound_s,
+        target_max_range_m: st.target_range,
         tracking_error_m: mean(&st.track),
         fusion_error: mean(&st.fusion_sq),
         fusion_pos_rmse_m: mean(&st.fusion_pos).map(f64::sqrt),
@@ -182,12 +197,14 @@ fn print_table(s: &serde_json::Value, out: &Path) {
         "t_c_ms",
         "t_c_p99_ms",
         "t_f_s",
+        "t_f_lower_bound_s",
         "min_pairwise_distance_m",
         "min_pairwise_distance_sampled_m",
         "mean_pairwise_distance_m",
         "tracking_error_m",
         "fusion_error",
         "nees",
+        "target_max_range_m",
         "deadline_misses",
         "startup_s",
         "ticks_per_s",
