@@ -3,7 +3,8 @@
 //! the commit that means it.
 //!
 //! Pinned per launch file: sha256 of `ticks.csv`, of `fusion.jsonl` (fusion runs), of
-//! `metrics.csv` without its wall-clock columns (`t_c_ms_mean`, `t_c_ms_max`, the last two),
+//! `metrics.csv` without its timing columns (`t_c_ms_mean`, `t_c_ms_max`, `t_c_cpu_ms_mean`,
+//! `t_c_cpu_ms_max`, the last four),
 //! and of the non-wall-clock keys of `summary.json` (the keys of [`REPRODUCIBLE`], as
 //! compact JSON in that order). `DECSWARM_GOLDEN_PRINT=1` prints the table for the current
 //! code instead of checking it.
@@ -79,7 +80,7 @@ fn hashes(out: &Path) -> (String, String, String, String) {
         .lines()
         .map(|l| {
             let cells: Vec<&str> = l.split(',').collect();
-            cells[..cells.len() - 2].join(",") + "\n"
+            cells[..cells.len() - 4].join(",") + "\n"
         })
         .collect();
     let s: serde_json::Value = serde_json::from_slice(&read("summary.json")).unwrap();

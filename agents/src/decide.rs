@@ -79,6 +79,7 @@ impl Decider {
     /// tick, solve NBO over them jointly, apply only the own first control.
     pub fn decide(&mut self, k: &Known) -> ControlMsg {
         let started = Instant::now();
+        let cpu = decswarm_net::thread_cpu_us();
         let nbrs = self.neighbours(k);
         let mut uavs = vec![k.state];
         uavs.extend(nbrs.iter().map(|i| state_of(&k.heard[i].state)));
@@ -100,6 +101,7 @@ impl Decider {
             f: c.f,
             phi: c.phi,
             solve_us: started.elapsed().as_secs_f64() * 1e6,
+            cpu_us: decswarm_net::thread_cpu_us() - cpu,
             status: wire_status(sol.status),
             neighbours: nbrs.iter().map(|&i| i as u32).collect(),
             estimate: k.kf.map(|e| [e.x[0], e.x[1]]),
@@ -197,6 +199,7 @@ impl CentralPlanner {
     /// Plans tick `tick` for the UAVs `ids` (their states in `latest`).
     pub fn plan(&mut self, tick: u64, ids: &[usize], latest: &HashMap<usize, UavStateMsg>) -> Plan {
         let started = Instant::now();
+        let cpu = decswarm_net::thread_cpu_us();
         let uavs: Vec<UavState> = ids.iter().map(|i| state_of(&latest[i].state)).collect();
         let sc = &self.sc;
         let objective = match sc.mission {
@@ -232,7 +235,8 @@ impl CentralPlanner {
         self.prev = Some((ids.to_vec(), sol.u.clone()));
         let controls =
             ids.iter().enumerate().map(|(m, &i)| (i as u32, [sol.controls[m][0].f, sol.controls[m][0].phi])).collect();
-        Plan { tick, controls, solve_us: started.elapsed().as_secs_f64() * 1e6, status: wire_status(sol.status) }
+        let (solve_us, cpu_us) = (started.elapsed().as_secs_f64() * 1e6, decswarm_net::thread_cpu_us() - cpu);
+        Plan { tick, controls, solve_us, cpu_us, status: wire_status(sol.status) }
     }
 }
 

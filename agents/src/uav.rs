@@ -191,6 +191,7 @@ impl Uav {
                     f: c[0],
                     phi: c[1],
                     solve_us: p.solve_us,
+                    cpu_us: p.cpu_us,
                     status: p.status,
                     neighbours: vec![],
                     estimate: self.kf.as_ref().map(|e| [e.x[0], e.x[1]]),

@@ -109,6 +109,7 @@ fn steered(keys: &Keys, n: usize, i: usize, nav: &Nav) -> Vec<(String, Vec<u8>)>
         f,
         phi: f,
         solve_us: 1.0,
+        cpu_us: 1.0,
         status: WireStatus::Converged,
         neighbours: vec![],
         estimate: None,
@@ -159,6 +160,7 @@ fn well_formed(keys: &Keys, n_uavs: usize, n_sensors: usize, ticks: &[u64]) -> V
                 f: 1e3,
                 phi: 1.0,
                 solve_us: 0.0,
+                cpu_us: 0.0,
                 status,
                 neighbours: vec![],
                 estimate: None,
@@ -167,7 +169,7 @@ fn well_formed(keys: &Keys, n_uavs: usize, n_sensors: usize, ticks: &[u64]) -> V
     }
     each_tick(&mut v, ticks, keys.plan(), |tick| {
         let controls = (0..n_uavs as u32).map(|i| (i, [1e3, 1.0])).collect();
-        encode(&Plan { tick, controls, solve_us: 0.0, status: WireStatus::Converged })
+        encode(&Plan { tick, controls, solve_us: 0.0, cpu_us: 0.0, status: WireStatus::Converged })
     });
     for i in 0..n_sensors {
         each_tick(&mut v, ticks, keys.meas(i), |tick| {
@@ -181,7 +183,7 @@ fn well_formed(keys: &Keys, n_uavs: usize, n_sensors: usize, ticks: &[u64]) -> V
     v.push((keys.ctl(), encode(&Ctl::FaultsApplied { tick: 0 })));
     each_tick(&mut v, ticks, keys.world_report(), |tick| {
         let mission = MissionTick::Formation { uavs: vec![], separation: None, arrived: true };
-        encode(&WorldReport::Tick { tick, t: 0.0, mission, solve_us: vec![], deadline_misses: 0 })
+        encode(&WorldReport::Tick { tick, t: 0.0, mission, solve_us: vec![], cpu_us: vec![], deadline_misses: 0 })
     });
     v
 }

@@ -46,6 +46,7 @@ pub struct Step {
     pub t: f64,
     pub mission: MissionTick,
     pub solve_us: Vec<f64>,
+    pub cpu_us: Vec<f64>,
     pub misses: u32,
 }
 
@@ -71,7 +72,7 @@ impl MissionWorld for UavWorld {
         let s = UavWorld::step(self, got, dead);
         let end = (s.arrived && self.stop_on_arrival()).then_some(EndReason::Arrived);
         let t = (k + 1) as f64 * self.dt();
-        (Step { t, mission: s.mission, solve_us: s.solve_us, misses: s.misses }, end)
+        (Step { t, mission: s.mission, solve_us: s.solve_us, cpu_us: s.cpu_us, misses: s.misses }, end)
     }
 }
 
@@ -95,7 +96,7 @@ impl MissionWorld for FusionWorld {
     }
     fn step(&mut self, k: u64, got: &HashMap<usize, SensorEstimate>, dead: &[bool]) -> (Step, Option<EndReason>) {
         let s = self.score(got, dead);
-        (Step { t: k as f64 * self.dt(), mission: s.mission, solve_us: vec![], misses: s.misses }, None)
+        (Step { t: k as f64 * self.dt(), mission: s.mission, solve_us: vec![], cpu_us: vec![], misses: s.misses }, None)
     }
 }
 
@@ -158,6 +159,7 @@ impl Driver<'_> {
                 t: step.t,
                 mission: step.mission,
                 solve_us: step.solve_us,
+                cpu_us: step.cpu_us,
                 deadline_misses: step.misses,
             };
             send(&report, &tick).await;

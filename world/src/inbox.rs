@@ -117,6 +117,7 @@ mod tests {
             f,
             phi: 0.0,
             solve_us: 1.0,
+            cpu_us: 1.0,
             status: WireStatus::Converged,
             neighbours: vec![],
             estimate: None,
@@ -132,7 +133,7 @@ mod tests {
         assert!(!b.take(Some(2), &control(9, 2)), "far ahead: stale");
         assert!(!b.take(Some(2), &control(u64::MAX, 2)), "the end of time: stale, no overflow");
         assert!(!b.take(Some(7), &control(5, 7)), "no such agent: stale");
-        assert!(!b.take(Some(0), b"\x02\xff"), "malformed");
+        assert!(!b.take(Some(0), &[decswarm_proto::WIRE_VERSION, 0xff]), "malformed");
         assert!(!b.take(Some(0), &control(5, 2)), "uav 0's key, uav 2's body: malformed");
         assert!(!b.take(Some(2), &control_f(5, 2, f64::NAN)), "a NaN control: malformed");
         assert!(!b.take(Some(2), &control_f(5, 2, f64::INFINITY)), "an infinite one too");

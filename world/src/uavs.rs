@@ -73,6 +73,7 @@ pub fn closest_pass(a0: [f64; 2], a1: [f64; 2], b0: [f64; 2], b1: [f64; 2]) -> f
 pub struct Stepped {
     pub mission: MissionTick,
     pub solve_us: Vec<f64>,
+    pub cpu_us: Vec<f64>,
     pub misses: u32,
     /// Formation only: every live UAV is within the tolerance of its goal.
     pub arrived: bool,
@@ -159,7 +160,7 @@ impl UavWorld {
     /// or holds its last one when none came; then the targets move.
     pub fn step(&mut self, got: &HashMap<usize, ControlMsg>, dead: &[bool]) -> Stepped {
         let mut misses = 0u32;
-        let mut solve_us = vec![];
+        let (mut solve_us, mut cpu_us) = (vec![], vec![]);
         let mut rows = Vec::with_capacity(self.n());
         let mut track_err = vec![];
         // The states at the start of the tick: each UAV flies a straight segment from here.
@@ -170,6 +171,7 @@ impl UavWorld {
                 Some(m) => {
                     neighbours = m.neighbours.clone();
                     solve_us.push(m.solve_us);
+                    cpu_us.push(m.cpu_us);
                     if let (Some(tg), Some(e)) = (&self.targets, m.estimate) {
                         let x = &tg.x[self.observed(i)];
                         track_err.push((e[0] - x[0]).hypot(e[1] - x[1]));
@@ -206,7 +208,7 @@ impl UavWorld {
                 (MissionTick::Tracking { uavs: rows, targets, separation, tracking_err_m }, false)
             }
         };
-        Stepped { mission, solve_us, misses, arrived }
+        Stepped { mission, solve_us, cpu_us, misses, arrived }
     }
 
     /// The live UAVs' pairwise distances: sampled at the end of the tick, and the closest
@@ -250,6 +252,7 @@ mod tests {
             f,
             phi: 0.0,
             solve_us: 10.0,
+            cpu_us: 9.0,
             status: WireStatus::Converged,
             neighbours: vec![1 - i],
             estimate: Some([0.0, 0.0]),

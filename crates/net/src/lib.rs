@@ -154,6 +154,19 @@ pub fn seconds(flag: &str, v: f64) -> Result<std::time::Duration, String> {
     }
 }
 
+/// The calling thread's CPU time so far, µs (`CLOCK_THREAD_CPUTIME_ID`): the difference
+/// over a solve is its T_c in CPU time, which other processes on the same cores do not
+/// inflate as they do wall time.
+pub fn thread_cpu_us() -> f64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes one timespec into the pointer it is given.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    if rc != 0 {
+        return 0.0;
+    }
+    ts.tv_sec as f64 * 1e6 + ts.tv_nsec as f64 / 1e3
+}
+
 /// A free TCP port on 127.0.0.1, found by binding port 0. The port is released again,
 /// so a caller retries on the rare race with another process.
 pub fn free_loopback_port() -> std::io::Result<u16> {

@@ -58,6 +58,8 @@ pub struct ControlMsg {
     pub phi: f64,
     /// Wall time of the control computation, µs (for centralized runs, the central solve).
     pub solve_us: f64,
+    /// CPU time of the thread that computed it, µs: what T_c is when processes share cores.
+    pub cpu_us: f64,
     pub status: WireStatus,
     /// Ids of the UAVs optimised jointly with this one.
     pub neighbours: Vec<u32>,
@@ -71,6 +73,7 @@ pub struct Plan {
     pub tick: u64,
     pub controls: Vec<(u32, [f64; 2])>,
     pub solve_us: f64,
+    pub cpu_us: f64,
     pub status: WireStatus,
 }
 
@@ -188,6 +191,8 @@ pub enum WorldReport {
         mission: MissionTick,
         /// Wall time of each control computation received this tick, µs.
         solve_us: Vec<f64>,
+        /// The solving threads' CPU time of the same computations, µs.
+        cpu_us: Vec<f64>,
         deadline_misses: u32,
     },
     /// The run ended (max ticks, arrival, or a stop).
@@ -295,6 +300,8 @@ impl ControlMsg {
             && self.phi.is_finite()
             && self.solve_us.is_finite()
             && self.solve_us >= 0.0
+            && self.cpu_us.is_finite()
+            && self.cpu_us >= 0.0
             && self.estimate.is_none_or(|e| finite(&e))
     }
 }
@@ -302,7 +309,9 @@ impl ControlMsg {
 impl Plan {
     /// Finite controls, each for a UAV below `n`.
     pub fn valid(&self, n: usize) -> bool {
-        self.solve_us.is_finite() && self.controls.iter().all(|(i, c)| (*i as usize) < n && finite(c))
+        self.solve_us.is_finite()
+            && self.cpu_us.is_finite()
+            && self.controls.iter().all(|(i, c)| (*i as usize) < n && finite(c))
     }
 }
 
@@ -454,6 +463,7 @@ mod tests {
             f,
             phi: 0.0,
             solve_us: 1.0,
+            cpu_us: 1.0,
             status: WireStatus::Converged,
             neighbours: vec![],
             estimate: None,
@@ -469,7 +479,13 @@ mod tests {
         assert!(s(vec![0.0; 4], vec![0.0; 16]).valid(4));
         assert!(!s(vec![0.0; 3], vec![0.0; 9]).valid(4), "the wrong dimension");
         assert!(!s(vec![0.0; 4], vec![f64::NAN; 16]).valid(4));
-        let plan = Plan { tick: 0, controls: vec![(5, [0.0, 0.0])], solve_us: 0.0, status: WireStatus::Converged };
+        let plan = Plan {
+            tick: 0,
+            controls: vec![(5, [0.0, 0.0])],
+            solve_us: 0.0,
+            cpu_us: 0.0,
+            status: WireStatus::Converged,
+        };
         assert!(!plan.valid(3), "a control for a UAV the run does not have");
     }
 
@@ -481,6 +497,7 @@ mod tests {
             f: 1.0,
             phi: -0.2,
             solve_us: 33.0,
+            cpu_us: 30.0,
             status: WireStatus::Converged,
             neighbours: vec![3],
             estimate: Some([1.0, 2.0]),

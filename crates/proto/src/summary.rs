@@ -38,6 +38,12 @@ pub struct Summary {
     pub t_c_ms: Option<f64>,
     pub t_c_p50_ms: Option<f64>,
     pub t_c_p99_ms: Option<f64>,
+    /// Mean CPU time of the solving thread per control computation: the T_c to compare
+    /// when processes share cores.
+    #[serde(default)]
+    pub t_c_cpu_ms: Option<f64>,
+    #[serde(default)]
+    pub t_c_cpu_p50_ms: Option<f64>,
     /// Sim seconds until every live UAV is within `arrive_tolerance` of its goal.
     pub t_f_s: Option<f64>,
     /// The closest pass of two live UAVs in continuous time: over each tick's straight

@@ -32,7 +32,7 @@ fn named(e: std::io::Error, dir: &Path, file: &str) -> std::io::Error {
 const UAV_HEADER: &str = "tick,t,agent,x,y,v,heading,f,phi,goal_x,goal_y,neighbours";
 const SENSOR_HEADER: &str = "tick,t,agent,truth_x,truth_y,est_x,est_y,p_xx,p_yy";
 /// Wall-clock columns are last: everything before them is reproducible.
-const METRICS_HEADER: &str = "tick,t,live_uavs,min_pair_m,min_pass_m,mean_pair_m,tracking_err_m,fusion_sq_err,fusion_pos_sq_err,nees,deadline_misses,t_c_ms_mean,t_c_ms_max";
+const METRICS_HEADER: &str = "tick,t,live_uavs,min_pair_m,min_pass_m,mean_pair_m,tracking_err_m,fusion_sq_err,fusion_pos_sq_err,nees,deadline_misses,t_c_ms_mean,t_c_ms_max,t_c_cpu_ms_mean,t_c_cpu_ms_max";
 
 /// One tick's report, as the world sent it.
 pub struct TickReport<'a> {
@@ -40,6 +40,7 @@ pub struct TickReport<'a> {
     pub t: f64,
     pub mission: &'a MissionTick,
     pub solve_us: &'a [f64],
+    pub cpu_us: &'a [f64],
     pub deadline_misses: u32,
 }
 
@@ -168,9 +169,12 @@ impl Outputs {
         let us = r.solve_us;
         let t_c_mean = (!us.is_empty()).then(|| us.iter().sum::<f64>() / us.len() as f64 / 1e3);
         let t_c_max = us.iter().copied().reduce(f64::max).map(|u| u / 1e3);
+        let cpu = r.cpu_us;
+        let cpu_mean = (!cpu.is_empty()).then(|| cpu.iter().sum::<f64>() / cpu.len() as f64 / 1e3);
+        let cpu_max = cpu.iter().copied().reduce(f64::max).map(|u| u / 1e3);
         writeln!(
             self.metrics,
-            "{},{:.3},{live},{},{},{},{},{},{},{},{},{},{}",
+            "{},{:.3},{live},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.tick,
             r.t,
             cell(sep.map(|s| s.min_m)),
@@ -182,7 +186,9 @@ impl Outputs {
             cell(nees),
             r.deadline_misses,
             cell(t_c_mean),
-            cell(t_c_max)
+            cell(t_c_max),
+            cell(cpu_mean),
+            cell(cpu_max)
         )?;
         self.metrics.flush()
     }

@@ -15,6 +15,7 @@ use super::outputs::TickReport;
 pub struct Stats {
     pub ticks: u64,
     solve_us: Vec<f64>,
+    cpu_us: Vec<f64>,
     t_f: Option<f64>,
     min_pair: f64,
     min_segment: f64,
@@ -36,6 +37,7 @@ impl Default for Stats {
         Stats {
             ticks: 0,
             solve_us: vec![],
+            cpu_us: vec![],
             t_f: None,
             min_pair: f64::INFINITY,
             min_segment: f64::INFINITY,
@@ -76,6 +78,7 @@ impl Stats {
         self.first_tick_at.get_or_insert_with(Instant::now);
         self.ticks = r.tick + 1;
         self.solve_us.extend_from_slice(r.solve_us);
+        self.cpu_us.extend_from_slice(r.cpu_us);
         self.misses += r.deadline_misses as u64;
         let sep = match r.mission {
             MissionTick::Formation { separation, arrived, .. } => {
@@ -132,6 +135,7 @@ pub struct Ending {
 
 pub fn summary(sc: &Scenario, st: &Stats, e: Ending) -> Summary {
     let t_c: Vec<f64> = st.solve_us.iter().map(|u| u / 1e3).collect();
+    let cpu: Vec<f64> = st.cpu_us.iter().map(|u| u / 1e3).collect();
     let mut by_process: BTreeMap<String, u64> = e.agent_errors.iter().map(|(k, v)| (k.clone(), v.total())).collect();
     if e.own_errors.total() > 0 {
         by_process.insert("orchestrator".into(), e.own_errors.total());
@@ -152,6 +156,8 @@ pub fn summary(sc: &Scenario, st: &Stats, e: Ending) -> Summary {
         t_c_ms: mean(&t_c),
         t_c_p50_ms: percentile(&t_c, 0.5),
         t_c_p99_ms: percentile(&t_c, 0.99),
+        t_c_cpu_ms: mean(&cpu),
+        t_c_cpu_p50_ms: percentile(&cpu, 0.5),
         t_f_s: st.t_f,
         min_pairwise_distance_m: st.min_segment.is_finite().then_some(st.min_segment),
         min_pairwise_distance_sampled_m: st.min_pair.is_finite().then_some(st.min_pair),
@@ -196,6 +202,7 @@ fn print_table(s: &serde_json::Value, out: &Path) {
         "end_reason",
         "t_c_ms",
         "t_c_p99_ms",
+        "t_c_cpu_ms",
         "t_f_s",
         "t_f_lower_bound_s",
         "min_pairwise_distance_m",
