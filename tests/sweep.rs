@@ -59,7 +59,8 @@ check = [{{ kind = "decreasing" }}]
     );
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(report.contains("figures/small-pe.png") && report.contains("The error falls with P_e."), "{report}");
-    assert!(report.contains("**agrees**") || report.contains("**differs**"), "{report}");
+    let verdict = ["**agrees**", "**differs**", "**unresolved**"].iter().any(|v| report.contains(v));
+    assert!(verdict && report.contains("95 % CI ["), "a verdict with its interval: {report}");
 
     // Resume: nothing to do the second time; one row removed is run again, alone.
     let (code, _, stderr) = decswarm(&["sweep", file.to_str().unwrap(), "--out", o]);

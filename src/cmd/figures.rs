@@ -152,6 +152,8 @@ pub fn metric_label(col: &str) -> &str {
         "tracking_err_m" => "mean tracking error (m)",
         "t_c_ms_mean" => "T_c, mean over agents (ms)",
         "t_c_ms_max" => "T_c, slowest agent (ms)",
+        "t_c_cpu_ms_mean" => "T_c in CPU time, mean over agents (ms)",
+        "t_c_cpu_ms_max" => "T_c in CPU time, slowest agent (ms)",
         "min_pair_m" => "closest pair at the tick (m)",
         "min_pass_m" => "closest pass during the tick (m)",
         "mean_pair_m" => "mean pairwise distance (m)",

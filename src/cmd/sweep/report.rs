@@ -164,7 +164,7 @@ fn fit(p: &PlotSpec, sv: &str, label: &str, raw: &[(f64, f64)], ax: &Axis) -> Op
 
 /// The measured table of an xy plot: x down, series across.
 fn measured(md: &mut String, xk: &str, yk: &str, cols: &[String], table: &Table, ax: &Axis) -> std::fmt::Result {
-    writeln!(md, "**decswarm** ({yk}, mean ± sd over seeds, n runs):\n")?;
+    writeln!(md, "**decswarm** ({yk}, mean ± the half-width of its 95 % CI over seeds, n runs):\n")?;
     let head: Vec<String> = cols.iter().map(|c| if c.is_empty() { yk.to_string() } else { c.to_string() }).collect();
     writeln!(md, "| {xk} | {} |", head.join(" | "))?;
     writeln!(md, "|---|{}", "---|".repeat(cols.len()))?;
@@ -175,7 +175,7 @@ fn measured(md: &mut String, xk: &str, yk: &str, cols: &[String], table: &Table,
                 table
                     .get(c)
                     .and_then(|v| v.iter().find(|e| e.xi == xi))
-                    .map(|e| format!("{} ± {} ({})", sig(e.mean), sig(e.sd), e.n))
+                    .map(|e| format!("{} ± {} ({})", sig(e.mean), sig(e.half_width()), e.n))
                     .unwrap_or_else(|| "–".into())
             })
             .collect();
@@ -284,9 +284,10 @@ fn table_cell(t: &TableSpec, rows: &[Row], rn: &str, c: &str) -> String {
         format!("none of {n_all}")
     } else {
         let (m, sd) = mean_sd(&ys);
+        let h = Cell { xi: 0, mean: m, sd, n: ys.len() }.half_width();
         let missing =
             if ys.len() < n_all { format!(", {} of {n_all} had none", n_all - ys.len()) } else { String::new() };
-        format!("{} ± {} {}{missing}", sig(m), sig(sd), t.unit)
+        format!("{} ± {} {} (95 % CI){missing}", sig(m), sig(h), t.unit)
     };
     let e = t.expect.iter().find(|e| e.row == rn && e.col == c).map(|e| format!("{} {}", sig(e.value), t.unit));
     format!("{m} | {}", e.unwrap_or_else(|| "–".into()))

@@ -14,12 +14,14 @@ use super::spec::Sweep;
 use crate::cmd::CmdError;
 
 /// Summary keys copied into results.csv.
-pub const FIGURES: [&str; 16] = [
+pub const FIGURES: [&str; 19] = [
     "ticks",
     "end_reason",
     "t_c_ms",
     "t_c_p99_ms",
+    "t_c_cpu_ms",
     "t_f_s",
+    "t_f_lower_bound_s",
     "min_pairwise_distance_m",
     "min_pairwise_distance_sampled_m",
     "mean_pairwise_distance_m",
@@ -27,6 +29,7 @@ pub const FIGURES: [&str; 16] = [
     "fusion_error",
     "fusion_pos_rmse_m",
     "nees",
+    "target_max_range_m",
     "deaths",
     "deadline_misses",
     "decode_errors",
