@@ -17,7 +17,8 @@
 //!   with `cert_common_names` subjects would close that; until then, agents that connect
 //!   straight to the run's router are bound by their rules whatever they claim.
 //!
-//! Every file is mode 0600, the directory 0700. Passwords are 128 random bits.
+//! Every file is mode 0600, the directory 0700. Passwords are 128 random bits. The run
+//! removes the directory when it ends.
 //!
 //! What each user may do, under `swarm/<run>/` (`R`); ingress is what the user sends, egress
 //! what the router passes to it:

@@ -162,7 +162,17 @@ fn say(line: &str) {
     let _ = std::io::stdout().flush();
 }
 
+/// The run, then its credentials removed: they are for this run only, and every process
+/// that held them is gone (or, remote, refused from now on).
 async fn orchestrate(p: Plan) -> anyhow::Result<()> {
+    let r = run_swarm(&p).await;
+    if let Some(dir) = p.access_dir() {
+        let _ = std::fs::remove_dir_all(dir);
+    }
+    r
+}
+
+async fn run_swarm(p: &Plan) -> anyhow::Result<()> {
     let t0 = Instant::now();
     let keys = Keys::new(&p.run_id);
     std::fs::create_dir_all(p.out.join("logs"))?;
@@ -191,7 +201,7 @@ async fn orchestrate(p: Plan) -> anyhow::Result<()> {
     })?;
 
     let mut children = Children::default();
-    if let Err(e) = start_swarm(&p, &keys, &endpoint, &alive, &inject, &mut children, &mut out).await {
+    if let Err(e) = start_swarm(p, &keys, &endpoint, &alive, &inject, &mut children, &mut out).await {
         children.shutdown(Duration::ZERO).await;
         return Err(e);
     }
