@@ -232,8 +232,9 @@ pub fn judge(c: &Check, table: &Table, ax: &Axis) -> (String, Option<Verdict>) {
                 (v.iter().all(|e| e.ci().below(at)), v.iter().any(|e| at.below(e.ci())))
             };
             let word = if above { "lowest" } else { "highest" };
+            let name = if series.is_empty() { "the measurement".to_string() } else { series.clone() };
             let line = format!(
-                "{}{series}'s {word} mean is {} ({}) against {}",
+                "{}{name}'s {word} mean is {} ({}) against {}",
                 prefix(claim),
                 sig(worst.mean),
                 worst.ci().show(),
