@@ -41,21 +41,11 @@ fn remote_agents_join_with_their_credentials_directly_and_through_a_host_router(
     assert!(stderr.contains("--access") && stderr.contains("--open"), "{stderr}");
     // uav-7 connects to the run's router; uav-8 to a host router holding the run's rules,
     // which logs in to the run's router as the `router` user.
-    let host = format!("tcp/127.0.0.1:{}", free_port());
     let access = out.join("access").display().to_string();
-    let mut router = Command::new(bin())
-        .args(["router", "--listen", &host, "--connect", &endpoint, "--access", &access])
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    assert!(first_line(&mut router).starts_with("router "), "the host router is up");
+    let (router, host) = router(&["--connect", &endpoint, "--access", &access]);
     let agents = [remote_uav(&run_id, 7, &endpoint, &out), remote_uav(&run_id, 8, &host, &out)];
     let f = wait(orch, &out, T);
-    // SAFETY: kill(2) on our own child.
-    unsafe { libc::kill(router.id() as i32, libc::SIGTERM) };
-    let _ = router.wait();
+    stop(router);
     assert_eq!(f.code, 0, "{}", f.stderr);
     let csv = std::fs::read_to_string(out.join("ticks.csv")).unwrap();
     assert_eq!(csv.lines().count(), 1 + 9 * 40, "nine UAVs, two of them remote");
@@ -79,11 +69,13 @@ fn remote_agents_that_never_join_exit_2_listing_them_and_leave_nothing() {
     assert!(stderr.contains("uav-12"), "{stderr}");
 }
 
-/// A `decswarm router` on a free loopback port, up: the child and its endpoint.
-fn plain_router() -> (std::process::Child, String) {
+/// A `decswarm router` with these flags, listening on a free loopback port, up: the child
+/// and its endpoint.
+fn router(flags: &[&str]) -> (std::process::Child, String) {
     let ep = format!("tcp/127.0.0.1:{}", free_port());
     let mut router = Command::new(bin())
-        .args(["router", "--listen", &ep, "--open"])
+        .args(["router", "--listen", &ep])
+        .args(flags)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -93,10 +85,22 @@ fn plain_router() -> (std::process::Child, String) {
     (router, ep)
 }
 
+/// An open router, as an external router or a stand-in for another zenoh client's.
+fn plain_router() -> (std::process::Child, String) {
+    router(&["--open"])
+}
+
+/// Stops a router started here with SIGTERM, and reaps it.
+fn stop(mut router: std::process::Child) {
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(router.id() as i32, libc::SIGTERM) };
+    let _ = router.wait();
+}
+
 #[test]
 fn a_run_works_through_an_external_router() {
     let dir = tmpdir("extrouter");
-    let (mut router, ep) = plain_router();
+    let (router, ep) = plain_router();
     let sc = variant("formation-circle.toml", &dir, &[("max_ticks", "40")]);
     let out = dir.join("out");
     // An external router enforces its own rules, so the run says so and wants --open.
@@ -104,9 +108,7 @@ fn a_run_works_through_an_external_router() {
     assert_eq!(code, 2, "{stderr}");
     assert!(stderr.contains("--open"), "{stderr}");
     let f = wait(start_with(&sc, &out, &["--connect", &ep, "--open"]), &out, T);
-    // SAFETY: kill(2) on our own child.
-    unsafe { libc::kill(router.id() as i32, libc::SIGTERM) };
-    let _ = router.wait();
+    stop(router);
     assert_eq!(f.code, 0, "{}", f.stderr);
     assert!(f.stdout.contains(&format!("at {ep}")), "{}", f.stdout);
     assert_eq!(f.summary().ticks, 40);
@@ -190,7 +192,7 @@ fn a_closed_run_admits_only_its_users_each_as_itself() {
 fn an_agent_refuses_a_config_reply_that_does_not_fit_its_scenario() {
     use decswarm_core::scenario::Scenario;
     use decswarm_proto::{encode, ConfigReply, Keys};
-    let (mut router, ep) = plain_router();
+    let (router, ep) = plain_router();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();
     let out = rt.block_on(async {
         // A real zenoh client that answers `config` with two goals for nine UAVs.
@@ -219,9 +221,7 @@ fn an_agent_refuses_a_config_reply_that_does_not_fit_its_scenario() {
         let _ = session.close().await;
         out
     });
-    // SAFETY: kill(2) on our own child.
-    unsafe { libc::kill(router.id() as i32, libc::SIGTERM) };
-    let _ = router.wait();
+    stop(router);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(err.contains("configuration was refused") && err.contains("2 goals for 9 UAVs"), "{err}");

@@ -165,14 +165,10 @@ fn grants(user: User, k: &Keys, reads: Reads) -> Vec<Grant> {
 
 /// The `access_control` section for these users: default deny, one subject (by username)
 /// and one policy per user; with `upstream`, also a subject of that zenoh id with the
-/// `router` user's rights (a host router's link to the run's router).
+/// `router` user's rights, the same rules (a host router's link to the run's router; so
+/// `users` holds `router`, as [`users`] makes them).
 pub fn access_control(users: &[User], keys: &Keys, reads: Reads, upstream: Option<&str>) -> Value {
     let (mut rules, mut subjects, mut policies) = (vec![], vec![], vec![]);
-    if let Some(zid) = upstream {
-        let ids: Vec<String> = (0..grants(User::Router, keys, reads).len()).map(|j| format!("{ROUTER}/{j}")).collect();
-        subjects.push(json!({"id": "upstream", "zids": [zid]}));
-        policies.push(json!({"id": "upstream", "rules": ids, "subjects": ["upstream"]}));
-    }
     for &u in users {
         let name = u.name();
         let mut ids = vec![];
@@ -183,7 +179,12 @@ pub fn access_control(users: &[User], keys: &Keys, reads: Reads, upstream: Optio
             ids.push(id);
         }
         subjects.push(json!({"id": name, "usernames": [name]}));
-        policies.push(json!({"id": name, "rules": ids, "subjects": [name]}));
+        let mut who = vec![name.clone()];
+        if let (User::Router, Some(zid)) = (u, upstream) {
+            subjects.push(json!({"id": "upstream", "zids": [zid]}));
+            who.push("upstream".into());
+        }
+        policies.push(json!({"id": name, "rules": ids, "subjects": who}));
     }
     json!({"enabled": true, "default_permission": "deny", "rules": rules, "subjects": subjects,
         "policies": policies})

@@ -71,8 +71,7 @@ impl Outputs {
 
     /// One line of `events.jsonl`, flushed.
     pub fn event(&mut self, ev: &serde_json::Value) -> std::io::Result<()> {
-        let mut ev = ev.clone();
-        truncate_strings(&mut ev);
+        let ev = cut_strings(ev);
         writeln!(self.events, "{ev}")
             .and_then(|()| self.events.flush())
             .map_err(|e| named(e, &self.dir, "events.jsonl"))
@@ -166,12 +165,8 @@ impl Outputs {
             }
         };
         let (fsq, fpos, nees) = fusion.unwrap_or((None, None, None));
-        let us = r.solve_us;
-        let t_c_mean = (!us.is_empty()).then(|| us.iter().sum::<f64>() / us.len() as f64 / 1e3);
-        let t_c_max = us.iter().copied().reduce(f64::max).map(|u| u / 1e3);
-        let cpu = r.cpu_us;
-        let cpu_mean = (!cpu.is_empty()).then(|| cpu.iter().sum::<f64>() / cpu.len() as f64 / 1e3);
-        let cpu_max = cpu.iter().copied().reduce(f64::max).map(|u| u / 1e3);
+        let (t_c_mean, t_c_max) = mean_max_ms(r.solve_us);
+        let (cpu_mean, cpu_max) = mean_max_ms(r.cpu_us);
         writeln!(
             self.metrics,
             "{},{:.3},{live},{},{},{},{},{},{},{},{},{},{},{},{}",
@@ -203,6 +198,31 @@ impl Outputs {
 /// the wire (an error, a name) never makes a line grow without bound.
 const MAX_EVENT_STRING: usize = 256;
 
+/// The mean and the largest of a tick's timings in µs, in ms (None when there are none).
+fn mean_max_ms(us: &[f64]) -> (Option<f64>, Option<f64>) {
+    let mean = (!us.is_empty()).then(|| us.iter().sum::<f64>() / us.len() as f64 / 1e3);
+    (mean, us.iter().copied().reduce(f64::max).map(|u| u / 1e3))
+}
+
+/// The event as it is written: itself when no string in it is too long (every event but a
+/// pathological one), a copy with the long ones cut otherwise.
+fn cut_strings(ev: &serde_json::Value) -> std::borrow::Cow<'_, serde_json::Value> {
+    fn too_long(v: &serde_json::Value) -> bool {
+        match v {
+            serde_json::Value::String(s) => s.chars().count() > MAX_EVENT_STRING,
+            serde_json::Value::Array(a) => a.iter().any(too_long),
+            serde_json::Value::Object(m) => m.values().any(too_long),
+            _ => false,
+        }
+    }
+    if !too_long(ev) {
+        return std::borrow::Cow::Borrowed(ev);
+    }
+    let mut ev = ev.clone();
+    truncate_strings(&mut ev);
+    std::borrow::Cow::Owned(ev)
+}
+
 fn truncate_strings(v: &mut serde_json::Value) {
     match v {
         serde_json::Value::String(s) if s.chars().count() > MAX_EVENT_STRING => {
@@ -219,6 +239,10 @@ fn truncate_strings(v: &mut serde_json::Value) {
 mod tests {
     #[test]
     fn event_strings_are_cut_to_a_bound() {
+        let short = serde_json::json!({"event": "death", "agent": "uav-3"});
+        assert!(matches!(super::cut_strings(&short), std::borrow::Cow::Borrowed(_)), "no copy when nothing is long");
+        let long = serde_json::json!({"error": "x".repeat(300)});
+        assert_eq!(super::cut_strings(&long)["error"].as_str().unwrap().chars().count(), super::MAX_EVENT_STRING + 1);
         let mut v = serde_json::json!({"error": "x".repeat(10_000), "list": ["y".repeat(300), "short"]});
         super::truncate_strings(&mut v);
         assert_eq!(v["error"].as_str().unwrap().chars().count(), super::MAX_EVENT_STRING + 1);

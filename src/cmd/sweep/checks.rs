@@ -56,14 +56,18 @@ impl Ci {
     }
 }
 
+/// The half-width of the 95 % CI of a mean of `n` values with sample sd `sd`.
+pub fn half_width(sd: f64, n: usize) -> f64 {
+    t95(n.saturating_sub(1)) * sd / (n as f64).sqrt()
+}
+
 impl Cell {
     /// The 95 % CI of this point's mean over its runs.
     pub fn ci(&self) -> Ci {
         Ci::new(self.mean, self.sd / (self.n as f64).sqrt(), self.n.saturating_sub(1))
     }
     pub fn half_width(&self) -> f64 {
-        let c = self.ci();
-        (c.hi - c.lo) / 2.0
+        half_width(self.sd, self.n)
     }
 }
 

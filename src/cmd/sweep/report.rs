@@ -284,7 +284,7 @@ fn table_cell(t: &TableSpec, rows: &[Row], rn: &str, c: &str) -> String {
         format!("none of {n_all}")
     } else {
         let (m, sd) = mean_sd(&ys);
-        let h = Cell { xi: 0, mean: m, sd, n: ys.len() }.half_width();
+        let h = checks::half_width(sd, ys.len());
         let missing =
             if ys.len() < n_all { format!(", {} of {n_all} had none", n_all - ys.len()) } else { String::new() };
         format!("{} ± {} {} (95 % CI){missing}", sig(m), sig(h), t.unit)
