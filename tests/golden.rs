@@ -2,7 +2,8 @@
 //! hashes below were taken. A change of output that is meant has to change this table, in
 //! the commit that means it.
 //!
-//! Pinned per launch file: sha256 of `ticks.csv`, of `fusion.jsonl` (fusion runs), of
+//! Pinned per launch file: sha256 of `ticks.csv`, of `fusion.jsonl` (fusion runs) or
+//! `tracking.jsonl` (tracking runs), of
 //! `metrics.csv` without its timing columns (`t_c_ms_mean`, `t_c_ms_max`, `t_c_cpu_ms_mean`,
 //! `t_c_cpu_ms_max`, the last four),
 //! and of the non-wall-clock keys of `summary.json` (the keys of [`REPRODUCIBLE`], as
@@ -49,7 +50,8 @@ const REPRODUCIBLE: &[&str] = &[
     "decode_errors_by_process",
 ];
 
-/// (launch file, ticks.csv, fusion.jsonl or "-", metrics.csv prefix, summary keys), 16 hex
+/// (launch file, ticks.csv, fusion.jsonl or tracking.jsonl or "-", metrics.csv prefix,
+/// summary keys), 16 hex
 /// digits of each sha256.
 const GOLDEN: &[(&str, &str, &str, &str, &str)] = &[
     ("formation-circle-central.toml", "59a802328a45c45b", "-", "1726d49ee57a2931", "92b2b04bf2047ccf"),
@@ -60,10 +62,10 @@ const GOLDEN: &[(&str, &str, &str, &str, &str)] = &[
     ("formation-square.toml", "2789ecd022cea94d", "-", "7e75d59722daeaae", "6f078266e497382d"),
     ("fusion-bayesian.toml", "993bbd10b70dafb0", "2fce4e9ac31b1e10", "9073449637c10c21", "542caefb58bc8a72"),
     ("fusion-consensus.toml", "71fc4334b58b6680", "9c8d1a93bdecdfc3", "f3cd186a57a5ce15", "5050aa040fa157ac"),
-    ("tracking-multi-central.toml", "e2072a480b736091", "-", "e2021e45ffead20c", "ef569c12837e277c"),
-    ("tracking-multi.toml", "d8a02f17975c0e3c", "-", "c72d3c19546715da", "d9bd86d0523fea52"),
-    ("tracking-single-central.toml", "ed4aa1e1f66bebca", "-", "2cf1075a32958c88", "b0a68be5f19d623a"),
-    ("tracking-single.toml", "b7b03676909d6772", "-", "58c6efdf61385d86", "4493f22c0d047da6"),
+    ("tracking-multi-central.toml", "f00ad43d8543d1b1", "8d87b89e59ff5925", "f2bd9742cae210f2", "604db55801895de6"),
+    ("tracking-multi.toml", "b4f2cc03df2e7c9d", "7dbb5980d3fbe09c", "cf3e3bd4d28a494d", "202560f93e8c8f39"),
+    ("tracking-single-central.toml", "ae68e51cd481f5cc", "b77d05269f218de7", "2f52d952a7ea79cc", "8518e38c6f3bb8cb"),
+    ("tracking-single.toml", "271c14ece1f5edd4", "40d9d5a438e63fdb", "f08681d724c55946", "5e345c5c4ea7233e"),
 ];
 
 fn sha(bytes: &[u8]) -> String {
@@ -74,7 +76,8 @@ fn sha(bytes: &[u8]) -> String {
 fn hashes(out: &Path) -> (String, String, String, String) {
     let read = |f: &str| std::fs::read(out.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
     let ticks = sha(&read("ticks.csv"));
-    let fusion = if out.join("fusion.jsonl").exists() { sha(&read("fusion.jsonl")) } else { "-".into() };
+    let jsonl = ["fusion.jsonl", "tracking.jsonl"].into_iter().find(|f| out.join(f).exists());
+    let fusion = jsonl.map_or("-".into(), |f| sha(&read(f)));
     let metrics = String::from_utf8(read("metrics.csv")).unwrap();
     let cut: String = metrics
         .lines()

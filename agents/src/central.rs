@@ -5,12 +5,13 @@ use std::collections::HashMap;
 
 use anyhow::Result;
 use decswarm_core::ids::AgentId;
-use decswarm_core::scenario::Clock;
+use decswarm_core::scenario::{Clock, Mission, TrackFusion};
 use decswarm_net::{publisher, send, tick_near, Errors, LinkFilter, Liveness};
 use decswarm_proto::{decode, UavStateMsg};
 
 use crate::common::{drain_ctl, handle_ctl, start, AgentArgs};
 use crate::decide::CentralPlanner;
+use crate::track::Trackers;
 
 pub async fn run(args: AgentArgs) -> Result<()> {
     let j = start(&args).await?;
@@ -22,6 +23,10 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     // The token goes last: once the orchestrator sees it, every subscription is in place.
     let _token = session.liveliness().declare_token(keys.alive(AgentId::CENTRAL)).await.map_err(anyhow::Error::msg)?;
     let mut planner = CentralPlanner::new(sc, reply.observes.clone());
+    // The fusion centre's filters (central tracking fusion).
+    let mut centre =
+        (sc.mission == Mission::Tracking && sc.track_fusion() == TrackFusion::Central).then(|| Trackers::new(sc));
+    let n_targets = sc.tracking.targets as u32;
     // How far ahead of the last plan a state may be: two ticks in lockstep, a minute of
     // ticks in realtime.
     let ahead = match sc.clock {
@@ -42,7 +47,9 @@ pub async fn run(args: AgentArgs) -> Result<()> {
                 // The sender is who its key says, and its numbers are in range.
                 let from = keys.parse_index(s.key_expr().as_str(), "uav");
                 match decode::<UavStateMsg>(&s.payload().to_bytes()) {
-                    Ok(m) if from != Some(m.id as usize) || !m.valid(dim) => errors.malformed(),
+                    Ok(m) if from != Some(m.id as usize) || !m.valid(dim) || m.meas.iter().any(|z| z.target >= n_targets) => {
+                        errors.malformed()
+                    }
                     Ok(m) if (m.id as usize) < sc.n_uavs() => {
                         let newer = latest.get(&(m.id as usize)).is_some_and(|o| o.tick > m.tick);
                         // Far behind is stale; ahead is allowed further in realtime, where a central
@@ -74,7 +81,16 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         if ids.len() < expected || ids.is_empty() {
             continue;
         }
-        let plan = planner.plan(k, &ids, &latest);
+        // The centre's filters take every measurement that came with the tick's states, UAV
+        // by UAV, before the plan is made from them.
+        let tracks = match centre.as_mut() {
+            Some(c) => {
+                let meas: Vec<_> = ids.iter().flat_map(|i| latest[i].meas.iter().cloned()).collect();
+                c.step(k, &meas)
+            }
+            None => vec![],
+        };
+        let plan = planner.plan(k, &ids, &latest, centre.as_ref(), tracks);
         send(&plan_pub, &plan).await;
         done_tick = Some(k);
     }

@@ -4,15 +4,18 @@
 use std::collections::{BTreeSet, HashMap};
 use std::time::Instant;
 
+use decswarm_core::ids::AgentId;
 use decswarm_core::kalman::Estimate;
 use decswarm_core::nbo::{
-    pursuit_guess, shifted_guess, NboProblem, NboSolution, NboSolver, Objective, SolveStatus, SolverOptions,
+    pursuit_guess, shifted_guess, NboProblem, NboSolution, NboSolver, Objective, SolveStatus, SolverOptions, Track,
     TrackingObjective,
 };
-use decswarm_core::scenario::{Clock, Mission, Neighbourhood, Scenario};
+use decswarm_core::scenario::{Clock, Mission, Neighbourhood, Scenario, TrackFusion};
 use decswarm_core::target::TargetModel;
 use decswarm_core::UavState;
-use decswarm_proto::{ControlMsg, Plan, UavStateMsg, WireStatus};
+use decswarm_proto::{ControlMsg, Plan, TrackRecord, UavStateMsg, WireStatus};
+
+use crate::track::Trackers;
 
 pub fn state_of(w: &[f64; 4]) -> UavState {
     UavState { x: w[0], y: w[1], v: w[2], heading: w[3] }
@@ -53,9 +56,8 @@ pub struct Known<'a> {
     pub tick: u64,
     pub state: UavState,
     pub goal: [f64; 2],
-    /// The target it tracks, and its filter's estimate of it (tracking).
-    pub my_target: u32,
-    pub kf: Option<&'a Estimate>,
+    /// Its own filters (per-UAV tracking fusion).
+    pub trackers: Option<&'a Trackers>,
     /// The latest state received from each other UAV.
     pub heard: &'a HashMap<usize, UavStateMsg>,
     pub dead: &'a BTreeSet<usize>,
@@ -65,14 +67,30 @@ pub struct Known<'a> {
 pub struct Decider {
     sc: Scenario,
     model: TargetModel,
+    /// observes[i] is the target UAV i is assigned to (tracking).
+    observes: Vec<u32>,
     solver: NboSolver,
     prev: Option<(Vec<usize>, Vec<f64>)>,
 }
 
+/// The prior a planner assumes for UAV `i`'s filter of `target`: the estimate the UAV
+/// shared, or the scenario's prior around the UAV when it has none yet.
+fn shared_prior(sc: &Scenario, model: &TargetModel, m: &UavStateMsg, target: u32) -> Estimate {
+    m.estimates
+        .iter()
+        .find(|e| e.target == target)
+        .and_then(|e| Estimate::from_row_major(&e.x, &e.p))
+        .unwrap_or_else(|| tracking_prior(sc, model, [m.state[0], m.state[1]]))
+}
+
 impl Decider {
-    pub fn new(sc: &Scenario) -> Self {
+    pub fn new(sc: &Scenario, observes: Vec<u32>) -> Self {
         let model = TargetModel::new(sc.tracking.target_model, sc.dt, sc.tracking.q);
-        Decider { sc: sc.clone(), model, solver: NboSolver::new(solver_options(sc)), prev: None }
+        Decider { sc: sc.clone(), model, observes, solver: NboSolver::new(solver_options(sc)), prev: None }
+    }
+
+    fn assigned(&self, i: usize) -> u32 {
+        self.observes.get(i).copied().unwrap_or(0)
     }
 
     /// The decentralized decision: pick the neighbours among the states received for the
@@ -104,7 +122,7 @@ impl Decider {
             cpu_us: decswarm_net::thread_cpu_us() - cpu,
             status: wire_status(sol.status),
             neighbours: nbrs.iter().map(|&i| i as u32).collect(),
-            estimate: k.kf.map(|e| [e.x[0], e.x[1]]),
+            tracks: vec![],
         }
     }
 
@@ -131,34 +149,23 @@ impl Decider {
         Objective::Formation { goals }
     }
 
-    /// Tracking: the own filter's target, and each neighbour's target as the neighbour
-    /// shares it (a target shared by two UAVs is one target of the problem).
-    fn tracking(&self, k: &Known, nbrs: &[usize]) -> Objective {
+    /// Tracking (per-UAV fusion, the only kind a decentralized run has): the own filter of
+    /// the assigned target, fed by the own measurements only, and each neighbour's filter of
+    /// its assigned target, fed by that neighbour's only, as the neighbour shared it. A
+    /// UAV's filters of other targets (`measure = "all"`) are scored but not planned for:
+    /// the thesis's cost is tr P of the agent's own target.
+    pub fn tracking(&self, k: &Known, nbrs: &[usize]) -> Objective {
         let sc = &self.sc;
-        let mine = k.kf.cloned().unwrap_or_else(|| tracking_prior(sc, &self.model, [k.state.x, k.state.y]));
-        let mut targets = vec![mine];
-        let mut ids = vec![k.my_target];
-        let mut observes = vec![0usize];
-        for i in nbrs {
-            let (t, est) = match &k.heard[i].estimate {
-                Some(e) => (e.target, Estimate::from_row_major(&e.x, &e.p)),
-                None => (k.my_target, None),
-            };
-            match ids.iter().position(|&x| x == t) {
-                Some(p) => observes.push(p),
-                None => {
-                    ids.push(t);
-                    targets.push(est.unwrap_or_else(|| targets[0].clone()));
-                    observes.push(targets.len() - 1);
-                }
-            }
+        let mine = self.assigned(k.me);
+        let own = k.trackers.and_then(|t| t.get(mine)).cloned();
+        let prior = own.unwrap_or_else(|| tracking_prior(sc, &self.model, [k.state.x, k.state.y]));
+        let mut tracks = vec![Track { tracker: AgentId::uav(k.me), target: mine, prior, observers: vec![0] }];
+        for (m, &i) in nbrs.iter().enumerate() {
+            let target = self.assigned(i);
+            let prior = shared_prior(sc, &self.model, &k.heard[&i], target);
+            tracks.push(Track { tracker: AgentId::uav(i), target, prior, observers: vec![m + 1] });
         }
-        Objective::Tracking(TrackingObjective {
-            model: self.model.clone(),
-            noise: sc.tracking.sensor,
-            targets,
-            observes,
-        })
+        Objective::Tracking(TrackingObjective { model: self.model.clone(), noise: sc.tracking.sensor, tracks })
     }
 
     /// Warm-starts from the previous plan: shifted when the neighbours are the same; the
@@ -196,32 +203,63 @@ impl CentralPlanner {
         CentralPlanner { sc: sc.clone(), model, observes, solver: NboSolver::new(solver_options(sc)), prev: None }
     }
 
-    /// Plans tick `tick` for the UAVs `ids` (their states in `latest`).
-    pub fn plan(&mut self, tick: u64, ids: &[usize], latest: &HashMap<usize, UavStateMsg>) -> Plan {
+    /// The tracking objective over the UAVs `ids`. Per-UAV fusion: each UAV's filter of
+    /// its assigned target, fed by its own measurements, from the estimates the UAVs
+    /// shared. Central fusion: the centre's filter of every target, fed by every UAV that
+    /// measures it (`tracking.measure`), from the centre's own filters.
+    pub fn tracking(
+        &self,
+        ids: &[usize],
+        latest: &HashMap<usize, UavStateMsg>,
+        centre: Option<&Trackers>,
+    ) -> Objective {
+        let sc = &self.sc;
+        let assigned = |i: usize| self.observes.get(i).copied().unwrap_or(0);
+        let tracks = match sc.track_fusion() {
+            TrackFusion::PerUav => ids
+                .iter()
+                .enumerate()
+                .map(|(m, &i)| Track {
+                    tracker: AgentId::uav(i),
+                    target: assigned(i),
+                    prior: shared_prior(sc, &self.model, &latest[&i], assigned(i)),
+                    observers: vec![m],
+                })
+                .collect(),
+            TrackFusion::Central => (0..sc.tracking.targets as u32)
+                .map(|t| {
+                    let first = &latest[&ids[0]].state;
+                    let prior = centre
+                        .and_then(|c| c.get(t))
+                        .cloned()
+                        .unwrap_or_else(|| tracking_prior(sc, &self.model, [first[0], first[1]]));
+                    let observers =
+                        (0..ids.len()).filter(|&m| sc.measured_targets(assigned(ids[m])).contains(&t)).collect();
+                    Track { tracker: AgentId::CENTRAL, target: t, prior, observers }
+                })
+                .collect(),
+        };
+        Objective::Tracking(TrackingObjective { model: self.model.clone(), noise: sc.tracking.sensor, tracks })
+    }
+
+    /// Plans tick `tick` for the UAVs `ids` (their states in `latest`). `centre` holds the
+    /// fusion centre's filters (central fusion), already updated with this tick's
+    /// measurements; `tracks` is their record of the tick, which the plan carries.
+    pub fn plan(
+        &mut self,
+        tick: u64,
+        ids: &[usize],
+        latest: &HashMap<usize, UavStateMsg>,
+        centre: Option<&Trackers>,
+        tracks: Vec<TrackRecord>,
+    ) -> Plan {
         let started = Instant::now();
         let cpu = decswarm_net::thread_cpu_us();
         let uavs: Vec<UavState> = ids.iter().map(|i| state_of(&latest[i].state)).collect();
         let sc = &self.sc;
         let objective = match sc.mission {
             Mission::Formation => Objective::Formation { goals: ids.iter().map(|i| latest[i].goal).collect() },
-            Mission::Tracking => {
-                let targets = (0..sc.tracking.targets)
-                    .map(|t| {
-                        ids.iter()
-                            .filter_map(|i| latest[i].estimate.as_ref())
-                            .find(|e| e.target as usize == t)
-                            .and_then(|e| Estimate::from_row_major(&e.x, &e.p))
-                            .unwrap_or_else(|| tracking_prior(sc, &self.model, [uavs[0].x, uavs[0].y]))
-                    })
-                    .collect();
-                let observes = ids.iter().map(|&i| self.observes.get(i).copied().unwrap_or(0) as usize).collect();
-                Objective::Tracking(TrackingObjective {
-                    model: self.model.clone(),
-                    noise: sc.tracking.sensor,
-                    targets,
-                    observes,
-                })
-            }
+            Mission::Tracking => self.tracking(ids, latest, centre),
             Mission::Fusion => unreachable!("the fusion mission has no UAVs"),
         };
         let problem = NboProblem { kin: sc.kinematics(), weights: sc.nbo.weights(), uavs, objective };
@@ -236,7 +274,7 @@ impl CentralPlanner {
         let controls =
             ids.iter().enumerate().map(|(m, &i)| (i as u32, [sol.controls[m][0].f, sol.controls[m][0].phi])).collect();
         let (solve_us, cpu_us) = (started.elapsed().as_secs_f64() * 1e6, decswarm_net::thread_cpu_us() - cpu);
-        Plan { tick, controls, solve_us, cpu_us, status: wire_status(sol.status) }
+        Plan { tick, controls, solve_us, cpu_us, status: wire_status(sol.status), tracks }
     }
 }
 
@@ -245,13 +283,13 @@ mod tests {
     use super::*;
 
     fn msg(id: u32, tick: u64, x: f64, y: f64) -> UavStateMsg {
-        UavStateMsg { tick, id, state: [x, y, 10.0, 0.0], goal: [300.0, 300.0], estimate: None }
+        UavStateMsg { tick, id, state: [x, y, 10.0, 0.0], goal: [300.0, 300.0], estimates: vec![], meas: vec![] }
     }
 
     #[test]
     fn a_uav_optimises_with_its_nearest_live_neighbour_of_this_tick() {
         let sc = Scenario::default();
-        let mut d = Decider::new(&sc);
+        let mut d = Decider::new(&sc, vec![]);
         let heard = HashMap::from([
             (1, msg(1, 4, 20.0, 0.0)),
             (2, msg(2, 4, 5.0, 0.0)),
@@ -260,7 +298,7 @@ mod tests {
         ]);
         let dead = BTreeSet::from([4]);
         let state = UavState { x: 0.0, y: 0.0, v: 10.0, heading: 0.0 };
-        let k = Known { me: 0, tick: 4, state, goal: [300.0, 0.0], my_target: 0, kf: None, heard: &heard, dead: &dead };
+        let k = Known { me: 0, tick: 4, state, goal: [300.0, 0.0], trackers: None, heard: &heard, dead: &dead };
         let c = d.decide(&k);
         assert_eq!((c.tick, c.id, c.neighbours.clone()), (4, 0, vec![2]));
         let kin = sc.kinematics();
@@ -276,8 +314,153 @@ mod tests {
         let sc = Scenario::default();
         let mut p = CentralPlanner::new(&sc, vec![]);
         let latest = HashMap::from([(0, msg(0, 2, 0.0, 0.0)), (1, msg(1, 2, 30.0, 0.0))]);
-        let plan = p.plan(2, &[0, 1], &latest);
+        let plan = p.plan(2, &[0, 1], &latest, None, vec![]);
         assert_eq!(plan.tick, 2);
         assert_eq!(plan.controls.iter().map(|c| c.0).collect::<Vec<_>>(), vec![0, 1]);
+    }
+
+    /// The planner's one-step covariance of every track it plans for equals the covariance
+    /// of the filter that runs, one tick later, when each UAV is where the plan puts it and
+    /// each target where its estimate predicts: the planner assumes exactly the
+    /// measurements the executing filter gets. Every fusion and measurement mode.
+    #[test]
+    fn the_planner_predicts_the_filters_that_run() {
+        use decswarm_core::nbo::{CostEval, Workspace};
+        use decswarm_core::scenario::{ControlMode, TrackMeasure};
+        use decswarm_core::sensor::row_major;
+        use decswarm_proto::Measurement;
+
+        let modes = [
+            (ControlMode::Decentralized, TrackFusion::PerUav, TrackMeasure::Assigned),
+            (ControlMode::Decentralized, TrackFusion::PerUav, TrackMeasure::All),
+            (ControlMode::Centralized, TrackFusion::PerUav, TrackMeasure::Assigned),
+            (ControlMode::Centralized, TrackFusion::PerUav, TrackMeasure::All),
+            (ControlMode::Centralized, TrackFusion::Central, TrackMeasure::Assigned),
+            (ControlMode::Centralized, TrackFusion::Central, TrackMeasure::All),
+        ];
+        for (control, fusion, measure) in modes {
+            let label = format!("{control:?}/{fusion:?}/{measure:?}");
+            let mut sc = Scenario { mission: Mission::Tracking, control, ..Scenario::default() };
+            sc.uav.count = 4;
+            sc.tracking.targets = 2;
+            sc.tracking.fusion = Some(fusion);
+            sc.tracking.measure = measure;
+            sc.validate().unwrap();
+            let observes = vec![0, 1, 0, 1];
+            let states = [
+                UavState { x: 0.0, y: 0.0, v: 10.0, heading: 0.3 },
+                UavState { x: 25.0, y: -10.0, v: 5.0, heading: 2.0 },
+                UavState { x: -40.0, y: 30.0, v: 15.0, heading: -1.0 },
+                UavState { x: 60.0, y: 60.0, v: 0.0, heading: 0.0 },
+            ];
+            let truth = [[80.0, 40.0], [-60.0, 90.0]];
+            let noise = sc.tracking.sensor;
+            let measure_at = |i: usize, pos: [f64; 2], at: &dyn Fn(u32) -> [f64; 2]| -> Vec<Measurement> {
+                sc.measured_targets(observes[i])
+                    .into_iter()
+                    .map(|t| Measurement { target: t, z: at(t), r: row_major(&noise.r(pos, at(t))) })
+                    .collect()
+            };
+            // tick 0: every filter takes its measurements, as the agents run them
+            let mut own: Vec<Trackers> = (0..4).map(|_| Trackers::new(&sc)).collect();
+            let mut centre = Trackers::new(&sc);
+            let meas0: Vec<Vec<Measurement>> =
+                (0..4).map(|i| measure_at(i, states[i].pos(), &|t| truth[t as usize])).collect();
+            match fusion {
+                TrackFusion::PerUav => (0..4).for_each(|i| drop(own[i].step(0, &meas0[i]))),
+                TrackFusion::Central => drop(centre.step(0, &meas0.concat())),
+            }
+            let msgs: HashMap<usize, UavStateMsg> = (0..4)
+                .map(|i| {
+                    let s = &states[i];
+                    let estimates = own[i].estimates();
+                    (
+                        i,
+                        UavStateMsg {
+                            tick: 0,
+                            id: i as u32,
+                            state: [s.x, s.y, s.v, s.heading],
+                            goal: [0.0; 2],
+                            estimates,
+                            meas: vec![],
+                        },
+                    )
+                })
+                .collect();
+            // the planner's objective, from the agents' own code
+            let (ids, objective) = match control {
+                ControlMode::Decentralized => {
+                    let d = Decider::new(&sc, observes.clone());
+                    let dead = BTreeSet::new();
+                    let k = Known {
+                        me: 0,
+                        tick: 0,
+                        state: states[0],
+                        goal: [0.0; 2],
+                        trackers: Some(&own[0]),
+                        heard: &msgs,
+                        dead: &dead,
+                    };
+                    (vec![0, 1], d.tracking(&k, &[1]))
+                }
+                ControlMode::Centralized => {
+                    let p = CentralPlanner::new(&sc, observes.clone());
+                    let ids = vec![0, 1, 2, 3];
+                    let obj = p.tracking(&ids, &msgs, (fusion == TrackFusion::Central).then_some(&centre));
+                    (ids, obj)
+                }
+            };
+            let Objective::Tracking(tr) = &objective else { panic!("tracking") };
+            let h = sc.nbo.horizon;
+            let problem = NboProblem {
+                kin: sc.kinematics(),
+                weights: sc.nbo.weights(),
+                uavs: ids.iter().map(|&i| states[i]).collect(),
+                objective: objective.clone(),
+            };
+            let mut ws = Workspace::default();
+            ws.keep_covariances = true;
+            let u: Vec<f64> = (0..problem.n_vars()).map(|v| if v % 2 == 0 { 1.5 } else { -0.2 }).collect();
+            ws.evaluate(&problem, &u, CostEval::Exact, None);
+            assert_eq!(ws.covariances.len(), tr.tracks.len() * h, "{label}");
+            // tick 1: the filters run with each UAV where the plan put it
+            let planned = |i: usize| ws.nominal(ids.iter().position(|&x| x == i).unwrap(), 1, h).pos();
+            let model = TargetModel::new(sc.tracking.target_model, sc.dt, sc.tracking.q);
+            let predicted = |tk: &Trackers, t: u32| {
+                let x = &model.f * &tk.get(t).unwrap().x;
+                [x[0], x[1]]
+            };
+            match fusion {
+                TrackFusion::PerUav => {
+                    for &i in &ids {
+                        let m = measure_at(i, planned(i), &|t| predicted(&own[i], t));
+                        own[i].step(1, &m);
+                    }
+                }
+                TrackFusion::Central => {
+                    let m: Vec<Measurement> =
+                        ids.iter().flat_map(|&i| measure_at(i, planned(i), &|t| predicted(&centre, t))).collect();
+                    centre.step(1, &m);
+                }
+            }
+            for (ti, track) in tr.tracks.iter().enumerate() {
+                let filter = match fusion {
+                    TrackFusion::PerUav => own[track.tracker.index].get(track.target),
+                    TrackFusion::Central => centre.get(track.target),
+                };
+                let p = &filter.unwrap().p;
+                let planner = &ws.covariances[ti * h];
+                let scale = p.amax().max(1.0);
+                for (a, b) in p.as_slice().iter().zip(planner) {
+                    assert!((a - b).abs() <= 1e-9 * scale, "{label}, track {ti}: filter {a} vs planner {b}");
+                }
+            }
+            let want = match (fusion, control) {
+                (TrackFusion::Central, _) => 2,
+                (TrackFusion::PerUav, ControlMode::Decentralized) => 2,
+                (TrackFusion::PerUav, ControlMode::Centralized) => 4,
+            };
+            assert_eq!(tr.tracks.len(), want, "{label}");
+        }
     }
 }

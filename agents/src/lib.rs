@@ -5,11 +5,13 @@
 //! - [`sensor`]: a local Kalman filter plus the configured fusion rule over its graph edges.
 //! - [`central`]: the centralized command centre (one NBO over every UAV).
 //! - [`decide`]: the decisions of both, as pure functions of what they know.
+//! - [`track`]: the tracking filters that execute, a UAV's or the fusion centre's.
 
 pub mod central;
 mod common;
 pub mod decide;
 pub mod sensor;
+pub mod track;
 pub mod uav;
 
 pub use common::AgentArgs;

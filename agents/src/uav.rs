@@ -6,19 +6,17 @@ use std::time::{Duration, Instant};
 
 use anyhow::Result;
 use decswarm_core::ids::AgentId;
-use decswarm_core::kalman::Estimate;
-use decswarm_core::scenario::{ControlMode, Scenario};
-use decswarm_core::sensor::from_row_major;
+use decswarm_core::scenario::{ControlMode, Mission, Scenario, TrackFusion};
 use decswarm_core::target::TargetModel;
 use decswarm_core::UavState;
 use decswarm_net::zenoh::{pubsub::Publisher, pubsub::Subscriber, sample::Sample, Session};
 use decswarm_net::{lock, publisher, send, send_now, tick_near, Delayed, Errors, LinkFilter, Liveness};
-use decswarm_proto::{decode, ControlMsg, Keys, Nav, Plan, TargetEstimate, UavStateMsg};
-use nalgebra::Vector2;
+use decswarm_proto::{decode, ControlMsg, Keys, Nav, Plan, TrackRecord, UavStateMsg};
 use tokio::sync::Notify;
 
 use crate::common::{handle_ctl, neighbour_wait, start, AgentArgs};
-use crate::decide::{state_of, tracking_prior, Decider, Known};
+use crate::decide::{state_of, Decider, Known};
+use crate::track::Trackers;
 
 /// Everything one UAV knows. zenoh's receive callbacks (navigation, neighbour states,
 /// plans, `ctl`) update it and make the decision on the spot, so a message costs no hop
@@ -27,10 +25,13 @@ struct Uav {
     sc: Scenario,
     me: usize,
     goal: [f64; 2],
-    my_target: u32,
     centralized: bool,
-    model: TargetModel,
-    kf: Option<Estimate>,
+    /// The target model's dimension (the size of the estimates neighbours share).
+    dim: usize,
+    /// The own filters (per-UAV tracking fusion); None when the centre filters.
+    trackers: Option<Trackers>,
+    /// The own filters' record of the pending tick, for the control message.
+    records: Vec<TrackRecord>,
     decider: Decider,
     latest: HashMap<usize, UavStateMsg>,
     plan: Option<Plan>,
@@ -87,24 +88,22 @@ impl Uav {
         if self.panic_at == Some(n.tick) {
             panic!("DECSWARM_PANIC: a panic on purpose at tick {}", n.tick);
         }
-        if let Some(m) = &n.meas {
-            let z = Vector2::new(m.z[0], m.z[1]);
-            let r = from_row_major(&m.r);
-            let (sc, model) = (&self.sc, &self.model);
-            let e = self.kf.get_or_insert_with(|| tracking_prior(sc, model, m.z));
-            if n.tick > 0 {
-                e.predict(model);
-            }
-            if e.update(model, &z, &r).is_err() {
-                tracing::warn!("singular innovation at tick {}", n.tick);
-            }
+        let n_targets = self.sc.tracking.targets as u32;
+        if n.meas.iter().any(|m| m.target >= n_targets) {
+            self.errors.malformed();
+            return None;
         }
-        let estimate = self.kf.as_ref().map(|e| {
-            let (x, p) = e.to_row_major();
-            TargetEstimate { target: self.my_target, x, p }
-        });
+        // Per-UAV fusion: the own filters take the own measurements, and the state message
+        // shares their estimates. Central fusion: the measurements go to the centre.
+        let (estimates, meas) = match self.trackers.as_mut() {
+            Some(t) => {
+                self.records = t.step(n.tick, &n.meas);
+                (t.estimates(), vec![])
+            }
+            None => (vec![], n.meas),
+        };
         self.pending = Some((n.tick, state_of(&n.state), Instant::now()));
-        Some(UavStateMsg { tick: n.tick, id: self.me as u32, state: n.state, goal: self.goal, estimate })
+        Some(UavStateMsg { tick: n.tick, id: self.me as u32, state: n.state, goal: self.goal, estimates, meas })
     }
 
     /// A neighbour's state, from UAV `key_id`'s key. Returns true if the agent's task must
@@ -115,7 +114,7 @@ impl Uav {
         }
         match decode::<UavStateMsg>(bytes) {
             // The sender is who its key says, and its numbers are in range.
-            Ok(m) if key_id != Some(m.id as usize) || !m.valid(self.model.dim()) => {
+            Ok(m) if key_id != Some(m.id as usize) || !m.valid(self.dim) || !self.known_targets(&m) => {
                 self.errors.malformed();
                 false
             }
@@ -150,9 +149,15 @@ impl Uav {
         }
     }
 
+    /// Whether every target a state message names is one of the run's.
+    fn known_targets(&self, m: &UavStateMsg) -> bool {
+        let n = self.sc.tracking.targets as u32;
+        m.estimates.iter().all(|e| e.target < n) && m.meas.iter().all(|z| z.target < n)
+    }
+
     fn on_plan(&mut self, bytes: &[u8]) {
         match decode::<Plan>(bytes) {
-            Ok(p) if !p.valid(self.sc.n_uavs()) => self.errors.malformed(),
+            Ok(p) if !p.valid(self.sc.n_uavs(), self.dim) => self.errors.malformed(),
             Ok(p) if !tick_near(p.tick, self.cur.unwrap_or(0), 2, 2) => self.errors.stale(),
             Ok(p) => {
                 if self.links.allow(AgentId::CENTRAL, p.tick) {
@@ -194,7 +199,7 @@ impl Uav {
                     cpu_us: p.cpu_us,
                     status: p.status,
                     neighbours: vec![],
-                    estimate: self.kf.as_ref().map(|e| [e.x[0], e.x[1]]),
+                    tracks: std::mem::take(&mut self.records),
                 })
             } else {
                 let known = Known {
@@ -202,12 +207,13 @@ impl Uav {
                     tick: k,
                     state: me_state,
                     goal: self.goal,
-                    my_target: self.my_target,
-                    kf: self.kf.as_ref(),
+                    trackers: self.trackers.as_ref(),
                     heard: &self.latest,
                     dead: &self.dead,
                 };
-                Some(self.decider.decide(&known))
+                let mut c = self.decider.decide(&known);
+                c.tracks = std::mem::take(&mut self.records);
+                Some(c)
             }
         } else {
             if (expired || plan_lost) && self.centralized {
@@ -245,11 +251,12 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         sc: sc.clone(),
         me,
         goal: reply.goals.get(me).copied().unwrap_or([0.0, 0.0]),
-        my_target: reply.observes.get(me).copied().unwrap_or(0),
         centralized: sc.control == ControlMode::Centralized,
-        model: TargetModel::new(sc.tracking.target_model, sc.dt, sc.tracking.q),
-        kf: None,
-        decider: Decider::new(sc),
+        dim: TargetModel::new(sc.tracking.target_model, sc.dt, sc.tracking.q).dim(),
+        trackers: (sc.mission == Mission::Tracking && sc.track_fusion() == TrackFusion::PerUav)
+            .then(|| Trackers::new(sc)),
+        records: vec![],
+        decider: Decider::new(sc, reply.observes.clone()),
         latest: HashMap::new(),
         plan: None,
         pending: None,

@@ -27,8 +27,8 @@ use decswarm_net::zenoh::liveliness::LivelinessToken;
 use decswarm_net::zenoh::{pubsub::Subscriber, sample::SampleKind, Session, Wait};
 use decswarm_net::ConnectArgs;
 use decswarm_proto::{
-    decode, encode, ControlMsg, Ctl, Keys, MissionTick, Nav, Plan, SensorEstimate, SensorMeas, TargetEstimate,
-    UavStateMsg, WireStatus, WorldReport, WIRE_VERSION,
+    decode, encode, ControlMsg, Ctl, Keys, Measurement, MissionTick, Nav, Plan, SensorEstimate, SensorMeas,
+    TargetEstimate, UavStateMsg, WireStatus, WorldReport, WIRE_VERSION,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -112,18 +112,20 @@ fn steered(keys: &Keys, n: usize, i: usize, nav: &Nav) -> Vec<(String, Vec<u8>)>
         cpu_us: 1.0,
         status: WireStatus::Converged,
         neighbours: vec![],
-        estimate: None,
+        tracks: vec![],
     };
     let mut far = nav.state;
     far[0] += 1e3;
-    let state = |state: [f64; 4], estimate| UavStateMsg { tick, id, state, goal: [0.0, 0.0], estimate };
+    let state = |state: [f64; 4], estimates, meas| UavStateMsg { tick, id, state, goal: [0.0, 0.0], estimates, meas };
     let wrong_dim = TargetEstimate { target: 0, x: vec![1.0; 3], p: vec![1.0; 9] };
+    let no_target = Measurement { target: u32::MAX, z: [0.0, 0.0], r: [1.0, 0.0, 0.0, 1.0] };
     vec![
         (keys.control(i), encode(&control(f64::NAN))),
         (keys.control(next), encode(&control(1.0))),
-        (keys.state(next), encode(&state(far, None))),
-        (keys.state(i), encode(&state([f64::NAN; 4], None))),
-        (keys.state(i), encode(&state(nav.state, Some(wrong_dim)))),
+        (keys.state(next), encode(&state(far, vec![], vec![]))),
+        (keys.state(i), encode(&state([f64::NAN; 4], vec![], vec![]))),
+        (keys.state(i), encode(&state(nav.state, vec![wrong_dim], vec![]))),
+        (keys.state(i), encode(&state(nav.state, vec![], vec![no_target]))),
     ]
 }
 
@@ -148,9 +150,9 @@ fn well_formed(keys: &Keys, n_uavs: usize, n_sensors: usize, ticks: &[u64]) -> V
     let state = [1e3, -1e3, 30.0, 1.0];
     for i in 0..n_uavs {
         let id = i as u32;
-        each_tick(&mut v, ticks, keys.nav(i), |tick| encode(&Nav { tick, state, meas: None }));
+        each_tick(&mut v, ticks, keys.nav(i), |tick| encode(&Nav { tick, state, meas: vec![] }));
         each_tick(&mut v, ticks, keys.state(i), |tick| {
-            encode(&UavStateMsg { tick, id, state, goal: [0.0, 0.0], estimate: None })
+            encode(&UavStateMsg { tick, id, state, goal: [0.0, 0.0], estimates: vec![], meas: vec![] })
         });
         each_tick(&mut v, ticks, keys.control(i), |tick| {
             let status = WireStatus::Converged;
@@ -163,13 +165,14 @@ fn well_formed(keys: &Keys, n_uavs: usize, n_sensors: usize, ticks: &[u64]) -> V
                 cpu_us: 0.0,
                 status,
                 neighbours: vec![],
-                estimate: None,
+                tracks: vec![],
             })
         });
     }
     each_tick(&mut v, ticks, keys.plan(), |tick| {
         let controls = (0..n_uavs as u32).map(|i| (i, [1e3, 1.0])).collect();
-        encode(&Plan { tick, controls, solve_us: 0.0, cpu_us: 0.0, status: WireStatus::Converged })
+        let status = WireStatus::Converged;
+        encode(&Plan { tick, controls, solve_us: 0.0, cpu_us: 0.0, status, tracks: vec![] })
     });
     for i in 0..n_sensors {
         each_tick(&mut v, ticks, keys.meas(i), |tick| {

@@ -14,7 +14,7 @@ use decswarm_net::zenoh::{
     handlers::FifoChannelHandler, pubsub::Publisher, pubsub::Subscriber, sample::Sample, Session,
 };
 use decswarm_net::{lock, publisher, send, Errors, Liveness};
-use decswarm_proto::{decode, ControlMsg, Ctl, Keys, MissionTick, SensorEstimate, WorldReport};
+use decswarm_proto::{decode, ControlMsg, Ctl, Keys, MissionTick, Plan, SensorEstimate, WorldReport};
 use tokio::sync::Notify;
 
 use crate::fusion::FusionWorld;
@@ -37,9 +37,19 @@ pub trait MissionWorld {
     fn input_key(keys: &Keys, i: usize) -> String;
     /// Tick k's inputs, one per live agent, already encoded.
     fn inputs(&mut self, k: u64, dead: &[bool]) -> Vec<(usize, Vec<u8>)>;
-    /// Integrates (or scores) tick k with the answers that came. The report's `t`, and
-    /// whether the run ends here.
-    fn step(&mut self, k: u64, got: &HashMap<usize, Self::Answer>, dead: &[bool]) -> (Step, Option<EndReason>);
+    /// Whether a tick also waits for the command centre's plan (central tracking fusion).
+    fn wants_plan(&self) -> bool {
+        false
+    }
+    /// Integrates (or scores) tick k with the answers (and the plan) that came. The
+    /// report's `t`, and whether the run ends here.
+    fn step(
+        &mut self,
+        k: u64,
+        got: &HashMap<usize, Self::Answer>,
+        plan: Option<Plan>,
+        dead: &[bool],
+    ) -> (Step, Option<EndReason>);
 }
 
 pub struct Step {
@@ -57,10 +67,13 @@ impl MissionWorld for UavWorld {
         UavWorld::n(self)
     }
     fn dim(&self) -> usize {
-        0
+        UavWorld::dim(self)
     }
     fn answers_key(keys: &Keys) -> String {
         keys.control_all()
+    }
+    fn wants_plan(&self) -> bool {
+        UavWorld::wants_plan(self)
     }
     fn input_key(keys: &Keys, i: usize) -> String {
         keys.nav(i)
@@ -68,8 +81,14 @@ impl MissionWorld for UavWorld {
     fn inputs(&mut self, k: u64, dead: &[bool]) -> Vec<(usize, Vec<u8>)> {
         self.navs(k, dead).into_iter().map(|(i, n)| (i, decswarm_proto::encode(&n))).collect()
     }
-    fn step(&mut self, k: u64, got: &HashMap<usize, ControlMsg>, dead: &[bool]) -> (Step, Option<EndReason>) {
-        let s = UavWorld::step(self, got, dead);
+    fn step(
+        &mut self,
+        k: u64,
+        got: &HashMap<usize, ControlMsg>,
+        plan: Option<Plan>,
+        dead: &[bool],
+    ) -> (Step, Option<EndReason>) {
+        let s = UavWorld::step(self, got, plan.map(|p| p.tracks), dead);
         let end = (s.arrived && self.stop_on_arrival()).then_some(EndReason::Arrived);
         let t = (k + 1) as f64 * self.dt();
         (Step { t, mission: s.mission, solve_us: s.solve_us, cpu_us: s.cpu_us, misses: s.misses }, end)
@@ -94,7 +113,13 @@ impl MissionWorld for FusionWorld {
     fn inputs(&mut self, k: u64, dead: &[bool]) -> Vec<(usize, Vec<u8>)> {
         self.measurements(k, dead).into_iter().map(|(i, m)| (i, decswarm_proto::encode(&m))).collect()
     }
-    fn step(&mut self, k: u64, got: &HashMap<usize, SensorEstimate>, dead: &[bool]) -> (Step, Option<EndReason>) {
+    fn step(
+        &mut self,
+        k: u64,
+        got: &HashMap<usize, SensorEstimate>,
+        _plan: Option<Plan>,
+        dead: &[bool],
+    ) -> (Step, Option<EndReason>) {
         let s = self.score(got, dead);
         (Step { t: k as f64 * self.dt(), mission: s.mission, solve_us: vec![], cpu_us: vec![], misses: s.misses }, None)
     }
@@ -121,6 +146,7 @@ impl Driver<'_> {
         let n = world.n();
         // The subscriber lives as long as the loop.
         let (_answers, wait) = self.answers::<W>(n, world.dim()).await?;
+        let _plans = if world.wants_plan() { Some(self.plans(&wait).await?) } else { None };
         let report = publisher(self.session, self.keys.world_report()).await?;
         let mut inputs: Vec<Publisher<'static>> = Vec::with_capacity(n);
         for i in 0..n {
@@ -140,20 +166,24 @@ impl Driver<'_> {
             let started = Instant::now();
             self.live.drain();
             self.refresh_dead(W::ROLE, &mut dead);
-            lock(&wait.inbox).open(k, &dead);
+            {
+                let mut inbox = lock(&wait.inbox);
+                inbox.expect_plan(world.wants_plan() && self.live.central_live());
+                inbox.open(k, &dead);
+            }
             for (i, bytes) in world.inputs(k, &dead) {
                 if let Err(e) = inputs[i].put(bytes).await {
                     tracing::warn!("put {}: {e}", inputs[i].key_expr());
                 }
             }
             let stopped = self.collect(W::ROLE, &wait, started, &mut dead).await;
-            let (got, dropped) = lock(&wait.inbox).close();
+            let (got, plan, dropped) = lock(&wait.inbox).close();
             self.errors.add(&dropped);
             if stopped {
                 reason = EndReason::Stopped;
                 break;
             }
-            let (step, end) = world.step(k, &got, &dead);
+            let (step, end) = world.step(k, &got, plan, &dead);
             let tick = WorldReport::Tick {
                 tick: k,
                 t: step.t,
@@ -202,6 +232,20 @@ impl Driver<'_> {
         Ok((sub, wait))
     }
 
+    /// The command centre's plans (central tracking fusion), taken into the same inbox.
+    async fn plans<M: Inbound + Send + 'static>(&self, wait: &Waiting<M>) -> Result<Subscriber<()>> {
+        let (inbox, complete) = (wait.inbox.clone(), wait.complete.clone());
+        self.session
+            .declare_subscriber(self.keys.plan())
+            .callback(move |s| {
+                if lock(&inbox).take_plan(&s.payload().to_bytes()) {
+                    complete.notify_one();
+                }
+            })
+            .await
+            .map_err(anyhow::Error::msg)
+    }
+
     /// Marks the agents whose token went away. A UAV stays dead (the world stops flying
     /// it); a sensor whose token comes back counts again.
     fn refresh_dead(&self, role: Role, dead: &mut [bool]) {
@@ -240,7 +284,11 @@ impl Driver<'_> {
                 _ = wait.complete.notified() => {}
                 _ = self.live.next() => {
                     self.refresh_dead(role, dead);
-                    lock(&wait.inbox).expect_live(dead);
+                    let mut inbox = lock(&wait.inbox);
+                    inbox.expect_live(dead);
+                    if !self.live.central_live() {
+                        inbox.expect_plan(false);
+                    }
                 }
                 s = self.ctl.recv_async() => {
                     if let Ok(s) = s {

@@ -4,7 +4,7 @@
 use std::collections::HashMap;
 
 use decswarm_net::tick_near;
-use decswarm_proto::{decode, ControlMsg, ErrorReport, SensorEstimate};
+use decswarm_proto::{decode, ControlMsg, ErrorReport, Plan, SensorEstimate};
 use serde::de::DeserializeOwned;
 
 /// A message that answers one tick for one agent.
@@ -22,8 +22,8 @@ impl Inbound for ControlMsg {
     fn id(&self) -> u32 {
         self.id
     }
-    fn valid(&self, _dim: usize) -> bool {
-        ControlMsg::valid(self)
+    fn valid(&self, dim: usize) -> bool {
+        ControlMsg::valid(self, dim)
     }
 }
 
@@ -48,14 +48,23 @@ pub struct Inbox<M> {
     expect: Vec<bool>,
     got: HashMap<usize, M>,
     pub dropped: ErrorReport,
-    /// The fusion filter's state dimension (sizes of estimates).
+    /// The filters' state dimension (sizes of estimates).
     dim: usize,
+    /// Whether the tick also waits for the command centre's plan (central tracking
+    /// fusion, while the centre lives), and the plan that came.
+    plan_wanted: bool,
+    plan: Option<Plan>,
 }
 
 impl<M: Inbound> Inbox<M> {
     pub fn new(n: usize, dim: usize) -> Self {
         let (expect, got, dropped) = (vec![false; n], HashMap::new(), ErrorReport::default());
-        Inbox { tick: 0, open: false, expect, got, dropped, dim }
+        Inbox { tick: 0, open: false, expect, got, dropped, dim, plan_wanted: false, plan: None }
+    }
+
+    /// Whether the tick waits for the command centre's plan too.
+    pub fn expect_plan(&mut self, wanted: bool) {
+        self.plan_wanted = wanted;
     }
 
     /// Opens tick k, expecting an input from every agent not dead.
@@ -63,6 +72,7 @@ impl<M: Inbound> Inbox<M> {
         self.tick = k;
         self.open = true;
         self.got.clear();
+        self.plan = None;
         self.expect_live(dead);
     }
 
@@ -70,10 +80,27 @@ impl<M: Inbound> Inbox<M> {
         self.expect = dead.iter().map(|d| !d).collect();
     }
 
-    /// Closes the tick: what came, and the messages dropped since the last close.
-    pub fn close(&mut self) -> (HashMap<usize, M>, ErrorReport) {
+    /// Closes the tick: what came (the answers, and the plan), and the messages dropped
+    /// since the last close.
+    pub fn close(&mut self) -> (HashMap<usize, M>, Option<Plan>, ErrorReport) {
         self.open = false;
-        (std::mem::take(&mut self.got), std::mem::take(&mut self.dropped))
+        (std::mem::take(&mut self.got), self.plan.take(), std::mem::take(&mut self.dropped))
+    }
+
+    /// Takes the command centre's plan (its key is the centre's alone). Returns true when
+    /// it completes the tick.
+    pub fn take_plan(&mut self, bytes: &[u8]) -> bool {
+        match decode::<Plan>(bytes) {
+            Ok(p) if !p.valid(self.expect.len(), self.dim) => self.dropped.add_malformed(),
+            Ok(p) if self.open && p.tick == self.tick => {
+                self.plan = Some(p);
+                return self.complete();
+            }
+            Ok(p) if tick_near(p.tick, self.tick, 1, 0) => {}
+            Ok(_) => self.dropped.add_stale(),
+            Err(e) => self.dropped.count(&e),
+        }
+        false
     }
 
     /// Takes one message that came on agent `from`'s key. A body that claims another agent,
@@ -97,7 +124,8 @@ impl<M: Inbound> Inbox<M> {
     }
 
     pub fn complete(&self) -> bool {
-        self.expect.iter().enumerate().all(|(i, &e)| !e || self.got.contains_key(&i))
+        (!self.plan_wanted || self.plan.is_some())
+            && self.expect.iter().enumerate().all(|(i, &e)| !e || self.got.contains_key(&i))
     }
 }
 
@@ -120,7 +148,7 @@ mod tests {
             cpu_us: 1.0,
             status: WireStatus::Converged,
             neighbours: vec![],
-            estimate: None,
+            tracks: vec![],
         })
     }
 
@@ -138,11 +166,38 @@ mod tests {
         assert!(!b.take(Some(2), &control_f(5, 2, f64::NAN)), "a NaN control: malformed");
         assert!(!b.take(Some(2), &control_f(5, 2, f64::INFINITY)), "an infinite one too");
         assert!(b.take(Some(2), &control(5, 2)), "uav 1 is dead, so 0 and 2 complete the tick");
-        let (got, dropped) = b.close();
-        assert_eq!(got.len(), 2);
+        let (got, plan, dropped) = b.close();
+        assert_eq!((got.len(), plan), (2, None));
         assert_eq!((dropped.stale, dropped.malformed), (3, 4));
         assert!(!b.take(Some(1), &control(5, 1)), "after the close: ignored");
-        assert_eq!(b.close().1.total(), 0);
+        assert_eq!(b.close().2.total(), 0);
+    }
+
+    #[test]
+    fn a_tick_that_wants_the_plan_completes_with_it() {
+        let plan = |tick: u64, uav: u32| {
+            encode(&Plan {
+                tick,
+                controls: vec![(uav, [0.0, 0.0])],
+                solve_us: 1.0,
+                cpu_us: 1.0,
+                status: WireStatus::Converged,
+                tracks: vec![],
+            })
+        };
+        let mut b: Inbox<ControlMsg> = Inbox::new(1, 6);
+        b.expect_plan(true);
+        b.open(3, &[false]);
+        assert!(!b.take(Some(0), &control(3, 0)), "the control alone does not complete it");
+        assert!(!b.take_plan(&plan(3, 9)), "a plan for a UAV the run lacks: malformed");
+        assert!(!b.take_plan(&plan(8, 0)), "far ahead: stale");
+        assert!(b.take_plan(&plan(3, 0)));
+        let (_, p, dropped) = b.close();
+        assert_eq!((p.map(|p| p.tick), dropped.malformed, dropped.stale), (Some(3), 1, 1));
+        // the centre died: the tick no longer waits for it
+        b.expect_plan(false);
+        b.open(4, &[false]);
+        assert!(b.take(Some(0), &control(4, 0)));
     }
 
     #[test]
@@ -153,6 +208,6 @@ mod tests {
         assert!(!b.take(Some(1), &est(vec![0.0; 3], vec![0.0; 9])), "3 states where the filter has 2");
         assert!(!b.take(Some(1), &est(vec![0.0; 2], vec![f64::NAN; 4])), "a NaN P");
         assert!(b.take(Some(1), &est(vec![0.0; 2], vec![1.0, 0.0, 0.0, 1.0])));
-        assert_eq!(b.close().1.malformed, 2);
+        assert_eq!(b.close().2.malformed, 2);
     }
 }

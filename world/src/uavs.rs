@@ -4,11 +4,12 @@
 
 use std::collections::HashMap;
 
+use decswarm_core::ids::AgentId;
 use decswarm_core::kinematics::{step_noisy, Control, ProcessNoise, UavParams, UavState};
-use decswarm_core::scenario::{Mission, Scenario};
+use decswarm_core::scenario::{Mission, Scenario, TrackFusion};
 use decswarm_core::sensor::{row_major, SensorNoise};
 use decswarm_core::target::TargetModel;
-use decswarm_proto::{ControlMsg, Measurement, MissionTick, Nav, Separation, TargetRow, UavRow};
+use decswarm_proto::{ControlMsg, Measurement, MissionTick, Nav, Separation, TargetRow, TrackRecord, TrackRow, UavRow};
 use nalgebra::{DVector, Vector2};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -20,10 +21,12 @@ struct Targets {
     model: TargetModel,
     x: Vec<DVector<f64>>,
     sensor: SensorNoise,
+    /// measures[i]: the targets UAV i measures each tick, in order.
+    measures: Vec<Vec<u32>>,
 }
 
 impl Targets {
-    fn new(sc: &Scenario) -> Self {
+    fn new(sc: &Scenario, observes: &[u32]) -> Self {
         let t = &sc.tracking;
         let model = TargetModel::new(t.target_model, sc.dt, t.q);
         let x = (0..t.targets)
@@ -34,7 +37,8 @@ impl Targets {
                 model.state([20.0 + 5.0 * j as f64, 20.0], [t.target_speed * a.cos(), t.target_speed * a.sin()])
             })
             .collect();
-        Targets { model, x, sensor: t.sensor }
+        let measures = observes.iter().map(|&o| sc.measured_targets(o)).collect();
+        Targets { model, x, sensor: t.sensor, measures }
     }
 
     fn rows(&self) -> Vec<TargetRow> {
@@ -86,12 +90,14 @@ pub struct UavWorld {
     arrive_tolerance: f64,
     stop_on_arrival: bool,
     goals: Vec<[f64; 2]>,
-    observes: Vec<u32>,
     states: Vec<UavState>,
     held: Vec<Control>,
     rng: ChaCha8Rng,
     /// Some for tracking, None for formation.
     targets: Option<Targets>,
+    /// The fusion centre's filters are scored (central tracking fusion): the world takes
+    /// the command centre's plan, which carries their record.
+    wants_plan: bool,
 }
 
 impl UavWorld {
@@ -101,7 +107,7 @@ impl UavWorld {
         let n = starts.len();
         let targets = match sc.mission {
             Mission::Formation => None,
-            Mission::Tracking => Some(Targets::new(sc)),
+            Mission::Tracking => Some(Targets::new(sc, &observes)),
             Mission::Fusion => unreachable!("the fusion mission has no UAVs"),
         };
         UavWorld {
@@ -110,16 +116,20 @@ impl UavWorld {
             arrive_tolerance: sc.formation.arrive_tolerance,
             stop_on_arrival: sc.formation.stop_on_arrival,
             goals,
-            observes,
             states: starts,
             held: vec![Control::default(); n],
             rng: ChaCha8Rng::seed_from_u64(sc.seed ^ 0x0077_6f72_6c64),
             targets,
+            wants_plan: sc.mission == Mission::Tracking && sc.track_fusion() == TrackFusion::Central,
         }
     }
 
     pub fn n(&self) -> usize {
         self.states.len()
+    }
+
+    pub fn wants_plan(&self) -> bool {
+        self.wants_plan
     }
 
     pub fn dt(&self) -> f64 {
@@ -134,35 +144,45 @@ impl UavWorld {
         self.goals.get(i).copied().unwrap_or([0.0, 0.0])
     }
 
-    fn observed(&self, i: usize) -> usize {
-        self.observes.get(i).copied().unwrap_or(0) as usize
+    /// The target model's dimension (tracking), 0 without targets.
+    pub fn dim(&self) -> usize {
+        self.targets.as_ref().map_or(0, |t| t.model.dim())
     }
 
     /// Tick k's navigation for every live UAV: its true state, and (tracking) a draw of
-    /// its sensor's measurement of the target it observes.
+    /// its sensor's measurement of each target it measures.
     pub fn navs(&mut self, k: u64, dead: &[bool]) -> Vec<(usize, Nav)> {
         let mut out = Vec::with_capacity(self.n());
         for i in (0..self.n()).filter(|&i| !dead[i]) {
-            let j = self.observed(i);
             let s = self.states[i];
-            let meas = self.targets.as_ref().map(|tg| {
-                let tx = &tg.x[j];
-                let r = tg.sensor.r(s.pos(), [tx[0], tx[1]]);
-                let z = sample_gauss2(&mut self.rng, &r) + Vector2::new(tx[0], tx[1]);
-                Measurement { target: j as u32, z: [z[0], z[1]], r: row_major(&r) }
-            });
+            let mut meas = vec![];
+            if let Some(tg) = self.targets.as_ref() {
+                for &j in tg.measures.get(i).into_iter().flatten() {
+                    let tx = &tg.x[j as usize];
+                    let r = tg.sensor.r(s.pos(), [tx[0], tx[1]]);
+                    let z = sample_gauss2(&mut self.rng, &r) + Vector2::new(tx[0], tx[1]);
+                    meas.push(Measurement { target: j, z: [z[0], z[1]], r: row_major(&r) });
+                }
+            }
             out.push((i, Nav { tick: k, state: [s.x, s.y, s.v, s.heading], meas }));
         }
         out
     }
 
     /// Integrates tick k: each live UAV flies the control it sent (clamped to the bounds),
-    /// or holds its last one when none came; then the targets move.
-    pub fn step(&mut self, got: &HashMap<usize, ControlMsg>, dead: &[bool]) -> Stepped {
+    /// or holds its last one when none came; then the targets move. The tracking error is
+    /// scored over every filter's record of the tick: the UAVs' own (per-UAV fusion) and
+    /// the fusion centre's, which `central` holds when its plan came.
+    pub fn step(
+        &mut self,
+        got: &HashMap<usize, ControlMsg>,
+        central: Option<Vec<TrackRecord>>,
+        dead: &[bool],
+    ) -> Stepped {
         let mut misses = 0u32;
         let (mut solve_us, mut cpu_us) = (vec![], vec![]);
         let mut rows = Vec::with_capacity(self.n());
-        let mut track_err = vec![];
+        let mut records: Vec<(AgentId, TrackRecord)> = vec![];
         // The states at the start of the tick: each UAV flies a straight segment from here.
         let before = self.states.clone();
         for i in (0..self.n()).filter(|&i| !dead[i]) {
@@ -172,10 +192,7 @@ impl UavWorld {
                     neighbours = m.neighbours.clone();
                     solve_us.push(m.solve_us);
                     cpu_us.push(m.cpu_us);
-                    if let (Some(tg), Some(e)) = (&self.targets, m.estimate) {
-                        let x = &tg.x[self.observed(i)];
-                        track_err.push((e[0] - x[0]).hypot(e[1] - x[1]));
-                    }
+                    records.extend(m.tracks.iter().map(|r| (AgentId::uav(i), r.clone())));
                     self.kin.clamp_control(Control { f: m.f, phi: m.phi })
                 }
                 None => {
@@ -202,10 +219,20 @@ impl UavWorld {
             }
             Some(tg) => {
                 let targets = tg.rows();
-                tg.advance();
+                records.extend(central.into_iter().flatten().map(|r| (AgentId::CENTRAL, r)));
+                // A record of a target the run does not have is nobody's: dropped.
+                let tracks: Vec<TrackRow> = records
+                    .into_iter()
+                    .filter_map(|(tracker, record)| {
+                        let truth = tg.x.get(record.target as usize)?.as_slice().to_vec();
+                        Some(TrackRow { tracker, record, truth })
+                    })
+                    .collect();
+                let err = |t: &TrackRow| (t.record.x[0] - t.truth[0]).hypot(t.record.x[1] - t.truth[1]);
                 let tracking_err_m =
-                    (!track_err.is_empty()).then(|| track_err.iter().sum::<f64>() / track_err.len() as f64);
-                (MissionTick::Tracking { uavs: rows, targets, separation, tracking_err_m }, false)
+                    (!tracks.is_empty()).then(|| tracks.iter().map(err).sum::<f64>() / tracks.len() as f64);
+                tg.advance();
+                (MissionTick::Tracking { uavs: rows, targets, separation, tracking_err_m, tracks }, false)
             }
         };
         Stepped { mission, solve_us, cpu_us, misses, arrived }
@@ -255,7 +282,15 @@ mod tests {
             cpu_us: 9.0,
             status: WireStatus::Converged,
             neighbours: vec![1 - i],
-            estimate: Some([0.0, 0.0]),
+            tracks: vec![TrackRecord {
+                target: 0,
+                x_prior: vec![0.0; 6],
+                p_prior: vec![0.0; 36],
+                z: vec![],
+                r: vec![],
+                x: vec![0.0; 6],
+                p: vec![0.0; 36],
+            }],
         }
     }
 
@@ -275,10 +310,10 @@ mod tests {
         let mut w = two_uavs(Mission::Formation);
         let navs = w.navs(0, &[false, false]);
         assert_eq!(navs.len(), 2);
-        assert!(navs[0].1.meas.is_none(), "no targets in a formation");
+        assert!(navs[0].1.meas.is_empty(), "no targets in a formation");
         // uav 0 asks for more than f_max: clamped; uav 1 sent nothing: it holds (0, 0)
         let got = HashMap::from([(0, control(0, 99.0))]);
-        let s = w.step(&got, &[false, false]);
+        let s = w.step(&got, None, &[false, false]);
         assert_eq!((s.misses, s.solve_us.clone()), (1, vec![10.0]));
         let MissionTick::Formation { uavs, separation, arrived } = s.mission else { panic!("formation") };
         assert_eq!(uavs[0].control[0], w.kin.f_max, "clamped");
@@ -289,7 +324,7 @@ mod tests {
         assert!((d - (30f64.powi(2) + w.states[0].x.powi(2)).sqrt()).abs() < 1e-9, "{d}");
         assert!(!arrived);
         // with uav 0 dead and uav 1 on its goal, the formation has arrived
-        let s = w.step(&HashMap::new(), &[true, false]);
+        let s = w.step(&HashMap::new(), None, &[true, false]);
         assert!(s.arrived);
         assert!(matches!(s.mission, MissionTick::Formation { separation: None, .. }), "one UAV: no pairs");
     }
@@ -312,13 +347,15 @@ mod tests {
         let mut w = two_uavs(Mission::Tracking);
         let navs = w.navs(0, &[false, true]);
         assert_eq!(navs.len(), 1, "the dead UAV gets nothing");
-        let m = navs[0].1.meas.as_ref().expect("a measurement");
+        let m = navs[0].1.meas.first().expect("a measurement");
         assert_eq!(m.r[1], m.r[2], "R is symmetric");
         let before = w.targets.as_ref().unwrap().x[0].clone();
-        let s = w.step(&HashMap::from([(0, control(0, 0.0))]), &[false, true]);
-        let MissionTick::Tracking { targets, tracking_err_m, .. } = s.mission else { panic!("tracking") };
+        let s = w.step(&HashMap::from([(0, control(0, 0.0))]), None, &[false, true]);
+        let MissionTick::Tracking { targets, tracking_err_m, tracks, .. } = s.mission else { panic!("tracking") };
         assert_eq!(targets[0].pos, [before[0], before[1]], "the rows hold the tick's start");
         assert!((tracking_err_m.unwrap() - before[0].hypot(before[1])).abs() < 1e-9);
+        assert_eq!((tracks.len(), tracks[0].tracker), (1, AgentId::uav(0)));
+        assert_eq!(tracks[0].truth, before.as_slice(), "scored against the tick's start");
         assert!(!s.arrived, "tracking never arrives");
         let after = &w.targets.as_ref().unwrap().x[0];
         assert!((after[0] - before[0] - 0.5 * before[2]).abs() < 1e-9, "constant velocity");

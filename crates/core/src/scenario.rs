@@ -202,6 +202,36 @@ pub struct TrackingSection {
     pub p0_vel: f64,
     pub p0_acc: f64,
     pub sensor: SensorNoise,
+    /// Who filters the targets: each UAV its own (`per_uav`), or one fusion centre at the
+    /// command centre (`central`). Unset, it is `central` under centralized control and
+    /// `per_uav` under decentralized; `resolved()` writes it out.
+    pub fusion: Option<TrackFusion>,
+    /// Which targets each UAV measures every tick: its assigned one, or all of them.
+    pub measure: TrackMeasure,
+}
+
+/// Where the tracking filters run (thesis §1 and ch. 3: a centralized system has a fusion
+/// centre that takes every UAV's measurements).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrackFusion {
+    /// Each UAV keeps one Kalman filter per target it measures, fed by its own
+    /// measurements only.
+    PerUav,
+    /// The command centre keeps one Kalman filter per target, fed every tick by every
+    /// UAV's measurement of that target.
+    Central,
+}
+
+/// Which targets a UAV measures each tick.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrackMeasure {
+    /// Only the target it is assigned to.
+    #[default]
+    Assigned,
+    /// Every target (thesis §3.3: UAVs other than the assigned one measure each target).
+    All,
 }
 
 impl Default for TrackingSection {
@@ -216,6 +246,8 @@ impl Default for TrackingSection {
             p0_vel: 25.0,
             p0_acc: 1.0,
             sensor: SensorNoise::default(),
+            fusion: None,
+            measure: TrackMeasure::Assigned,
         }
     }
 }
@@ -542,7 +574,26 @@ impl Scenario {
         if s.mission == Mission::Fusion {
             s.fusion.positions = self.sensor_positions();
         }
+        if s.mission == Mission::Tracking {
+            s.tracking.fusion = Some(self.track_fusion());
+        }
         s
+    }
+
+    /// The tracking filters' place: as set, or by the control mode.
+    pub fn track_fusion(&self) -> TrackFusion {
+        self.tracking.fusion.unwrap_or(match self.control {
+            ControlMode::Centralized => TrackFusion::Central,
+            ControlMode::Decentralized => TrackFusion::PerUav,
+        })
+    }
+
+    /// The targets a UAV assigned to `assigned` measures each tick, in order.
+    pub fn measured_targets(&self, assigned: u32) -> Vec<u32> {
+        match self.tracking.measure {
+            TrackMeasure::Assigned => vec![assigned],
+            TrackMeasure::All => (0..self.tracking.targets as u32).collect(),
+        }
     }
 
     pub fn to_toml(&self) -> String {
@@ -595,6 +646,11 @@ impl Scenario {
             Mission::Tracking => {
                 self.validate_uavs()?;
                 self.tracking.validate(self.uav.count)?;
+                if self.tracking.fusion == Some(TrackFusion::Central) && self.control == ControlMode::Decentralized {
+                    return Err("`tracking.fusion` = \"central\" needs `control` = \"centralized\": decentralized \
+                                UAVs have no fusion centre"
+                        .into());
+                }
             }
             Mission::Fusion => self.fusion.validate()?,
         }

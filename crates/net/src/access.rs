@@ -28,7 +28,7 @@
 //! | `uav-i` | `uav/i/state`, `uav/i/control` | `uav/i/nav`, `uav/*/state`, `central/plan` |
 //! | `sensor-i` | `sensor/i/estimate`, `sensor/i/ack` | `sensor/i/meas` (every sensor's under the centralized bound, which hears all), `sensor/*/estimate` |
 //! | `central-0` | `central/plan` | `uav/*/state` |
-//! | `world-0` | `uav/*/nav`, `sensor/*/meas`, `metrics/world/0` | `uav/*/control`, `sensor/*/ack` |
+//! | `world-0` | `uav/*/nav`, `sensor/*/meas`, `metrics/world/0` | `uav/*/control`, `sensor/*/ack`, `central/plan` (it scores the fusion centre's filters) |
 //! | every agent | `metrics/<role>/<i>/errors`, token `alive/<role>/<i>` | `ctl`, `config` (query), tokens `alive/**` |
 //! | `inject` | (queries `ctl/inject` only) | its replies |
 //! | `router` | everything under `R` (a host router, which enforces these rules on its own clients) | |
@@ -139,7 +139,9 @@ fn grants(user: User, k: &Keys, reads: Reads) -> Vec<Grant> {
             (vec![k.estimate(i), k.ack(i)], vec![meas, k.estimate_all()])
         }
         Role::Central => (vec![k.plan()], vec![k.state_all()]),
-        Role::World => (vec![k.nav_all(), k.meas_all(), k.world_report()], vec![k.control_all(), k.ack_all()]),
+        Role::World => {
+            (vec![k.nav_all(), k.meas_all(), k.world_report()], vec![k.control_all(), k.ack_all(), k.plan()])
+        }
     };
     let mut puts = puts;
     puts.push(k.errors(agent));

@@ -21,6 +21,7 @@ pub struct Liveness {
     dead_sensors: BTreeSet<usize>,
     world_seen: bool,
     world_gone: bool,
+    central_dead: bool,
 }
 
 impl Liveness {
@@ -40,6 +41,7 @@ impl Liveness {
             dead_sensors: BTreeSet::new(),
             world_seen: false,
             world_gone: false,
+            central_dead: false,
         })
     }
 
@@ -54,6 +56,12 @@ impl Liveness {
     /// The UAVs whose token's Delete was seen.
     pub fn dead_uavs(&self) -> &BTreeSet<usize> {
         &self.dead_uavs
+    }
+
+    /// Whether the command centre counts as live: until its token's Delete is seen, as
+    /// for the UAVs.
+    pub fn central_live(&self) -> bool {
+        !self.central_dead
     }
 
     pub fn sensor_live(&self, id: usize) -> bool {
@@ -94,7 +102,13 @@ impl Liveness {
                 }
                 return;
             }
-            Role::Central => return,
+            Role::Central => {
+                match s.kind() {
+                    SampleKind::Put => self.central_dead = false,
+                    SampleKind::Delete => self.central_dead = true,
+                }
+                return;
+            }
         };
         match s.kind() {
             SampleKind::Put => {

@@ -14,12 +14,13 @@ pub struct Measurement {
     pub r: [f64; 4],
 }
 
-/// `uav/<i>/nav`: UAV i's own state at tick k, and what its sensor saw (tracking).
+/// `uav/<i>/nav`: UAV i's own state at tick k, and what its sensor saw (tracking): one
+/// measurement of each target it measures (`tracking.measure`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Nav {
     pub tick: u64,
     pub state: WireState,
-    pub meas: Option<Measurement>,
+    pub meas: Vec<Measurement>,
 }
 
 /// A target estimate (x̂ and row-major P) as UAVs share it when tracking.
@@ -37,7 +38,24 @@ pub struct UavStateMsg {
     pub id: u32,
     pub state: WireState,
     pub goal: [f64; 2],
-    pub estimate: Option<TargetEstimate>,
+    /// The UAV's own filters' estimates, one per target it filters (per-UAV fusion).
+    pub estimates: Vec<TargetEstimate>,
+    /// This tick's measurements, for the fusion centre (central fusion).
+    pub meas: Vec<Measurement>,
+}
+
+/// One Kalman filter's tick (tracking), as its owner ran it: the prediction, the
+/// measurements it took, in order, and the estimate after them. Vectors are x̂, matrices
+/// row-major.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrackRecord {
+    pub target: u32,
+    pub x_prior: Vec<f64>,
+    pub p_prior: Vec<f64>,
+    pub z: Vec<[f64; 2]>,
+    pub r: Vec<[f64; 4]>,
+    pub x: Vec<f64>,
+    pub p: Vec<f64>,
 }
 
 /// Solver status on the wire.
@@ -63,8 +81,8 @@ pub struct ControlMsg {
     pub status: WireStatus,
     /// Ids of the UAVs optimised jointly with this one.
     pub neighbours: Vec<u32>,
-    /// The UAV's own target estimate's position (tracking), for the tracking error.
-    pub estimate: Option<[f64; 2]>,
+    /// The UAV's own filters' tick (per-UAV tracking fusion), scored and recorded.
+    pub tracks: Vec<TrackRecord>,
 }
 
 /// `central/plan`: every UAV's control for tick k from the command centre.
@@ -75,6 +93,8 @@ pub struct Plan {
     pub solve_us: f64,
     pub cpu_us: f64,
     pub status: WireStatus,
+    /// The fusion centre's filters' tick (central tracking fusion), scored and recorded.
+    pub tracks: Vec<TrackRecord>,
 }
 
 /// `sensor/<i>/meas`: z at tick k, or None in a communication tick.
@@ -128,6 +148,14 @@ pub struct SensorRow {
     pub p: Vec<f64>,
 }
 
+/// One (tracker, target) filter's tick and the target's true state (`tracking.jsonl`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrackRow {
+    pub tracker: AgentId,
+    pub record: TrackRecord,
+    pub truth: Vec<f64>,
+}
+
 /// Pairwise distances between the live UAVs of a tick (two or more live): the closest and
 /// the mean at the end of the tick, and the closest pass during it, over each UAV's straight
 /// segment from its state before the tick to its state after.
@@ -151,8 +179,10 @@ pub enum MissionTick {
         uavs: Vec<UavRow>,
         targets: Vec<TargetRow>,
         separation: Option<Separation>,
-        /// Mean over the UAVs that reported an estimate of ‖estimate − truth‖ (position).
+        /// Mean over the (tracker, target) pairs scored this tick of ‖x̂ − x‖ (position).
         tracking_err_m: Option<f64>,
+        /// Every filter's tick, with the target's true state.
+        tracks: Vec<TrackRow>,
     },
     Fusion {
         /// The target's true state, the same for every sensor.
@@ -171,7 +201,10 @@ impl MissionTick {
     /// fails this is dropped, so no row can index out of range.
     pub fn valid(&self) -> bool {
         match self {
-            MissionTick::Formation { .. } | MissionTick::Tracking { .. } => true,
+            MissionTick::Formation { .. } => true,
+            MissionTick::Tracking { tracks, .. } => {
+                tracks.iter().all(|t| t.truth.len() >= 2 && t.record.valid(t.truth.len()))
+            }
             MissionTick::Fusion { truth, sensors, .. } => {
                 let d = truth.len();
                 d >= 2 && sensors.iter().all(|s| s.x_hat.len() == d && s.p.len() == d * d)
@@ -279,39 +312,70 @@ pub fn estimate_ok(x: &[f64], p: &[f64], dim: usize) -> bool {
     x.len() == dim && p.len() == dim * dim && finite(x) && finite(p)
 }
 
-impl Nav {
-    /// Finite state and measurement.
+/// The most records or measurements one message may carry: a UAV measures at most every
+/// target, and a run has at most 1000 UAVs.
+const MAX_ITEMS: usize = 1000;
+
+impl Measurement {
     pub fn valid(&self) -> bool {
-        finite(&self.state) && self.meas.as_ref().is_none_or(|m| finite(&m.z) && finite(&m.r))
+        finite(&self.z) && finite(&self.r)
+    }
+}
+
+impl Nav {
+    /// Finite state and measurements.
+    pub fn valid(&self) -> bool {
+        finite(&self.state) && self.meas.len() <= MAX_ITEMS && self.meas.iter().all(Measurement::valid)
     }
 }
 
 impl UavStateMsg {
-    /// Finite state and goal, and a finite estimate of dimension `dim` if any.
+    /// Finite state and goal, finite estimates of dimension `dim`, finite measurements.
     pub fn valid(&self, dim: usize) -> bool {
-        finite(&self.state) && finite(&self.goal) && self.estimate.as_ref().is_none_or(|e| estimate_ok(&e.x, &e.p, dim))
+        finite(&self.state)
+            && finite(&self.goal)
+            && self.estimates.len() <= MAX_ITEMS
+            && self.estimates.iter().all(|e| estimate_ok(&e.x, &e.p, dim))
+            && self.meas.len() <= MAX_ITEMS
+            && self.meas.iter().all(Measurement::valid)
+    }
+}
+
+impl TrackRecord {
+    /// Both estimates finite and of dimension `dim`, one finite R per finite z.
+    pub fn valid(&self, dim: usize) -> bool {
+        estimate_ok(&self.x_prior, &self.p_prior, dim)
+            && estimate_ok(&self.x, &self.p, dim)
+            && self.z.len() == self.r.len()
+            && self.z.len() <= MAX_ITEMS
+            && self.z.iter().all(|z| finite(z))
+            && self.r.iter().all(|r| finite(r))
     }
 }
 
 impl ControlMsg {
-    /// A finite control and a finite, non-negative solve time; an estimate, if any, finite.
-    pub fn valid(&self) -> bool {
+    /// A finite control and a finite, non-negative solve time; filter records of
+    /// dimension `dim`, finite.
+    pub fn valid(&self, dim: usize) -> bool {
         self.f.is_finite()
             && self.phi.is_finite()
             && self.solve_us.is_finite()
             && self.solve_us >= 0.0
             && self.cpu_us.is_finite()
             && self.cpu_us >= 0.0
-            && self.estimate.is_none_or(|e| finite(&e))
+            && self.tracks.len() <= MAX_ITEMS
+            && self.tracks.iter().all(|t| t.valid(dim))
     }
 }
 
 impl Plan {
-    /// Finite controls, each for a UAV below `n`.
-    pub fn valid(&self, n: usize) -> bool {
+    /// Finite controls, each for a UAV below `n`; filter records of dimension `dim`.
+    pub fn valid(&self, n: usize, dim: usize) -> bool {
         self.solve_us.is_finite()
             && self.cpu_us.is_finite()
             && self.controls.iter().all(|(i, c)| (*i as usize) < n && finite(c))
+            && self.tracks.len() <= MAX_ITEMS
+            && self.tracks.iter().all(|t| t.valid(dim))
     }
 }
 
@@ -427,12 +491,19 @@ mod tests {
         assert_eq!(encode(&l)[..9], [v, 3, 0, 5, b'u', b'a', b'v', b'-', b'1']);
         let r = WorldReport::Done { ticks: 7, reason: EndReason::Arrived };
         assert_eq!(encode(&r), vec![v, 1, 7, 1]);
-        let m = UavStateMsg { tick: 300, id: 2, state: [0.0, 1.0, 2.0, -1.0], goal: [0.5, 0.25], estimate: None };
+        let m = UavStateMsg {
+            tick: 300,
+            id: 2,
+            state: [0.0, 1.0, 2.0, -1.0],
+            goal: [0.5, 0.25],
+            estimates: vec![],
+            meas: vec![],
+        };
         let mut want = vec![v, 251, 44, 1, 2];
         for v in [0.0f64, 1.0, 2.0, -1.0, 0.5, 0.25] {
             want.extend_from_slice(&v.to_le_bytes());
         }
-        want.push(0);
+        want.extend([0, 0]); // two empty lists
         assert_eq!(encode(&m), want);
     }
 
@@ -466,15 +537,30 @@ mod tests {
             cpu_us: 1.0,
             status: WireStatus::Converged,
             neighbours: vec![],
-            estimate: None,
+            tracks: vec![],
         };
-        assert!(c(1.0).valid() && !c(f64::NAN).valid() && !c(f64::NEG_INFINITY).valid());
+        assert!(c(1.0).valid(4) && !c(f64::NAN).valid(4) && !c(f64::NEG_INFINITY).valid(4));
+        let rec = |x: Vec<f64>, z: Vec<[f64; 2]>| TrackRecord {
+            target: 0,
+            x_prior: vec![0.0; 4],
+            p_prior: vec![0.0; 16],
+            z,
+            r: vec![[1.0, 0.0, 0.0, 1.0]],
+            x,
+            p: vec![0.0; 16],
+        };
+        let with = |r: TrackRecord| ControlMsg { tracks: vec![r], ..c(1.0) };
+        assert!(with(rec(vec![0.0; 4], vec![[1.0, 2.0]])).valid(4));
+        assert!(!with(rec(vec![0.0; 6], vec![[1.0, 2.0]])).valid(4), "a record of the wrong dimension");
+        assert!(!with(rec(vec![0.0; 4], vec![])).valid(4), "an R without its z");
+        assert!(!with(rec(vec![0.0; 4], vec![[f64::NAN, 2.0]])).valid(4));
         let s = |x: Vec<f64>, p: Vec<f64>| UavStateMsg {
             tick: 0,
             id: 0,
             state: [0.0; 4],
             goal: [0.0; 2],
-            estimate: Some(TargetEstimate { target: 0, x, p }),
+            estimates: vec![TargetEstimate { target: 0, x, p }],
+            meas: vec![],
         };
         assert!(s(vec![0.0; 4], vec![0.0; 16]).valid(4));
         assert!(!s(vec![0.0; 3], vec![0.0; 9]).valid(4), "the wrong dimension");
@@ -485,8 +571,9 @@ mod tests {
             solve_us: 0.0,
             cpu_us: 0.0,
             status: WireStatus::Converged,
+            tracks: vec![],
         };
-        assert!(!plan.valid(3), "a control for a UAV the run does not have");
+        assert!(!plan.valid(3, 4), "a control for a UAV the run does not have");
     }
 
     #[test]
@@ -500,7 +587,7 @@ mod tests {
             cpu_us: 30.0,
             status: WireStatus::Converged,
             neighbours: vec![3],
-            estimate: Some([1.0, 2.0]),
+            tracks: vec![],
         };
         let b = encode(&m);
         assert_eq!(decode::<ControlMsg>(&b), Ok(m.clone()));

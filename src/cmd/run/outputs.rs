@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 
 use decswarm_core::ids::AgentId;
 use decswarm_core::scenario::{Mission, Scenario};
-use decswarm_proto::{Death, MissionTick, SensorRow, TargetRow, UavRow};
+use decswarm_proto::{Death, MissionTick, SensorRow, TargetRow, TrackRow, UavRow};
 use serde_json::json;
 
 use super::summary::Stats;
@@ -19,6 +19,7 @@ pub struct Outputs {
     ticks: BufWriter<File>,
     metrics: BufWriter<File>,
     pub events: BufWriter<File>,
+    /// `fusion.jsonl` (fusion) or `tracking.jsonl` (tracking).
     fusion: Option<BufWriter<File>>,
     dt: f64,
     dir: PathBuf,
@@ -50,9 +51,13 @@ impl Outputs {
         std::fs::write(out.join("scenario.toml"), sc.to_toml())?;
         let mut ticks = BufWriter::new(File::create(out.join("ticks.csv"))?);
         let fusion = match sc.mission {
-            Mission::Formation | Mission::Tracking => {
+            Mission::Formation => {
                 writeln!(ticks, "{UAV_HEADER}")?;
                 None
+            }
+            Mission::Tracking => {
+                writeln!(ticks, "{UAV_HEADER}")?;
+                Some(BufWriter::new(File::create(out.join("tracking.jsonl"))?))
             }
             Mission::Fusion => {
                 writeln!(ticks, "{SENSOR_HEADER}")?;
@@ -91,7 +96,7 @@ impl Outputs {
     /// Writes one tick: its ticks.csv rows, its fusion.jsonl lines, its metrics.csv row and
     /// a deadline-miss event; and adds it to the run's figures.
     pub fn tick(&mut self, r: &TickReport, st: &mut Stats) -> std::io::Result<()> {
-        self.rows(r).map_err(|e| named(e, &self.dir, "ticks.csv, fusion.jsonl"))?;
+        self.rows(r).map_err(|e| named(e, &self.dir, "ticks.csv, fusion.jsonl or tracking.jsonl"))?;
         self.metrics_row(r).map_err(|e| named(e, &self.dir, "metrics.csv"))?;
         st.add(r);
         if r.deadline_misses > 0 {
@@ -104,9 +109,10 @@ impl Outputs {
         let (k, row_t) = (r.tick, r.tick as f64 * self.dt);
         match r.mission {
             MissionTick::Formation { uavs, .. } => self.uav_rows(k, row_t, uavs)?,
-            MissionTick::Tracking { uavs, targets, .. } => {
+            MissionTick::Tracking { uavs, targets, tracks, .. } => {
                 self.uav_rows(k, row_t, uavs)?;
                 self.target_rows(k, row_t, targets)?;
+                self.track_lines(k, tracks)?;
             }
             MissionTick::Fusion { truth, sensors, .. } => self.sensor_rows(k, row_t, truth, sensors)?,
         }
@@ -131,6 +137,21 @@ impl Outputs {
         for g in targets {
             let ([x, y], j) = (g.pos, g.id);
             writeln!(self.ticks, "{k},{t:.3},target-{j},{x:.6},{y:.6},{:.6},{:.6},,,,,", g.speed, g.heading)?;
+        }
+        Ok(())
+    }
+
+    /// `tracking.jsonl`: one line per (tracker, target) filter of the tick.
+    fn track_lines(&mut self, k: u64, tracks: &[TrackRow]) -> std::io::Result<()> {
+        let Some(f) = self.fusion.as_mut() else { return Ok(()) };
+        for t in tracks {
+            let r = &t.record;
+            let line = json!({
+                "tick": k, "tracker": t.tracker, "target": r.target,
+                "x_prior": r.x_prior, "P_prior": r.p_prior, "z": r.z, "R": r.r,
+                "x_hat": r.x, "P": r.p, "truth": t.truth,
+            });
+            writeln!(f, "{line}")?;
         }
         Ok(())
     }

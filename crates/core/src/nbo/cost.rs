@@ -33,6 +33,11 @@ pub struct Workspace {
     /// which spares one tan() per UAV and step in every evaluation.
     pub bank_as_tan: bool,
     last_bank_as_tan: bool,
+    /// When set, a tracking evaluation keeps every track's nominal P(k), column-major,
+    /// track by track and k = 1..H within a track (for tests that hold the planner to the
+    /// filters).
+    pub keep_covariances: bool,
+    pub covariances: Vec<Vec<f64>>,
 }
 
 /// Which cost to evaluate.
@@ -120,6 +125,11 @@ impl Workspace {
         &self.states[m * (h + 1) + k]
     }
 
+    /// UAV m's nominal state after k controls, from the last evaluation.
+    pub fn nominal(&self, m: usize, k: usize, h: usize) -> UavState {
+        *self.state(m, k, h)
+    }
+
     /// J (or the surrogate) at u. With `grad`, also its gradient (surrogate only).
     pub fn evaluate(&mut self, p: &NboProblem, u: &[f64], eval: CostEval, grad: Option<&mut [f64]>) -> f64 {
         let h = p.weights.horizon;
@@ -205,11 +215,12 @@ impl Workspace {
         let ft = f.transpose();
         let q = M::<D>::from_column_slice(t.model.q_mat.as_slice());
         let mut j = 0.0;
-        for (ti, prior) in t.targets.iter().enumerate() {
-            if prior.x.len() != D || prior.p.nrows() != D {
+        self.covariances.clear();
+        for track in &t.tracks {
+            let (prior, observers) = (&track.prior, &track.observers);
+            if prior.x.len() != D || prior.p.nrows() != D || observers.iter().any(|&m| m >= p.uavs.len()) {
                 return f64::INFINITY;
             }
-            let observers: Vec<usize> = (0..p.uavs.len()).filter(|&m| t.observes[m] == ti).collect();
             // Forward: nominal target mean, and per step Pp⁻¹, P and each observer's R⁻¹.
             let mut xt = SVector::<f64, D>::from_column_slice(prior.x.as_slice());
             let mut pk = M::<D>::from_column_slice(prior.p.as_slice());
@@ -220,7 +231,7 @@ impl Workspace {
                 let pp = f * pk * ft + q;
                 let Some(pp_inv) = inv(&pp) else { return f64::INFINITY };
                 let mut yy = pp_inv;
-                for &m in &observers {
+                for &m in observers {
                     let s = self.state(m, k, h);
                     let rel = [xt[0] - s.x, xt[1] - s.y];
                     let r = t.noise.r_rel(rel[0], rel[1]);
@@ -234,6 +245,9 @@ impl Workspace {
                 }
                 let Some(pn) = inv(&yy) else { return f64::INFINITY };
                 pk = pn;
+                if self.keep_covariances {
+                    self.covariances.push(pk.as_slice().to_vec());
+                }
                 j += w1 * pk.trace();
                 tape.push((pp_inv, pk));
             }
@@ -304,9 +318,10 @@ impl Workspace {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ids::AgentId;
     use crate::kalman::Estimate;
     use crate::kinematics::UavParams;
-    use crate::nbo::{NboWeights, TrackingObjective};
+    use crate::nbo::{NboWeights, Track, TrackingObjective};
     use crate::sensor::SensorNoise;
     use crate::target::{TargetKind, TargetModel};
     use nalgebra::{DMatrix, DVector};
@@ -399,7 +414,7 @@ mod tests {
             let kind = if trial % 2 == 0 { TargetKind::Nca } else { TargetKind::Cv };
             let model = TargetModel::new(kind, kin.dt, 0.5);
             let nt = 1 + trial % 3;
-            let targets = (0..nt)
+            let targets: Vec<Estimate> = (0..nt)
                 .map(|_| {
                     let x = model.state([rng.random_range(-80.0..80.0), rng.random_range(-80.0..80.0)], [3.0, 1.0]);
                     let p =
@@ -409,17 +424,34 @@ mod tests {
                 .collect();
             let nu = 2 + trial % 2;
             let uavs: Vec<UavState> = (0..nu).map(|_| random_uav(&mut rng, 15.0)).collect();
-            let observes = (0..nu).map(|m| m % nt).collect();
+            // per-UAV tracks of the assigned targets, and on odd trials a fusion centre's
+            // tracks fed by several UAVs (and one by none)
+            let tracks = if trial % 2 == 0 {
+                (0..nu)
+                    .map(|m| Track {
+                        tracker: AgentId::uav(m),
+                        target: (m % nt) as u32,
+                        prior: targets[m % nt].clone(),
+                        observers: vec![m],
+                    })
+                    .collect()
+            } else {
+                targets
+                    .iter()
+                    .enumerate()
+                    .map(|(ti, prior)| Track {
+                        tracker: AgentId::CENTRAL,
+                        target: ti as u32,
+                        prior: prior.clone(),
+                        observers: (0..nu).filter(|m| (m + ti) % 3 != 2).collect(),
+                    })
+                    .collect()
+            };
             let p = NboProblem {
                 kin,
                 weights: NboWeights::default(),
                 uavs,
-                objective: Objective::Tracking(TrackingObjective {
-                    model,
-                    noise: SensorNoise::default(),
-                    targets,
-                    observes,
-                }),
+                objective: Objective::Tracking(TrackingObjective { model, noise: SensorNoise::default(), tracks }),
             };
             let u = random_u(&mut rng, p.n_vars(), &kin);
             check_gradient(&p, &u, &format!("tracking trial {trial}"));

@@ -10,10 +10,12 @@
 //! J = Σ_{k=1..H} [ w1·Σ_t tr P_t(k)             + w2·Σ_{i<j∈U} (1/d_ij(k))·𝟙(d_ij(k) < d_coll) ]   (tracking)
 //! ```
 //!
-//! pos_i(k) is the nominal (noise-free) position after the k-th control. For tracking,
-//! P_t(k) follows the nominal Kalman covariance recursion of target t over the horizon,
-//! with the measurement noise R predicted from the nominal UAV–target geometry:
-//! `P_t(k) = ((F P_t(k−1) Fᵀ + Q)⁻¹ + Σ_{i observes t} Hᵀ R_i(k)⁻¹ H)⁻¹`.
+//! pos_i(k) is the nominal (noise-free) position after the k-th control. For tracking, t
+//! runs over the *tracks*: the Kalman filters that will execute (one per UAV and target,
+//! or one per target at a fusion centre). P_t(k) follows track t's nominal covariance
+//! recursion over the horizon, fed by exactly the UAVs whose measurements that filter will
+//! get, with the measurement noise R predicted from the nominal UAV–target geometry:
+//! `P_t(k) = ((F P_t(k−1) Fᵀ + Q)⁻¹ + Σ_{i ∈ observers(t)} Hᵀ R_i(k)⁻¹ H)⁻¹`.
 //!
 //! Summing from k = 1 rather than the thesis's k = 0..H−1 makes one more control count:
 //! with the explicit-Euler kinematics, control k first moves the position at k + 2, so
@@ -26,6 +28,7 @@ mod solver;
 pub use cost::{CostEval, Workspace};
 pub use solver::{pursuit_guess, shifted_guess, NboSolution, NboSolver, SolveStatus, SolverOptions};
 
+use crate::ids::AgentId;
 use crate::kalman::Estimate;
 use crate::kinematics::{UavParams, UavState};
 use crate::sensor::SensorNoise;
@@ -79,10 +82,28 @@ pub enum Objective {
 pub struct TrackingObjective {
     pub model: TargetModel,
     pub noise: SensorNoise,
-    /// The current belief of each target (the NBO initial belief state).
-    pub targets: Vec<Estimate>,
-    /// observes[m] is the target UAV m measures.
-    pub observes: Vec<usize>,
+    /// The filters whose tr P is the cost.
+    pub tracks: Vec<Track>,
+}
+
+/// One Kalman filter of one target, as the planner predicts it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Track {
+    /// Whose filter it is (a UAV, or the fusion centre) and of which target: labels only,
+    /// the cost does not read them.
+    pub tracker: AgentId,
+    pub target: u32,
+    /// The filter's current belief (the NBO initial belief state).
+    pub prior: Estimate,
+    /// The members of U whose measurement the filter takes at every step.
+    pub observers: Vec<usize>,
+}
+
+impl TrackingObjective {
+    /// The track UAV m is drawn to first (for pursuit starts): the first it observes.
+    pub fn aim_of(&self, m: usize) -> Option<&Track> {
+        self.tracks.iter().find(|t| t.observers.contains(&m))
+    }
 }
 
 /// One NBO instance: U's initial states, the models and the objective.
@@ -124,11 +145,11 @@ impl NboProblem {
                 }
             }
             Objective::Tracking(t) => {
-                if t.observes.len() != self.uavs.len() {
-                    return Err("one observed target per UAV is needed".into());
+                if t.tracks.iter().flat_map(|tr| &tr.observers).any(|&o| o >= self.uavs.len()) {
+                    return Err("a track's observer is not one of the UAVs".into());
                 }
-                if t.observes.iter().any(|&o| o >= t.targets.len()) {
-                    return Err("an observed target index is out of range".into());
+                if t.tracks.iter().any(|tr| tr.prior.x.len() != t.model.dim()) {
+                    return Err("a track's belief has the wrong dimension".into());
                 }
             }
         }

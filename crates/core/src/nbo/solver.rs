@@ -239,13 +239,16 @@ pub fn pursuit_guess_scaled(p: &NboProblem, strength: f64) -> Vec<f64> {
         for k in 0..h {
             let aim = match &p.objective {
                 Objective::Formation { goals } => goals[m],
-                Objective::Tracking(t) => {
-                    let mut x = t.targets[t.observes[m]].x.clone();
-                    for _ in 0..=k {
-                        x = &t.model.f * x;
+                Objective::Tracking(t) => match t.aim_of(m) {
+                    Some(tr) => {
+                        let mut x = tr.prior.x.clone();
+                        for _ in 0..=k {
+                            x = &t.model.f * x;
+                        }
+                        [x[0], x[1]]
                     }
-                    [x[0], x[1]]
-                }
+                    None => [s.x, s.y],
+                },
             };
             let (dx, dy) = (aim[0] - s.x, aim[1] - s.y);
             let dist = dx.hypot(dy);
