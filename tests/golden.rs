@@ -63,9 +63,9 @@ const GOLDEN: &[(&str, &str, &str, &str, &str)] = &[
     ("fusion-bayesian.toml", "993bbd10b70dafb0", "2fce4e9ac31b1e10", "9073449637c10c21", "542caefb58bc8a72"),
     ("fusion-consensus.toml", "71fc4334b58b6680", "9c8d1a93bdecdfc3", "f3cd186a57a5ce15", "5050aa040fa157ac"),
     ("tracking-multi-central.toml", "f00ad43d8543d1b1", "8d87b89e59ff5925", "f2bd9742cae210f2", "604db55801895de6"),
-    ("tracking-multi.toml", "b4f2cc03df2e7c9d", "7dbb5980d3fbe09c", "cf3e3bd4d28a494d", "202560f93e8c8f39"),
+    ("tracking-multi.toml", "22034bbae1708d3a", "b525712b976518fc", "f47b2c277ab55f43", "38555d8944548f60"),
     ("tracking-single-central.toml", "ae68e51cd481f5cc", "b77d05269f218de7", "2f52d952a7ea79cc", "8518e38c6f3bb8cb"),
-    ("tracking-single.toml", "271c14ece1f5edd4", "40d9d5a438e63fdb", "f08681d724c55946", "5e345c5c4ea7233e"),
+    ("tracking-single.toml", "eee5d6cea04c46c6", "086f6741217324b3", "fdaed872f62f7599", "d5a0214739434f2a"),
 ];
 
 fn sha(bytes: &[u8]) -> String {

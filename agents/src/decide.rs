@@ -149,22 +149,18 @@ impl Decider {
         Objective::Formation { goals }
     }
 
-    /// Tracking (per-UAV fusion, the only kind a decentralized run has): the own filter of
-    /// the assigned target, fed by the own measurements only, and each neighbour's filter of
-    /// its assigned target, fed by that neighbour's only, as the neighbour shared it. A
-    /// UAV's filters of other targets (`measure = "all"`) are scored but not planned for:
-    /// the thesis's cost is tr P of the agent's own target.
-    pub fn tracking(&self, k: &Known, nbrs: &[usize]) -> Objective {
+    /// Tracking (per-UAV fusion, the only kind a decentralized run has): the thesis's
+    /// cost at UAV i (eq. 3.1) is w1·tr P of its own filter of its assigned target, fed by
+    /// its own measurements only, plus the collision term with its neighbour. The
+    /// neighbour's controls are optimised jointly, but its filter is not UAV i's cost (its
+    /// own planner scores it). A UAV's filters of other targets (`measure = "all"`) are
+    /// scored but not planned for.
+    pub fn tracking(&self, k: &Known, _nbrs: &[usize]) -> Objective {
         let sc = &self.sc;
         let mine = self.assigned(k.me);
         let own = k.trackers.and_then(|t| t.get(mine)).cloned();
         let prior = own.unwrap_or_else(|| tracking_prior(sc, &self.model, [k.state.x, k.state.y]));
-        let mut tracks = vec![Track { tracker: AgentId::uav(k.me), target: mine, prior, observers: vec![0] }];
-        for (m, &i) in nbrs.iter().enumerate() {
-            let target = self.assigned(i);
-            let prior = shared_prior(sc, &self.model, &k.heard[&i], target);
-            tracks.push(Track { tracker: AgentId::uav(i), target, prior, observers: vec![m + 1] });
-        }
+        let tracks = vec![Track { tracker: AgentId::uav(k.me), target: mine, prior, observers: vec![0] }];
         Objective::Tracking(TrackingObjective { model: self.model.clone(), noise: sc.tracking.sensor, tracks })
     }
 
@@ -457,7 +453,7 @@ mod tests {
             }
             let want = match (fusion, control) {
                 (TrackFusion::Central, _) => 2,
-                (TrackFusion::PerUav, ControlMode::Decentralized) => 2,
+                (TrackFusion::PerUav, ControlMode::Decentralized) => 1,
                 (TrackFusion::PerUav, ControlMode::Centralized) => 4,
             };
             assert_eq!(tr.tracks.len(), want, "{label}");

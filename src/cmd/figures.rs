@@ -111,6 +111,91 @@ pub fn trajectories(run: &Path, title: &str, formation: bool) -> Result<Chart> {
     })
 }
 
+/// A fusion run's sensor graph (`graph.json` on the positions of its `scenario.toml`),
+/// shifted right by `dx`: its edges as walks along them (so a connected graph is one line),
+/// its sensors as markers, all in palette entry `color`.
+pub fn graph(run: &Path, label: &str, dx: f64, color: usize) -> Result<Vec<Series>> {
+    let (pos, edges) = graph_of(run)?;
+    let n = pos.len();
+    let mut adj = vec![vec![]; n];
+    for &(a, b) in &edges {
+        if a < n && b < n {
+            adj[a].push(b);
+            adj[b].push(a);
+        }
+    }
+    let mut drawn = std::collections::BTreeSet::new();
+    let mut seen = vec![false; n];
+    let mut series = vec![];
+    let at = |i: usize| (pos[i][0] + dx, pos[i][1]);
+    for start in 0..n {
+        if seen[start] {
+            continue;
+        }
+        // A depth-first walk that goes along every edge and back along the tree edges.
+        let mut walk = vec![at(start)];
+        let mut stack = vec![(start, 0usize)];
+        seen[start] = true;
+        while let Some((u, next)) = stack.pop() {
+            if let Some(&v) = adj[u].get(next) {
+                stack.push((u, next + 1));
+                if !drawn.insert((u.min(v), u.max(v))) {
+                    continue;
+                }
+                walk.push(at(v));
+                if seen[v] {
+                    walk.push(at(u));
+                } else {
+                    seen[v] = true;
+                    stack.push((v, 0));
+                }
+            } else if let Some(&(parent, _)) = stack.last() {
+                walk.push(at(parent));
+            }
+        }
+        let name = if series.is_empty() { label } else { "" };
+        series.push(Series { color: Some(color), ..Series::xy(name, Style::Line, walk) });
+    }
+    let sensors = (0..n).map(at);
+    series.push(Series { color: Some(color), ..Series::xy("", Style::Markers, sensors) });
+    Ok(series)
+}
+
+/// A fusion run's sensor count and edge count.
+pub fn graph_size(run: &Path) -> Result<(usize, usize)> {
+    let (pos, edges) = graph_of(run)?;
+    Ok((pos.len(), edges.len()))
+}
+
+/// How far right the next graph goes: this run's field, 2.6 sensor radii wide.
+pub fn graph_width(run: &Path) -> Result<f64> {
+    let sc = run_scenario(run)?;
+    Ok(2.6 * sc.fusion.sensor_radius)
+}
+
+fn run_scenario(run: &Path) -> Result<decswarm_core::scenario::Scenario> {
+    let path = run.join("scenario.toml");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    decswarm_core::scenario::Scenario::from_toml_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+}
+
+/// The sensor positions and the edges of a fusion run.
+fn graph_of(run: &Path) -> Result<(Vec<[f64; 2]>, Vec<(usize, usize)>)> {
+    let sc = run_scenario(run)?;
+    let path = run.join("graph.json");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    let v: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("{}", path.display()))?;
+    let edges = v["edges"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|e| Some((e.get(0)?.as_u64()? as usize, e.get(1)?.as_u64()? as usize)))
+                .collect()
+        })
+        .unwrap_or_default();
+    Ok((sc.fusion.positions.clone(), edges))
+}
+
 /// The distance between every pair of UAVs over time, with the collision distance.
 pub fn pairwise(run: &Path, title: &str, d_coll: f64) -> Result<Chart> {
     let p = paths(run)?;

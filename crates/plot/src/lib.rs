@@ -38,11 +38,13 @@ pub struct Series {
     pub label: String,
     pub points: Vec<Point>,
     pub style: Style,
+    /// The palette entry to draw in; by default the series' own index.
+    pub color: Option<usize>,
 }
 
 impl Series {
     pub fn new(label: impl Into<String>, style: Style, points: Vec<Point>) -> Self {
-        Series { label: label.into(), points, style }
+        Series { label: label.into(), points, style, color: None }
     }
     /// A series from (x, y) pairs without error bars.
     pub fn xy(label: impl Into<String>, style: Style, xy: impl IntoIterator<Item = (f64, f64)>) -> Self {
@@ -195,7 +197,7 @@ where
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 18, y)], BLACK.mix(0.7)));
     }
     for (i, s) in c.series.iter().enumerate() {
-        let color = palette(i);
+        let color = palette(s.color.unwrap_or(i));
         let pts: Vec<(f64, f64, f64, f64)> = s
             .points
             .iter()

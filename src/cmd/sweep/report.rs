@@ -74,6 +74,7 @@ pub fn section(s: &Sweep, fig_dir: &Path, report_path: &Path) -> anyhow::Result<
             PlotKind::Xy => xy(&mut md, s, p, &rows, &out)?,
             PlotKind::Series => series(&mut md, s, p, &out)?,
             PlotKind::Trajectories | PlotKind::Pairwise => per_point(&mut md, s, p, &out)?,
+            PlotKind::Graphs => graphs(&mut md, s, p, &out)?,
         }
         if !p.note.is_empty() {
             writeln!(md, "**Why.** {}\n", p.note.trim())?;
@@ -236,7 +237,9 @@ fn per_point(md: &mut String, s: &Sweep, p: &PlotSpec, out: &Out) -> anyhow::Res
         let chart = match p.kind {
             PlotKind::Trajectories => figures::trajectories(&job.dir, &title, sc.mission == Mission::Formation)?,
             PlotKind::Pairwise => figures::pairwise(&job.dir, &title, p.hline.unwrap_or(sc.nbo.d_coll))?,
-            PlotKind::Xy | PlotKind::Series => unreachable!("one figure per point only for trajectories and pairwise"),
+            PlotKind::Xy | PlotKind::Series | PlotKind::Graphs => {
+                unreachable!("one figure per point only for trajectories and pairwise")
+            }
         };
         let (png, _) = decswarm_plot::draw(&chart, &out.fig_dir.join(format!("{}-{slug}", p.file)))?;
         imgs.push(format!("![{title}]({})", rel(out.report_dir, &png)));
@@ -245,6 +248,42 @@ fn per_point(md: &mut String, s: &Sweep, p: &PlotSpec, out: &Out) -> anyhow::Res
     if !p.thesis.is_empty() {
         writeln!(md, "**Thesis.** {}\n", p.thesis.trim())?;
     }
+    Ok(())
+}
+
+/// The first seed's sensor graph of every point in one figure, side by side, with a table
+/// of each graph's size.
+fn graphs(md: &mut String, s: &Sweep, p: &PlotSpec, out: &Out) -> anyhow::Result<()> {
+    let mut series = vec![];
+    let mut lines = vec![];
+    let mut offset = 0.0;
+    for (g, job) in s.jobs.iter().filter(|j| j.rep == 0 && job_matches(s, j, &p.only)).enumerate() {
+        let label = point_label(s, job);
+        let g_series = figures::graph(&job.dir, &label, offset, g)?;
+        let (n, edges) = figures::graph_size(&job.dir)?;
+        let mean_degree = 2.0 * edges as f64 / n.max(1) as f64;
+        lines.push(format!("| {label} | {n} | {edges} | {} |", sig(mean_degree)));
+        offset += figures::graph_width(&job.dir)?;
+        series.extend(g_series);
+    }
+    let chart = Chart {
+        title: p.title.clone(),
+        x_label: if p.x_label.is_empty() { "x (m), graphs side by side".into() } else { p.x_label.clone() },
+        y_label: if p.y_label.is_empty() { "y (m)".into() } else { p.y_label.clone() },
+        series,
+        equal_aspect: true,
+        legend: true,
+        ..Chart::default()
+    };
+    figure(md, p, &chart, out)?;
+    writeln!(md, "**decswarm** (the graphs drawn, first seed):
+")?;
+    writeln!(md, "| point | sensors | edges | mean degree |
+|---|---|---|---|")?;
+    for l in lines {
+        writeln!(md, "{l}")?;
+    }
+    writeln!(md)?;
     Ok(())
 }
 

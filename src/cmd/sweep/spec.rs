@@ -63,6 +63,9 @@ pub enum PlotKind {
     Trajectories,
     /// One figure per point: every pair's distance over time.
     Pairwise,
+    /// One figure for the sweep: the first seed's sensor graph of every point, side by
+    /// side, drawn on the sensor positions (fusion).
+    Graphs,
 }
 
 impl PlotKind {
@@ -72,6 +75,7 @@ impl PlotKind {
             PlotKind::Series => "series",
             PlotKind::Trajectories => "trajectories",
             PlotKind::Pairwise => "pairwise",
+            PlotKind::Graphs => "graphs",
         }
     }
 }
@@ -291,7 +295,7 @@ fn check_plots(spec: &SweepFile) -> Result<(), String> {
         let missing = match p.kind {
             PlotKind::Xy => p.x.is_none() || p.y.is_none(),
             PlotKind::Series => p.y.is_none(),
-            PlotKind::Trajectories | PlotKind::Pairwise => false,
+            PlotKind::Trajectories | PlotKind::Pairwise | PlotKind::Graphs => false,
         };
         if missing {
             return Err(format!("`plot[{i}]` of kind {} needs x and y", p.kind.name()));
