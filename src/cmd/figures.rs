@@ -179,19 +179,18 @@ fn run_scenario(run: &Path) -> Result<decswarm_core::scenario::Scenario> {
     decswarm_core::scenario::Scenario::from_toml_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 
+/// A sensor graph: the positions, and the edges between them.
+type Drawn = (Vec<[f64; 2]>, Vec<(usize, usize)>);
+
 /// The sensor positions and the edges of a fusion run.
-fn graph_of(run: &Path) -> Result<(Vec<[f64; 2]>, Vec<(usize, usize)>)> {
+fn graph_of(run: &Path) -> Result<Drawn> {
     let sc = run_scenario(run)?;
     let path = run.join("graph.json");
     let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
     let v: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("{}", path.display()))?;
     let edges = v["edges"]
         .as_array()
-        .map(|a| {
-            a.iter()
-                .filter_map(|e| Some((e.get(0)?.as_u64()? as usize, e.get(1)?.as_u64()? as usize)))
-                .collect()
-        })
+        .map(|a| a.iter().filter_map(|e| Some((e.get(0)?.as_u64()? as usize, e.get(1)?.as_u64()? as usize))).collect())
         .unwrap_or_default();
     Ok((sc.fusion.positions.clone(), edges))
 }

@@ -92,6 +92,9 @@ pub fn config(args: &ConnectArgs, mode: &str) -> Result<zenoh::Config, NetError>
     set(&mut c, "mode", format!("\"{mode}\""))?;
     set(&mut c, "scouting/multicast/enabled", "false".into())?;
     set(&mut c, "scouting/gossip/enabled", "false".into())?;
+    // A router's open sleeps `scouting/delay` (500 ms by default) for scouted sessions
+    // to come; with scouting off none can, and that sleep was 90 % of a run's start-up.
+    set(&mut c, "scouting/delay", "0".into())?;
     if !args.connect.is_empty() {
         set(&mut c, "connect/endpoints", json_list(&args.connect))?;
     }

@@ -276,10 +276,8 @@ fn graphs(md: &mut String, s: &Sweep, p: &PlotSpec, out: &Out) -> anyhow::Result
         ..Chart::default()
     };
     figure(md, p, &chart, out)?;
-    writeln!(md, "**decswarm** (the graphs drawn, first seed):
-")?;
-    writeln!(md, "| point | sensors | edges | mean degree |
-|---|---|---|---|")?;
+    writeln!(md, "**decswarm** (the graphs drawn, first seed):\n")?;
+    writeln!(md, "| point | sensors | edges | mean degree |\n|---|---|---|---|")?;
     for l in lines {
         writeln!(md, "{l}")?;
     }
