@@ -46,6 +46,7 @@ const REPRODUCIBLE: &[&str] = &[
     "fusion_ticks",
     "deaths",
     "deadline_misses",
+    "safety_interventions",
     "decode_errors",
     "decode_errors_by_process",
 ];
@@ -54,18 +55,18 @@ const REPRODUCIBLE: &[&str] = &[
 /// summary keys), 16 hex
 /// digits of each sha256.
 const GOLDEN: &[(&str, &str, &str, &str, &str)] = &[
-    ("formation-circle-central.toml", "59a802328a45c45b", "-", "1726d49ee57a2931", "92b2b04bf2047ccf"),
-    ("formation-circle.toml", "9d9accdd5d78ecf2", "-", "72d4a6805a040ef7", "d2f05cd0e14011e1"),
-    ("formation-rectangle-central.toml", "19cd777f68e70910", "-", "4c3934a6787a7ea3", "b66f593bc6dceda7"),
-    ("formation-rectangle.toml", "b3cf15af5f3c124d", "-", "112f3f255dcc997d", "4e2776749855dfe0"),
-    ("formation-square-central.toml", "07446e8bfa2b6a75", "-", "34882d0685e15998", "e6594cfa1d585ed7"),
-    ("formation-square.toml", "2789ecd022cea94d", "-", "7e75d59722daeaae", "6f078266e497382d"),
-    ("fusion-bayesian.toml", "993bbd10b70dafb0", "2fce4e9ac31b1e10", "9073449637c10c21", "542caefb58bc8a72"),
-    ("fusion-consensus.toml", "71fc4334b58b6680", "9c8d1a93bdecdfc3", "f3cd186a57a5ce15", "5050aa040fa157ac"),
-    ("tracking-multi-central.toml", "f00ad43d8543d1b1", "8d87b89e59ff5925", "f2bd9742cae210f2", "604db55801895de6"),
-    ("tracking-multi.toml", "22034bbae1708d3a", "b525712b976518fc", "f47b2c277ab55f43", "38555d8944548f60"),
-    ("tracking-single-central.toml", "ae68e51cd481f5cc", "b77d05269f218de7", "2f52d952a7ea79cc", "8518e38c6f3bb8cb"),
-    ("tracking-single.toml", "eee5d6cea04c46c6", "086f6741217324b3", "fdaed872f62f7599", "d5a0214739434f2a"),
+    ("formation-circle-central.toml", "59a802328a45c45b", "-", "406135dd32c06d45", "1da00b979df8b019"),
+    ("formation-circle.toml", "9d9accdd5d78ecf2", "-", "5cb26b169d8ed1ae", "49ea5e6f49d3eaa0"),
+    ("formation-rectangle-central.toml", "19cd777f68e70910", "-", "4d99990175ffdb5e", "2560500f7d85ac86"),
+    ("formation-rectangle.toml", "b3cf15af5f3c124d", "-", "af4e61c2baebdbec", "e13d6784dc3e6c8a"),
+    ("formation-square-central.toml", "07446e8bfa2b6a75", "-", "c77d4826de71418d", "eaf3a8db97928085"),
+    ("formation-square.toml", "2789ecd022cea94d", "-", "0b89caaffb523320", "90fab08ebc2a30cd"),
+    ("fusion-bayesian.toml", "993bbd10b70dafb0", "2fce4e9ac31b1e10", "0f9cd3a102724645", "c98fed029850b51a"),
+    ("fusion-consensus.toml", "71fc4334b58b6680", "9c8d1a93bdecdfc3", "3b2c124ae861c541", "b1ed1c9f3d59b4c7"),
+    ("tracking-multi-central.toml", "f00ad43d8543d1b1", "8d87b89e59ff5925", "0bf3d380e42ded89", "fd29682e7aa9bf1c"),
+    ("tracking-multi.toml", "22034bbae1708d3a", "b525712b976518fc", "96e144c94020fb35", "cb339a06a05115dd"),
+    ("tracking-single-central.toml", "ae68e51cd481f5cc", "b77d05269f218de7", "d479543b98a763bb", "0d7a114913c6073a"),
+    ("tracking-single.toml", "eee5d6cea04c46c6", "086f6741217324b3", "ace9a9776fc845dd", "c85931d0441ddcb1"),
 ];
 
 fn sha(bytes: &[u8]) -> String {

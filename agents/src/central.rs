@@ -90,7 +90,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
             }
             None => vec![],
         };
-        let plan = planner.plan(k, &ids, &latest, centre.as_ref(), tracks);
+        let plan = planner.plan(k, &ids, &latest, centre.as_ref(), tracks, live.dead_uavs());
         send(&plan_pub, &plan).await;
         done_tick = Some(k);
     }

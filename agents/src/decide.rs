@@ -10,6 +10,7 @@ use decswarm_core::nbo::{
     pursuit_guess, shifted_guess, NboProblem, NboSolution, NboSolver, Objective, SolveStatus, SolverOptions, Track,
     TrackingObjective,
 };
+use decswarm_core::safety::{Filter, Seen};
 use decswarm_core::scenario::{Clock, Mission, Neighbourhood, Scenario, TrackFusion};
 use decswarm_core::target::TargetModel;
 use decswarm_core::UavState;
@@ -66,6 +67,7 @@ pub struct Known<'a> {
 /// A UAV's decision maker: the solver, and the previous plan it warm-starts from.
 pub struct Decider {
     sc: Scenario,
+    safety: Option<Filter>,
     model: TargetModel,
     /// observes[i] is the target UAV i is assigned to (tracking).
     observes: Vec<u32>,
@@ -86,7 +88,8 @@ fn shared_prior(sc: &Scenario, model: &TargetModel, m: &UavStateMsg, target: u32
 impl Decider {
     pub fn new(sc: &Scenario, observes: Vec<u32>) -> Self {
         let model = TargetModel::new(sc.tracking.target_model, sc.dt, sc.tracking.q);
-        Decider { sc: sc.clone(), model, observes, solver: NboSolver::new(solver_options(sc)), prev: None }
+        let safety = sc.safety_filter();
+        Decider { sc: sc.clone(), safety, model, observes, solver: NboSolver::new(solver_options(sc)), prev: None }
     }
 
     fn assigned(&self, i: usize) -> u32 {
@@ -112,7 +115,10 @@ impl Decider {
             tracing::debug!("tick {}: solve {:?}, J = {}, nbrs {:?}", k.tick, sol.status, sol.cost, nbrs);
         }
         self.prev = Some((nbrs.clone(), sol.u.clone()));
-        let c = sol.controls[0][0];
+        let (c, overrode) = match &self.safety {
+            Some(f) => f.filter(&k.state, sol.controls[0][0], &seen(k.me, k.tick, k.heard, k.dead)),
+            None => (sol.controls[0][0], false),
+        };
         ControlMsg {
             tick: k.tick,
             id: k.me as u32,
@@ -123,6 +129,7 @@ impl Decider {
             status: wire_status(sol.status),
             neighbours: nbrs.iter().map(|&i| i as u32).collect(),
             tracks: vec![],
+            safety: overrode,
         }
     }
 
@@ -184,9 +191,26 @@ impl Decider {
     }
 }
 
+/// What UAV `me` knows of every other live UAV at tick `tick`, for the safety layer: its
+/// state of the tick, or its last one and how old it is.
+pub fn seen(me: usize, tick: u64, heard: &HashMap<usize, UavStateMsg>, dead: &BTreeSet<usize>) -> Vec<Seen> {
+    let mut ids: Vec<&usize> = heard.keys().filter(|&&i| i != me && !dead.contains(&i)).collect();
+    ids.sort();
+    ids.into_iter()
+        .map(|i| {
+            let m = &heard[i];
+            match tick.saturating_sub(m.tick) {
+                0 => Seen::Now(state_of(&m.state)),
+                age => Seen::Stale(state_of(&m.state), age),
+            }
+        })
+        .collect()
+}
+
 /// The command centre's planner: one NBO over every UAV whose state came.
 pub struct CentralPlanner {
     sc: Scenario,
+    safety: Option<Filter>,
     model: TargetModel,
     observes: Vec<u32>,
     solver: NboSolver,
@@ -196,7 +220,15 @@ pub struct CentralPlanner {
 impl CentralPlanner {
     pub fn new(sc: &Scenario, observes: Vec<u32>) -> Self {
         let model = TargetModel::new(sc.tracking.target_model, sc.dt, sc.tracking.q);
-        CentralPlanner { sc: sc.clone(), model, observes, solver: NboSolver::new(solver_options(sc)), prev: None }
+        let safety = sc.safety_filter();
+        CentralPlanner {
+            sc: sc.clone(),
+            safety,
+            model,
+            observes,
+            solver: NboSolver::new(solver_options(sc)),
+            prev: None,
+        }
     }
 
     /// The tracking objective over the UAVs `ids`. Per-UAV fusion: each UAV's filter of
@@ -248,6 +280,7 @@ impl CentralPlanner {
         latest: &HashMap<usize, UavStateMsg>,
         centre: Option<&Trackers>,
         tracks: Vec<TrackRecord>,
+        dead: &BTreeSet<usize>,
     ) -> Plan {
         let started = Instant::now();
         let cpu = decswarm_net::thread_cpu_us();
@@ -267,10 +300,22 @@ impl CentralPlanner {
             }
         };
         self.prev = Some((ids.to_vec(), sol.u.clone()));
-        let controls =
-            ids.iter().enumerate().map(|(m, &i)| (i as u32, [sol.controls[m][0].f, sol.controls[m][0].phi])).collect();
+        let mut overridden = vec![];
+        let mut controls = Vec::with_capacity(ids.len());
+        for (m, &i) in ids.iter().enumerate() {
+            let mut c = sol.controls[m][0];
+            // The same layer as on board, UAV by UAV, from every state the centre holds.
+            if let Some(f) = &self.safety {
+                let (safe, overrode) = f.filter(&state_of(&latest[&i].state), c, &seen(i, tick, latest, dead));
+                c = safe;
+                if overrode {
+                    overridden.push(i as u32);
+                }
+            }
+            controls.push((i as u32, [c.f, c.phi]));
+        }
         let (solve_us, cpu_us) = (started.elapsed().as_secs_f64() * 1e6, decswarm_net::thread_cpu_us() - cpu);
-        Plan { tick, controls, solve_us, cpu_us, status: wire_status(sol.status), tracks }
+        Plan { tick, controls, solve_us, cpu_us, status: wire_status(sol.status), tracks, overridden }
     }
 }
 
@@ -310,7 +355,7 @@ mod tests {
         let sc = Scenario::default();
         let mut p = CentralPlanner::new(&sc, vec![]);
         let latest = HashMap::from([(0, msg(0, 2, 0.0, 0.0)), (1, msg(1, 2, 30.0, 0.0))]);
-        let plan = p.plan(2, &[0, 1], &latest, None, vec![]);
+        let plan = p.plan(2, &[0, 1], &latest, None, vec![], &BTreeSet::new());
         assert_eq!(plan.tick, 2);
         assert_eq!(plan.controls.iter().map(|c| c.0).collect::<Vec<_>>(), vec![0, 1]);
     }

@@ -200,6 +200,7 @@ impl Uav {
                     status: p.status,
                     neighbours: vec![],
                     tracks: std::mem::take(&mut self.records),
+                    safety: p.overridden.contains(&(self.me as u32)),
                 })
             } else {
                 let known = Known {

@@ -113,6 +113,7 @@ fn steered(keys: &Keys, n: usize, i: usize, nav: &Nav) -> Vec<(String, Vec<u8>)>
         status: WireStatus::Converged,
         neighbours: vec![],
         tracks: vec![],
+        safety: false,
     };
     let mut far = nav.state;
     far[0] += 1e3;
@@ -166,13 +167,14 @@ fn well_formed(keys: &Keys, n_uavs: usize, n_sensors: usize, ticks: &[u64]) -> V
                 status,
                 neighbours: vec![],
                 tracks: vec![],
+                safety: false,
             })
         });
     }
     each_tick(&mut v, ticks, keys.plan(), |tick| {
         let controls = (0..n_uavs as u32).map(|i| (i, [1e3, 1.0])).collect();
         let status = WireStatus::Converged;
-        encode(&Plan { tick, controls, solve_us: 0.0, cpu_us: 0.0, status, tracks: vec![] })
+        encode(&Plan { tick, controls, solve_us: 0.0, cpu_us: 0.0, status, tracks: vec![], overridden: vec![] })
     });
     for i in 0..n_sensors {
         each_tick(&mut v, ticks, keys.meas(i), |tick| {
@@ -185,7 +187,7 @@ fn well_formed(keys: &Keys, n_uavs: usize, n_sensors: usize, ticks: &[u64]) -> V
     }
     v.push((keys.ctl(), encode(&Ctl::FaultsApplied { tick: 0 })));
     each_tick(&mut v, ticks, keys.world_report(), |tick| {
-        let mission = MissionTick::Formation { uavs: vec![], separation: None, arrived: true };
+        let mission = MissionTick::Formation { uavs: vec![], separation: None, arrived: true, overridden: vec![] };
         encode(&WorldReport::Tick { tick, t: 0.0, mission, solve_us: vec![], cpu_us: vec![], deadline_misses: 0 })
     });
     v

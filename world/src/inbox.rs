@@ -149,6 +149,7 @@ mod tests {
             status: WireStatus::Converged,
             neighbours: vec![],
             tracks: vec![],
+            safety: false,
         })
     }
 
@@ -183,6 +184,7 @@ mod tests {
                 cpu_us: 1.0,
                 status: WireStatus::Converged,
                 tracks: vec![],
+                overridden: vec![],
             })
         };
         let mut b: Inbox<ControlMsg> = Inbox::new(1, 6);

@@ -5,7 +5,7 @@
 use std::collections::HashMap;
 
 use decswarm_core::ids::AgentId;
-use decswarm_core::kinematics::{step_noisy, Control, ProcessNoise, UavParams, UavState};
+use decswarm_core::kinematics::{step_noisy_cut, Control, ProcessNoise, UavParams, UavState};
 use decswarm_core::scenario::{Mission, Scenario, TrackFusion};
 use decswarm_core::sensor::{row_major, SensorNoise};
 use decswarm_core::target::TargetModel;
@@ -98,6 +98,9 @@ pub struct UavWorld {
     /// The fusion centre's filters are scored (central tracking fusion): the world takes
     /// the command centre's plan, which carries their record.
     wants_plan: bool,
+    /// The safety layer is on: a UAV whose control did not come brakes (the watchdog the
+    /// guarantee assumes), and the noise draws are cut at this many σ.
+    safety_cut: Option<f64>,
 }
 
 impl UavWorld {
@@ -121,6 +124,7 @@ impl UavWorld {
             rng: ChaCha8Rng::seed_from_u64(sc.seed ^ 0x0077_6f72_6c64),
             targets,
             wants_plan: sc.mission == Mission::Tracking && sc.track_fusion() == TrackFusion::Central,
+            safety_cut: sc.safety.on().then_some(sc.safety.noise_sigmas),
         }
     }
 
@@ -183,6 +187,7 @@ impl UavWorld {
         let (mut solve_us, mut cpu_us) = (vec![], vec![]);
         let mut rows = Vec::with_capacity(self.n());
         let mut records: Vec<(AgentId, TrackRecord)> = vec![];
+        let mut overridden = vec![];
         // The states at the start of the tick: each UAV flies a straight segment from here.
         let before = self.states.clone();
         for i in (0..self.n()).filter(|&i| !dead[i]) {
@@ -193,11 +198,17 @@ impl UavWorld {
                     solve_us.push(m.solve_us);
                     cpu_us.push(m.cpu_us);
                     records.extend(m.tracks.iter().map(|r| (AgentId::uav(i), r.clone())));
+                    if m.safety {
+                        overridden.push(i as u32);
+                    }
                     self.kin.clamp_control(Control { f: m.f, phi: m.phi })
                 }
                 None => {
                     misses += 1;
-                    self.held[i]
+                    match self.safety_cut {
+                        Some(_) => decswarm_core::safety::brake(&self.kin),
+                        None => self.held[i],
+                    }
                 }
             };
             self.held[i] = c;
@@ -209,13 +220,13 @@ impl UavWorld {
                 goal: self.goal(i),
                 neighbours,
             });
-            self.states[i] = step_noisy(&s, &c, &self.kin, &self.noise, &mut self.rng);
+            self.states[i] = step_noisy_cut(&s, &c, &self.kin, &self.noise, &mut self.rng, self.safety_cut);
         }
         let separation = self.separation(&before, dead);
         let (mission, arrived) = match self.targets.as_mut() {
             None => {
                 let arrived = self.arrived(dead);
-                (MissionTick::Formation { uavs: rows, separation, arrived }, arrived)
+                (MissionTick::Formation { uavs: rows, separation, arrived, overridden }, arrived)
             }
             Some(tg) => {
                 let targets = tg.rows();
@@ -232,7 +243,7 @@ impl UavWorld {
                 let tracking_err_m =
                     (!tracks.is_empty()).then(|| tracks.iter().map(err).sum::<f64>() / tracks.len() as f64);
                 tg.advance();
-                (MissionTick::Tracking { uavs: rows, targets, separation, tracking_err_m, tracks }, false)
+                (MissionTick::Tracking { uavs: rows, targets, separation, tracking_err_m, tracks, overridden }, false)
             }
         };
         Stepped { mission, solve_us, cpu_us, misses, arrived }
@@ -291,6 +302,7 @@ mod tests {
                 x: vec![0.0; 6],
                 p: vec![0.0; 36],
             }],
+            safety: false,
         }
     }
 
@@ -315,7 +327,7 @@ mod tests {
         let got = HashMap::from([(0, control(0, 99.0))]);
         let s = w.step(&got, None, &[false, false]);
         assert_eq!((s.misses, s.solve_us.clone()), (1, vec![10.0]));
-        let MissionTick::Formation { uavs, separation, arrived } = s.mission else { panic!("formation") };
+        let MissionTick::Formation { uavs, separation, arrived, .. } = s.mission else { panic!("formation") };
         assert_eq!(uavs[0].control[0], w.kin.f_max, "clamped");
         assert_eq!(uavs[0].neighbours, vec![1]);
         assert!(uavs[1].neighbours.is_empty(), "a held control has no neighbours");

@@ -151,11 +151,28 @@ pub fn step_noisy<R: Rng + ?Sized>(
     noise: &ProcessNoise,
     rng: &mut R,
 ) -> UavState {
+    step_noisy_cut(s, a, p, noise, rng, None)
+}
+
+/// [`step_noisy`] with every draw cut at `cut` standard deviations (the safety layer's
+/// noise bound). The draws are the same; only their tails are clamped.
+pub fn step_noisy_cut<R: Rng + ?Sized>(
+    s: &UavState,
+    a: &Control,
+    p: &UavParams,
+    noise: &ProcessNoise,
+    rng: &mut R,
+    cut: Option<f64>,
+) -> UavState {
+    let draw = |rng: &mut R, sigma: f64| {
+        let g = gauss(rng, sigma);
+        cut.map_or(g, |c| g.clamp(-c * sigma, c * sigma))
+    };
     let mut n = step(s, a, p);
-    n.v = (n.v + gauss(rng, noise.speed)).clamp(p.v_min, p.v_max);
-    n.heading += gauss(rng, noise.heading);
-    n.x += gauss(rng, noise.x);
-    n.y += gauss(rng, noise.y);
+    n.v = (n.v + draw(rng, noise.speed)).clamp(p.v_min, p.v_max);
+    n.heading += draw(rng, noise.heading);
+    n.x += draw(rng, noise.x);
+    n.y += draw(rng, noise.y);
     n
 }
 

@@ -24,6 +24,7 @@ pub mod ids;
 pub mod kalman;
 pub mod kinematics;
 pub mod nbo;
+pub mod safety;
 pub mod scenario;
 pub mod sensor;
 pub mod target;

@@ -15,6 +15,7 @@ use crate::graph::{self, Graph};
 use crate::ids::{AgentId, FaultKind, FaultParam, FaultScope};
 use crate::kinematics::{ProcessNoise, UavParams, UavState};
 use crate::nbo::NboWeights;
+use crate::safety::SafetySection;
 use crate::sensor::SensorNoise;
 use crate::target::TargetKind;
 
@@ -394,6 +395,8 @@ pub struct Scenario {
     pub nbo: NboSection,
     pub tracking: TrackingSection,
     pub fusion: FusionSection,
+    /// The safety layer (off unless `min_separation` > 0).
+    pub safety: SafetySection,
     pub faults: Vec<Fault>,
 }
 
@@ -414,6 +417,7 @@ impl Default for Scenario {
             nbo: NboSection::default(),
             tracking: TrackingSection::default(),
             fusion: FusionSection::default(),
+            safety: SafetySection::default(),
             faults: vec![],
         }
     }
@@ -687,7 +691,15 @@ impl Scenario {
         if self.nbo.horizon > 100 {
             return Err(format!("`nbo.horizon` must be at most 100, found {}", self.nbo.horizon));
         }
-        pos("nbo.tolerance", self.nbo.tolerance)
+        pos("nbo.tolerance", self.nbo.tolerance)?;
+        self.safety.validate()
+    }
+
+    /// The run's safety filter, when the layer is on.
+    pub fn safety_filter(&self) -> Option<crate::safety::Filter> {
+        let s = &self.safety;
+        s.on()
+            .then(|| crate::safety::Filter::new(&self.kinematics(), s.min_separation, &self.uav.noise, s.noise_sigmas))
     }
 
     /// The agents of this run: every UAV, every sensor, and the central agent when centralized.

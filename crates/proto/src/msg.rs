@@ -83,6 +83,8 @@ pub struct ControlMsg {
     pub neighbours: Vec<u32>,
     /// The UAV's own filters' tick (per-UAV tracking fusion), scored and recorded.
     pub tracks: Vec<TrackRecord>,
+    /// The safety layer overrode NBO's control.
+    pub safety: bool,
 }
 
 /// `central/plan`: every UAV's control for tick k from the command centre.
@@ -95,6 +97,8 @@ pub struct Plan {
     pub status: WireStatus,
     /// The fusion centre's filters' tick (central tracking fusion), scored and recorded.
     pub tracks: Vec<TrackRecord>,
+    /// The UAVs whose NBO control the safety layer overrode.
+    pub overridden: Vec<u32>,
 }
 
 /// `sensor/<i>/meas`: z at tick k, or None in a communication tick.
@@ -174,6 +178,8 @@ pub enum MissionTick {
         separation: Option<Separation>,
         /// Every live UAV is within `arrive_tolerance` of its goal.
         arrived: bool,
+        /// The UAVs whose control the safety layer overrode this tick.
+        overridden: Vec<u32>,
     },
     Tracking {
         uavs: Vec<UavRow>,
@@ -183,6 +189,8 @@ pub enum MissionTick {
         tracking_err_m: Option<f64>,
         /// Every filter's tick, with the target's true state.
         tracks: Vec<TrackRow>,
+        /// The UAVs whose control the safety layer overrode this tick.
+        overridden: Vec<u32>,
     },
     Fusion {
         /// The target's true state, the same for every sensor.
@@ -216,6 +224,9 @@ impl MissionTick {
 /// Per-tick figures from the world to the orchestrator (`metrics/world/0`). Only the
 /// orchestrator turns them into files.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+// Tick is the message of every tick and the others are rare: boxing it would add an
+// allocation per tick to shrink messages that are almost never sent.
+#[allow(clippy::large_enum_variant)]
 pub enum WorldReport {
     /// One tick integrated; `t` is the sim time it reached.
     Tick {
@@ -374,6 +385,7 @@ impl Plan {
         self.solve_us.is_finite()
             && self.cpu_us.is_finite()
             && self.controls.iter().all(|(i, c)| (*i as usize) < n && finite(c))
+            && self.overridden.iter().all(|&i| (i as usize) < n)
             && self.tracks.len() <= MAX_ITEMS
             && self.tracks.iter().all(|t| t.valid(dim))
     }
@@ -538,6 +550,7 @@ mod tests {
             status: WireStatus::Converged,
             neighbours: vec![],
             tracks: vec![],
+            safety: false,
         };
         assert!(c(1.0).valid(4) && !c(f64::NAN).valid(4) && !c(f64::NEG_INFINITY).valid(4));
         let rec = |x: Vec<f64>, z: Vec<[f64; 2]>| TrackRecord {
@@ -572,6 +585,7 @@ mod tests {
             cpu_us: 0.0,
             status: WireStatus::Converged,
             tracks: vec![],
+            overridden: vec![],
         };
         assert!(!plan.valid(3, 4), "a control for a UAV the run does not have");
     }
@@ -588,6 +602,7 @@ mod tests {
             status: WireStatus::Converged,
             neighbours: vec![3],
             tracks: vec![],
+            safety: true,
         };
         let b = encode(&m);
         assert_eq!(decode::<ControlMsg>(&b), Ok(m.clone()));

@@ -69,6 +69,10 @@ pub struct Summary {
     pub fusion_ticks: usize,
     pub deaths: Vec<Death>,
     pub deadline_misses: u64,
+    /// How many times the safety layer overrode a UAV's NBO control (UAV missions with
+    /// `[safety]` on; 0 otherwise).
+    #[serde(default)]
+    pub safety_interventions: u64,
     pub decode_errors: u64,
     /// Per process (`uav-3`, `orchestrator`), only those that dropped any.
     pub decode_errors_by_process: BTreeMap<String, u64>,

@@ -33,7 +33,7 @@ fn named(e: std::io::Error, dir: &Path, file: &str) -> std::io::Error {
 const UAV_HEADER: &str = "tick,t,agent,x,y,v,heading,f,phi,goal_x,goal_y,neighbours";
 const SENSOR_HEADER: &str = "tick,t,agent,truth_x,truth_y,est_x,est_y,p_xx,p_yy";
 /// Wall-clock columns are last: everything before them is reproducible.
-const METRICS_HEADER: &str = "tick,t,live_uavs,min_pair_m,min_pass_m,mean_pair_m,tracking_err_m,fusion_sq_err,fusion_pos_sq_err,nees,deadline_misses,t_c_ms_mean,t_c_ms_max,t_c_cpu_ms_mean,t_c_cpu_ms_max";
+const METRICS_HEADER: &str = "tick,t,live_uavs,min_pair_m,min_pass_m,mean_pair_m,tracking_err_m,fusion_sq_err,fusion_pos_sq_err,nees,deadline_misses,safety_interventions,t_c_ms_mean,t_c_ms_max,t_c_cpu_ms_mean,t_c_cpu_ms_max";
 
 /// One tick's report, as the world sent it.
 pub struct TickReport<'a> {
@@ -101,6 +101,14 @@ impl Outputs {
         st.add(r);
         if r.deadline_misses > 0 {
             self.event(&json!({"event": "deadline_miss", "tick": r.tick, "count": r.deadline_misses}))?;
+        }
+        let overridden = match r.mission {
+            MissionTick::Formation { overridden, .. } | MissionTick::Tracking { overridden, .. } => &overridden[..],
+            MissionTick::Fusion { .. } => &[],
+        };
+        if !overridden.is_empty() {
+            let uavs: Vec<String> = overridden.iter().map(|&i| AgentId::uav(i as usize).to_string()).collect();
+            self.event(&json!({"event": "safety", "tick": r.tick, "uavs": uavs}))?;
         }
         Ok(())
     }
@@ -176,13 +184,15 @@ impl Outputs {
     /// metrics.csv: the mission's figures, empty where the mission has none.
     fn metrics_row(&mut self, r: &TickReport) -> std::io::Result<()> {
         let cell = |v: Option<f64>| v.filter(|x| x.is_finite()).map(|x| format!("{x:.6}")).unwrap_or_default();
-        let (live, sep, track, fusion) = match r.mission {
-            MissionTick::Formation { uavs, separation, .. } => (uavs.len().to_string(), *separation, None, None),
-            MissionTick::Tracking { uavs, separation, tracking_err_m, .. } => {
-                (uavs.len().to_string(), *separation, *tracking_err_m, None)
+        let (live, sep, track, fusion, safety) = match r.mission {
+            MissionTick::Formation { uavs, separation, overridden, .. } => {
+                (uavs.len().to_string(), *separation, None, None, overridden.len().to_string())
+            }
+            MissionTick::Tracking { uavs, separation, tracking_err_m, overridden, .. } => {
+                (uavs.len().to_string(), *separation, *tracking_err_m, None, overridden.len().to_string())
             }
             MissionTick::Fusion { sq_err, pos_sq_err, nees, .. } => {
-                (String::new(), None, None, Some((*sq_err, *pos_sq_err, *nees)))
+                (String::new(), None, None, Some((*sq_err, *pos_sq_err, *nees)), String::new())
             }
         };
         let (fsq, fpos, nees) = fusion.unwrap_or((None, None, None));
@@ -190,7 +200,7 @@ impl Outputs {
         let (cpu_mean, cpu_max) = mean_max_ms(r.cpu_us);
         writeln!(
             self.metrics,
-            "{},{:.3},{live},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{:.3},{live},{},{},{},{},{},{},{},{},{safety},{},{},{},{}",
             r.tick,
             r.t,
             cell(sep.map(|s| s.min_m)),

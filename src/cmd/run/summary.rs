@@ -26,6 +26,7 @@ pub struct Stats {
     fusion_pos: Vec<f64>,
     nees: Vec<f64>,
     misses: u64,
+    interventions: u64,
     /// The fusion target's farthest distance from `center`.
     target_range: Option<f64>,
     center: [f64; 2],
@@ -48,6 +49,7 @@ impl Default for Stats {
             fusion_pos: vec![],
             nees: vec![],
             misses: 0,
+            interventions: 0,
             target_range: None,
             center: [0.0, 0.0],
             first_tick_at: None,
@@ -81,13 +83,15 @@ impl Stats {
         self.cpu_us.extend_from_slice(r.cpu_us);
         self.misses += r.deadline_misses as u64;
         let sep = match r.mission {
-            MissionTick::Formation { separation, arrived, .. } => {
+            MissionTick::Formation { separation, arrived, overridden, .. } => {
+                self.interventions += overridden.len() as u64;
                 if *arrived && self.t_f.is_none() {
                     self.t_f = Some(r.t);
                 }
                 *separation
             }
-            MissionTick::Tracking { separation, tracking_err_m, .. } => {
+            MissionTick::Tracking { separation, tracking_err_m, overridden, .. } => {
+                self.interventions += overridden.len() as u64;
                 self.track.extend(*tracking_err_m);
                 *separation
             }
@@ -171,6 +175,7 @@ pub fn summary(sc: &Scenario, st: &Stats, e: Ending) -> Summary {
         fusion_ticks: st.fusion_sq.len(),
         deaths: e.deaths,
         deadline_misses: st.misses,
+        safety_interventions: st.interventions,
         decode_errors: e.own_errors.total() + e.agent_errors.values().map(|x| x.total()).sum::<u64>(),
         decode_errors_by_process: by_process,
         startup_s: e.startup_s,
@@ -213,6 +218,7 @@ fn print_table(s: &serde_json::Value, out: &Path) {
         "nees",
         "target_max_range_m",
         "deadline_misses",
+        "safety_interventions",
         "startup_s",
         "ticks_per_s",
     ] {

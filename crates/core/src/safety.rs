@@ -1,0 +1,390 @@
+//! The safety layer (`[safety] min_separation`, off by default): a filter on each UAV's
+//! NBO control that keeps every pair of live UAVs at least `min_separation` apart in
+//! continuous time.
+//!
+//! **The invariant.** A UAV's *fallback* at tick k is the path it flies if it brakes from
+//! now on (f = −f_max, φ = 0, so straight on, 2.5 m/s slower per tick, to a stop). Its
+//! segment to k + 1 is already fixed by its state (explicit Euler: the control of tick k
+//! first moves it between k + 1 and k + 2). The layer keeps every pair's fallbacks apart:
+//!
+//! - braking leaves a UAV's fallback as it was, so braking is always allowed;
+//! - any other control u is allowed only if the fallback it leads to (the fixed segment,
+//!   the segment u sets, then braking) stays clear of *every* fallback the other UAV may
+//!   have after this tick, whatever control it picks: from its state of tick k, an
+//!   annular sector (its speed after the tick in [v − 2.5, v + 2.5], its heading within
+//!   its turn rate); from a state `age` ticks old (lost or late), a disc growing at the
+//!   fastest the UAV can go until it brakes.
+//!
+//! If both UAVs of a pair brake, their fallbacks are last tick's, which were clear; if
+//! one does not, its own check covered every choice of the other. So the fallbacks stay
+//! apart by induction from the first tick, and a UAV's actual path is its fallback's
+//! first tick at every tick.
+//!
+//! **What it assumes.** The nominal kinematics, whose bounds (v ∈ [v_min, v_max] with
+//! v_min = 0, |f| ≤ f_max, |φ| ≤ φ_max) every control is clamped to; at tick 0 the
+//! fallbacks are clear (UAVs start at rest, or far enough apart); a UAV's state has been
+//! received at least once by every UAV that could reach it; a UAV whose control does not
+//! come in time brakes (the world applies the brake to a UAV that missed its control
+//! when the layer is on, as an autopilot watchdog would); and per-tick process noise
+//! bounded by `noise_sigmas` standard deviations (the world cuts its draws there when the
+//! layer is on). One tick of that noise moves a fallback by at most [`Filter::noise_margin`],
+//! which every check adds, for both UAVs. A pair that brakes together for many ticks has
+//! its noise margin eroded once per tick; that case is not covered, and the tests measure it.
+
+use serde::{Deserialize, Serialize};
+
+use crate::kinematics::{step, Control, ProcessNoise, UavParams, UavState};
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SafetySection {
+    /// No two live UAVs come closer than this (m), in continuous time. 0: the layer is off.
+    pub min_separation: f64,
+    /// With the layer on, every process-noise draw is cut at this many standard deviations:
+    /// the noise bound the guarantee assumes.
+    pub noise_sigmas: f64,
+}
+
+impl Default for SafetySection {
+    fn default() -> Self {
+        SafetySection { min_separation: 0.0, noise_sigmas: 3.0 }
+    }
+}
+
+impl SafetySection {
+    pub fn on(&self) -> bool {
+        self.min_separation > 0.0
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        if !self.min_separation.is_finite() || !(0.0..=1000.0).contains(&self.min_separation) {
+            return Err("`safety.min_separation` must lie in [0, 1000] metres".into());
+        }
+        if !self.noise_sigmas.is_finite() || !(0.5..=10.0).contains(&self.noise_sigmas) {
+            return Err("`safety.noise_sigmas` must lie in [0.5, 10]".into());
+        }
+        Ok(())
+    }
+}
+
+/// What a UAV knows of another live UAV when it decides tick k.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Seen {
+    /// Its state of tick k; its control of tick k is unknown.
+    Now(UavState),
+    /// Its last state heard, `age` ≥ 1 ticks old.
+    Stale(UavState, u64),
+}
+
+/// Samples per tick when paths are compared; between samples a margin covers the motion.
+const SAMPLES: usize = 10;
+
+/// The safety filter of one run.
+#[derive(Clone, Debug)]
+pub struct Filter {
+    kin: UavParams,
+    d: f64,
+    noise_margin: f64,
+}
+
+/// The brake: full deceleration, wings level.
+pub fn brake(kin: &UavParams) -> Control {
+    Control { f: -kin.f_max, phi: 0.0 }
+}
+
+/// The knots of a fallback: the positions at τ = 0, dt, 2 dt, … from `s` flying `u` for one
+/// tick and braking after, to a stop (the last knot repeats); and the speed over each tick.
+fn fallback(s: &UavState, u: Control, kin: &UavParams) -> (Vec<[f64; 2]>, Vec<f64>) {
+    let mut pos = vec![s.pos()];
+    let mut speed = vec![s.v];
+    let mut cur = step(s, &u, kin);
+    let b = brake(kin);
+    for _ in 0..64 {
+        pos.push(cur.pos());
+        if cur.v <= 0.0 {
+            break;
+        }
+        speed.push(cur.v);
+        cur = step(&cur, &b, kin);
+    }
+    speed.push(0.0);
+    (pos, speed)
+}
+
+/// The distance flown from the start of a tick at speed `v0` and braking from the next
+/// tick on, after `t` seconds.
+fn braking_distance_at(v0: f64, t: f64, kin: &UavParams) -> f64 {
+    let (mut v, mut r, mut left) = (v0, 0.0, t.max(0.0));
+    while left > 0.0 && v > 0.0 {
+        let h = left.min(kin.dt);
+        r += v * h;
+        left -= h;
+        v = (v - kin.f_max * kin.dt).max(0.0);
+    }
+    r
+}
+
+/// Distance from `q` to the annular sector around `c` with radii [r0, r1] and headings
+/// [a0, a1] (a1 − a0 ≥ 2π: the whole annulus).
+fn sector_distance(q: [f64; 2], c: [f64; 2], r0: f64, r1: f64, a0: f64, a1: f64) -> f64 {
+    let (dx, dy) = (q[0] - c[0], q[1] - c[1]);
+    let rho = dx.hypot(dy);
+    let radial = (r0 - rho).max(rho - r1).max(0.0);
+    if a1 - a0 >= std::f64::consts::TAU || rho == 0.0 {
+        return radial;
+    }
+    let mid = 0.5 * (a0 + a1);
+    let off = crate::kinematics::wrap_angle(dy.atan2(dx) - mid).abs();
+    if off <= 0.5 * (a1 - a0) {
+        return radial;
+    }
+    // Outside the headings: the nearest point is on one of the two edges.
+    let edge = |a: f64| {
+        let (u0, u1) = (a.cos(), a.sin());
+        let along = (dx * u0 + dy * u1).clamp(r0, r1);
+        (dx - along * u0).hypot(dy - along * u1)
+    };
+    edge(a0).min(edge(a1))
+}
+
+/// Where another UAV may be, τ seconds after tick k: its possible fallbacks after tick k.
+struct Reach {
+    /// Now: its fixed segment to k + 1, then the sector. Stale: the disc.
+    seen: Seen,
+    kin: UavParams,
+    /// Now: its position at k + 1, speed range after the tick, heading range.
+    p1: [f64; 2],
+    v: (f64, f64),
+    heading: (f64, f64),
+    /// The longest time until it has surely stopped.
+    end: f64,
+}
+
+impl Reach {
+    fn new(seen: Seen, kin: &UavParams) -> Reach {
+        let (s, age) = match seen {
+            Seen::Now(s) => (s, 0),
+            Seen::Stale(s, a) => (s, a),
+        };
+        let coast = step(&s, &Control::default(), kin);
+        let dv = kin.f_max * kin.dt;
+        let turn = kin.g * kin.dt * kin.phi_max.tan() / s.v.max(kin.v_turn_min);
+        // The fastest it can be once it brakes: accelerating every tick until then.
+        let v_top = (s.v + dv * (age + 1) as f64).min(kin.v_max);
+        let end = (age as f64 + 2.0) * kin.dt + v_top / kin.f_max + kin.dt;
+        Reach {
+            seen,
+            kin: *kin,
+            p1: coast.pos(),
+            v: ((s.v - dv).max(kin.v_min), (s.v + dv).min(kin.v_max)),
+            heading: (s.heading - turn, s.heading + turn),
+            end,
+        }
+    }
+
+    /// Its distance from `q` at τ ≥ 0 (a lower bound over everything it may do), and the
+    /// fastest it may move then.
+    fn distance(&self, q: [f64; 2], tau: f64) -> (f64, f64) {
+        let k = &self.kin;
+        match self.seen {
+            Seen::Now(s) if tau <= k.dt => {
+                let f = tau / k.dt;
+                let p = [s.x + f * (self.p1[0] - s.x), s.y + f * (self.p1[1] - s.y)];
+                ((q[0] - p[0]).hypot(q[1] - p[1]), s.v)
+            }
+            Seen::Now(_) => {
+                let t = tau - k.dt;
+                let r0 = braking_distance_at(self.v.0, t, k);
+                let r1 = braking_distance_at(self.v.1, t, k);
+                let d = sector_distance(q, self.p1, r0, r1, self.heading.0, self.heading.1);
+                (d, self.v.1)
+            }
+            Seen::Stale(s, age) => {
+                // Accelerating from its last state until tick k + 1, braking after.
+                let (dv, dt) = (k.f_max * k.dt, k.dt);
+                let mut t = tau + age as f64 * dt;
+                let (mut v, mut r, mut n) = (s.v, 0.0, 0u64);
+                while t > 0.0 && (v > 0.0 || n <= age + 1) {
+                    let h = t.min(dt);
+                    r += v * h;
+                    t -= h;
+                    v = if n < age + 1 { (v + dv).min(k.v_max) } else { (v - dv).max(0.0) };
+                    n += 1;
+                }
+                (((q[0] - s.x).hypot(q[1] - s.y) - r).max(0.0), k.v_max)
+            }
+        }
+    }
+}
+
+impl Filter {
+    /// `min_separation` apart, with one tick of noise (cut at `sigmas` σ) covered for both.
+    pub fn new(kin: &UavParams, min_separation: f64, noise: &ProcessNoise, sigmas: f64) -> Filter {
+        Filter { kin: *kin, d: min_separation, noise_margin: 2.0 * Self::noise_margin(kin, noise, sigmas) }
+    }
+
+    /// How far one tick of noise, cut at `sigmas` σ, can move one UAV's fallback: the
+    /// position noise, the heading noise over the longest fallback, and the speed noise over
+    /// the braking that follows.
+    pub fn noise_margin(kin: &UavParams, noise: &ProcessNoise, sigmas: f64) -> f64 {
+        let longest = kin.v_max * kin.dt + braking_distance_at(kin.v_max, 1e9, kin);
+        let braking_ticks = (kin.v_max / (kin.f_max * kin.dt)).ceil() + 1.0;
+        sigmas * (noise.x.hypot(noise.y) + longest * noise.heading + noise.speed * kin.dt * braking_ticks)
+    }
+
+    /// Whether UAV `me`, applying `u` this tick, keeps its fallback clear of every
+    /// fallback the others may have after it.
+    pub fn safe(&self, me: &UavState, u: Control, others: &[Seen]) -> bool {
+        let kin = &self.kin;
+        let u = kin.clamp_control(u);
+        let (pos, speed) = fallback(me, u, kin);
+        let mine_end = (pos.len() - 1) as f64 * kin.dt;
+        let longest_mine: f64 = speed.iter().map(|v| v * kin.dt).sum();
+        let need = self.d + self.noise_margin;
+        let h = kin.dt / SAMPLES as f64;
+        for o in others {
+            let s = match o {
+                Seen::Now(s) | Seen::Stale(s, _) => s,
+            };
+            let r = Reach::new(*o, kin);
+            // Far apart: nothing either can fly reaches the other.
+            let reach_other = r.end * kin.v_max;
+            if (me.x - s.x).hypot(me.y - s.y) > longest_mine + reach_other + need + 1.0 {
+                continue;
+            }
+            let end = mine_end.max(r.end);
+            let n = (end / h).ceil() as usize;
+            for i in 0..=n {
+                let tau = i as f64 * h;
+                let tick = ((tau / kin.dt).floor() as usize).min(pos.len() - 1);
+                let f = ((tau - tick as f64 * kin.dt) / kin.dt).clamp(0.0, 1.0);
+                let (a, b) = (pos[tick], pos[(tick + 1).min(pos.len() - 1)]);
+                let q = [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])];
+                let (dist, v_other) = r.distance(q, tau);
+                // Between samples both may close by their speeds over half a sample.
+                let v_me = speed.get(tick).copied().unwrap_or(0.0);
+                if dist < need + 0.5 * h * (v_me + v_other) {
+                    return false;
+                }
+            }
+        }
+        true
+    }
+
+    /// The control to apply: `nominal` if it is safe; else the safe candidate nearest to
+    /// it; else the brake. The flag says whether the layer overrode NBO.
+    pub fn filter(&self, me: &UavState, nominal: Control, others: &[Seen]) -> (Control, bool) {
+        let kin = &self.kin;
+        let nominal = kin.clamp_control(nominal);
+        if self.safe(me, nominal, others) {
+            return (nominal, false);
+        }
+        let fs = [nominal.f, 0.0, -0.5 * kin.f_max, -kin.f_max];
+        let ps = [nominal.phi, 0.0, 0.5 * kin.phi_max, -0.5 * kin.phi_max, kin.phi_max, -kin.phi_max];
+        let mut cands: Vec<Control> =
+            fs.iter().flat_map(|&f| ps.iter().map(move |&phi| Control { f, phi })).skip(1).collect();
+        let cost = |c: &Control| (c.f - nominal.f).abs() / kin.f_max + (c.phi - nominal.phi).abs() / kin.phi_max;
+        cands.sort_by(|a, b| cost(a).total_cmp(&cost(b)));
+        let b = brake(kin);
+        for c in cands {
+            if c != b && self.safe(me, c, others) {
+                return (c, true);
+            }
+        }
+        (b, true)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn uav(x: f64, y: f64, v: f64, heading: f64) -> UavState {
+        UavState { x, y, v, heading }
+    }
+
+    fn quiet() -> Filter {
+        Filter::new(&UavParams::default(), 5.0, &ProcessNoise { speed: 0.0, heading: 0.0, x: 0.0, y: 0.0 }, 3.0)
+    }
+
+    #[test]
+    fn a_fallback_brakes_to_a_stop_straight_on() {
+        let kin = UavParams::default();
+        let (pos, speed) = fallback(&uav(0.0, 0.0, 20.0, 0.0), Control::default(), &kin);
+        // 10 m in the fixed tick, 10 m at the 20 m/s the control kept, then 17.5, 15, … 2.5
+        let total: f64 = speed.iter().map(|v| v * kin.dt).sum();
+        assert!((total - (10.0 + 10.0 + 0.5 * 70.0)).abs() < 1e-9, "{total}");
+        assert!((pos.last().unwrap()[0] - total).abs() < 1e-9);
+        assert!(pos.iter().all(|p| p[1] == 0.0), "straight on");
+    }
+
+    #[test]
+    fn the_sector_distance_is_exact_inside_and_on_the_edges() {
+        let c = [0.0, 0.0];
+        assert_eq!(sector_distance([5.0, 0.0], c, 4.0, 6.0, -0.5, 0.5), 0.0);
+        assert!((sector_distance([10.0, 0.0], c, 4.0, 6.0, -0.5, 0.5) - 4.0).abs() < 1e-12);
+        // straight behind: nearest are the edges' inner ends, 4 m out at ±0.5 rad
+        let d = sector_distance([-1.0, 0.0], c, 4.0, 6.0, -0.5, 0.5);
+        let want = (4.0 * 0.5f64.cos() + 1.0).hypot(4.0 * 0.5f64.sin());
+        assert!((d - want).abs() < 1e-12, "{d} vs {want}");
+        assert_eq!(sector_distance([-5.0, 0.0], c, 4.0, 6.0, -4.0, 4.0), 0.0, "the whole annulus");
+    }
+
+    #[test]
+    fn head_on_at_full_speed_it_turns_or_brakes_and_alone_it_leaves_nbo_be() {
+        let f = quiet();
+        let me = uav(0.0, 0.0, 20.0, 0.0);
+        let other = uav(100.0, 0.0, 20.0, std::f64::consts::PI);
+        let go = Control { f: 5.0, phi: 0.0 };
+        assert_eq!(f.filter(&me, go, &[]), (go, false), "nobody near: NBO's control");
+        assert!(!f.safe(&me, go, &[Seen::Now(other)]), "flying on meets the other's braking path");
+        let (c, overrode) = f.filter(&me, go, &[Seen::Now(other)]);
+        assert!(overrode && c != go);
+        // far apart, the same control is fine
+        let far = uav(400.0, 0.0, 20.0, std::f64::consts::PI);
+        assert!(f.safe(&me, go, &[Seen::Now(far)]));
+    }
+
+    #[test]
+    fn a_stale_neighbour_keeps_growing_until_it_must_have_stopped() {
+        let f = quiet();
+        let me = uav(0.0, 0.0, 0.0, 0.0);
+        let other = uav(60.0, 0.0, 0.0, 0.0);
+        let go = Control { f: 5.0, phi: 0.0 };
+        assert!(f.safe(&me, go, &[Seen::Now(other)]), "both at rest 60 m apart: moving off is fine");
+        // heard 6 ticks ago, at rest: it may be at 20 m/s by now and anywhere within reach
+        assert!(!f.safe(&me, go, &[Seen::Stale(other, 6)]));
+        assert!(f.safe(&me, brake(&UavParams::default()), &[Seen::Stale(uav(400.0, 0.0, 0.0, 0.0), 6)]));
+    }
+
+    /// Two UAVs flying at each other, each applying the filter to a control that would
+    /// collide, from the states both see, never come within 5 m in continuous time.
+    #[test]
+    fn two_filtered_uavs_never_close_below_the_separation() {
+        let kin = UavParams::default();
+        let f = quiet();
+        for (y_off, heading_b) in [(0.0, std::f64::consts::PI), (3.0, 3.0), (-20.0, 2.5), (10.0, -2.0)] {
+            let mut a = uav(0.0, 0.0, 20.0, 0.0);
+            let mut b = uav(150.0, y_off, 20.0, heading_b);
+            let mut closest = f64::INFINITY;
+            for _ in 0..80 {
+                // NBO's stand-in: aim at the other's position, full throttle
+                let aim = |s: &UavState, t: &UavState| {
+                    let e = crate::kinematics::wrap_angle((t.y - s.y).atan2(t.x - s.x) - s.heading);
+                    Control { f: kin.f_max, phi: e.clamp(-kin.phi_max, kin.phi_max) }
+                };
+                let (ua, _) = f.filter(&a, aim(&a, &b), &[Seen::Now(b)]);
+                let (ub, _) = f.filter(&b, aim(&b, &a), &[Seen::Now(a)]);
+                let (na, nb) = (step(&a, &ua, &kin), step(&b, &ub, &kin));
+                let d0 = [a.x - b.x, a.y - b.y];
+                let d1 = [na.x - nb.x, na.y - nb.y];
+                for i in 0..=100 {
+                    let s = i as f64 / 100.0;
+                    closest = closest.min((d0[0] + s * (d1[0] - d0[0])).hypot(d0[1] + s * (d1[1] - d0[1])));
+                }
+                (a, b) = (na, nb);
+            }
+            assert!(closest >= 5.0, "offset {y_off}, heading {heading_b}: closest {closest}");
+        }
+    }
+}
