@@ -73,11 +73,18 @@ fn thirty_uavs_from_a_small_box_stay_five_metres_apart() {
     guaranteed(&dir, "thirty", &edits, "");
 }
 
+/// Square seed 5 lost a UAV's first states: until the layer took a UAV never heard from
+/// at its start state, two UAVs passed at 2.3 m and stayed stuck there.
 #[test]
 fn thirty_percent_loss_keeps_five_metres() {
     let dir = tmpdir("safety-loss");
     let loss = "\n[[faults]]\nat_tick = 0\nkind = \"loss\"\np = 0.3\n";
     guaranteed(&dir, "loss", &[("max_ticks", "800")], loss);
+    for seed in ["2", "3", "4", "5"] {
+        let edits =
+            [("max_ticks", "800"), ("seed", seed), ("shape", "\"square\""), ("formation.size", "[120.0, 120.0]")];
+        guaranteed(&dir, &format!("loss-square-{seed}"), &edits, loss);
+    }
 }
 
 #[test]
@@ -90,4 +97,12 @@ fn kills_and_a_pause_keep_five_metres() {
                   \n[[faults]]\nat_tick = 28\nkind = \"resume\"\ntarget = \"uav-2\"\n";
     let s = guaranteed(&dir, "faults", &[("max_ticks", "800"), ("step_deadline_ms", "300.0")], faults);
     assert_eq!(s.deaths.len(), 3, "{s:?}");
+}
+
+#[test]
+fn the_centralized_benchmark_honours_the_layer_too() {
+    let dir = tmpdir("safety-central");
+    let edits = [("control", "\"centralized\""), ("max_ticks", "600")];
+    let s = guaranteed(&dir, "central", &edits, "");
+    assert!(s.safety_interventions > 0, "the centre never needed the layer: {s:?}");
 }

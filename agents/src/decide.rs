@@ -68,6 +68,7 @@ pub struct Known<'a> {
 pub struct Decider {
     sc: Scenario,
     safety: Option<Filter>,
+    starts: Vec<UavState>,
     model: TargetModel,
     /// observes[i] is the target UAV i is assigned to (tracking).
     observes: Vec<u32>,
@@ -88,8 +89,9 @@ fn shared_prior(sc: &Scenario, model: &TargetModel, m: &UavStateMsg, target: u32
 impl Decider {
     pub fn new(sc: &Scenario, observes: Vec<u32>) -> Self {
         let model = TargetModel::new(sc.tracking.target_model, sc.dt, sc.tracking.q);
-        let safety = sc.safety_filter();
-        Decider { sc: sc.clone(), safety, model, observes, solver: NboSolver::new(solver_options(sc)), prev: None }
+        let (safety, starts) = (sc.safety_filter(), starts(sc));
+        let solver = NboSolver::new(solver_options(sc));
+        Decider { sc: sc.clone(), safety, starts, model, observes, solver, prev: None }
     }
 
     fn assigned(&self, i: usize) -> u32 {
@@ -116,7 +118,7 @@ impl Decider {
         }
         self.prev = Some((nbrs.clone(), sol.u.clone()));
         let (c, overrode) = match &self.safety {
-            Some(f) => f.filter(&k.state, sol.controls[0][0], &seen(k.me, k.tick, k.heard, k.dead)),
+            Some(f) => f.filter(&k.state, sol.controls[0][0], &seen(k.me, k.tick, k.heard, k.dead, &self.starts)),
             None => (sol.controls[0][0], false),
         };
         ControlMsg {
@@ -192,25 +194,44 @@ impl Decider {
 }
 
 /// What UAV `me` knows of every other live UAV at tick `tick`, for the safety layer: its
-/// state of the tick, or its last one and how old it is.
-pub fn seen(me: usize, tick: u64, heard: &HashMap<usize, UavStateMsg>, dead: &BTreeSet<usize>) -> Vec<Seen> {
-    let mut ids: Vec<&usize> = heard.keys().filter(|&&i| i != me && !dead.contains(&i)).collect();
-    ids.sort();
-    ids.into_iter()
+/// state of the tick, or its last one and how old it is; a UAV never heard from (its
+/// first messages lost) is its start state, which the scenario fixes, as old as the run.
+pub fn seen(
+    me: usize,
+    tick: u64,
+    heard: &HashMap<usize, UavStateMsg>,
+    dead: &BTreeSet<usize>,
+    starts: &[UavState],
+) -> Vec<Seen> {
+    (0..starts.len())
+        .filter(|&i| i != me && !dead.contains(&i))
         .map(|i| {
-            let m = &heard[i];
-            match tick.saturating_sub(m.tick) {
-                0 => Seen::Now(state_of(&m.state)),
-                age => Seen::Stale(state_of(&m.state), age),
+            let (state, at) = match heard.get(&i) {
+                Some(m) => (state_of(&m.state), m.tick),
+                None => (starts[i], 0),
+            };
+            match tick.saturating_sub(at) {
+                0 => Seen::Now(state),
+                age => Seen::Stale(state, age),
             }
         })
         .collect()
+}
+
+/// Every UAV's start state, as the scenario fixes it (the safety layer's knowledge of a
+/// UAV not heard from yet).
+fn starts(sc: &Scenario) -> Vec<UavState> {
+    match sc.mission {
+        Mission::Fusion => vec![],
+        _ => sc.setup().map(|s| s.uav_starts).unwrap_or_default(),
+    }
 }
 
 /// The command centre's planner: one NBO over every UAV whose state came.
 pub struct CentralPlanner {
     sc: Scenario,
     safety: Option<Filter>,
+    starts: Vec<UavState>,
     model: TargetModel,
     observes: Vec<u32>,
     solver: NboSolver,
@@ -224,6 +245,7 @@ impl CentralPlanner {
         CentralPlanner {
             sc: sc.clone(),
             safety,
+            starts: starts(sc),
             model,
             observes,
             solver: NboSolver::new(solver_options(sc)),
@@ -306,7 +328,8 @@ impl CentralPlanner {
             let mut c = sol.controls[m][0];
             // The same layer as on board, UAV by UAV, from every state the centre holds.
             if let Some(f) = &self.safety {
-                let (safe, overrode) = f.filter(&state_of(&latest[&i].state), c, &seen(i, tick, latest, dead));
+                let others = seen(i, tick, latest, dead, &self.starts);
+                let (safe, overrode) = f.filter(&state_of(&latest[&i].state), c, &others);
                 c = safe;
                 if overrode {
                     overridden.push(i as u32);

@@ -14,7 +14,7 @@ use super::spec::Sweep;
 use crate::cmd::CmdError;
 
 /// Summary keys copied into results.csv.
-pub const FIGURES: [&str; 19] = [
+pub const FIGURES: [&str; 20] = [
     "ticks",
     "end_reason",
     "t_c_ms",
@@ -32,6 +32,7 @@ pub const FIGURES: [&str; 19] = [
     "target_max_range_m",
     "deaths",
     "deadline_misses",
+    "safety_interventions",
     "decode_errors",
     "wall_s",
 ];
