@@ -1,5 +1,7 @@
 //! Every scenario in launch/ parses and validates, and sets up.
 
+mod common;
+
 use decswarm_core::scenario::Scenario;
 
 #[test]
@@ -57,4 +59,43 @@ fn every_fusion_target_stays_in_the_sensor_field() {
         }
     }
     assert!(checked >= 20, "{checked} fusion runs checked");
+}
+
+/// `decswarm run --set` edits the scenario before the run, as a sweep's `[set]` does: the
+/// resolved scenario.toml shows it; a bad key or value exits 2 naming it, before anything
+/// starts.
+#[test]
+fn set_edits_the_scenario_and_a_bad_one_is_named() {
+    use common::{decswarm, launch, tmpdir};
+    let dir = tmpdir("set");
+    let out = dir.join("run");
+    let circle = launch("formation-circle.toml");
+    let circle = circle.to_str().unwrap();
+    let (code, _, stderr) = decswarm(&[
+        "run",
+        circle,
+        "--out",
+        out.to_str().unwrap(),
+        "--set",
+        "max_ticks=4",
+        "--set",
+        "uav.count=3",
+        "--set",
+        "formation.size=[80.0, 40.0]",
+        "--set",
+        "name=edited",
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let sc =
+        decswarm_core::scenario::Scenario::from_toml_str(&std::fs::read_to_string(out.join("scenario.toml")).unwrap())
+            .unwrap();
+    assert_eq!((sc.max_ticks, sc.uav.count, sc.formation.size, sc.name.as_str()), (4, 3, [80.0, 40.0], "edited"));
+    for (set, names) in
+        [("nbo.horizn=3", "horizn"), ("max_ticks=0", "max_ticks"), ("clock=sometimes", "clock"), ("=3", "--set")]
+    {
+        let (code, _, stderr) = decswarm(&["run", circle, "--out", dir.join("bad").to_str().unwrap(), "--set", set]);
+        assert_eq!(code, 2, "--set {set}: {stderr}");
+        assert!(stderr.contains(names) && stderr.contains("--set"), "--set {set}: {stderr}");
+        assert!(!dir.join("bad").join("ticks.csv").exists(), "--set {set}: nothing ran");
+    }
 }

@@ -61,6 +61,12 @@ pub struct Args {
     /// How long to wait for every agent's liveliness token, in seconds.
     #[arg(long, default_value_t = 60.0)]
     join_timeout: f64,
+    /// Edits the scenario before the run, as a sweep's `[set]` does: a dotted key and a TOML
+    /// value (`--set clock=realtime --set uav.count=30 --set 'formation.size=[80, 40]'`);
+    /// a value that is not TOML is a string. Repeatable; the resolved scenario.toml shows
+    /// the result.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
     /// `--listen` sets where the embedded router listens (default a free port on
     /// 127.0.0.1); `--connect` uses an external router (zenohd) instead of the embedded one.
     #[command(flatten)]
@@ -84,7 +90,17 @@ pub fn run(args: Args) -> Result<(), CmdError> {
     let file = args.scenario.display().to_string();
     let text =
         std::fs::read_to_string(&args.scenario).map_err(|e| CmdError::input(format!("{file}: cannot read: {e}")))?;
-    let sc = Scenario::from_toml_str(&text).map_err(|e| CmdError::input(format!("{file}: {e}")))?.resolved();
+    let (text, file) = with_sets(&text, &file, &args.set)?;
+    let sc = Scenario::from_toml_str(&text)
+        .map_err(|e| {
+            // A line number of the edited text would point nowhere in the file.
+            let e = match (args.set.is_empty(), e.strip_prefix("line ").and_then(|r| r.split_once(": "))) {
+                (false, Some((_, rest))) => rest.to_string(),
+                _ => e,
+            };
+            CmdError::input(format!("{file}: {e}"))
+        })?
+        .resolved();
     let setup = sc.setup().map_err(|e| CmdError::input(format!("{file}: {e}")))?;
     let run_id = match args.run_id.clone() {
         Some(id) if !id.is_empty() && id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') => id,
@@ -154,6 +170,32 @@ async fn open_session(net: &ConnectArgs, access: Option<&Path>) -> anyhow::Resul
     }
     let session = decswarm_net::open(config).await?;
     Ok((session, endpoint))
+}
+
+/// The scenario text with every `--set KEY=VALUE` applied, and how errors name its source
+/// (the file, and the sets when there are any).
+fn with_sets(text: &str, file: &str, sets: &[String]) -> Result<(String, String), CmdError> {
+    if sets.is_empty() {
+        return Ok((text.to_string(), file.to_string()));
+    }
+    let mut table: toml::Table = toml::from_str(text).map_err(|e| CmdError::input(format!("{file}: {e}")))?;
+    for s in sets {
+        let Some((key, value)) = s.split_once('=') else {
+            return Err(CmdError::input(format!("--set {s}: expected KEY=VALUE, e.g. --set clock=realtime")));
+        };
+        let key = key.trim();
+        if key.is_empty() || key.split('.').any(|p| p.is_empty()) {
+            return Err(CmdError::input(format!("--set {s}: `{key}` is not a dotted key")));
+        }
+        // A TOML value, or else the text as a string (so clock=realtime needs no quotes).
+        let value = toml::from_str::<toml::Table>(&format!("v = {value}"))
+            .ok()
+            .and_then(|mut t| t.remove("v"))
+            .unwrap_or_else(|| toml::Value::String(value.to_string()));
+        super::sweep::grid::set_key(&mut table, key, value).map_err(|e| CmdError::input(format!("--set {s}: {e}")))?;
+    }
+    let edited = toml::to_string(&table).map_err(|e| CmdError::input(format!("{file}: {e}")))?;
+    Ok((edited, format!("{file} with --set {}", sets.join(" --set "))))
 }
 
 /// Prints a line; a closed stdout must not end the run: its output files are what counts.
