@@ -28,6 +28,8 @@ enum Command {
     Sweep(cmd::sweep::Args),
     /// Draw one run's trajectories, pairwise distances and errors into RUN_DIR/figures/.
     Plot(cmd::plot::Args),
+    /// Write one run's outputs as an MCAP file (Foxglove, Rerun, ROS tools): RUN_DIR/run.mcap.
+    Export(cmd::export::Args),
     /// A plain Zenoh router (one per host, or in place of zenohd).
     Router(cmd::router::Args),
     /// Inject a fault into a running experiment: kill, pause, resume, link_down, link_up, loss, delay.
@@ -85,6 +87,7 @@ fn main() -> ExitCode {
         Command::Router(a) => cmd::router::run(a),
         Command::Sweep(a) => cmd::sweep::run(a),
         Command::Plot(a) => cmd::plot::run(a),
+        Command::Export(a) => cmd::export::run(a),
         Command::Flood(a) => cmd::flood::run(a),
         Command::World(a) => cmd::role(async move { decswarm_world::run(a).await }),
         Command::Agent { role } => match role {

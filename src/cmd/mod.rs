@@ -1,6 +1,7 @@
 //! One file per subcommand.
 
 pub mod echo;
+pub mod export;
 pub mod figures;
 pub mod flood;
 pub mod inject;

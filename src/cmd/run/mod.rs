@@ -300,6 +300,13 @@ async fn run_swarm(p: &Plan) -> anyhow::Result<()> {
         ticking_s,
     };
     let written = summary::write(&summary::summary(&p.sc, &o.st, ending), &p.out);
+    // The run as one MCAP file, from the files just written (`decswarm export`), unless
+    // writing them failed; a failure here loses nothing, and says so.
+    if failure.is_none() && written.is_ok() {
+        if let Err(e) = super::export::export(&p.out, &p.out.join("run.mcap")) {
+            tracing::warn!("run.mcap not written: {e:#}");
+        }
+    }
     if let Some(e) = failure {
         return Err(e.context(format!("the swarm was stopped; what could be written is in {}", p.out.display())));
     }

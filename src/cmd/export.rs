@@ -1,0 +1,364 @@
+//! `decswarm export RUN_DIR [--out FILE]`: one run's outputs as an MCAP file, the file
+//! Foxglove, Rerun and the ROS tools open. Built from the run's own files alone, so it works
+//! on any run directory; `decswarm run` writes `RUN_DIR/run.mcap` this way at the end.
+//!
+//! Channels (JSON messages, `jsonschema` schemas), every log time `tick × dt` in ns (no wall
+//! clock, so a lockstep run exports to the same bytes every time):
+//!
+//! - `/uav/<i>/state`: one message per live UAV per tick, the values of `ticks.csv`;
+//! - `/target/<j>/state` (tracking): the targets' truth rows of `ticks.csv`;
+//! - `/sensor/<i>/estimate` (fusion): `tick`, `x_hat`, `P`, `z`, `truth` of `fusion.jsonl`;
+//! - `/metrics`: each `metrics.csv` row;
+//! - `/events`: `events.jsonl` as `foxglove.Log`;
+//! - `/scene`: one `foxglove.SceneUpdate` per tick: UAVs, goals, targets, sensors, graph
+//!   edges and short trails.
+
+use std::collections::BTreeMap;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use decswarm_core::scenario::{Mission, Scenario};
+use serde_json::{json, Value};
+
+use super::figures::Csv;
+use super::CmdError;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// A run's output directory (it holds scenario.toml, ticks.csv, metrics.csv, …).
+    run_dir: PathBuf,
+    /// Where the MCAP file goes (default RUN_DIR/run.mcap).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+pub fn run(args: Args) -> Result<(), CmdError> {
+    if !args.run_dir.join("scenario.toml").is_file() {
+        return Err(CmdError::input(format!("{}: not a run directory (no scenario.toml)", args.run_dir.display())));
+    }
+    let out = args.out.unwrap_or_else(|| args.run_dir.join("run.mcap"));
+    let n = export(&args.run_dir, &out).map_err(|e| CmdError { message: format!("{e:#}"), code: 1 })?;
+    println!("{} ({n} messages)", out.display());
+    Ok(())
+}
+
+/// The messages of one channel: (log time in ns, JSON).
+type Messages = Vec<(u64, Value)>;
+
+/// Nanoseconds of tick k.
+fn at(k: u64, dt: f64) -> u64 {
+    (k as f64 * dt * 1e9).round() as u64
+}
+
+fn num(s: &str) -> Value {
+    s.parse::<f64>().ok().filter(|v| v.is_finite()).map_or(Value::Null, |v| json!(v))
+}
+
+/// A run file's text; a file that is not a regular file (a device, a FIFO) is refused, so
+/// that an export never reads without end.
+fn read(path: &Path) -> Result<String> {
+    regular(path)?;
+    std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))
+}
+
+fn regular(path: &Path) -> Result<()> {
+    let meta = std::fs::metadata(path).with_context(|| format!("cannot read {}", path.display()))?;
+    anyhow::ensure!(meta.is_file(), "{} is not a regular file", path.display());
+    Ok(())
+}
+
+/// Writes the MCAP file of `run` to `out`; returns the number of messages.
+pub fn export(run: &Path, out: &Path) -> Result<usize> {
+    let text = read(&run.join("scenario.toml"))?;
+    let sc =
+        Scenario::from_toml_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", run.join("scenario.toml").display()))?;
+    let dt = sc.dt;
+    // topic → messages; BTreeMap keeps the channel order, and so the bytes, fixed.
+    let mut topics: BTreeMap<String, Messages> = BTreeMap::new();
+    regular(&run.join("ticks.csv"))?;
+    let ticks = Csv::read(&run.join("ticks.csv"))?;
+    let col = |name: &str| ticks.col(name);
+    let mut per_tick: BTreeMap<u64, Vec<Value>> = BTreeMap::new();
+    let mut goals: BTreeMap<u64, Vec<[f64; 2]>> = BTreeMap::new();
+    let mut targets_at: BTreeMap<u64, Vec<[f64; 2]>> = BTreeMap::new();
+    if sc.mission != Mission::Fusion {
+        let (tick, t, agent) = (col("tick"), col("t"), col("agent"));
+        for r in &ticks.rows {
+            let cell = |c: Option<usize>| c.and_then(|c| r.get(c)).map(String::as_str).unwrap_or("");
+            let Ok(k) = cell(tick).parse::<u64>() else { continue };
+            let who = cell(agent);
+            if let Some(i) = who.strip_prefix("uav-") {
+                let Ok(id) = i.parse::<u64>() else { continue };
+                let f = |name: &str| num(cell(col(name)));
+                let nbrs: Vec<u64> = cell(col("neighbours")).split(';').filter_map(|x| x.parse().ok()).collect();
+                let m = json!({
+                    "tick": k, "id": id, "t": num(cell(t)), "x": f("x"), "y": f("y"), "v": f("v"), "heading": f("heading"),
+                    "f": f("f"), "phi": f("phi"), "goal_x": f("goal_x"), "goal_y": f("goal_y"), "neighbours": nbrs,
+                });
+                per_tick.entry(k).or_default().push(m.clone());
+                if let (Some(gx), Some(gy)) = (m["goal_x"].as_f64(), m["goal_y"].as_f64()) {
+                    goals.entry(k).or_default().push([gx, gy]);
+                }
+                topics.entry(format!("/uav/{i}/state")).or_default().push((at(k, dt), m));
+            } else if let Some(j) = who.strip_prefix("target-") {
+                // target rows: x, y, then speed and heading in the v and heading columns
+                let f = |name: &str| num(cell(col(name)));
+                let m = json!({"tick": k, "t": num(cell(t)), "x": f("x"), "y": f("y"), "speed": f("v"), "heading": f("heading")});
+                if let (Some(x), Some(y)) = (m["x"].as_f64(), m["y"].as_f64()) {
+                    targets_at.entry(k).or_default().push([x, y]);
+                }
+                topics.entry(format!("/target/{j}/state")).or_default().push((at(k, dt), m));
+            }
+        }
+    }
+    let mut sensors_at: BTreeMap<u64, Vec<(u64, [f64; 2])>> = BTreeMap::new();
+    let mut truth_at: BTreeMap<u64, [f64; 2]> = BTreeMap::new();
+    if let Ok(text) = read(&run.join("fusion.jsonl")) {
+        for l in text.lines().filter(|l| !l.is_empty()) {
+            let v: Value =
+                serde_json::from_str(l).with_context(|| format!("{}", run.join("fusion.jsonl").display()))?;
+            let (Some(k), Some(i)) = (v["tick"].as_u64(), v["sensor"].as_u64()) else { continue };
+            let m = json!({"tick": k, "x_hat": v["x_hat"], "P": v["P"], "z": v["z"], "truth": v["truth"]});
+            if let (Some(x), Some(y)) = (v["truth"][0].as_f64(), v["truth"][1].as_f64()) {
+                truth_at.insert(k, [x, y]);
+            }
+            if let (Some(x), Some(y)) = (v["x_hat"][0].as_f64(), v["x_hat"][1].as_f64()) {
+                sensors_at.entry(k).or_default().push((i, [x, y]));
+            }
+            topics.entry(format!("/sensor/{i}/estimate")).or_default().push((at(k, dt), m));
+        }
+    }
+    regular(&run.join("metrics.csv"))?;
+    let metrics = Csv::read(&run.join("metrics.csv"))?;
+    let tick_col = metrics.col("tick");
+    for r in &metrics.rows {
+        let Some(k) = tick_col.and_then(|c| r.get(c)).and_then(|v| v.parse::<u64>().ok()) else { continue };
+        let row: serde_json::Map<String, Value> =
+            metrics.header.iter().zip(r).map(|(h, v)| (h.clone(), num(v))).collect();
+        topics.entry("/metrics".into()).or_default().push((at(k, dt), Value::Object(row)));
+    }
+    if let Ok(text) = read(&run.join("events.jsonl")) {
+        for l in text.lines().filter(|l| !l.is_empty()) {
+            let Ok(v) = serde_json::from_str::<Value>(l) else { continue };
+            let ns = v["tick"].as_u64().map_or(0, |k| at(k, dt));
+            let level = match v["event"].as_str() {
+                Some("death" | "deadline_miss" | "safety" | "join_failed") => 3, // WARNING
+                Some("failed" | "write_error") => 4,                             // ERROR
+                _ => 2,                                                          // INFO
+            };
+            let name = v["event"].as_str().unwrap_or("event").to_string();
+            let log = json!({
+                "timestamp": {"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000},
+                "level": level, "message": l, "name": name, "file": "events.jsonl", "line": 0,
+            });
+            topics.entry("/events".into()).or_default().push((ns, log));
+        }
+    }
+    // The scene: one update per tick of the UAVs (or the sensors).
+    let positions = sc.fusion.positions.clone();
+    let edges = graph_edges(run);
+    let all_ticks: Vec<u64> = if sc.mission == Mission::Fusion {
+        truth_at.keys().copied().collect()
+    } else {
+        per_tick.keys().copied().collect()
+    };
+    let mut trail: BTreeMap<u64, Vec<[f64; 2]>> = BTreeMap::new();
+    for k in all_ticks {
+        let uavs = per_tick.get(&k).cloned().unwrap_or_default();
+        for u in &uavs {
+            if let (Some(id), Some(x), Some(y)) = (u["id"].as_u64(), u["x"].as_f64(), u["y"].as_f64()) {
+                let tr = trail.entry(id).or_default();
+                tr.push([x, y]);
+                if tr.len() > TRAIL {
+                    tr.remove(0);
+                }
+            }
+        }
+        let scene = scene(
+            k,
+            dt,
+            &uavs,
+            goals.get(&k),
+            targets_at.get(&k),
+            &positions,
+            &edges,
+            &sensors_at,
+            truth_at.get(&k),
+            &trail,
+        );
+        topics.entry("/scene".into()).or_default().push((at(k, dt), scene));
+    }
+    write(out, &topics)
+}
+
+/// How many past positions a UAV's trail in the scene shows.
+const TRAIL: usize = 20;
+
+fn graph_edges(run: &Path) -> Vec<(usize, usize)> {
+    let Ok(text) = read(&run.join("graph.json")) else { return vec![] };
+    let Ok(v) = serde_json::from_str::<Value>(&text) else { return vec![] };
+    v["edges"]
+        .as_array()
+        .map(|a| a.iter().filter_map(|e| Some((e.get(0)?.as_u64()? as usize, e.get(1)?.as_u64()? as usize))).collect())
+        .unwrap_or_default()
+}
+
+fn point(p: [f64; 2]) -> Value {
+    json!({"x": p[0], "y": p[1], "z": 0.0})
+}
+
+fn pose(p: [f64; 2]) -> Value {
+    json!({"position": point(p), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}})
+}
+
+fn color(r: f64, g: f64, b: f64) -> Value {
+    json!({"r": r, "g": g, "b": b, "a": 1.0})
+}
+
+/// One tick's `foxglove.SceneUpdate`.
+#[allow(clippy::too_many_arguments)]
+fn scene(
+    k: u64,
+    dt: f64,
+    uavs: &[Value],
+    goals: Option<&Vec<[f64; 2]>>,
+    targets: Option<&Vec<[f64; 2]>>,
+    sensors: &[[f64; 2]],
+    edges: &[(usize, usize)],
+    estimates: &BTreeMap<u64, Vec<(u64, [f64; 2])>>,
+    truth: Option<&[f64; 2]>,
+    trails: &BTreeMap<u64, Vec<[f64; 2]>>,
+) -> Value {
+    let ns = at(k, dt);
+    let stamp = json!({"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000});
+    let sphere = |p: [f64; 2], size: f64, c: Value| json!({"pose": pose(p), "size": {"x": size, "y": size, "z": size}, "color": c});
+    let mut spheres: Vec<Value> = vec![];
+    for u in uavs {
+        if let (Some(x), Some(y)) = (u["x"].as_f64(), u["y"].as_f64()) {
+            spheres.push(sphere([x, y], 4.0, color(0.12, 0.47, 0.71)));
+        }
+    }
+    for t in targets.into_iter().flatten() {
+        spheres.push(sphere(*t, 5.0, color(0.84, 0.15, 0.16)));
+    }
+    if let Some(t) = truth {
+        spheres.push(sphere(*t, 5.0, color(0.84, 0.15, 0.16)));
+    }
+    for (_, e) in estimates.get(&k).into_iter().flatten() {
+        spheres.push(sphere(*e, 2.0, color(1.0, 0.5, 0.05)));
+    }
+    let cubes: Vec<Value> = goals
+        .into_iter()
+        .flatten()
+        .map(|g| json!({"pose": pose(*g), "size": {"x": 2.0, "y": 2.0, "z": 2.0}, "color": color(0.17, 0.63, 0.17)}))
+        .chain(sensors.iter().map(
+            |s| json!({"pose": pose(*s), "size": {"x": 6.0, "y": 6.0, "z": 6.0}, "color": color(0.58, 0.4, 0.74)}),
+        ))
+        .collect();
+    let line = |kind: u8, pts: Vec<Value>, c: Value| {
+        json!({"type": kind, "pose": pose([0.0, 0.0]), "thickness": 1.0, "scale_invariant": false,
+               "points": pts, "color": c, "colors": [], "indices": []})
+    };
+    let mut lines: Vec<Value> = vec![];
+    // graph edges between the sensors (LINE_LIST = 2); the UAVs' optimisation partners
+    let edge_pts: Vec<Value> = edges
+        .iter()
+        .filter(|(a, b)| *a < sensors.len() && *b < sensors.len())
+        .flat_map(|(a, b)| [point(sensors[*a]), point(sensors[*b])])
+        .collect();
+    if !edge_pts.is_empty() {
+        lines.push(line(2, edge_pts, color(0.5, 0.5, 0.5)));
+    }
+    let by_id: BTreeMap<u64, [f64; 2]> =
+        uavs.iter().filter_map(|u| Some((u["id"].as_u64()?, [u["x"].as_f64()?, u["y"].as_f64()?]))).collect();
+    let mut partner_pts = vec![];
+    for u in uavs {
+        let Some(me) = u["id"].as_u64().and_then(|i| by_id.get(&i)) else { continue };
+        for n in u["neighbours"].as_array().into_iter().flatten().filter_map(Value::as_u64) {
+            if let Some(p) = by_id.get(&n) {
+                partner_pts.extend([point(*me), point(*p)]);
+            }
+        }
+    }
+    if !partner_pts.is_empty() {
+        lines.push(line(2, partner_pts, color(0.6, 0.6, 0.6)));
+    }
+    // trails (LINE_STRIP = 0)
+    for tr in trails.values().filter(|t| t.len() > 1) {
+        lines.push(line(0, tr.iter().map(|p| point(*p)).collect(), color(0.12, 0.47, 0.71)));
+    }
+    json!({
+        "deletions": [],
+        "entities": [{
+            "timestamp": stamp, "frame_id": "world", "id": "swarm", "lifetime": {"sec": 0, "nsec": 0},
+            "frame_locked": false, "metadata": [], "arrows": [], "cubes": cubes, "spheres": spheres,
+            "cylinders": [], "lines": lines, "triangles": [], "texts": [], "models": [],
+        }],
+    })
+}
+
+/// A JSON Schema for a channel's messages: its fields' types, as far as a viewer needs them.
+fn schema_of(topic: &str) -> (&'static str, Value) {
+    let obj = |props: Value| json!({"type": "object", "properties": props});
+    let n = json!({"type": "number"});
+    if topic == "/scene" {
+        ("foxglove.SceneUpdate", obj(json!({"deletions": {"type": "array"}, "entities": {"type": "array"}})))
+    } else if topic == "/events" {
+        let props = json!({"timestamp": {"type": "object"}, "level": {"type": "integer"}, "message": {"type": "string"},
+                           "name": {"type": "string"}, "file": {"type": "string"}, "line": {"type": "integer"}});
+        ("foxglove.Log", obj(props))
+    } else if topic == "/metrics" {
+        ("decswarm.Metrics", json!({"type": "object", "additionalProperties": {"type": ["number", "null"]}}))
+    } else if topic.starts_with("/uav/") {
+        let props = json!({"tick": {"type": "integer"}, "id": {"type": "integer"}, "t": n, "x": n, "y": n, "v": n, "heading": n, "f": n, "phi": n,
+                           "goal_x": n, "goal_y": n, "neighbours": {"type": "array", "items": {"type": "integer"}}});
+        ("decswarm.UavState", obj(props))
+    } else if topic.starts_with("/target/") {
+        let props = json!({"tick": {"type": "integer"}, "t": n, "x": n, "y": n, "speed": n, "heading": n});
+        ("decswarm.TargetState", obj(props))
+    } else {
+        let arr = json!({"type": "array", "items": {"type": "number"}});
+        let props = json!({"tick": {"type": "integer"}, "x_hat": arr, "P": arr, "z": {"type": ["array", "null"]}, "truth": arr});
+        ("decswarm.SensorEstimate", obj(props))
+    }
+}
+
+/// Writes every channel's messages, in log-time order (ties: channel order), to `out`.
+fn write(out: &Path, topics: &BTreeMap<String, Messages>) -> Result<usize> {
+    let file = std::fs::File::create(out).with_context(|| format!("cannot write {}", out.display()))?;
+    let mut w = mcap::WriteOptions::new()
+        .compression(None)
+        .profile("")
+        .create(BufWriter::new(file))
+        .with_context(|| format!("cannot write {}", out.display()))?;
+    let mut schemas: BTreeMap<&'static str, u16> = BTreeMap::new();
+    let mut channels: Vec<(u16, &Messages)> = vec![];
+    for (topic, msgs) in topics {
+        let (name, schema) = schema_of(topic);
+        let sid = match schemas.get(name) {
+            Some(&id) => id,
+            None => {
+                let id = w.add_schema(name, "jsonschema", schema.to_string().as_bytes())?;
+                schemas.insert(name, id);
+                id
+            }
+        };
+        let cid = w.add_channel(sid, topic, "json", &BTreeMap::new())?;
+        channels.push((cid, msgs));
+    }
+    // Merge by log time so that readers that stream in order see the run in order.
+    let mut all: Vec<(u64, u16, u32, &Value)> = vec![];
+    for (cid, msgs) in &channels {
+        for (seq, (t, v)) in msgs.iter().enumerate() {
+            all.push((*t, *cid, seq as u32, v));
+        }
+    }
+    all.sort_by_key(|(t, c, s, _)| (*t, *c, *s));
+    for (t, cid, seq, v) in &all {
+        let header = mcap::records::MessageHeader { channel_id: *cid, sequence: *seq, log_time: *t, publish_time: *t };
+        w.write_to_known_channel(&header, v.to_string().as_bytes())?;
+    }
+    w.finish()?;
+    Ok(all.len())
+}
