@@ -235,6 +235,12 @@ impl Filter {
     /// Whether UAV `me`, applying `u` this tick, keeps its fallback clear of every
     /// fallback the others may have after it.
     pub fn safe(&self, me: &UavState, u: Control, others: &[Seen]) -> bool {
+        let reaches: Vec<Reach> = others.iter().map(|o| Reach::new(*o, &self.kin)).collect();
+        self.safe_among(me, u, &reaches)
+    }
+
+    /// [`Filter::safe`] against the others' reaches, built once for every candidate.
+    fn safe_among(&self, me: &UavState, u: Control, others: &[Reach]) -> bool {
         let kin = &self.kin;
         let u = kin.clamp_control(u);
         let (pos, speed) = fallback(me, u, kin);
@@ -242,11 +248,10 @@ impl Filter {
         let longest_mine: f64 = speed.iter().map(|v| v * kin.dt).sum();
         let need = self.d + self.noise_margin;
         let h = kin.dt / SAMPLES as f64;
-        for o in others {
-            let s = match o {
+        for r in others {
+            let s = match &r.seen {
                 Seen::Now(s) | Seen::Stale(s, _) => s,
             };
-            let r = Reach::new(*o, kin);
             // Far apart: nothing either can fly reaches the other.
             let reach_other = r.end * kin.v_max;
             if (me.x - s.x).hypot(me.y - s.y) > longest_mine + reach_other + need + 1.0 {
@@ -276,7 +281,8 @@ impl Filter {
     pub fn filter(&self, me: &UavState, nominal: Control, others: &[Seen]) -> (Control, bool) {
         let kin = &self.kin;
         let nominal = kin.clamp_control(nominal);
-        if self.safe(me, nominal, others) {
+        let reaches: Vec<Reach> = others.iter().map(|o| Reach::new(*o, kin)).collect();
+        if self.safe_among(me, nominal, &reaches) {
             return (nominal, false);
         }
         let fs = [nominal.f, 0.0, -0.5 * kin.f_max, -kin.f_max];
@@ -287,7 +293,7 @@ impl Filter {
         cands.sort_by(|a, b| cost(a).total_cmp(&cost(b)));
         let b = brake(kin);
         for c in cands {
-            if c != b && self.safe(me, c, others) {
+            if c != b && self.safe_among(me, c, &reaches) {
                 return (c, true);
             }
         }
