@@ -12,8 +12,10 @@
 //!   the segment u sets, then braking) stays clear of *every* fallback the other UAV may
 //!   have after this tick, whatever control it picks: from its state of tick k, an
 //!   annular sector (its speed after the tick in [v − 2.5, v + 2.5], its heading within
-//!   its turn rate); from a state `age` ticks old (lost or late), a disc growing at the
-//!   fastest the UAV can go until it brakes.
+//!   its turn rate); from a state `age` ticks old (lost or late), the same sector widened
+//!   by everything the missed ticks could have done (speed, heading and position, with
+//!   their noise; see [`Reach`]), and never more than the disc growing at the fastest the
+//!   UAV can go until it brakes.
 //!
 //! If both UAVs of a pair brake, their fallbacks are last tick's, which were clear; if
 //! one does not, its own check covered every choice of the other. So the fallbacks stay
@@ -85,6 +87,8 @@ pub struct Filter {
     kin: UavParams,
     d: f64,
     noise_margin: f64,
+    /// One tick of noise, for the ticks a stale state has missed.
+    drift: Drift,
 }
 
 /// The brake: full deceleration, wings level.
@@ -147,38 +151,114 @@ fn sector_distance(q: [f64; 2], c: [f64; 2], r0: f64, r1: f64, a0: f64, a1: f64)
     edge(a0).min(edge(a1))
 }
 
-/// Where another UAV may be, τ seconds after tick k: its possible fallbacks after tick k.
+/// One tick of process noise, cut at the layer's bound: how far it can move a position,
+/// a speed and a heading.
+#[derive(Clone, Copy, Debug, Default)]
+struct Drift {
+    pos: f64,
+    speed: f64,
+    heading: f64,
+}
+
+/// `|e^{iθ} − 1|` for every |θ| up to `theta`: how far a heading error of at most `theta`
+/// moves a unit vector.
+fn chord(theta: f64) -> f64 {
+    2.0 * (0.5 * theta.min(std::f64::consts::PI)).sin()
+}
+
+/// Where another UAV may be, τ seconds after tick k: every fallback it may have after tick k.
+///
+/// From its state `s` of tick k − a (a = 0: this tick's), the controls of ticks k − a … k
+/// are unknown, and so is the noise of the a ticks before k. Each of those ticks widens its
+/// speed by ±(2.5 m/s + the speed noise), its heading by its turn rate at the lowest speed
+/// it may have (+ the heading noise), and moves its position away from coasting (speed and
+/// heading of `s`, held) by at most what those speed and heading errors fly in a tick (+ the
+/// position noise). So it is on its segment from k to k + 1 within `e(τ)` of coasting's, and
+/// after k + 1 within `e1` of the annular sector around coasting's position at k + 1 that
+/// its speed and heading ranges set, braking. For a = 0 that is exactly its fixed segment
+/// and the sector. A stale state is also inside the disc around `s` that grows at the
+/// fastest it can go until it must have braked; its distance is the larger of the two lower
+/// bounds, since both hold.
 struct Reach {
-    /// Now: its fixed segment to k + 1, then the sector. Stale: the disc.
-    seen: Seen,
     kin: UavParams,
-    /// Now: its position at k + 1, speed range after the tick, heading range.
+    /// Where it was seen.
+    s: [f64; 2],
+    /// Coasting's positions at k and k + 1.
+    p0: [f64; 2],
     p1: [f64; 2],
+    /// How far it may be from coasting's position at k, and at k + 1.
+    e0: f64,
+    e1: f64,
+    /// Its speed range over the tick k → k + 1, and after it.
+    v_seg: f64,
     v: (f64, f64),
+    /// Its heading range after the tick.
     heading: (f64, f64),
-    /// The longest time until it has surely stopped.
+    /// Stale: the disc's radius at k, its top speed over the tick, and after it.
+    disc: Option<(f64, f64, f64)>,
+    /// The longest time until it has surely stopped, and the farthest from `s` it can get.
     end: f64,
+    reach: f64,
 }
 
 impl Reach {
-    fn new(seen: Seen, kin: &UavParams) -> Reach {
+    fn new(seen: Seen, kin: &UavParams, drift: &Drift) -> Reach {
         let (s, age) = match seen {
             Seen::Now(s) => (s, 0),
             Seen::Stale(s, a) => (s, a),
         };
-        let coast = step(&s, &Control::default(), kin);
         let dv = kin.f_max * kin.dt;
-        let turn = kin.g * kin.dt * kin.phi_max.tan() / s.v.max(kin.v_turn_min);
-        // The fastest it can be once it brakes: accelerating every tick until then.
-        let v_top = (s.v + dv * (age + 1) as f64).min(kin.v_max);
-        let end = (age as f64 + 2.0) * kin.dt + v_top / kin.f_max + kin.dt;
+        let turn = |lo: f64| kin.g * kin.dt * kin.phi_max.tan() / lo.max(kin.v_turn_min);
+        let dir = [s.heading.cos(), s.heading.sin()];
+        // The a unknown ticks before k, with their noise.
+        let (mut lo, mut hi, mut theta, mut e) = (s.v, s.v, 0.0f64, 0.0f64);
+        let (mut r, mut w) = (0.0f64, s.v);
+        let mut j = 0u64;
+        while j < age {
+            let saturated = lo <= kin.v_min && hi >= kin.v_max && theta >= std::f64::consts::PI && w >= kin.v_max;
+            if saturated {
+                // Every further tick adds the same: the rest in closed form.
+                let left = (age - j) as f64;
+                e += left * (kin.dt * ((hi - s.v).max(s.v - lo) + hi * chord(theta)) + drift.pos);
+                r += left * (w * kin.dt + drift.pos);
+                break;
+            }
+            e += kin.dt * ((hi - s.v).max(s.v - lo) + hi * chord(theta)) + drift.pos;
+            theta += turn(lo) + drift.heading;
+            lo = (lo - dv - drift.speed).max(kin.v_min);
+            hi = (hi + dv + drift.speed).min(kin.v_max);
+            r += w * kin.dt + drift.pos;
+            w = (w + dv + drift.speed).min(kin.v_max);
+            j += 1;
+        }
+        // The tick k → k + 1 (its noise is the margin's).
+        let at = |n: f64| [s.x + n * s.v * kin.dt * dir[0], s.y + n * s.v * kin.dt * dir[1]];
+        let e1 = e + kin.dt * ((hi - s.v).max(s.v - lo) + hi * chord(theta));
+        let theta1 = theta + turn(lo);
+        let v = ((lo - dv).max(kin.v_min), (hi + dv).min(kin.v_max));
+        let p1 = at(age as f64 + 1.0);
+        let end = 3.0 * kin.dt + v.1 / kin.f_max;
+        let cone_reach = (p1[0] - s.x).hypot(p1[1] - s.y) + e1 + braking_distance_at(v.1, f64::INFINITY, kin);
+        let (disc, reach) = if age == 0 {
+            (None, cone_reach)
+        } else {
+            let w1 = (w + dv).min(kin.v_max);
+            let disc_reach = r + w * kin.dt + braking_distance_at(w1, f64::INFINITY, kin);
+            (Some((r, w, w1)), cone_reach.min(disc_reach))
+        };
         Reach {
-            seen,
             kin: *kin,
-            p1: coast.pos(),
-            v: ((s.v - dv).max(kin.v_min), (s.v + dv).min(kin.v_max)),
-            heading: (s.heading - turn, s.heading + turn),
+            s: s.pos(),
+            p0: at(age as f64),
+            p1,
+            e0: e,
+            e1,
+            v_seg: hi,
+            v,
+            heading: (s.heading - theta1, s.heading + theta1),
+            disc,
             end,
+            reach,
         }
     }
 
@@ -186,41 +266,37 @@ impl Reach {
     /// fastest it may move then.
     fn distance(&self, q: [f64; 2], tau: f64) -> (f64, f64) {
         let k = &self.kin;
-        match self.seen {
-            Seen::Now(s) if tau <= k.dt => {
-                let f = tau / k.dt;
-                let p = [s.x + f * (self.p1[0] - s.x), s.y + f * (self.p1[1] - s.y)];
-                ((q[0] - p[0]).hypot(q[1] - p[1]), s.v)
+        let (cone, speed) = if tau <= k.dt {
+            let f = tau / k.dt;
+            let p = [self.p0[0] + f * (self.p1[0] - self.p0[0]), self.p0[1] + f * (self.p1[1] - self.p0[1])];
+            ((q[0] - p[0]).hypot(q[1] - p[1]) - (self.e0 + f * (self.e1 - self.e0)), self.v_seg)
+        } else {
+            let t = tau - k.dt;
+            let r0 = braking_distance_at(self.v.0, t, k);
+            let r1 = braking_distance_at(self.v.1, t, k);
+            let d = sector_distance(q, self.p1, r0, r1, self.heading.0, self.heading.1);
+            (d - self.e1, self.v.1)
+        };
+        let d = match self.disc {
+            None => cone,
+            Some((r, w, w1)) => {
+                let radius = r + w * tau.min(k.dt) + braking_distance_at(w1, tau - k.dt, k);
+                cone.max((q[0] - self.s[0]).hypot(q[1] - self.s[1]) - radius)
             }
-            Seen::Now(_) => {
-                let t = tau - k.dt;
-                let r0 = braking_distance_at(self.v.0, t, k);
-                let r1 = braking_distance_at(self.v.1, t, k);
-                let d = sector_distance(q, self.p1, r0, r1, self.heading.0, self.heading.1);
-                (d, self.v.1)
-            }
-            Seen::Stale(s, age) => {
-                // Accelerating from its last state until tick k + 1, braking after.
-                let (dv, dt) = (k.f_max * k.dt, k.dt);
-                let mut t = tau + age as f64 * dt;
-                let (mut v, mut r, mut n) = (s.v, 0.0, 0u64);
-                while t > 0.0 && (v > 0.0 || n <= age + 1) {
-                    let h = t.min(dt);
-                    r += v * h;
-                    t -= h;
-                    v = if n < age + 1 { (v + dv).min(k.v_max) } else { (v - dv).max(0.0) };
-                    n += 1;
-                }
-                (((q[0] - s.x).hypot(q[1] - s.y) - r).max(0.0), k.v_max)
-            }
-        }
+        };
+        (d.max(0.0), speed)
     }
 }
 
 impl Filter {
     /// `min_separation` apart, with one tick of noise (cut at `sigmas` σ) covered for both.
     pub fn new(kin: &UavParams, min_separation: f64, noise: &ProcessNoise, sigmas: f64) -> Filter {
-        Filter { kin: *kin, d: min_separation, noise_margin: 2.0 * Self::noise_margin(kin, noise, sigmas) }
+        let drift = Drift {
+            pos: sigmas * noise.x.hypot(noise.y),
+            speed: sigmas * noise.speed,
+            heading: sigmas * noise.heading,
+        };
+        Filter { kin: *kin, d: min_separation, noise_margin: 2.0 * Self::noise_margin(kin, noise, sigmas), drift }
     }
 
     /// How far one tick of noise, cut at `sigmas` σ, can move one UAV's fallback: the
@@ -235,7 +311,7 @@ impl Filter {
     /// Whether UAV `me`, applying `u` this tick, keeps its fallback clear of every
     /// fallback the others may have after it.
     pub fn safe(&self, me: &UavState, u: Control, others: &[Seen]) -> bool {
-        let reaches: Vec<Reach> = others.iter().map(|o| Reach::new(*o, &self.kin)).collect();
+        let reaches: Vec<Reach> = others.iter().map(|o| Reach::new(*o, &self.kin, &self.drift)).collect();
         self.safe_among(me, u, &reaches)
     }
 
@@ -249,12 +325,8 @@ impl Filter {
         let need = self.d + self.noise_margin;
         let h = kin.dt / SAMPLES as f64;
         for r in others {
-            let s = match &r.seen {
-                Seen::Now(s) | Seen::Stale(s, _) => s,
-            };
             // Far apart: nothing either can fly reaches the other.
-            let reach_other = r.end * kin.v_max;
-            if (me.x - s.x).hypot(me.y - s.y) > longest_mine + reach_other + need + 1.0 {
+            if (me.x - r.s[0]).hypot(me.y - r.s[1]) > longest_mine + r.reach + need + 1.0 {
                 continue;
             }
             let end = mine_end.max(r.end);
@@ -281,7 +353,7 @@ impl Filter {
     pub fn filter(&self, me: &UavState, nominal: Control, others: &[Seen]) -> (Control, bool) {
         let kin = &self.kin;
         let nominal = kin.clamp_control(nominal);
-        let reaches: Vec<Reach> = others.iter().map(|o| Reach::new(*o, kin)).collect();
+        let reaches: Vec<Reach> = others.iter().map(|o| Reach::new(*o, kin, &self.drift)).collect();
         if self.safe_among(me, nominal, &reaches) {
             return (nominal, false);
         }
@@ -361,6 +433,77 @@ mod tests {
         // heard 6 ticks ago, at rest: it may be at 20 m/s by now and anywhere within reach
         assert!(!f.safe(&me, go, &[Seen::Stale(other, 6)]));
         assert!(f.safe(&me, brake(&UavParams::default()), &[Seen::Stale(uav(400.0, 0.0, 0.0, 0.0), 6)]));
+    }
+
+    /// Soundness of the reach: whatever a UAV seen `age` ticks ago did since (any controls,
+    /// noise up to the cut), and whatever it does at tick k before braking, its fallback's
+    /// position at every τ is inside the reach (distance 0), and no faster than it says.
+    #[test]
+    fn every_path_a_stale_uav_may_fly_is_inside_its_reach() {
+        use rand::{Rng, SeedableRng};
+        let kin = UavParams::default();
+        let noise = ProcessNoise::default();
+        let f = Filter::new(&kin, 5.0, &noise, 3.0);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut checked = 0;
+        for case in 0..600 {
+            let age = [0u64, 1, 2, 3, 5, 8, 40][case % 7];
+            let s0 = uav(0.0, 0.0, rng.random_range(0.0..=kin.v_max), rng.random_range(-3.2..3.2));
+            let reach = Reach::new(if age == 0 { Seen::Now(s0) } else { Seen::Stale(s0, age) }, &kin, &f.drift);
+            // Extreme controls most of the time: the reach's edges are where they lead.
+            let pick = |rng: &mut rand_chacha::ChaCha8Rng, m: f64| {
+                if rng.random_bool(0.7) {
+                    if rng.random_bool(0.5) {
+                        m
+                    } else {
+                        -m
+                    }
+                } else {
+                    rng.random_range(-m..=m)
+                }
+            };
+            let mut s = s0;
+            for _ in 0..age {
+                let u = Control { f: pick(&mut rng, kin.f_max), phi: pick(&mut rng, kin.phi_max) };
+                let mut n = step(&s, &u, &kin);
+                n.v = (n.v + pick(&mut rng, f.drift.speed)).clamp(kin.v_min, kin.v_max);
+                n.heading += pick(&mut rng, f.drift.heading);
+                n.x += pick(&mut rng, 3.0 * noise.x);
+                n.y += pick(&mut rng, 3.0 * noise.y);
+                s = n;
+            }
+            let u = Control { f: pick(&mut rng, kin.f_max), phi: pick(&mut rng, kin.phi_max) };
+            let (pos, speed) = fallback(&s, u, &kin);
+            let stop = (pos.len() - 1) as f64 * kin.dt;
+            assert!(stop <= reach.end + 1e-9, "case {case}: stops at {stop} s, the reach ends at {}", reach.end);
+            for i in 0..=200 {
+                let tau = i as f64 * reach.end / 200.0;
+                let tick = ((tau / kin.dt).floor() as usize).min(pos.len() - 1);
+                let fr = ((tau - tick as f64 * kin.dt) / kin.dt).clamp(0.0, 1.0);
+                let (a, b) = (pos[tick], pos[(tick + 1).min(pos.len() - 1)]);
+                let q = [a[0] + fr * (b[0] - a[0]), a[1] + fr * (b[1] - a[1])];
+                let (d, v) = reach.distance(q, tau);
+                assert!(d <= 1e-9, "case {case} (age {age}): at τ = {tau} the path is {d} m outside the reach");
+                let here = speed.get(tick).copied().unwrap_or(0.0);
+                assert!(here <= v + 1e-9, "case {case}: flies {here} m/s, the reach says at most {v}");
+                assert!((q[0] - s0.x).hypot(q[1] - s0.y) <= reach.reach + 1e-9, "case {case}: beyond its reach");
+                checked += 1;
+            }
+        }
+        assert_eq!(checked, 600 * 201);
+    }
+
+    /// A neighbour heard two ticks ago flying away ahead is no longer a disc all around it:
+    /// following it at 30 m is allowed, meeting it head on is not.
+    #[test]
+    fn a_stale_neighbour_flying_away_does_not_block_the_one_behind() {
+        let f = quiet();
+        let me = uav(0.0, 0.0, 10.0, 0.0);
+        let ahead = uav(30.0, 0.0, 20.0, 0.0);
+        let coast = Control::default();
+        assert!(f.safe(&me, coast, &[Seen::Stale(ahead, 2)]));
+        let towards = uav(80.0, 0.0, 20.0, std::f64::consts::PI);
+        assert!(!f.safe(&me, coast, &[Seen::Stale(towards, 2)]));
     }
 
     /// Two UAVs flying at each other, each applying the filter to a control that would
