@@ -10,7 +10,7 @@ use decswarm_core::nbo::{
     pursuit_guess, shifted_guess, NboProblem, NboSolution, NboSolver, Objective, SolveStatus, SolverOptions, Track,
     TrackingObjective,
 };
-use decswarm_core::safety::{Filter, Seen};
+use decswarm_core::safety::{checks_fully, Filter, Other, Seen};
 use decswarm_core::scenario::{Clock, Mission, Neighbourhood, Scenario, TrackFusion};
 use decswarm_core::target::TargetModel;
 use decswarm_core::UavState;
@@ -196,13 +196,14 @@ impl Decider {
 /// What UAV `me` knows of every other live UAV at tick `tick`, for the safety layer: its
 /// state of the tick, or its last one and how old it is; a UAV never heard from (its
 /// first messages lost) is its start state, which the scenario fixes, as old as the run.
+/// And whether the other checks against `me` fully this tick ([`checks_fully`]).
 pub fn seen(
     me: usize,
     tick: u64,
     heard: &HashMap<usize, UavStateMsg>,
     dead: &BTreeSet<usize>,
     starts: &[UavState],
-) -> Vec<Seen> {
+) -> Vec<Other> {
     (0..starts.len())
         .filter(|&i| i != me && !dead.contains(&i))
         .map(|i| {
@@ -210,10 +211,11 @@ pub fn seen(
                 Some(m) => (state_of(&m.state), m.tick),
                 None => (starts[i], 0),
             };
-            match tick.saturating_sub(at) {
+            let seen = match tick.saturating_sub(at) {
                 0 => Seen::Now(state),
                 age => Seen::Stale(state, age),
-            }
+            };
+            Other { seen, covers: !checks_fully(tick, me, i) }
         })
         .collect()
 }

@@ -17,12 +17,20 @@
 //!   their noise; see [`Reach`]), and never more than the disc growing at the fastest the
 //!   UAV can go until it brakes.
 //!
-//! If both UAVs of a pair brake, their fallbacks are last tick's, which were clear; if
-//! one does not, its own check covered every choice of the other. So the fallbacks stay
-//! apart by induction from the first tick, and a UAV's actual path is its fallback's
-//! first tick at every tick.
+//! Of each pair, only one makes that full check at a tick. The other checks only against
+//! the first's *braking* fallback (its state of this tick fixes it), when it has that
+//! state. Which is which is a hash of the tick and the two indices ([`checks_fully`]),
+//! which both compute alike. If both brake, their fallbacks are last tick's, which were clear; if the full
+//! checker moves, its check covered every choice of the other; if only the other moves,
+//! its check covered the one fallback the braking one has. So the fallbacks stay apart by
+//! induction from the first tick, and a UAV's actual path is its fallback's first tick at
+//! every tick. "Apart" is `min_separation` plus both UAVs' noise margin, or, for a pair the
+//! noise has already brought closer than that, no closer than the pair's braking fallbacks
+//! are now: such a pair may open up again instead of braking for good. The order changes
+//! from tick to tick so that neither of a stuck pair waits on the other for ever.
 //!
-//! **What it assumes.** The nominal kinematics, whose bounds (v ∈ [v_min, v_max] with
+//! **What it assumes.** Every UAV runs the layer (the centralized planner runs it for
+//! all); the nominal kinematics, whose bounds (v ∈ [v_min, v_max] with
 //! v_min = 0, |f| ≤ f_max, |φ| ≤ φ_max) every control is clamped to; at tick 0 the
 //! fallbacks are clear (UAVs start at rest, or far enough apart); a UAV's state has been
 //! received at least once by every UAV that could reach it; a UAV whose control does not
@@ -30,8 +38,9 @@
 //! when the layer is on, as an autopilot watchdog would); and per-tick process noise
 //! bounded by `noise_sigmas` standard deviations (the world cuts its draws there when the
 //! layer is on). One tick of that noise moves a fallback by at most [`Filter::noise_margin`],
-//! which every check adds, for both UAVs. A pair that brakes together for many ticks has
-//! its noise margin eroded once per tick; that case is not covered, and the tests measure it.
+//! which every check adds, for both UAVs. A pair that stays closer than that for many
+//! ticks (braking together, say) has its noise margin eroded once per tick; that case is
+//! not covered, and the tests measure it.
 
 use serde::{Deserialize, Serialize};
 
@@ -45,11 +54,29 @@ pub struct SafetySection {
     /// With the layer on, every process-noise draw is cut at this many standard deviations:
     /// the noise bound the guarantee assumes.
     pub noise_sigmas: f64,
+    /// How the layer filters NBO's control. `fallback` (the default) is the one with the
+    /// guarantee; `cbf` is the alternative it was measured against.
+    pub method: SafetyMethod,
+}
+
+/// The safety layer's method.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SafetyMethod {
+    /// Keep every pair's braking fallbacks apart against everything the other may do: the
+    /// guarantee of this module.
+    #[default]
+    Fallback,
+    /// A discrete control-barrier-function filter, h = d² − D² with D = `min_separation`
+    /// plus the noise margin, kept at h(k + 2) ≥ (1 − γ) h(k + 1) (γ = 0.5, ours) with each
+    /// neighbour coasting from its last state: the textbook filter, with no guarantee under
+    /// the bounded thrust, the control lag or loss. It is here to be measured against.
+    Cbf,
 }
 
 impl Default for SafetySection {
     fn default() -> Self {
-        SafetySection { min_separation: 0.0, noise_sigmas: 3.0 }
+        SafetySection { min_separation: 0.0, noise_sigmas: 3.0, method: SafetyMethod::Fallback }
     }
 }
 
@@ -78,6 +105,37 @@ pub enum Seen {
     Stale(UavState, u64),
 }
 
+/// Another live UAV as the filter takes it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Other {
+    pub seen: Seen,
+    /// Its own filter checks this tick against every move of this UAV
+    /// (`!checks_fully(tick, me, it)`), so this UAV need only keep clear of the fallback it
+    /// has if it brakes, when its state is this tick's.
+    pub covers: bool,
+}
+
+impl Other {
+    /// One that this UAV checks against everything it may do.
+    pub fn full(seen: Seen) -> Other {
+        Other { seen, covers: false }
+    }
+}
+
+/// Of the pair (`a`, `b`) deciding tick `tick`, whether `a` is the one that checks against
+/// everything the other may do; the other checks only against `a`'s braking fallback. Both
+/// get the same answer from the tick and the two indices. The order is a hash of the
+/// three, so it changes from tick to tick, and neither of a pair that is stuck waits for
+/// the other for ever.
+pub fn checks_fully(tick: u64, a: usize, b: usize) -> bool {
+    let (lo, hi) = (a.min(b) as u64, a.max(b) as u64);
+    let mut z = tick.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ lo.wrapping_mul(0xbf58_476d_1ce4_e5b9) ^ hi.rotate_left(32);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    let lo_first = (z ^ (z >> 31)) & 1 == 0;
+    (a < b) == lo_first
+}
+
 /// Samples per tick when paths are compared; between samples a margin covers the motion.
 const SAMPLES: usize = 10;
 
@@ -89,6 +147,7 @@ pub struct Filter {
     noise_margin: f64,
     /// One tick of noise, for the ticks a stale state has missed.
     drift: Drift,
+    method: SafetyMethod,
 }
 
 /// The brake: full deceleration, wings level.
@@ -253,7 +312,9 @@ impl Reach {
             p1,
             e0: e,
             e1,
-            v_seg: hi,
+            // Its speed is at most hi; the bound's point coasts at s.v and its margin grows
+            // at (e1 − e0) / dt.
+            v_seg: hi.max(s.v + (e1 - e) / kin.dt),
             v,
             heading: (s.heading - theta1, s.heading + theta1),
             disc,
@@ -262,8 +323,17 @@ impl Reach {
         }
     }
 
-    /// Its distance from `q` at τ ≥ 0 (a lower bound over everything it may do), and the
-    /// fastest it may move then.
+    /// The one fallback it has if it brakes at tick k, from its state of tick k.
+    fn braking(s: UavState, kin: &UavParams) -> Reach {
+        let mut r = Reach::new(Seen::Now(s), kin, &Drift::default());
+        let v = (s.v - kin.f_max * kin.dt).max(kin.v_min);
+        r.v = (v, v);
+        r.heading = (s.heading, s.heading);
+        r
+    }
+
+    /// Its distance from `q` at τ ≥ 0 (a lower bound over everything it may do), and how
+    /// fast that bound may shrink then for a `q` at rest (at least the UAV's top speed).
     fn distance(&self, q: [f64; 2], tau: f64) -> (f64, f64) {
         let k = &self.kin;
         let (cone, speed) = if tau <= k.dt {
@@ -277,14 +347,15 @@ impl Reach {
             let d = sector_distance(q, self.p1, r0, r1, self.heading.0, self.heading.1);
             (d - self.e1, self.v.1)
         };
-        let d = match self.disc {
-            None => cone,
+        let (d, rate) = match self.disc {
+            None => (cone, speed),
             Some((r, w, w1)) => {
                 let radius = r + w * tau.min(k.dt) + braking_distance_at(w1, tau - k.dt, k);
-                cone.max((q[0] - self.s[0]).hypot(q[1] - self.s[1]) - radius)
+                let rate = speed.max(if tau <= k.dt { w } else { w1 });
+                (cone.max((q[0] - self.s[0]).hypot(q[1] - self.s[1]) - radius), rate)
             }
         };
-        (d.max(0.0), speed)
+        (d.max(0.0), rate)
     }
 }
 
@@ -296,7 +367,13 @@ impl Filter {
             speed: sigmas * noise.speed,
             heading: sigmas * noise.heading,
         };
-        Filter { kin: *kin, d: min_separation, noise_margin: 2.0 * Self::noise_margin(kin, noise, sigmas), drift }
+        let noise_margin = 2.0 * Self::noise_margin(kin, noise, sigmas);
+        Filter { kin: *kin, d: min_separation, noise_margin, drift, method: SafetyMethod::Fallback }
+    }
+
+    /// The same filter with another method.
+    pub fn with_method(self, method: SafetyMethod) -> Filter {
+        Filter { method, ..self }
     }
 
     /// How far one tick of noise, cut at `sigmas` σ, can move one UAV's fallback: the
@@ -311,66 +388,166 @@ impl Filter {
     /// Whether UAV `me`, applying `u` this tick, keeps its fallback clear of every
     /// fallback the others may have after it.
     pub fn safe(&self, me: &UavState, u: Control, others: &[Seen]) -> bool {
-        let reaches: Vec<Reach> = others.iter().map(|o| Reach::new(*o, &self.kin, &self.drift)).collect();
-        self.safe_among(me, u, &reaches)
+        let others: Vec<Other> = others.iter().map(|&o| Other::full(o)).collect();
+        self.safe_among(me, u, &self.against(me, &others))
     }
 
-    /// [`Filter::safe`] against the others' reaches, built once for every candidate.
-    fn safe_among(&self, me: &UavState, u: Control, others: &[Reach]) -> bool {
+    /// What `me` keeps clear of, and by how much, for each other UAV: its reach, or (when
+    /// it covers `me` and its state is this tick's) its braking fallback; by `min_separation`
+    /// plus the noise margin, or by what the pair has now if that is less (a pair whose
+    /// clearance the noise has eroded keeps what it has and may open it, rather than only
+    /// brake).
+    fn against(&self, me: &UavState, others: &[Other]) -> Vec<(Reach, f64)> {
         let kin = &self.kin;
-        let u = kin.clamp_control(u);
-        let (pos, speed) = fallback(me, u, kin);
-        let mine_end = (pos.len() - 1) as f64 * kin.dt;
-        let longest_mine: f64 = speed.iter().map(|v| v * kin.dt).sum();
         let need = self.d + self.noise_margin;
-        let h = kin.dt / SAMPLES as f64;
-        for r in others {
-            // Far apart: nothing either can fly reaches the other.
-            if (me.x - r.s[0]).hypot(me.y - r.s[1]) > longest_mine + r.reach + need + 1.0 {
-                continue;
-            }
-            let end = mine_end.max(r.end);
-            let n = (end / h).ceil() as usize;
-            for i in 0..=n {
-                let tau = i as f64 * h;
-                let tick = ((tau / kin.dt).floor() as usize).min(pos.len() - 1);
-                let f = ((tau - tick as f64 * kin.dt) / kin.dt).clamp(0.0, 1.0);
-                let (a, b) = (pos[tick], pos[(tick + 1).min(pos.len() - 1)]);
-                let q = [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])];
-                let (dist, v_other) = r.distance(q, tau);
-                // Between samples both may close by their speeds over half a sample.
-                let v_me = speed.get(tick).copied().unwrap_or(0.0);
-                if dist < need + 0.5 * h * (v_me + v_other) {
-                    return false;
+        let (pos, speed) = fallback(me, brake(kin), kin);
+        others
+            .iter()
+            .map(|o| {
+                let full = Reach::new(o.seen, kin, &self.drift);
+                match o.seen {
+                    Seen::Now(s) => {
+                        let braking = Reach::braking(s, kin);
+                        let now = self.clearance(me, &pos, &speed, &braking, need, f64::NEG_INFINITY);
+                        let threshold = need.min(now - 1e-9);
+                        (if o.covers { braking } else { full }, threshold)
+                    }
+                    Seen::Stale(..) => (full, need),
                 }
-            }
+            })
+            .collect()
+    }
+
+    /// The least clearance, over the samples, between the fallback `pos`/`speed` of `me`
+    /// and the reach `r`, less what both may close between samples. It is a lower bound
+    /// over `enough` + 1 when the two are too far apart to meet, and it stops as soon as it
+    /// is below `stop` (returning a value below `stop`).
+    fn clearance(&self, me: &UavState, pos: &[[f64; 2]], speed: &[f64], r: &Reach, enough: f64, stop: f64) -> f64 {
+        let kin = &self.kin;
+        let longest_mine: f64 = speed.iter().map(|v| v * kin.dt).sum();
+        // Far apart: nothing either can fly reaches the other.
+        let apart = (me.x - r.s[0]).hypot(me.y - r.s[1]) - longest_mine - r.reach;
+        if apart > enough + 1.0 {
+            return apart;
         }
-        true
+        let h = kin.dt / SAMPLES as f64;
+        let end = ((pos.len() - 1) as f64 * kin.dt).max(r.end);
+        let n = (end / h).ceil() as usize;
+        let mut least = f64::INFINITY;
+        let mut last: Option<(f64, f64, f64)> = None;
+        for i in 0..=n {
+            let tau = i as f64 * h;
+            let tick = ((tau / kin.dt).floor() as usize).min(pos.len() - 1);
+            let f = ((tau - tick as f64 * kin.dt) / kin.dt).clamp(0.0, 1.0);
+            let (a, b) = (pos[tick], pos[(tick + 1).min(pos.len() - 1)]);
+            let q = [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])];
+            let (dist, rate) = r.distance(q, tau);
+            // Over the sample before, the clearance shrinks no faster than L (my speed in
+            // that tick, the samples never straddle one, plus the reach's rate), so it is at
+            // least (d(τ − h) + d(τ) − L h) / 2 there.
+            let bound = match last {
+                None => dist,
+                Some((d0, rate0, v_me)) => 0.5 * (d0 + dist - h * (v_me + rate0.max(rate))),
+            };
+            least = least.min(bound);
+            if least < stop {
+                return least;
+            }
+            let next_tick = (((tau + 0.5 * h) / kin.dt).floor() as usize).min(pos.len());
+            last = Some((dist, rate, speed.get(next_tick).copied().unwrap_or(0.0)));
+        }
+        least
+    }
+
+    /// [`Filter::safe`] against what [`Filter::against`] gives, built once for every
+    /// candidate.
+    fn safe_among(&self, me: &UavState, u: Control, against: &[(Reach, f64)]) -> bool {
+        let kin = &self.kin;
+        let (pos, speed) = fallback(me, kin.clamp_control(u), kin);
+        against.iter().all(|(r, threshold)| self.clearance(me, &pos, &speed, r, *threshold, *threshold) >= *threshold)
     }
 
     /// The control to apply: `nominal` if it is safe; else the safe candidate nearest to
     /// it; else the brake. The flag says whether the layer overrode NBO.
-    pub fn filter(&self, me: &UavState, nominal: Control, others: &[Seen]) -> (Control, bool) {
+    pub fn filter(&self, me: &UavState, nominal: Control, others: &[Other]) -> (Control, bool) {
         let kin = &self.kin;
         let nominal = kin.clamp_control(nominal);
-        let reaches: Vec<Reach> = others.iter().map(|o| Reach::new(*o, kin, &self.drift)).collect();
+        if self.method == SafetyMethod::Cbf {
+            return self.cbf(me, nominal, others);
+        }
+        let reaches = self.against(me, others);
         if self.safe_among(me, nominal, &reaches) {
             return (nominal, false);
         }
-        let fs = [nominal.f, 0.0, -0.5 * kin.f_max, -kin.f_max];
-        let ps = [nominal.phi, 0.0, 0.5 * kin.phi_max, -0.5 * kin.phi_max, kin.phi_max, -kin.phi_max];
-        let mut cands: Vec<Control> =
-            fs.iter().flat_map(|&f| ps.iter().map(move |&phi| Control { f, phi })).skip(1).collect();
-        let cost = |c: &Control| (c.f - nominal.f).abs() / kin.f_max + (c.phi - nominal.phi).abs() / kin.phi_max;
-        cands.sort_by(|a, b| cost(a).total_cmp(&cost(b)));
         let b = brake(kin);
-        for c in cands {
+        for c in candidates(nominal, kin) {
             if c != b && self.safe_among(me, c, &reaches) {
                 return (c, true);
             }
         }
         (b, true)
     }
+
+    /// The CBF alternative ([`SafetyMethod::Cbf`]): the candidate nearest NBO's control
+    /// whose position two ticks on keeps h(k + 2) ≥ (1 − γ) h(k + 1) against every other
+    /// UAV coasting from its last state; if none does, the one that violates it least.
+    fn cbf(&self, me: &UavState, nominal: Control, others: &[Other]) -> (Control, bool) {
+        const GAMMA: f64 = 0.5;
+        let kin = &self.kin;
+        let big_d = self.d + self.noise_margin;
+        // Each other's positions at k + 1 and k + 2, coasting from its last state.
+        let coast: Vec<([f64; 2], [f64; 2])> = others
+            .iter()
+            .map(|o| {
+                let (s, age) = match o.seen {
+                    Seen::Now(s) => (s, 0),
+                    Seen::Stale(s, a) => (s, a),
+                };
+                let at = |n: f64| [s.x + n * s.v * kin.dt * s.heading.cos(), s.y + n * s.v * kin.dt * s.heading.sin()];
+                (at(age as f64 + 1.0), at(age as f64 + 2.0))
+            })
+            .collect();
+        // How far a control is inside the barrier condition (≥ 0: it holds for everyone).
+        let slack = |c: Control| {
+            let s1 = step(me, &c, kin);
+            let p1 = s1.pos();
+            let p2 = step(&s1, &Control::default(), kin).pos();
+            coast
+                .iter()
+                .map(|(q1, q2)| {
+                    let h1 = (p1[0] - q1[0]).powi(2) + (p1[1] - q1[1]).powi(2) - big_d * big_d;
+                    let h2 = (p2[0] - q2[0]).powi(2) + (p2[1] - q2[1]).powi(2) - big_d * big_d;
+                    h2 - (1.0 - GAMMA) * h1
+                })
+                .fold(f64::INFINITY, f64::min)
+        };
+        if slack(nominal) >= 0.0 {
+            return (nominal, false);
+        }
+        let mut best = (brake(kin), slack(brake(kin)));
+        for c in candidates(nominal, kin) {
+            let h = slack(c);
+            if h >= 0.0 {
+                return (c, true);
+            }
+            if h > best.1 {
+                best = (c, h);
+            }
+        }
+        (best.0, true)
+    }
+}
+
+/// The controls the layer tries instead of NBO's, nearest first: every thrust of
+/// {NBO's, 0, −f_max/2, −f_max} with every bank of {NBO's, 0, ±φ_max/2, ±φ_max}, but NBO's.
+fn candidates(nominal: Control, kin: &UavParams) -> Vec<Control> {
+    let fs = [nominal.f, 0.0, -0.5 * kin.f_max, -kin.f_max];
+    let ps = [nominal.phi, 0.0, 0.5 * kin.phi_max, -0.5 * kin.phi_max, kin.phi_max, -kin.phi_max];
+    let mut cands: Vec<Control> =
+        fs.iter().flat_map(|&f| ps.iter().map(move |&phi| Control { f, phi })).skip(1).collect();
+    let cost = |c: &Control| (c.f - nominal.f).abs() / kin.f_max + (c.phi - nominal.phi).abs() / kin.phi_max;
+    cands.sort_by(|a, b| cost(a).total_cmp(&cost(b)));
+    cands
 }
 
 #[cfg(test)]
@@ -416,7 +593,7 @@ mod tests {
         let go = Control { f: 5.0, phi: 0.0 };
         assert_eq!(f.filter(&me, go, &[]), (go, false), "nobody near: NBO's control");
         assert!(!f.safe(&me, go, &[Seen::Now(other)]), "flying on meets the other's braking path");
-        let (c, overrode) = f.filter(&me, go, &[Seen::Now(other)]);
+        let (c, overrode) = f.filter(&me, go, &[Other::full(Seen::Now(other))]);
         assert!(overrode && c != go);
         // far apart, the same control is fine
         let far = uav(400.0, 0.0, 20.0, std::f64::consts::PI);
@@ -433,6 +610,26 @@ mod tests {
         // heard 6 ticks ago, at rest: it may be at 20 m/s by now and anywhere within reach
         assert!(!f.safe(&me, go, &[Seen::Stale(other, 6)]));
         assert!(f.safe(&me, brake(&UavParams::default()), &[Seen::Stale(uav(400.0, 0.0, 0.0, 0.0), 6)]));
+    }
+
+    /// The CBF alternative leaves NBO's control be when nobody is near, and steers off a
+    /// head-on course; it keeps no fallback, so it is no guarantee (the sweep measures it).
+    #[test]
+    fn the_cbf_alternative_acts_on_a_head_on_course() {
+        let f = quiet().with_method(SafetyMethod::Cbf);
+        let me = uav(0.0, 0.0, 20.0, 0.0);
+        let go = Control { f: 5.0, phi: 0.0 };
+        assert_eq!(f.filter(&me, go, &[]), (go, false));
+        let far = uav(400.0, 0.0, 20.0, std::f64::consts::PI);
+        assert_eq!(f.filter(&me, go, &[Other::full(Seen::Now(far))]), (go, false));
+        let near = uav(60.0, 0.0, 20.0, std::f64::consts::PI);
+        let (c, overrode) = f.filter(&me, go, &[Other::full(Seen::Now(near))]);
+        assert!(overrode && c != go, "{c:?}");
+        // Its weakness: at 30 m the pair crosses between k + 1 and k + 2 (10 m apart at both
+        // ticks), so the tick-sampled barrier sees nothing; the fallback filter does.
+        let closer = uav(30.0, 0.0, 20.0, std::f64::consts::PI);
+        assert_eq!(f.filter(&me, go, &[Other::full(Seen::Now(closer))]), (go, false));
+        assert!(quiet().filter(&me, go, &[Other::full(Seen::Now(closer))]).1);
     }
 
     /// Soundness of the reach: whatever a UAV seen `age` ticks ago did since (any controls,
@@ -506,6 +703,45 @@ mod tests {
         assert!(!f.safe(&me, coast, &[Seen::Stale(towards, 2)]));
     }
 
+    #[test]
+    fn of_each_pair_exactly_one_checks_fully_and_the_order_changes() {
+        let mut first = [0, 0];
+        for tick in 0..1000 {
+            assert_ne!(checks_fully(tick, 3, 8), checks_fully(tick, 8, 3));
+            first[checks_fully(tick, 3, 8) as usize] += 1;
+        }
+        assert!(first[0] > 400 && first[1] > 400, "{first:?}");
+    }
+
+    /// Two UAVs at rest 7 m apart, closer than the 5 m + noise margin the layer keeps (the
+    /// noise wore it down while both braked), each wanting to fly away from the other. They
+    /// were stuck for good when only the brake passed; now the pair keeps what it has, the
+    /// one that checks only the other's braking fallback moves off, and they part.
+    #[test]
+    fn a_pair_the_noise_brought_too_close_parts_instead_of_braking_for_ever() {
+        let kin = UavParams::default();
+        let f = Filter::new(&kin, 5.0, &ProcessNoise::default(), 3.0);
+        let (mut a, mut b) = (uav(0.0, 0.0, 0.0, std::f64::consts::PI), uav(7.0, 0.0, 0.0, 0.0));
+        let away = Control { f: kin.f_max, phi: 0.0 };
+        let mut closest = f64::INFINITY;
+        for tick in 0..20 {
+            let a_covers_b = checks_fully(tick, 0, 1);
+            let (ua, _) = f.filter(&a, away, &[Other { seen: Seen::Now(b), covers: !a_covers_b }]);
+            let (ub, _) = f.filter(&b, away, &[Other { seen: Seen::Now(a), covers: a_covers_b }]);
+            (a, b) = (step(&a, &ua, &kin), step(&b, &ub, &kin));
+            closest = closest.min((a.x - b.x).hypot(a.y - b.y));
+        }
+        assert!(closest >= 7.0 - 1e-9, "they came closer: {closest}");
+        assert!((b.x - a.x) > 50.0, "still stuck: {} m apart", b.x - a.x);
+        // Without the order (both check everything), only the brake passes.
+        let (c, _) = f.filter(
+            &uav(0.0, 0.0, 0.0, std::f64::consts::PI),
+            away,
+            &[Other::full(Seen::Now(uav(7.0, 0.0, 0.0, 0.0)))],
+        );
+        assert_eq!(c, brake(&kin));
+    }
+
     /// Two UAVs flying at each other, each applying the filter to a control that would
     /// collide, from the states both see, never come within 5 m in continuous time.
     #[test]
@@ -516,14 +752,17 @@ mod tests {
             let mut a = uav(0.0, 0.0, 20.0, 0.0);
             let mut b = uav(150.0, y_off, 20.0, heading_b);
             let mut closest = f64::INFINITY;
-            for _ in 0..80 {
+            for tick in 0..80 {
                 // NBO's stand-in: aim at the other's position, full throttle
                 let aim = |s: &UavState, t: &UavState| {
                     let e = crate::kinematics::wrap_angle((t.y - s.y).atan2(t.x - s.x) - s.heading);
                     Control { f: kin.f_max, phi: e.clamp(-kin.phi_max, kin.phi_max) }
                 };
-                let (ua, _) = f.filter(&a, aim(&a, &b), &[Seen::Now(b)]);
-                let (ub, _) = f.filter(&b, aim(&b, &a), &[Seen::Now(a)]);
+                // Each tick one of the two checks against everything the other may do and
+                // the other only against its braking fallback, as on board.
+                let a_covers_b = checks_fully(tick, 0, 1);
+                let (ua, _) = f.filter(&a, aim(&a, &b), &[Other { seen: Seen::Now(b), covers: !a_covers_b }]);
+                let (ub, _) = f.filter(&b, aim(&b, &a), &[Other { seen: Seen::Now(a), covers: a_covers_b }]);
                 let (na, nb) = (step(&a, &ua, &kin), step(&b, &ub, &kin));
                 let d0 = [a.x - b.x, a.y - b.y];
                 let d1 = [na.x - nb.x, na.y - nb.y];

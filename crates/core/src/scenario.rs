@@ -698,8 +698,10 @@ impl Scenario {
     /// The run's safety filter, when the layer is on.
     pub fn safety_filter(&self) -> Option<crate::safety::Filter> {
         let s = &self.safety;
-        s.on()
-            .then(|| crate::safety::Filter::new(&self.kinematics(), s.min_separation, &self.uav.noise, s.noise_sigmas))
+        s.on().then(|| {
+            crate::safety::Filter::new(&self.kinematics(), s.min_separation, &self.uav.noise, s.noise_sigmas)
+                .with_method(s.method)
+        })
     }
 
     /// The agents of this run: every UAV, every sensor, and the central agent when centralized.
