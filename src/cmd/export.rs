@@ -47,11 +47,11 @@ pub fn run(args: Args) -> Result<(), CmdError> {
 type Messages = Vec<(u64, Value)>;
 
 /// Nanoseconds of tick k.
-fn at(k: u64, dt: f64) -> u64 {
+pub(crate) fn at(k: u64, dt: f64) -> u64 {
     (k as f64 * dt * 1e9).round() as u64
 }
 
-fn num(s: &str) -> Value {
+pub(crate) fn num(s: &str) -> Value {
     s.parse::<f64>().ok().filter(|v| v.is_finite()).map_or(Value::Null, |v| json!(v))
 }
 
@@ -92,10 +92,8 @@ pub fn export(run: &Path, out: &Path) -> Result<usize> {
                 let Ok(id) = i.parse::<u64>() else { continue };
                 let f = |name: &str| num(cell(col(name)));
                 let nbrs: Vec<u64> = cell(col("neighbours")).split(';').filter_map(|x| x.parse().ok()).collect();
-                let m = json!({
-                    "tick": k, "id": id, "t": num(cell(t)), "x": f("x"), "y": f("y"), "v": f("v"), "heading": f("heading"),
-                    "f": f("f"), "phi": f("phi"), "goal_x": f("goal_x"), "goal_y": f("goal_y"), "neighbours": nbrs,
-                });
+                let vals = ["x", "y", "v", "heading", "f", "phi", "goal_x", "goal_y"].map(f);
+                let m = uav_msg(k, id, num(cell(t)), vals, &nbrs);
                 per_tick.entry(k).or_default().push(m.clone());
                 if let (Some(gx), Some(gy)) = (m["goal_x"].as_f64(), m["goal_y"].as_f64()) {
                     goals.entry(k).or_default().push([gx, gy]);
@@ -104,7 +102,7 @@ pub fn export(run: &Path, out: &Path) -> Result<usize> {
             } else if let Some(j) = who.strip_prefix("target-") {
                 // target rows: x, y, then speed and heading in the v and heading columns
                 let f = |name: &str| num(cell(col(name)));
-                let m = json!({"tick": k, "t": num(cell(t)), "x": f("x"), "y": f("y"), "speed": f("v"), "heading": f("heading")});
+                let m = target_msg(k, num(cell(t)), [f("x"), f("y"), f("v"), f("heading")]);
                 if let (Some(x), Some(y)) = (m["x"].as_f64(), m["y"].as_f64()) {
                     targets_at.entry(k).or_default().push([x, y]);
                 }
@@ -119,7 +117,7 @@ pub fn export(run: &Path, out: &Path) -> Result<usize> {
             let v: Value =
                 serde_json::from_str(l).with_context(|| format!("{}", run.join("fusion.jsonl").display()))?;
             let (Some(k), Some(i)) = (v["tick"].as_u64(), v["sensor"].as_u64()) else { continue };
-            let m = json!({"tick": k, "x_hat": v["x_hat"], "P": v["P"], "z": v["z"], "truth": v["truth"]});
+            let m = sensor_msg(k, &v["x_hat"], &v["P"], &v["z"], &v["truth"]);
             if let (Some(x), Some(y)) = (v["truth"][0].as_f64(), v["truth"][1].as_f64()) {
                 truth_at.insert(k, [x, y]);
             }
@@ -134,25 +132,13 @@ pub fn export(run: &Path, out: &Path) -> Result<usize> {
     let tick_col = metrics.col("tick");
     for r in &metrics.rows {
         let Some(k) = tick_col.and_then(|c| r.get(c)).and_then(|v| v.parse::<u64>().ok()) else { continue };
-        let row: serde_json::Map<String, Value> =
-            metrics.header.iter().zip(r).map(|(h, v)| (h.clone(), num(v))).collect();
-        topics.entry("/metrics".into()).or_default().push((at(k, dt), Value::Object(row)));
+        topics.entry("/metrics".into()).or_default().push((at(k, dt), metrics_msg(&metrics.header, r)));
     }
     if let Ok(text) = read(&run.join("events.jsonl")) {
         for l in text.lines().filter(|l| !l.is_empty()) {
             let Ok(v) = serde_json::from_str::<Value>(l) else { continue };
             let ns = v["tick"].as_u64().map_or(0, |k| at(k, dt));
-            let level = match v["event"].as_str() {
-                Some("death" | "deadline_miss" | "safety" | "join_failed") => 3, // WARNING
-                Some("failed" | "write_error") => 4,                             // ERROR
-                _ => 2,                                                          // INFO
-            };
-            let name = v["event"].as_str().unwrap_or("event").to_string();
-            let log = json!({
-                "timestamp": {"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000},
-                "level": level, "message": l, "name": name, "file": "events.jsonl", "line": 0,
-            });
-            topics.entry("/events".into()).or_default().push((ns, log));
+            topics.entry("/events".into()).or_default().push((ns, log_msg(ns, &v, l)));
         }
     }
     // The scene: one update per tick of the UAVs (or the sensors).
@@ -193,7 +179,46 @@ pub fn export(run: &Path, out: &Path) -> Result<usize> {
 }
 
 /// How many past positions a UAV's trail in the scene shows.
-const TRAIL: usize = 20;
+pub(crate) const TRAIL: usize = 20;
+
+/// A `/uav/<i>/state` message: x, y, v, heading, f, phi, goal_x, goal_y in that order.
+pub(crate) fn uav_msg(k: u64, id: u64, t: Value, v: [Value; 8], neighbours: &[u64]) -> Value {
+    let [x, y, speed, heading, f, phi, gx, gy] = v;
+    json!({
+        "tick": k, "id": id, "t": t, "x": x, "y": y, "v": speed, "heading": heading,
+        "f": f, "phi": phi, "goal_x": gx, "goal_y": gy, "neighbours": neighbours,
+    })
+}
+
+/// A `/target/<j>/state` message: x, y, speed, heading.
+pub(crate) fn target_msg(k: u64, t: Value, v: [Value; 4]) -> Value {
+    let [x, y, speed, heading] = v;
+    json!({"tick": k, "t": t, "x": x, "y": y, "speed": speed, "heading": heading})
+}
+
+/// A `/sensor/<i>/estimate` message.
+pub(crate) fn sensor_msg(k: u64, x_hat: &Value, p: &Value, z: &Value, truth: &Value) -> Value {
+    json!({"tick": k, "x_hat": x_hat, "P": p, "z": z, "truth": truth})
+}
+
+/// A `/metrics` message: a metrics.csv row under its header's names.
+pub(crate) fn metrics_msg<S: AsRef<str>>(header: &[String], row: &[S]) -> Value {
+    Value::Object(header.iter().zip(row).map(|(h, v)| (h.clone(), num(v.as_ref()))).collect())
+}
+
+/// An `/events` message: one events.jsonl line `line` (parsed: `v`) as a `foxglove.Log`.
+pub(crate) fn log_msg(ns: u64, v: &Value, line: &str) -> Value {
+    let level = match v["event"].as_str() {
+        Some("death" | "deadline_miss" | "safety" | "join_failed") => 3, // WARNING
+        Some("failed" | "write_error") => 4,                             // ERROR
+        _ => 2,                                                          // INFO
+    };
+    let name = v["event"].as_str().unwrap_or("event").to_string();
+    json!({
+        "timestamp": {"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000},
+        "level": level, "message": line, "name": name, "file": "events.jsonl", "line": 0,
+    })
+}
 
 fn graph_edges(run: &Path) -> Vec<(usize, usize)> {
     let Ok(text) = read(&run.join("graph.json")) else { return vec![] };
@@ -218,7 +243,7 @@ fn color(r: f64, g: f64, b: f64) -> Value {
 
 /// One tick's `foxglove.SceneUpdate`.
 #[allow(clippy::too_many_arguments)]
-fn scene(
+pub(crate) fn scene(
     k: u64,
     dt: f64,
     uavs: &[Value],
@@ -299,7 +324,7 @@ fn scene(
 }
 
 /// A JSON Schema for a channel's messages: its fields' types, as far as a viewer needs them.
-fn schema_of(topic: &str) -> (&'static str, Value) {
+pub(crate) fn schema_of(topic: &str) -> (&'static str, Value) {
     let obj = |props: Value| json!({"type": "object", "properties": props});
     let n = json!({"type": "number"});
     if topic == "/scene" {

@@ -17,6 +17,7 @@
 mod children;
 mod faults;
 mod join;
+mod live;
 mod outputs;
 mod summary;
 
@@ -67,6 +68,11 @@ pub struct Args {
     /// the result.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
+    /// Serves the run live to the Foxglove app over its WebSocket protocol, on ADDR
+    /// (default 127.0.0.1:8765; port 0 picks a free one). The second line of output says
+    /// where: `foxglove ws://ADDR`. The channels are those of `decswarm export`.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = live::DEFAULT_ADDR)]
+    foxglove: Option<String>,
     /// `--listen` sets where the embedded router listens (default a free port on
     /// 127.0.0.1); `--connect` uses an external router (zenohd) instead of the embedded one.
     #[command(flatten)]
@@ -84,6 +90,8 @@ struct Plan {
     join_timeout: Duration,
     /// Formation: no run can arrive sooner than this (see `Summary::t_f_lower_bound_s`).
     t_f_bound: Option<f64>,
+    /// `--foxglove`: where the live view listens.
+    foxglove: Option<std::net::SocketAddr>,
 }
 
 pub fn run(args: Args) -> Result<(), CmdError> {
@@ -114,6 +122,12 @@ pub fn run(args: Args) -> Result<(), CmdError> {
              add --open to run through it (the run is then only as closed as that router)",
         ));
     }
+    let foxglove = match &args.foxglove {
+        Some(a) => Some(a.parse::<std::net::SocketAddr>().map_err(|_| {
+            CmdError::input(format!("--foxglove {a}: expected an address and port such as {}", live::DEFAULT_ADDR))
+        })?),
+        None => None,
+    };
     let remote = match &args.remote {
         Some(r) => join::parse_remote(r, &sc).map_err(CmdError::input)?,
         None => BTreeSet::new(),
@@ -136,7 +150,7 @@ pub fn run(args: Args) -> Result<(), CmdError> {
             k.f_max,
         )
     });
-    super::role(orchestrate(Plan { args, sc, reply, run_id, out, remote, join_timeout, t_f_bound }))
+    super::role(orchestrate(Plan { args, sc, reply, run_id, out, remote, join_timeout, t_f_bound, foxglove }))
 }
 
 impl Plan {
@@ -237,6 +251,11 @@ async fn run_swarm(p: &Plan) -> anyhow::Result<()> {
     let metrics = session.declare_subscriber(keys.metrics_all()).await.map_err(anyhow::Error::msg)?;
     let inject = session.declare_queryable(keys.inject()).await.map_err(anyhow::Error::msg)?;
     let mut out = Outputs::create(&p.out, &p.sc, &p.reply.edges)?;
+    if let Some(addr) = p.foxglove {
+        let live = live::Live::start(addr, &p.sc, &p.reply.edges, outputs::METRICS_HEADER).await?;
+        say(&format!("foxglove ws://{}", live.addr));
+        out.live = Some(live);
+    }
     out.event(&match &access {
         Some(dir) => json!({"event": "access", "closed": true, "dir": dir}),
         None => json!({"event": "access", "closed": false}),

@@ -23,6 +23,8 @@ pub struct Outputs {
     fusion: Option<BufWriter<File>>,
     dt: f64,
     dir: PathBuf,
+    /// `--foxglove`: every row and event written is also served live.
+    pub live: Option<super::live::Live>,
 }
 
 /// An error writing one of the run's files, naming it (built only when there is one).
@@ -33,7 +35,7 @@ fn named(e: std::io::Error, dir: &Path, file: &str) -> std::io::Error {
 const UAV_HEADER: &str = "tick,t,agent,x,y,v,heading,f,phi,goal_x,goal_y,neighbours";
 const SENSOR_HEADER: &str = "tick,t,agent,truth_x,truth_y,est_x,est_y,p_xx,p_yy";
 /// Wall-clock columns are last: everything before them is reproducible.
-const METRICS_HEADER: &str = "tick,t,live_uavs,min_pair_m,min_pass_m,mean_pair_m,tracking_err_m,fusion_sq_err,fusion_pos_sq_err,nees,deadline_misses,safety_interventions,t_c_ms_mean,t_c_ms_max,t_c_cpu_ms_mean,t_c_cpu_ms_max";
+pub const METRICS_HEADER: &str = "tick,t,live_uavs,min_pair_m,min_pass_m,mean_pair_m,tracking_err_m,fusion_sq_err,fusion_pos_sq_err,nees,deadline_misses,safety_interventions,t_c_ms_mean,t_c_ms_max,t_c_cpu_ms_mean,t_c_cpu_ms_max";
 
 /// One tick's report, as the world sent it.
 pub struct TickReport<'a> {
@@ -71,15 +73,19 @@ impl Outputs {
         let mut metrics = BufWriter::new(File::create(out.join("metrics.csv"))?);
         writeln!(metrics, "{METRICS_HEADER}")?;
         metrics.flush()?;
-        Ok(Outputs { ticks, metrics, events, fusion, dt: sc.dt, dir: out.to_path_buf() })
+        Ok(Outputs { ticks, metrics, events, fusion, dt: sc.dt, dir: out.to_path_buf(), live: None })
     }
 
     /// One line of `events.jsonl`, flushed.
     pub fn event(&mut self, ev: &serde_json::Value) -> std::io::Result<()> {
         let ev = cut_strings(ev);
-        writeln!(self.events, "{ev}")
+        let written = writeln!(self.events, "{ev}")
             .and_then(|()| self.events.flush())
-            .map_err(|e| named(e, &self.dir, "events.jsonl"))
+            .map_err(|e| named(e, &self.dir, "events.jsonl"));
+        if let Some(live) = self.live.as_mut() {
+            live.event(&ev);
+        }
+        written
     }
 
     /// One death: a line in events.jsonl and an entry of the summary's `deaths`, with the
@@ -97,6 +103,9 @@ impl Outputs {
     /// a deadline-miss event; and adds it to the run's figures.
     pub fn tick(&mut self, r: &TickReport, st: &mut Stats) -> std::io::Result<()> {
         self.rows(r).map_err(|e| named(e, &self.dir, "ticks.csv, fusion.jsonl or tracking.jsonl"))?;
+        if let Some(live) = self.live.as_mut() {
+            live.tick(r);
+        }
         self.metrics_row(r).map_err(|e| named(e, &self.dir, "metrics.csv"))?;
         st.add(r);
         if r.deadline_misses > 0 {
@@ -198,8 +207,7 @@ impl Outputs {
         let (fsq, fpos, nees) = fusion.unwrap_or((None, None, None));
         let (t_c_mean, t_c_max) = mean_max_ms(r.solve_us);
         let (cpu_mean, cpu_max) = mean_max_ms(r.cpu_us);
-        writeln!(
-            self.metrics,
+        let line = format!(
             "{},{:.3},{live},{},{},{},{},{},{},{},{},{safety},{},{},{},{}",
             r.tick,
             r.t,
@@ -215,7 +223,11 @@ impl Outputs {
             cell(t_c_max),
             cell(cpu_mean),
             cell(cpu_max)
-        )?;
+        );
+        if let Some(l) = self.live.as_mut() {
+            l.metrics(r.tick, &line);
+        }
+        writeln!(self.metrics, "{line}")?;
         self.metrics.flush()
     }
 

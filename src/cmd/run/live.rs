@@ -1,0 +1,181 @@
+//! `decswarm run SCENARIO --foxglove [ADDR]`: the run's channels served live over the
+//! Foxglove WebSocket protocol (the `foxglove` crate's server, which negotiates
+//! `foxglove.sdk.v1`), so that the Foxglove app connected to `ws://ADDR` watches the swarm
+//! fly. The channels and their messages are those of `decswarm export` (see export.rs),
+//! built from the rows the orchestrator writes as it writes them, and stamped `tick × dt`.
+//! Without `--foxglove` none of this exists: the orchestrator holds no `Live`.
+
+use std::collections::{BTreeMap, HashMap};
+use std::net::SocketAddr;
+use std::sync::Arc;
+
+use anyhow::{Context as _, Result};
+use decswarm_core::scenario::Scenario;
+use decswarm_proto::MissionTick;
+use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer, WebSocketServerHandle};
+use serde_json::{json, Value};
+
+use super::outputs::TickReport;
+use crate::cmd::export::{at, log_msg, metrics_msg, scene, schema_of, sensor_msg, target_msg, uav_msg, TRAIL};
+
+/// The default address of `--foxglove` with no value: the Foxglove app's default.
+pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";
+
+/// The live server of one run and its channels.
+pub struct Live {
+    server: Option<WebSocketServerHandle>,
+    ctx: Arc<Context>,
+    channels: HashMap<String, Arc<RawChannel>>,
+    dt: f64,
+    sensors: Vec<[f64; 2]>,
+    edges: Vec<(usize, usize)>,
+    trails: BTreeMap<u64, Vec<[f64; 2]>>,
+    metrics_header: Arc<Vec<String>>,
+    /// Where it listens (the port chosen, when ADDR's port is 0).
+    pub addr: SocketAddr,
+}
+
+impl Live {
+    /// Starts the server on `addr`, on this runtime.
+    pub async fn start(addr: SocketAddr, sc: &Scenario, edges: &[(u32, u32)], metrics_header: &str) -> Result<Live> {
+        let ctx = Context::new();
+        let server = WebSocketServer::new()
+            .name(format!("decswarm {}", sc.name))
+            .bind(addr.ip().to_string(), addr.port())
+            .context(&ctx)
+            .start()
+            .await
+            .with_context(|| format!("cannot serve Foxglove on {addr}"))?;
+        let addr = SocketAddr::new(addr.ip(), server.port());
+        Ok(Live {
+            server: Some(server),
+            ctx,
+            channels: HashMap::new(),
+            dt: sc.dt,
+            sensors: sc.fusion.positions.clone(),
+            edges: edges.iter().map(|&(a, b)| (a as usize, b as usize)).collect(),
+            trails: BTreeMap::new(),
+            metrics_header: Arc::new(metrics_header.split(',').map(str::to_string).collect()),
+            addr,
+        })
+    }
+
+    /// The channel of `topic`, advertised the first time it is asked for.
+    fn channel(&mut self, topic: &str) -> Option<Arc<RawChannel>> {
+        if let Some(ch) = self.channels.get(topic) {
+            return Some(ch.clone());
+        }
+        let (name, schema) = schema_of(topic);
+        let built = ChannelBuilder::new(topic)
+            .message_encoding("json")
+            .schema(Schema::new(name, "jsonschema", schema.to_string().into_bytes()))
+            .context(&self.ctx)
+            .build_raw();
+        match built {
+            Ok(ch) => {
+                self.channels.insert(topic.to_string(), ch.clone());
+                Some(ch)
+            }
+            Err(e) => {
+                tracing::warn!("foxglove channel {topic}: {e}");
+                None
+            }
+        }
+    }
+
+    /// Logs the message `make` builds on `topic` at `ns`; a channel that no client
+    /// subscribes to costs no message at all.
+    fn log(&mut self, topic: &str, ns: u64, make: impl FnOnce() -> Value) {
+        if let Some(ch) = self.channel(topic).filter(|ch| ch.has_sinks()) {
+            ch.log_with_meta(make().to_string().as_bytes(), PartialMetadata { log_time: Some(ns) });
+        }
+    }
+
+    /// One tick's state, estimate and scene messages.
+    pub fn tick(&mut self, r: &TickReport) {
+        let (k, ns) = (r.tick, at(r.tick, self.dt));
+        let t = json!(k as f64 * self.dt);
+        let scene_on = self.channel("/scene").is_some_and(|ch| ch.has_sinks());
+        let mut uavs: Vec<Value> = vec![];
+        let (mut goals, mut targets) = (vec![], vec![]);
+        let mut estimates: BTreeMap<u64, Vec<(u64, [f64; 2])>> = BTreeMap::new();
+        let mut truth_at = None;
+        let rows = match r.mission {
+            MissionTick::Formation { uavs, .. } => (&uavs[..], &[][..]),
+            MissionTick::Tracking { uavs, targets, .. } => (&uavs[..], &targets[..]),
+            MissionTick::Fusion { truth, sensors, .. } => {
+                for s in sensors {
+                    let make = || sensor_msg(k, &json!(s.x_hat), &json!(s.p), &json!(s.z), &json!(truth));
+                    self.log(&format!("/sensor/{}/estimate", s.id), ns, make);
+                    if s.x_hat.len() >= 2 {
+                        estimates.entry(k).or_default().push((s.id as u64, [s.x_hat[0], s.x_hat[1]]));
+                    }
+                }
+                if truth.len() >= 2 {
+                    truth_at = Some([truth[0], truth[1]]);
+                }
+                (&[][..], &[][..])
+            }
+        };
+        for u in rows.0 {
+            let ([x, y, v, h], [f, phi], [gx, gy]) = (u.state, u.control, u.goal);
+            let nbrs: Vec<u64> = u.neighbours.iter().map(|&j| j as u64).collect();
+            let make = || uav_msg(k, u.id as u64, t.clone(), [x, y, v, h, f, phi, gx, gy].map(|a| json!(a)), &nbrs);
+            if scene_on {
+                uavs.push(make());
+            }
+            self.log(&format!("/uav/{}/state", u.id), ns, make);
+            goals.push([gx, gy]);
+            let tr = self.trails.entry(u.id as u64).or_default();
+            tr.push([x, y]);
+            if tr.len() > TRAIL {
+                tr.remove(0);
+            }
+        }
+        for g in rows.1 {
+            let make = || target_msg(k, t.clone(), [g.pos[0], g.pos[1], g.speed, g.heading].map(|a| json!(a)));
+            self.log(&format!("/target/{}/state", g.id), ns, make);
+            targets.push(g.pos);
+        }
+        if !scene_on {
+            return;
+        }
+        let goals = (!goals.is_empty()).then_some(&goals);
+        let targets = (!targets.is_empty()).then_some(&targets);
+        let s = scene(
+            k,
+            self.dt,
+            &uavs,
+            goals,
+            targets,
+            &self.sensors,
+            &self.edges,
+            &estimates,
+            truth_at.as_ref(),
+            &self.trails,
+        );
+        self.log("/scene", ns, || s);
+    }
+
+    /// One metrics.csv row, as written.
+    pub fn metrics(&mut self, k: u64, line: &str) {
+        let cells: Vec<&str> = line.split(',').collect();
+        let header = self.metrics_header.clone();
+        self.log("/metrics", at(k, self.dt), || metrics_msg(&header, &cells));
+    }
+
+    /// One events.jsonl line, as written.
+    pub fn event(&mut self, ev: &Value) {
+        let ns = ev["tick"].as_u64().map_or(0, |k| at(k, self.dt));
+        self.log("/events", ns, || log_msg(ns, ev, &ev.to_string()));
+    }
+}
+
+impl Drop for Live {
+    fn drop(&mut self) {
+        if let Some(s) = self.server.take() {
+            // The clients are told the server is going; nothing waits for them.
+            drop(s.stop());
+        }
+    }
+}
