@@ -1,6 +1,13 @@
 //! Criterion benchmarks of the hot paths: the pair NBO solve (2 UAVs, H = 7, 28 variables),
 //! the centralized solve (9 UAVs, 126 variables), one Kalman step and one fusion step.
 //!
+//! Cold solves on random instances too (issue 15), from a fixed seed, so that the figures
+//! are not those of one favourable instance: 30 pairs (positions in a 100 m box, the
+//! second UAV within 25 m of the first, speeds 0–20 m/s, any heading, goals about 300 m
+//! away) and 10 nine-UAV centralized instances. Before timing them, the bench prints each
+//! set's median, 90th percentile and iterations over its instances (the best of 5 solves
+//! each).
+//!
 //! Run: `cargo bench -p decswarm-core --bench core`
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
@@ -66,6 +73,82 @@ fn bench_nbo(c: &mut Criterion) {
     c.bench_function("nbo_central_solve_9uav_h7_warm", |b| b.iter(|| black_box(solver.solve(&next, &warm))));
 }
 
+/// `count` random cold-solve instances of `n` UAVs (see the module's comment).
+fn random_instances(n: usize, count: usize, seed: u64) -> Vec<NboProblem> {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    (0..count)
+        .map(|_| {
+            let mut uavs: Vec<UavState> = vec![];
+            let mut goals = vec![];
+            for m in 0..n {
+                let (x, y) = if m == 1 && n == 2 {
+                    let (a, r) = (rng.random_range(0.0..std::f64::consts::TAU), rng.random_range(5.0..25.0));
+                    (uavs[0].x + r * a.cos(), uavs[0].y + r * a.sin())
+                } else {
+                    (rng.random_range(0.0..100.0), rng.random_range(0.0..100.0))
+                };
+                let heading = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+                uavs.push(UavState { x, y, v: rng.random_range(0.0..20.0), heading });
+                let a = rng.random_range(0.0..std::f64::consts::TAU);
+                goals.push([x + 250.0 + 60.0 * a.cos(), y + 150.0 + 60.0 * a.sin()]);
+            }
+            NboProblem {
+                kin: UavParams::default(),
+                weights: NboWeights::default(),
+                uavs,
+                objective: Objective::Formation { goals },
+            }
+        })
+        .collect()
+}
+
+/// A cold solve as an agent makes it: zero controls and the pursuit start, the better kept.
+fn cold(solver: &mut NboSolver, p: &NboProblem) -> decswarm_core::nbo::NboSolution {
+    let zero = vec![0.0; p.n_vars()];
+    solver.solve_best(p, &[&zero, &pursuit_guess(p)])
+}
+
+fn bench_random(c: &mut Criterion) {
+    let mut solver = NboSolver::new(SolverOptions::default());
+    for (name, set) in [("pair", random_instances(2, 30, 15)), ("9-UAV centralized", random_instances(9, 10, 15))] {
+        let mut us: Vec<f64> = vec![];
+        let mut its: Vec<usize> = vec![];
+        let mut capped = 0;
+        for p in &set {
+            // The solve is deterministic: its iterations once, its time the best of 5.
+            let s = cold(&mut solver, p);
+            its.push(s.iterations);
+            capped += (s.status != decswarm_core::nbo::SolveStatus::Converged) as usize;
+            let mut best = f64::INFINITY;
+            for _ in 0..5 {
+                let t0 = std::time::Instant::now();
+                black_box(cold(&mut solver, p));
+                best = best.min(t0.elapsed().as_secs_f64() * 1e6);
+            }
+            us.push(best);
+        }
+        us.sort_by(f64::total_cmp);
+        its.sort();
+        println!(
+            "random {name} instances ({}): median {:.0} us, p90 {:.0} us, median {} iterations, {} not converged",
+            set.len(),
+            us[us.len() / 2],
+            us[us.len() * 9 / 10],
+            its[its.len() / 2],
+            capped
+        );
+        let mut i = 0;
+        let id = if name == "pair" { "nbo_pair_cold_random30" } else { "nbo_central_9uav_cold_random10" };
+        c.bench_function(id, |b| {
+            b.iter(|| {
+                i = (i + 1) % set.len();
+                black_box(cold(&mut solver, &set[i]))
+            })
+        });
+    }
+}
+
 fn estimate(model: &TargetModel, shift: f64) -> Estimate {
     let x = model.state([100.0 + shift, 50.0], [5.0, 1.0]);
     let p = DMatrix::from_diagonal(&DVector::from_fn(model.dim(), |i, _| if i < 2 { 25.0 + shift } else { 4.0 }));
@@ -97,5 +180,5 @@ fn bench_filters(c: &mut Criterion) {
     c.bench_function("fusion_step_ci_3nbrs", |b| b.iter(|| black_box(fusion::covariance_intersection(&own, &refs))));
 }
 
-criterion_group!(benches, bench_nbo, bench_filters);
+criterion_group!(benches, bench_nbo, bench_random, bench_filters);
 criterion_main!(benches);
