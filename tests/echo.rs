@@ -23,9 +23,24 @@ fn the_protocol_alone_runs_both_ways_and_cleans_up() {
     }
 }
 
+/// The scoped floor: each of 6 UAVs waits for the states of only its 2 ring neighbours (a
+/// UAV that counted to N − 1 would never send its control, and the world would time out).
+#[test]
+fn the_scoped_protocol_runs_with_states_of_k_neighbours_only() {
+    let (code, out, err) = decswarm(&["echo", "--uavs", "6", "--ticks", "60", "--scope", "2"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.lines().any(|l| l.starts_with("echo: 6 UAVs, states 2 each, 50 ticks")), "{out}");
+}
+
 #[test]
 fn bad_echo_arguments_exit_2() {
-    for args in [&["echo", "--uavs", "1"][..], &["echo", "--ticks", "5"], &["echo", "--delivery", "carrier-pigeon"]] {
+    let bad: [&[&str]; 4] = [
+        &["echo", "--uavs", "1"],
+        &["echo", "--ticks", "5"],
+        &["echo", "--delivery", "carrier-pigeon"],
+        &["echo", "--uavs", "4", "--scope", "4"],
+    ];
+    for args in bad {
         let (code, _, err) = decswarm(args);
         assert_eq!(code, 2, "{args:?}: {err}");
         assert!(err.contains("--"), "{err}");

@@ -5,6 +5,10 @@
 //! of the tick it sends its control; the world starts the next tick when it holds all N
 //! controls. Messages are the size of the real ones.
 //!
+//! `--scope K` is the neighbour-scoped exchange's floor: each UAV subscribes to the states
+//! of only K others (the K nearest on a ring of indices, one key each) and sends its control
+//! once it holds those K, so a tick costs N·K state deliveries instead of N·(N − 1).
+//!
 //! `--delivery channel` hands each sample to the process's own task through a channel (as
 //! the agents did before they took callbacks); `--delivery callback` handles it on zenoh's
 //! receive thread.
@@ -29,6 +33,9 @@ pub struct Args {
     /// How a process takes its samples: `channel` or `callback`.
     #[arg(long, default_value = "callback")]
     delivery: String,
+    /// Each UAV takes the states of only this many others (0: all N − 1).
+    #[arg(long, default_value_t = 0)]
+    scope: usize,
 }
 
 #[derive(clap::Args)]
@@ -45,6 +52,8 @@ pub struct NodeArgs {
     delivery: String,
     #[arg(long)]
     prefix: String,
+    #[arg(long, default_value_t = 0)]
+    scope: usize,
     #[command(flatten)]
     net: ConnectArgs,
 }
@@ -54,6 +63,9 @@ const WARMUP: u64 = 10;
 pub fn run(args: Args) -> Result<(), CmdError> {
     if args.uavs < 2 || args.ticks <= WARMUP {
         return Err(CmdError::input(format!("--uavs must be at least 2 and --ticks more than {WARMUP}")));
+    }
+    if args.scope >= args.uavs {
+        return Err(CmdError::input(format!("--scope {} must be less than --uavs {}", args.scope, args.uavs)));
     }
     if !matches!(args.delivery.as_str(), "channel" | "callback") {
         return Err(CmdError::input(format!("--delivery `{}`: use `channel` or `callback`", args.delivery)));
@@ -70,6 +82,7 @@ pub fn run(args: Args) -> Result<(), CmdError> {
             let mut c = tokio::process::Command::new(&exe);
             c.args(["echo-node", "--role", role, "--id", &id.to_string(), "--uavs", &args.uavs.to_string()])
                 .args(["--ticks", &args.ticks.to_string(), "--delivery", &args.delivery, "--prefix", &prefix])
+                .args(["--scope", &args.scope.to_string()])
                 .args(["--connect", &endpoint])
                 .stdout(if role == "world" { Stdio::inherit() } else { Stdio::null() })
                 .kill_on_drop(true)
@@ -187,8 +200,9 @@ async fn echo_world(session: &Session, args: &NodeArgs) -> anyhow::Result<()> {
     }
     let s = t0.elapsed().as_secs_f64();
     let ticks = (args.ticks - WARMUP) as f64;
+    let scope = if args.scope == 0 { "all".to_string() } else { format!("{} each", args.scope) };
     println!(
-        "echo: {n} UAVs, {} ticks, delivery {}: {:.0} ticks/s ({:.0} µs per tick)",
+        "echo: {n} UAVs, states {scope}, {} ticks, delivery {}: {:.0} ticks/s ({:.0} µs per tick)",
         args.ticks - WARMUP,
         args.delivery,
         ticks / s,
@@ -201,6 +215,18 @@ async fn echo_world(session: &Session, args: &NodeArgs) -> anyhow::Result<()> {
 /// state of the tick, its control.
 async fn echo_uav(session: &Session, args: &NodeArgs) -> anyhow::Result<()> {
     let (p, n, me) = (&args.prefix, args.uavs, args.id);
+    // The others it takes states from: all, or the `scope` nearest on the ring of indices.
+    let others: Vec<usize> = if args.scope == 0 {
+        (0..n).filter(|&j| j != me).collect()
+    } else {
+        (1..=n).flat_map(|d| [(me + d) % n, (me + n - d % n) % n]).filter(|&j| j != me).fold(vec![], |mut v, j| {
+            if !v.contains(&j) && v.len() < args.scope {
+                v.push(j);
+            }
+            v
+        })
+    };
+    let need = others.len();
     let state_pub = session.declare_publisher(format!("{p}/state/{me}")).await.map_err(anyhow::Error::msg)?;
     let control_pub = session.declare_publisher(format!("{p}/control/{me}")).await.map_err(anyhow::Error::msg)?;
     let (state_pub, control_pub) = (Arc::new(state_pub), Arc::new(control_pub));
@@ -217,7 +243,7 @@ async fn echo_uav(session: &Session, args: &NodeArgs) -> anyhow::Result<()> {
                 } else {
                     g.2 = true;
                 }
-                g.1 == n - 1
+                g.1 == need
             };
             let _ = sp.put(payload(tick, me, 60)).wait();
             if done {
@@ -238,7 +264,7 @@ async fn echo_uav(session: &Session, args: &NodeArgs) -> anyhow::Result<()> {
                     *g = (tick, 0, false);
                 }
                 g.1 += 1;
-                g.1 == n - 1 && g.2
+                g.1 == need && g.2
             };
             if done {
                 let _ = cp.put(payload(tick, me, 70)).wait();
@@ -247,7 +273,16 @@ async fn echo_uav(session: &Session, args: &NodeArgs) -> anyhow::Result<()> {
     };
     let callback = args.delivery == "callback";
     let _nav = deliver(session, format!("{p}/nav/{me}"), callback, on_nav).await?;
-    let _states = deliver(session, format!("{p}/state/*"), callback, on_state).await?;
+    let mut _states = vec![];
+    if args.scope == 0 {
+        _states.push(deliver(session, format!("{p}/state/*"), callback, on_state).await?);
+    } else {
+        let on_state = Arc::new(on_state);
+        for j in &others {
+            let f = on_state.clone();
+            _states.push(deliver(session, format!("{p}/state/{j}"), callback, move |b| f(b)).await?);
+        }
+    }
     let _token = session.liveliness().declare_token(format!("{p}/alive/{me}")).await;
     std::future::pending::<()>().await;
     Ok(())
