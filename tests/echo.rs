@@ -29,7 +29,7 @@ fn the_protocol_alone_runs_both_ways_and_cleans_up() {
 fn the_scoped_protocol_runs_with_states_of_k_neighbours_only() {
     let (code, out, err) = decswarm(&["echo", "--uavs", "6", "--ticks", "60", "--scope", "2"]);
     assert_eq!(code, 0, "{err}");
-    assert!(out.lines().any(|l| l.starts_with("echo: 6 UAVs, states 2 each, 50 ticks")), "{out}");
+    assert!(out.lines().any(|l| l.starts_with("echo: 6 UAVs, 50 ticks, states 2 each")), "{out}");
 }
 
 #[test]

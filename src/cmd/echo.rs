@@ -202,7 +202,7 @@ async fn echo_world(session: &Session, args: &NodeArgs) -> anyhow::Result<()> {
     let ticks = (args.ticks - WARMUP) as f64;
     let scope = if args.scope == 0 { "all".to_string() } else { format!("{} each", args.scope) };
     println!(
-        "echo: {n} UAVs, states {scope}, {} ticks, delivery {}: {:.0} ticks/s ({:.0} µs per tick)",
+        "echo: {n} UAVs, {} ticks, states {scope}, delivery {}: {:.0} ticks/s ({:.0} µs per tick)",
         args.ticks - WARMUP,
         args.delivery,
         ticks / s,
