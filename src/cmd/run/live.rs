@@ -87,7 +87,7 @@ impl Live {
     /// subscribes to costs no message at all.
     fn log(&mut self, topic: &str, ns: u64, make: impl FnOnce() -> Value) {
         if let Some(ch) = self.channel(topic).filter(|ch| ch.has_sinks()) {
-            ch.log_with_meta(make().to_string().as_bytes(), PartialMetadata { log_time: Some(ns) });
+            send(&ch, ns, &make());
         }
     }
 
@@ -121,10 +121,17 @@ impl Live {
             let ([x, y, v, h], [f, phi], [gx, gy]) = (u.state, u.control, u.goal);
             let nbrs: Vec<u64> = u.neighbours.iter().map(|&j| j as u64).collect();
             let make = || uav_msg(k, u.id as u64, t.clone(), [x, y, v, h, f, phi, gx, gy].map(|a| json!(a)), &nbrs);
+            let topic = format!("/uav/{}/state", u.id);
             if scene_on {
-                uavs.push(make());
+                // Built once for the scene and the channel both.
+                let m = make();
+                if let Some(ch) = self.channel(&topic).filter(|ch| ch.has_sinks()) {
+                    send(&ch, ns, &m);
+                }
+                uavs.push(m);
+            } else {
+                self.log(&topic, ns, make);
             }
-            self.log(&format!("/uav/{}/state", u.id), ns, make);
             goals.push([gx, gy]);
             let tr = self.trails.entry(u.id as u64).or_default();
             tr.push([x, y]);
@@ -169,6 +176,11 @@ impl Live {
         let ns = ev["tick"].as_u64().map_or(0, |k| at(k, self.dt));
         self.log("/events", ns, || log_msg(ns, ev, &ev.to_string()));
     }
+}
+
+/// One message on a channel, stamped `ns`.
+fn send(ch: &RawChannel, ns: u64, v: &Value) {
+    ch.log_with_meta(v.to_string().as_bytes(), PartialMetadata { log_time: Some(ns) });
 }
 
 impl Drop for Live {
