@@ -40,6 +40,8 @@ enum Command {
     Solve(cmd::solve::Args),
     /// The tick protocol alone (no model, no computation) over real processes: the floor for ticks/s.
     Echo(cmd::echo::Args),
+    /// Ticks/s against the number of UAVs: scoped against all-to-all, with the echo floors (table, CSV, figure).
+    Scale(cmd::scale::Args),
     /// One process of `decswarm echo`.
     #[command(hide = true)]
     EchoNode(cmd::echo::NodeArgs),
@@ -81,6 +83,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Solve(a) => cmd::solve::run(a),
         Command::Echo(a) => cmd::echo::run(a),
+        Command::Scale(a) => cmd::scale::run(a),
         Command::EchoNode(a) => cmd::echo::node(a),
         Command::Run(a) => cmd::run::run(a),
         Command::Inject(a) => cmd::inject::run(a),

@@ -1,7 +1,9 @@
 //! One experiment across three hosts. The test builds its own network: three network
 //! namespaces, A joined to B and to C by veth pairs, each host with its own address. The
 //! orchestrator, the world and UAVs 0–2 run in A; UAVs 3–5 in B and 6–8 in C connect to
-//! A's endpoint as remote agents. A second run cuts C off mid-run with nft drop rules.
+//! A's endpoint as remote agents. A second run cuts C off mid-run with nft drop rules. A
+//! second test spreads 102 UAVs over the three hosts, each host with its own `decswarm
+//! router` and its UAVs connected to it, and cuts C off too.
 //!
 //! Every link is TLS (`tls/…` endpoints, certificates made here with rcgen: a CA and a
 //! server certificate for A's addresses), and the runs are closed: each remote agent logs
@@ -105,6 +107,27 @@ impl Hosts {
         let mut c = Command::new("ip");
         c.args(["netns", "exec", &self.ns[host], bin()]).args(args);
         c
+    }
+
+    /// Cuts a host off: nft drop rules on everything in and out of its namespace.
+    fn cut_off(&self, host: usize) {
+        for rule in [
+            vec!["nft", "add", "table", "inet", "dscut"],
+            vec!["nft", "add", "chain", "inet", "dscut", "in", "{ type filter hook input priority 0 ; policy drop ; }"],
+            vec![
+                "nft",
+                "add",
+                "chain",
+                "inet",
+                "dscut",
+                "out",
+                "{ type filter hook output priority 0 ; policy drop ; }",
+            ],
+        ] {
+            let mut args = vec!["ip", "netns", "exec", self.ns[host].as_str()];
+            args.extend(rule);
+            sh(&args).unwrap_or_else(|e| panic!("cannot cut host {host} off ({e}); the test needs nftables' `nft`"));
+        }
     }
 
     fn pids(&self, host: usize) -> Vec<u32> {
@@ -296,16 +319,7 @@ fn a_formation_across_three_hosts_completes_and_survives_cutting_one_off() {
     let orch = orchestrator(&h, &sc, &out, "spread2", &zcfg);
     let mut agents = remote_uavs(&h, "spread2", &zcfg, &out, &dir);
     wait_rows(&out, 9 * 20, Duration::from_secs(60));
-    let c = &h.ns[2];
-    for rule in [
-        vec!["nft", "add", "table", "inet", "dscut"],
-        vec!["nft", "add", "chain", "inet", "dscut", "in", "{ type filter hook input priority 0 ; policy drop ; }"],
-        vec!["nft", "add", "chain", "inet", "dscut", "out", "{ type filter hook output priority 0 ; policy drop ; }"],
-    ] {
-        let mut args = vec!["ip", "netns", "exec", c.as_str()];
-        args.extend(rule);
-        sh(&args).unwrap_or_else(|e| panic!("cannot cut host C off ({e}); the test needs nftables' `nft`"));
-    }
+    h.cut_off(2);
     let cut_at = std::fs::read_to_string(out.join("ticks.csv")).unwrap().lines().count() / 9;
     let f = wait(orch, &out, Duration::from_secs(180));
     assert_eq!(f.code, 0, "{}", f.stderr);
@@ -325,6 +339,127 @@ fn a_formation_across_three_hosts_completes_and_survives_cutting_one_off() {
     let last = csv.lines().filter(|l| l.starts_with("199,")).count();
     assert_eq!(last, 6, "six survivors at the last tick (cut near tick {cut_at})");
     assert!(wait_all(&mut agents, Duration::from_secs(30)), "every remote agent exits, the cut-off ones too");
+    let left = h.wait_empty(Duration::from_secs(15));
+    assert!(left.is_empty(), "processes left in the namespaces: {left:?}");
+}
+
+/// 102 UAVs over the three hosts, a `decswarm router` on B and on C with that host's UAVs
+/// connected to it, and only the routers crossing the network (TLS from B and C to A). A
+/// runs the orchestrator (which hosts its router), the world and UAVs 0–33; B runs 34–67,
+/// C 68–101. Mid-run C is cut off: A records C's 34 deaths, the 68 survivors run on to the
+/// end, and no process is left.
+#[test]
+fn a_hundred_uavs_across_three_hosts_each_with_its_router_survive_cutting_one_off() {
+    let test = "a_hundred_uavs_across_three_hosts_each_with_its_router_survive_cutting_one_off";
+    let Some(h) = hosts_or_skip("h", test) else {
+        return;
+    };
+    let dir = tmpdir("multihost-100");
+    let zcfg = tls_config(&dir);
+    const N: usize = 102;
+    let count = N.to_string();
+    let sc = variant(
+        "formation-circle.toml",
+        &dir,
+        &[
+            ("count", &count),
+            ("start", "{ center = [0.0, 0.0], size = [300.0, 300.0], min_separation = 15.0 }"),
+            ("radius", "300.0"),
+            ("max_ticks", "160"),
+            ("formation.stop_on_arrival", "false"),
+        ],
+    );
+    let out = dir.join("run");
+    let listen = format!("tls/0.0.0.0:{}", port());
+    let remote = format!("uav:{}-{}", N / 3, N - 1);
+    let orch = h
+        .cmd(
+            0,
+            &[
+                "run",
+                sc.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+                "--run-id",
+                "spread100",
+                "--listen",
+                &listen,
+                "--remote",
+                &remote,
+                "--zenoh-config",
+                &zcfg,
+                "--join-timeout",
+                "120",
+            ],
+        )
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_access(&out);
+    let access = out.join("access");
+    // One router per remote host, on its loopback, logged in to A's router over TLS.
+    let local_ep = format!("tcp/127.0.0.1:{}", port());
+    let mut routers = vec![];
+    for (host, a) in [(1, "10.77.1.1"), (2, "10.77.2.1")] {
+        let up = format!("tls/{a}:{}", port());
+        let r = h
+            .cmd(host, &["router", "--listen", &local_ep, "--connect", &up, "--access"])
+            .arg(&access)
+            .args(["--zenoh-config", &zcfg])
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(std::fs::File::create(dir.join(format!("router-{host}.log"))).unwrap())
+            .spawn()
+            .unwrap();
+        routers.push(r);
+    }
+    for r in routers.iter_mut() {
+        let line = first_line(r);
+        assert!(line.starts_with("router ") && line.contains("listening on"), "{line}");
+    }
+    let mut agents = vec![];
+    for id in N / 3..N {
+        let host = if id < 2 * N / 3 { 1 } else { 2 };
+        let (ids, me) = (id.to_string(), creds(&out, &format!("uav-{id}")));
+        let c = h
+            .cmd(host, &["agent", "uav", "--id", &ids, "--run", "spread100", "--connect", &local_ep])
+            .args(["--zenoh-config", &me])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(dir.join(format!("uav-{id}.log"))).unwrap())
+            .spawn()
+            .unwrap();
+        agents.push(c);
+    }
+    wait_rows(&out, N * 20, Duration::from_secs(120));
+    h.cut_off(2);
+    let cut_at = std::fs::read_to_string(out.join("ticks.csv")).unwrap().lines().count() / N;
+    let f = wait(orch, &out, Duration::from_secs(240));
+    assert_eq!(f.code, 0, "{}", f.stderr);
+    let s = f.summary();
+    let mut dead: Vec<String> = s.deaths.iter().map(|d| d.id.to_string()).collect();
+    dead.sort();
+    let mut want: Vec<String> = (2 * N / 3..N).map(|i| format!("uav-{i}")).collect();
+    want.sort();
+    assert_eq!(dead, want, "A sees C's 34 agents die: {s:?}");
+    assert_eq!(s.ticks, 160, "the survivors run on to the end: {s:?}");
+    let csv = std::fs::read_to_string(out.join("ticks.csv")).unwrap();
+    let at = |k: u64| csv.lines().filter(|l| l.starts_with(&format!("{k},"))).count();
+    assert_eq!(at(10), N, "all {N} UAVs fly before the cut (near tick {cut_at})");
+    assert_eq!(at(159), 2 * N / 3, "the 68 survivors at the last tick");
+    eprintln!(
+        "{N} UAVs on three hosts: {:.1} ticks/s, cut near tick {cut_at}, {} late subscriptions",
+        s.ticks_per_s, s.late_subscriptions
+    );
+    assert!(wait_all(&mut agents, Duration::from_secs(30)), "every remote agent exits, the cut-off ones too");
+    // The host routers serve until they are told to stop.
+    for r in &routers {
+        // SAFETY: kill(2) on a child this test started.
+        unsafe { libc::kill(r.id() as i32, libc::SIGTERM) };
+    }
+    assert!(wait_all(&mut routers, Duration::from_secs(15)), "the host routers stop on SIGTERM");
     let left = h.wait_empty(Duration::from_secs(15));
     assert!(left.is_empty(), "processes left in the namespaces: {left:?}");
 }

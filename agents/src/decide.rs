@@ -62,6 +62,15 @@ pub struct Known<'a> {
     /// The latest state received from each other UAV.
     pub heard: &'a HashMap<usize, UavStateMsg>,
     pub dead: &'a BTreeSet<usize>,
+    /// The neighbour-scoped exchange's near list (ascending): the only UAVs it may take;
+    /// None: every UAV.
+    pub near: Option<&'a [usize]>,
+}
+
+impl Known<'_> {
+    fn in_scope(&self, i: usize) -> bool {
+        self.near.is_none_or(|n| n.binary_search(&i).is_ok())
+    }
 }
 
 /// A UAV's decision maker: the solver, and the previous plan it warm-starts from.
@@ -118,7 +127,9 @@ impl Decider {
         }
         self.prev = Some((nbrs.clone(), sol.u.clone()));
         let (c, overrode) = match &self.safety {
-            Some(f) => f.filter(&k.state, sol.controls[0][0], &seen(k.me, k.tick, k.heard, k.dead, &self.starts)),
+            Some(f) => {
+                f.filter(&k.state, sol.controls[0][0], &seen(k.me, k.tick, k.heard, k.dead, &self.starts, k.near))
+            }
             None => (sol.controls[0][0], false),
         };
         ControlMsg {
@@ -141,7 +152,7 @@ impl Decider {
         let mut heard: Vec<(f64, usize)> = k
             .heard
             .iter()
-            .filter(|(i, m)| m.tick == k.tick && !k.dead.contains(*i))
+            .filter(|(i, m)| m.tick == k.tick && !k.dead.contains(*i) && k.in_scope(**i))
             .map(|(&i, m)| (k.state.dist(&state_of(&m.state)), i))
             .collect();
         heard.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
@@ -196,16 +207,22 @@ impl Decider {
 /// What UAV `me` knows of every other live UAV at tick `tick`, for the safety layer: its
 /// state of the tick, or its last one and how old it is; a UAV never heard from (its
 /// first messages lost) is its start state, which the scenario fixes, as old as the run.
-/// And whether the other checks against `me` fully this tick ([`checks_fully`]).
+/// And whether the other checks against `me` fully this tick ([`checks_fully`]). With the
+/// scoped exchange, only the UAVs of the near list, which holds every UAV within the layer's
+/// interaction radius.
 pub fn seen(
     me: usize,
     tick: u64,
     heard: &HashMap<usize, UavStateMsg>,
     dead: &BTreeSet<usize>,
     starts: &[UavState],
+    near: Option<&[usize]>,
 ) -> Vec<Other> {
-    (0..starts.len())
-        .filter(|&i| i != me && !dead.contains(&i))
+    let ids: Box<dyn Iterator<Item = usize>> = match near {
+        Some(n) => Box::new(n.iter().copied()),
+        None => Box::new(0..starts.len()),
+    };
+    ids.filter(|&i| i != me && i < starts.len() && !dead.contains(&i))
         .map(|i| {
             let (state, at) = match heard.get(&i) {
                 Some(m) => (state_of(&m.state), m.tick),
@@ -222,7 +239,7 @@ pub fn seen(
 
 /// Every UAV's start state, as the scenario fixes it (the safety layer's knowledge of a
 /// UAV not heard from yet).
-fn starts(sc: &Scenario) -> Vec<UavState> {
+pub fn starts(sc: &Scenario) -> Vec<UavState> {
     match sc.mission {
         Mission::Fusion => vec![],
         _ => sc.setup().map(|s| s.uav_starts).unwrap_or_default(),
@@ -330,7 +347,7 @@ impl CentralPlanner {
             let mut c = sol.controls[m][0];
             // The same layer as on board, UAV by UAV, from every state the centre holds.
             if let Some(f) = &self.safety {
-                let others = seen(i, tick, latest, dead, &self.starts);
+                let others = seen(i, tick, latest, dead, &self.starts, None);
                 let (safe, overrode) = f.filter(&state_of(&latest[&i].state), c, &others);
                 c = safe;
                 if overrode {
@@ -364,7 +381,8 @@ mod tests {
         ]);
         let dead = BTreeSet::from([4]);
         let state = UavState { x: 0.0, y: 0.0, v: 10.0, heading: 0.0 };
-        let k = Known { me: 0, tick: 4, state, goal: [300.0, 0.0], trackers: None, heard: &heard, dead: &dead };
+        let k =
+            Known { me: 0, tick: 4, state, goal: [300.0, 0.0], trackers: None, heard: &heard, dead: &dead, near: None };
         let c = d.decide(&k);
         assert_eq!((c.tick, c.id, c.neighbours.clone()), (4, 0, vec![2]));
         let kin = sc.kinematics();
@@ -466,6 +484,7 @@ mod tests {
                         trackers: Some(&own[0]),
                         heard: &msgs,
                         dead: &dead,
+                        near: None,
                     };
                     (vec![0, 1], d.tracking(&k, &[1]))
                 }

@@ -1,21 +1,22 @@
 //! `decswarm agent uav`: one UAV's on-board computer.
 
-use std::collections::{BTreeSet, HashMap};
+use std::collections::{BTreeSet, HashMap, HashSet};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::Result;
 use decswarm_core::ids::AgentId;
 use decswarm_core::scenario::{ControlMode, Mission, Scenario, TrackFusion};
+use decswarm_core::scope::Scope;
 use decswarm_core::target::TargetModel;
 use decswarm_core::UavState;
-use decswarm_net::zenoh::{pubsub::Publisher, pubsub::Subscriber, sample::Sample, Session};
+use decswarm_net::zenoh::{pubsub::Publisher, pubsub::Subscriber, sample::Sample, Session, Wait};
 use decswarm_net::{lock, publisher, send, send_now, tick_near, Delayed, Errors, LinkFilter, Liveness};
-use decswarm_proto::{decode, ControlMsg, Keys, Nav, Plan, TrackRecord, UavStateMsg};
+use decswarm_proto::{decode, ControlMsg, Keys, Nav, NavScope, Plan, TrackRecord, UavStateMsg};
 use tokio::sync::Notify;
 
 use crate::common::{handle_ctl, neighbour_wait, start, AgentArgs};
-use crate::decide::{state_of, Decider, Known};
+use crate::decide::{starts as sc_starts, state_of, Decider, Known};
 use crate::track::Trackers;
 
 /// Everything one UAV knows. zenoh's receive callbacks (navigation, neighbour states,
@@ -34,6 +35,17 @@ struct Uav {
     records: Vec<TrackRecord>,
     decider: Decider,
     latest: HashMap<usize, UavStateMsg>,
+    /// The neighbour-scoped exchange (decentralized, `[net] state_scope = "near"`).
+    scope: Option<Scope>,
+    /// Scoped: the UAVs subscribed to, and the last tick each was in the watch list.
+    watched: HashMap<usize, u64>,
+    /// Scoped: the subscriptions that have delivered a state since they were declared.
+    confirmed: HashSet<usize>,
+    /// Scoped: the UAVs whose states the pending tick waits for and may use (the
+    /// navigation's near list); None: every other UAV.
+    near: Option<Vec<usize>>,
+    /// Subscriptions to declare and to drop, from the last navigation.
+    resubscribe: (Vec<usize>, Vec<usize>),
     plan: Option<Plan>,
     /// The tick waiting for its decision: (tick, own state, when its navigation came).
     pending: Option<(u64, UavState, Instant)>,
@@ -66,11 +78,15 @@ fn panic_at(me: usize) -> Option<u64> {
 /// How often the agent's task wakes at the latest (error reports go out this often).
 const IDLE_WAKE: Duration = Duration::from_millis(100);
 
+/// Scoped: a subscription is dropped once its UAV has been out of the watch list this many
+/// ticks (hysteresis; the guarantee does not depend on it, only the re-declarations do).
+const UNWATCH_TICKS: u64 = 4;
+
 impl Uav {
     /// Navigation of a new tick: update the tracking filter; the own state message to send.
     fn on_nav(&mut self, bytes: &[u8]) -> Option<UavStateMsg> {
         let n = match decode::<Nav>(bytes) {
-            Ok(n) if n.valid() => n,
+            Ok(n) if n.valid(self.me, self.sc.n_uavs()) && n.scope.is_some() == self.scope.is_some() => n,
             Ok(_) => {
                 self.errors.malformed();
                 return None;
@@ -102,8 +118,37 @@ impl Uav {
             }
             None => (vec![], n.meas),
         };
+        if let Some(scope) = &n.scope {
+            self.rescope(n.tick, scope);
+        }
         self.pending = Some((n.tick, state_of(&n.state), Instant::now()));
         Some(UavStateMsg { tick: n.tick, id: self.me as u32, state: n.state, goal: self.goal, estimates, meas })
+    }
+
+    /// Scoped: subscribes to every UAV on the watch list it is not subscribed to yet, marks
+    /// for dropping those out of it for `UNWATCH_TICKS`, and takes the near list.
+    fn rescope(&mut self, tick: u64, scope: &NavScope) {
+        let mut fresh = vec![];
+        for &j in &scope.watch {
+            if self.watched.insert(j as usize, tick).is_none() {
+                self.resubscribe.0.push(j as usize);
+                fresh.push(j as usize);
+            }
+        }
+        let gone: Vec<usize> =
+            self.watched.iter().filter(|(_, &t)| tick.saturating_sub(t) >= UNWATCH_TICKS).map(|(&j, _)| j).collect();
+        for j in gone {
+            self.watched.remove(&j);
+            self.confirmed.remove(&j);
+            self.resubscribe.1.push(j);
+        }
+        // A near UAV subscribed only now may have sent this tick's state before the
+        // subscription was in place: it is left out of this tick, whether its state comes
+        // or not, so that every repetition decides alike (a link fault injected mid-run;
+        // the watch list's lead rules it out otherwise).
+        let near: Vec<usize> = scope.near.iter().map(|&j| j as usize).filter(|j| !fresh.contains(j)).collect();
+        self.errors.late((scope.near.len() - near.len()) as u64);
+        self.near = Some(near);
     }
 
     /// A neighbour's state, from UAV `key_id`'s key. Returns true if the agent's task must
@@ -111,6 +156,9 @@ impl Uav {
     fn on_state(&mut self, key_id: Option<usize>, bytes: &[u8]) -> bool {
         if key_id == Some(self.me) {
             return false; // our own, back from the router
+        }
+        if let Some(j) = key_id.filter(|j| self.watched.contains_key(j)) {
+            self.confirmed.insert(j); // its subscription delivers
         }
         match decode::<UavStateMsg>(bytes) {
             // The sender is who its key says, and its numbers are in range.
@@ -180,9 +228,24 @@ impl Uav {
         } else {
             // A neighbour counts if it is alive and its message of this tick is not lost
             // on a faulty link (the filter knows that in advance; see LinkFilter).
-            (0..self.sc.n_uavs())
-                .filter(|&i| i != self.me && !self.dead.contains(&i) && self.links.allow(AgentId::uav(i), k))
-                .all(|i| self.latest.get(&i).is_some_and(|m| m.tick == k))
+            let missing = |u: &Self, i: usize| {
+                i != u.me
+                    && !u.dead.contains(&i)
+                    && u.links.allow(AgentId::uav(i), k)
+                    && u.latest.get(&i).is_none_or(|m| m.tick != k)
+            };
+            let ready = match &self.near {
+                Some(near) => !near.iter().any(|&i| missing(self, i)),
+                None => !(0..self.sc.n_uavs()).any(|i| missing(self, i)),
+            };
+            // A wait that ran out on a neighbour whose new subscription never delivered: the
+            // late subscription the scope's watch list exists to prevent.
+            if !ready && expired {
+                let late =
+                    self.near.iter().flatten().filter(|&&i| missing(self, i) && !self.confirmed.contains(&i)).count();
+                self.errors.late(late as u64);
+            }
+            ready
         };
         let plan_lost = self.centralized && !self.links.allow(AgentId::CENTRAL, k);
         if ready || (expired && !self.centralized) {
@@ -211,6 +274,7 @@ impl Uav {
                     trackers: self.trackers.as_ref(),
                     heard: &self.latest,
                     dead: &self.dead,
+                    near: self.near.as_deref(),
                 };
                 let mut c = self.decider.decide(&known);
                 c.tracks = std::mem::take(&mut self.records);
@@ -244,6 +308,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     let me = args.id;
     anyhow::ensure!(me < sc.n_uavs(), "uav id {me} is out of range (the run has {} UAVs)", sc.n_uavs());
     let mut live = Liveness::new(session, keys).await?;
+    let scope = Scope::of(sc);
     let pubs = Pubs {
         state: Arc::new(publisher(session, keys.state(me)).await?),
         control: Arc::new(publisher(session, keys.control(me)).await?),
@@ -259,6 +324,11 @@ pub async fn run(args: AgentArgs) -> Result<()> {
         records: vec![],
         decider: Decider::new(sc, reply.observes.clone()),
         latest: HashMap::new(),
+        scope,
+        watched: HashMap::new(),
+        confirmed: HashSet::new(),
+        near: None,
+        resubscribe: (vec![], vec![]),
         plan: None,
         pending: None,
         wait: neighbour_wait(sc),
@@ -304,6 +374,9 @@ async fn subscribe(
     pubs: &Pubs,
     wake: &Arc<Notify>,
 ) -> Result<Vec<Subscriber<()>>> {
+    let declare = |key: String, cb: Box<dyn Fn(Sample) + Send + Sync>| async move {
+        session.declare_subscriber(key).callback(cb).await.map_err(anyhow::Error::msg)
+    };
     let decide_and_send = {
         let (uav, control_pub) = (uav.clone(), pubs.control.clone());
         move || {
@@ -313,15 +386,62 @@ async fn subscribe(
             }
         }
     };
+    let states: StateCallback = {
+        let (uav, wake, decide) = (uav.clone(), wake.clone(), decide_and_send.clone());
+        let keys = keys.clone();
+        Arc::new(move |s: Sample| {
+            let from = keys.parse_index(s.key_expr().as_str(), "uav");
+            if lock(&uav).on_state(from, &s.payload().to_bytes()) {
+                wake.notify_one();
+            }
+            decide();
+        })
+    };
+    let scoped = lock(uav).scope;
+    let watch = Arc::new(Mutex::new(Watch {
+        session: session.clone(),
+        keys: keys.clone(),
+        callback: states.clone(),
+        subs: HashMap::new(),
+    }));
+    let mut all_states = None;
+    match scoped {
+        // The UAVs within the watch radius at the start, from the scenario's start states
+        // (the world's tick-0 list): subscribed before the liveliness token, so in place
+        // when the run starts.
+        Some(scope) => {
+            let starts = sc_starts(&lock(uav).sc);
+            let first = if me < starts.len() { scope.first_watch(me, &starts) } else { vec![] };
+            lock(&watch).apply(&first, &[])?;
+            let mut u = lock(uav);
+            for j in first {
+                u.watched.insert(j, 0);
+                u.confirmed.insert(j);
+            }
+        }
+        None if !lock(uav).centralized => {
+            let cb = states.clone();
+            all_states = Some(declare(keys.state_all(), Box::new(move |s| cb(s))).await?);
+        }
+        // Centralized: the plan is all a UAV needs.
+        None => {}
+    }
     let nav = {
         let (uav, state_pub, wake, decide) = (uav.clone(), pubs.state.clone(), wake.clone(), decide_and_send.clone());
         move |s: Sample| {
-            let (msg, sooner) = {
+            let (msg, sooner, (add, drop)) = {
                 let mut u = lock(&uav);
                 let m = u.on_nav(&s.payload().to_bytes());
                 let sooner = u.pending.is_some_and(|(_, _, t)| t + u.wait < u.armed);
-                (m, sooner)
+                (m, sooner, std::mem::take(&mut u.resubscribe))
             };
+            // New subscriptions go out before the own state and control, on the same link:
+            // in place at the router before the world can start the next tick.
+            if !add.is_empty() || !drop.is_empty() {
+                if let Err(e) = lock(&watch).apply(&add, &drop) {
+                    tracing::warn!("subscribing to neighbours {add:?}: {e}");
+                }
+            }
             // The own state goes out before the decision, so that no neighbour waits on it.
             if let Some(m) = msg {
                 send_now(&state_pub, &m);
@@ -330,17 +450,6 @@ async fn subscribe(
             if sooner {
                 wake.notify_one();
             }
-        }
-    };
-    let states = {
-        let (uav, wake, decide) = (uav.clone(), wake.clone(), decide_and_send.clone());
-        let keys = keys.clone();
-        move |s: Sample| {
-            let from = keys.parse_index(s.key_expr().as_str(), "uav");
-            if lock(&uav).on_state(from, &s.payload().to_bytes()) {
-                wake.notify_one();
-            }
-            decide();
         }
     };
     let plans = {
@@ -361,15 +470,40 @@ async fn subscribe(
             }
         }
     };
-    let declare = |key: String, cb: Box<dyn Fn(Sample) + Send + Sync>| async move {
-        session.declare_subscriber(key).callback(cb).await.map_err(anyhow::Error::msg)
-    };
-    Ok(vec![
+    let mut subs = vec![
         declare(keys.nav(me), Box::new(nav)).await?,
-        declare(keys.state_all(), Box::new(states)).await?,
         declare(keys.plan(), Box::new(plans)).await?,
         declare(keys.ctl(), Box::new(ctl)).await?,
-    ])
+    ];
+    subs.extend(all_states);
+    Ok(subs)
+}
+
+/// The state callback, shared by every per-neighbour subscription.
+type StateCallback = Arc<dyn Fn(Sample) + Send + Sync>;
+
+/// Scoped: the UAV's subscriptions to its neighbours' states, one key each.
+struct Watch {
+    session: Session,
+    keys: Keys,
+    callback: StateCallback,
+    subs: HashMap<usize, Subscriber<()>>,
+}
+
+impl Watch {
+    /// Declares the subscriptions to `add` and drops those to `drop`. Blocking: called on
+    /// zenoh's receive thread, where zenoh holds no lock of its own.
+    fn apply(&mut self, add: &[usize], drop: &[usize]) -> Result<()> {
+        for j in drop {
+            self.subs.remove(j);
+        }
+        for &j in add {
+            let cb = self.callback.clone();
+            let sub = self.session.declare_subscriber(self.keys.state(j)).callback(move |s| cb(s)).wait();
+            self.subs.insert(j, sub.map_err(anyhow::Error::msg)?);
+        }
+        Ok(())
+    }
 }
 
 /// The agent's own task: what has no message behind it. The neighbour wait running out,

@@ -8,6 +8,7 @@ pub mod inject;
 pub mod plot;
 pub mod router;
 pub mod run;
+pub mod scale;
 pub mod solve;
 pub mod sweep;
 

@@ -14,7 +14,7 @@ use decswarm_net::zenoh::{
     handlers::FifoChannelHandler, pubsub::Publisher, pubsub::Subscriber, sample::Sample, Session,
 };
 use decswarm_net::{lock, publisher, send, Errors, Liveness};
-use decswarm_proto::{decode, ControlMsg, Ctl, Keys, MissionTick, Plan, SensorEstimate, WorldReport};
+use decswarm_proto::{decode, ControlMsg, Ctl, Keys, LinkCmd, MissionTick, Plan, SensorEstimate, WorldReport};
 use tokio::sync::Notify;
 
 use crate::fusion::FusionWorld;
@@ -41,6 +41,8 @@ pub trait MissionWorld {
     fn wants_plan(&self) -> bool {
         false
     }
+    /// A link fault, before the inputs of the tick it applies to.
+    fn link(&mut self, _cmd: &LinkCmd) {}
     /// Integrates (or scores) tick k with the answers (and the plan) that came. The
     /// report's `t`, and whether the run ends here.
     fn step(
@@ -74,6 +76,9 @@ impl MissionWorld for UavWorld {
     }
     fn wants_plan(&self) -> bool {
         UavWorld::wants_plan(self)
+    }
+    fn link(&mut self, cmd: &LinkCmd) {
+        UavWorld::link(self, cmd)
     }
     fn input_key(keys: &Keys, i: usize) -> String {
         keys.nav(i)
@@ -133,6 +138,8 @@ pub struct Driver<'a> {
     pub ctl: &'a CtlSub,
     pub live: &'a mut Liveness,
     pub errors: &'a mut Errors,
+    /// Link faults received, for the world to take before its next inputs.
+    pub links: Vec<LinkCmd>,
 }
 
 /// Where the world waits for a tick's answers.
@@ -170,6 +177,9 @@ impl Driver<'_> {
                 let mut inbox = lock(&wait.inbox);
                 inbox.expect_plan(world.wants_plan() && self.live.central_live());
                 inbox.open(k, &dead);
+            }
+            for cmd in std::mem::take(&mut self.links) {
+                world.link(&cmd);
             }
             for (i, bytes) in world.inputs(k, &dead) {
                 if let Err(e) = inputs[i].put(bytes).await {
@@ -294,7 +304,8 @@ impl Driver<'_> {
                     if let Ok(s) = s {
                         match decode::<Ctl>(&s.payload().to_bytes()) {
                             Ok(Ctl::Stop) => return true,
-                            Ok(Ctl::Start | Ctl::FaultsApplied { .. } | Ctl::Link(_)) => {}
+                            Ok(Ctl::Link(cmd)) => self.links.push(cmd),
+                            Ok(Ctl::Start | Ctl::FaultsApplied { .. }) => {}
                             Err(e) => self.errors.decode(&e),
                         }
                     }
@@ -306,7 +317,7 @@ impl Driver<'_> {
 
     /// Waits (at most 5 s) for the orchestrator to apply the faults due at tick k.
     async fn wait_for_faults(&mut self, k: u64) {
-        let (ctl, live, errors) = (self.ctl, &mut *self.live, &mut *self.errors);
+        let (ctl, live, errors, links) = (self.ctl, &mut *self.live, &mut *self.errors, &mut self.links);
         let _ = tokio::time::timeout(Duration::from_secs(5), async {
             loop {
                 tokio::select! {
@@ -315,7 +326,8 @@ impl Driver<'_> {
                         match decode::<Ctl>(&s.payload().to_bytes()) {
                             Ok(Ctl::FaultsApplied { tick }) if tick == k => return,
                             Ok(Ctl::FaultsApplied { .. }) => errors.stale(),
-                            Ok(Ctl::Start | Ctl::Stop | Ctl::Link(_)) => {}
+                            Ok(Ctl::Link(cmd)) => links.push(cmd),
+                            Ok(Ctl::Start | Ctl::Stop) => {}
                             Err(e) => errors.decode(&e),
                         }
                     }

@@ -46,8 +46,15 @@ pub async fn run(args: WorldArgs) -> Result<()> {
         }
     }
     let mut errors = decswarm_net::Errors::new(&keys, AgentId::WORLD);
-    let driver =
-        driver::Driver { session: &session, keys: &keys, sc: &sc, ctl: &ctl, live: &mut live, errors: &mut errors };
+    let driver = driver::Driver {
+        session: &session,
+        keys: &keys,
+        sc: &sc,
+        ctl: &ctl,
+        live: &mut live,
+        errors: &mut errors,
+        links: vec![],
+    };
     let r = match sc.mission {
         Mission::Formation | Mission::Tracking => {
             driver.run(uavs::UavWorld::new(&sc, setup.uav_starts, reply.goals.clone(), reply.observes.clone())).await

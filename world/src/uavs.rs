@@ -7,9 +7,13 @@ use std::collections::HashMap;
 use decswarm_core::ids::AgentId;
 use decswarm_core::kinematics::{step_noisy_cut, Control, ProcessNoise, UavParams, UavState};
 use decswarm_core::scenario::{Mission, Scenario, TrackFusion};
+use decswarm_core::scope::Scope;
 use decswarm_core::sensor::{row_major, SensorNoise};
 use decswarm_core::target::TargetModel;
-use decswarm_proto::{ControlMsg, Measurement, MissionTick, Nav, Separation, TargetRow, TrackRecord, TrackRow, UavRow};
+use decswarm_net::LinkFilter;
+use decswarm_proto::{
+    ControlMsg, LinkCmd, Measurement, MissionTick, Nav, NavScope, Separation, TargetRow, TrackRecord, TrackRow, UavRow,
+};
 use nalgebra::{DVector, Vector2};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -101,6 +105,13 @@ pub struct UavWorld {
     /// The safety layer is on: a UAV whose control did not come brakes (the watchdog the
     /// guarantee assumes), and the noise draws are cut at this many σ.
     safety_cut: Option<f64>,
+    /// The neighbour-scoped exchange: the navigation names each UAV's neighbours in range.
+    scope: Option<Scope>,
+    /// Scoped: each UAV's receive filter, the same as its own (the link faults it has), so
+    /// that its use radius follows the nearest UAV it hears.
+    links: Vec<LinkFilter>,
+    /// Whether any link fault was ever applied (else every UAV hears every other).
+    faulty: bool,
 }
 
 impl UavWorld {
@@ -125,6 +136,9 @@ impl UavWorld {
             targets,
             wants_plan: sc.mission == Mission::Tracking && sc.track_fusion() == TrackFusion::Central,
             safety_cut: sc.safety.on().then_some(sc.safety.noise_sigmas),
+            scope: Scope::of(sc),
+            links: (0..n).map(|i| LinkFilter::new(AgentId::uav(i), sc.seed)).collect(),
+            faulty: false,
         }
     }
 
@@ -153,10 +167,27 @@ impl UavWorld {
         self.targets.as_ref().map_or(0, |t| t.model.dim())
     }
 
+    /// A link fault, as every UAV's filter takes it.
+    pub fn link(&mut self, cmd: &LinkCmd) {
+        for f in self.links.iter_mut() {
+            self.faulty |= f.apply(cmd);
+        }
+    }
+
     /// Tick k's navigation for every live UAV: its true state, and (tracking) a draw of
     /// its sensor's measurement of each target it measures.
     pub fn navs(&mut self, k: u64, dead: &[bool]) -> Vec<(usize, Nav)> {
         let mut out = Vec::with_capacity(self.n());
+        let mut lists = self.scope.map(|s| {
+            let live: Vec<Option<UavState>> = self.states.iter().zip(dead).map(|(s, &d)| (!d).then_some(*s)).collect();
+            let links = &self.links;
+            let hears = |i: usize, j: usize, t: u64| links[i].allow(AgentId::uav(j), t);
+            if self.faulty {
+                s.lists(k, &live, &hears)
+            } else {
+                s.lists(k, &live, &|_, _, _| true)
+            }
+        });
         for i in (0..self.n()).filter(|&i| !dead[i]) {
             let s = self.states[i];
             let mut meas = vec![];
@@ -168,7 +199,11 @@ impl UavWorld {
                     meas.push(Measurement { target: j, z: [z[0], z[1]], r: row_major(&r) });
                 }
             }
-            out.push((i, Nav { tick: k, state: [s.x, s.y, s.v, s.heading], meas }));
+            let scope = lists.as_mut().map(|l| {
+                let l = std::mem::take(&mut l[i]);
+                NavScope { near: l.near, watch: l.watch }
+            });
+            out.push((i, Nav { tick: k, state: [s.x, s.y, s.v, s.heading], meas, scope }));
         }
         out
     }

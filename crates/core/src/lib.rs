@@ -15,6 +15,7 @@
 //! - [`fusion`]: fusion rules as pure functions of own and neighbour estimates.
 //! - [`fusion_node`]: one sensor's filter and exchange, as a pure state machine.
 //! - [`nbo`]: the NBO cost, its analytic gradient and the PANOC solver.
+//! - [`scope`]: which neighbours' states a UAV must hear (neighbour-scoped exchange).
 
 pub mod formation;
 pub mod fusion;
@@ -26,6 +27,7 @@ pub mod kinematics;
 pub mod nbo;
 pub mod safety;
 pub mod scenario;
+pub mod scope;
 pub mod sensor;
 pub mod target;
 

@@ -371,6 +371,14 @@ impl Filter {
         Filter { kin: *kin, d: min_separation, noise_margin, drift, method: SafetyMethod::Fallback }
     }
 
+    /// Two UAVs farther apart than this at the start of a tick cannot bring their fallbacks
+    /// within `min_separation` (with the noise margin): each flies at most a tick at v_max
+    /// and brakes to a stop. UAVs farther apart need not hear each other for the layer.
+    pub fn interaction_radius(&self) -> f64 {
+        let longest = self.kin.v_max * self.kin.dt + braking_distance_at(self.kin.v_max, f64::INFINITY, &self.kin);
+        2.0 * longest + self.d + self.noise_margin
+    }
+
     /// The same filter with another method.
     pub fn with_method(self, method: SafetyMethod) -> Filter {
         Filter { method, ..self }

@@ -397,7 +397,28 @@ pub struct Scenario {
     pub fusion: FusionSection,
     /// The safety layer (off unless `min_separation` > 0).
     pub safety: SafetySection,
+    /// How the UAVs exchange their states.
+    pub net: NetSection,
     pub faults: Vec<Fault>,
+}
+
+/// `[net]`: the state exchange.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NetSection {
+    pub state_scope: StateScope,
+}
+
+/// `net.state_scope`: which other UAVs' states a UAV subscribes to.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StateScope {
+    /// Only those that can change its control, and those that may within a tick
+    /// ([`crate::scope`]): the default.
+    #[default]
+    Near,
+    /// Every other UAV's (N − 1 deliveries per UAV and tick), for comparison.
+    All,
 }
 
 impl Default for Scenario {
@@ -418,6 +439,7 @@ impl Default for Scenario {
             tracking: TrackingSection::default(),
             fusion: FusionSection::default(),
             safety: SafetySection::default(),
+            net: NetSection::default(),
             faults: vec![],
         }
     }

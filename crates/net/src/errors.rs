@@ -36,11 +36,16 @@ impl Errors {
     pub fn malformed(&mut self) {
         self.counts.add_malformed();
     }
+    /// Counts `n` waits that ran out on a neighbour whose new subscription had not delivered.
+    pub fn late(&mut self, n: u64) {
+        self.counts.late = self.counts.late.saturating_add(n);
+    }
     /// Adds counts gathered elsewhere (a callback's own tally).
     pub fn add(&mut self, d: &ErrorReport) {
         self.counts.malformed = self.counts.malformed.saturating_add(d.malformed);
         self.counts.version = self.counts.version.saturating_add(d.version);
         self.counts.stale = self.counts.stale.saturating_add(d.stale);
+        self.counts.late = self.counts.late.saturating_add(d.late);
     }
     /// Sends the counts if they changed and the last report is 100 ms old (or `force`).
     pub async fn report(&mut self, session: &Session, force: bool) {

@@ -15,12 +15,24 @@ pub struct Measurement {
 }
 
 /// `uav/<i>/nav`: UAV i's own state at tick k, and what its sensor saw (tracking): one
-/// measurement of each target it measures (`tracking.measure`).
+/// measurement of each target it measures (`tracking.measure`). With the neighbour-scoped
+/// exchange, also which UAVs are within its range (`decswarm_core::scope`): the world plays
+/// the radio.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Nav {
     pub tick: u64,
     pub state: WireState,
     pub meas: Vec<Measurement>,
+    pub scope: Option<NavScope>,
+}
+
+/// The live UAVs within UAV i's use radius at the tick, whose states it waits for and may
+/// use (`near`), and within its watch radius, to which it must be subscribed (`watch`, a
+/// superset); both ascending, neither holding i.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct NavScope {
+    pub near: Vec<u32>,
+    pub watch: Vec<u32>,
 }
 
 /// A target estimate (x̂ and row-major P) as UAVs share it when tracking.
@@ -334,9 +346,21 @@ impl Measurement {
 }
 
 impl Nav {
-    /// Finite state and measurements.
-    pub fn valid(&self) -> bool {
-        finite(&self.state) && self.meas.len() <= MAX_ITEMS && self.meas.iter().all(Measurement::valid)
+    /// Finite state and measurements; lists of UAVs below `n`, other than `me`, ascending,
+    /// and near within watch.
+    pub fn valid(&self, me: usize, n: usize) -> bool {
+        finite(&self.state)
+            && self.meas.len() <= MAX_ITEMS
+            && self.meas.iter().all(Measurement::valid)
+            && self.scope.as_ref().is_none_or(|s| s.valid(me, n))
+    }
+}
+
+impl NavScope {
+    fn valid(&self, me: usize, n: usize) -> bool {
+        let ok =
+            |l: &[u32]| l.windows(2).all(|w| w[0] < w[1]) && l.iter().all(|&j| (j as usize) < n && j as usize != me);
+        ok(&self.near) && ok(&self.watch) && self.near.iter().all(|j| self.watch.binary_search(j).is_ok())
     }
 }
 
@@ -413,6 +437,10 @@ pub struct ErrorReport {
     pub version: u64,
     /// Decoded, but claimed a tick far from the current one.
     pub stale: u64,
+    /// Not a dropped message: a UAV had to wait for a neighbour's state before its
+    /// subscription to it had delivered anything (scoped exchange), so that state may have
+    /// been missed. The design makes this 0; a count shows where it did not hold.
+    pub late: u64,
 }
 
 impl ErrorReport {

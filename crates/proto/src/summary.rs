@@ -76,6 +76,10 @@ pub struct Summary {
     pub decode_errors: u64,
     /// Per process (`uav-3`, `orchestrator`), only those that dropped any.
     pub decode_errors_by_process: BTreeMap<String, u64>,
+    /// Neighbour-scoped exchange: waits that ran out on a neighbour whose subscription had
+    /// not delivered yet (`ErrorReport::late`). 0 by design.
+    #[serde(default)]
+    pub late_subscriptions: u64,
     pub startup_s: f64,
     pub wall_s: f64,
     pub ticks_per_s: f64,

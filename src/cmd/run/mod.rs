@@ -566,11 +566,17 @@ impl Orchestrator<'_> {
         match decode::<ErrorReport>(&s.payload().to_bytes()) {
             Ok(r) => {
                 let name = who.to_string();
-                let before = self.agent_errors.get(&name).map(|e| e.total()).unwrap_or(0);
+                let (before, late) = self.agent_errors.get(&name).map(|e| (e.total(), e.late)).unwrap_or((0, 0));
                 if r.total() > before {
                     let ev = json!({"event": "decode_errors", "agent": name, "tick": self.st.ticks, "new": r.total() - before,
                         "malformed": r.malformed, "version": r.version, "stale": r.stale});
                     self.out.event(&ev)?;
+                }
+                if r.late > late {
+                    let ev = json!({"event": "late_subscription", "agent": name, "tick": self.st.ticks, "new": r.late - late});
+                    self.out.event(&ev)?;
+                }
+                if r.total() > before || r.late > late {
                     self.agent_errors.insert(name, r);
                 }
             }

@@ -178,6 +178,7 @@ pub fn summary(sc: &Scenario, st: &Stats, e: Ending) -> Summary {
         safety_interventions: st.interventions,
         decode_errors: e.own_errors.total() + e.agent_errors.values().map(|x| x.total()).sum::<u64>(),
         decode_errors_by_process: by_process,
+        late_subscriptions: e.agent_errors.values().map(|x| x.late).sum(),
         startup_s: e.startup_s,
         wall_s: e.wall_s,
         ticks_per_s: if e.ticking_s > 0.0 { st.ticks as f64 / e.ticking_s } else { 0.0 },

@@ -1,0 +1,321 @@
+//! Neighbour-scoped state exchange: which other UAVs a UAV must hear at a tick, and which
+//! it must already be subscribed to so that it never misses one.
+//!
+//! A UAV's decision depends on another UAV only through the NBO collision term (zero beyond
+//! `d_coll + smoothing`) and the safety layer. Over the horizon's H steps two UAVs close by
+//! at most 2·v_max·H·dt, so a UAV farther than the *reach*
+//! `R = 2·v_max·H·dt + d_coll + smoothing` cannot change the other's control: the joint
+//! problem separates. The *use* radius of UAV i is what its neighbourhood takes, capped at
+//! the reach:
+//!
+//! - `nearest` (the thesis): every UAV within the nearest one's distance plus
+//!   `d_coll + smoothing` (ours), so that a nearest one lost on a faulty link leaves the
+//!   next ones;
+//! - a radius r: r;
+//! - `inf`: the reach;
+//!
+//! and, with the safety layer on, at least the distance within which two fallbacks can meet.
+//!
+//! The *watch* radius of i towards j adds what the `LEAD` = 2 ticks can change: over ticks
+//! k → k + 2 a UAV flying at v moves at most b = (v + min(v + f_max·dt + δv, v_max))·dt
+//! plus the position noise (both noises cut at 6 σ, δv the speed noise's), so the pair's
+//! distance changes by at most b_i + b_j. The nearest neighbourhood's use radius follows
+//! the nearest UAV that i *hears* at tick t (a link fault may hide the nearest of all; the
+//! faults are deterministic, so known for t = k, k + 1, k + 2); with m_t that one, by
+//! positions at k, the nearest heard at t is no farther than d_{i,m_t} + b_i + b_{m_t}. A
+//! UAV within use at tick k + 1 or k + 2 was within watch at tick k: the UAV subscribes to
+//! it on tick k's navigation, two ticks before it must wait for it. That is the design's
+//! guarantee against a subscription declared late. What it cannot foresee is a link fault
+//! injected while the run goes; a UAV then leaves out, for that one tick, a near neighbour
+//! it had not subscribed to before the tick (the same in every repetition), and
+//! `ErrorReport::late` counts it.
+
+use crate::kinematics::{ProcessNoise, UavParams, UavState};
+use crate::nbo::NboWeights;
+use crate::scenario::{ControlMode, Neighbourhood, Scenario, StateScope};
+
+/// The scope of one run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Scope {
+    /// Beyond this, no UAV can change another's control (m).
+    pub reach: f64,
+    /// The nearest neighbourhood's slack beyond the nearest one (m).
+    pub slack: f64,
+    pub neighbourhood: Neighbourhood,
+    /// The safety layer's interaction distance (0 when it is off).
+    pub safety: f64,
+    kin: UavParams,
+    /// Position noise over two ticks, cut at 6 σ (m).
+    noise2: f64,
+    /// Speed noise of one tick, cut at 6 σ (m/s).
+    speed_noise: f64,
+}
+
+/// One UAV's lists at a tick: the UAVs it must hear (`near`) and those it must be
+/// subscribed to (`watch`, a superset), both ascending.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Lists {
+    pub near: Vec<u32>,
+    pub watch: Vec<u32>,
+}
+
+/// How many ticks ahead of needing a UAV's state a UAV subscribes to it.
+pub const LEAD: u64 = 2;
+
+impl Scope {
+    /// The scope of a run, or None when its UAVs exchange states all to all (`[net]
+    /// state_scope = "all"`) or none (centralized: the centre hears every UAV, and the UAVs
+    /// take its plan).
+    pub fn of(sc: &Scenario) -> Option<Scope> {
+        if sc.net.state_scope == StateScope::All || sc.control == ControlMode::Centralized {
+            return None;
+        }
+        let kin = sc.kinematics();
+        let w = sc.nbo.weights();
+        let n: &ProcessNoise = &sc.uav.noise;
+        Some(Scope {
+            reach: reach(&kin, &w),
+            slack: w.d_coll + w.smoothing,
+            neighbourhood: sc.nbo.neighbourhood_radius,
+            safety: sc.safety_filter().map_or(0.0, |f| f.interaction_radius()),
+            kin,
+            noise2: LEAD as f64 * 6.0 * n.x.hypot(n.y),
+            speed_noise: 6.0 * n.speed,
+        })
+    }
+
+    /// The use radius of a UAV whose nearest neighbour it hears is `nearest` metres away.
+    pub fn use_radius(&self, nearest: f64) -> f64 {
+        let wanted = match self.neighbourhood {
+            Neighbourhood::Nearest => nearest + self.slack,
+            Neighbourhood::Radius(r) => r,
+            Neighbourhood::All => f64::INFINITY,
+        };
+        wanted.min(self.reach).max(self.safety)
+    }
+
+    /// How far a UAV at speed `v` can get in `LEAD` ticks.
+    pub fn ahead(&self, v: f64) -> f64 {
+        let k = &self.kin;
+        let mut v = v.clamp(0.0, k.v_max);
+        let mut r = self.noise2;
+        for _ in 0..LEAD {
+            r += v * k.dt;
+            v = (v + k.f_max * k.dt + self.speed_noise).min(k.v_max);
+        }
+        r
+    }
+
+    /// Every UAV's lists at tick `tick`, from the live UAVs' states (`None`: dead, in no
+    /// list and given none). `hears(i, j, t)`: whether UAV i receives UAV j's state of tick
+    /// t (the link faults; deterministic, so known ahead). The nearest neighbourhood's use
+    /// radius is the nearest one i *hears*, so that a UAV whose nearest is cut off takes
+    /// the next, as with the all-to-all exchange.
+    pub fn lists(
+        &self,
+        tick: u64,
+        states: &[Option<UavState>],
+        hears: &dyn Fn(usize, usize, u64) -> bool,
+    ) -> Vec<Lists> {
+        let n = states.len();
+        let b: Vec<f64> = states.iter().map(|s| s.map_or(0.0, |s| self.ahead(s.v))).collect();
+        let nearest = matches!(self.neighbourhood, Neighbourhood::Nearest);
+        let mut out = vec![Lists::default(); n];
+        let mut d = vec![f64::INFINITY; n];
+        let mut order: Vec<usize> = Vec::with_capacity(n);
+        for i in 0..n {
+            let Some(p) = states[i] else { continue };
+            let mut first = None::<usize>;
+            for (j, q) in states.iter().enumerate() {
+                d[j] = match q {
+                    Some(q) if j != i => (p.x - q.x).hypot(p.y - q.y),
+                    _ => f64::INFINITY,
+                };
+                if d[j].is_finite() && first.is_none_or(|f| d[j] < d[f]) {
+                    first = Some(j);
+                }
+            }
+            // (now, the most it can grow to within the lead)
+            let (u, grow) = if !nearest {
+                let u = self.use_radius(f64::INFINITY);
+                (u, u)
+            } else {
+                // The nearest one heard at each tick of the lead: the nearest of all unless
+                // a link fault hides it.
+                let mut sorted = false;
+                let (mut u, mut grow) = (self.use_radius(f64::INFINITY), 0.0f64);
+                for t in tick..=tick + LEAD {
+                    let m = match first {
+                        Some(f) if hears(i, f, t) => Some(f),
+                        Some(_) => {
+                            if !sorted {
+                                order.clear();
+                                order.extend((0..n).filter(|&j| d[j].is_finite()));
+                                order.sort_unstable_by(|&a, &c| d[a].total_cmp(&d[c]).then(a.cmp(&c)));
+                                sorted = true;
+                            }
+                            order.iter().copied().find(|&j| hears(i, j, t))
+                        }
+                        None => None,
+                    };
+                    let (now, later) = match m {
+                        Some(m) => (self.use_radius(d[m]), self.use_radius(d[m] + b[i] + b[m])),
+                        None => (self.use_radius(f64::INFINITY), self.use_radius(f64::INFINITY)),
+                    };
+                    if t == tick {
+                        u = now;
+                    }
+                    grow = grow.max(later);
+                }
+                (u, grow)
+            };
+            let l = &mut out[i];
+            for (j, &dj) in d.iter().enumerate() {
+                if dj <= grow + b[i] + b[j] {
+                    l.watch.push(j as u32);
+                    if dj <= u {
+                        l.near.push(j as u32);
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// A UAV's first watch list, before it has any navigation: every UAV within the reach
+    /// (or the safety layer's radius) and the lead's margins of the start states, so that
+    /// a link fault at tick 0 finds the next nearest subscribed too.
+    pub fn first_watch(&self, me: usize, starts: &[UavState]) -> Vec<usize> {
+        let r = self.reach.max(self.safety);
+        let p = starts[me];
+        let b = |s: &UavState| self.ahead(s.v);
+        (0..starts.len()).filter(|&j| j != me && p.dist(&starts[j]) <= r + b(&p) + b(&starts[j])).collect()
+    }
+}
+
+/// The horizon's reach: two UAVs farther apart than this cannot meet within the collision
+/// term's support over H steps.
+pub fn reach(kin: &UavParams, w: &NboWeights) -> f64 {
+    2.0 * kin.v_max * w.horizon as f64 * kin.dt + w.d_coll + w.smoothing
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn at(x: f64, y: f64, v: f64) -> Option<UavState> {
+        Some(UavState { x, y, v, heading: 0.0 })
+    }
+
+    #[test]
+    fn the_default_reach_is_151_m() {
+        let s = Scope::of(&Scenario::default()).unwrap();
+        assert!((s.reach - 151.0).abs() < 1e-9, "{}", s.reach);
+        assert!((s.ahead(20.0) - 20.0 - s.noise2).abs() < 1e-9);
+        assert!((s.ahead(0.0) - 1.4 - s.noise2).abs() < 1e-9, "from rest: 0, then 2.5 + 0.3 m/s");
+        let mut all = Scenario::default();
+        all.net.state_scope = StateScope::All;
+        assert_eq!(Scope::of(&all), None);
+    }
+
+    /// Whatever the UAVs do within their kinematics, a UAV within use at tick k + 1 or
+    /// k + 2 was within watch at tick k: random swarms, every UAV flying its speed for a
+    /// tick in a random direction, changing speed by up to f_max·dt, and flying again; the
+    /// position noise at its cut; each neighbourhood, with and without the safety layer.
+    #[test]
+    fn a_uav_in_use_within_two_ticks_is_watched_now() {
+        let mut rng = ChaCha8Rng::seed_from_u64(15);
+        for neighbourhood in [Neighbourhood::Nearest, Neighbourhood::Radius(60.0), Neighbourhood::All] {
+            for safety in [0.0, 5.0] {
+                let mut sc = Scenario::default();
+                sc.nbo.neighbourhood_radius = neighbourhood;
+                sc.safety.min_separation = safety;
+                let s = Scope::of(&sc).unwrap();
+                let kin = sc.kinematics();
+                let cut = 6.0 * sc.uav.noise.x.hypot(sc.uav.noise.y);
+                let dv_noise = 6.0 * sc.uav.noise.speed;
+                let fly = |rng: &mut ChaCha8Rng, st: &[Option<UavState>]| -> Vec<Option<UavState>> {
+                    st.iter()
+                        .map(|p| {
+                            let p = p.unwrap();
+                            let a = rng.random_range(0.0..std::f64::consts::TAU);
+                            let e = rng.random_range(0.0..std::f64::consts::TAU);
+                            let dv = if rng.random_bool(0.5) {
+                                kin.f_max * kin.dt + dv_noise
+                            } else {
+                                rng.random_range(-1.0..1.0) * kin.f_max * kin.dt
+                            };
+                            Some(UavState {
+                                x: p.x + p.v * kin.dt * a.cos() + cut * e.cos(),
+                                y: p.y + p.v * kin.dt * a.sin() + cut * e.sin(),
+                                v: (p.v + dv).clamp(0.0, kin.v_max),
+                                heading: 0.0,
+                            })
+                        })
+                        .collect()
+                };
+                for _ in 0..150 {
+                    let n = rng.random_range(2..40);
+                    let side = rng.random_range(50.0..600.0);
+                    let now: Vec<Option<UavState>> = (0..n)
+                        .map(|_| {
+                            let v = if rng.random_bool(0.3) { kin.v_max } else { rng.random_range(0.0..kin.v_max) };
+                            at(rng.random_range(0.0..side), rng.random_range(0.0..side), v)
+                        })
+                        .collect();
+                    let next = fly(&mut rng, &now);
+                    let after = fly(&mut rng, &next);
+                    let all = |_: usize, _: usize, _: u64| true;
+                    let a = s.lists(0, &now, &all);
+                    for (label, later) in [("k + 1", s.lists(1, &next, &all)), ("k + 2", s.lists(2, &after, &all))] {
+                        for i in 0..n {
+                            for j in &later[i].near {
+                                assert!(
+                                    a[i].watch.contains(j),
+                                    "{neighbourhood:?}, safety {safety}: {j} near {i} at {label}, not watched at k"
+                                );
+                            }
+                            assert!(later[i].near.iter().all(|j| later[i].watch.contains(j)));
+                            assert!(!later[i].near.contains(&(i as u32)));
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_nearest_is_always_near_within_the_reach_and_a_dead_uav_in_no_list() {
+        let s = Scope::of(&Scenario::default()).unwrap();
+        let st = vec![at(0.0, 0.0, 0.0), at(100.0, 0.0, 0.0), None, at(400.0, 0.0, 0.0), at(105.0, 0.0, 0.0)];
+        let l = s.lists(0, &st, &|_, _, _| true);
+        assert_eq!(l[0].near, vec![1, 4], "the nearest at 100 m, and 4 at 105 m within 11 m of it");
+        assert_eq!(l[3].near, Vec::<u32>::new(), "the nearest is 295 m away, beyond the 151-m reach: alone");
+        assert!(l[2].watch.is_empty() && l.iter().all(|x| !x.watch.contains(&2)));
+        // At rest a UAV watches little beyond what it uses.
+        assert_eq!(l[0].watch, vec![1, 4]);
+    }
+
+    /// A link fault known ahead (its loss draws, or a link down) hides the nearest: the use
+    /// radius follows the nearest one heard at that tick, and the watch list holds it two
+    /// ticks before.
+    #[test]
+    fn the_use_radius_follows_the_nearest_one_heard() {
+        let s = Scope::of(&Scenario::default()).unwrap();
+        let st = vec![at(0.0, 0.0, 0.0), at(20.0, 0.0, 0.0), at(70.0, 0.0, 0.0), at(140.0, 0.0, 0.0)];
+        // 0 stops hearing 1 from tick 2 on.
+        let cut = |i: usize, j: usize, t: u64| !(i == 0 && j == 1 && t >= 2);
+        let l = s.lists(0, &st, &cut);
+        assert_eq!(l[0].near, vec![1], "tick 0: the nearest heard is 1");
+        assert!(
+            l[0].watch.contains(&2) && !l[0].watch.contains(&3),
+            "2 is the nearest heard at tick 2: {:?}",
+            l[0].watch
+        );
+        let l = s.lists(2, &st, &cut);
+        assert_eq!(l[0].near, vec![1, 2], "tick 2: 1 is not heard; 2 at 70 m is, and 1 is within its 81 m");
+        assert_eq!(s.lists(0, &st, &|_, _, _| true)[0].watch, vec![1], "without the fault 2 is too far to watch");
+    }
+}

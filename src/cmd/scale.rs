@@ -1,0 +1,262 @@
+//! `decswarm scale`: ticks/s against the number of UAVs, the neighbour-scoped exchange
+//! against the all-to-all one, each next to its protocol floor (`decswarm echo`, all to all
+//! and with the scoped run's mean watch list), as a table, `scale.csv` and a figure.
+//!
+//! Each N flies formation-circle.toml's mission at the same density: N UAVs start in a box
+//! of side 30·√N m (15 m apart) and fly to a circle of that radius (ours; 9 UAVs keep the
+//! launch file's 100 m box and r = 50 m). Every run is lockstep, to arrival or `--max-ticks`.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use decswarm_core::scenario::Scenario;
+use decswarm_core::scope::Scope;
+use decswarm_core::UavState;
+use decswarm_plot::{Chart, Point, Series, Style};
+
+use super::CmdError;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// The swarm sizes, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "9,30,100,300")]
+    uavs: Vec<usize>,
+    /// Runs per size and exchange (seeds 1, 2, …).
+    #[arg(long, default_value_t = 3)]
+    reps: u64,
+    /// A run ends at arrival or after this many ticks.
+    #[arg(long, default_value_t = 300)]
+    max_ticks: u64,
+    /// Where the runs and scale.csv go.
+    #[arg(long, default_value = "results/scale")]
+    out: PathBuf,
+    /// The figure's path without extension (PNG and SVG), e.g. docs/figures/ticks-vs-n.
+    #[arg(long)]
+    figure: Option<PathBuf>,
+    /// The scenario the swarm flies.
+    #[arg(long, default_value = "launch/formation-circle.toml")]
+    scenario: PathBuf,
+}
+
+/// One run's figures.
+struct Measured {
+    ticks_per_s: f64,
+    t_c_cpu_ms: f64,
+    mean_watch: f64,
+    late: u64,
+}
+
+pub fn run(args: Args) -> Result<(), CmdError> {
+    if args.uavs.iter().any(|&n| !(2..=1000).contains(&n)) || args.reps == 0 {
+        return Err(CmdError::input("--uavs must lie in [2, 1000] and --reps be at least 1"));
+    }
+    let text = std::fs::read_to_string(&args.scenario)
+        .map_err(|e| CmdError::input(format!("cannot read {}: {e}", args.scenario.display())))?;
+    Scenario::from_toml_str(&text).map_err(|e| CmdError::input(format!("{}: {e}", args.scenario.display())))?;
+    std::fs::create_dir_all(&args.out)?;
+    let exe = std::env::current_exe()?;
+    let mut csv = String::from("uavs,exchange,rep,ticks_per_s,t_c_cpu_ms,mean_watch,late_subscriptions\n");
+    // (N, exchange) → the reps' ticks/s; and the T_c of the scoped runs.
+    let mut rows: Vec<(usize, &str, Vec<f64>)> = vec![];
+    let mut tc: Vec<(usize, Vec<f64>)> = vec![];
+    let mut lines = vec![];
+    for &n in &args.uavs {
+        let mut per: Vec<(&str, Vec<Measured>)> = vec![];
+        for exchange in ["near", "all"] {
+            let mut v = vec![];
+            for rep in 0..args.reps {
+                let dir = args.out.join(format!("n{n}-{exchange}-{rep}"));
+                let m = one_run(&exe, &args, n, exchange, rep, &dir)
+                    .map_err(|e| CmdError { message: format!("{n} UAVs, {exchange}, rep {rep}: {e:#}"), code: 1 })?;
+                csv += &format!(
+                    "{n},{exchange},{rep},{:.3},{:.5},{:.2},{}\n",
+                    m.ticks_per_s, m.t_c_cpu_ms, m.mean_watch, m.late
+                );
+                v.push(m);
+            }
+            per.push((exchange, v));
+        }
+        // The floors: the protocol alone, all to all and with the scoped runs' watch lists.
+        let watch = mean(&per[0].1.iter().map(|m| m.mean_watch).collect::<Vec<_>>());
+        let k = (watch.round() as usize).clamp(1, n - 1);
+        let mut floors: Vec<(&str, Vec<f64>)> = vec![("echo, scoped", vec![]), ("echo, all", vec![])];
+        for rep in 0..args.reps {
+            for (f, scope) in floors.iter_mut().zip([k, 0]) {
+                let t = echo(&exe, n, scope).map_err(|e| CmdError { message: format!("echo {n}: {e:#}"), code: 1 })?;
+                csv += &format!("{n},{},{rep},{t:.3},,,\n", f.0.replace(", ", "-"));
+                f.1.push(t);
+            }
+        }
+        let tps = |i: usize| per[i].1.iter().map(|m| m.ticks_per_s).collect::<Vec<f64>>();
+        let (near, all) = (tps(0), tps(1));
+        let tcs: Vec<f64> = per[0].1.iter().map(|m| m.t_c_cpu_ms).collect();
+        let late: u64 = per.iter().flat_map(|p| &p.1).map(|m| m.late).sum();
+        lines.push(format!(
+            "| {n} | {} | {} | {:.2} × | {} ({k} states) | {} | {:.3} | {watch:.1} | {late} |",
+            span(&near),
+            span(&all),
+            median(&near) / median(&all),
+            span(&floors[0].1),
+            span(&floors[1].1),
+            median(&tcs),
+        ));
+        rows.push((n, "scoped", near));
+        rows.push((n, "all to all", all));
+        rows.push((n, "echo, scoped", floors[0].1.clone()));
+        rows.push((n, "echo, all", floors[1].1.clone()));
+        tc.push((n, tcs));
+    }
+    std::fs::write(args.out.join("scale.csv"), &csv)?;
+    println!("| UAVs | scoped ticks/s | all-to-all ticks/s | ratio | echo scoped | echo all | T_c CPU (ms) | mean watch | late |");
+    println!("|---|---|---|---|---|---|---|---|---|");
+    for l in &lines {
+        println!("{l}");
+    }
+    println!("medians [min–max] of {} runs each; {}", args.reps, args.out.join("scale.csv").display());
+    if let (Some(a), Some(b)) = (tc.first(), tc.last()) {
+        if a.0 != b.0 {
+            println!("T_c (CPU) ratio, {} to {} UAVs: {:.2}", b.0, a.0, median(&b.1) / median(&a.1));
+        }
+    }
+    if let Some(stem) = &args.figure {
+        let series = ["scoped", "all to all", "echo, scoped", "echo, all"]
+            .iter()
+            .enumerate()
+            .map(|(i, label)| {
+                let points = rows
+                    .iter()
+                    .filter(|r| r.1 == *label)
+                    .map(|r| {
+                        let (lo, hi) = (min(&r.2), max(&r.2));
+                        Point { x: r.0 as f64, y: median(&r.2), sd: (hi - lo) / 2.0 }
+                    })
+                    .collect();
+                let style = if i < 2 { Style::LineMarkers } else { Style::Dashed };
+                Series { color: Some(i % 2), ..Series::new(*label, style, points) }
+            })
+            .collect();
+        let chart = Chart {
+            title: "Lockstep ticks/s against the number of UAVs".into(),
+            x_label: "UAVs".into(),
+            y_label: "ticks/s (median; bars: half the range)".into(),
+            series,
+            log_y: true,
+            legend: true,
+            ..Chart::default()
+        };
+        if let Some(p) = stem.parent() {
+            std::fs::create_dir_all(p)?;
+        }
+        let (png, _) =
+            decswarm_plot::draw(&chart, stem).map_err(|e| CmdError { message: format!("{e:#}"), code: 1 })?;
+        println!("figure {}", png.display());
+    }
+    Ok(())
+}
+
+fn one_run(exe: &Path, args: &Args, n: usize, exchange: &str, rep: u64, dir: &Path) -> anyhow::Result<Measured> {
+    let _ = std::fs::remove_dir_all(dir);
+    let mut c = Command::new(exe);
+    c.arg("run").arg(&args.scenario).arg("--out").arg(dir);
+    let mut set = |kv: String| {
+        c.arg("--set").arg(kv);
+    };
+    set(format!("uav.count={n}"));
+    set(format!("seed={}", rep + 1));
+    set(format!("max_ticks={}", args.max_ticks));
+    set(format!("net.state_scope=\"{exchange}\""));
+    if n > 9 {
+        let side = 30.0 * (n as f64).sqrt();
+        set(format!("uav.start={{ center = [0.0, 0.0], size = [{side:.1}, {side:.1}], min_separation = 15.0 }}"));
+        set(format!("formation.radius={side:.1}"));
+    }
+    let o = c.output()?;
+    anyhow::ensure!(o.status.success(), "decswarm run failed: {}", String::from_utf8_lossy(&o.stderr));
+    let s: decswarm_proto::Summary = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json"))?)?;
+    let mean_watch = if exchange == "near" { mean_watch(dir)? } else { (n - 1) as f64 };
+    // The per-tick rows are what a scale run is about only for this table: drop the MCAP.
+    let _ = std::fs::remove_file(dir.join("run.mcap"));
+    Ok(Measured {
+        ticks_per_s: s.ticks_per_s,
+        t_c_cpu_ms: s.t_c_cpu_ms.unwrap_or(f64::NAN),
+        mean_watch,
+        late: s.late_subscriptions,
+    })
+}
+
+/// The mean length of a UAV's watch list over a scoped run, from its ticks.csv and its
+/// scenario (the world's lists, recomputed from the states to the printed digit).
+fn mean_watch(dir: &Path) -> anyhow::Result<f64> {
+    let sc =
+        Scenario::from_toml_str(&std::fs::read_to_string(dir.join("scenario.toml"))?).map_err(anyhow::Error::msg)?;
+    let scope = Scope::of(&sc).ok_or_else(|| anyhow::anyhow!("the run is not scoped"))?;
+    let text = std::fs::read_to_string(dir.join("ticks.csv"))?;
+    let mut ticks: std::collections::BTreeMap<u64, Vec<Option<UavState>>> = Default::default();
+    for line in text.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let (Some(k), Some(id)) =
+            (f.first().and_then(|k| k.parse().ok()), f.get(2).and_then(|a| a.strip_prefix("uav-")))
+        else {
+            continue;
+        };
+        let id: usize = id.parse()?;
+        let num = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
+        let v = ticks.entry(k).or_insert_with(|| vec![None; sc.uav.count]);
+        if id < v.len() {
+            v[id] = Some(UavState { x: num(3), y: num(4), v: num(5), heading: num(6) });
+        }
+    }
+    let (mut sum, mut count) = (0usize, 0usize);
+    for (k, states) in &ticks {
+        for l in
+            scope.lists(*k, states, &|_, _, _| true).iter().zip(states).filter(|(_, s)| s.is_some()).map(|(l, _)| l)
+        {
+            sum += l.watch.len();
+            count += 1;
+        }
+    }
+    Ok(if count == 0 { 0.0 } else { sum as f64 / count as f64 })
+}
+
+/// `decswarm echo --uavs N --scope K`: its ticks/s.
+fn echo(exe: &Path, n: usize, scope: usize) -> anyhow::Result<f64> {
+    // About 20 s of protocol at most: fewer ticks for the larger all-to-all floors.
+    let ticks = (30_000 / (n * if scope == 0 { n } else { scope + 1 })).clamp(40, 2000);
+    let o = Command::new(exe)
+        .args(["echo", "--uavs", &n.to_string(), "--scope", &scope.to_string(), "--ticks", &ticks.to_string()])
+        .output()?;
+    anyhow::ensure!(o.status.success(), "decswarm echo failed: {}", String::from_utf8_lossy(&o.stderr));
+    let out = String::from_utf8_lossy(&o.stdout);
+    let words: Vec<&str> = out.split_whitespace().collect();
+    let t = words
+        .iter()
+        .position(|w| *w == "ticks/s")
+        .and_then(|i| words.get(i.checked_sub(1)?))
+        .and_then(|t| t.parse().ok())
+        .ok_or_else(|| anyhow::anyhow!("no figure in echo's output: {out}"))?;
+    Ok(t)
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    match s.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => s[n / 2],
+        n => 0.5 * (s[n / 2 - 1] + s[n / 2]),
+    }
+}
+fn min(v: &[f64]) -> f64 {
+    v.iter().copied().fold(f64::INFINITY, f64::min)
+}
+fn max(v: &[f64]) -> f64 {
+    v.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+}
+/// "median [min–max]" of ticks/s.
+fn span(v: &[f64]) -> String {
+    let f = |x: f64| if x >= 100.0 { format!("{x:.0}") } else { format!("{x:.1}") };
+    format!("{} [{}–{}]", f(median(v)), f(min(v)), f(max(v)))
+}
