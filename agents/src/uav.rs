@@ -7,12 +7,12 @@ use std::time::{Duration, Instant};
 use anyhow::Result;
 use decswarm_core::ids::AgentId;
 use decswarm_core::scenario::{ControlMode, Mission, Scenario, TrackFusion};
-use decswarm_core::scope::Scope;
+use decswarm_core::scope::{Scope, LEAD};
 use decswarm_core::target::TargetModel;
 use decswarm_core::UavState;
 use decswarm_net::zenoh::{pubsub::Publisher, pubsub::Subscriber, sample::Sample, Session, Wait};
 use decswarm_net::{lock, publisher, send, send_now, tick_near, Delayed, Errors, LinkFilter, Liveness};
-use decswarm_proto::{decode, ControlMsg, Keys, Nav, NavScope, Plan, TrackRecord, UavStateMsg};
+use decswarm_proto::{decode, ControlMsg, Keys, LinkCmd, Nav, NavScope, Plan, TrackRecord, UavStateMsg};
 use tokio::sync::Notify;
 
 use crate::common::{handle_ctl, neighbour_wait, start, AgentArgs};
@@ -410,8 +410,7 @@ async fn subscribe(
         // (the world's tick-0 list): subscribed before the liveliness token, so in place
         // when the run starts.
         Some(scope) => {
-            let starts = sc_starts(&lock(uav).sc);
-            let first = if me < starts.len() { scope.first_watch(me, &starts) } else { vec![] };
+            let first = first_watch(&lock(uav).sc, &scope, me);
             lock(&watch).apply(&first, &[])?;
             let mut u = lock(uav);
             for j in first {
@@ -477,6 +476,32 @@ async fn subscribe(
     ];
     subs.extend(all_states);
     Ok(subs)
+}
+
+/// Scoped: the watch list before the first navigation, from the start states (which the
+/// scenario fixes): the world's tick-0 list, with the link faults due at tick 0, and with
+/// those due within the lead too (a superset, so that a UAV needed at tick 1 or 2 is
+/// subscribed before the run starts).
+fn first_watch(sc: &Scenario, scope: &Scope, me: usize) -> Vec<usize> {
+    let states: Vec<Option<UavState>> = sc_starts(sc).into_iter().map(Some).collect();
+    if me >= states.len() {
+        return vec![];
+    }
+    let (mut now, mut soon) = (LinkFilter::new(AgentId::uav(me), sc.seed), LinkFilter::new(AgentId::uav(me), sc.seed));
+    for f in sc.faults.iter().filter(|f| f.at_tick <= LEAD) {
+        if let Some(cmd) = LinkCmd::of(&f.action()) {
+            if f.at_tick == 0 {
+                now.apply(&cmd);
+            }
+            soon.apply(&cmd);
+        }
+    }
+    let mut w = BTreeSet::new();
+    for filter in [&now, &soon] {
+        let hears = |i: usize, j: usize, t: u64| i != me || filter.allow(AgentId::uav(j), t);
+        w.extend(scope.lists(0, &states, &hears)[me].watch.iter().map(|&j| j as usize));
+    }
+    w.into_iter().collect()
 }
 
 /// The state callback, shared by every per-neighbour subscription.

@@ -181,16 +181,6 @@ impl Scope {
         }
         out
     }
-
-    /// A UAV's first watch list, before it has any navigation: every UAV within the reach
-    /// (or the safety layer's radius) and the lead's margins of the start states, so that
-    /// a link fault at tick 0 finds the next nearest subscribed too.
-    pub fn first_watch(&self, me: usize, starts: &[UavState]) -> Vec<usize> {
-        let r = self.reach.max(self.safety);
-        let p = starts[me];
-        let b = |s: &UavState| self.ahead(s.v);
-        (0..starts.len()).filter(|&j| j != me && p.dist(&starts[j]) <= r + b(&p) + b(&starts[j])).collect()
-    }
 }
 
 /// The horizon's reach: two UAVs farther apart than this cannot meet within the collision

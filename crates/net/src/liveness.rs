@@ -5,12 +5,19 @@ use std::collections::BTreeSet;
 use anyhow::Result;
 use decswarm_core::ids::Role;
 use decswarm_proto::Keys;
-use zenoh::handlers::FifoChannelHandler;
+use zenoh::handlers::{FifoChannel, FifoChannelHandler};
 use zenoh::pubsub::Subscriber;
 use zenoh::sample::{Sample, SampleKind};
 use zenoh::Session;
 
 use crate::zenoh;
+
+/// The liveliness channel's capacity: every token of the largest run (1000 UAVs, sensors,
+/// the world and the centre) and its deaths. zenoh's default of 256 blocks zenoh's receive
+/// thread once full, and an agent drains its channel only after it declared its own token:
+/// with more than 256 agents already up, a late agent's zenoh thread stalled on the full
+/// channel before its token went out, and the run never saw it join.
+pub const TOKENS: usize = 8192;
 
 pub struct Liveness {
     keys: Keys,
@@ -30,6 +37,7 @@ impl Liveness {
             .liveliness()
             .declare_subscriber(keys.alive_all())
             .history(true)
+            .with(FifoChannel::new(TOKENS))
             .await
             .map_err(anyhow::Error::msg)?;
         Ok(Liveness {

@@ -28,7 +28,13 @@ use std::time::{Duration, Instant};
 
 use decswarm_core::ids::{AgentId, EndReason, Role};
 use decswarm_core::scenario::Scenario;
-use decswarm_net::zenoh::{handlers::FifoChannelHandler, query::Query, sample::Sample, sample::SampleKind, Session};
+use decswarm_net::zenoh::{
+    handlers::{FifoChannel, FifoChannelHandler},
+    query::Query,
+    sample::Sample,
+    sample::SampleKind,
+    Session,
+};
 use decswarm_net::ConnectArgs;
 use decswarm_proto::{
     decode, encode, ConfigReply, Ctl, Death, ErrorReport, InjectReply, InjectRequest, Keys, WorldReport,
@@ -246,8 +252,13 @@ async fn run_swarm(p: &Plan) -> anyhow::Result<()> {
             let _ = q.reply(config_key.clone(), reply_bytes.clone()).await;
         }
     });
-    let alive =
-        session.liveliness().declare_subscriber(keys.alive_all()).history(true).await.map_err(anyhow::Error::msg)?;
+    let alive = session
+        .liveliness()
+        .declare_subscriber(keys.alive_all())
+        .history(true)
+        .with(FifoChannel::new(decswarm_net::LIVELINESS_TOKENS))
+        .await
+        .map_err(anyhow::Error::msg)?;
     let metrics = session.declare_subscriber(keys.metrics_all()).await.map_err(anyhow::Error::msg)?;
     let inject = session.declare_queryable(keys.inject()).await.map_err(anyhow::Error::msg)?;
     let mut out = Outputs::create(&p.out, &p.sc, &p.reply.edges)?;
