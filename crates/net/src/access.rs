@@ -2,7 +2,9 @@
 //!
 //! A run writes its access directory, `RUN_DIR/access/`, before its router opens:
 //!
-//! - `users.txt`: one `user:password` line per user, the router's user/password dictionary;
+//! - `users.txt`: one `user:password` line per user, the router's user/password dictionary,
+//!   written last (each file is written whole, by a rename), so its presence means the rest
+//!   is there;
 //! - `<agent>.json5` (`uav-3.json5`, `world-0.json5`, …) and `inject.json5`: a zenoh client
 //!   configuration holding that user's credentials, and nothing else;
 //! - `run-router.json5`: the run's own router: its zenoh id, and `access_control` with
@@ -206,9 +208,13 @@ fn password() -> std::io::Result<String> {
 }
 
 /// Writes a file only its owner can read.
+/// Written whole or not at all (a temporary file renamed into place), so that a host
+/// router or agent that reads it while the run writes never sees half of it.
 fn private(path: &Path, text: &str) -> std::io::Result<()> {
-    let mut f = std::fs::OpenOptions::new().write(true).create(true).truncate(true).mode(0o600).open(path)?;
-    f.write_all(text.as_bytes())
+    let tmp = path.with_extension("tmp");
+    let mut f = std::fs::OpenOptions::new().write(true).create(true).truncate(true).mode(0o600).open(&tmp)?;
+    f.write_all(text.as_bytes())?;
+    std::fs::rename(&tmp, path)
 }
 
 /// A client configuration holding one user's credentials.
@@ -232,7 +238,6 @@ pub fn write(dir: &Path, run_id: &str, agents: &[AgentId], reads: Reads) -> std:
         }
         private(&dir.join(format!("{name}.json5")), &client_file(&name, &pw))?;
     }
-    private(&dir.join("users.txt"), &dictionary)?;
     // A zenoh id: 16 random bytes in hex, never all zero.
     let zid = format!("1{}", &password()?[1..]);
     let run_router = json!({"id": zid, "access_control": access_control(&users, &keys, reads, None)});
@@ -244,6 +249,8 @@ pub fn write(dir: &Path, run_id: &str, agents: &[AgentId], reads: Reads) -> std:
     });
     let text = format!("// decswarm: run {run_id}'s access rules, for a host router.\n{router:#}\n");
     private(&dir.join("router.json5"), &text)?;
+    // Last: once `users.txt` is there, every file of the directory is whole.
+    private(&dir.join("users.txt"), &dictionary)?;
     Ok(dir.to_path_buf())
 }
 
