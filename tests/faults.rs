@@ -89,7 +89,7 @@ fn thirty_percent_loss_on_every_link_completes_formation_and_fusion() {
 #[test]
 fn a_flood_of_bad_messages_crashes_nothing_and_changes_no_row() {
     let dir = tmpdir("flood");
-    let sc = variant("formation-circle.toml", &dir, &[("max_ticks", "300"), ("formation.stop_on_arrival", "false")]);
+    let sc = variant("formation-circle.toml", &dir, &[("max_ticks", "600"), ("formation.stop_on_arrival", "false")]);
     let clean = run(&sc, &dir.join("clean"), T);
     assert_eq!(clean.code, 0, "{}", clean.stderr);
     let out = dir.join("flooded");

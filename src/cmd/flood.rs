@@ -193,29 +193,28 @@ fn well_formed(keys: &Keys, n_uavs: usize, n_sensors: usize, ticks: &[u64]) -> V
     v
 }
 
-/// One forged message of each kind for a topic: (key, bytes). The well-formed ones, then
-/// each with a wrong version, random bytes, a bad body, cut short, and with a trailing byte.
+/// One forged message of each kind for a topic: (key, bytes). Each well-formed one is
+/// followed at once by its variants: with a wrong version, random bytes, a bad body, cut
+/// short, and with a trailing byte. So every kind reaches a key early in a pass; the run's
+/// access rules admit only the insider's own keys, and a short run may end within one pass.
 fn forged(keys: &Keys, n_uavs: usize, n_sensors: usize, ticks: &[u64], rng: &mut ChaCha8Rng) -> Vec<(String, Vec<u8>)> {
-    let mut v = well_formed(keys, n_uavs, n_sensors, ticks);
-    let n = v.len();
-    for j in 0..n {
-        let (k, mut b) = v[j].clone();
-        b[0] = WIRE_VERSION.wrapping_add(rng.random_range(1..=255));
-        v.push((k.clone(), b));
+    let mut v = vec![];
+    for (k, good) in well_formed(keys, n_uavs, n_sensors, ticks) {
+        let mut wrong = good.clone();
+        wrong[0] = WIRE_VERSION.wrapping_add(rng.random_range(1..=255));
         // random bytes, and random bytes behind the right version byte (a bad body); at
         // least 3 bytes, so never by chance the 2-byte `Ctl::Stop` or `Ctl::Start`
         let len = rng.random_range(3..64);
         let mut junk: Vec<u8> = (0..len).map(|_| rng.random()).collect();
-        v.push((k.clone(), junk.clone()));
-        junk[0] = WIRE_VERSION;
-        v.push((k.clone(), junk));
+        let mut body = junk.clone();
+        body[0] = WIRE_VERSION;
         // a well-formed message cut short, and one with a trailing byte
-        let (_, good) = &v[j];
         let (mut short, mut long) = (good.clone(), good.clone());
         short.truncate(good.len().div_ceil(2).max(1));
         long.push(0);
-        v.push((k.clone(), short));
-        v.push((k, long));
+        for bytes in [good, wrong, junk, body, short, long] {
+            v.push((k.clone(), bytes));
+        }
     }
     v
 }
@@ -241,7 +240,10 @@ async fn flood(args: Args) -> anyhow::Result<()> {
     };
     println!("flooding run {}", args.run);
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
-    let gap = Duration::from_secs_f64(1.0 / args.rate.max(1.0));
+    // Paced by count, not by a sleep per message: a timer sleeps at least a millisecond,
+    // which would cap the rate near 1000 messages a second.
+    let rate = args.rate.max(1.0);
+    let start = Instant::now();
     let until = Instant::now() + decswarm_net::seconds("--seconds", args.seconds).map_err(anyhow::Error::msg)?;
     let mut sent = 0u64;
     let mut seen_world = false;
@@ -260,7 +262,9 @@ async fn flood(args: Args) -> anyhow::Result<()> {
             }
             session.put(key, bytes).await.map_err(anyhow::Error::msg)?;
             sent += 1;
-            tokio::time::sleep(gap).await;
+            if sent as f64 > start.elapsed().as_secs_f64() * rate {
+                tokio::time::sleep(Duration::from_millis(1)).await;
+            }
         }
     }
     println!("sent {sent} forged messages");
