@@ -205,7 +205,7 @@ fn forged(keys: &Keys, n_uavs: usize, n_sensors: usize, ticks: &[u64], rng: &mut
         // random bytes, and random bytes behind the right version byte (a bad body); at
         // least 3 bytes, so never by chance the 2-byte `Ctl::Stop` or `Ctl::Start`
         let len = rng.random_range(3..64);
-        let mut junk: Vec<u8> = (0..len).map(|_| rng.random()).collect();
+        let junk: Vec<u8> = (0..len).map(|_| rng.random()).collect();
         let mut body = junk.clone();
         body[0] = WIRE_VERSION;
         // a well-formed message cut short, and one with a trailing byte
