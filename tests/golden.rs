@@ -55,12 +55,12 @@ const REPRODUCIBLE: &[&str] = &[
 /// summary keys), 16 hex
 /// digits of each sha256.
 const GOLDEN: &[(&str, &str, &str, &str, &str)] = &[
-    ("formation-circle-central.toml", "59a802328a45c45b", "-", "406135dd32c06d45", "1da00b979df8b019"),
-    ("formation-circle.toml", "9d9accdd5d78ecf2", "-", "5cb26b169d8ed1ae", "49ea5e6f49d3eaa0"),
-    ("formation-rectangle-central.toml", "19cd777f68e70910", "-", "4d99990175ffdb5e", "2560500f7d85ac86"),
-    ("formation-rectangle.toml", "b3cf15af5f3c124d", "-", "af4e61c2baebdbec", "e13d6784dc3e6c8a"),
-    ("formation-square-central.toml", "07446e8bfa2b6a75", "-", "c77d4826de71418d", "eaf3a8db97928085"),
-    ("formation-square.toml", "2789ecd022cea94d", "-", "0b89caaffb523320", "90fab08ebc2a30cd"),
+    ("formation-circle-central.toml", "651879f656d0d29c", "-", "8ac7bedf00ecdc11", "e251fb5a64cf1dc5"),
+    ("formation-circle.toml", "afbf7dcf3d83dc52", "-", "9a03eb0d385052ef", "5d5545538811c3f1"),
+    ("formation-rectangle-central.toml", "798870b14e919328", "-", "bdc3b983b05c3406", "04c29f5b5e1b4409"),
+    ("formation-rectangle.toml", "cb5a3233efcc1ad8", "-", "997d98af013f1f12", "a9c3095f2b905be8"),
+    ("formation-square-central.toml", "43ce8c6e80017cb6", "-", "556f2353a0e8486f", "ee00e425d0a6d3d9"),
+    ("formation-square.toml", "31bca177e1cb1414", "-", "02976ca6c7096b4c", "ac9e1818d43c3d96"),
     ("fusion-bayesian.toml", "993bbd10b70dafb0", "2fce4e9ac31b1e10", "0f9cd3a102724645", "c98fed029850b51a"),
     ("fusion-consensus.toml", "71fc4334b58b6680", "9c8d1a93bdecdfc3", "3b2c124ae861c541", "b1ed1c9f3d59b4c7"),
     ("tracking-multi-central.toml", "f00ad43d8543d1b1", "8d87b89e59ff5925", "0bf3d380e42ded89", "fd29682e7aa9bf1c"),

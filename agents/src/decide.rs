@@ -196,10 +196,7 @@ impl Decider {
                 guess[..2 * h].copy_from_slice(&own);
                 self.solver.solve_warm(problem, &guess)
             }
-            None => {
-                let zero = vec![0.0; problem.n_vars()];
-                self.solver.solve_best(problem, &[&zero, &pursuit_guess(problem)])
-            }
+            None => self.solver.solve_cold(problem),
         }
     }
 }
@@ -335,10 +332,7 @@ impl CentralPlanner {
         let problem = NboProblem { kin: sc.kinematics(), weights: sc.nbo.weights(), uavs, objective };
         let sol = match self.prev.as_ref() {
             Some((p, u)) if p == ids => self.solver.solve_warm(&problem, &shifted_guess(u, ids.len(), sc.nbo.horizon)),
-            _ => {
-                let zero = vec![0.0; problem.n_vars()];
-                self.solver.solve_best(&problem, &[&zero, &pursuit_guess(&problem)])
-            }
+            _ => self.solver.solve_cold(&problem),
         };
         self.prev = Some((ids.to_vec(), sol.u.clone()));
         let mut overridden = vec![];

@@ -9,7 +9,7 @@
 use std::io::Write;
 use std::path::PathBuf;
 
-use decswarm_core::nbo::{pursuit_guess, NboProblem, NboSolver, NboWeights, Objective, SolverOptions};
+use decswarm_core::nbo::{NboProblem, NboSolver, NboWeights, Objective, SolverOptions};
 use decswarm_core::{UavParams, UavState};
 use serde::Deserialize;
 use serde_json::{json, Value};
@@ -113,8 +113,7 @@ pub fn run(args: Args) -> Result<(), CmdError> {
     let mut out = stdout.lock();
     for (p, opts) in problems {
         let mut solver = NboSolver::new(opts);
-        let zero = vec![0.0; p.n_vars()];
-        let sol = solver.solve_best(&p, &[&zero, &pursuit_guess(&p)]);
+        let sol = solver.solve_cold(&p);
         let controls: Vec<Vec<[f64; 2]>> =
             sol.controls.iter().map(|cs| cs.iter().map(|c| [c.f, c.phi]).collect()).collect();
         let line = json!({

@@ -6,7 +6,7 @@
 //! second UAV within 25 m of the first, speeds 0–20 m/s, any heading, goals about 300 m
 //! away) and 10 nine-UAV centralized instances. Before timing them, the bench prints each
 //! set's median, 90th percentile and iterations over its instances (the best of 5 solves
-//! each).
+//! each), and its cost against SLSQP's best of five starts.
 //!
 //! Run: `cargo bench -p decswarm-core --bench core`
 
@@ -45,26 +45,18 @@ fn bench_nbo(c: &mut Criterion) {
         objective: Objective::Formation { goals: goals.clone() },
     };
     let mut solver = NboSolver::new(SolverOptions::default());
-    let pair_start = pursuit_guess(&pair);
-    let zero = vec![0.0; pair.n_vars()];
-    c.bench_function("nbo_pair_solve_h7_cold", |b| {
-        b.iter(|| black_box(solver.solve_best(&pair, &[&zero, &pair_start])))
-    });
+    c.bench_function("nbo_pair_solve_h7_cold", |b| b.iter(|| black_box(solver.solve_cold(&pair))));
     // What an agent does every tick after the first: one solve from the previous tick's
     // solution shifted by a step, after the swarm moved by that step.
-    let first = solver.solve_best(&pair, &[&zero, &pair_start]);
+    let first = solver.solve_cold(&pair);
     let mut next = pair.clone();
     for (m, s) in next.uavs.iter_mut().enumerate() {
         *s = decswarm_core::kinematics::step(s, &first.controls[m][0], &next.kin);
     }
     let warm = shifted_guess(&first.u, 2, 7);
     c.bench_function("nbo_pair_solve_h7_warm", |b| b.iter(|| black_box(solver.solve(&next, &warm))));
-    let central_start = pursuit_guess(&central);
-    let zero9 = vec![0.0; central.n_vars()];
-    c.bench_function("nbo_central_solve_9uav_h7", |b| {
-        b.iter(|| black_box(solver.solve_best(&central, &[&zero9, &central_start])))
-    });
-    let first = solver.solve_best(&central, &[&zero9, &central_start]);
+    c.bench_function("nbo_central_solve_9uav_h7", |b| b.iter(|| black_box(solver.solve_cold(&central))));
+    let first = solver.solve_cold(&central);
     let mut next = central.clone();
     for (m, s) in next.uavs.iter_mut().enumerate() {
         *s = decswarm_core::kinematics::step(s, &first.controls[m][0], &next.kin);
@@ -103,22 +95,83 @@ fn random_instances(n: usize, count: usize, seed: u64) -> Vec<NboProblem> {
         .collect()
 }
 
-/// A cold solve as an agent makes it: zero controls and the pursuit start, the better kept.
+/// A cold solve as an agent makes it (`NboSolver::solve_cold`).
 fn cold(solver: &mut NboSolver, p: &NboProblem) -> decswarm_core::nbo::NboSolution {
-    let zero = vec![0.0; p.n_vars()];
-    solver.solve_best(p, &[&zero, &pursuit_guess(p)])
+    solver.solve_cold(p)
+}
+
+/// SLSQP's best exact J over five starts (zero, the half and the full pursuit, two random),
+/// on the same surrogate, gradient and box: the reference decswarm's cost is held to.
+fn slsqp_best(p: &NboProblem, seed: u64) -> f64 {
+    use decswarm_core::nbo::{pursuit_guess_scaled, CostEval, Workspace};
+    use rand::{Rng, SeedableRng};
+    let n = p.n_vars();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let bounds: Vec<(f64, f64)> = (0..n)
+        .map(|i| if i % 2 == 0 { (-p.kin.f_max, p.kin.f_max) } else { (-p.kin.phi_max, p.kin.phi_max) })
+        .collect();
+    let mut starts = vec![vec![0.0; n], pursuit_guess(p), pursuit_guess_scaled(p, 1.0)];
+    for _ in 0..2 {
+        starts.push(bounds.iter().map(|&(lo, hi)| rng.random_range(lo..hi)).collect());
+    }
+    let mut best = f64::INFINITY;
+    for x0 in &starts {
+        let f = |x: &[f64], g: Option<&mut [f64]>, _: &mut ()| -> f64 {
+            Workspace::default().evaluate(p, x, CostEval::Smooth, g)
+        };
+        let none: Vec<&dyn slsqp::Func<()>> = vec![];
+        let tols = slsqp::StopTols { ftol_rel: 1e-12, xtol_abs: vec![1e-10; n], ..Default::default() };
+        let x = match slsqp::minimize(f, x0, &bounds, &none, (), 3000, Some(tols)) {
+            Ok((_, x, _)) | Err((_, x, _)) => x,
+        };
+        let j = Workspace::default().evaluate(p, &x, CostEval::Exact, None);
+        if j.is_finite() {
+            best = best.min(j);
+        }
+    }
+    best
+}
+
+/// Writes a set as `decswarm solve` input, for docs/bench/ipopt_slsqp.py.
+fn dump(dir: &std::path::Path, file: &str, set: &[NboProblem]) {
+    let items: Vec<serde_json::Value> = set
+        .iter()
+        .map(|p| {
+            let Objective::Formation { goals } = &p.objective else { unreachable!("formation instances") };
+            let uavs: Vec<serde_json::Value> = p
+                .uavs
+                .iter()
+                .zip(goals)
+                .map(|(s, g)| serde_json::json!({"x": s.x, "y": s.y, "v": s.v, "heading": s.heading, "goal": g}))
+                .collect();
+            serde_json::json!({"problem": "formation", "uavs": uavs})
+        })
+        .collect();
+    std::fs::create_dir_all(dir).expect("the instance directory");
+    std::fs::write(dir.join(file), serde_json::to_string_pretty(&items).unwrap()).expect("the instance file");
 }
 
 fn bench_random(c: &mut Criterion) {
     let mut solver = NboSolver::new(SolverOptions::default());
     for (name, set) in [("pair", random_instances(2, 30, 15)), ("9-UAV centralized", random_instances(9, 10, 15))] {
+        // DECSWARM_BENCH_INSTANCES=DIR: the instances as `decswarm solve` input, in
+        // DIR/pair.json and DIR/nine.json (for docs/bench/ipopt_slsqp.py).
+        if let Some(dir) = std::env::var_os("DECSWARM_BENCH_INSTANCES") {
+            dump(std::path::Path::new(&dir), if name == "pair" { "pair.json" } else { "nine.json" }, &set);
+        }
         let mut us: Vec<f64> = vec![];
         let mut its: Vec<usize> = vec![];
         let mut capped = 0;
-        for p in &set {
+        let (mut worse, mut worst, mut sum, mut sum_ref) = (0, f64::NEG_INFINITY, 0.0, 0.0);
+        for (k, p) in set.iter().enumerate() {
             // The solve is deterministic: its iterations once, its time the best of 5.
             let s = cold(&mut solver, p);
             its.push(s.iterations);
+            let reference = slsqp_best(p, k as u64);
+            let rel = (s.cost - reference) / reference;
+            worse += (rel > 1e-6) as usize;
+            worst = worst.max(rel);
+            (sum, sum_ref) = (sum + s.cost, sum_ref + reference);
             capped += (s.status != decswarm_core::nbo::SolveStatus::Converged) as usize;
             let mut best = f64::INFINITY;
             for _ in 0..5 {
@@ -137,6 +190,11 @@ fn bench_random(c: &mut Criterion) {
             us[us.len() * 9 / 10],
             its[its.len() / 2],
             capped
+        );
+        println!(
+            "  cost against SLSQP's best of 5 starts: {worse} of {} above it by more than 1e-6, worst {worst:+.2e}, summed {:+.2e}",
+            set.len(),
+            (sum - sum_ref) / sum_ref
         );
         let mut i = 0;
         let id = if name == "pair" { "nbo_pair_cold_random30" } else { "nbo_central_9uav_cold_random10" };

@@ -2,7 +2,8 @@
 //!
 //! Both minimise the same smoothed surrogate with the same analytic gradient and the
 //! same box; the comparison is on the thesis's exact J at each solver's answer. SLSQP
-//! gets several starts and keeps its best; PANOC gets one cold start.
+//! gets several starts and keeps its best; decswarm makes its cold solve (`solve_cold`:
+//! Newton steps then PANOC, from the half and the full pursuit).
 
 use decswarm_core::nbo::{
     pursuit_guess, CostEval, NboProblem, NboSolver, NboWeights, Objective, SolverOptions, Workspace,
@@ -72,7 +73,7 @@ fn panoc_is_within_one_percent_of_slsqp_on_random_pairs() {
         let n = p.n_vars();
         let zero = vec![0.0; n];
         let pursuit = pursuit_guess(&p);
-        let sol = solver.solve_best(&p, &[&zero, &pursuit]);
+        let sol = solver.solve_cold(&p);
         let mut starts = vec![zero.clone(), pursuit.clone()];
         for _ in 0..4 {
             starts.push(

@@ -16,6 +16,34 @@ use crate::kinematics::{Control, UavState};
 
 const GOAL_EPS: f64 = 1e-3;
 const MIN_DIST: f64 = 1e-3;
+/// Half-width (m/s) over which the surrogate rounds the speed clamp's corners (ours).
+const SPEED_EPS: f64 = 0.05;
+
+/// The speed after a step, v_raw clamped into [v_min, v_max], and its first and second
+/// derivatives in v_raw. With `round`, each corner becomes a parabola over ±SPEED_EPS, so
+/// that the gradient is continuous: the hard clamp's kink stalled Newton (and PANOC) on
+/// plans that brake to v_min or climb to v_max.
+#[inline]
+fn speed(v_raw: f64, lo: f64, hi: f64, round: bool) -> (f64, f64, f64) {
+    if !round || hi - lo < 4.0 * SPEED_EPS {
+        let inside = v_raw >= lo && v_raw <= hi;
+        return (v_raw.clamp(lo, hi), if inside { 1.0 } else { 0.0 }, 0.0);
+    }
+    let e = SPEED_EPS;
+    if v_raw <= lo - e {
+        (lo, 0.0, 0.0)
+    } else if v_raw < lo + e {
+        let t = v_raw - lo + e;
+        (lo + t * t / (4.0 * e), t / (2.0 * e), 1.0 / (2.0 * e))
+    } else if v_raw <= hi - e {
+        (v_raw, 1.0, 0.0)
+    } else if v_raw < hi + e {
+        let t = v_raw - hi + e;
+        (v_raw - t * t / (4.0 * e), 1.0 - t / (2.0 * e), -1.0 / (2.0 * e))
+    } else {
+        (hi, 0.0, 0.0)
+    }
+}
 
 /// Buffers for one problem size, allocated once and reused across evaluations.
 #[derive(Clone, Debug, Default)]
@@ -23,7 +51,13 @@ pub struct Workspace {
     states: Vec<UavState>,
     /// Per UAV and step: (sin θ, cos θ, tan φ), reused by the adjoint sweep.
     trig: Vec<[f64; 3]>,
+    /// Per UAV and step: the speed clamp's first and second derivatives.
+    dspeed: Vec<[f64; 2]>,
     dpos: Vec<[f64; 2]>,
+    /// λ = ∂J/∂(x, y, v, θ) of UAV m at step k, from the last gradient (for the Hessian).
+    lam: Vec<[f64; 4]>,
+    /// ∂s_m(k)/∂u_m: per UAV and step, 4 rows (x, y, v, θ) of 2H columns (UAV m's controls).
+    sens: Vec<f64>,
     /// The decision vector the stored trajectory belongs to: PANOC asks for the cost and
     /// then the gradient at the same point, and the second call reuses the forward pass.
     last_u: Vec<f64>,
@@ -33,6 +67,10 @@ pub struct Workspace {
     /// which spares one tan() per UAV and step in every evaluation.
     pub bank_as_tan: bool,
     last_bank_as_tan: bool,
+    /// When set, the surrogate (not the exact J) rounds the speed clamp's corners (see
+    /// `speed`): the Newton steps' surrogate, which needs a continuous gradient.
+    pub round_speed: bool,
+    last_round: bool,
     /// When set, a tracking evaluation keeps every track's nominal P(k), column-major,
     /// track by track and k = 1..H within a track (for tests that hold the planner to the
     /// filters).
@@ -84,21 +122,24 @@ fn collision(d: f64, d_coll: f64, width: f64, eval: CostEval) -> (f64, f64) {
 }
 
 impl Workspace {
-    fn forward(&mut self, p: &NboProblem, u: &[f64]) {
+    fn forward(&mut self, p: &NboProblem, u: &[f64], smooth: bool) {
+        let round = smooth && self.round_speed;
         let h = p.weights.horizon;
         let nu = p.uavs.len();
         let same_start = self.states.len() == nu * (h + 1)
             && self.last_kin == Some(p.kin)
             && p.uavs.iter().enumerate().all(|(m, s)| self.states[m * (h + 1)] == *s);
-        if same_start && self.last_u == u && self.last_bank_as_tan == self.bank_as_tan {
+        if same_start && self.last_u == u && self.last_bank_as_tan == self.bank_as_tan && self.last_round == round {
             return;
         }
         self.last_bank_as_tan = self.bank_as_tan;
+        self.last_round = round;
         self.last_kin = Some(p.kin);
         self.last_u.clear();
         self.last_u.extend_from_slice(u);
         self.states.resize(nu * (h + 1), UavState::default());
         self.trig.resize(nu * h, [0.0; 3]);
+        self.dspeed.resize(nu * h, [0.0; 2]);
         let kin = &p.kin;
         for (m, s0) in p.uavs.iter().enumerate() {
             let base = m * (h + 1);
@@ -110,10 +151,12 @@ impl Workspace {
                 let (sin, cos) = s.heading.sin_cos();
                 let tan = if self.bank_as_tan { c.phi } else { c.phi.tan() };
                 self.trig[m * h + k] = [sin, cos, tan];
+                let (v, dv, ddv) = speed(s.v + c.f * kin.dt, kin.v_min, kin.v_max, round);
+                self.dspeed[m * h + k] = [dv, ddv];
                 self.states[base + k + 1] = UavState {
                     x: s.x + s.v * kin.dt * cos,
                     y: s.y + s.v * kin.dt * sin,
-                    v: (s.v + c.f * kin.dt).clamp(kin.v_min, kin.v_max),
+                    v,
                     heading: s.heading + kin.g * kin.dt * tan / s.v.max(kin.v_turn_min),
                 };
             }
@@ -135,7 +178,7 @@ impl Workspace {
         let h = p.weights.horizon;
         let nu = p.uavs.len();
         let w = &p.weights;
-        self.forward(p, u);
+        self.forward(p, u, eval == CostEval::Smooth);
         let want_grad = grad.is_some();
         if want_grad {
             self.dpos.clear();
@@ -187,7 +230,7 @@ impl Workspace {
             j += self.tracking(p, t, want_grad);
         }
         if let Some(g) = grad {
-            self.backward(p, u, g);
+            self.backward(p, g);
         }
         j
     }
@@ -281,10 +324,11 @@ impl Workspace {
     }
 
     /// Adjoint sweep through the kinematics: dpos → ∂J/∂u.
-    fn backward(&self, p: &NboProblem, u: &[f64], g: &mut [f64]) {
+    fn backward(&mut self, p: &NboProblem, g: &mut [f64]) {
         let h = p.weights.horizon;
         let kin = &p.kin;
         let dt = kin.dt;
+        self.lam.resize(p.uavs.len() * (h + 1), [0.0; 4]);
         for m in 0..p.uavs.len() {
             // λ = ∂J/∂(x, y, v, θ) at step k.
             let (mut lx, mut ly, mut lv, mut lth) = (0.0, 0.0, 0.0, 0.0);
@@ -292,26 +336,223 @@ impl Workspace {
                 let dp = self.dpos[m * (h + 1) + k];
                 lx += dp[0];
                 ly += dp[1];
+                self.lam[m * (h + 1) + k] = [lx, ly, lv, lth];
                 let s = self.state(m, k - 1, h);
-                let c = control(u, m, k - 1, h);
                 let [sin, cos, tan] = self.trig[m * h + k - 1];
-                let v_raw = s.v + c.f * dt;
-                let inside = v_raw >= kin.v_min && v_raw <= kin.v_max;
+                let [dv, _] = self.dspeed[m * h + k - 1];
                 let turning = s.v > kin.v_turn_min;
                 let vt = s.v.max(kin.v_turn_min);
                 let gi = (m * h + k - 1) * 2;
-                g[gi] = if inside { lv * dt } else { 0.0 };
+                g[gi] = lv * dv * dt;
                 let dtan = if self.bank_as_tan { 1.0 } else { 1.0 + tan * tan };
                 g[gi + 1] = lth * kin.g * dt * dtan / vt;
                 let nlv = lx * dt * cos
                     + ly * dt * sin
-                    + if inside { lv } else { 0.0 }
+                    + lv * dv
                     + if turning { -lth * kin.g * dt * tan / (s.v * s.v) } else { 0.0 };
                 let nlth = -lx * s.v * dt * sin + ly * s.v * dt * cos + lth;
                 lv = nlv;
                 lth = nlth;
             }
         }
+    }
+}
+
+/// The smoothed formation cost's Hessian, for the Newton steps (see [`Workspace::hessian`]).
+impl Workspace {
+    /// The surrogate's exact Hessian at the u of the last `evaluate(.., Smooth, Some(grad))`,
+    /// for a formation objective with the bank searched as tan φ: dense, row-major, n × n
+    /// with n = 2·H·|U|, written into `hess`. `coupled[a·|U| + b]` is set where a collision
+    /// term joins UAVs a and b (their off-diagonal block is not zero).
+    ///
+    /// Forward sensitivities S_k = ∂s(k)/∂u of each UAV's state give the position terms
+    /// Σ_k S_kᵀ ∇²φ_k S_k; the kinematics' own curvature enters through the adjoint λ of the
+    /// gradient's sweep: Σ_k λ_{k+1}ᵀ ∇²Φ(s_k, u_k)[S, S]. Returns false (and leaves `hess`
+    /// undefined) for a tracking objective or with the bank as φ.
+    pub fn hessian(&mut self, p: &NboProblem, u: &[f64], hess: &mut [f64], coupled: &mut [bool]) -> bool {
+        let Objective::Formation { goals } = &p.objective else { return false };
+        let h = p.weights.horizon;
+        let nu = p.uavs.len();
+        let n = 2 * h * nu;
+        let nm = 2 * h;
+        if !self.bank_as_tan || self.last_u != u || self.lam.len() != nu * (h + 1) || hess.len() != n * n {
+            return false;
+        }
+        let (kin, w) = (&p.kin, &p.weights);
+        let dt = kin.dt;
+        hess.fill(0.0);
+        coupled.fill(false);
+        // Forward sensitivities, and the kinematics' curvature at each transition.
+        let row = 4 * nm;
+        self.sens.clear();
+        self.sens.resize(nu * (h + 1) * row, 0.0);
+        for m in 0..nu {
+            let off = m * nm;
+            for k in 0..h {
+                let s = self.states[m * (h + 1) + k];
+                let [sin, cos, tan] = self.trig[m * h + k];
+                let [dv, ddv] = self.dspeed[m * h + k];
+                let turning = s.v > kin.v_turn_min;
+                let vt = s.v.max(kin.v_turn_min);
+                let cols = 2 * k; // s_k depends on u_0 .. u_{k−1}
+                let base = (m * (h + 1) + k) * row;
+                let (cur, next) = self.sens[base..base + 2 * row].split_at_mut(row);
+                let (sx, rest) = cur.split_at(nm);
+                let (sy, rest) = rest.split_at(nm);
+                let (sv, sth) = rest.split_at(nm);
+                let dth_dv = if turning { -kin.g * dt * tan / (s.v * s.v) } else { 0.0 };
+                for j in 0..cols {
+                    next[j] = sx[j] + dt * cos * sv[j] - dt * s.v * sin * sth[j];
+                    next[nm + j] = sy[j] + dt * sin * sv[j] + dt * s.v * cos * sth[j];
+                    next[2 * nm + j] = dv * sv[j];
+                    next[3 * nm + j] = sth[j] + dth_dv * sv[j];
+                }
+                next[2 * nm + cols] = dv * dt;
+                next[3 * nm + cols + 1] = kin.g * dt / vt;
+                // λ_{k+1}ᵀ ∇²Φ: x⁺ and y⁺ curve in (v, θ); θ⁺ in (v, v) and (v, tan φ);
+                // v⁺ in (v_raw, v_raw) at the clamp's rounded corners.
+                let [lx, ly, lv, lth] = self.lam[m * (h + 1) + k + 1];
+                let cvr = lv * ddv;
+                if cvr != 0.0 {
+                    // ∂v_raw/∂u = Sv + dt·e_f(k)
+                    let wv = |i: usize| if i < cols { sv[i] } else { dt };
+                    for i in 0..=cols {
+                        let r = (off + i) * n + off;
+                        for j in 0..=cols {
+                            hess[r + j] += cvr * wv(i) * wv(j);
+                        }
+                    }
+                }
+                let a = dt * (ly * cos - lx * sin);
+                let b = -dt * s.v * (lx * cos + ly * sin);
+                let (cvv, cvt) = if turning {
+                    (lth * 2.0 * kin.g * dt * tan / (s.v * s.v * s.v), -lth * kin.g * dt / (s.v * s.v))
+                } else {
+                    (0.0, 0.0)
+                };
+                for i in 0..cols {
+                    let r = (off + i) * n + off;
+                    for j in 0..cols {
+                        hess[r + j] +=
+                            a * (sv[i] * sth[j] + sth[i] * sv[j]) + b * sth[i] * sth[j] + cvv * sv[i] * sv[j];
+                    }
+                }
+                if cvt != 0.0 {
+                    let t = off + cols + 1;
+                    for i in 0..cols {
+                        hess[(off + i) * n + t] += cvt * sv[i];
+                        hess[t * n + off + i] += cvt * sv[i];
+                    }
+                }
+            }
+        }
+        // Position terms: the goal distance per UAV, the collision term per pair.
+        let pos = |m: usize, k: usize| {
+            let base = (m * (h + 1) + k) * row;
+            (base, base + nm)
+        };
+        for k in 1..=h {
+            let cols = 2 * k;
+            for (m, g) in goals.iter().enumerate() {
+                let st = self.states[m * (h + 1) + k];
+                let (dx, dy) = (st.x - g[0], st.y - g[1]);
+                let r2 = dx * dx + dy * dy + GOAL_EPS * GOAL_EPS;
+                let r = r2.sqrt();
+                let q = [
+                    [(r2 - dx * dx) / (r2 * r), -dx * dy / (r2 * r)],
+                    [-dx * dy / (r2 * r), (r2 - dy * dy) / (r2 * r)],
+                ];
+                let q = q.map(|row| row.map(|v| v * w.w1));
+                let (bx, by) = pos(m, k);
+                let off = m * nm;
+                add_block(
+                    hess,
+                    n,
+                    off,
+                    off,
+                    &self.sens[bx..bx + cols],
+                    &self.sens[by..by + cols],
+                    &self.sens[bx..bx + cols],
+                    &self.sens[by..by + cols],
+                    q,
+                );
+            }
+            if w.w2 == 0.0 {
+                continue;
+            }
+            for a in 0..nu {
+                for b in a + 1..nu {
+                    let (sa, sb) = (self.states[a * (h + 1) + k], self.states[b * (h + 1) + k]);
+                    let (dx, dy) = (sa.x - sb.x, sa.y - sb.y);
+                    let d = (dx * dx + dy * dy).sqrt();
+                    if d <= MIN_DIST || d >= w.d_coll + w.smoothing.max(0.0) {
+                        continue;
+                    }
+                    let (_, c1) = collision(d, w.d_coll, w.smoothing, CostEval::Smooth);
+                    let c2 = collision_second(d, w.d_coll, w.smoothing);
+                    let (ex, ey) = (dx / d, dy / d);
+                    let (t1, t2) = (w.w2 * c2, w.w2 * c1 / d);
+                    let q = [
+                        [t1 * ex * ex + t2 * (1.0 - ex * ex), (t1 - t2) * ex * ey],
+                        [(t1 - t2) * ex * ey, t1 * ey * ey + t2 * (1.0 - ey * ey)],
+                    ];
+                    let neg = q.map(|row| row.map(|v| -v));
+                    let ((ax, ay), (bx, by)) = (pos(a, k), pos(b, k));
+                    let (pax, pay) = (&self.sens[ax..ax + cols], &self.sens[ay..ay + cols]);
+                    let (pbx, pby) = (&self.sens[bx..bx + cols], &self.sens[by..by + cols]);
+                    let (oa, ob) = (a * nm, b * nm);
+                    add_block(hess, n, oa, oa, pax, pay, pax, pay, q);
+                    add_block(hess, n, ob, ob, pbx, pby, pbx, pby, q);
+                    add_block(hess, n, oa, ob, pax, pay, pbx, pby, neg);
+                    add_block(hess, n, ob, oa, pbx, pby, pax, pay, neg);
+                    coupled[a * nu + b] = true;
+                    coupled[b * nu + a] = true;
+                }
+            }
+        }
+        true
+    }
+}
+
+/// hess[ri + i][ci + j] += Σ_{r,c} P_r[i] q[r][c] Q_c[j], with P = (px, py) and Q = (qx, qy).
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn add_block(
+    hess: &mut [f64],
+    n: usize,
+    ri: usize,
+    ci: usize,
+    px: &[f64],
+    py: &[f64],
+    qx: &[f64],
+    qy: &[f64],
+    q: [[f64; 2]; 2],
+) {
+    for i in 0..px.len() {
+        let (a, b) = (px[i] * q[0][0] + py[i] * q[1][0], px[i] * q[0][1] + py[i] * q[1][1]);
+        if a == 0.0 && b == 0.0 {
+            continue;
+        }
+        let r = (ri + i) * n + ci;
+        for j in 0..qx.len() {
+            hess[r + j] += a * qx[j] + b * qy[j];
+        }
+    }
+}
+
+/// The smoothed collision term's second derivative c''(d), for d > MIN_DIST.
+#[inline]
+fn collision_second(d: f64, d_coll: f64, width: f64) -> f64 {
+    if d <= d_coll {
+        2.0 / (d * d * d)
+    } else if width > 0.0 && d < d_coll + width {
+        let t = (d - d_coll) / width;
+        let s = 1.0 - t * t * (3.0 - 2.0 * t);
+        let ds = -6.0 * t * (1.0 - t) / width;
+        let dds = -6.0 * (1.0 - 2.0 * t) / (width * width);
+        dds / d - 2.0 * ds / (d * d) + 2.0 * s / (d * d * d)
+    } else {
+        0.0
     }
 }
 
@@ -391,7 +632,8 @@ mod tests {
             let goals = (0..2).map(|_| [rng.random_range(50.0..300.0), rng.random_range(50.0..300.0)]).collect();
             let p = NboProblem { kin, weights: NboWeights::default(), uavs, objective: Objective::Formation { goals } };
             let u = random_u(&mut rng, p.n_vars(), &kin);
-            let mut ws = Workspace { bank_as_tan: true, ..Default::default() };
+            // the Newton steps' surrogate: tan φ, and the speed clamp rounded
+            let mut ws = Workspace { bank_as_tan: true, round_speed: trial % 2 == 0, ..Default::default() };
             let mut g = vec![0.0; u.len()];
             ws.evaluate(&p, &u, CostEval::Smooth, Some(&mut g));
             let scale = g.iter().fold(0.0f64, |a, b| a.max(b.abs())).max(1e-6);
@@ -459,6 +701,55 @@ mod tests {
     }
 
     #[test]
+    fn formation_hessian_equals_central_differences_of_the_gradient() {
+        let mut rng = ChaCha8Rng::seed_from_u64(44);
+        let kin = UavParams::default();
+        let mut coupled_seen = 0;
+        for trial in 0..60 {
+            let nu = [2, 3, 4][trial % 3];
+            // close, so that collision terms (and their fade) are active in many trials;
+            // some slow, so that the turn-rate floor v_turn_min is crossed
+            let mut uavs: Vec<UavState> = (0..nu).map(|_| random_uav(&mut rng, 8.0)).collect();
+            // and some at the speed clamp's corners, where the surrogate rounds them
+            match trial % 4 {
+                1 => uavs[0].v = rng.random_range(0.5..2.5),
+                2 => uavs[1].v = rng.random_range(19.0..20.0),
+                _ => {}
+            }
+            let goals = (0..nu).map(|_| [rng.random_range(-300.0..300.0), rng.random_range(-300.0..300.0)]).collect();
+            let p = NboProblem { kin, weights: NboWeights::default(), uavs, objective: Objective::Formation { goals } };
+            let n = p.n_vars();
+            let u: Vec<f64> = random_u(&mut rng, n, &kin)
+                .iter()
+                .enumerate()
+                .map(|(i, v)| if i % 2 == 1 { v.tan() } else { *v })
+                .collect();
+            let mut ws = Workspace { bank_as_tan: true, round_speed: true, ..Default::default() };
+            let mut g = vec![0.0; n];
+            ws.evaluate(&p, &u, CostEval::Smooth, Some(&mut g));
+            let (mut hess, mut coupled) = (vec![0.0; n * n], vec![false; nu * nu]);
+            assert!(ws.hessian(&p, &u, &mut hess, &mut coupled));
+            coupled_seen += coupled.iter().any(|c| *c) as usize;
+            let scale = hess.iter().fold(0.0f64, |a, b| a.max(b.abs())).max(1e-6);
+            for j in 0..n {
+                let step = 1e-5;
+                let (mut up, mut dn) = (u.clone(), u.clone());
+                up[j] += step;
+                dn[j] -= step;
+                let (mut gu, mut gd) = (vec![0.0; n], vec![0.0; n]);
+                ws.evaluate(&p, &up, CostEval::Smooth, Some(&mut gu));
+                ws.evaluate(&p, &dn, CostEval::Smooth, Some(&mut gd));
+                for i in 0..n {
+                    let fd = (gu[i] - gd[i]) / (2.0 * step);
+                    let err = (hess[i * n + j] - fd).abs() / scale;
+                    assert!(err <= 1e-4, "trial {trial}: H[{i}][{j}] = {} vs fd {fd} (rel {err:e})", hess[i * n + j]);
+                }
+            }
+        }
+        assert!(coupled_seen > 10, "collision terms were active in {coupled_seen} trials only");
+    }
+
+    #[test]
     fn forward_pass_equals_the_kinematics_step() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let kin = UavParams::default();
@@ -467,7 +758,7 @@ mod tests {
         let p = NboProblem { kin, weights: NboWeights::default(), uavs, objective: Objective::Formation { goals } };
         let u = random_u(&mut rng, p.n_vars(), &kin);
         let mut ws = Workspace::default();
-        ws.forward(&p, &u);
+        ws.forward(&p, &u, false);
         for m in 0..3 {
             let mut s = p.uavs[m];
             for k in 0..7 {

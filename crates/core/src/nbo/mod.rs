@@ -23,10 +23,13 @@
 //! only the first control is ever applied).
 
 mod cost;
+mod newton;
 mod solver;
 
 pub use cost::{CostEval, Workspace};
-pub use solver::{pursuit_guess, shifted_guess, NboSolution, NboSolver, SolveStatus, SolverOptions};
+pub use solver::{
+    pursuit_guess, pursuit_guess_scaled, shifted_guess, NboSolution, NboSolver, SolveStatus, SolverOptions,
+};
 
 use crate::ids::AgentId;
 use crate::kalman::Estimate;

@@ -13,7 +13,8 @@ use optimization_engine::core::{ExitStatus, Problem};
 use serde::{Deserialize, Serialize};
 
 use super::cost::{CostEval, Workspace};
-use super::NboProblem;
+use super::newton::{self, Newton};
+use super::{NboProblem, Objective};
 use crate::kinematics::Control;
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -25,11 +26,14 @@ pub struct SolverOptions {
     pub lbfgs_memory: usize,
     /// Per-solve wall-clock budget in ms; 0 means none.
     pub deadline_ms: f64,
+    /// Projected Newton steps ahead of PANOC (formation objectives up to
+    /// [`newton::MAX_VARS`] variables; 0: PANOC alone). See [`super::newton`].
+    pub newton_steps: usize,
 }
 
 impl Default for SolverOptions {
     fn default() -> Self {
-        SolverOptions { max_iterations: 500, tolerance: 1e-4, lbfgs_memory: 10, deadline_ms: 0.0 }
+        SolverOptions { max_iterations: 500, tolerance: 1e-4, lbfgs_memory: 10, deadline_ms: 0.0, newton_steps: 50 }
     }
 }
 
@@ -77,6 +81,7 @@ pub struct NboSolver {
     hi: Vec<f64>,
     scale: Vec<f64>,
     ubuf: RefCell<Vec<f64>>,
+    newton: Newton,
 }
 
 impl NboSolver {
@@ -90,6 +95,7 @@ impl NboSolver {
             hi: vec![],
             scale: vec![],
             ubuf: RefCell::new(vec![]),
+            newton: Newton::default(),
         }
     }
 
@@ -143,10 +149,28 @@ impl NboSolver {
     /// PANOC works on scaled variables z = u / bound ∈ [−1, 1]²ᴴᵁ: f spans ±5 m/s² and φ
     /// ±0.79 rad, and equalising them conditions the problem much better for L-BFGS.
     pub fn solve(&mut self, p: &NboProblem, guess: &[f64]) -> NboSolution {
+        self.solve_with(p, guess, false)
+    }
+
+    /// [`NboSolver::solve`], with Newton steps first where `newton` and [`Self::uses_newton`].
+    /// Newton's surrogate rounds the speed clamp's corners (`Workspace::round_speed`), and
+    /// PANOC then certifies the point on that same surrogate.
+    fn solve_with(&mut self, p: &NboProblem, guess: &[f64], newton: bool) -> NboSolution {
         let start = Instant::now();
         let mut z = self.scaled_start(p, guess);
-        self.ws.borrow_mut().bank_as_tan = true;
+        let newton = newton && self.uses_newton(p);
+        {
+            let mut ws = self.ws.borrow_mut();
+            ws.bank_as_tan = true;
+            ws.round_speed = newton;
+        }
         let start_z = z.clone();
+        let until = (self.opts.deadline_ms > 0.0).then(|| start + Duration::from_secs_f64(self.opts.deadline_ms / 1e3));
+        let mut newton_iterations = 0;
+        if newton {
+            let ws = &mut self.ws.borrow_mut();
+            newton_iterations = self.newton.run(ws, p, &self.scale, &mut z, self.opts.newton_steps, until);
+        }
 
         let ws = &self.ws;
         let ubuf = &self.ubuf;
@@ -184,7 +208,7 @@ impl NboSolver {
                     ExitStatus::NotConvergedIterations => SolveStatus::MaxIterations,
                     ExitStatus::NotConvergedOutOfTime => SolveStatus::Deadline,
                 },
-                s.iterations(),
+                newton_iterations + s.iterations(),
             ),
             Err(_) => {
                 z = start_z;
@@ -298,13 +322,40 @@ impl NboSolver {
         sol
     }
 
+    /// A cold solve, as an agent makes it on its first tick: the better of two starts. With
+    /// the Newton steps (formation), the half and the full pursuit: on the 30 random pairs
+    /// of the criterion bench, the zero start ended in a worse local minimum than both in
+    /// one instance (0.3 % above) and took longer. Without them (tracking), zero controls
+    /// and the half pursuit, as before. Warm solves ([`Self::solve`], [`Self::solve_warm`])
+    /// stay PANOC alone: from the shifted plan it converges in a few iterations, and
+    /// Newton's Hessian made the per-tick T_c of the formation runs twice as long.
+    pub fn solve_cold(&mut self, p: &NboProblem) -> NboSolution {
+        let newton = self.uses_newton(p);
+        let [a, b] = match newton {
+            true => [pursuit_guess(p), pursuit_guess_scaled(p, 1.0)],
+            false => [vec![0.0; p.n_vars()], pursuit_guess(p)],
+        };
+        self.best_of(p, &[&a, &b], newton)
+    }
+
+    /// Whether a solve of `p` takes Newton steps before PANOC.
+    pub fn uses_newton(&self, p: &NboProblem) -> bool {
+        self.opts.newton_steps > 0
+            && p.n_vars() <= newton::MAX_VARS
+            && matches!(p.objective, Objective::Formation { .. })
+    }
+
     /// Solves from each start and keeps the lowest exact J. The time and iteration
     /// count reported are the totals.
     pub fn solve_best(&mut self, p: &NboProblem, starts: &[&[f64]]) -> NboSolution {
+        self.best_of(p, starts, false)
+    }
+
+    fn best_of(&mut self, p: &NboProblem, starts: &[&[f64]], newton: bool) -> NboSolution {
         let mut best: Option<NboSolution> = None;
         let (mut us, mut it) = (0.0, 0);
         for s in starts {
-            let sol = self.solve(p, s);
+            let sol = self.solve_with(p, s, newton);
             us += sol.solve_us;
             it += sol.iterations;
             if best.as_ref().is_none_or(|b| sol.cost < b.cost) {
