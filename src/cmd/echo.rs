@@ -120,14 +120,7 @@ pub fn node(args: NodeArgs) -> Result<(), CmdError> {
     decswarm_net::spawn_orphan_guard(std::os::unix::process::parent_id());
     super::role(async move {
         // Hundreds of nodes connect at once: retry, as an agent's join does.
-        let started = std::time::Instant::now();
-        let session = loop {
-            match decswarm_net::open(decswarm_net::config(&args.net, "client")?).await {
-                Ok(s) => break s,
-                Err(e) if started.elapsed() > Duration::from_secs(30) => return Err(e.into()),
-                Err(_) => tokio::time::sleep(Duration::from_millis(250)).await,
-            }
-        };
+        let session = decswarm_net::open_client(&args.net, Duration::from_secs(30)).await?;
         if args.role == "world" {
             echo_world(&session, &args).await
         } else {

@@ -8,6 +8,22 @@ use zenoh::Session;
 
 use crate::{config, open, ConnectArgs, NetError};
 
+/// Opens a client session, retrying every 250 ms until `timeout`: the router may not be
+/// up yet (an agent on another host started first), or busy with hundreds of others.
+pub async fn open_client(args: &ConnectArgs, timeout: Duration) -> Result<Session, NetError> {
+    let start = Instant::now();
+    loop {
+        match open(config(args, "client")?).await {
+            Ok(s) => return Ok(s),
+            Err(e) if start.elapsed() >= timeout => return Err(e),
+            Err(e) => {
+                tracing::debug!("{e}; retrying");
+                tokio::time::sleep(Duration::from_millis(250)).await;
+            }
+        }
+    }
+}
+
 /// Opens a client session and fetches the run's configuration, retrying until `timeout`.
 pub async fn join(
     args: &ConnectArgs,
@@ -15,17 +31,7 @@ pub async fn join(
     timeout: Duration,
 ) -> Result<(Session, Keys, ConfigReply), NetError> {
     let start = Instant::now();
-    // The router may not be up yet (an agent on another host started first): retry.
-    let session = loop {
-        match open(config(args, "client")?).await {
-            Ok(s) => break s,
-            Err(e) if start.elapsed() >= timeout => return Err(e),
-            Err(e) => {
-                tracing::debug!("{e}; retrying");
-                tokio::time::sleep(Duration::from_millis(250)).await;
-            }
-        }
-    };
+    let session = open_client(args, timeout).await?;
     let keys = Keys::new(run_id);
     let mut refused = None;
     loop {
