@@ -95,12 +95,6 @@ pub fn config(args: &ConnectArgs, mode: &str) -> Result<zenoh::Config, NetError>
     // A router's open sleeps `scouting/delay` (500 ms by default) for scouted sessions
     // to come; with scouting off none can, and that sleep was 90 % of a run's start-up.
     set(&mut c, "scouting/delay", "0".into())?;
-    if let Ok(extra) = std::env::var("DECSWARM_EXPERIMENT") {
-        for kv in extra.split(';').filter(|s| !s.is_empty()) {
-            let (k, v) = kv.split_once('=').unwrap();
-            set(&mut c, k, v.into())?;
-        }
-    }
     if !args.connect.is_empty() {
         set(&mut c, "connect/endpoints", json_list(&args.connect))?;
     }

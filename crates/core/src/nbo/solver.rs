@@ -197,9 +197,8 @@ impl NboSolver {
         let bounds = Rectangle::new(Some(&self.lo), Some(&self.hi));
         let problem = Problem::new(&bounds, grad, cost);
         let mut opt = PANOCOptimizer::new(problem, &mut self.cache).with_max_iter(self.opts.max_iterations.max(1));
-        if self.opts.deadline_ms > 0.0 {
-            let left = Duration::from_secs_f64(self.opts.deadline_ms / 1e3).saturating_sub(start.elapsed());
-            opt = opt.with_max_duration(left);
+        if let Some(until) = until {
+            opt = opt.with_max_duration(until.saturating_duration_since(Instant::now()));
         }
         let (status, iterations) = match opt.solve(&mut z) {
             Ok(s) => (
