@@ -113,10 +113,19 @@ pub fn run(args: Args) -> Result<(), CmdError> {
         println!("{l}");
     }
     println!("medians [min–max] of {} runs each; {}", args.reps, args.out.join("scale.csv").display());
-    if let (Some(a), Some(b)) = (tc.first(), tc.last()) {
-        if a.0 != b.0 {
-            println!("T_c (CPU) ratio, {} to {} UAVs: {:.2}", b.0, a.0, median(&b.1) / median(&a.1));
-        }
+    // T_c's growth with N: each size against the smallest.
+    for (a, b) in tc.first().into_iter().flat_map(|a| tc.iter().skip(1).map(move |b| (a, b))) {
+        let (r, lo, hi) = ratio_ci(&b.1, &a.1);
+        let verdict = match (lo, hi) {
+            _ if hi <= TC_RATIO_TARGET => "within",
+            _ if lo > TC_RATIO_TARGET => "over",
+            _ => "unresolved against",
+        };
+        println!(
+            "T_c (CPU) ratio, {} to {} UAVs: {r:.2} (geometric means of the runs' means; 95 % CI [{lo:.2}, {hi:.2}]): \
+             {verdict} issue 15's {TC_RATIO_TARGET}",
+            b.0, a.0
+        );
     }
     if let Some(stem) = &args.figure {
         let series = ["scoped", "all to all", "echo, scoped", "echo, all"]
@@ -237,6 +246,29 @@ fn echo(exe: &Path, n: usize, scope: usize) -> anyhow::Result<f64> {
     Ok(t)
 }
 
+/// Issue 15's bound on T_c (CPU) at the largest N against the smallest.
+const TC_RATIO_TARGET: f64 = 1.3;
+
+/// The ratio of the geometric means of `b` and `a` with its 95 % CI: Student's t on the
+/// difference of the mean logarithms (Welch's standard error; the degrees of freedom of the
+/// smaller sample, the conservative choice). An interval of (NaN, NaN) when either side has
+/// fewer than two runs.
+fn ratio_ci(b: &[f64], a: &[f64]) -> (f64, f64, f64) {
+    let logs = |v: &[f64]| v.iter().filter(|x| **x > 0.0).map(|x| x.ln()).collect::<Vec<f64>>();
+    let (lb, la) = (logs(b), logs(a));
+    let var = |v: &[f64]| {
+        let m = mean(v);
+        v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() as f64 - 1.0)
+    };
+    let d = mean(&lb) - mean(&la);
+    if lb.len() < 2 || la.len() < 2 {
+        return (d.exp(), f64::NAN, f64::NAN);
+    }
+    let se = (var(&lb) / lb.len() as f64 + var(&la) / la.len() as f64).sqrt();
+    let h = super::sweep::checks::t95(lb.len().min(la.len()) - 1) * se;
+    (d.exp(), (d - h).exp(), (d + h).exp())
+}
+
 fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len().max(1) as f64
 }
@@ -259,4 +291,22 @@ fn max(v: &[f64]) -> f64 {
 fn span(v: &[f64]) -> String {
     let f = |x: f64| if x >= 100.0 { format!("{x:.0}") } else { format!("{x:.1}") };
     format!("{} [{}–{}]", f(median(v)), f(min(v)), f(max(v)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ratio_ci;
+
+    #[test]
+    fn the_ratio_ci_brackets_the_ratio_and_narrows_with_runs() {
+        let a = [1.0, 1.1, 0.9, 1.05, 0.95];
+        let b: Vec<f64> = a.iter().map(|x| 1.5 * x).collect();
+        let (r, lo, hi) = ratio_ci(&b, &a);
+        assert!((r - 1.5).abs() < 1e-12, "{r}");
+        assert!(lo < 1.5 && 1.5 < hi && hi - lo < 0.4, "[{lo}, {hi}]");
+        let (_, lo3, hi3) = ratio_ci(&b[..3], &a[..3]);
+        assert!(hi3 - lo3 > hi - lo, "3 runs [{lo3}, {hi3}] against 5 [{lo}, {hi}]");
+        let (_, lo1, hi1) = ratio_ci(&b[..1], &a);
+        assert!(lo1.is_nan() && hi1.is_nan());
+    }
 }

@@ -12,7 +12,7 @@
 //! Files: [`spec`] (the schema and its checks), [`grid`] (the runs and dotted-key editing),
 //! [`runner`], [`results`] (results.csv), [`report`] (figures and report.md), [`checks`].
 
-mod checks;
+pub(crate) mod checks;
 pub mod grid;
 mod report;
 mod results;
