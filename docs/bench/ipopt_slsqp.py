@@ -6,10 +6,15 @@ CasADi's exact gradient) on the criterion bench's random instances (issue 15).
     cargo build --release
     python3 docs/bench/ipopt_slsqp.py /tmp/nbo/pair.json /tmp/nbo/nine.json
 
+IPOPT's and SLSQP's results are kept next to each instance file (`pair.json.ref.json`): a
+second call compares decswarm against them without solving them again (delete the file to
+solve them again).
+
 Every solver minimises the same smoothed surrogate (decswarm's: the goal distance with
 ε = 1 mm, the collision term faded out by a smoothstep over [d_coll, d_coll + 1 m]) under
 the same box, from five starts each: zero controls, and four random ones from a fixed seed.
-decswarm makes the cold solve its agents make (`decswarm solve`, two starts). Each answer
+decswarm makes the cold solve its agents make (`decswarm solve`: two starts, and a mirrored one
+per UAV that comes near another in a pair). Each answer
 is then scored on the thesis's exact J, computed here; the script first checks that this
 exact J, at decswarm's controls, equals the cost decswarm reports. Times: decswarm's
 `solve_us` (both starts), IPOPT's and SLSQP's wall time of one start (median over starts),
@@ -81,13 +86,23 @@ def main(files):
         insts = json.load(open(path))
         ours = [json.loads(l) for l in subprocess.run([BIN, 'solve', '--input', path], capture_output=True,
                                                        text=True, check=True).stdout.splitlines()]
+        ref_path = path + '.ref.json'
+        refs = json.load(open(ref_path)) if os.path.exists(ref_path) else None
+        if refs is not None and len(refs) != len(insts):
+            sys.exit(f"{ref_path} holds {len(refs)} results for {len(insts)} instances: delete it")
+        new_refs = []
         rows = []
-        for inst, mine in zip(insts, ours):
+        for i, (inst, mine) in enumerate(zip(insts, ours)):
             uavs = inst['uavs']
             n = 2 * H * len(uavs)
             u_mine = [c for uav in mine['controls'] for step in uav for c in step]
             check = exact(uavs, u_mine)
             assert abs(check - mine['cost']) <= 1e-6 * abs(check), (check, mine['cost'])
+            if refs is not None:
+                r = refs[i]
+                rows.append((mine['cost'], r['ipopt'], r['slsqp'], mine['solve_us'] / 1e3, r['ipopt_ms'], r['slsqp_ms']))
+                print(f"  J decswarm {rows[-1][0]:.4f}  IPOPT {r['ipopt']:.4f}  SLSQP {r['slsqp']:.4f} (kept)", flush=True)
+                continue
             x = ca.SX.sym('u', n)
             jx = surrogate(uavs, x)
             lo = [-K['f_max'] if i % 2 == 0 else -K['phi_max'] for i in range(n)]
@@ -108,16 +123,20 @@ def main(files):
                 best_sq = min(best_sq, exact(uavs, r.x))
             rows.append((mine['cost'], best_ip, best_sq, mine['solve_us'] / 1e3, statistics.median(t_ip) * 1e3,
                          statistics.median(t_sq) * 1e3))
+            new_refs.append({'ipopt': best_ip, 'slsqp': best_sq, 'ipopt_ms': rows[-1][4], 'slsqp_ms': rows[-1][5]})
             print(f"  J decswarm {rows[-1][0]:.4f}  IPOPT {best_ip:.4f}  SLSQP {best_sq:.4f}", flush=True)
+        if refs is None:
+            json.dump(new_refs, open(ref_path, 'w'))
         ref = [min(r[1], r[2]) for r in rows]
-        worse = sum(r[0] > b * (1 + 1e-6) for r, b in zip(rows, ref))
+        above = [i for i, (r, b) in enumerate(zip(rows, ref)) if r[0] > b * (1 + 1e-6)]
+        worse = len(above)
         worst = max((r[0] - b) / b for r, b in zip(rows, ref))
         summed = (sum(r[0] for r in rows) - sum(ref)) / sum(ref)
         med = lambda i: statistics.median(r[i] for r in rows)
-        print(f"{os.path.basename(path)} ({len(rows)} instances): median ms: decswarm {med(3):.3f} (cold solve, two "
-              f"starts), IPOPT {med(4):.1f}, SLSQP {med(5):.1f} (one start each)")
+        print(f"{os.path.basename(path)} ({len(rows)} instances): median ms: decswarm {med(3):.3f} (cold solve, "
+              f"every start), IPOPT {med(4):.1f}, SLSQP {med(5):.1f} (one start each)")
         print(f"  decswarm's J above the better of IPOPT's and SLSQP's best of 5 starts by > 1e-6: {worse} of "
-              f"{len(rows)}; worst {worst:+.2e}; summed {summed:+.2e}")
+              f"{len(rows)} {above}; worst {worst:+.2e}; summed {summed:+.2e}")
 
 
 if __name__ == '__main__':

@@ -219,6 +219,11 @@ impl NboSolver {
     }
 }
 
+/// The most UAVs for which a cold solve also tries the mirrored starts (one more solve
+/// per UAV that comes near another): the pair and small radius neighbourhoods. The 9-UAV
+/// centralized solve would take up to nine more.
+pub const MIRROR_UAVS: usize = 3;
+
 /// The warm start for the next tick: each UAV's controls shifted one step forward, with
 /// the last step repeated.
 pub fn shifted_guess(u: &[f64], n_uavs: usize, horizon: usize) -> Vec<f64> {
@@ -325,7 +330,13 @@ impl NboSolver {
     /// the Newton steps (formation), the half and the full pursuit: on the 30 random pairs
     /// of the criterion bench, the zero start ended in a worse local minimum than both in
     /// one instance (0.3 % above) and took longer. Without them (tracking), zero controls
-    /// and the half pursuit, as before. Warm solves ([`Self::solve`], [`Self::solve_warm`])
+    /// and the half pursuit, as before. Then, with Newton and at most [`MIRROR_UAVS`] UAVs
+    /// (the agents' neighbourhoods, not the centralized benchmark), once more from the half
+    /// pursuit with the banks of one UAV mirrored, for each UAV that the best plan brings
+    /// within the collision term's reach of another: the side on which two UAVs pass is a
+    /// choice between local minima that neither pursuit start makes (on the 30 random
+    /// pairs, instance 17 ended 0.07 % above IPOPT's best without it and level with it
+    /// with it). Warm solves ([`Self::solve`], [`Self::solve_warm`])
     /// stay PANOC alone: from the shifted plan it converges in a few iterations, and
     /// Newton's Hessian made the per-tick T_c of the formation runs twice as long.
     pub fn solve_cold(&mut self, p: &NboProblem) -> NboSolution {
@@ -334,7 +345,54 @@ impl NboSolver {
             true => [pursuit_guess(p), pursuit_guess_scaled(p, 1.0)],
             false => [vec![0.0; p.n_vars()], pursuit_guess(p)],
         };
-        self.best_of(p, &[&a, &b], newton)
+        let best = self.best_of(p, &[&a, &b], newton);
+        if !newton || p.uavs.len() > MIRROR_UAVS {
+            return best;
+        }
+        // Who passes whom on which side: a UAV that the plan brings within the collision
+        // term's reach of another may have a better plan turning the other way round it.
+        let h = p.weights.horizon;
+        let mirrored: Vec<Vec<f64>> = self
+            .interacting(p, &best.u)
+            .into_iter()
+            .map(|m| {
+                let mut g = a.clone();
+                for k in 0..h {
+                    g[(m * h + k) * 2 + 1] *= -1.0;
+                }
+                g
+            })
+            .collect();
+        if mirrored.is_empty() {
+            return best;
+        }
+        let starts: Vec<&[f64]> = mirrored.iter().map(Vec::as_slice).collect();
+        let other = self.best_of(p, &starts, newton);
+        let (us, it) = (best.solve_us + other.solve_us, best.iterations + other.iterations);
+        NboSolution { solve_us: us, iterations: it, ..if other.cost < best.cost { other } else { best } }
+    }
+
+    /// The UAVs that come within the collision term's reach (d_coll + smoothing) of
+    /// another at some step of the plan `u`, ascending.
+    fn interacting(&self, p: &NboProblem, u: &[f64]) -> Vec<usize> {
+        let mut ws = self.ws.borrow_mut();
+        ws.bank_as_tan = false;
+        ws.evaluate(p, u, CostEval::Exact, None);
+        let (h, nu) = (p.weights.horizon, p.uavs.len());
+        let reach = p.weights.d_coll + p.weights.smoothing;
+        let mut near = vec![false; nu];
+        for k in 1..=h {
+            for a in 0..nu {
+                for b in a + 1..nu {
+                    let (sa, sb) = (ws.nominal(a, k, h), ws.nominal(b, k, h));
+                    if (sa.x - sb.x).hypot(sa.y - sb.y) < reach {
+                        near[a] = true;
+                        near[b] = true;
+                    }
+                }
+            }
+        }
+        (0..nu).filter(|&m| near[m]).collect()
     }
 
     /// Whether a solve of `p` takes Newton steps before PANOC.
