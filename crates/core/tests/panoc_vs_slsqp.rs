@@ -95,3 +95,25 @@ fn panoc_is_within_one_percent_of_slsqp_on_random_pairs() {
     }
     eprintln!("worst PANOC/SLSQP cost ratio over {n_instances} instances: {worst:.6}");
 }
+
+/// Random pair 17 of the criterion bench (`DECSWARM_BENCH_INSTANCES`): both pursuit starts
+/// end with the UAVs passing on one side, 0.07 % above IPOPT's best of five starts
+/// (3295.62296, `docs/bench/ipopt_slsqp.py`); the start with the first UAV's banks
+/// mirrored reaches IPOPT's level.
+#[test]
+fn the_mirrored_start_finds_the_other_side_of_a_pass() {
+    let p = NboProblem {
+        kin: UavParams::default(),
+        weights: NboWeights::default(),
+        uavs: vec![
+            UavState { x: 60.98341328516046, y: 78.18676515252969, v: 0.7187683625782038, heading: -1.227268103800696 },
+            UavState { x: 54.00626818139872, y: 76.19404849441727, v: 4.909917488023696, heading: 1.929545821135335 },
+        ],
+        objective: Objective::Formation {
+            goals: vec![[254.41445734796667, 208.18793458232307], [298.65159012234625, 166.43346430313028]],
+        },
+    };
+    let ipopt = 3295.622955276557;
+    let j = NboSolver::new(SolverOptions::default()).solve_cold(&p).cost;
+    assert!(j <= ipopt * (1.0 + 1e-6), "cold solve J = {j}, IPOPT's best {ipopt}");
+}
