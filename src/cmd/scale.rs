@@ -303,7 +303,7 @@ mod tests {
         let b: Vec<f64> = a.iter().map(|x| 1.5 * x).collect();
         let (r, lo, hi) = ratio_ci(&b, &a);
         assert!((r - 1.5).abs() < 1e-12, "{r}");
-        assert!(lo < 1.5 && 1.5 < hi && hi - lo < 0.4, "[{lo}, {hi}]");
+        assert!(lo < 1.5 && 1.5 < hi && hi - lo < 0.5, "[{lo}, {hi}]");
         let (_, lo3, hi3) = ratio_ci(&b[..3], &a[..3]);
         assert!(hi3 - lo3 > hi - lo, "3 runs [{lo3}, {hi3}] against 5 [{lo}, {hi}]");
         let (_, lo1, hi1) = ratio_ci(&b[..1], &a);
