@@ -116,10 +116,12 @@ pub fn run(args: Args) -> Result<(), CmdError> {
     // T_c's growth with N: each size against the smallest.
     for (a, b) in tc.first().into_iter().flat_map(|a| tc.iter().skip(1).map(move |b| (a, b))) {
         let (r, lo, hi) = ratio_ci(&b.1, &a.1);
-        let verdict = match (lo, hi) {
-            _ if hi <= TC_RATIO_TARGET => "within",
-            _ if lo > TC_RATIO_TARGET => "over",
-            _ => "unresolved against",
+        let verdict = if hi <= TC_RATIO_TARGET {
+            "within"
+        } else if lo > TC_RATIO_TARGET {
+            "over"
+        } else {
+            "unresolved against" // also when the interval is NaN (one run)
         };
         println!(
             "T_c (CPU) ratio, {} to {} UAVs: {r:.2} (geometric means of the runs' means; 95 % CI [{lo:.2}, {hi:.2}]): \
@@ -256,15 +258,12 @@ const TC_RATIO_TARGET: f64 = 1.3;
 fn ratio_ci(b: &[f64], a: &[f64]) -> (f64, f64, f64) {
     let logs = |v: &[f64]| v.iter().filter(|x| **x > 0.0).map(|x| x.ln()).collect::<Vec<f64>>();
     let (lb, la) = (logs(b), logs(a));
-    let var = |v: &[f64]| {
-        let m = mean(v);
-        v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() as f64 - 1.0)
-    };
-    let d = mean(&lb) - mean(&la);
+    let ((mb, sb), (ma, sa)) = (decswarm_plot::mean_sd(&lb), decswarm_plot::mean_sd(&la));
+    let d = mb - ma;
     if lb.len() < 2 || la.len() < 2 {
         return (d.exp(), f64::NAN, f64::NAN);
     }
-    let se = (var(&lb) / lb.len() as f64 + var(&la) / la.len() as f64).sqrt();
+    let se = (sb * sb / lb.len() as f64 + sa * sa / la.len() as f64).sqrt();
     let h = super::sweep::checks::t95(lb.len().min(la.len()) - 1) * se;
     (d.exp(), (d - h).exp(), (d + h).exp())
 }
