@@ -132,6 +132,31 @@ fn slsqp_best(p: &NboProblem, seed: u64) -> f64 {
     best
 }
 
+/// The median over `set` of one smooth cost-and-gradient evaluation at the half pursuit, in
+/// µs (each the best of 5 batches of 200).
+fn eval_us(set: &[NboProblem]) -> f64 {
+    use decswarm_core::nbo::{CostEval, Workspace};
+    let mut ws = Workspace::default();
+    let mut per: Vec<f64> = set
+        .iter()
+        .map(|p| {
+            let u = pursuit_guess(p);
+            let mut g = vec![0.0; u.len()];
+            let mut best = f64::INFINITY;
+            for _ in 0..5 {
+                let t0 = std::time::Instant::now();
+                for _ in 0..200 {
+                    black_box(ws.evaluate(p, black_box(&u), CostEval::Smooth, Some(&mut g)));
+                }
+                best = best.min(t0.elapsed().as_secs_f64() * 1e6 / 200.0);
+            }
+            best
+        })
+        .collect();
+    per.sort_by(f64::total_cmp);
+    per[per.len() / 2]
+}
+
 /// Writes a set as `decswarm solve` input, for docs/bench/ipopt_slsqp.py.
 fn dump(dir: &std::path::Path, file: &str, set: &[NboProblem]) {
     let items: Vec<serde_json::Value> = set
@@ -190,6 +215,14 @@ fn bench_random(c: &mut Criterion) {
             us[us.len() * 9 / 10],
             its[its.len() / 2],
             capped
+        );
+        // The median again in units of one cost-and-gradient evaluation of the same
+        // instances (the unit issue 15 put its target in: "about 1 µs for the pair"), timed
+        // right after. Not a correction for this shared machine's drift: it drifts too.
+        let eval = eval_us(&set);
+        println!(
+            "  = {:.0} cost-and-gradient evaluations of {eval:.2} us (their median over the instances, timed after)",
+            us[us.len() / 2] / eval
         );
         println!(
             "  cost against SLSQP's best of 5 starts: {worse} of {} above it by more than 1e-6, worst {worst:+.2e}, summed {:+.2e}",

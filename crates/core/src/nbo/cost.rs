@@ -431,10 +431,10 @@ impl Workspace {
                     (0.0, 0.0)
                 };
                 for i in 0..cols {
+                    let (svi, sthi) = (sv[i], sth[i]);
                     let r = (off + i) * n + off;
-                    for j in 0..cols {
-                        hess[r + j] +=
-                            a * (sv[i] * sth[j] + sth[i] * sv[j]) + b * sth[i] * sth[j] + cvv * sv[i] * sv[j];
+                    for ((hj, &tj), &vj) in hess[r..r + cols].iter_mut().zip(&sth[..cols]).zip(&sv[..cols]) {
+                        *hj += a * (svi * tj + sthi * vj) + b * sthi * tj + cvv * svi * vj;
                     }
                 }
                 if cvt != 0.0 {
@@ -534,8 +534,8 @@ fn add_block(
             continue;
         }
         let r = (ri + i) * n + ci;
-        for j in 0..qx.len() {
-            hess[r + j] += a * qx[j] + b * qy[j];
+        for ((hj, &x), &y) in hess[r..r + qx.len()].iter_mut().zip(qx).zip(qy) {
+            *hj += a * x + b * y;
         }
     }
 }

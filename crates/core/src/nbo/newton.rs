@@ -260,21 +260,18 @@ fn root(group: &mut [usize], mut m: usize) -> usize {
 /// In-place Cholesky factor (lower triangle) of the row-major m × m matrix `a`; false if a
 /// pivot is at most `floor`.
 fn cholesky(a: &mut [f64], m: usize, floor: f64) -> bool {
+    // The sums run over k ascending, as indexed loops would; slices spare the bounds checks.
+    let dot = |init: f64, x: &[f64], y: &[f64]| x.iter().zip(y).fold(init, |s, (p, q)| s - p * q);
     for j in 0..m {
-        let mut d = a[j * m + j];
-        for k in 0..j {
-            d -= a[j * m + k] * a[j * m + k];
-        }
+        let rj = &a[j * m..j * m + j];
+        let d = dot(a[j * m + j], rj, rj);
         if d.is_nan() || d <= floor {
             return false;
         }
         let l = d.sqrt();
         a[j * m + j] = l;
         for i in j + 1..m {
-            let mut s = a[i * m + j];
-            for k in 0..j {
-                s -= a[i * m + k] * a[j * m + k];
-            }
+            let s = dot(a[i * m + j], &a[i * m..i * m + j], &a[j * m..j * m + j]);
             a[i * m + j] = s / l;
         }
     }
@@ -284,17 +281,13 @@ fn cholesky(a: &mut [f64], m: usize, floor: f64) -> bool {
 /// Solves L Lᵀ x = b in place, L from [`cholesky`].
 fn cholesky_solve(l: &[f64], m: usize, b: &mut [f64]) {
     for i in 0..m {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= l[i * m + k] * b[k];
-        }
+        let s = l[i * m..i * m + i].iter().zip(&b[..i]).fold(b[i], |s, (p, q)| s - p * q);
         b[i] = s / l[i * m + i];
     }
     for i in (0..m).rev() {
-        let mut s = b[i];
-        for k in i + 1..m {
-            s -= l[k * m + i] * b[k];
-        }
+        // Column i of L below the diagonal: l[k·m + i] for k > i (none for the last row).
+        let col = l.get((i + 1) * m + i..).unwrap_or_default().iter().step_by(m);
+        let s = col.zip(&b[i + 1..]).fold(b[i], |s, (p, q)| s - p * q);
         b[i] = s / l[i * m + i];
     }
 }
