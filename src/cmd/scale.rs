@@ -44,6 +44,8 @@ struct Measured {
     t_c_cpu_ms: f64,
     mean_watch: f64,
     late: u64,
+    /// The closest two UAVs came, in continuous time (m).
+    min_pass_m: f64,
 }
 
 pub fn run(args: Args) -> Result<(), CmdError> {
@@ -55,11 +57,12 @@ pub fn run(args: Args) -> Result<(), CmdError> {
     Scenario::from_toml_str(&text).map_err(|e| CmdError::input(format!("{}: {e}", args.scenario.display())))?;
     std::fs::create_dir_all(&args.out)?;
     let exe = std::env::current_exe()?;
-    let mut csv = String::from("uavs,exchange,rep,ticks_per_s,t_c_cpu_ms,mean_watch,late_subscriptions\n");
+    let mut csv = String::from("uavs,exchange,rep,ticks_per_s,t_c_cpu_ms,mean_watch,late_subscriptions,min_pass_m\n");
     // (N, exchange) → the reps' ticks/s; and the T_c of the scoped runs.
     let mut rows: Vec<(usize, &str, Vec<f64>)> = vec![];
     let mut tc: Vec<(usize, Vec<f64>)> = vec![];
     let mut lines = vec![];
+    let mut cis = vec![];
     for &n in &args.uavs {
         let mut per: Vec<(&str, Vec<Measured>)> = vec![];
         for exchange in ["near", "all"] {
@@ -69,8 +72,8 @@ pub fn run(args: Args) -> Result<(), CmdError> {
                 let m = one_run(&exe, &args, n, exchange, rep, &dir)
                     .map_err(|e| CmdError { message: format!("{n} UAVs, {exchange}, rep {rep}: {e:#}"), code: 1 })?;
                 csv += &format!(
-                    "{n},{exchange},{rep},{:.3},{:.5},{:.2},{}\n",
-                    m.ticks_per_s, m.t_c_cpu_ms, m.mean_watch, m.late
+                    "{n},{exchange},{rep},{:.3},{:.5},{:.2},{},{:.3}\n",
+                    m.ticks_per_s, m.t_c_cpu_ms, m.mean_watch, m.late, m.min_pass_m
                 );
                 v.push(m);
             }
@@ -83,7 +86,7 @@ pub fn run(args: Args) -> Result<(), CmdError> {
         for rep in 0..args.reps {
             for (f, scope) in floors.iter_mut().zip([k, 0]) {
                 let t = echo(&exe, n, scope).map_err(|e| CmdError { message: format!("echo {n}: {e:#}"), code: 1 })?;
-                csv += &format!("{n},{},{rep},{t:.3},,,\n", f.0.replace(", ", "-"));
+                csv += &format!("{n},{},{rep},{t:.3},,,,\n", f.0.replace(", ", "-"));
                 f.1.push(t);
             }
         }
@@ -91,8 +94,9 @@ pub fn run(args: Args) -> Result<(), CmdError> {
         let (near, all) = (tps(0), tps(1));
         let tcs: Vec<f64> = per[0].1.iter().map(|m| m.t_c_cpu_ms).collect();
         let late: u64 = per.iter().flat_map(|p| &p.1).map(|m| m.late).sum();
+        let pass = per[0].1.iter().map(|m| m.min_pass_m).fold(f64::INFINITY, f64::min);
         lines.push(format!(
-            "| {n} | {} | {} | {:.2} × | {} ({k} states) | {} | {:.3} | {watch:.1} | {late} |",
+            "| {n} | {} | {} | {:.2} × | {} ({k} states) | {} | {:.3} | {watch:.1} | {late} | {pass:.2} |",
             span(&near),
             span(&all),
             median(&near) / median(&all),
@@ -100,6 +104,15 @@ pub fn run(args: Args) -> Result<(), CmdError> {
             span(&floors[1].1),
             median(&tcs),
         ));
+        let ((a, b), (c, d)) = (mean_ci(&near), mean_ci(&all));
+        let verdict = if a > d {
+            "faster"
+        } else if b < c {
+            "slower"
+        } else {
+            "unresolved (the intervals overlap)"
+        };
+        cis.push(format!("{n} UAVs: scoped [{a:.1}, {b:.1}] against all-to-all [{c:.1}, {d:.1}] ticks/s: {verdict}"));
         rows.push((n, "scoped", near));
         rows.push((n, "all to all", all));
         rows.push((n, "echo, scoped", floors[0].1.clone()));
@@ -107,12 +120,23 @@ pub fn run(args: Args) -> Result<(), CmdError> {
         tc.push((n, tcs));
     }
     std::fs::write(args.out.join("scale.csv"), &csv)?;
-    println!("| UAVs | scoped ticks/s | all-to-all ticks/s | ratio | echo scoped | echo all | T_c CPU (ms) | mean watch | late |");
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!(
+        "| UAVs | scoped ticks/s | all-to-all ticks/s | ratio | echo scoped | echo all | T_c CPU (ms) | mean watch | late | closest pass (m) |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     for l in &lines {
         println!("{l}");
     }
-    println!("medians [min–max] of {} runs each; {}", args.reps, args.out.join("scale.csv").display());
+    println!(
+        "medians [min–max] of {} runs each; closest pass: the scoped runs' least distance between two UAVs, in \
+         continuous time; {}",
+        args.reps,
+        args.out.join("scale.csv").display()
+    );
+    println!("95 % CIs of the mean ticks/s (Student's t over the runs):");
+    for l in &cis {
+        println!("  {l}");
+    }
     // T_c's growth with N: each size against the smallest.
     for (a, b) in tc.first().into_iter().flat_map(|a| tc.iter().skip(1).map(move |b| (a, b))) {
         let (r, lo, hi) = ratio_ci(&b.1, &a.1);
@@ -192,6 +216,7 @@ fn one_run(exe: &Path, args: &Args, n: usize, exchange: &str, rep: u64, dir: &Pa
         t_c_cpu_ms: s.t_c_cpu_ms.unwrap_or(f64::NAN),
         mean_watch,
         late: s.late_subscriptions,
+        min_pass_m: s.min_pairwise_distance_m.unwrap_or(f64::NAN),
     })
 }
 
@@ -268,6 +293,16 @@ fn ratio_ci(b: &[f64], a: &[f64]) -> (f64, f64, f64) {
     (d.exp(), (d - h).exp(), (d + h).exp())
 }
 
+/// The 95 % CI of the mean of `v` (Student's t); (NaN, NaN) for fewer than two values.
+fn mean_ci(v: &[f64]) -> (f64, f64) {
+    if v.len() < 2 {
+        return (f64::NAN, f64::NAN);
+    }
+    let (m, sd) = decswarm_plot::mean_sd(v);
+    let h = super::sweep::checks::t95(v.len() - 1) * sd / (v.len() as f64).sqrt();
+    (m - h, m + h)
+}
+
 fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len().max(1) as f64
 }
@@ -294,7 +329,16 @@ fn span(v: &[f64]) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::ratio_ci;
+    use super::{mean_ci, ratio_ci};
+
+    #[test]
+    fn the_mean_ci_is_students_t_over_the_runs() {
+        // mean 2, sd 1, t(2) = 4.303: 2 ± 4.303 / √3
+        let (lo, hi) = mean_ci(&[1.0, 2.0, 3.0]);
+        let h = 4.303 / 3f64.sqrt();
+        assert!((lo - (2.0 - h)).abs() < 1e-3 && (hi - (2.0 + h)).abs() < 1e-3, "[{lo}, {hi}]");
+        assert!(mean_ci(&[5.0]).0.is_nan());
+    }
 
     #[test]
     fn the_ratio_ci_brackets_the_ratio_and_narrows_with_runs() {
