@@ -299,7 +299,7 @@ fn mean_ci(v: &[f64]) -> (f64, f64) {
         return (f64::NAN, f64::NAN);
     }
     let (m, sd) = decswarm_plot::mean_sd(v);
-    let h = super::sweep::checks::t95(v.len() - 1) * sd / (v.len() as f64).sqrt();
+    let h = super::sweep::checks::half_width(sd, v.len());
     (m - h, m + h)
 }
 
