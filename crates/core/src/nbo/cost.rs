@@ -76,6 +76,11 @@ pub struct Workspace {
     /// filters).
     pub keep_covariances: bool,
     pub covariances: Vec<Vec<f64>>,
+    /// When set, an evaluation also splits J into its terms in `parts`: UAV m's goal
+    /// distances at `parts[m]`, and the collision terms of the pair a < b at
+    /// `parts[|U| + a·|U| + b]` (the Newton steps' per-group line search).
+    pub keep_parts: bool,
+    pub parts: Vec<f64>,
 }
 
 /// Which cost to evaluate.
@@ -184,6 +189,11 @@ impl Workspace {
             self.dpos.clear();
             self.dpos.resize(nu * (h + 1), [0.0; 2]);
         }
+        let parts = self.keep_parts;
+        if parts {
+            self.parts.clear();
+            self.parts.resize(nu * (nu + 1), 0.0);
+        }
         let mut j = 0.0;
         for k in 1..=h {
             if let Objective::Formation { goals } = &p.objective {
@@ -192,10 +202,18 @@ impl Workspace {
                     let (dx, dy) = (s.x - g[0], s.y - g[1]);
                     let d2 = dx * dx + dy * dy;
                     match eval {
-                        CostEval::Exact => j += w.w1 * d2.sqrt(),
+                        CostEval::Exact => {
+                            j += w.w1 * d2.sqrt();
+                            if parts {
+                                self.parts[m] += w.w1 * d2.sqrt();
+                            }
+                        }
                         CostEval::Smooth => {
                             let r = (d2 + GOAL_EPS * GOAL_EPS).sqrt();
                             j += w.w1 * r;
+                            if parts {
+                                self.parts[m] += w.w1 * r;
+                            }
                             if want_grad {
                                 let dp = &mut self.dpos[m * (h + 1) + k];
                                 dp[0] += w.w1 * dx / r;
@@ -214,6 +232,9 @@ impl Workspace {
                         let d = (dx * dx + dy * dy).sqrt();
                         let (c, dc) = collision(d, w.d_coll, w.smoothing, eval);
                         j += w.w2 * c;
+                        if parts && c != 0.0 {
+                            self.parts[nu + a * nu + b] += w.w2 * c;
+                        }
                         if want_grad && dc != 0.0 && d > MIN_DIST {
                             let gx = w.w2 * dc * dx / d;
                             let gy = w.w2 * dc * dy / d;
@@ -362,30 +383,39 @@ impl Workspace {
 impl Workspace {
     /// The surrogate's exact Hessian at the u of the last `evaluate(.., Smooth, Some(grad))`,
     /// for a formation objective with the bank searched as tan φ: dense, row-major, n × n
-    /// with n = 2·H·|U|, written into `hess`. `coupled[a·|U| + b]` is set where a collision
-    /// term joins UAVs a and b (their off-diagonal block is not zero).
+    /// with n = 2·H·|U|, written into `hess` in the rows of the UAVs m with `active[m]` (the
+    /// other rows are left as they were). Only UAVs that [`Workspace::coupling`] joins have
+    /// an off-diagonal block.
     ///
     /// Forward sensitivities S_k = ∂s(k)/∂u of each UAV's state give the position terms
     /// Σ_k S_kᵀ ∇²φ_k S_k; the kinematics' own curvature enters through the adjoint λ of the
     /// gradient's sweep: Σ_k λ_{k+1}ᵀ ∇²Φ(s_k, u_k)[S, S]. Returns false (and leaves `hess`
     /// undefined) for a tracking objective or with the bank as φ.
-    pub fn hessian(&mut self, p: &NboProblem, u: &[f64], hess: &mut [f64], coupled: &mut [bool]) -> bool {
+    pub fn hessian(&mut self, p: &NboProblem, u: &[f64], hess: &mut [f64], active: &[bool]) -> bool {
         let Objective::Formation { goals } = &p.objective else { return false };
         let h = p.weights.horizon;
         let nu = p.uavs.len();
         let n = 2 * h * nu;
         let nm = 2 * h;
-        if !self.bank_as_tan || self.last_u != u || self.lam.len() != nu * (h + 1) || hess.len() != n * n {
+        if !self.bank_as_tan
+            || self.last_u != u
+            || self.lam.len() != nu * (h + 1)
+            || hess.len() != n * n
+            || active.len() != nu
+        {
             return false;
         }
         let (kin, w) = (&p.kin, &p.weights);
         let dt = kin.dt;
-        hess.fill(0.0);
-        coupled.fill(false);
+        for m in (0..nu).filter(|&m| active[m]) {
+            hess[m * nm * n..(m + 1) * nm * n].fill(0.0);
+        }
         // Forward sensitivities, and the kinematics' curvature at each transition.
         let row = 4 * nm;
         self.sens.clear();
         self.sens.resize(nu * (h + 1) * row, 0.0);
+        // Every UAV's sensitivities (an active UAV's collision blocks read its partner's);
+        // the curvature only in active rows.
         for m in 0..nu {
             let off = m * nm;
             for k in 0..h {
@@ -409,6 +439,9 @@ impl Workspace {
                 }
                 next[2 * nm + cols] = dv * dt;
                 next[3 * nm + cols + 1] = kin.g * dt / vt;
+                if !active[m] {
+                    continue;
+                }
                 // λ_{k+1}ᵀ ∇²Φ: x⁺ and y⁺ curve in (v, θ); θ⁺ in (v, v) and (v, tan φ);
                 // v⁺ in (v_raw, v_raw) at the clamp's rounded corners.
                 let [lx, ly, lv, lth] = self.lam[m * (h + 1) + k + 1];
@@ -453,7 +486,7 @@ impl Workspace {
         };
         for k in 1..=h {
             let cols = 2 * k;
-            for (m, g) in goals.iter().enumerate() {
+            for (m, g) in goals.iter().enumerate().filter(|&(m, _)| active[m]) {
                 let st = self.states[m * (h + 1) + k];
                 let (dx, dy) = (st.x - g[0], st.y - g[1]);
                 let r2 = dx * dx + dy * dy + GOAL_EPS * GOAL_EPS;
@@ -481,13 +514,10 @@ impl Workspace {
                 continue;
             }
             for a in 0..nu {
-                for b in a + 1..nu {
+                for b in (a + 1..nu).filter(|&b| active[a] || active[b]) {
                     let (sa, sb) = (self.states[a * (h + 1) + k], self.states[b * (h + 1) + k]);
+                    let Some(d) = curving(&sa, &sb, w) else { continue };
                     let (dx, dy) = (sa.x - sb.x, sa.y - sb.y);
-                    let d = (dx * dx + dy * dy).sqrt();
-                    if d <= MIN_DIST || d >= w.d_coll + w.smoothing.max(0.0) {
-                        continue;
-                    }
                     let (_, c1) = collision(d, w.d_coll, w.smoothing, CostEval::Smooth);
                     let c2 = collision_second(d, w.d_coll, w.smoothing);
                     let (ex, ey) = (dx / d, dy / d);
@@ -501,17 +531,49 @@ impl Workspace {
                     let (pax, pay) = (&self.sens[ax..ax + cols], &self.sens[ay..ay + cols]);
                     let (pbx, pby) = (&self.sens[bx..bx + cols], &self.sens[by..by + cols]);
                     let (oa, ob) = (a * nm, b * nm);
-                    add_block(hess, n, oa, oa, pax, pay, pax, pay, q);
-                    add_block(hess, n, ob, ob, pbx, pby, pbx, pby, q);
-                    add_block(hess, n, oa, ob, pax, pay, pbx, pby, neg);
-                    add_block(hess, n, ob, oa, pbx, pby, pax, pay, neg);
-                    coupled[a * nu + b] = true;
-                    coupled[b * nu + a] = true;
+                    if active[a] {
+                        add_block(hess, n, oa, oa, pax, pay, pax, pay, q);
+                        add_block(hess, n, oa, ob, pax, pay, pbx, pby, neg);
+                    }
+                    if active[b] {
+                        add_block(hess, n, ob, ob, pbx, pby, pbx, pby, q);
+                        add_block(hess, n, ob, oa, pbx, pby, pax, pay, neg);
+                    }
                 }
             }
         }
         true
     }
+
+    /// Sets `coupled[a·|U| + b]` (and `[b·|U| + a]`) where the last evaluation's plan brings
+    /// UAVs a and b within the collision term's curvature at some step: where their block of
+    /// the Hessian is not zero. Clears the rest.
+    pub fn coupling(&self, p: &NboProblem, coupled: &mut [bool]) {
+        let (h, nu) = (p.weights.horizon, p.uavs.len());
+        coupled.fill(false);
+        if p.weights.w2 == 0.0 || self.states.len() != nu * (h + 1) || coupled.len() != nu * nu {
+            return;
+        }
+        for a in 0..nu {
+            for b in a + 1..nu {
+                let near = (1..=h).any(|k| {
+                    curving(&self.states[a * (h + 1) + k], &self.states[b * (h + 1) + k], &p.weights).is_some()
+                });
+                coupled[a * nu + b] = near;
+                coupled[b * nu + a] = near;
+            }
+        }
+    }
+}
+
+/// The distance of two UAVs where the smoothed collision term curves (between MIN_DIST and
+/// d_coll + smoothing), else None: the one test of [`Workspace::hessian`] and
+/// [`Workspace::coupling`].
+#[inline]
+fn curving(sa: &UavState, sb: &UavState, w: &super::NboWeights) -> Option<f64> {
+    let (dx, dy) = (sa.x - sb.x, sa.y - sb.y);
+    let d = (dx * dx + dy * dy).sqrt();
+    (d > MIN_DIST && d < w.d_coll + w.smoothing.max(0.0)).then_some(d)
 }
 
 /// hess[ri + i][ci + j] += Σ_{r,c} P_r[i] q[r][c] Q_c[j], with P = (px, py) and Q = (qx, qy).
@@ -728,8 +790,25 @@ mod tests {
             let mut g = vec![0.0; n];
             ws.evaluate(&p, &u, CostEval::Smooth, Some(&mut g));
             let (mut hess, mut coupled) = (vec![0.0; n * n], vec![false; nu * nu]);
-            assert!(ws.hessian(&p, &u, &mut hess, &mut coupled));
+            assert!(ws.hessian(&p, &u, &mut hess, &vec![true; nu]));
+            ws.coupling(&p, &mut coupled);
             coupled_seen += coupled.iter().any(|c| *c) as usize;
+            // Blocks of UAVs that coupling() does not join are zero.
+            let nm = n / nu;
+            for (a, b) in (0..nu).flat_map(|a| (0..nu).map(move |b| (a, b))).filter(|&(a, b)| a != b) {
+                if !coupled[a * nu + b] {
+                    let block = (0..nm).flat_map(|i| (0..nm).map(move |j| (a * nm + i) * n + b * nm + j));
+                    assert!(block.map(|e| hess[e]).all(|v| v == 0.0), "trial {trial}: block ({a}, {b}) is not zero");
+                }
+            }
+            // With some UAVs inactive, the active UAVs' rows are the same and the others untouched.
+            let active: Vec<bool> = (0..nu).map(|m| m % 2 == trial % 2).collect();
+            let mut part = vec![7.0; n * n];
+            assert!(ws.hessian(&p, &u, &mut part, &active));
+            for (i, (x, y)) in part.iter().zip(&hess).enumerate() {
+                let expect = if active[i / n / nm] { *y } else { 7.0 };
+                assert!(*x == expect, "trial {trial}: entry {i} of the partial Hessian is {x}, not {expect}");
+            }
             let scale = hess.iter().fold(0.0f64, |a, b| a.max(b.abs())).max(1e-6);
             for j in 0..n {
                 let step = 1e-5;

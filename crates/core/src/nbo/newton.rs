@@ -11,7 +11,9 @@
 //!
 //! The Hessian is block-diagonal by UAV except where a collision term joins two UAVs, so
 //! each coupled group of UAVs is factored on its own: nine UAVs that never come close cost
-//! nine 14 × 14 factorisations, not one 126 × 126.
+//! nine 14 × 14 factorisations, not one 126 × 126. J itself separates the same way (goal
+//! terms per UAV, collision terms per pair), so each group also backtracks on its own step
+//! length, and a group that has converged stops (see [`Newton::run`]).
 //!
 //! PANOC then starts from Newton's point and certifies it on its own criterion (the
 //! fixed-point residual), normally in one iteration; where Newton stalls, PANOC carries on
@@ -26,8 +28,20 @@ use super::NboProblem;
 /// PANOC's own criterion then certifies the point.
 pub const TOL: f64 = 1e-6;
 
+/// A group of UAVs whose projected gradient is at most this stays where it is, and costs no
+/// Hessian rows. Below [`TOL`], so that a group that reached TOL goes on polishing while the
+/// others converge: stopping it at TOL left PANOC more to certify (on the criterion bench's
+/// 30 random pairs, 14 gradient evaluations per cold solve instead of 5).
+const SETTLED: f64 = TOL * 1e-3;
+
+/// A group's step length below which its step counts as failed (see `group_search`).
+const MIN_STEP: f64 = 1e-3;
+
 /// Above this many variables the dense Hessian costs more than it saves: PANOC alone.
 pub const MAX_VARS: usize = 256;
+
+/// Newton's step cap and deadline.
+type Stop = (usize, Option<Instant>);
 
 /// Buffers reused across solves of one size.
 #[derive(Default)]
@@ -45,6 +59,24 @@ pub(super) struct Newton {
     a: Vec<f64>,
     rhs: Vec<f64>,
     group: Vec<usize>,
+    /// Per UAV: its group's root, and whether its group takes a step this iteration.
+    root_of: Vec<usize>,
+    active: Vec<bool>,
+    /// Per variable: its UAV's group root.
+    var_root: Vec<usize>,
+    /// Per group (indexed by its root): the largest projected-gradient entry, the step
+    /// length, the step's first-order decrease, J's terms that involve the group at z and
+    /// at the trial point, and whether the group steps by its scaled gradient instead.
+    gpg: Vec<f64>,
+    alpha: Vec<f64>,
+    dec: Vec<f64>,
+    jg: Vec<f64>,
+    jg_trial: Vec<f64>,
+    gradient_step: Vec<bool>,
+    /// Per UAV: how many iterations running its group's step failed (see `group_search`).
+    stalls: Vec<u8>,
+    /// J's terms at z (`Workspace::parts`).
+    parts: Vec<f64>,
     /// The last shift μ that made a block positive definite.
     mu: f64,
 }
@@ -68,6 +100,14 @@ impl Newton {
     /// Newton steps from z (in the box [−1, 1]ⁿ) until the projected gradient's largest
     /// entry is at most [`TOL`], `max_iter` steps, `until`, or a stall. z is left at the
     /// best point. Returns the number of Newton steps taken.
+    ///
+    /// J is a sum of per-UAV goal terms and per-pair collision terms, so UAVs that no
+    /// collision term joins are separate problems: each coupled group takes its own step
+    /// length ([`Newton::group_search`]), and a group that has converged stops taking
+    /// steps and costs no Hessian rows. One step length for all (the first version) held
+    /// every UAV to the slowest: on the criterion bench's ten 9-UAV instances the joint
+    /// solve took 12–40 iterations from the half pursuit, each UAV alone (without the
+    /// others' collision terms) 4–14.
     pub fn run(
         &mut self,
         ws: &mut Workspace,
@@ -77,45 +117,53 @@ impl Newton {
         max_iter: usize,
         until: Option<Instant>,
     ) -> usize {
-        let n = z.len();
         let nu = p.uavs.len();
-        let nm = n / nu.max(1);
+        let n = z.len();
         self.hess.resize(n * n, 0.0);
         self.coupled.resize(nu * nu, false);
         for v in [&mut self.g, &mut self.u, &mut self.d, &mut self.trial] {
             v.resize(n, 0.0);
         }
         self.free.resize(n, false);
-        self.group.resize(nu, 0);
+        self.var_root.resize(n, 0);
+        for v in [&mut self.group, &mut self.root_of] {
+            v.resize(nu, 0);
+        }
+        self.active.resize(nu, false);
+        self.gradient_step.resize(nu, false);
+        self.stalls.clear();
+        self.stalls.resize(nu, 0);
+        for v in [&mut self.gpg, &mut self.alpha, &mut self.dec, &mut self.jg, &mut self.jg_trial] {
+            v.resize(nu, 0.0);
+        }
         self.mu = 0.0;
+        let keep = std::mem::replace(&mut ws.keep_parts, true);
+        let iterations = self.iterate(ws, p, scale, z, (max_iter, until));
+        ws.keep_parts = keep;
+        iterations
+    }
+
+    /// [`Newton::run`]'s iterations, with its buffers sized and J's terms kept.
+    fn iterate(&mut self, ws: &mut Workspace, p: &NboProblem, scale: &[f64], z: &mut [f64], stop: Stop) -> usize {
+        let (max_iter, until) = stop;
+        let n = z.len();
+        let nu = p.uavs.len();
+        let nm = n / nu.max(1);
         let mut j = self.eval(ws, p, scale, z, true);
+        self.parts.clone_from(&ws.parts);
         let mut iterations = 0;
         while iterations < max_iter {
             if !j.is_finite() || until.is_some_and(|t| Instant::now() >= t) {
                 return iterations;
             }
-            let pg = (0..n).map(|i| (z[i] - (z[i] - self.g[i]).clamp(-1.0, 1.0)).abs()).fold(0.0, f64::max);
+            let pg_of = |g: &[f64], i: usize| (z[i] - (z[i] - g[i]).clamp(-1.0, 1.0)).abs();
+            let pg = (0..n).map(|i| pg_of(&self.g, i)).fold(0.0, f64::max);
             if pg <= TOL {
                 return iterations;
             }
-            if !ws.hessian(p, &self.u, &mut self.hess, &mut self.coupled) {
-                return iterations;
-            }
-            // The Hessian stays in u; entries are scaled into z (H_z = D H D) as they are read.
-            iterations += 1;
-            // The ε-active set: at (or within ε of) a bound, pushed outwards.
-            let eps = pg.min(1e-3);
-            for i in 0..n {
-                let pushed_out = (z[i] <= -1.0 + eps && self.g[i] > 0.0) || (z[i] >= 1.0 - eps && self.g[i] < 0.0);
-                let inert = self.g[i] == 0.0 && self.hess[i * n + i] == 0.0;
-                self.free[i] = !pushed_out && !inert;
-                self.d[i] = match (pushed_out, self.g[i] > 0.0) {
-                    (true, true) => -1.0 - z[i],
-                    (true, false) => 1.0 - z[i],
-                    (false, _) => 0.0,
-                };
-            }
-            // Coupled groups of UAVs (union by a collision term), each solved on its own.
+            // Coupled groups of UAVs (union by a collision term), each solved on its own;
+            // settled groups stay where they are.
+            ws.coupling(p, &mut self.coupled);
             for m in 0..nu {
                 self.group[m] = m;
             }
@@ -127,6 +175,42 @@ impl Newton {
                     }
                 }
             }
+            self.gpg.fill(0.0);
+            for m in 0..nu {
+                let r = root(&mut self.group, m);
+                self.root_of[m] = r;
+                let most = (m * nm..(m + 1) * nm).map(|i| pg_of(&self.g, i)).fold(0.0, f64::max);
+                self.gpg[r] = self.gpg[r].max(most);
+            }
+            // A group all of whose UAVs stalled twice running stops too (PANOC goes on).
+            self.alpha.fill(0.0);
+            for m in 0..nu {
+                if self.stalls[m] < 2 {
+                    self.alpha[self.root_of[m]] = 1.0;
+                }
+            }
+            for m in 0..nu {
+                self.active[m] = self.gpg[self.root_of[m]] > SETTLED && self.alpha[self.root_of[m]] > 0.0;
+                self.var_root[m * nm..(m + 1) * nm].fill(self.root_of[m]);
+            }
+            if !ws.hessian(p, &self.u, &mut self.hess, &self.active) {
+                return iterations;
+            }
+            // The Hessian stays in u; entries are scaled into z (H_z = D H D) as they are read.
+            iterations += 1;
+            // The ε-active set: at (or within ε of) a bound, pushed outwards.
+            for i in 0..n {
+                let r = self.var_root[i];
+                let eps = self.gpg[r].min(1e-3);
+                let pushed_out = (z[i] <= -1.0 + eps && self.g[i] > 0.0) || (z[i] >= 1.0 - eps && self.g[i] < 0.0);
+                let inert = !self.active[self.var_root[i]] || (self.g[i] == 0.0 && self.hess[i * n + i] == 0.0);
+                self.free[i] = !pushed_out && !inert;
+                self.d[i] = match (pushed_out && self.active[self.var_root[i]], self.g[i] > 0.0) {
+                    (true, true) => -1.0 - z[i],
+                    (true, false) => 1.0 - z[i],
+                    (false, _) => 0.0,
+                };
+            }
             // A free variable at a bound whose step points out of the box would be clipped
             // by the projection, and the projected step might then not descend: fix it at
             // its bound and take the step again (a few rounds at most).
@@ -136,6 +220,7 @@ impl Newton {
                 }
                 let mut refixed = false;
                 for i in 0..n {
+                    let eps = self.gpg[self.var_root[i]].min(1e-3);
                     let out = (z[i] <= -1.0 + eps && self.d[i] < 0.0) || (z[i] >= 1.0 - eps && self.d[i] > 0.0);
                     if self.free[i] && out {
                         self.free[i] = false;
@@ -147,12 +232,16 @@ impl Newton {
                     break;
                 }
             }
-            // Projected backtracking on the Armijo condition; if the Newton step does not
-            // descend, the projected gradient scaled by the Hessian's diagonal does.
-            let mut accepted = self.line_search(ws, p, scale, z, j);
+            // Each group backtracks on its own; if that fails, all together along the
+            // Newton step, and then along the projected gradient scaled by the Hessian's
+            // diagonal.
+            let mut accepted = self.group_search(ws, p, scale, z, j);
+            if accepted.is_none() {
+                accepted = self.line_search(ws, p, scale, z, j);
+            }
             if accepted.is_none() {
                 for i in 0..n {
-                    self.d[i] = -self.g[i] / (self.hess[i * n + i] * scale[i] * scale[i]).abs().max(1e-3);
+                    self.d[i] = if self.active[self.var_root[i]] { self.scaled_gradient(i, n, scale) } else { 0.0 };
                 }
                 accepted = self.line_search(ws, p, scale, z, j);
             }
@@ -160,6 +249,7 @@ impl Newton {
             let moved = (0..n).map(|i| (self.trial[i] - z[i]).abs()).fold(0.0, f64::max);
             z.copy_from_slice(&self.trial);
             j = self.eval(ws, p, scale, z, true);
+            self.parts.clone_from(&ws.parts);
             debug_assert!((j - jt).abs() <= 1e-9 * j.abs().max(1.0));
             if moved <= 1e-14 {
                 return iterations;
@@ -168,15 +258,135 @@ impl Newton {
         iterations
     }
 
+    /// The descent direction of variable i along the projected gradient, scaled by the
+    /// Hessian's diagonal.
+    fn scaled_gradient(&self, i: usize, n: usize, scale: &[f64]) -> f64 {
+        -self.g[i] / (self.hess[i * n + i] * scale[i] * scale[i]).abs().max(1e-3)
+    }
+
+    /// Backtracking per coupled group: each active group r moves along its own arc
+    /// z_r(α_r) = P(z_r + α_r·d_r) and halves α_r until its own terms of J (goals of its
+    /// UAVs, collisions that involve them) satisfy Armijo, J_r(trial) ≤ J_r(z) + σ·g_rᵀΔz_r.
+    /// One evaluation per round serves every group, and the round is accepted as soon as
+    /// the whole J satisfies Armijo and no group's terms rose (a group whose terms fell by
+    /// less than its own condition asks is carried by the others); else None if every
+    /// group passed but J did not (two groups met at the trial point).
+    ///
+    /// A group whose Newton step does not descend tries its scaled gradient. One that fails
+    /// that too, or whose step length falls below [`MIN_STEP`], stays where it is this
+    /// iteration and counts a stall: the next iteration it starts from its scaled gradient,
+    /// and after two stalls running it stops (`iterate`). Without that, on one of the
+    /// criterion bench's 9-UAV instances three groups failed their Newton steps every
+    /// iteration, 40 halvings each, and held Newton to its step cap from both starts.
+    /// Leaves the point in `trial`.
+    fn group_search(&mut self, ws: &mut Workspace, p: &NboProblem, scale: &[f64], z: &[f64], j: f64) -> Option<f64> {
+        let n = z.len();
+        let nu = p.uavs.len();
+        group_terms(&self.parts, &self.root_of, &mut self.jg);
+        for m in 0..nu {
+            self.alpha[m] = if self.active[m] { 1.0 } else { 0.0 };
+            self.gradient_step[m] = false;
+        }
+        // A group whose step failed last time tries its scaled gradient straight away.
+        for m in 0..nu {
+            let r = self.root_of[m];
+            if self.active[r] && self.stalls[m] > 0 && !self.gradient_step[r] {
+                self.gradient_step[r] = true;
+                for i in 0..n {
+                    if self.var_root[i] == r {
+                        self.d[i] = self.scaled_gradient(i, n, scale);
+                    }
+                }
+            }
+        }
+        for _ in 0..80 {
+            self.dec.fill(0.0);
+            for i in 0..n {
+                let r = self.var_root[i];
+                self.trial[i] = (z[i] + self.alpha[r] * self.d[i]).clamp(-1.0, 1.0);
+                self.dec[r] += self.g[i] * (self.trial[i] - z[i]);
+            }
+            // A group whose step does not descend: its scaled gradient, then nothing.
+            let mut redo = false;
+            for r in 0..nu {
+                if self.root_of[r] != r || self.alpha[r] == 0.0 || self.dec[r] < 0.0 {
+                    continue;
+                }
+                redo = true;
+                if self.gradient_step[r] {
+                    self.stall(r);
+                    continue;
+                }
+                self.gradient_step[r] = true;
+                self.alpha[r] = 1.0;
+                for i in (0..n).filter(|&i| self.var_root[i] == r) {
+                    self.d[i] = self.scaled_gradient(i, n, scale);
+                }
+            }
+            if redo {
+                continue;
+            }
+            if (0..nu).all(|r| self.alpha[r] == 0.0) {
+                return None;
+            }
+            let trial = std::mem::take(&mut self.trial);
+            let jt = self.eval(ws, p, scale, &trial, false);
+            self.trial = trial;
+            if !jt.is_finite() {
+                return None;
+            }
+            group_terms(&ws.parts, &self.root_of, &mut self.jg_trial);
+            // The whole J's Armijo condition first, if no group's terms rose: a group whose
+            // terms fell, but by less than its own condition asks, is carried by the others.
+            let dec: f64 = self.dec.iter().sum();
+            let none_rose = (0..nu).all(|r| self.root_of[r] != r || self.jg_trial[r] <= self.jg[r]);
+            if dec < 0.0 && jt <= j + 1e-4 * dec && none_rose {
+                for m in 0..nu {
+                    if self.alpha[self.root_of[m]] > 0.0 {
+                        self.stalls[m] = 0;
+                    }
+                }
+                return Some(jt);
+            }
+            let mut failed = false;
+            for r in 0..nu {
+                if self.root_of[r] != r || self.alpha[r] == 0.0 {
+                    continue;
+                }
+                if self.jg_trial[r] > self.jg[r] + 1e-4 * self.dec[r] {
+                    failed = true;
+                    self.alpha[r] *= 0.5;
+                    if self.alpha[r] < MIN_STEP {
+                        self.stall(r);
+                    }
+                }
+            }
+            if !failed {
+                return None; // every group's terms fell enough, J did not: two groups met
+            }
+        }
+        None
+    }
+
+    /// Group r stays where it is this iteration, and its UAVs count a stall.
+    fn stall(&mut self, r: usize) {
+        self.alpha[r] = 0.0;
+        for m in 0..self.stalls.len() {
+            if self.root_of[m] == r {
+                self.stalls[m] = self.stalls[m].saturating_add(1);
+            }
+        }
+    }
+
     /// The Newton step of every coupled group's free variables.
     fn newton_step(&mut self, n: usize, nu: usize, nm: usize, scale: &[f64]) -> bool {
         for r in 0..nu {
-            if root(&mut self.group, r) != r {
+            if self.root_of[r] != r || !self.active[r] {
                 continue;
             }
             self.idx.clear();
             for m in 0..nu {
-                if root(&mut self.group, m) == r {
+                if self.root_of[m] == r {
                     self.idx.extend((m * nm..(m + 1) * nm).filter(|&i| self.free[i]));
                 }
             }
@@ -249,6 +459,30 @@ impl Newton {
     }
 }
 
+/// Per group root r: the terms of J that involve the group's UAVs (`Workspace::parts`), a
+/// collision term between two groups counted in both.
+fn group_terms(parts: &[f64], root_of: &[usize], out: &mut [f64]) {
+    let nu = root_of.len();
+    out.fill(0.0);
+    if parts.len() != nu * (nu + 1) {
+        return;
+    }
+    for m in 0..nu {
+        out[root_of[m]] += parts[m];
+    }
+    for a in 0..nu {
+        for b in a + 1..nu {
+            let c = parts[nu + a * nu + b];
+            if c != 0.0 {
+                out[root_of[a]] += c;
+                if root_of[b] != root_of[a] {
+                    out[root_of[b]] += c;
+                }
+            }
+        }
+    }
+}
+
 fn root(group: &mut [usize], mut m: usize) -> usize {
     while group[m] != m {
         group[m] = group[group[m]];
@@ -295,6 +529,67 @@ fn cholesky_solve(l: &[f64], m: usize, b: &mut [f64]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kinematics::{UavParams, UavState};
+    use crate::nbo::{pursuit_guess, NboWeights, Objective};
+    use rand::{Rng, SeedableRng};
+
+    /// Newton from the half pursuit, as the solver starts it: (steps, final surrogate J).
+    fn newton_from_pursuit(p: &NboProblem) -> (usize, f64) {
+        let n = p.n_vars();
+        let scale: Vec<f64> = (0..n).map(|i| if i % 2 == 0 { p.kin.f_max } else { p.kin.phi_max.tan() }).collect();
+        let guess = pursuit_guess(p);
+        let mut z: Vec<f64> = (0..n)
+            .map(|i| if i % 2 == 0 { guess[i] } else { guess[i].tan() } / scale[i])
+            .map(|v| v.clamp(-1.0, 1.0))
+            .collect();
+        let mut ws = Workspace::default();
+        (ws.bank_as_tan, ws.round_speed) = (true, true);
+        let steps = Newton::default().run(&mut ws, p, &scale, &mut z, 200, None);
+        let u: Vec<f64> = z.iter().zip(&scale).map(|(a, b)| a * b).collect();
+        (steps, ws.evaluate(p, &u, CostEval::Smooth, None))
+    }
+
+    #[test]
+    fn uavs_that_never_meet_end_where_each_ends_alone() {
+        // Four UAVs kilometres apart: four separate problems in one. Each group backtracks
+        // on its own terms of J, so together they end at the J each ends at alone, in about
+        // the steps of the slowest. One step length for all (the first version) ended one
+        // of these ten (trial 5) in another local minimum, 0.1 % higher.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let (mut together, mut slowest) = (0, 0);
+        for trial in 0..10 {
+            let mut uavs = vec![];
+            let mut goals = vec![];
+            for m in 0..4 {
+                let (x, y) = (m as f64 * 5000.0 + rng.random_range(0.0..100.0), rng.random_range(0.0..100.0));
+                uavs.push(UavState {
+                    x,
+                    y,
+                    v: rng.random_range(0.0..20.0),
+                    heading: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+                });
+                let a = rng.random_range(0.0..std::f64::consts::TAU);
+                goals.push([x + 250.0 + 60.0 * a.cos(), y + 150.0 + 60.0 * a.sin()]);
+            }
+            let problem = |uavs: Vec<UavState>, goals: Vec<[f64; 2]>| NboProblem {
+                kin: UavParams::default(),
+                weights: NboWeights::default(),
+                uavs,
+                objective: Objective::Formation { goals },
+            };
+            let (steps, j) = newton_from_pursuit(&problem(uavs.clone(), goals.clone()));
+            let (mut most, mut sum) = (0, 0.0);
+            for m in 0..4 {
+                let (s, jm) = newton_from_pursuit(&problem(vec![uavs[m]], vec![goals[m]]));
+                (most, sum) = (most.max(s), sum + jm);
+            }
+            assert!((j - sum).abs() <= 1e-9 * j, "trial {trial}: J {j} together, {sum} alone");
+            together += steps;
+            slowest += most;
+        }
+        // 88 against 84 when written (the groups share the Levenberg shift's memory).
+        assert!(together as f64 <= 1.25 * slowest as f64, "{together} steps together, {slowest} for the slowest alone");
+    }
 
     #[test]
     fn cholesky_solves_a_positive_definite_system_and_refuses_an_indefinite_one() {
