@@ -194,6 +194,10 @@ impl Workspace {
             self.parts.clear();
             self.parts.resize(nu * (nu + 1), 0.0);
         }
+        // Past this squared distance the collision term and its slope are exactly zero (with
+        // a margin over the rounding of the square).
+        let reach = w.d_coll + if eval == CostEval::Smooth { w.smoothing.max(0.0) } else { 0.0 };
+        let far2 = reach * reach * (1.0 + 1e-9);
         let mut j = 0.0;
         for k in 1..=h {
             if let Objective::Formation { goals } = &p.objective {
@@ -229,7 +233,11 @@ impl Workspace {
                         let sa = *self.state(a, k, h);
                         let sb = *self.state(b, k, h);
                         let (dx, dy) = (sa.x - sb.x, sa.y - sb.y);
-                        let d = (dx * dx + dy * dy).sqrt();
+                        let d2 = dx * dx + dy * dy;
+                        if d2 > far2 {
+                            continue; // beyond the collision term's reach: c = c' = 0
+                        }
+                        let d = d2.sqrt();
                         let (c, dc) = collision(d, w.d_coll, w.smoothing, eval);
                         j += w.w2 * c;
                         if parts && c != 0.0 {
@@ -572,8 +580,12 @@ impl Workspace {
 #[inline]
 fn curving(sa: &UavState, sb: &UavState, w: &super::NboWeights) -> Option<f64> {
     let (dx, dy) = (sa.x - sb.x, sa.y - sb.y);
-    let d = (dx * dx + dy * dy).sqrt();
-    (d > MIN_DIST && d < w.d_coll + w.smoothing.max(0.0)).then_some(d)
+    let (d2, reach) = (dx * dx + dy * dy, w.d_coll + w.smoothing.max(0.0));
+    if d2 > reach * reach * (1.0 + 1e-9) {
+        return None; // far: spares the root
+    }
+    let d = d2.sqrt();
+    (d > MIN_DIST && d < reach).then_some(d)
 }
 
 /// hess[ri + i][ci + j] += Σ_{r,c} P_r[i] q[r][c] Q_c[j], with P = (px, py) and Q = (qx, qy).
