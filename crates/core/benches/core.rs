@@ -8,7 +8,9 @@
 //! set's median, 90th percentile and iterations over its instances (the best of 5 solves
 //! each), and its cost against SLSQP's best of five starts.
 //!
-//! Run: `cargo bench -p decswarm-core --bench core`
+//! Run: `cargo bench -p decswarm-core --bench core`. `DECSWARM_BENCH_SEED=N` draws the
+//! random sets from seed N instead of 15 (another draw of the same recipe, to check that a
+//! figure is not the one set's).
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use decswarm_core::formation::Shape;
@@ -178,7 +180,14 @@ fn dump(dir: &std::path::Path, file: &str, set: &[NboProblem]) {
 
 fn bench_random(c: &mut Criterion) {
     let mut solver = NboSolver::new(SolverOptions::default());
-    for (name, set) in [("pair", random_instances(2, 30, 15)), ("9-UAV centralized", random_instances(9, 10, 15))] {
+    let seed = match std::env::var("DECSWARM_BENCH_SEED") {
+        Ok(s) => s.parse().expect("DECSWARM_BENCH_SEED must be a whole number"),
+        Err(_) => 15,
+    };
+    if seed != 15 {
+        println!("random instances from seed {seed}");
+    }
+    for (name, set) in [("pair", random_instances(2, 30, seed)), ("9-UAV centralized", random_instances(9, 10, seed))] {
         // DECSWARM_BENCH_INSTANCES=DIR: the instances as `decswarm solve` input, in
         // DIR/pair.json and DIR/nine.json (for docs/bench/ipopt_slsqp.py).
         if let Some(dir) = std::env::var_os("DECSWARM_BENCH_INSTANCES") {
