@@ -81,6 +81,8 @@ pub struct Workspace {
     /// `parts[|U| + a·|U| + b]` (the Newton steps' per-group line search).
     pub keep_parts: bool,
     pub parts: Vec<f64>,
+    /// Per UAV: whether the last forward pass kept its trajectory.
+    kept: Vec<bool>,
 }
 
 /// Which cost to evaluate.
@@ -134,9 +136,19 @@ impl Workspace {
         let same_start = self.states.len() == nu * (h + 1)
             && self.last_kin == Some(p.kin)
             && p.uavs.iter().enumerate().all(|(m, s)| self.states[m * (h + 1)] == *s);
-        if same_start && self.last_u == u && self.last_bank_as_tan == self.bank_as_tan && self.last_round == round {
+        // A UAV whose controls did not change keeps its stored trajectory (the Newton steps
+        // move one group of UAVs at a time).
+        let same = same_start
+            && self.last_u.len() == u.len()
+            && self.last_bank_as_tan == self.bank_as_tan
+            && self.last_round == round;
+        if same && self.last_u == u {
             return;
         }
+        let keep = |m: usize| same && u[m * 2 * h..(m + 1) * 2 * h] == self.last_u[m * 2 * h..(m + 1) * 2 * h];
+        let mut kept = std::mem::take(&mut self.kept);
+        kept.clear();
+        kept.extend((0..nu).map(keep));
         self.last_bank_as_tan = self.bank_as_tan;
         self.last_round = round;
         self.last_kin = Some(p.kin);
@@ -146,7 +158,7 @@ impl Workspace {
         self.trig.resize(nu * h, [0.0; 3]);
         self.dspeed.resize(nu * h, [0.0; 2]);
         let kin = &p.kin;
-        for (m, s0) in p.uavs.iter().enumerate() {
+        for (m, s0) in p.uavs.iter().enumerate().filter(|&(m, _)| !kept[m]) {
             let base = m * (h + 1);
             self.states[base] = *s0;
             for k in 0..h {
@@ -166,6 +178,7 @@ impl Workspace {
                 };
             }
         }
+        self.kept = kept;
     }
 
     #[inline]
@@ -838,6 +851,31 @@ mod tests {
             }
         }
         assert!(coupled_seen > 10, "collision terms were active in {coupled_seen} trials only");
+    }
+
+    #[test]
+    fn a_uav_whose_controls_did_not_change_keeps_its_trajectory_and_the_result_is_the_same() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let kin = UavParams::default();
+        let uavs: Vec<UavState> = (0..3).map(|_| random_uav(&mut rng, 6.0)).collect();
+        let goals = vec![[200.0, 100.0]; 3];
+        let p = NboProblem { kin, weights: NboWeights::default(), uavs, objective: Objective::Formation { goals } };
+        let mut ws = Workspace::default();
+        let mut u = random_u(&mut rng, p.n_vars(), &kin);
+        for trial in 0..20 {
+            // change one UAV's controls (or none), and compare with a fresh workspace
+            let m = trial % 4;
+            if m < 3 {
+                for i in m * 14..(m + 1) * 14 {
+                    u[i] += rng.random_range(-0.3..0.3);
+                }
+            }
+            let (mut g, mut g_fresh) = (vec![0.0; u.len()], vec![0.0; u.len()]);
+            let j = ws.evaluate(&p, &u, CostEval::Smooth, Some(&mut g));
+            let j_fresh = Workspace::default().evaluate(&p, &u, CostEval::Smooth, Some(&mut g_fresh));
+            assert_eq!(j.to_bits(), j_fresh.to_bits(), "trial {trial}");
+            assert_eq!(g, g_fresh, "trial {trial}");
+        }
     }
 
     #[test]
