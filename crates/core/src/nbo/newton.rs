@@ -73,7 +73,8 @@ pub(super) struct Newton {
     jg: Vec<f64>,
     jg_trial: Vec<f64>,
     gradient_step: Vec<bool>,
-    /// Per UAV: how many iterations running its group's step failed (see `group_search`).
+    /// Per UAV: how many times its group's step failed since its last accepted one (see
+    /// `group_search`).
     stalls: Vec<u8>,
     /// J's terms at z (`Workspace::parts`).
     parts: Vec<f64>,
@@ -182,7 +183,7 @@ impl Newton {
                 let most = (m * nm..(m + 1) * nm).map(|i| pg_of(&self.g, i)).fold(0.0, f64::max);
                 self.gpg[r] = self.gpg[r].max(most);
             }
-            // A group all of whose UAVs stalled twice running stops too (PANOC goes on).
+            // A group all of whose UAVs stalled twice stops too (PANOC goes on).
             self.alpha.fill(0.0);
             for m in 0..nu {
                 if self.stalls[m] < 2 {
@@ -275,7 +276,8 @@ impl Newton {
     /// A group whose Newton step does not descend tries its scaled gradient. One that fails
     /// that too, or whose step length falls below [`MIN_STEP`], stays where it is this
     /// iteration and counts a stall: the next iteration it starts from its scaled gradient,
-    /// and after two stalls running it stops (`iterate`). Without that, on one of the
+    /// and after two stalls with no step of its own accepted in between it stops
+    /// (`iterate`). Without that, on one of the
     /// criterion bench's 9-UAV instances three groups failed their Newton steps every
     /// iteration, 40 halvings each, and held Newton to its step cap from both starts.
     /// Leaves the point in `trial`.
