@@ -207,10 +207,8 @@ impl Workspace {
             self.parts.clear();
             self.parts.resize(nu * (nu + 1), 0.0);
         }
-        // Past this squared distance the collision term and its slope are exactly zero (with
-        // a margin over the rounding of the square).
+        // Beyond this distance the collision term and its slope are exactly zero.
         let reach = w.d_coll + if eval == CostEval::Smooth { w.smoothing.max(0.0) } else { 0.0 };
-        let far2 = reach * reach * (1.0 + 1e-9);
         let mut j = 0.0;
         for k in 1..=h {
             if let Objective::Formation { goals } = &p.objective {
@@ -220,9 +218,10 @@ impl Workspace {
                     let d2 = dx * dx + dy * dy;
                     match eval {
                         CostEval::Exact => {
-                            j += w.w1 * d2.sqrt();
+                            let term = w.w1 * d2.sqrt();
+                            j += term;
                             if parts {
-                                self.parts[m] += w.w1 * d2.sqrt();
+                                self.parts[m] += term;
                             }
                         }
                         CostEval::Smooth => {
@@ -247,8 +246,8 @@ impl Workspace {
                         let sb = *self.state(b, k, h);
                         let (dx, dy) = (sa.x - sb.x, sa.y - sb.y);
                         let d2 = dx * dx + dy * dy;
-                        if d2 > far2 {
-                            continue; // beyond the collision term's reach: c = c' = 0
+                        if beyond(d2, reach) {
+                            continue; // c = c' = 0
                         }
                         let d = d2.sqrt();
                         let (c, dc) = collision(d, w.d_coll, w.smoothing, eval);
@@ -405,14 +404,14 @@ impl Workspace {
     /// The surrogate's exact Hessian at the u of the last `evaluate(.., Smooth, Some(grad))`,
     /// for a formation objective with the bank searched as tan φ: dense, row-major, n × n
     /// with n = 2·H·|U|, written into `hess` in the rows of the UAVs m with `active[m]` (the
-    /// other rows are left as they were). Only UAVs that [`Workspace::coupling`] joins have
-    /// an off-diagonal block.
+    /// other rows are left as they were). `coupled` is [`Workspace::coupling`]'s answer at
+    /// the same point: only those pairs have collision terms, so the others are skipped.
     ///
     /// Forward sensitivities S_k = ∂s(k)/∂u of each UAV's state give the position terms
     /// Σ_k S_kᵀ ∇²φ_k S_k; the kinematics' own curvature enters through the adjoint λ of the
     /// gradient's sweep: Σ_k λ_{k+1}ᵀ ∇²Φ(s_k, u_k)[S, S]. Returns false (and leaves `hess`
     /// undefined) for a tracking objective or with the bank as φ.
-    pub fn hessian(&mut self, p: &NboProblem, u: &[f64], hess: &mut [f64], active: &[bool]) -> bool {
+    pub fn hessian(&mut self, p: &NboProblem, u: &[f64], hess: &mut [f64], active: &[bool], coupled: &[bool]) -> bool {
         let Objective::Formation { goals } = &p.objective else { return false };
         let h = p.weights.horizon;
         let nu = p.uavs.len();
@@ -423,6 +422,7 @@ impl Workspace {
             || self.lam.len() != nu * (h + 1)
             || hess.len() != n * n
             || active.len() != nu
+            || coupled.len() != nu * nu
         {
             return false;
         }
@@ -535,7 +535,7 @@ impl Workspace {
                 continue;
             }
             for a in 0..nu {
-                for b in (a + 1..nu).filter(|&b| active[a] || active[b]) {
+                for b in (a + 1..nu).filter(|&b| coupled[a * nu + b] && (active[a] || active[b])) {
                     let (sa, sb) = (self.states[a * (h + 1) + k], self.states[b * (h + 1) + k]);
                     let Some(d) = curving(&sa, &sb, w) else { continue };
                     let (dx, dy) = (sa.x - sb.x, sa.y - sb.y);
@@ -594,11 +594,18 @@ impl Workspace {
 fn curving(sa: &UavState, sb: &UavState, w: &super::NboWeights) -> Option<f64> {
     let (dx, dy) = (sa.x - sb.x, sa.y - sb.y);
     let (d2, reach) = (dx * dx + dy * dy, w.d_coll + w.smoothing.max(0.0));
-    if d2 > reach * reach * (1.0 + 1e-9) {
-        return None; // far: spares the root
+    if beyond(d2, reach) {
+        return None;
     }
     let d = d2.sqrt();
     (d > MIN_DIST && d < reach).then_some(d)
+}
+
+/// Whether a squared distance d² is certainly beyond `reach` (with a margin over the
+/// rounding of the square), so that the root need not be taken.
+#[inline]
+fn beyond(d2: f64, reach: f64) -> bool {
+    d2 > reach * reach * (1.0 + 1e-9)
 }
 
 /// hess[ri + i][ci + j] += Σ_{r,c} P_r[i] q[r][c] Q_c[j], with P = (px, py) and Q = (qx, qy).
@@ -815,8 +822,12 @@ mod tests {
             let mut g = vec![0.0; n];
             ws.evaluate(&p, &u, CostEval::Smooth, Some(&mut g));
             let (mut hess, mut coupled) = (vec![0.0; n * n], vec![false; nu * nu]);
-            assert!(ws.hessian(&p, &u, &mut hess, &vec![true; nu]));
             ws.coupling(&p, &mut coupled);
+            assert!(ws.hessian(&p, &u, &mut hess, &vec![true; nu], &coupled));
+            // Passing every pair as coupled gives the same matrix: the skipped pairs have none.
+            let mut all = vec![0.0; n * n];
+            assert!(ws.hessian(&p, &u, &mut all, &vec![true; nu], &vec![true; nu * nu]));
+            assert!(all == hess, "trial {trial}: the pairs coupling() leaves out have collision terms");
             coupled_seen += coupled.iter().any(|c| *c) as usize;
             // Blocks of UAVs that coupling() does not join are zero.
             let nm = n / nu;
@@ -829,7 +840,7 @@ mod tests {
             // With some UAVs inactive, the active UAVs' rows are the same and the others untouched.
             let active: Vec<bool> = (0..nu).map(|m| m % 2 == trial % 2).collect();
             let mut part = vec![7.0; n * n];
-            assert!(ws.hessian(&p, &u, &mut part, &active));
+            assert!(ws.hessian(&p, &u, &mut part, &active, &coupled));
             for (i, (x, y)) in part.iter().zip(&hess).enumerate() {
                 let expect = if active[i / n / nm] { *y } else { 7.0 };
                 assert!(*x == expect, "trial {trial}: entry {i} of the partial Hessian is {x}, not {expect}");

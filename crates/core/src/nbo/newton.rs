@@ -34,6 +34,9 @@ pub const TOL: f64 = 1e-6;
 /// 30 random pairs, 14 gradient evaluations per cold solve instead of 5).
 const SETTLED: f64 = TOL * 1e-3;
 
+/// Armijo's sufficient-decrease fraction σ, in every backtracking here.
+const ARMIJO: f64 = 1e-4;
+
 /// A group's step length below which its step counts as failed (see `group_search`).
 const MIN_STEP: f64 = 1e-3;
 
@@ -184,17 +187,13 @@ impl Newton {
                 self.gpg[r] = self.gpg[r].max(most);
             }
             // A group all of whose UAVs stalled twice stops too (PANOC goes on).
-            self.alpha.fill(0.0);
             for m in 0..nu {
-                if self.stalls[m] < 2 {
-                    self.alpha[self.root_of[m]] = 1.0;
-                }
+                let r = self.root_of[m];
+                let going = (0..nu).any(|b| self.root_of[b] == r && self.stalls[b] < 2);
+                self.active[m] = self.gpg[r] > SETTLED && going;
+                self.var_root[m * nm..(m + 1) * nm].fill(r);
             }
-            for m in 0..nu {
-                self.active[m] = self.gpg[self.root_of[m]] > SETTLED && self.alpha[self.root_of[m]] > 0.0;
-                self.var_root[m * nm..(m + 1) * nm].fill(self.root_of[m]);
-            }
-            if !ws.hessian(p, &self.u, &mut self.hess, &self.active) {
+            if !ws.hessian(p, &self.u, &mut self.hess, &self.active, &self.coupled) {
                 return iterations;
             }
             // The Hessian stays in u; entries are scaled into z (H_z = D H D) as they are read.
@@ -202,11 +201,11 @@ impl Newton {
             // The ε-active set: at (or within ε of) a bound, pushed outwards.
             for i in 0..n {
                 let r = self.var_root[i];
-                let eps = self.gpg[r].min(1e-3);
+                let (eps, active) = (self.gpg[r].min(1e-3), self.active[r]);
                 let pushed_out = (z[i] <= -1.0 + eps && self.g[i] > 0.0) || (z[i] >= 1.0 - eps && self.g[i] < 0.0);
-                let inert = !self.active[self.var_root[i]] || (self.g[i] == 0.0 && self.hess[i * n + i] == 0.0);
+                let inert = !active || (self.g[i] == 0.0 && self.hess[i * n + i] == 0.0);
                 self.free[i] = !pushed_out && !inert;
-                self.d[i] = match (pushed_out && self.active[self.var_root[i]], self.g[i] > 0.0) {
+                self.d[i] = match (pushed_out && active, self.g[i] > 0.0) {
                     (true, true) => -1.0 - z[i],
                     (true, false) => 1.0 - z[i],
                     (false, _) => 0.0,
@@ -293,12 +292,7 @@ impl Newton {
         for m in 0..nu {
             let r = self.root_of[m];
             if self.active[r] && self.stalls[m] > 0 && !self.gradient_step[r] {
-                self.gradient_step[r] = true;
-                for i in 0..n {
-                    if self.var_root[i] == r {
-                        self.d[i] = self.scaled_gradient(i, n, scale);
-                    }
-                }
+                self.gradient_direction(r, n, scale);
             }
         }
         for _ in 0..80 {
@@ -319,11 +313,8 @@ impl Newton {
                     self.stall(r);
                     continue;
                 }
-                self.gradient_step[r] = true;
+                self.gradient_direction(r, n, scale);
                 self.alpha[r] = 1.0;
-                for i in (0..n).filter(|&i| self.var_root[i] == r) {
-                    self.d[i] = self.scaled_gradient(i, n, scale);
-                }
             }
             if redo {
                 continue;
@@ -342,7 +333,7 @@ impl Newton {
             // terms fell, but by less than its own condition asks, is carried by the others.
             let dec: f64 = self.dec.iter().sum();
             let none_rose = (0..nu).all(|r| self.root_of[r] != r || self.jg_trial[r] <= self.jg[r]);
-            if dec < 0.0 && jt <= j + 1e-4 * dec && none_rose {
+            if dec < 0.0 && jt <= j + ARMIJO * dec && none_rose {
                 for m in 0..nu {
                     if self.alpha[self.root_of[m]] > 0.0 {
                         self.stalls[m] = 0;
@@ -355,7 +346,7 @@ impl Newton {
                 if self.root_of[r] != r || self.alpha[r] == 0.0 {
                     continue;
                 }
-                if self.jg_trial[r] > self.jg[r] + 1e-4 * self.dec[r] {
+                if self.jg_trial[r] > self.jg[r] + ARMIJO * self.dec[r] {
                     failed = true;
                     self.alpha[r] *= 0.5;
                     if self.alpha[r] < MIN_STEP {
@@ -368,6 +359,16 @@ impl Newton {
             }
         }
         None
+    }
+
+    /// Group r steps along its scaled gradient instead of its Newton step.
+    fn gradient_direction(&mut self, r: usize, n: usize, scale: &[f64]) {
+        self.gradient_step[r] = true;
+        for i in 0..n {
+            if self.var_root[i] == r {
+                self.d[i] = self.scaled_gradient(i, n, scale);
+            }
+        }
     }
 
     /// Group r stays where it is this iteration, and its UAVs count a stall.
@@ -416,7 +417,7 @@ impl Newton {
             let trial = std::mem::take(&mut self.trial);
             let jt = self.eval(ws, p, scale, &trial, false);
             self.trial = trial;
-            if jt <= j + 1e-4 * dec {
+            if jt <= j + ARMIJO * dec {
                 return Some(jt);
             }
             alpha *= 0.5;
