@@ -117,3 +117,43 @@ fn the_mirrored_start_finds_the_other_side_of_a_pass() {
     let j = NboSolver::new(SolverOptions::default()).solve_cold(&p).cost;
     assert!(j <= ipopt * (1.0 + 1e-6), "cold solve J = {j}, IPOPT's best {ipopt}");
 }
+
+/// Random 9-UAV instance 2 of the criterion bench (seed 15): the half and the full pursuit
+/// both end 8.9e-4 above IPOPT's best of five starts (17261.11862,
+/// `docs/bench/ipopt_slsqp.py`), with UAV 2 passing its group on one side; re-solving that
+/// group from UAV 2's mirrored pursuit (`mirror_groups`) ends below IPOPT's level.
+#[test]
+fn the_groups_mirrored_starts_find_the_other_side_of_a_pass() {
+    let s = |x, y, v, heading| UavState { x, y, v, heading };
+    let p = NboProblem {
+        kin: UavParams::default(),
+        weights: NboWeights::default(),
+        uavs: vec![
+            s(62.91386276614874, 58.871509476326686, 14.539937355513803, 2.715980724162227),
+            s(71.93775932618945, 53.359947463251345, 0.6584703335816666, 0.5674810752309787),
+            s(86.75659241465348, 60.91418055079107, 11.069870965360664, -2.516066889787764),
+            s(87.49425508020063, 54.239039261370195, 19.582364277291727, -2.91531064893794),
+            s(39.95398813001118, 37.37037673561392, 19.12247601344168, 2.2692764124883613),
+            s(32.35671650073715, 97.02433660241002, 7.164250209104326, 2.3125595425742125),
+            s(83.52155273007176, 88.64931734220045, 7.49892885821223, 2.9921581167800007),
+            s(49.617114038525, 17.445516116685724, 6.276881798739042, 0.6445073583761913),
+            s(24.799041625545783, 46.54698300287734, 7.16723873690702, 2.873706514928231),
+        ],
+        objective: Objective::Formation {
+            goals: vec![
+                [359.44885961692455, 246.74622489569697],
+                [261.9984044451976, 206.0569340131839],
+                [289.40759568964165, 247.7662158966823],
+                [286.04025516159004, 235.10140942919145],
+                [295.5004329508516, 127.62728550449856],
+                [245.63101706844182, 199.5772818865617],
+                [298.2088411716136, 190.14145816052624],
+                [354.84448595357355, 190.89626005705807],
+                [226.48627599622782, 232.1261437187598],
+            ],
+        },
+    };
+    let ipopt = 17261.118615830997;
+    let j = NboSolver::new(SolverOptions::default()).solve_cold(&p).cost;
+    assert!(j <= ipopt * (1.0 + 1e-6), "cold solve J = {j}, IPOPT's best {ipopt}");
+}

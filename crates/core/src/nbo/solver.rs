@@ -5,6 +5,7 @@
 //! per-solve deadline and an iteration cap end the search with a status, never an error.
 
 use std::cell::RefCell;
+use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
 
 use optimization_engine::constraints::Rectangle;
@@ -82,6 +83,9 @@ pub struct NboSolver {
     scale: Vec<f64>,
     ubuf: RefCell<Vec<f64>>,
     newton: Newton,
+    /// The solver of the coupled groups' sub-problems (see [`Self::solve_cold`]), made on
+    /// first use.
+    sub: Option<Box<NboSolver>>,
 }
 
 impl NboSolver {
@@ -96,6 +100,7 @@ impl NboSolver {
             scale: vec![],
             ubuf: RefCell::new(vec![]),
             newton: Newton::default(),
+            sub: None,
         }
     }
 
@@ -219,9 +224,9 @@ impl NboSolver {
     }
 }
 
-/// The most UAVs for which a cold solve also tries the mirrored starts (one more solve
-/// per UAV that comes near another): the pair and small radius neighbourhoods. The 9-UAV
-/// centralized solve would take up to nine more.
+/// The most UAVs for which a cold solve tries the mirrored starts on the whole problem (one
+/// more solve per UAV that comes near another): the pair and small radius neighbourhoods.
+/// Above it, each coupled group is re-solved on its own (`NboSolver::mirror_groups`).
 pub const MIRROR_UAVS: usize = 3;
 
 /// The warm start for the next tick: each UAV's controls shifted one step forward, with
@@ -336,7 +341,8 @@ impl NboSolver {
     /// within the collision term's reach of another: the side on which two UAVs pass is a
     /// choice between local minima that neither pursuit start makes (on the 30 random
     /// pairs, instance 17 ended 0.07 % above IPOPT's best without it and level with it
-    /// with it). Warm solves ([`Self::solve`], [`Self::solve_warm`])
+    /// with it). Above [`MIRROR_UAVS`], the mirrored starts are tried group by group (see
+    /// `mirror_groups`). Warm solves ([`Self::solve`], [`Self::solve_warm`])
     /// stay PANOC alone: from the shifted plan it converges in a few iterations, and
     /// Newton's Hessian made the per-tick T_c of the formation runs twice as long.
     pub fn solve_cold(&mut self, p: &NboProblem) -> NboSolution {
@@ -346,8 +352,11 @@ impl NboSolver {
             false => [vec![0.0; p.n_vars()], pursuit_guess(p)],
         };
         let best = self.best_of(p, &[&a, &b], newton);
-        if !newton || p.uavs.len() > MIRROR_UAVS {
+        if !newton {
             return best;
+        }
+        if p.uavs.len() > MIRROR_UAVS {
+            return self.mirror_groups(p, best);
         }
         // Who passes whom on which side: a UAV that the plan brings within the collision
         // term's reach of another may have a better plan turning the other way round it.
@@ -375,24 +384,114 @@ impl NboSolver {
     /// The UAVs that come within the collision term's reach (d_coll + smoothing) of
     /// another at some step of the plan `u`, ascending.
     fn interacting(&self, p: &NboProblem, u: &[f64]) -> Vec<usize> {
+        self.groups(p, u).into_iter().flatten().collect::<BTreeSet<_>>().into_iter().collect()
+    }
+
+    /// The plan `u`'s coupled groups: the connected sets of two or more UAVs in which each
+    /// comes within the collision term's reach (d_coll + smoothing) of another of the set at
+    /// some step. Each set ascending, the sets by their first UAV. J is the sum of the
+    /// groups' own terms and the lone UAVs' goal terms at u and near it.
+    fn groups(&self, p: &NboProblem, u: &[f64]) -> Vec<Vec<usize>> {
         let mut ws = self.ws.borrow_mut();
         ws.bank_as_tan = false;
         ws.evaluate(p, u, CostEval::Exact, None);
         let (h, nu) = (p.weights.horizon, p.uavs.len());
         let reach = p.weights.d_coll + p.weights.smoothing;
-        let mut near = vec![false; nu];
-        for k in 1..=h {
-            for a in 0..nu {
-                for b in a + 1..nu {
+        // Union-find over the pairs that meet, each set labelled by its least UAV.
+        let mut root: Vec<usize> = (0..nu).collect();
+        fn find(root: &mut [usize], mut a: usize) -> usize {
+            while root[a] != a {
+                root[a] = root[root[a]];
+                a = root[a];
+            }
+            a
+        }
+        for a in 0..nu {
+            for b in a + 1..nu {
+                let meet = (1..=h).any(|k| {
                     let (sa, sb) = (ws.nominal(a, k, h), ws.nominal(b, k, h));
-                    if (sa.x - sb.x).hypot(sa.y - sb.y) < reach {
-                        near[a] = true;
-                        near[b] = true;
-                    }
+                    (sa.x - sb.x).hypot(sa.y - sb.y) < reach
+                });
+                if meet {
+                    let (ra, rb) = (find(&mut root, a), find(&mut root, b));
+                    root[ra.max(rb)] = ra.min(rb);
                 }
             }
         }
-        (0..nu).filter(|&m| near[m]).collect()
+        let mut sets: Vec<Vec<usize>> = vec![vec![]; nu];
+        for m in 0..nu {
+            let r = find(&mut root, m);
+            sets[r].push(m);
+        }
+        sets.retain(|s| s.len() > 1);
+        sets
+    }
+
+    /// The mirrored starts of a neighbourhood above [`MIRROR_UAVS`] (the centralized
+    /// benchmark), group by group. Each coupled group of the best plan is re-solved as a
+    /// problem of its own UAVs, once per UAV m of the group, from the best plan with m's
+    /// controls replaced by its half pursuit with the banks mirrored. A group whose own J
+    /// falls takes its new plan; the plans spliced together start one more solve of the
+    /// whole problem (which also settles any groups that the new plans bring together),
+    /// kept if its J is the lower. On the criterion bench's 9-UAV instances, mirroring one
+    /// UAV of the whole problem at a time, as the pair does, took 2.7–3.3× the two starts'
+    /// time; the groups' sub-problems 1.6–2.2× (`decswarm solve`, one run each). Starting
+    /// the groups from their half pursuit with m mirrored as well (the pair's way) left no
+    /// instance of either draw above IPOPT's and SLSQP's best but cost 2.3× (ours: one
+    /// kind of start).
+    fn mirror_groups(&mut self, p: &NboProblem, best: NboSolution) -> NboSolution {
+        let Objective::Formation { goals } = &p.objective else { return best };
+        let groups = self.groups(p, &best.u);
+        if groups.is_empty() {
+            return best;
+        }
+        let h = p.weights.horizon;
+        fn block(u: &[f64], m: usize, h: usize) -> &[f64] {
+            &u[m * 2 * h..(m + 1) * 2 * h]
+        }
+        let half = pursuit_guess(p);
+        let opts = self.opts;
+        let sub = self.sub.get_or_insert_with(|| Box::new(NboSolver::new(opts)));
+        let (mut us, mut it) = (best.solve_us, best.iterations);
+        let mut spliced = best.u.clone();
+        let mut changed = false;
+        for g in &groups {
+            let q = NboProblem {
+                kin: p.kin,
+                weights: p.weights,
+                uavs: g.iter().map(|&m| p.uavs[m]).collect(),
+                objective: Objective::Formation { goals: g.iter().map(|&m| goals[m]).collect() },
+            };
+            let from_best: Vec<f64> = g.iter().flat_map(|&m| block(&best.u, m, h)).copied().collect();
+            let starts: Vec<Vec<f64>> = g
+                .iter()
+                .enumerate()
+                .map(|(i, &m)| {
+                    let mut s = from_best.clone();
+                    let mirrored = block(&half, m, h).chunks(2).flat_map(|c| [c[0], -c[1]]);
+                    s[i * 2 * h..(i + 1) * 2 * h].iter_mut().zip(mirrored).for_each(|(a, b)| *a = b);
+                    s
+                })
+                .collect();
+            let starts: Vec<&[f64]> = starts.iter().map(Vec::as_slice).collect();
+            let own = sub.cost_of(&q, &from_best);
+            let sol = sub.best_of(&q, &starts, true);
+            us += sol.solve_us;
+            it += sol.iterations;
+            // A fall within rounding is not another plan.
+            if sol.cost < own * (1.0 - 1e-9) {
+                for (i, &m) in g.iter().enumerate() {
+                    spliced[m * 2 * h..(m + 1) * 2 * h].copy_from_slice(block(&sol.u, i, h));
+                }
+                changed = true;
+            }
+        }
+        if !changed {
+            return NboSolution { solve_us: us, iterations: it, ..best };
+        }
+        let joined = self.solve_with(p, &spliced, true);
+        let (us, it) = (us + joined.solve_us, it + joined.iterations);
+        NboSolution { solve_us: us, iterations: it, ..if joined.cost < best.cost { joined } else { best } }
     }
 
     /// Whether a solve of `p` takes Newton steps before PANOC.
