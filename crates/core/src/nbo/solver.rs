@@ -433,12 +433,12 @@ impl NboSolver {
     /// controls replaced by its half pursuit with the banks mirrored. A group whose own J
     /// falls takes its new plan; the plans spliced together start one more solve of the
     /// whole problem (which also settles any groups that the new plans bring together),
-    /// kept if its J is the lower. On the criterion bench's 9-UAV instances, mirroring one
-    /// UAV of the whole problem at a time, as the pair does, took 2.7–3.3× the two starts'
-    /// time; the groups' sub-problems 1.6–2.2× (`decswarm solve`, one run each). Starting
-    /// the groups from their half pursuit with m mirrored as well (the pair's way) left no
-    /// instance of either draw above IPOPT's and SLSQP's best but cost 2.3× (ours: one
-    /// kind of start).
+    /// kept if its J is the lower. On the criterion bench's 9-UAV instances (seeds 15 and
+    /// 16), mirroring one UAV of the whole problem at a time, as the pair does, took
+    /// 2.0–3.3× the two starts' time; the groups' sub-problems 1.2–1.6× (`decswarm solve`,
+    /// one run each). Starting the groups from their half pursuit with m mirrored as well
+    /// (the pair's way) left no instance of either draw above IPOPT's and SLSQP's best,
+    /// against one, but cost 1.7–2.3× (ours: one kind of start).
     fn mirror_groups(&mut self, p: &NboProblem, best: NboSolution) -> NboSolution {
         let Objective::Formation { goals } = &p.objective else { return best };
         let groups = self.groups(p, &best.u);
