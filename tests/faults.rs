@@ -212,6 +212,31 @@ fn killing_three_of_nine_is_detected_in_the_tick_and_the_survivors_arrive() {
     assert_eq!(events.lines().filter(|l| l.contains("\"fault\"")).count(), 3);
 }
 
+/// A scenario kill at tick k decides tick k alike in every repetition. The world used to
+/// count the killed UAV dead only once its own liveliness subscriber saw the token end,
+/// which can come after the orchestrator's `FaultsApplied`: the tick's neighbour lists then
+/// still held the dead UAV, and its neighbours planned alone instead of with the next
+/// nearest (robustness-kills, seed 3, uav-6 at tick 20: one run in five). Four repetitions
+/// of that run must give the same ticks.csv: with the world's old rule, 3 of 8 runs of
+/// this test failed; with the fix, 0 of 8.
+#[test]
+fn a_kill_decides_its_tick_alike_in_every_repetition() {
+    let dir = tmpdir("killrep");
+    let faults = "\n[[faults]]\nat_tick = 20\nkind = \"kill\"\ntarget = \"uav-0\"\n";
+    let sc = with_faults("formation-circle.toml", &dir, &[("seed", "3")], faults);
+    let mut first: Option<Vec<u8>> = None;
+    for rep in 0..4 {
+        let f = run(&sc, &dir.join(format!("out{rep}")), T);
+        assert_eq!(f.code, 0, "{}", f.stderr);
+        assert_eq!(f.summary().deaths.len(), 1);
+        let ticks = std::fs::read(f.out.join("ticks.csv")).unwrap();
+        match &first {
+            None => first = Some(ticks),
+            Some(x) => assert!(*x == ticks, "repetition {rep} differs from the first"),
+        }
+    }
+}
+
 #[test]
 fn pause_then_resume_counts_deadline_misses_and_completes() {
     let dir = tmpdir("pause");

@@ -185,7 +185,7 @@ fn well_formed(keys: &Keys, n_uavs: usize, n_sensors: usize, ticks: &[u64]) -> V
         each_tick(&mut v, ticks, keys.estimate(i), |t| encode(&est(t)));
         each_tick(&mut v, ticks, keys.ack(i), |t| encode(&est(t)));
     }
-    v.push((keys.ctl(), encode(&Ctl::FaultsApplied { tick: 0 })));
+    v.push((keys.ctl(), encode(&Ctl::FaultsApplied { tick: 0, killed: vec![] })));
     each_tick(&mut v, ticks, keys.world_report(), |tick| {
         let mission = MissionTick::Formation { uavs: vec![], separation: None, arrived: true, overridden: vec![] };
         encode(&WorldReport::Tick { tick, t: 0.0, mission, solve_us: vec![], cpu_us: vec![], deadline_misses: 0 })

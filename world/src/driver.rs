@@ -3,12 +3,12 @@
 //! lockstep, or the deadline; the tick's wall-clock end in realtime), the mission's pure
 //! step, the report, and Done. `docs/tick.md` has the whole sequence.
 
-use std::collections::HashMap;
+use std::collections::{BTreeSet, HashMap};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::Result;
-use decswarm_core::ids::{EndReason, Role};
+use decswarm_core::ids::{AgentId, EndReason, Role};
 use decswarm_core::scenario::{Clock, Scenario};
 use decswarm_net::zenoh::{
     handlers::FifoChannelHandler, pubsub::Publisher, pubsub::Subscriber, sample::Sample, Session,
@@ -140,6 +140,9 @@ pub struct Driver<'a> {
     pub errors: &'a mut Errors,
     /// Link faults received, for the world to take before its next inputs.
     pub links: Vec<LinkCmd>,
+    /// Agents the orchestrator killed (`Ctl::FaultsApplied`) whose token's end this
+    /// process has not seen yet: dead all the same.
+    pub killed: BTreeSet<AgentId>,
 }
 
 /// Where the world waits for a tick's answers.
@@ -256,13 +259,25 @@ impl Driver<'_> {
             .map_err(anyhow::Error::msg)
     }
 
-    /// Marks the agents whose token went away. A UAV stays dead (the world stops flying
-    /// it); a sensor whose token comes back counts again.
-    fn refresh_dead(&self, role: Role, dead: &mut [bool]) {
+    /// Marks the agents whose token went away, or that a scenario fault killed (the
+    /// liveliness subscriber may see the token's end only after `Ctl::FaultsApplied`; the
+    /// tick would then be decided on the race). A UAV stays dead (the world stops flying
+    /// it); a sensor whose token comes back after its end was seen counts again.
+    fn refresh_dead(&mut self, role: Role, dead: &mut [bool]) {
         for (i, d) in dead.iter_mut().enumerate() {
-            *d = match role {
-                Role::Uav => *d || !self.live.uav_live(i),
+            let id = AgentId { role, index: i };
+            let gone = match role {
+                Role::Uav => !self.live.uav_live(i),
                 Role::Sensor => !self.live.sensor_live(i),
+                Role::World | Role::Central => false,
+            };
+            if gone {
+                self.killed.remove(&id);
+            }
+            let killed = self.killed.contains(&id);
+            *d = match role {
+                Role::Uav => *d || gone || killed,
+                Role::Sensor => gone || killed,
                 Role::World | Role::Central => false,
             };
         }
@@ -317,14 +332,25 @@ impl Driver<'_> {
 
     /// Waits (at most 5 s) for the orchestrator to apply the faults due at tick k.
     async fn wait_for_faults(&mut self, k: u64) {
-        let (ctl, live, errors, links) = (self.ctl, &mut *self.live, &mut *self.errors, &mut self.links);
+        let (ctl, live, errors, links, dead) =
+            (self.ctl, &mut *self.live, &mut *self.errors, &mut self.links, &mut self.killed);
+        let n = (self.sc.n_uavs(), self.sc.n_sensors());
         let _ = tokio::time::timeout(Duration::from_secs(5), async {
             loop {
                 tokio::select! {
                     s = ctl.recv_async() => {
                         let Ok(s) = s else { return };
                         match decode::<Ctl>(&s.payload().to_bytes()) {
-                            Ok(Ctl::FaultsApplied { tick }) if tick == k => return,
+                            Ok(Ctl::FaultsApplied { tick, killed }) if tick == k => {
+                                // Only agents of this run count; anything else is dropped.
+                                let ours = |a: &AgentId| match a.role {
+                                    Role::Uav => a.index < n.0,
+                                    Role::Sensor => a.index < n.1,
+                                    Role::World | Role::Central => false,
+                                };
+                                dead.extend(killed.into_iter().filter(ours));
+                                return;
+                            }
                             Ok(Ctl::FaultsApplied { .. }) => errors.stale(),
                             Ok(Ctl::Link(cmd)) => links.push(cmd),
                             Ok(Ctl::Start | Ctl::Stop) => {}

@@ -54,6 +54,7 @@ pub async fn run(args: WorldArgs) -> Result<()> {
         live: &mut live,
         errors: &mut errors,
         links: vec![],
+        killed: Default::default(),
     };
     let r = match sc.mission {
         Mission::Formation | Mission::Tracking => {

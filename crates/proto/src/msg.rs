@@ -266,7 +266,11 @@ pub enum Ctl {
     /// End the run; every process exits.
     Stop,
     /// The orchestrator applied the faults due at this tick (and saw the deaths they cause).
-    FaultsApplied { tick: u64 },
+    /// `killed`: the agents they killed, which the world counts dead from this tick on,
+    /// whether or not its own liveliness subscriber has seen them go yet (it may see the
+    /// token's end after this message: the tick's neighbour lists would then depend on the
+    /// race).
+    FaultsApplied { tick: u64, killed: Vec<AgentId> },
     /// A link fault: every receiver it concerns applies it to its link filter.
     Link(LinkCmd),
 }
