@@ -529,7 +529,9 @@ mod tests {
         let c = Ctl::Stop;
         assert_eq!(encode(&c), vec![v, 1]);
         // appended variants keep the earlier ones' bytes
-        assert_eq!(encode(&Ctl::FaultsApplied { tick: 5 }), vec![v, 2, 5]);
+        assert_eq!(encode(&Ctl::FaultsApplied { tick: 5, killed: vec![] }), vec![v, 2, 5, 0]);
+        let applied = Ctl::FaultsApplied { tick: 5, killed: vec![AgentId::uav(1)] };
+        assert_eq!(encode(&applied), vec![v, 2, 5, 1, 5, b'u', b'a', b'v', b'-', b'1']);
         // an agent id goes as its name: "uav-1" is a 5-byte string
         let l = Ctl::Link(LinkCmd::Down { a: AgentId::uav(1), b: AgentId::uav(2) });
         assert_eq!(encode(&l)[..9], [v, 3, 0, 5, b'u', b'a', b'v', b'-', b'1']);
