@@ -486,13 +486,11 @@ impl Orchestrator<'_> {
         self.faults_done.insert(tick);
         let injected = Instant::now();
         let mut killed: BTreeSet<AgentId> = BTreeSet::new();
-        let mut due_killed: BTreeSet<AgentId> = BTreeSet::new();
         let due: Vec<InjectRequest> = self.sc.faults.iter().filter(|f| f.at_tick == tick).map(|f| f.action()).collect();
         for req in &due {
             let res = faults::apply(req, &mut self.children, self.session, self.keys).await;
             if let Ok(Some(k)) = &res {
                 killed.insert(*k);
-                due_killed.insert(*k);
             }
             let mut ev = faults::event(req, "scenario", tick, self.wall());
             ev["applied"] = json!(res.is_ok());
@@ -501,6 +499,7 @@ impl Orchestrator<'_> {
             }
             self.out.event(&ev)?;
         }
+        let applied = Ctl::FaultsApplied { tick, killed: killed.iter().copied().collect() };
         // Wait for the liveliness Delete of every killed agent before the tick runs.
         let until = Instant::now() + Duration::from_secs(3);
         while !killed.is_empty() && Instant::now() < until {
@@ -512,8 +511,6 @@ impl Orchestrator<'_> {
                 self.deaths.push(d);
             }
         }
-        let killed = due_killed.into_iter().collect();
-        let applied = Ctl::FaultsApplied { tick, killed };
         self.session.put(self.keys.ctl(), encode(&applied)).await.map_err(anyhow::Error::msg)?;
         Ok(())
     }

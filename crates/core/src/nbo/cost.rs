@@ -589,9 +589,9 @@ impl Workspace {
 
 /// The distance of two UAVs where the smoothed collision term curves (between MIN_DIST and
 /// d_coll + smoothing), else None: the one test of [`Workspace::hessian`] and
-/// [`Workspace::coupling`].
+/// [`Workspace::coupling`], and of the solver's coupled groups.
 #[inline]
-fn curving(sa: &UavState, sb: &UavState, w: &super::NboWeights) -> Option<f64> {
+pub(super) fn curving(sa: &UavState, sb: &UavState, w: &super::NboWeights) -> Option<f64> {
     let (dx, dy) = (sa.x - sb.x, sa.y - sb.y);
     let (d2, reach) = (dx * dx + dy * dy, w.d_coll + w.smoothing.max(0.0));
     if beyond(d2, reach) {

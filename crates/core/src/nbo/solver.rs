@@ -5,7 +5,6 @@
 //! per-solve deadline and an iteration cap end the search with a status, never an error.
 
 use std::cell::RefCell;
-use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
 
 use optimization_engine::constraints::Rectangle;
@@ -13,7 +12,7 @@ use optimization_engine::core::panoc::{PANOCCache, PANOCOptimizer};
 use optimization_engine::core::{ExitStatus, Problem};
 use serde::{Deserialize, Serialize};
 
-use super::cost::{CostEval, Workspace};
+use super::cost::{curving, CostEval, Workspace};
 use super::newton::{self, Newton};
 use super::{NboProblem, Objective};
 use crate::kinematics::Control;
@@ -384,7 +383,9 @@ impl NboSolver {
     /// The UAVs that come within the collision term's reach (d_coll + smoothing) of
     /// another at some step of the plan `u`, ascending.
     fn interacting(&self, p: &NboProblem, u: &[f64]) -> Vec<usize> {
-        self.groups(p, u).into_iter().flatten().collect::<BTreeSet<_>>().into_iter().collect()
+        let mut all: Vec<usize> = self.groups(p, u).into_iter().flatten().collect();
+        all.sort_unstable();
+        all
     }
 
     /// The plan `u`'s coupled groups: the connected sets of two or more UAVs in which each
@@ -396,7 +397,6 @@ impl NboSolver {
         ws.bank_as_tan = false;
         ws.evaluate(p, u, CostEval::Exact, None);
         let (h, nu) = (p.weights.horizon, p.uavs.len());
-        let reach = p.weights.d_coll + p.weights.smoothing;
         // Union-find over the pairs that meet, each set labelled by its least UAV.
         let mut root: Vec<usize> = (0..nu).collect();
         fn find(root: &mut [usize], mut a: usize) -> usize {
@@ -408,10 +408,7 @@ impl NboSolver {
         }
         for a in 0..nu {
             for b in a + 1..nu {
-                let meet = (1..=h).any(|k| {
-                    let (sa, sb) = (ws.nominal(a, k, h), ws.nominal(b, k, h));
-                    (sa.x - sb.x).hypot(sa.y - sb.y) < reach
-                });
+                let meet = (1..=h).any(|k| curving(&ws.nominal(a, k, h), &ws.nominal(b, k, h), &p.weights).is_some());
                 if meet {
                     let (ra, rb) = (find(&mut root, a), find(&mut root, b));
                     root[ra.max(rb)] = ra.min(rb);
