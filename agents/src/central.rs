@@ -6,7 +6,7 @@ use std::collections::HashMap;
 use anyhow::Result;
 use decswarm_core::ids::AgentId;
 use decswarm_core::scenario::{Clock, Mission, TrackFusion};
-use decswarm_net::{publisher, send, tick_near, Errors, LinkFilter, Liveness};
+use decswarm_net::{outlet, send, tick_near, Errors, LinkFilter, Liveness};
 use decswarm_proto::{decode, UavStateMsg};
 
 use crate::common::{drain_ctl, handle_ctl, start, AgentArgs};
@@ -19,7 +19,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     let states = session.declare_subscriber(keys.state_all()).await.map_err(anyhow::Error::msg)?;
     let ctl = session.declare_subscriber(keys.ctl()).await.map_err(anyhow::Error::msg)?;
     let mut live = Liveness::new(session, keys).await?;
-    let plan_pub = publisher(session, keys.plan()).await?;
+    let plan_pub = outlet(session, keys.plan()).await?;
     // The token goes last: once the orchestrator sees it, every subscription is in place.
     let _token = session.liveliness().declare_token(keys.alive(AgentId::CENTRAL)).await.map_err(anyhow::Error::msg)?;
     let mut planner = CentralPlanner::new(sc, reply.observes.clone());

@@ -10,7 +10,7 @@ use decswarm_core::fusion::FusionRule;
 use decswarm_core::fusion_node::{FusionNode, Heard, Meas, Shared};
 use decswarm_core::ids::AgentId;
 use decswarm_net::zenoh::{handlers::FifoChannelHandler, pubsub::Subscriber, sample::Sample};
-use decswarm_net::{publisher, send, tick_near, Delayed, Errors, LinkFilter, Liveness};
+use decswarm_net::{outlet, send, tick_near, Delayed, Errors, LinkFilter, Liveness};
 use decswarm_proto::{decode, Keys, SensorEstimate, SensorMeas};
 
 use crate::common::{drain_ctl, handle_ctl, neighbour_wait, start, AgentArgs};
@@ -59,8 +59,8 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     let ests = session.declare_subscriber(keys.estimate_all()).await.map_err(anyhow::Error::msg)?;
     let ctl = session.declare_subscriber(keys.ctl()).await.map_err(anyhow::Error::msg)?;
     let live = Liveness::new(session, keys).await?;
-    let est_pub = publisher(session, keys.estimate(me)).await?;
-    let ack_pub = publisher(session, keys.ack(me)).await?;
+    let est_pub = outlet(session, keys.estimate(me)).await?;
+    let ack_pub = outlet(session, keys.ack(me)).await?;
     let who = AgentId::sensor(me);
     // The token goes last: once the orchestrator sees it, every subscription is in place.
     let _token = session.liveliness().declare_token(keys.alive(who)).await.map_err(anyhow::Error::msg)?;

@@ -10,8 +10,8 @@ use decswarm_core::scenario::{ControlMode, Mission, Scenario, TrackFusion};
 use decswarm_core::scope::{Scope, LEAD};
 use decswarm_core::target::TargetModel;
 use decswarm_core::UavState;
-use decswarm_net::zenoh::{pubsub::Publisher, pubsub::Subscriber, sample::Sample, Session, Wait};
-use decswarm_net::{lock, publisher, send, send_now, tick_near, Delayed, Errors, LinkFilter, Liveness};
+use decswarm_net::zenoh::{pubsub::Subscriber, sample::Sample, Session, Wait};
+use decswarm_net::{lock, outlet, send, send_now, tick_near, Delayed, Errors, LinkFilter, Liveness, Outlet};
 use decswarm_proto::{decode, ControlMsg, Keys, LinkCmd, Nav, NavScope, Plan, TrackRecord, UavStateMsg};
 use tokio::sync::Notify;
 
@@ -310,8 +310,8 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     let mut live = Liveness::new(session, keys).await?;
     let scope = Scope::of(sc);
     let pubs = Pubs {
-        state: Arc::new(publisher(session, keys.state(me)).await?),
-        control: Arc::new(publisher(session, keys.control(me)).await?),
+        state: Arc::new(outlet(session, keys.state(me)).await?),
+        control: Arc::new(outlet(session, keys.control(me)).await?),
     };
     let uav = Arc::new(Mutex::new(Uav {
         sc: sc.clone(),
@@ -359,8 +359,8 @@ pub async fn run(args: AgentArgs) -> Result<()> {
 
 /// The UAV's two publishers, shared with the callbacks.
 struct Pubs {
-    state: Arc<Publisher<'static>>,
-    control: Arc<Publisher<'static>>,
+    state: Arc<Outlet>,
+    control: Arc<Outlet>,
 }
 
 /// Declares the UAV's subscriptions. Callbacks run on zenoh's receive thread, in the order

@@ -10,10 +10,8 @@ use std::time::{Duration, Instant};
 use anyhow::Result;
 use decswarm_core::ids::{AgentId, EndReason, Role};
 use decswarm_core::scenario::{Clock, Scenario};
-use decswarm_net::zenoh::{
-    handlers::FifoChannelHandler, pubsub::Publisher, pubsub::Subscriber, sample::Sample, Session,
-};
-use decswarm_net::{lock, publisher, send, Errors, Liveness};
+use decswarm_net::zenoh::{handlers::FifoChannelHandler, pubsub::Subscriber, sample::Sample, Session};
+use decswarm_net::{lock, outlet, publisher, send, Errors, Liveness, Outlet};
 use decswarm_proto::{decode, ControlMsg, Ctl, Keys, LinkCmd, MissionTick, Plan, SensorEstimate, WorldReport};
 use tokio::sync::Notify;
 
@@ -32,8 +30,8 @@ pub trait MissionWorld {
     fn n(&self) -> usize;
     /// The state dimension of the answers' estimates (fusion), 0 when they carry none.
     fn dim(&self) -> usize;
-    /// The keys the answers come on, and the key of agent i's input.
-    fn answers_key(keys: &Keys) -> String;
+    /// The key agent i answers on, and the key of its input.
+    fn answer_key(keys: &Keys, i: usize) -> String;
     fn input_key(keys: &Keys, i: usize) -> String;
     /// Tick k's inputs, one per live agent, already encoded.
     fn inputs(&mut self, k: u64, dead: &[bool]) -> Vec<(usize, Vec<u8>)>;
@@ -71,8 +69,8 @@ impl MissionWorld for UavWorld {
     fn dim(&self) -> usize {
         UavWorld::dim(self)
     }
-    fn answers_key(keys: &Keys) -> String {
-        keys.control_all()
+    fn answer_key(keys: &Keys, i: usize) -> String {
+        keys.control(i)
     }
     fn wants_plan(&self) -> bool {
         UavWorld::wants_plan(self)
@@ -109,8 +107,8 @@ impl MissionWorld for FusionWorld {
     fn dim(&self) -> usize {
         FusionWorld::dim(self)
     }
-    fn answers_key(keys: &Keys) -> String {
-        keys.ack_all()
+    fn answer_key(keys: &Keys, i: usize) -> String {
+        keys.ack(i)
     }
     fn input_key(keys: &Keys, i: usize) -> String {
         keys.meas(i)
@@ -158,9 +156,9 @@ impl Driver<'_> {
         let (_answers, wait) = self.answers::<W>(n, world.dim()).await?;
         let _plans = if world.wants_plan() { Some(self.plans(&wait).await?) } else { None };
         let report = publisher(self.session, self.keys.world_report()).await?;
-        let mut inputs: Vec<Publisher<'static>> = Vec::with_capacity(n);
+        let mut inputs: Vec<Outlet> = Vec::with_capacity(n);
         for i in 0..n {
-            inputs.push(publisher(self.session, W::input_key(self.keys, i)).await?);
+            inputs.push(outlet(self.session, W::input_key(self.keys, i)).await?);
         }
         let sc = self.sc;
         let tick_wall = Duration::from_secs_f64(sc.dt / sc.speed);
@@ -226,23 +224,29 @@ impl Driver<'_> {
         &self,
         n: usize,
         dim: usize,
-    ) -> Result<(decswarm_net::zenoh::pubsub::Subscriber<()>, Waiting<W::Answer>)> {
+    ) -> Result<(Vec<Subscriber<()>>, Waiting<W::Answer>)> {
         let inbox = Arc::new(Mutex::new(Inbox::<W::Answer>::new(n, dim)));
         let wait = Waiting { inbox, complete: Arc::new(Notify::new()) };
-        let (inbox, complete, keys) = (wait.inbox.clone(), wait.complete.clone(), self.keys.clone());
-        let sub = self
-            .session
-            .declare_subscriber(W::answers_key(self.keys))
-            .callback(move |s| {
-                // The sender is who its key says.
-                let from = keys.parse_index(s.key_expr().as_str(), W::ROLE.as_str());
-                if lock(&inbox).take(from, &s.payload().to_bytes()) {
-                    complete.notify_one();
-                }
-            })
-            .await
-            .map_err(anyhow::Error::msg)?;
-        Ok((sub, wait))
+        // One subscription per agent rather than one wildcard: the router's resource of an
+        // exactly subscribed key keeps its matches, which the agents' outlets rely on (see
+        // `decswarm_net::Outlet`).
+        let mut subs = Vec::with_capacity(n);
+        for i in 0..n {
+            let (inbox, complete) = (wait.inbox.clone(), wait.complete.clone());
+            let sub = self
+                .session
+                .declare_subscriber(W::answer_key(self.keys, i))
+                .callback(move |s| {
+                    // The sender is who its key says: this subscription's key is agent i's.
+                    if lock(&inbox).take(Some(i), &s.payload().to_bytes()) {
+                        complete.notify_one();
+                    }
+                })
+                .await
+                .map_err(anyhow::Error::msg)?;
+            subs.push(sub);
+        }
+        Ok((subs, wait))
     }
 
     /// The command centre's plans (central tracking fusion), taken into the same inbox.

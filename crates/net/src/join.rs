@@ -69,24 +69,81 @@ pub async fn put<T: serde::Serialize>(session: &Session, key: &str, msg: &T) {
     }
 }
 
-/// A declared publisher: its key expression is declared once, so every message after that
-/// travels with a numeric key id instead of a string the router has to match again.
-pub async fn publisher(session: &Session, key: String) -> anyhow::Result<zenoh::pubsub::Publisher<'static>> {
-    session.declare_publisher(key).await.map_err(anyhow::Error::msg)
+/// Where a process publishes one of its keys. Either a zenoh `Publisher` ([`publisher`]),
+/// or a key expression declared once and put through the session ([`outlet`]); either way
+/// every message travels with a numeric key id instead of a string the router has to match
+/// again.
+///
+/// The difference is zenoh's writer-side filtering: a declared publisher also declares an
+/// *interest* in the subscribers of its key, and the router checks every subscriber
+/// declaration of the run against every interest of every client (`propagate_subscriber`)
+/// and forwards the matching ones to the publisher. The scoped exchange declares and drops
+/// subscriptions as the swarm moves (2.6 a UAV a tick at 300 UAVs, 1.6 at 100: counted in
+/// session 14), and our per-tick keys always have subscribers, so the filtering cost the
+/// router without saving a message: the agents' and the world's per-tick keys are
+/// outlets. Each of those keys is subscribed to exactly (not only through a wildcard),
+/// which keeps its route cheap to recompute after a declaration: with a key taken only by
+/// a wildcard (the world's `uav/*/control`, before), the router walked its key tree for
+/// the key's route (`Resource::get_matches`). Whole scoped flights of formation-circle.toml
+/// scaled as `decswarm scale` does, seeds 1–4, the two builds interleaved (session 14): 300
+/// UAVs 8.22 ticks/s against 6.61 with publishers (paired ratio 1.24, 95 % CI [1.15,
+/// 1.34]), 100 UAVs 36.5 against 33.7 (1.08, [1.04, 1.13]).
+pub struct Outlet(Via);
+
+enum Via {
+    Publisher(zenoh::pubsub::Publisher<'static>),
+    Session(Session, zenoh::key_expr::KeyExpr<'static>),
 }
 
-/// Publishes one message on a declared publisher.
-pub async fn send<T: serde::Serialize>(p: &zenoh::pubsub::Publisher<'_>, msg: &T) {
+impl Outlet {
+    pub fn key_expr(&self) -> &zenoh::key_expr::KeyExpr<'static> {
+        match &self.0 {
+            Via::Publisher(p) => p.key_expr(),
+            Via::Session(_, k) => k,
+        }
+    }
+
+    /// Puts one payload on the key (with zenoh's defaults either way: reliable, congestion
+    /// control `Drop`, priority `Data`).
+    pub async fn put(&self, payload: Vec<u8>) -> zenoh::Result<()> {
+        match &self.0 {
+            Via::Publisher(p) => p.put(payload).await,
+            Via::Session(s, k) => s.put(k, payload).await,
+        }
+    }
+
+    /// [`Outlet::put`] without awaiting: for zenoh's receive callbacks, which are not async.
+    pub fn put_now(&self, payload: Vec<u8>) -> zenoh::Result<()> {
+        use zenoh::Wait;
+        match &self.0 {
+            Via::Publisher(p) => p.put(payload).wait(),
+            Via::Session(s, k) => s.put(k, payload).wait(),
+        }
+    }
+}
+
+/// A declared publisher (see [`Outlet`]).
+pub async fn publisher(session: &Session, key: String) -> anyhow::Result<Outlet> {
+    Ok(Outlet(Via::Publisher(session.declare_publisher(key).await.map_err(anyhow::Error::msg)?)))
+}
+
+/// A declared key expression put through the session (see [`Outlet`]).
+pub async fn outlet(session: &Session, key: String) -> anyhow::Result<Outlet> {
+    let key = session.declare_keyexpr(key).await.map_err(anyhow::Error::msg)?;
+    Ok(Outlet(Via::Session(session.clone(), key)))
+}
+
+/// Publishes one message on an outlet.
+pub async fn send<T: serde::Serialize>(p: &Outlet, msg: &T) {
     if let Err(e) = p.put(encode(msg)).await {
         tracing::warn!("put {}: {e}", p.key_expr());
     }
 }
 
-/// Publishes one message on a declared publisher without awaiting: for zenoh's receive
-/// callbacks, which are not async.
-pub fn send_now<T: serde::Serialize>(p: &zenoh::pubsub::Publisher<'_>, msg: &T) {
-    use zenoh::Wait;
-    if let Err(e) = p.put(encode(msg)).wait() {
+/// Publishes one message on an outlet without awaiting: for zenoh's receive callbacks,
+/// which are not async.
+pub fn send_now<T: serde::Serialize>(p: &Outlet, msg: &T) {
+    if let Err(e) = p.put_now(encode(msg)) {
         tracing::warn!("put {}: {e}", p.key_expr());
     }
 }
