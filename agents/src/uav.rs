@@ -357,7 +357,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     Ok(())
 }
 
-/// The UAV's two publishers, shared with the callbacks.
+/// The UAV's two outlets, shared with the callbacks.
 struct Pubs {
     state: Arc<Outlet>,
     control: Arc<Outlet>,

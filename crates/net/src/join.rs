@@ -81,10 +81,12 @@ pub async fn put<T: serde::Serialize>(session: &Session, key: &str, msg: &T) {
 /// subscriptions as the swarm moves (2.6 a UAV a tick at 300 UAVs, 1.6 at 100: counted in
 /// session 14), and our per-tick keys always have subscribers, so the filtering cost the
 /// router without saving a message: the agents' and the world's per-tick keys are
-/// outlets. Each of those keys is subscribed to exactly (not only through a wildcard),
-/// which keeps its route cheap to recompute after a declaration: with a key taken only by
-/// a wildcard (the world's `uav/*/control`, before), the router walked its key tree for
-/// the key's route (`Resource::get_matches`). Whole scoped flights of formation-circle.toml
+/// outlets. The world takes each agent's answer on its own key, and the scoped exchange
+/// each watched UAV's state, which keeps a key's route cheap to recompute after a
+/// declaration: for a key taken only by a wildcard (the world's `uav/*/control`, before),
+/// the router walked its key tree for the key's route (`Resource::get_matches`). The
+/// wildcards left (sensor estimates, the centre's and all-to-all runs' states) have no
+/// declarations during a run, so their routes are computed once. Whole scoped flights of formation-circle.toml
 /// scaled as `decswarm scale` does, seeds 1–4, the two builds interleaved (session 14): 300
 /// UAVs 8.22 ticks/s against 6.61 with publishers (paired ratio 1.24, 95 % CI [1.15,
 /// 1.34]), 100 UAVs 36.5 against 33.7 (1.08, [1.04, 1.13]).
