@@ -17,7 +17,7 @@ use std::process::Stdio;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use decswarm_net::zenoh::{pubsub::Subscriber, Session, Wait};
+use decswarm_net::zenoh::{pubsub::Subscriber, Session};
 use decswarm_net::ConnectArgs;
 
 use super::CmdError;
@@ -155,8 +155,10 @@ async fn echo_world(session: &Session, args: &NodeArgs) -> anyhow::Result<()> {
     let (p, n) = (&args.prefix, args.uavs);
     let ready = session.liveliness().declare_subscriber(format!("{p}/alive/*")).history(true).await;
     let ready = ready.map_err(anyhow::Error::msg)?;
-    let navs: Vec<_> = (0..n).map(|i| session.declare_publisher(format!("{p}/nav/{i}")).wait()).collect();
-    let navs = navs.into_iter().collect::<Result<Vec<_>, _>>().map_err(anyhow::Error::msg)?;
+    let mut navs = Vec::with_capacity(n);
+    for i in 0..n {
+        navs.push(decswarm_net::outlet(session, format!("{p}/nav/{i}")).await?);
+    }
     let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<u64>();
     // The controls of the current tick, counted where they arrive; the tick's number goes
     // to the loop below when the last is in.
@@ -174,7 +176,13 @@ async fn echo_world(session: &Session, args: &NodeArgs) -> anyhow::Result<()> {
             }
         }
     };
-    let _sub = deliver(session, format!("{p}/control/*"), args.delivery == "callback", on_control).await?;
+    // One subscription per UAV's control key, as the real world's.
+    let on_control = Arc::new(on_control);
+    let mut _subs = Vec::with_capacity(n);
+    for i in 0..n {
+        let f = on_control.clone();
+        _subs.push(deliver(session, format!("{p}/control/{i}"), args.delivery == "callback", move |b| f(b)).await?);
+    }
     // Wait for every UAV's token.
     let mut seen = std::collections::BTreeSet::new();
     while seen.len() < n {
@@ -189,7 +197,7 @@ async fn echo_world(session: &Session, args: &NodeArgs) -> anyhow::Result<()> {
         }
         *decswarm_net::lock(&count) = (k, 0);
         for (i, nav) in navs.iter().enumerate() {
-            nav.put(payload(k, i, 50)).wait().map_err(anyhow::Error::msg)?;
+            nav.put_now(payload(k, i, 50)).map_err(anyhow::Error::msg)?;
         }
         loop {
             match tokio::time::timeout(Duration::from_secs(5), rx.recv()).await {
@@ -228,8 +236,8 @@ async fn echo_uav(session: &Session, args: &NodeArgs) -> anyhow::Result<()> {
         })
     };
     let need = others.len();
-    let state_pub = session.declare_publisher(format!("{p}/state/{me}")).await.map_err(anyhow::Error::msg)?;
-    let control_pub = session.declare_publisher(format!("{p}/control/{me}")).await.map_err(anyhow::Error::msg)?;
+    let state_pub = decswarm_net::outlet(session, format!("{p}/state/{me}")).await?;
+    let control_pub = decswarm_net::outlet(session, format!("{p}/control/{me}")).await?;
     let (state_pub, control_pub) = (Arc::new(state_pub), Arc::new(control_pub));
     // (tick, states of that tick, nav seen)
     let st = Arc::new(Mutex::new((u64::MAX, 0usize, false)));
@@ -246,9 +254,9 @@ async fn echo_uav(session: &Session, args: &NodeArgs) -> anyhow::Result<()> {
                 }
                 g.1 == need
             };
-            let _ = sp.put(payload(tick, me, 60)).wait();
+            let _ = sp.put_now(payload(tick, me, 60));
             if done {
-                let _ = cp.put(payload(tick, me, 70)).wait();
+                let _ = cp.put_now(payload(tick, me, 70));
             }
         }
     };
@@ -268,7 +276,7 @@ async fn echo_uav(session: &Session, args: &NodeArgs) -> anyhow::Result<()> {
                 g.1 == need && g.2
             };
             if done {
-                let _ = cp.put(payload(tick, me, 70)).wait();
+                let _ = cp.put_now(payload(tick, me, 70));
             }
         }
     };

@@ -11,7 +11,7 @@ use anyhow::Result;
 use decswarm_core::ids::{AgentId, EndReason, Role};
 use decswarm_core::scenario::{Clock, Scenario};
 use decswarm_net::zenoh::{handlers::FifoChannelHandler, pubsub::Subscriber, sample::Sample, Session};
-use decswarm_net::{lock, outlet, publisher, send, Errors, Liveness, Outlet};
+use decswarm_net::{lock, outlet, send, Errors, Liveness, Outlet};
 use decswarm_proto::{decode, ControlMsg, Ctl, Keys, LinkCmd, MissionTick, Plan, SensorEstimate, WorldReport};
 use tokio::sync::Notify;
 
@@ -155,7 +155,7 @@ impl Driver<'_> {
         // The subscriber lives as long as the loop.
         let (_answers, wait) = self.answers::<W>(n, world.dim()).await?;
         let _plans = if world.wants_plan() { Some(self.plans(&wait).await?) } else { None };
-        let report = publisher(self.session, self.keys.world_report()).await?;
+        let report = outlet(self.session, self.keys.world_report()).await?;
         let mut inputs: Vec<Outlet> = Vec::with_capacity(n);
         for i in 0..n {
             inputs.push(outlet(self.session, W::input_key(self.keys, i)).await?);

@@ -69,70 +69,53 @@ pub async fn put<T: serde::Serialize>(session: &Session, key: &str, msg: &T) {
     }
 }
 
-/// Where a process publishes one of its keys. Either a zenoh `Publisher` ([`publisher`]),
-/// or a key expression declared once and put through the session ([`outlet`]); either way
-/// every message travels with a numeric key id instead of a string the router has to match
-/// again.
+/// Where a process publishes one of its keys: a key expression declared once and put
+/// through the session, so every message travels with a numeric key id instead of a string
+/// the router has to match again. Not a zenoh `Publisher`: every key of a run goes this way.
 ///
-/// The difference is zenoh's writer-side filtering: a declared publisher also declares an
+/// The reason is zenoh's writer-side filtering: a declared publisher also declares an
 /// *interest* in the subscribers of its key, and the router checks every subscriber
 /// declaration of the run against every interest of every client (`propagate_subscriber`)
 /// and forwards the matching ones to the publisher. The scoped exchange declares and drops
 /// subscriptions as the swarm moves (2.6 a UAV a tick at 300 UAVs, 1.6 at 100: counted in
 /// session 14), and our per-tick keys always have subscribers, so the filtering cost the
-/// router without saving a message: the agents' and the world's per-tick keys are
-/// outlets. The world takes each agent's answer on its own key, and the scoped exchange
-/// each watched UAV's state, which keeps a key's route cheap to recompute after a
-/// declaration: for a key taken only by a wildcard (the world's `uav/*/control`, before),
-/// the router walked its key tree for the key's route (`Resource::get_matches`). The
-/// wildcards left (sensor estimates, the centre's and all-to-all runs' states) have no
-/// declarations during a run, so their routes are computed once. Whole scoped flights of formation-circle.toml
+/// router without saving a message. The world takes each agent's answer on its own key, and
+/// the scoped exchange each watched UAV's state, which keeps a key's route cheap to
+/// recompute after a declaration: for a key taken only by a wildcard (the world's
+/// `uav/*/control`, before), the router walked its key tree for the key's route
+/// (`Resource::get_matches`). The wildcards left (sensor estimates, the centre's and
+/// all-to-all runs' states, the orchestrator's `metrics/**`) have no declarations during a
+/// run, so their routes are computed once. Whole scoped flights of formation-circle.toml
 /// scaled as `decswarm scale` does, seeds 1–4, the two builds interleaved (session 14): 300
 /// UAVs 8.22 ticks/s against 6.61 with publishers (paired ratio 1.24, 95 % CI [1.15,
 /// 1.34]), 100 UAVs 36.5 against 33.7 (1.08, [1.04, 1.13]).
-pub struct Outlet(Via);
-
-enum Via {
-    Publisher(zenoh::pubsub::Publisher<'static>),
-    Session(Session, zenoh::key_expr::KeyExpr<'static>),
+pub struct Outlet {
+    session: Session,
+    key: zenoh::key_expr::KeyExpr<'static>,
 }
 
 impl Outlet {
     pub fn key_expr(&self) -> &zenoh::key_expr::KeyExpr<'static> {
-        match &self.0 {
-            Via::Publisher(p) => p.key_expr(),
-            Via::Session(_, k) => k,
-        }
+        &self.key
     }
 
-    /// Puts one payload on the key (with zenoh's defaults either way: reliable, congestion
-    /// control `Drop`, priority `Data`).
+    /// Puts one payload on the key (with zenoh's defaults: reliable, congestion control
+    /// `Drop`, priority `Data`).
     pub async fn put(&self, payload: Vec<u8>) -> zenoh::Result<()> {
-        match &self.0 {
-            Via::Publisher(p) => p.put(payload).await,
-            Via::Session(s, k) => s.put(k, payload).await,
-        }
+        self.session.put(&self.key, payload).await
     }
 
     /// [`Outlet::put`] without awaiting: for zenoh's receive callbacks, which are not async.
     pub fn put_now(&self, payload: Vec<u8>) -> zenoh::Result<()> {
         use zenoh::Wait;
-        match &self.0 {
-            Via::Publisher(p) => p.put(payload).wait(),
-            Via::Session(s, k) => s.put(k, payload).wait(),
-        }
+        self.session.put(&self.key, payload).wait()
     }
 }
 
-/// A declared publisher (see [`Outlet`]).
-pub async fn publisher(session: &Session, key: String) -> anyhow::Result<Outlet> {
-    Ok(Outlet(Via::Publisher(session.declare_publisher(key).await.map_err(anyhow::Error::msg)?)))
-}
-
-/// A declared key expression put through the session (see [`Outlet`]).
+/// Declares `key` once and returns its [`Outlet`].
 pub async fn outlet(session: &Session, key: String) -> anyhow::Result<Outlet> {
     let key = session.declare_keyexpr(key).await.map_err(anyhow::Error::msg)?;
-    Ok(Outlet(Via::Session(session.clone(), key)))
+    Ok(Outlet { session: session.clone(), key })
 }
 
 /// Publishes one message on an outlet.

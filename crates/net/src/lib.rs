@@ -14,7 +14,7 @@ mod join;
 mod liveness;
 pub use errors::{tick_near, Errors};
 pub use filter::{Delayed, LinkFilter};
-pub use join::{join, open_client, outlet, publisher, put, send, send_now, Outlet};
+pub use join::{join, open_client, outlet, put, send, send_now, Outlet};
 pub use liveness::{Liveness, TOKENS as LIVELINESS_TOKENS};
 
 /// Connection flags flattened into every role (zenoh's own `CommonArgs` habit).
