@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 use anyhow::Result;
 use decswarm_core::ids::AgentId;
 use decswarm_core::scenario::{ControlMode, Mission, Scenario, TrackFusion};
-use decswarm_core::scope::{Scope, LEAD};
+use decswarm_core::scope::Scope;
 use decswarm_core::target::TargetModel;
 use decswarm_core::UavState;
 use decswarm_net::zenoh::{pubsub::Subscriber, sample::Sample, Session, Wait};
@@ -480,7 +480,7 @@ async fn subscribe(
 
 /// Scoped: the watch list before the first navigation, from the start states (which the
 /// scenario fixes): the world's tick-0 list, with the link faults due at tick 0, and with
-/// those due within the lead too (a superset, so that a UAV needed at tick 1 or 2 is
+/// those due within the lead too (a superset, so that a UAV needed within the lead is
 /// subscribed before the run starts).
 fn first_watch(sc: &Scenario, scope: &Scope, me: usize) -> Vec<usize> {
     let states: Vec<Option<UavState>> = sc_starts(sc).into_iter().map(Some).collect();
@@ -488,7 +488,7 @@ fn first_watch(sc: &Scenario, scope: &Scope, me: usize) -> Vec<usize> {
         return vec![];
     }
     let (mut now, mut soon) = (LinkFilter::new(AgentId::uav(me), sc.seed), LinkFilter::new(AgentId::uav(me), sc.seed));
-    for f in sc.faults.iter().filter(|f| f.at_tick <= LEAD) {
+    for f in sc.faults.iter().filter(|f| f.at_tick <= scope.lead) {
         if let Some(cmd) = LinkCmd::of(&f.action()) {
             if f.at_tick == 0 {
                 now.apply(&cmd);

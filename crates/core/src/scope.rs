@@ -16,23 +16,43 @@
 //!
 //! and, with the safety layer on, at least the distance within which two fallbacks can meet.
 //!
-//! The *watch* radius of i towards j adds what the `LEAD` = 2 ticks can change: over ticks
-//! k → k + 2 a UAV flying at v moves at most b = (v + min(v + f_max·dt + δv, v_max))·dt
-//! plus the position noise (both noises cut at 6 σ, δv the speed noise's), so the pair's
-//! distance changes by at most b_i + b_j. The nearest neighbourhood's use radius follows
-//! the nearest UAV that i *hears* at tick t (a link fault may hide the nearest of all; the
-//! faults are deterministic, so known for t = k, k + 1, k + 2); with m_t that one, by
-//! positions at k, the nearest heard at t is no farther than d_{i,m_t} + b_i + b_{m_t}. A
-//! UAV within use at tick k + 1 or k + 2 was within watch at tick k: the UAV subscribes to
-//! it on tick k's navigation, two ticks before it must wait for it. That is the design's
-//! guarantee against a subscription declared late. What it cannot foresee is a link fault
-//! injected while the run goes; a UAV then leaves out, for that one tick, a near neighbour
-//! it had not subscribed to before the tick (the same in every repetition), and
-//! `ErrorReport::late` counts it.
+//! The *watch* radius of i towards j adds what the *lead* can change: over ticks k → k + L
+//! a UAV flying at v moves at most b = the sum over the L ticks of its speed (growing by
+//! f_max·dt + δv each tick, capped at v_max) times dt, plus the position noise (both noises
+//! cut at 6 σ, δv the speed noise's), so the pair's distance changes by at most b_i + b_j.
+//! The nearest neighbourhood's use radius follows the nearest UAV that i *hears* at tick t
+//! (a link fault may hide the nearest of all; the faults are deterministic, so known for
+//! t = k … k + L); with m_t that one, by positions at k, the nearest heard at t is no farther
+//! than d_{i,m_t} + b_i + b_{m_t}. A UAV within use at any tick up to k + L was within watch
+//! at tick k: the UAV subscribes to it on tick k's navigation, L ticks before it must wait
+//! for it. That is the design's guarantee against a subscription declared late.
+//!
+//! The lead L is 1 tick in lockstep and 2 in realtime (ours). In lockstep one is enough, by
+//! causality: UAV i declares the subscription on tick k's navigation before it puts its own
+//! state and control, on the same link, and zenoh sends declarations at a higher priority
+//! than data and handles them where they arrive (the router's tables change before the
+//! next message of that link is routed). The world starts tick k + 1 only once i's control
+//! of tick k is in (or i is dead), so UAV j's state of tick k + 1, put after j's navigation
+//! of tick k + 1, reaches a router that already routes it to i. With routers on several
+//! hosts the same chain holds while the routers form a tree (each logged in to one other,
+//! as the README's star of host routers is): the declaration travels the one path from i's
+//! router to j's, and on each link of it ahead of i's control or of the world's navigation
+//! for j, whichever comes that way behind it. A lockstep deadline miss (i's control
+//! not in within `step_deadline_ms`) breaks the chain for that UAV, as does the realtime
+//! clock, which starts a tick whatever came: realtime takes two ticks of margin instead, a
+//! whole tick for the declaration to travel. Until session 15 the lead was 2 in both
+//! clocks: at full speed that watched a disc of about 110 m instead of 70 m (32 UAVs
+//! against 13 at 100 UAVs' peak), and the router paid for every state it delivered and for
+//! every subscription declared.
+//!
+//! What the scope cannot foresee is a link fault injected while the run goes; a UAV then
+//! leaves out, for that one tick, a near neighbour it had not subscribed to before the tick
+//! (the same in every repetition), and `ErrorReport::late` counts it. A UAV that waited out
+//! its neighbour wait on one whose subscription never delivered counts it there too.
 
 use crate::kinematics::{ProcessNoise, UavParams, UavState};
 use crate::nbo::NboWeights;
-use crate::scenario::{ControlMode, Neighbourhood, Scenario, StateScope};
+use crate::scenario::{Clock, ControlMode, Neighbourhood, Scenario, StateScope};
 
 /// The scope of one run.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -45,7 +65,10 @@ pub struct Scope {
     /// The safety layer's interaction distance (0 when it is off).
     pub safety: f64,
     kin: UavParams,
-    /// Position noise over two ticks, cut at 6 σ (m).
+    /// How many ticks ahead of needing a UAV's state a UAV subscribes to it: 1 in
+    /// lockstep, 2 in realtime (see the module's doc).
+    pub lead: u64,
+    /// Position noise over the lead, cut at 6 σ (m).
     noise2: f64,
     /// Speed noise of one tick, cut at 6 σ (m/s).
     speed_noise: f64,
@@ -59,8 +82,13 @@ pub struct Lists {
     pub watch: Vec<u32>,
 }
 
-/// How many ticks ahead of needing a UAV's state a UAV subscribes to it.
-pub const LEAD: u64 = 2;
+/// The lead of a clock (see the module's doc).
+pub fn lead(clock: Clock) -> u64 {
+    match clock {
+        Clock::Lockstep => 1,
+        Clock::Realtime => 2,
+    }
+}
 
 impl Scope {
     /// The scope of a run, or None when its UAVs exchange states all to all (`[net]
@@ -73,13 +101,15 @@ impl Scope {
         let kin = sc.kinematics();
         let w = sc.nbo.weights();
         let n: &ProcessNoise = &sc.uav.noise;
+        let lead = lead(sc.clock);
         Some(Scope {
             reach: reach(&kin, &w),
             slack: w.d_coll + w.smoothing,
             neighbourhood: sc.nbo.neighbourhood_radius,
             safety: sc.safety_filter().map_or(0.0, |f| f.interaction_radius()),
             kin,
-            noise2: LEAD as f64 * 6.0 * n.x.hypot(n.y),
+            lead,
+            noise2: lead as f64 * 6.0 * n.x.hypot(n.y),
             speed_noise: 6.0 * n.speed,
         })
     }
@@ -94,12 +124,12 @@ impl Scope {
         wanted.min(self.reach).max(self.safety)
     }
 
-    /// How far a UAV at speed `v` can get in `LEAD` ticks.
+    /// How far a UAV at speed `v` can get over the lead.
     pub fn ahead(&self, v: f64) -> f64 {
         let k = &self.kin;
         let mut v = v.clamp(0.0, k.v_max);
         let mut r = self.noise2;
-        for _ in 0..LEAD {
+        for _ in 0..self.lead {
             r += v * k.dt;
             v = (v + k.f_max * k.dt + self.speed_noise).min(k.v_max);
         }
@@ -144,7 +174,7 @@ impl Scope {
                 // a link fault hides it.
                 let mut sorted = false;
                 let (mut u, mut grow) = (self.use_radius(f64::INFINITY), 0.0f64);
-                for t in tick..=tick + LEAD {
+                for t in tick..=tick + self.lead {
                     let m = match first {
                         Some(f) if hears(i, f, t) => Some(f),
                         Some(_) => {
@@ -203,6 +233,13 @@ mod tests {
     fn the_default_reach_is_151_m() {
         let s = Scope::of(&Scenario::default()).unwrap();
         assert!((s.reach - 151.0).abs() < 1e-9, "{}", s.reach);
+        assert_eq!(s.lead, 1, "lockstep");
+        assert!((s.ahead(20.0) - 10.0 - s.noise2).abs() < 1e-9);
+        assert!(s.ahead(0.0) == s.noise2, "from rest, one tick: only the noise");
+        let mut rt = Scenario::default();
+        rt.clock = Clock::Realtime;
+        let s = Scope::of(&rt).unwrap();
+        assert_eq!(s.lead, 2);
         assert!((s.ahead(20.0) - 20.0 - s.noise2).abs() < 1e-9);
         assert!((s.ahead(0.0) - 1.4 - s.noise2).abs() < 1e-9, "from rest: 0, then 2.5 + 0.3 m/s");
         let mut all = Scenario::default();
@@ -210,16 +247,21 @@ mod tests {
         assert_eq!(Scope::of(&all), None);
     }
 
-    /// Whatever the UAVs do within their kinematics, a UAV within use at tick k + 1 or
-    /// k + 2 was within watch at tick k: random swarms, every UAV flying its speed for a
+    /// Whatever the UAVs do within their kinematics, a UAV within use at any tick up to
+    /// k + lead was within watch at tick k: random swarms, every UAV flying its speed for a
     /// tick in a random direction, changing speed by up to f_max·dt, and flying again; the
-    /// position noise at its cut; each neighbourhood, with and without the safety layer.
+    /// position noise at its cut; each neighbourhood, with and without the safety layer, in
+    /// both clocks (lead 1 and 2).
     #[test]
-    fn a_uav_in_use_within_two_ticks_is_watched_now() {
+    fn a_uav_in_use_within_the_lead_is_watched_now() {
         let mut rng = ChaCha8Rng::seed_from_u64(15);
-        for neighbourhood in [Neighbourhood::Nearest, Neighbourhood::Radius(60.0), Neighbourhood::All] {
+        for (neighbourhood, clock) in [Neighbourhood::Nearest, Neighbourhood::Radius(60.0), Neighbourhood::All]
+            .into_iter()
+            .flat_map(|n| [(n, Clock::Lockstep), (n, Clock::Realtime)])
+        {
             for safety in [0.0, 5.0] {
                 let mut sc = Scenario::default();
+                sc.clock = clock;
                 sc.nbo.neighbourhood_radius = neighbourhood;
                 sc.safety.min_separation = safety;
                 let s = Scope::of(&sc).unwrap();
@@ -259,12 +301,13 @@ mod tests {
                     let after = fly(&mut rng, &next);
                     let all = |_: usize, _: usize, _: u64| true;
                     let a = s.lists(0, &now, &all);
-                    for (label, later) in [("k + 1", s.lists(1, &next, &all)), ("k + 2", s.lists(2, &after, &all))] {
+                    let later = [("k + 1", s.lists(1, &next, &all)), ("k + 2", s.lists(2, &after, &all))];
+                    for (label, later) in later.into_iter().take(s.lead as usize) {
                         for i in 0..n {
                             for j in &later[i].near {
                                 assert!(
                                     a[i].watch.contains(j),
-                                    "{neighbourhood:?}, safety {safety}: {j} near {i} at {label}, not watched at k"
+                                    "{neighbourhood:?}, {clock:?}, safety {safety}: {j} near {i} at {label}, not watched at k"
                                 );
                             }
                             assert!(later[i].near.iter().all(|j| later[i].watch.contains(j)));
@@ -289,23 +332,31 @@ mod tests {
     }
 
     /// A link fault known ahead (its loss draws, or a link down) hides the nearest: the use
-    /// radius follows the nearest one heard at that tick, and the watch list holds it two
-    /// ticks before.
+    /// radius follows the nearest one heard at that tick, and the watch list holds it the
+    /// lead before (one tick in lockstep, two in realtime), not sooner.
     #[test]
     fn the_use_radius_follows_the_nearest_one_heard() {
-        let s = Scope::of(&Scenario::default()).unwrap();
-        let st = vec![at(0.0, 0.0, 0.0), at(20.0, 0.0, 0.0), at(70.0, 0.0, 0.0), at(140.0, 0.0, 0.0)];
-        // 0 stops hearing 1 from tick 2 on.
-        let cut = |i: usize, j: usize, t: u64| !(i == 0 && j == 1 && t >= 2);
-        let l = s.lists(0, &st, &cut);
-        assert_eq!(l[0].near, vec![1], "tick 0: the nearest heard is 1");
-        assert!(
-            l[0].watch.contains(&2) && !l[0].watch.contains(&3),
-            "2 is the nearest heard at tick 2: {:?}",
-            l[0].watch
-        );
-        let l = s.lists(2, &st, &cut);
-        assert_eq!(l[0].near, vec![1, 2], "tick 2: 1 is not heard; 2 at 70 m is, and 1 is within its 81 m");
-        assert_eq!(s.lists(0, &st, &|_, _, _| true)[0].watch, vec![1], "without the fault 2 is too far to watch");
+        for clock in [Clock::Lockstep, Clock::Realtime] {
+            let mut sc = Scenario::default();
+            sc.clock = clock;
+            let s = Scope::of(&sc).unwrap();
+            let st = vec![at(0.0, 0.0, 0.0), at(20.0, 0.0, 0.0), at(70.0, 0.0, 0.0), at(140.0, 0.0, 0.0)];
+            // 0 stops hearing 1 from tick `lead` on.
+            let lead = s.lead;
+            let cut = |i: usize, j: usize, t: u64| !(i == 0 && j == 1 && t >= lead);
+            let l = s.lists(0, &st, &cut);
+            assert_eq!(l[0].near, vec![1], "{clock:?}, tick 0: the nearest heard is 1");
+            assert!(
+                l[0].watch.contains(&2) && !l[0].watch.contains(&3),
+                "{clock:?}: 2 is the nearest heard at tick {lead}: {:?}",
+                l[0].watch
+            );
+            let l = s.lists(lead, &st, &cut);
+            assert_eq!(l[0].near, vec![1, 2], "tick {lead}: 1 is not heard; 2 at 70 m is, and 1 is within its 81 m");
+            assert_eq!(s.lists(0, &st, &|_, _, _| true)[0].watch, vec![1], "without the fault 2 is too far to watch");
+            // A cut one tick beyond the lead is not foreseen at tick 0.
+            let later = |i: usize, j: usize, t: u64| !(i == 0 && j == 1 && t > lead);
+            assert_eq!(s.lists(0, &st, &later)[0].watch, vec![1], "{clock:?}");
+        }
     }
 }
