@@ -7,7 +7,7 @@ use std::collections::HashMap;
 use decswarm_core::ids::AgentId;
 use decswarm_core::kinematics::{step_noisy_cut, Control, ProcessNoise, UavParams, UavState};
 use decswarm_core::scenario::{Mission, Scenario, TrackFusion};
-use decswarm_core::scope::Scope;
+use decswarm_core::scope::{Scope, NOISE_CUT};
 use decswarm_core::sensor::{row_major, SensorNoise};
 use decswarm_core::target::TargetModel;
 use decswarm_net::LinkFilter;
@@ -103,8 +103,12 @@ pub struct UavWorld {
     /// the command centre's plan, which carries their record.
     wants_plan: bool,
     /// The safety layer is on: a UAV whose control did not come brakes (the watchdog the
-    /// guarantee assumes), and the noise draws are cut at this many σ.
-    safety_cut: Option<f64>,
+    /// guarantee assumes).
+    safety: bool,
+    /// The noise draws are cut at this many σ: the safety layer's bound, the scope's
+    /// ([`decswarm_core::scope::NOISE_CUT`]), the smaller when both hold. Only the tails
+    /// are clamped, so a draw within them is the same either way.
+    noise_cut: Option<f64>,
     /// The neighbour-scoped exchange: the navigation names each UAV's neighbours in range.
     scope: Option<Scope>,
     /// Scoped: each UAV's receive filter, the same as its own (the link faults it has), so
@@ -135,7 +139,11 @@ impl UavWorld {
             rng: ChaCha8Rng::seed_from_u64(sc.seed ^ 0x0077_6f72_6c64),
             targets,
             wants_plan: sc.mission == Mission::Tracking && sc.track_fusion() == TrackFusion::Central,
-            safety_cut: sc.safety.on().then_some(sc.safety.noise_sigmas),
+            safety: sc.safety.on(),
+            noise_cut: [sc.safety.on().then_some(sc.safety.noise_sigmas), Scope::of(sc).map(|_| NOISE_CUT)]
+                .into_iter()
+                .flatten()
+                .reduce(f64::min),
             scope: Scope::of(sc),
             links: (0..n).map(|i| LinkFilter::new(AgentId::uav(i), sc.seed)).collect(),
             faulty: false,
@@ -240,9 +248,10 @@ impl UavWorld {
                 }
                 None => {
                     misses += 1;
-                    match self.safety_cut {
-                        Some(_) => decswarm_core::safety::brake(&self.kin),
-                        None => self.held[i],
+                    if self.safety {
+                        decswarm_core::safety::brake(&self.kin)
+                    } else {
+                        self.held[i]
                     }
                 }
             };
@@ -255,7 +264,7 @@ impl UavWorld {
                 goal: self.goal(i),
                 neighbours,
             });
-            self.states[i] = step_noisy_cut(&s, &c, &self.kin, &self.noise, &mut self.rng, self.safety_cut);
+            self.states[i] = step_noisy_cut(&s, &c, &self.kin, &self.noise, &mut self.rng, self.noise_cut);
         }
         let separation = self.separation(&before, dead);
         let (mission, arrived) = match self.targets.as_mut() {

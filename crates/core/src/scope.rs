@@ -16,16 +16,22 @@
 //!
 //! and, with the safety layer on, at least the distance within which two fallbacks can meet.
 //!
-//! The *watch* radius of i towards j adds what the *lead* can change: over ticks k → k + L
-//! a UAV flying at v moves at most b = the sum over the L ticks of its speed (growing by
-//! f_max·dt + δv each tick, capped at v_max) times dt, plus the position noise (both noises
-//! cut at 6 σ, δv the speed noise's), so the pair's distance changes by at most b_i + b_j.
-//! The nearest neighbourhood's use radius follows the nearest UAV that i *hears* at tick t
-//! (a link fault may hide the nearest of all; the faults are deterministic, so known for
-//! t = k … k + L); with m_t that one, by positions at k, the nearest heard at t is no farther
-//! than d_{i,m_t} + b_i + b_{m_t}. A UAV within use at any tick up to k + L was within watch
-//! at tick k: the UAV subscribes to it on tick k's navigation, L ticks before it must wait
-//! for it. That is the design's guarantee against a subscription declared late.
+//! The *watch* list of i holds every UAV that can be within its use at the next L ticks
+//! (the *lead*). The kinematics move a UAV by its present speed and heading (explicit
+//! Euler: a control first moves it a tick later), so where a UAV will be at tick k + 1 is
+//! fixed at tick k but for the position noise ([`next_position`]). From there, over the rest
+//! of the lead, it moves at most b = L times the noise's cut (6 σ, which the world's draws
+//! are cut at in a scoped run) plus the flight of every tick after the first at the most
+//! speed it can reach (growing by f_max·dt + δv a tick, capped at v_max; δv the speed
+//! noise's cut): in lockstep (L = 1) b = 0.42 m whatever the speed, in realtime (L = 2)
+//! 0.85 m plus one tick of flight. So the pair's distance at any tick of the lead differs
+//! from the distance e_ij between the two next positions by at most b_i + b_j. The nearest
+//! neighbourhood's use radius follows the nearest UAV that i *hears* at tick t (a link
+//! fault may hide the nearest of all; the faults are deterministic, so known for
+//! t = k … k + L): it is no farther than min over those heard of e_ij + b_i + b_j. A UAV
+//! within use at any tick up to k + L was within watch at tick k, which also holds the
+//! near list of tick k: the UAV subscribes to it on tick k's navigation, L ticks before it
+//! must wait for it. That is the design's guarantee against a subscription declared late.
 //!
 //! The lead L is 1 tick in lockstep and 2 in realtime (ours). In lockstep one is enough, by
 //! causality: UAV i declares the subscription on tick k's navigation before it puts its own
@@ -40,10 +46,13 @@
 //! for j, whichever comes that way behind it. A lockstep deadline miss (i's control
 //! not in within `step_deadline_ms`) breaks the chain for that UAV, as does the realtime
 //! clock, which starts a tick whatever came: realtime takes two ticks of margin instead, a
-//! whole tick for the declaration to travel. Until session 15 the lead was 2 in both
-//! clocks: at full speed that watched a disc of about 110 m instead of 70 m (32 UAVs
-//! against 13 at 100 UAVs' peak), and the router paid for every state it delivered and for
-//! every subscription declared.
+//! whole tick for the declaration to travel.
+//!
+//! Until session 15 the lead was 2 in both clocks and b grew from the present positions
+//! (two ticks of flight in any direction, 20.8 m at full speed): the watch list held 32
+//! UAVs at the peak of a 100-UAV flight, 14 with one tick, 3.1 now (session 15; the near
+//! list holds 2.4 then), and the router paid for every state it delivered and for every
+//! subscription declared.
 //!
 //! What the scope cannot foresee is a link fault injected while the run goes; a UAV then
 //! leaves out, for that one tick, a near neighbour it had not subscribed to before the tick
@@ -82,6 +91,10 @@ pub struct Lists {
     pub watch: Vec<u32>,
 }
 
+/// The world cuts the noise draws at this many σ in a scoped run, so that the watch
+/// radius's noise margin is a bound, not a likelihood.
+pub const NOISE_CUT: f64 = 6.0;
+
 /// The lead of a clock (see the module's doc).
 pub fn lead(clock: Clock) -> u64 {
     match clock {
@@ -109,8 +122,8 @@ impl Scope {
             safety: sc.safety_filter().map_or(0.0, |f| f.interaction_radius()),
             kin,
             lead,
-            noise2: lead as f64 * 6.0 * n.x.hypot(n.y),
-            speed_noise: 6.0 * n.speed,
+            noise2: lead as f64 * NOISE_CUT * n.x.hypot(n.y),
+            speed_noise: NOISE_CUT * n.speed,
         })
     }
 
@@ -124,14 +137,17 @@ impl Scope {
         wanted.min(self.reach).max(self.safety)
     }
 
-    /// How far a UAV at speed `v` can get over the lead.
+    /// How far a UAV at speed `v` can get over the lead from where it will be next tick
+    /// with no noise ([`next_position`], which its state at this tick fixes): the noise of
+    /// every tick of the lead, and the flight of every tick after the first at the most
+    /// speed it can reach by then.
     pub fn ahead(&self, v: f64) -> f64 {
         let k = &self.kin;
         let mut v = v.clamp(0.0, k.v_max);
         let mut r = self.noise2;
-        for _ in 0..self.lead {
-            r += v * k.dt;
+        for _ in 1..self.lead {
             v = (v + k.f_max * k.dt + self.speed_noise).min(k.v_max);
+            r += v * k.dt;
         }
         r
     }
@@ -141,6 +157,10 @@ impl Scope {
     /// t (the link faults; deterministic, so known ahead). The nearest neighbourhood's use
     /// radius is the nearest one i *hears*, so that a UAV whose nearest is cut off takes
     /// the next, as with the all-to-all exchange.
+    ///
+    /// The near list is by the distances at `tick`; the watch list by those between the
+    /// positions of the next tick without noise, each grown by its UAV's [`Scope::ahead`],
+    /// and holds the near list too.
     pub fn lists(
         &self,
         tick: u64,
@@ -149,61 +169,51 @@ impl Scope {
     ) -> Vec<Lists> {
         let n = states.len();
         let b: Vec<f64> = states.iter().map(|s| s.map_or(0.0, |s| self.ahead(s.v))).collect();
+        let next: Vec<Option<[f64; 2]>> = states.iter().map(|s| s.map(|s| next_position(&s, &self.kin))).collect();
         let nearest = matches!(self.neighbourhood, Neighbourhood::Nearest);
         let mut out = vec![Lists::default(); n];
-        let mut d = vec![f64::INFINITY; n];
-        let mut order: Vec<usize> = Vec::with_capacity(n);
+        // Distances now, and between the next positions.
+        let (mut d, mut e) = (vec![f64::INFINITY; n], vec![f64::INFINITY; n]);
         for i in 0..n {
-            let Some(p) = states[i] else { continue };
-            let mut first = None::<usize>;
-            for (j, q) in states.iter().enumerate() {
-                d[j] = match q {
-                    Some(q) if j != i => (p.x - q.x).hypot(p.y - q.y),
-                    _ => f64::INFINITY,
+            let (Some(p), Some(q)) = (states[i], next[i]) else { continue };
+            for j in 0..n {
+                (d[j], e[j]) = match (states[j], next[j]) {
+                    (Some(r), Some(s)) if j != i => ((p.x - r.x).hypot(p.y - r.y), (q[0] - s[0]).hypot(q[1] - s[1])),
+                    _ => (f64::INFINITY, f64::INFINITY),
                 };
-                if d[j].is_finite() && first.is_none_or(|f| d[j] < d[f]) {
-                    first = Some(j);
-                }
             }
-            // (now, the most it can grow to within the lead)
+            // The nearest one heard at tick t: now by `d`; later no farther than the least
+            // e_j + b_i + b_j over those heard then (the unfaulted least first).
+            let heard_min = |t: u64, dist: &[f64], grow: &dyn Fn(usize) -> f64| -> f64 {
+                let best = |ok: &dyn Fn(usize) -> bool| {
+                    (0..n)
+                        .filter(|&j| dist[j].is_finite() && ok(j))
+                        .map(|j| (dist[j] + grow(j), j))
+                        .min_by(|a, c| a.0.total_cmp(&c.0).then(a.1.cmp(&c.1)))
+                };
+                match best(&|_| true) {
+                    Some((v, j)) if hears(i, j, t) => v,
+                    Some(_) => best(&|j| hears(i, j, t)).map_or(f64::INFINITY, |x| x.0),
+                    None => f64::INFINITY,
+                }
+            };
             let (u, grow) = if !nearest {
                 let u = self.use_radius(f64::INFINITY);
                 (u, u)
             } else {
-                // The nearest one heard at each tick of the lead: the nearest of all unless
-                // a link fault hides it.
-                let mut sorted = false;
-                let (mut u, mut grow) = (self.use_radius(f64::INFINITY), 0.0f64);
-                for t in tick..=tick + self.lead {
-                    let m = match first {
-                        Some(f) if hears(i, f, t) => Some(f),
-                        Some(_) => {
-                            if !sorted {
-                                order.clear();
-                                order.extend((0..n).filter(|&j| d[j].is_finite()));
-                                order.sort_unstable_by(|&a, &c| d[a].total_cmp(&d[c]).then(a.cmp(&c)));
-                                sorted = true;
-                            }
-                            order.iter().copied().find(|&j| hears(i, j, t))
-                        }
-                        None => None,
-                    };
-                    let (now, later) = match m {
-                        Some(m) => (self.use_radius(d[m]), self.use_radius(d[m] + b[i] + b[m])),
-                        None => (self.use_radius(f64::INFINITY), self.use_radius(f64::INFINITY)),
-                    };
-                    if t == tick {
-                        u = now;
-                    }
-                    grow = grow.max(later);
+                let u = self.use_radius(heard_min(tick, &d, &|_| 0.0));
+                let mut grow = 0.0f64;
+                for t in tick + 1..=tick + self.lead {
+                    grow = grow.max(self.use_radius(heard_min(t, &e, &|j| b[i] + b[j])));
                 }
                 (u, grow)
             };
             let l = &mut out[i];
-            for (j, &dj) in d.iter().enumerate() {
-                if dj <= grow + b[i] + b[j] {
+            for j in 0..n {
+                let near = d[j] <= u;
+                if near || e[j] <= grow + b[i] + b[j] {
                     l.watch.push(j as u32);
-                    if dj <= u {
+                    if near {
                         l.near.push(j as u32);
                     }
                 }
@@ -211,6 +221,14 @@ impl Scope {
         }
         out
     }
+}
+
+/// Where a UAV will be at the next tick, noise aside: its state at this tick fixes it, since
+/// the kinematics move a UAV by its present speed and heading (explicit Euler; a control
+/// first moves it a tick later). `the_next_position_does_not_depend_on_the_control` holds
+/// the kinematics to that.
+pub fn next_position(s: &UavState, kin: &UavParams) -> [f64; 2] {
+    crate::kinematics::step(s, &crate::kinematics::Control::default(), kin).pos()
 }
 
 /// The horizon's reach: two UAVs farther apart than this cannot meet within the collision
@@ -222,6 +240,7 @@ pub fn reach(kin: &UavParams, w: &NboWeights) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kinematics::{step, Control};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
@@ -234,24 +253,25 @@ mod tests {
         let s = Scope::of(&Scenario::default()).unwrap();
         assert!((s.reach - 151.0).abs() < 1e-9, "{}", s.reach);
         assert_eq!(s.lead, 1, "lockstep");
-        assert!((s.ahead(20.0) - 10.0 - s.noise2).abs() < 1e-9);
-        assert!(s.ahead(0.0) == s.noise2, "from rest, one tick: only the noise");
+        assert!((s.noise2 - 6.0 * 0.05f64.hypot(0.05)).abs() < 1e-12);
+        assert_eq!(s.ahead(20.0), s.noise2, "one tick: the next position is known but for the noise");
+        assert_eq!(s.ahead(0.0), s.noise2);
         let mut rt = Scenario::default();
         rt.clock = Clock::Realtime;
         let s = Scope::of(&rt).unwrap();
         assert_eq!(s.lead, 2);
-        assert!((s.ahead(20.0) - 20.0 - s.noise2).abs() < 1e-9);
-        assert!((s.ahead(0.0) - 1.4 - s.noise2).abs() < 1e-9, "from rest: 0, then 2.5 + 0.3 m/s");
+        assert!((s.ahead(20.0) - 10.0 - s.noise2).abs() < 1e-9, "the second tick at full speed");
+        assert!((s.ahead(0.0) - 1.4 - s.noise2).abs() < 1e-9, "from rest: 2.5 + 0.3 m/s for the second tick");
         let mut all = Scenario::default();
         all.net.state_scope = StateScope::All;
         assert_eq!(Scope::of(&all), None);
     }
 
     /// Whatever the UAVs do within their kinematics, a UAV within use at any tick up to
-    /// k + lead was within watch at tick k: random swarms, every UAV flying its speed for a
-    /// tick in a random direction, changing speed by up to f_max·dt, and flying again; the
-    /// position noise at its cut; each neighbourhood, with and without the safety layer, in
-    /// both clocks (lead 1 and 2).
+    /// k + lead was within watch at tick k: random swarms with random headings, every UAV
+    /// flying the kinematics' own step under a random control (full thrust half the time),
+    /// its speed noise and its position noise at their cuts in a random direction; each
+    /// neighbourhood, with and without the safety layer, in both clocks (lead 1 and 2).
     #[test]
     fn a_uav_in_use_within_the_lead_is_watched_now() {
         let mut rng = ChaCha8Rng::seed_from_u64(15);
@@ -271,20 +291,17 @@ mod tests {
                 let fly = |rng: &mut ChaCha8Rng, st: &[Option<UavState>]| -> Vec<Option<UavState>> {
                     st.iter()
                         .map(|p| {
-                            let p = p.unwrap();
-                            let a = rng.random_range(0.0..std::f64::consts::TAU);
+                            let f =
+                                if rng.random_bool(0.5) { kin.f_max } else { rng.random_range(-1.0..1.0) * kin.f_max };
+                            let a = Control { f, phi: rng.random_range(-1.0..1.0) * kin.phi_max };
+                            let mut q = step(&p.unwrap(), &a, &kin);
                             let e = rng.random_range(0.0..std::f64::consts::TAU);
-                            let dv = if rng.random_bool(0.5) {
-                                kin.f_max * kin.dt + dv_noise
-                            } else {
-                                rng.random_range(-1.0..1.0) * kin.f_max * kin.dt
-                            };
-                            Some(UavState {
-                                x: p.x + p.v * kin.dt * a.cos() + cut * e.cos(),
-                                y: p.y + p.v * kin.dt * a.sin() + cut * e.sin(),
-                                v: (p.v + dv).clamp(0.0, kin.v_max),
-                                heading: 0.0,
-                            })
+                            q.x += cut * e.cos();
+                            q.y += cut * e.sin();
+                            let dv =
+                                if rng.random_bool(0.5) { dv_noise } else { rng.random_range(-1.0..1.0) * dv_noise };
+                            q.v = (q.v + dv).clamp(kin.v_min, kin.v_max);
+                            Some(q)
                         })
                         .collect()
                 };
@@ -294,7 +311,13 @@ mod tests {
                     let now: Vec<Option<UavState>> = (0..n)
                         .map(|_| {
                             let v = if rng.random_bool(0.3) { kin.v_max } else { rng.random_range(0.0..kin.v_max) };
-                            at(rng.random_range(0.0..side), rng.random_range(0.0..side), v)
+                            let h = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+                            Some(UavState {
+                                x: rng.random_range(0.0..side),
+                                y: rng.random_range(0.0..side),
+                                v,
+                                heading: h,
+                            })
                         })
                         .collect();
                     let next = fly(&mut rng, &now);
@@ -316,6 +339,26 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    /// The watch list's lead-1 bound rests on this: the next position is the present state's,
+    /// whatever the control (explicit Euler). An integrator whose position step took the
+    /// control would fail here before it could hide a neighbour.
+    #[test]
+    fn the_next_position_does_not_depend_on_the_control() {
+        let mut rng = ChaCha8Rng::seed_from_u64(16);
+        let kin = UavParams::default();
+        for _ in 0..1000 {
+            let s = UavState {
+                x: rng.random_range(-500.0..500.0),
+                y: rng.random_range(-500.0..500.0),
+                v: rng.random_range(kin.v_min..kin.v_max),
+                heading: rng.random_range(-4.0..4.0),
+            };
+            let a =
+                Control { f: rng.random_range(-1.0..1.0) * kin.f_max, phi: rng.random_range(-1.0..1.0) * kin.phi_max };
+            assert_eq!(step(&s, &a, &kin).pos(), next_position(&s, &kin), "{s:?} {a:?}");
         }
     }
 
