@@ -256,8 +256,7 @@ mod tests {
         assert!((s.noise2 - 6.0 * 0.05f64.hypot(0.05)).abs() < 1e-12);
         assert_eq!(s.ahead(20.0), s.noise2, "one tick: the next position is known but for the noise");
         assert_eq!(s.ahead(0.0), s.noise2);
-        let mut rt = Scenario::default();
-        rt.clock = Clock::Realtime;
+        let rt = Scenario { clock: Clock::Realtime, ..Default::default() };
         let s = Scope::of(&rt).unwrap();
         assert_eq!(s.lead, 2);
         assert!((s.ahead(20.0) - 10.0 - s.noise2).abs() < 1e-9, "the second tick at full speed");
@@ -280,8 +279,7 @@ mod tests {
             .flat_map(|n| [(n, Clock::Lockstep), (n, Clock::Realtime)])
         {
             for safety in [0.0, 5.0] {
-                let mut sc = Scenario::default();
-                sc.clock = clock;
+                let mut sc = Scenario { clock, ..Default::default() };
                 sc.nbo.neighbourhood_radius = neighbourhood;
                 sc.safety.min_separation = safety;
                 let s = Scope::of(&sc).unwrap();
@@ -380,8 +378,7 @@ mod tests {
     #[test]
     fn the_use_radius_follows_the_nearest_one_heard() {
         for clock in [Clock::Lockstep, Clock::Realtime] {
-            let mut sc = Scenario::default();
-            sc.clock = clock;
+            let sc = Scenario { clock, ..Default::default() };
             let s = Scope::of(&sc).unwrap();
             let st = vec![at(0.0, 0.0, 0.0), at(20.0, 0.0, 0.0), at(70.0, 0.0, 0.0), at(140.0, 0.0, 0.0)];
             // 0 stops hearing 1 from tick `lead` on.
