@@ -123,6 +123,7 @@ impl UavWorld {
     /// configuration gives them.
     pub fn new(sc: &Scenario, starts: Vec<UavState>, goals: Vec<[f64; 2]>, observes: Vec<u32>) -> Self {
         let n = starts.len();
+        let scope = Scope::of(sc);
         let targets = match sc.mission {
             Mission::Formation => None,
             Mission::Tracking => Some(Targets::new(sc, &observes)),
@@ -140,11 +141,11 @@ impl UavWorld {
             targets,
             wants_plan: sc.mission == Mission::Tracking && sc.track_fusion() == TrackFusion::Central,
             safety: sc.safety.on(),
-            noise_cut: [sc.safety.on().then_some(sc.safety.noise_sigmas), Scope::of(sc).map(|_| NOISE_CUT)]
+            noise_cut: [sc.safety.on().then_some(sc.safety.noise_sigmas), scope.map(|_| NOISE_CUT)]
                 .into_iter()
                 .flatten()
                 .reduce(f64::min),
-            scope: Scope::of(sc),
+            scope,
             links: (0..n).map(|i| LinkFilter::new(AgentId::uav(i), sc.seed)).collect(),
             faulty: false,
         }

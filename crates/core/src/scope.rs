@@ -173,23 +173,24 @@ impl Scope {
         let nearest = matches!(self.neighbourhood, Neighbourhood::Nearest);
         let mut out = vec![Lists::default(); n];
         // Distances now, and between the next positions.
-        let (mut d, mut e) = (vec![f64::INFINITY; n], vec![f64::INFINITY; n]);
+        let (mut d, mut e, zero) = (vec![f64::INFINITY; n], vec![f64::INFINITY; n], vec![0.0; n]);
         for i in 0..n {
             let (Some(p), Some(q)) = (states[i], next[i]) else { continue };
             for j in 0..n {
                 (d[j], e[j]) = match (states[j], next[j]) {
-                    (Some(r), Some(s)) if j != i => ((p.x - r.x).hypot(p.y - r.y), (q[0] - s[0]).hypot(q[1] - s[1])),
+                    (Some(r), Some(s)) if j != i => (p.dist(&r), (q[0] - s[0]).hypot(q[1] - s[1])),
                     _ => (f64::INFINITY, f64::INFINITY),
                 };
             }
-            // The nearest one heard at tick t: now by `d`; later no farther than the least
-            // e_j + b_i + b_j over those heard then (the unfaulted least first).
-            let heard_min = |t: u64, dist: &[f64], grow: &dyn Fn(usize) -> f64| -> f64 {
+            // The nearest one heard at tick t is no farther than the least dist_j + extra_j
+            // over those heard then (the unfaulted least first): now by `d`, later by `e`
+            // grown by b_i + b_j.
+            let heard_min = |t: u64, dist: &[f64], extra: &[f64]| -> f64 {
                 let best = |ok: &dyn Fn(usize) -> bool| {
                     (0..n)
                         .filter(|&j| dist[j].is_finite() && ok(j))
-                        .map(|j| (dist[j] + grow(j), j))
-                        .min_by(|a, c| a.0.total_cmp(&c.0).then(a.1.cmp(&c.1)))
+                        .map(|j| (dist[j] + extra[j], j))
+                        .min_by(|a, c| a.0.total_cmp(&c.0))
                 };
                 match best(&|_| true) {
                     Some((v, j)) if hears(i, j, t) => v,
@@ -201,11 +202,11 @@ impl Scope {
                 let u = self.use_radius(f64::INFINITY);
                 (u, u)
             } else {
-                let u = self.use_radius(heard_min(tick, &d, &|_| 0.0));
-                let mut grow = 0.0f64;
-                for t in tick + 1..=tick + self.lead {
-                    grow = grow.max(self.use_radius(heard_min(t, &e, &|j| b[i] + b[j])));
-                }
+                let u = self.use_radius(heard_min(tick, &d, &zero));
+                let bij: Vec<f64> = b.iter().map(|bj| b[i] + bj).collect();
+                let grow = (tick + 1..=tick + self.lead)
+                    .map(|t| self.use_radius(heard_min(t, &e, &bij)))
+                    .fold(0.0f64, f64::max);
                 (u, grow)
             };
             let l = &mut out[i];
