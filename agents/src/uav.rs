@@ -75,8 +75,11 @@ fn panic_at(me: usize) -> Option<u64> {
     (who.parse::<AgentId>().ok()? == AgentId::uav(me)).then(|| tick.parse().ok()).flatten()
 }
 
-/// How often the agent's task wakes at the latest (error reports go out this often).
-const IDLE_WAKE: Duration = Duration::from_millis(100);
+/// How often the agent's task wakes at the latest. Everything it looks after has a time it
+/// is due (`Uav::due`) or a callback that wakes it, so this is only a backstop: a swarm of
+/// 300 UAVs waking every 100 ms cost two context switches a wake, 6,000 a second on two
+/// cores.
+const IDLE_WAKE: Duration = Duration::from_secs(1);
 
 /// Scoped: a subscription is dropped once its UAV has been out of the watch list this many
 /// ticks (hysteresis; the guarantee does not depend on it, only the re-declarations do).
@@ -288,17 +291,17 @@ impl Uav {
         }
     }
 
-    /// When the agent's task must look next: the pending tick's wait, a held message, or
-    /// the idle wake.
+    /// When the agent's task must look next for something it has: the pending tick's
+    /// wait, a held message, or a changed error count's report. None: nothing is due.
+    fn due(&self) -> Option<Instant> {
+        let wait = self.pending.map(|(_, _, since)| since + self.wait);
+        [wait, self.delayed.next_due(), self.errors.due_at()].into_iter().flatten().min()
+    }
+
+    /// When the agent's task must look next: what is due, or the idle wake.
     fn next_wake(&self) -> Instant {
-        let mut t = Instant::now() + IDLE_WAKE;
-        if let Some((_, _, since)) = self.pending {
-            t = t.min(since + self.wait);
-        }
-        if let Some(d) = self.delayed.next_due() {
-            t = t.min(d);
-        }
-        t
+        let idle = Instant::now() + IDLE_WAKE;
+        self.due().map_or(idle, |t| t.min(idle))
     }
 }
 
@@ -431,7 +434,7 @@ async fn subscribe(
             let (msg, sooner, (add, drop)) = {
                 let mut u = lock(&uav);
                 let m = u.on_nav(&s.payload().to_bytes());
-                let sooner = u.pending.is_some_and(|(_, _, t)| t + u.wait < u.armed);
+                let sooner = u.due().is_some_and(|t| t < u.armed);
                 (m, sooner, std::mem::take(&mut u.resubscribe))
             };
             // New subscriptions go out before the own state and control, on the same link:

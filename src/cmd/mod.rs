@@ -72,16 +72,29 @@ pub fn set_zenoh_runtime() {
     }
 }
 
-/// Runs a role on a small tokio runtime (two workers: the machine has two cores and a
-/// swarm runs many processes at once).
+/// Runs a role on a small tokio runtime: one worker, which drives the timers and sockets
+/// and runs the role's task itself. A swarm runs hundreds of processes on two cores, and
+/// every thread that wakes costs a context switch: with the role's future on the main
+/// thread (`block_on`) and two workers, a UAV of a 300-UAV run switched its main thread 13
+/// times a second and its workers 29 (and its orphan guard 10; now 0, 2 and 0, measured
+/// from `/proc/<pid>/task/*/status` over 3 s of the flight). `DECSWARM_WORKERS` sets
+/// another number of workers.
 pub fn role<F>(f: F) -> Result<(), CmdError>
 where
-    F: std::future::Future<Output = anyhow::Result<()>>,
+    F: std::future::Future<Output = anyhow::Result<()>> + Send + 'static,
 {
     let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(std::env::var("DECSWARM_WORKERS").ok().and_then(|v| v.parse().ok()).unwrap_or(2))
+        .worker_threads(std::env::var("DECSWARM_WORKERS").ok().and_then(|v| v.parse().ok()).unwrap_or(1))
         .enable_all()
         .build()?;
+    // A panic in the task ends the process as a panic does on the main thread (exit 101).
+    let f = async move {
+        match tokio::spawn(f).await {
+            Ok(r) => r,
+            Err(e) if e.is_panic() => std::panic::resume_unwind(e.into_panic()),
+            Err(e) => Err(anyhow::anyhow!("the role's task ended: {e}")),
+        }
+    };
     rt.block_on(f).map_err(|e| {
         let code = if e.downcast_ref::<InputError>().is_some() { 2 } else { 1 };
         CmdError { message: format!("{e:#}"), code }

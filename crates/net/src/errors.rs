@@ -8,6 +8,9 @@ use zenoh::Session;
 
 use crate::zenoh;
 
+/// The least time between two reports of a process's counts.
+const REPORT_EVERY: Duration = Duration::from_millis(100);
+
 /// A process's dropped-message counts, sent on `metrics/<role>/<i>/errors` whenever they
 /// changed (at most every 100 ms) and once more at exit.
 pub struct Errors {
@@ -55,10 +58,15 @@ impl Errors {
             }
         }
     }
+    /// When the next report is due: None while the counts are those last sent. A task
+    /// that sends the reports can sleep until then instead of waking every 100 ms.
+    pub fn due_at(&self) -> Option<Instant> {
+        (self.counts != self.sent).then(|| self.last + REPORT_EVERY)
+    }
     /// The report to send now, if one is due (see `report`), marked as sent: for a caller
     /// that holds the counts under a lock and sends after releasing it.
     pub fn due(&mut self, force: bool) -> Option<(String, Vec<u8>)> {
-        if self.counts == self.sent || (!force && self.last.elapsed() < Duration::from_millis(100)) {
+        if self.counts == self.sent || (!force && self.last.elapsed() < REPORT_EVERY) {
             return None;
         }
         self.sent = self.counts.clone();

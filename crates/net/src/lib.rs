@@ -180,15 +180,45 @@ pub fn free_loopback_port() -> std::io::Result<u16> {
 /// The child-side orphan guard: a thread that exits the process when its parent is gone
 /// (the parent pid changes when the orchestrator dies, even by SIGKILL).
 /// `PR_SET_PDEATHSIG` alone would fire when the parent *thread* exits, so it is not used.
+///
+/// The thread sleeps in `poll` on a pidfd of the parent, which becomes readable when the
+/// parent ends: no periodic wake. A swarm of 300 processes polling `getppid` every 100 ms
+/// woke 3,000 threads a second on two cores. Where pidfds are missing (Linux before 5.3)
+/// it falls back to that polling.
 pub fn spawn_orphan_guard(parent: u32) {
-    std::thread::spawn(move || loop {
+    std::thread::spawn(move || {
         // SAFETY: getppid has no preconditions.
-        let ppid = unsafe { libc::getppid() } as u32;
-        if ppid != parent {
-            tracing::warn!("parent {parent} is gone (ppid now {ppid}); exiting");
+        let ppid = || unsafe { libc::getppid() } as u32;
+        let gone = |now: u32| -> ! {
+            tracing::warn!("parent {parent} is gone (ppid now {now}); exiting");
             std::process::exit(3);
+        };
+        // SAFETY: pidfd_open takes a pid and flags, no pointers.
+        let fd = unsafe { libc::syscall(libc::SYS_pidfd_open, parent as libc::pid_t, 0u32) } as libc::c_int;
+        // The fd is our parent's only if the parent is still ours once it is open (a pid
+        // can be reused only after its process is gone, and we would have been reparented).
+        if fd >= 0 && ppid() == parent {
+            let mut p = libc::pollfd { fd, events: libc::POLLIN, revents: 0 };
+            loop {
+                // SAFETY: one valid pollfd, no timeout.
+                let r = unsafe { libc::poll(&mut p, 1, -1) };
+                if r > 0 || std::io::Error::last_os_error().kind() != std::io::ErrorKind::Interrupted {
+                    break;
+                }
+            }
+            // Readable: the parent has ended. An error other than EINTR (none is expected)
+            // falls through to the polling below rather than exit on a guess.
+            if p.revents != 0 {
+                gone(ppid());
+            }
         }
-        std::thread::sleep(std::time::Duration::from_millis(100));
+        loop {
+            let now = ppid();
+            if now != parent {
+                gone(now);
+            }
+            std::thread::sleep(std::time::Duration::from_millis(100));
+        }
     });
 }
 
