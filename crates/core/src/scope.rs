@@ -172,55 +172,162 @@ impl Scope {
         let next: Vec<Option<[f64; 2]>> = states.iter().map(|s| s.map(|s| next_position(&s, &self.kin))).collect();
         let nearest = matches!(self.neighbourhood, Neighbourhood::Nearest);
         let mut out = vec![Lists::default(); n];
-        // Distances now, and between the next positions.
-        let (mut d, mut e, zero) = (vec![f64::INFINITY; n], vec![f64::INFINITY; n], vec![0.0; n]);
-        for i in 0..n {
-            let (Some(p), Some(q)) = (states[i], next[i]) else { continue };
-            for j in 0..n {
-                (d[j], e[j]) = match (states[j], next[j]) {
-                    (Some(r), Some(s)) if j != i => (p.dist(&r), (q[0] - s[0]).hypot(q[1] - s[1])),
-                    _ => (f64::INFINITY, f64::INFINITY),
-                };
-            }
-            // The nearest one heard at tick t is no farther than the least dist_j + extra_j
-            // over those heard then (the unfaulted least first): now by `d`, later by `e`
-            // grown by b_i + b_j.
-            let heard_min = |t: u64, dist: &[f64], extra: &[f64]| -> f64 {
-                let best = |ok: &dyn Fn(usize) -> bool| {
-                    (0..n)
-                        .filter(|&j| dist[j].is_finite() && ok(j))
-                        .map(|j| (dist[j] + extra[j], j))
-                        .min_by(|a, c| a.0.total_cmp(&c.0))
-                };
-                match best(&|_| true) {
-                    Some((v, j)) if hears(i, j, t) => v,
-                    Some(_) => best(&|j| hears(i, j, t)).map_or(f64::INFINITY, |x| x.0),
-                    None => f64::INFINITY,
-                }
-            };
+        let now = Sweep::new(states.iter().map(|s| s.map(|s| [s.x, s.y])).collect());
+        let later = Sweep::new(next);
+        let (b_min, b_max) = now.alive().map(|j| b[j]).fold((f64::INFINITY, 0.0f64), |(l, h), x| (l.min(x), h.max(x)));
+        let d = |i: usize, j: usize| states[i].zip(states[j]).map(|(p, r)| p.dist(&r));
+        for i in now.alive() {
             let (u, grow) = if !nearest {
                 let u = self.use_radius(f64::INFINITY);
                 (u, u)
             } else {
-                let u = self.use_radius(heard_min(tick, &d, &zero));
-                let bij: Vec<f64> = b.iter().map(|bj| b[i] + bj).collect();
+                // The nearest one heard at tick t is no farther than the least dist_j + extra_j
+                // over those heard then: now by the distances, later by those between the next
+                // positions grown by b_i + b_j. The least over all first: it is the least heard
+                // when its UAV is heard at t.
+                let near_now = now.least(i, 0.0, &|j| d(i, j).unwrap_or(f64::INFINITY), &|_| true);
+                let u = self.use_radius(heard(
+                    near_now,
+                    |ok| now.least(i, 0.0, &|j| d(i, j).unwrap_or(f64::INFINITY), ok),
+                    &|j| hears(i, j, tick),
+                ));
+                let grown = |j: usize| later.dist(i, j) + (b[i] + b[j]);
+                let all = later.least(i, b[i] + b_min, &grown, &|_| true);
                 let grow = (tick + 1..=tick + self.lead)
-                    .map(|t| self.use_radius(heard_min(t, &e, &bij)))
+                    .map(|t| {
+                        self.use_radius(heard(all, |ok| later.least(i, b[i] + b_min, &grown, ok), &|j| hears(i, j, t)))
+                    })
                     .fold(0.0f64, f64::max);
                 (u, grow)
             };
             let l = &mut out[i];
-            for j in 0..n {
-                let near = d[j] <= u;
-                if near || e[j] <= grow + b[i] + b[j] {
-                    l.watch.push(j as u32);
-                    if near {
-                        l.near.push(j as u32);
-                    }
+            now.within(i, u, |j| {
+                if d(i, j).is_some_and(|x| x <= u) {
+                    l.near.push(j as u32);
                 }
-            }
+            });
+            l.near.sort_unstable();
+            let mut watch = l.near.clone();
+            later.within(i, grow + b[i] + b_max, |j| {
+                if later.dist(i, j) <= grow + b[i] + b[j] {
+                    watch.push(j as u32);
+                }
+            });
+            watch.sort_unstable();
+            watch.dedup();
+            l.watch = watch;
         }
         out
+    }
+}
+
+/// The least value over those heard: `all` (the least over every UAV, and which) when its
+/// UAV is heard, else the least over the UAVs heard, by `among`.
+fn heard(
+    all: Option<(f64, usize)>,
+    among: impl Fn(&dyn Fn(usize) -> bool) -> Option<(f64, usize)>,
+    hears: &dyn Fn(usize) -> bool,
+) -> f64 {
+    match all {
+        Some((v, j)) if hears(j) => v,
+        Some(_) => among(hears).map_or(f64::INFINITY, |x| x.0),
+        None => f64::INFINITY,
+    }
+}
+
+/// Points (UAV positions; None: dead) in order of x, for the lists' searches: a UAV
+/// farther than r along x is farther than r, so a search walks out from the UAV along x
+/// and stops where the x gap passes its bound. The lists are those of comparing every
+/// pair (the same distances, computed alike, compared alike), at a fraction of the pairs:
+/// a 300-UAV swarm's lists cost the world 4.8 ms a tick by every pair, the most of its
+/// work and all of it on the tick's critical path.
+struct Sweep {
+    pos: Vec<Option<[f64; 2]>>,
+    /// The live points' indices, by x (then index).
+    order: Vec<usize>,
+    /// Each live point's place in `order`.
+    rank: Vec<usize>,
+}
+
+/// How much a pruning bound is loosened for the rounding of the sums it compares: pruning
+/// less never changes a list.
+const SLACK_M: f64 = 1e-6;
+
+impl Sweep {
+    fn new(pos: Vec<Option<[f64; 2]>>) -> Sweep {
+        let mut order: Vec<usize> = (0..pos.len()).filter(|&i| pos[i].is_some()).collect();
+        let x = |i: usize| pos[i].map_or(0.0, |p| p[0]);
+        order.sort_by(|&a, &c| x(a).total_cmp(&x(c)).then(a.cmp(&c)));
+        let mut rank = vec![usize::MAX; pos.len()];
+        for (r, &i) in order.iter().enumerate() {
+            rank[i] = r;
+        }
+        Sweep { pos, order, rank }
+    }
+
+    fn alive(&self) -> impl Iterator<Item = usize> + '_ {
+        (0..self.pos.len()).filter(|&i| self.pos[i].is_some())
+    }
+
+    /// The distance between two live points, as every pair's comparison computes it.
+    fn dist(&self, i: usize, j: usize) -> f64 {
+        match (self.pos[i], self.pos[j]) {
+            (Some(q), Some(s)) => (q[0] - s[0]).hypot(q[1] - s[1]),
+            _ => f64::INFINITY,
+        }
+    }
+
+    /// Visits the live points other than `i` outward along x on each side while
+    /// `go(j, x gap)` says so.
+    fn walk(&self, i: usize, mut go: impl FnMut(usize, f64) -> bool) {
+        let (r, x) = (self.rank[i], self.pos[i].map_or(0.0, |p| p[0]));
+        for &j in self.order[..r].iter().rev() {
+            if !go(j, (x - self.pos[j].map_or(0.0, |p| p[0])).abs()) {
+                break;
+            }
+        }
+        for &j in &self.order[r + 1..] {
+            if !go(j, (x - self.pos[j].map_or(0.0, |p| p[0])).abs()) {
+                break;
+            }
+        }
+    }
+
+    /// The least `value(j)` over the live points j ≠ i that `ok` takes, and which (the least
+    /// index of equals, as a scan in index order finds), given value(j) ≥ x gap + `floor`.
+    fn least(
+        &self,
+        i: usize,
+        floor: f64,
+        value: &dyn Fn(usize) -> f64,
+        ok: &dyn Fn(usize) -> bool,
+    ) -> Option<(f64, usize)> {
+        let mut best: Option<(f64, usize)> = None;
+        self.walk(i, |j, gap| {
+            if best.is_some_and(|(v, _)| gap + floor > v + SLACK_M) {
+                return false;
+            }
+            if ok(j) {
+                let v = value(j);
+                if v.is_finite() && best.is_none_or(|(w, k)| v < w || (v == w && j < k)) {
+                    best = Some((v, j));
+                }
+            }
+            true
+        });
+        best
+    }
+
+    /// Calls `f` for every live point j ≠ i whose x gap is within `r` (a superset of those
+    /// within r).
+    fn within(&self, i: usize, r: f64, mut f: impl FnMut(usize)) {
+        self.walk(i, |j, gap| {
+            if gap > r + SLACK_M {
+                return false;
+            }
+            f(j);
+            true
+        });
     }
 }
 
@@ -267,6 +374,24 @@ mod tests {
         assert_eq!(Scope::of(&all), None);
     }
 
+    /// Each neighbourhood, in both clocks (lead 1 and 2), with and without the safety
+    /// layer: a label, the scenario and its scope.
+    fn every_kind() -> Vec<(String, Scenario, Scope)> {
+        let mut out = vec![];
+        for neighbourhood in [Neighbourhood::Nearest, Neighbourhood::Radius(60.0), Neighbourhood::All] {
+            for clock in [Clock::Lockstep, Clock::Realtime] {
+                for safety in [0.0, 5.0] {
+                    let mut sc = Scenario { clock, ..Default::default() };
+                    sc.nbo.neighbourhood_radius = neighbourhood;
+                    sc.safety.min_separation = safety;
+                    let s = Scope::of(&sc).unwrap();
+                    out.push((format!("{neighbourhood:?}, {clock:?}, safety {safety}"), sc, s));
+                }
+            }
+        }
+        out
+    }
+
     /// Whatever the UAVs do within their kinematics, a UAV within use at any tick up to
     /// k + lead was within watch at tick k: random swarms with random headings, every UAV
     /// flying the kinematics' own step under a random control (full thrust half the time),
@@ -275,66 +400,47 @@ mod tests {
     #[test]
     fn a_uav_in_use_within_the_lead_is_watched_now() {
         let mut rng = ChaCha8Rng::seed_from_u64(15);
-        for (neighbourhood, clock) in [Neighbourhood::Nearest, Neighbourhood::Radius(60.0), Neighbourhood::All]
-            .into_iter()
-            .flat_map(|n| [(n, Clock::Lockstep), (n, Clock::Realtime)])
-        {
-            for safety in [0.0, 5.0] {
-                let mut sc = Scenario { clock, ..Default::default() };
-                sc.nbo.neighbourhood_radius = neighbourhood;
-                sc.safety.min_separation = safety;
-                let s = Scope::of(&sc).unwrap();
-                let kin = sc.kinematics();
-                let cut = 6.0 * sc.uav.noise.x.hypot(sc.uav.noise.y);
-                let dv_noise = 6.0 * sc.uav.noise.speed;
-                let fly = |rng: &mut ChaCha8Rng, st: &[Option<UavState>]| -> Vec<Option<UavState>> {
-                    st.iter()
-                        .map(|p| {
-                            let f =
-                                if rng.random_bool(0.5) { kin.f_max } else { rng.random_range(-1.0..1.0) * kin.f_max };
-                            let a = Control { f, phi: rng.random_range(-1.0..1.0) * kin.phi_max };
-                            let mut q = step(&p.unwrap(), &a, &kin);
-                            let e = rng.random_range(0.0..std::f64::consts::TAU);
-                            q.x += cut * e.cos();
-                            q.y += cut * e.sin();
-                            let dv =
-                                if rng.random_bool(0.5) { dv_noise } else { rng.random_range(-1.0..1.0) * dv_noise };
-                            q.v = (q.v + dv).clamp(kin.v_min, kin.v_max);
-                            Some(q)
-                        })
-                        .collect()
-                };
-                for _ in 0..150 {
-                    let n = rng.random_range(2..40);
-                    let side = rng.random_range(50.0..600.0);
-                    let now: Vec<Option<UavState>> = (0..n)
-                        .map(|_| {
-                            let v = if rng.random_bool(0.3) { kin.v_max } else { rng.random_range(0.0..kin.v_max) };
-                            let h = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
-                            Some(UavState {
-                                x: rng.random_range(0.0..side),
-                                y: rng.random_range(0.0..side),
-                                v,
-                                heading: h,
-                            })
-                        })
-                        .collect();
-                    let next = fly(&mut rng, &now);
-                    let after = fly(&mut rng, &next);
-                    let all = |_: usize, _: usize, _: u64| true;
-                    let a = s.lists(0, &now, &all);
-                    let later = [("k + 1", s.lists(1, &next, &all)), ("k + 2", s.lists(2, &after, &all))];
-                    for (label, later) in later.into_iter().take(s.lead as usize) {
-                        for i in 0..n {
-                            for j in &later[i].near {
-                                assert!(
-                                    a[i].watch.contains(j),
-                                    "{neighbourhood:?}, {clock:?}, safety {safety}: {j} near {i} at {label}, not watched at k"
-                                );
-                            }
-                            assert!(later[i].near.iter().all(|j| later[i].watch.contains(j)));
-                            assert!(!later[i].near.contains(&(i as u32)));
+        for (kind, sc, s) in every_kind() {
+            let kin = sc.kinematics();
+            let cut = 6.0 * sc.uav.noise.x.hypot(sc.uav.noise.y);
+            let dv_noise = 6.0 * sc.uav.noise.speed;
+            let fly = |rng: &mut ChaCha8Rng, st: &[Option<UavState>]| -> Vec<Option<UavState>> {
+                st.iter()
+                    .map(|p| {
+                        let f = if rng.random_bool(0.5) { kin.f_max } else { rng.random_range(-1.0..1.0) * kin.f_max };
+                        let a = Control { f, phi: rng.random_range(-1.0..1.0) * kin.phi_max };
+                        let mut q = step(&p.unwrap(), &a, &kin);
+                        let e = rng.random_range(0.0..std::f64::consts::TAU);
+                        q.x += cut * e.cos();
+                        q.y += cut * e.sin();
+                        let dv = if rng.random_bool(0.5) { dv_noise } else { rng.random_range(-1.0..1.0) * dv_noise };
+                        q.v = (q.v + dv).clamp(kin.v_min, kin.v_max);
+                        Some(q)
+                    })
+                    .collect()
+            };
+            for _ in 0..150 {
+                let n = rng.random_range(2..40);
+                let side = rng.random_range(50.0..600.0);
+                let now: Vec<Option<UavState>> = (0..n)
+                    .map(|_| {
+                        let v = if rng.random_bool(0.3) { kin.v_max } else { rng.random_range(0.0..kin.v_max) };
+                        let h = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+                        Some(UavState { x: rng.random_range(0.0..side), y: rng.random_range(0.0..side), v, heading: h })
+                    })
+                    .collect();
+                let next = fly(&mut rng, &now);
+                let after = fly(&mut rng, &next);
+                let all = |_: usize, _: usize, _: u64| true;
+                let a = s.lists(0, &now, &all);
+                let later = [("k + 1", s.lists(1, &next, &all)), ("k + 2", s.lists(2, &after, &all))];
+                for (label, later) in later.into_iter().take(s.lead as usize) {
+                    for i in 0..n {
+                        for j in &later[i].near {
+                            assert!(a[i].watch.contains(j), "{kind}: {j} near {i} at {label}, not watched at k");
                         }
+                        assert!(later[i].near.iter().all(|j| later[i].watch.contains(j)));
+                        assert!(!later[i].near.contains(&(i as u32)));
                     }
                 }
             }
@@ -398,6 +504,107 @@ mod tests {
             // A cut one tick beyond the lead is not foreseen at tick 0.
             let later = |i: usize, j: usize, t: u64| !(i == 0 && j == 1 && t > lead);
             assert_eq!(s.lists(0, &st, &later)[0].watch, vec![1], "{clock:?}");
+        }
+    }
+
+    /// The lists by comparing every pair, as the world computed them until session 16: the
+    /// oracle of the sweep's.
+    fn lists_by_pairs(
+        scope: &Scope,
+        tick: u64,
+        states: &[Option<UavState>],
+        hears: &dyn Fn(usize, usize, u64) -> bool,
+    ) -> Vec<Lists> {
+        let n = states.len();
+        let b: Vec<f64> = states.iter().map(|s| s.map_or(0.0, |s| scope.ahead(s.v))).collect();
+        let next: Vec<Option<[f64; 2]>> = states.iter().map(|s| s.map(|s| next_position(&s, &scope.kin))).collect();
+        let nearest = matches!(scope.neighbourhood, Neighbourhood::Nearest);
+        let mut out = vec![Lists::default(); n];
+        // Distances now, and between the next positions.
+        let (mut d, mut e, zero) = (vec![f64::INFINITY; n], vec![f64::INFINITY; n], vec![0.0; n]);
+        for i in 0..n {
+            let (Some(p), Some(q)) = (states[i], next[i]) else { continue };
+            for j in 0..n {
+                (d[j], e[j]) = match (states[j], next[j]) {
+                    (Some(r), Some(s)) if j != i => (p.dist(&r), (q[0] - s[0]).hypot(q[1] - s[1])),
+                    _ => (f64::INFINITY, f64::INFINITY),
+                };
+            }
+            // The nearest one heard at tick t is no farther than the least dist_j + extra_j
+            // over those heard then (the unfaulted least first): now by `d`, later by `e`
+            // grown by b_i + b_j.
+            let heard_min = |t: u64, dist: &[f64], extra: &[f64]| -> f64 {
+                let best = |ok: &dyn Fn(usize) -> bool| {
+                    (0..n)
+                        .filter(|&j| dist[j].is_finite() && ok(j))
+                        .map(|j| (dist[j] + extra[j], j))
+                        .min_by(|a, c| a.0.total_cmp(&c.0))
+                };
+                match best(&|_| true) {
+                    Some((v, j)) if hears(i, j, t) => v,
+                    Some(_) => best(&|j| hears(i, j, t)).map_or(f64::INFINITY, |x| x.0),
+                    None => f64::INFINITY,
+                }
+            };
+            let (u, grow) = if !nearest {
+                let u = scope.use_radius(f64::INFINITY);
+                (u, u)
+            } else {
+                let u = scope.use_radius(heard_min(tick, &d, &zero));
+                let bij: Vec<f64> = b.iter().map(|bj| b[i] + bj).collect();
+                let grow = (tick + 1..=tick + scope.lead)
+                    .map(|t| scope.use_radius(heard_min(t, &e, &bij)))
+                    .fold(0.0f64, f64::max);
+                (u, grow)
+            };
+            let l = &mut out[i];
+            for j in 0..n {
+                let near = d[j] <= u;
+                if near || e[j] <= grow + b[i] + b[j] {
+                    l.watch.push(j as u32);
+                    if near {
+                        l.near.push(j as u32);
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// The sweep's lists are every pair's, exactly: random swarms (dense, sparse, with dead
+    /// UAVs and coincident x), each neighbourhood, with and without the safety layer, both
+    /// clocks, with link faults hiding random pairs at random ticks.
+    #[test]
+    fn the_lists_are_those_of_comparing_every_pair() {
+        let mut rng = ChaCha8Rng::seed_from_u64(17);
+        for (label, sc, s) in every_kind() {
+            for round in 0..60 {
+                let n = rng.random_range(1..120);
+                let side = rng.random_range(20.0..2000.0);
+                let states: Vec<Option<UavState>> = (0..n)
+                    .map(|_| {
+                        let x = if rng.random_bool(0.1) { 0.5 * side } else { rng.random_range(0.0..side) };
+                        let st = UavState {
+                            x,
+                            y: rng.random_range(0.0..side),
+                            v: rng.random_range(0.0..20.0),
+                            heading: rng.random_range(-4.0..4.0),
+                        };
+                        (!rng.random_bool(0.1)).then_some(st)
+                    })
+                    .collect();
+                let salt: u64 = rng.random();
+                let faulty = round % 2 == 1;
+                let hears = move |i: usize, j: usize, t: u64| {
+                    !faulty || (salt ^ (i as u64 * 7919) ^ (j as u64 * 104_729) ^ (t * 31)) % 5 != 0
+                };
+                let tick = rng.random_range(0..5);
+                assert_eq!(
+                    s.lists(tick, &states, &hears),
+                    lists_by_pairs(&s, tick, &states, &hears),
+                    "{label} round {round}"
+                );
+            }
         }
     }
 }
