@@ -577,7 +577,7 @@ mod tests {
     #[test]
     fn the_lists_are_those_of_comparing_every_pair() {
         let mut rng = ChaCha8Rng::seed_from_u64(17);
-        for (label, sc, s) in every_kind() {
+        for (label, _, s) in every_kind() {
             for round in 0..60 {
                 let n = rng.random_range(1..120);
                 let side = rng.random_range(20.0..2000.0);
