@@ -175,7 +175,6 @@ impl Scope {
         let now = Sweep::new(states.iter().map(|s| s.map(|s| [s.x, s.y])).collect());
         let later = Sweep::new(next);
         let (b_min, b_max) = now.alive().map(|j| b[j]).fold((f64::INFINITY, 0.0f64), |(l, h), x| (l.min(x), h.max(x)));
-        let d = |i: usize, j: usize| states[i].zip(states[j]).map(|(p, r)| p.dist(&r));
         for i in now.alive() {
             let (u, grow) = if !nearest {
                 let u = self.use_radius(f64::INFINITY);
@@ -185,24 +184,20 @@ impl Scope {
                 // over those heard then: now by the distances, later by those between the next
                 // positions grown by b_i + b_j. The least over all first: it is the least heard
                 // when its UAV is heard at t.
-                let near_now = now.least(i, 0.0, &|j| d(i, j).unwrap_or(f64::INFINITY), &|_| true);
-                let u = self.use_radius(heard(
-                    near_now,
-                    |ok| now.least(i, 0.0, &|j| d(i, j).unwrap_or(f64::INFINITY), ok),
-                    &|j| hears(i, j, tick),
-                ));
+                let dist = |j: usize| now.dist(i, j);
+                let least_now = |ok: &dyn Fn(usize) -> bool| now.least(i, 0.0, &dist, ok);
+                let u = self.use_radius(heard(least_now(&|_| true), least_now, &|j| hears(i, j, tick)));
                 let grown = |j: usize| later.dist(i, j) + (b[i] + b[j]);
-                let all = later.least(i, b[i] + b_min, &grown, &|_| true);
+                let least_later = |ok: &dyn Fn(usize) -> bool| later.least(i, b[i] + b_min, &grown, ok);
+                let all = least_later(&|_| true);
                 let grow = (tick + 1..=tick + self.lead)
-                    .map(|t| {
-                        self.use_radius(heard(all, |ok| later.least(i, b[i] + b_min, &grown, ok), &|j| hears(i, j, t)))
-                    })
+                    .map(|t| self.use_radius(heard(all, least_later, &|j| hears(i, j, t))))
                     .fold(0.0f64, f64::max);
                 (u, grow)
             };
             let l = &mut out[i];
             now.within(i, u, |j| {
-                if d(i, j).is_some_and(|x| x <= u) {
+                if now.dist(i, j) <= u {
                     l.near.push(j as u32);
                 }
             });
@@ -239,8 +234,9 @@ fn heard(
 /// farther than r along x is farther than r, so a search walks out from the UAV along x
 /// and stops where the x gap passes its bound. The lists are those of comparing every
 /// pair (the same distances, computed alike, compared alike), at a fraction of the pairs:
-/// a 300-UAV swarm's lists cost the world 4.8 ms a tick by every pair, the most of its
-/// work and all of it on the tick's critical path.
+/// a 300-UAV swarm's lists took 3.8–4.3 ms by every pair and take 0.74–0.86 ms so
+/// (`cargo bench -p decswarm-core --bench core -- scope_lists`), on the tick's critical
+/// path.
 struct Sweep {
     pos: Vec<Option<[f64; 2]>>,
     /// The live points' indices, by x (then index).
@@ -269,7 +265,8 @@ impl Sweep {
         (0..self.pos.len()).filter(|&i| self.pos[i].is_some())
     }
 
-    /// The distance between two live points, as every pair's comparison computes it.
+    /// The distance between two live points, as every pair's comparison computes it
+    /// (`UavState::dist`'s formula); infinite when either is dead.
     fn dist(&self, i: usize, j: usize) -> f64 {
         match (self.pos[i], self.pos[j]) {
             (Some(q), Some(s)) => (q[0] - s[0]).hypot(q[1] - s[1]),
