@@ -32,13 +32,36 @@ fn the_scoped_protocol_runs_with_states_of_k_neighbours_only() {
     assert!(out.lines().any(|l| l.starts_with("echo: 6 UAVs, 50 ticks, states 2 each")), "{out}");
 }
 
+/// Several UAVs a process: 7 UAVs in blocks of 3, 3 and 1, all-to-all and scoped. A UAV
+/// whose states from another block, or from its own, did not arrive would never send its
+/// control, and the world would time out.
+#[test]
+fn uavs_hosted_several_a_process_run_the_same_protocol() {
+    for scope in ["0", "2"] {
+        let (code, out, err) =
+            decswarm(&["echo", "--uavs", "7", "--ticks", "60", "--scope", scope, "--per-process", "3"]);
+        assert_eq!(code, 0, "{err}");
+        assert!(
+            out.lines().any(|l| l.starts_with("echo: 7 UAVs, 50 ticks") && l.contains("3 UAVs a process")),
+            "{out}"
+        );
+    }
+    let start = Instant::now();
+    while !processes_with("echo-node").is_empty() {
+        assert!(start.elapsed() < Duration::from_secs(3), "echo processes left: {:?}", processes_with("echo-node"));
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
 #[test]
 fn bad_echo_arguments_exit_2() {
-    let bad: [&[&str]; 4] = [
+    let bad: [&[&str]; 6] = [
         &["echo", "--uavs", "1"],
         &["echo", "--ticks", "5"],
         &["echo", "--delivery", "carrier-pigeon"],
         &["echo", "--uavs", "4", "--scope", "4"],
+        &["echo", "--uavs", "4", "--per-process", "0"],
+        &["echo", "--uavs", "4", "--per-process", "5"],
     ];
     for args in bad {
         let (code, _, err) = decswarm(args);

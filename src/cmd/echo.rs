@@ -12,6 +12,12 @@
 //! `--delivery channel` hands each sample to the process's own task through a channel (as
 //! the agents did before they took callbacks); `--delivery callback` handles it on zenoh's
 //! receive thread.
+//!
+//! `--per-process K` hosts K UAVs (consecutive ids) in each UAV process, on one zenoh
+//! session: the floor of a design in which a process flies several UAVs, which decswarm's
+//! agents do not (DESIGN.md: each UAV is its own process). The router sends a process one
+//! copy of a state that several of its UAVs take, and states between UAVs of one process
+//! never leave it.
 
 use std::process::Stdio;
 use std::sync::{Arc, Mutex};
@@ -36,6 +42,10 @@ pub struct Args {
     /// Each UAV takes the states of only this many others (0: all N − 1).
     #[arg(long, default_value_t = 0)]
     scope: usize,
+    /// UAVs per process (consecutive ids on one zenoh session; 1: a process each, as the
+    /// agents are).
+    #[arg(long, default_value_t = 1)]
+    per_process: usize,
 }
 
 #[derive(clap::Args)]
@@ -54,6 +64,9 @@ pub struct NodeArgs {
     prefix: String,
     #[arg(long, default_value_t = 0)]
     scope: usize,
+    /// The UAVs id, id + 1, …, id + count − 1 in this process.
+    #[arg(long, default_value_t = 1)]
+    count: usize,
     #[command(flatten)]
     net: ConnectArgs,
 }
@@ -67,6 +80,12 @@ pub fn run(args: Args) -> Result<(), CmdError> {
     if args.scope >= args.uavs {
         return Err(CmdError::input(format!("--scope {} must be less than --uavs {}", args.scope, args.uavs)));
     }
+    if args.per_process == 0 || args.per_process > args.uavs {
+        return Err(CmdError::input(format!(
+            "--per-process {} must be from 1 to --uavs {}",
+            args.per_process, args.uavs
+        )));
+    }
     if !matches!(args.delivery.as_str(), "channel" | "callback") {
         return Err(CmdError::input(format!("--delivery `{}`: use `channel` or `callback`", args.delivery)));
     }
@@ -78,9 +97,13 @@ pub fn run(args: Args) -> Result<(), CmdError> {
         let prefix = format!("echo/{:08x}", rand::random::<u32>());
         let exe = std::env::current_exe()?;
         let mut children = vec![];
-        for (role, id) in std::iter::once(("world", 0)).chain((0..args.uavs).map(|i| ("uav", i))) {
+        let k = args.per_process;
+        let nodes =
+            std::iter::once(("world", 0, k)).chain((0..args.uavs).step_by(k).map(|i| ("uav", i, k.min(args.uavs - i))));
+        for (role, id, count) in nodes {
             let mut c = tokio::process::Command::new(&exe);
             c.args(["echo-node", "--role", role, "--id", &id.to_string(), "--uavs", &args.uavs.to_string()])
+                .args(["--count", &count.to_string()])
                 .args(["--ticks", &args.ticks.to_string(), "--delivery", &args.delivery, "--prefix", &prefix])
                 .args(["--scope", &args.scope.to_string()])
                 .args(["--connect", &endpoint])
@@ -124,7 +147,14 @@ pub fn node(args: NodeArgs) -> Result<(), CmdError> {
         if args.role == "world" {
             echo_world(&session, &args).await
         } else {
-            echo_uav(&session, &args).await
+            // Each UAV's subscriptions and token, held until the process is stopped.
+            let mut held = vec![];
+            for me in args.id..args.id + args.count.max(1) {
+                held.push(echo_uav(&session, &args, me).await?);
+            }
+            std::future::pending::<()>().await;
+            drop(held);
+            Ok(())
         }
     })
 }
@@ -210,8 +240,9 @@ async fn echo_world(session: &Session, args: &NodeArgs) -> anyhow::Result<()> {
     let s = t0.elapsed().as_secs_f64();
     let ticks = (args.ticks - WARMUP) as f64;
     let scope = if args.scope == 0 { "all".to_string() } else { format!("{} each", args.scope) };
+    let hosts = if args.count > 1 { format!(", {} UAVs a process", args.count) } else { String::new() };
     println!(
-        "echo: {n} UAVs, {} ticks, states {scope}, delivery {}: {:.0} ticks/s ({:.0} µs per tick)",
+        "echo: {n} UAVs, {} ticks, states {scope}, delivery {}{hosts}: {:.0} ticks/s ({:.0} µs per tick)",
         args.ticks - WARMUP,
         args.delivery,
         ticks / s,
@@ -221,9 +252,9 @@ async fn echo_world(session: &Session, args: &NodeArgs) -> anyhow::Result<()> {
 }
 
 /// An echo UAV: on its navigation it sends its state, and once it has every other UAV's
-/// state of the tick, its control.
-async fn echo_uav(session: &Session, args: &NodeArgs) -> anyhow::Result<()> {
-    let (p, n, me) = (&args.prefix, args.uavs, args.id);
+/// state of the tick, its control. Returns what must be held for it to go on.
+async fn echo_uav(session: &Session, args: &NodeArgs, me: usize) -> anyhow::Result<Box<dyn std::any::Any + Send>> {
+    let (p, n) = (&args.prefix, args.uavs);
     // The others it takes states from: all, or the `scope` nearest on the ring of indices.
     let others: Vec<usize> = if args.scope == 0 {
         (0..n).filter(|&j| j != me).collect()
@@ -281,18 +312,17 @@ async fn echo_uav(session: &Session, args: &NodeArgs) -> anyhow::Result<()> {
         }
     };
     let callback = args.delivery == "callback";
-    let _nav = deliver(session, format!("{p}/nav/{me}"), callback, on_nav).await?;
-    let mut _states = vec![];
+    let nav = deliver(session, format!("{p}/nav/{me}"), callback, on_nav).await?;
+    let mut states = vec![];
     if args.scope == 0 {
-        _states.push(deliver(session, format!("{p}/state/*"), callback, on_state).await?);
+        states.push(deliver(session, format!("{p}/state/*"), callback, on_state).await?);
     } else {
         let on_state = Arc::new(on_state);
         for j in &others {
             let f = on_state.clone();
-            _states.push(deliver(session, format!("{p}/state/{j}"), callback, move |b| f(b)).await?);
+            states.push(deliver(session, format!("{p}/state/{j}"), callback, move |b| f(b)).await?);
         }
     }
-    let _token = session.liveliness().declare_token(format!("{p}/alive/{me}")).await;
-    std::future::pending::<()>().await;
-    Ok(())
+    let token = session.liveliness().declare_token(format!("{p}/alive/{me}")).await;
+    Ok(Box::new((nav, states, token)))
 }
