@@ -90,9 +90,13 @@ fn set_edits_the_scenario_and_a_bad_one_is_named() {
         decswarm_core::scenario::Scenario::from_toml_str(&std::fs::read_to_string(out.join("scenario.toml")).unwrap())
             .unwrap();
     assert_eq!((sc.max_ticks, sc.uav.count, sc.formation.size, sc.name.as_str()), (4, 3, [80.0, 40.0], "edited"));
-    for (set, names) in
-        [("nbo.horizn=3", "horizn"), ("max_ticks=0", "max_ticks"), ("clock=sometimes", "clock"), ("=3", "--set")]
-    {
+    for (set, names) in [
+        ("nbo.horizn=3", "horizn"),
+        ("max_ticks=0", "max_ticks"),
+        ("clock=sometimes", "clock"),
+        ("=3", "--set"),
+        ("net.uavs_per_process=0", "net.uavs_per_process"),
+    ] {
         let (code, _, stderr) = decswarm(&["run", circle, "--out", dir.join("bad").to_str().unwrap(), "--set", set]);
         assert_eq!(code, 2, "--set {set}: {stderr}");
         assert!(stderr.contains(names) && stderr.contains("--set"), "--set {set}: {stderr}");

@@ -105,3 +105,51 @@ fn scoped_and_all_to_all_fly_the_same_trajectories() {
         assert_eq!(used_beyond, 0, "{label}: a neighbour used from beyond the near list");
     }
 }
+
+/// `net.uavs_per_process`: 30 UAVs flown 7 a process (blocks 0–6, …, 21–27 and 28–29), each
+/// still its own agent, fly byte for byte what 30 processes fly. A kill of uav-9 takes its
+/// process, UAVs 7–13, at the tick of the fault, and the run goes on exactly as one in which
+/// those seven were killed one by one: the same deaths and ticks.csv. Nothing is left.
+#[test]
+fn uavs_flown_several_a_process_fly_the_same_trajectories_and_die_with_their_process() {
+    let dir = tmpdir("hosted");
+    let plain = ["--set", "safety.min_separation=0.0"];
+    let hosted = [plain.as_slice(), &["--set", "net.uavs_per_process=7"]].concat();
+    let (one, one_ticks) = run_with(&dir, "one", &plain);
+    let (seven, seven_ticks) = run_with(&dir, "seven", &hosted);
+    assert!(one.summary().t_f_s.is_some(), "the swarm arrives");
+    assert!(one_ticks == seven_ticks, "30 processes and 5 fly different trajectories");
+    let logs: Vec<String> = std::fs::read_dir(seven.out.join("logs"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|f| f.starts_with("uav"))
+        .collect();
+    let mut logs = logs;
+    logs.sort();
+    assert_eq!(logs, ["uavs-0-6.log", "uavs-14-20.log", "uavs-21-27.log", "uavs-28-29.log", "uavs-7-13.log"]);
+    let s = seven.summary();
+    assert_eq!((s.late_subscriptions, s.decode_errors), (0, 0), "{:?}", s.decode_errors_by_process);
+
+    let kill = |t: &str| format!("{{ at_tick = 10, kind = \"kill\", target = \"{t}\" }}");
+    let one_by_one: Vec<String> = (7..14).map(|i| kill(&format!("uav-{i}"))).collect();
+    let faults = format!("faults=[{}]", one_by_one.join(", "));
+    let (killed, killed_ticks) = run_with(&dir, "killed", &[plain.as_slice(), &["--set", &faults]].concat());
+    let faults = format!("faults=[{}]", kill("uav-9"));
+    let (host_killed, host_ticks) = run_with(&dir, "host-killed", &[hosted.as_slice(), &["--set", &faults]].concat());
+    let deaths = |f: &Finished| {
+        let mut d: Vec<(String, u64)> = f.summary().deaths.iter().map(|d| (d.id.to_string(), d.tick)).collect();
+        d.sort();
+        d
+    };
+    let expected: Vec<(String, u64)> = (7..14).map(|i| (format!("uav-{i}"), 10)).collect();
+    let mut expected = expected;
+    expected.sort();
+    assert_eq!(deaths(&host_killed), expected, "the kill took uav-9's process");
+    assert_eq!(deaths(&killed), expected);
+    assert!(killed_ticks == host_ticks, "a process's death is its UAVs' deaths, tick for tick");
+    assert!(!host_ticks.lines().any(|l| l.split(',').nth(2) == Some("uav-9") && l.starts_with("11,")));
+    for out in [&seven.out, &host_killed.out] {
+        let needle = out.to_string_lossy().into_owned();
+        assert!(processes_with(&needle).is_empty(), "processes left for {needle}");
+    }
+}

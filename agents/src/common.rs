@@ -12,6 +12,10 @@ pub struct AgentArgs {
     /// This agent's index (uav and sensor; central ignores it).
     #[arg(long, default_value_t = 0)]
     pub id: usize,
+    /// uav: fly this many UAVs, `id` to `id + count − 1`, in this process, on one session
+    /// (`net.uavs_per_process`; `decswarm run` passes it).
+    #[arg(long, default_value_t = 1)]
+    pub count: usize,
     #[command(flatten)]
     pub role: decswarm_net::RoleArgs,
 }

@@ -15,7 +15,7 @@ use decswarm_net::{lock, outlet, send, send_now, tick_near, Delayed, Errors, Lin
 use decswarm_proto::{decode, ControlMsg, Keys, LinkCmd, Nav, NavScope, Plan, TrackRecord, UavStateMsg};
 use tokio::sync::Notify;
 
-use crate::common::{handle_ctl, neighbour_wait, start, AgentArgs};
+use crate::common::{handle_ctl, neighbour_wait, start, AgentArgs, Joined};
 use crate::decide::{starts as sc_starts, state_of, Decider, Known};
 use crate::track::Trackers;
 
@@ -305,11 +305,27 @@ impl Uav {
     }
 }
 
+/// Joins the run and flies UAVs `id` … `id + count − 1`, each a task of its own on the one
+/// session; returns when every one has stopped. A panic in any of them ends the process
+/// (`main`'s hook), so every UAV it flies shows as a death.
 pub async fn run(args: AgentArgs) -> Result<()> {
-    let j = start(&args).await?;
+    let j = Arc::new(start(&args).await?);
+    let ids = args.id..args.id + args.count.max(1);
+    let n = j.sc.n_uavs();
+    anyhow::ensure!(ids.end <= n, "uav ids {ids:?} are out of range (the run has {n} UAVs)");
+    let mut set = tokio::task::JoinSet::new();
+    for me in ids {
+        set.spawn(fly(j.clone(), me));
+    }
+    while let Some(r) = set.join_next().await {
+        r??;
+    }
+    Ok(())
+}
+
+/// One UAV on the process's session.
+async fn fly(j: Arc<Joined>, me: usize) -> Result<()> {
     let (session, keys, reply, sc) = (&j.session, &j.keys, &j.reply, &j.sc);
-    let me = args.id;
-    anyhow::ensure!(me < sc.n_uavs(), "uav id {me} is out of range (the run has {} UAVs)", sc.n_uavs());
     let mut live = Liveness::new(session, keys).await?;
     let scope = Scope::of(sc);
     let pubs = Pubs {

@@ -402,11 +402,25 @@ pub struct Scenario {
     pub faults: Vec<Fault>,
 }
 
-/// `[net]`: the state exchange.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+/// `[net]`: the state exchange, and how many UAVs a process flies.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct NetSection {
     pub state_scope: StateScope,
+    /// How many UAVs each UAV process of `decswarm run` flies (ours; DESIGN.md has one, the
+    /// default). Above 1, consecutive UAVs share one process and one zenoh session, each
+    /// still its own agent with its own keys, token and decisions: the same trajectories in
+    /// lockstep, for a fraction of the per-process cost (kernel wake-ups and the router's
+    /// links; see README's scaling section). A kill or pause of one of them takes the
+    /// whole process, so its co-hosted UAVs with it. UAVs that join from another host
+    /// (`--remote`) are one a process whatever this says.
+    pub uavs_per_process: usize,
+}
+
+impl Default for NetSection {
+    fn default() -> Self {
+        NetSection { state_scope: StateScope::default(), uavs_per_process: 1 }
+    }
 }
 
 /// `net.state_scope`: which other UAVs' states a UAV subscribes to.
@@ -694,6 +708,9 @@ impl Scenario {
         if self.uav.count > 1000 {
             return Err("`uav.count` must be at most 1000".into());
         }
+        if !(1..=1000).contains(&self.net.uavs_per_process) {
+            return Err(format!("`net.uavs_per_process` must lie in [1, 1000], found {}", self.net.uavs_per_process));
+        }
         let st = &self.uav.start;
         point("uav.start.center", st.center)?;
         pos("uav.start.size[0]", st.size[0])?;
@@ -911,6 +928,9 @@ mod tests {
         assert!(e.contains("nbo.horizon"), "{e}");
         let e = Scenario::from_toml_str("[uav.kinematics]\nv_max = -2.0\n").unwrap_err();
         assert!(e.contains("uav.kinematics.v_max"), "{e}");
+        let e = Scenario::from_toml_str("[net]\nuavs_per_process = 0\n").unwrap_err();
+        assert!(e.contains("`net.uavs_per_process`"), "{e}");
+        assert_eq!(Scenario::from_toml_str("[net]\nstate_scope = \"all\"\n").unwrap().net.uavs_per_process, 1);
     }
 
     #[test]

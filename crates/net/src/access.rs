@@ -28,6 +28,7 @@
 //! | user | puts | subscribes to (and receives) |
 //! |---|---|---|
 //! | `uav-i` | `uav/i/state`, `uav/i/control` | `uav/i/nav`, `uav/*/state`, `central/plan` |
+//! | `uavs-a-b` (a process flying UAVs a to b, `net.uavs_per_process`) | what `uav-a` … `uav-b` may, together | |
 //! | `sensor-i` | `sensor/i/estimate`, `sensor/i/ack` | `sensor/i/meas` (every sensor's under the centralized bound, which hears all), `sensor/*/estimate` |
 //! | `central-0` | `central/plan` | `uav/*/state` |
 //! | `world-0` | `uav/*/nav`, `sensor/*/meas`, `metrics/world/0` | `uav/*/control`, `sensor/*/ack`, `central/plan` (it scores the fusion centre's filters) |
@@ -58,14 +59,29 @@ pub const ROUTER: &str = "router";
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum User {
     Agent(AgentId),
+    /// One process flying the UAVs `first` … `first + count − 1`.
+    Uavs {
+        first: usize,
+        count: usize,
+    },
     Inject,
     Router,
 }
 
 impl User {
+    /// The user of a process that flies `agents`: the agent's own for one, a UAV host's for
+    /// several (consecutive UAVs, as `decswarm run` groups them).
+    pub fn of_process(agents: &[AgentId]) -> User {
+        match agents {
+            [a] => User::Agent(*a),
+            _ => User::Uavs { first: agents.first().map_or(0, |a| a.index), count: agents.len() },
+        }
+    }
+
     pub fn name(self) -> String {
         match self {
             User::Agent(a) => a.to_string(),
+            User::Uavs { first, count } => format!("uavs-{first}-{}", first + count.max(1) - 1),
             User::Inject => INJECT.into(),
             User::Router => ROUTER.into(),
         }
@@ -129,6 +145,9 @@ fn grants(user: User, k: &Keys, reads: Reads) -> Vec<Grant> {
                 grant(OUT, "reply", &inject),
                 grant(OUT, "declare_queryable", &inject),
             ];
+        }
+        User::Uavs { first, count } => {
+            return (first..first + count).flat_map(|i| grants(User::Agent(AgentId::uav(i)), k, reads)).collect();
         }
         User::Agent(a) => a,
     };
@@ -194,9 +213,10 @@ pub fn access_control(users: &[User], keys: &Keys, reads: Reads, upstream: Optio
         "policies": policies})
 }
 
-/// Every user of a run with these agents: the agents, `inject` and `router`.
-pub fn users(agents: &[AgentId]) -> Vec<User> {
-    let mut v: Vec<User> = agents.iter().copied().map(User::Agent).collect();
+/// Every user of a run whose processes fly these agents (one each, or several UAVs): the
+/// processes', `inject` and `router`.
+pub fn users(processes: &[Vec<AgentId>]) -> Vec<User> {
+    let mut v: Vec<User> = processes.iter().map(|p| User::of_process(p)).collect();
     v.extend([User::Inject, User::Router]);
     v
 }
@@ -223,11 +243,12 @@ fn client_file(user: &str, password: &str) -> String {
     format!("// decswarm: the credentials of `{user}` for this run only. Keep it private.\n{v:#}\n")
 }
 
-/// Writes a run's access directory (see the module doc) and returns its path.
-pub fn write(dir: &Path, run_id: &str, agents: &[AgentId], reads: Reads) -> std::io::Result<PathBuf> {
+/// Writes a run's access directory (see the module doc) for the agents these processes fly,
+/// and returns its path.
+pub fn write(dir: &Path, run_id: &str, processes: &[Vec<AgentId>], reads: Reads) -> std::io::Result<PathBuf> {
     std::fs::DirBuilder::new().recursive(true).mode(0o700).create(dir)?;
     let keys = Keys::new(run_id);
-    let users = users(agents);
+    let users = users(processes);
     let mut dictionary = String::new();
     let mut router_password = String::new();
     for &u in &users {
@@ -301,7 +322,7 @@ mod tests {
     #[test]
     fn a_uav_may_put_only_its_own_keys_and_zenoh_takes_the_rules() {
         let keys = Keys::new("r1");
-        let agents = [AgentId::WORLD, AgentId::uav(0), AgentId::uav(3)];
+        let agents = [vec![AgentId::WORLD], vec![AgentId::uav(0)], vec![AgentId::uav(3)]];
         let v = access_control(&users(&agents), &keys, Reads::default(), None);
         let r = rules_of(&v, "uav-3");
         let puts: Vec<&String> = r.iter().filter(|(f, m, _)| f == "ingress" && m == "put").flat_map(|g| &g.2).collect();
@@ -316,11 +337,39 @@ mod tests {
     }
 
     #[test]
+    fn a_process_flying_several_uavs_may_put_their_keys_and_no_others() {
+        let keys = Keys::new("r3");
+        let procs = [vec![AgentId::WORLD], vec![AgentId::uav(0), AgentId::uav(1)], vec![AgentId::uav(2)]];
+        let v = access_control(&users(&procs), &keys, Reads::default(), None);
+        let r = rules_of(&v, "uavs-0-1");
+        let puts: Vec<&String> = r.iter().filter(|(f, m, _)| f == "ingress" && m == "put").flat_map(|g| &g.2).collect();
+        assert_eq!(
+            puts,
+            [
+                "swarm/r3/uav/0/state",
+                "swarm/r3/uav/0/control",
+                "swarm/r3/metrics/uav/0/errors",
+                "swarm/r3/uav/1/state",
+                "swarm/r3/uav/1/control",
+                "swarm/r3/metrics/uav/1/errors"
+            ]
+        );
+        let tokens: Vec<&String> =
+            r.iter().filter(|(f, m, _)| f == "ingress" && m == "liveliness_token").flat_map(|g| &g.2).collect();
+        assert_eq!(tokens, ["swarm/r3/alive/uav/0", "swarm/r3/alive/uav/1"]);
+        let ingress: Vec<&String> = r.iter().filter(|(f, _, _)| f == "ingress").flat_map(|g| &g.2).collect();
+        assert!(!ingress.iter().any(|k| k.contains("/uav/2/")), "nothing of uav-2's: {ingress:?}");
+        assert!(rules_of(&v, "uav-0").is_empty() && !rules_of(&v, "uav-2").is_empty());
+        let mut c = zenoh::Config::default();
+        crate::layer(&mut c, &json!({ "access_control": v })).unwrap();
+    }
+
+    #[test]
     fn the_access_directory_is_private_and_closes_a_router_config() {
         use std::os::unix::fs::PermissionsExt;
         let dir = std::env::temp_dir().join(format!("decswarm-access-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
-        write(&dir, "r2", &[AgentId::WORLD, AgentId::uav(0)], Reads::default()).unwrap();
+        write(&dir, "r2", &[vec![AgentId::WORLD], vec![AgentId::uav(0)]], Reads::default()).unwrap();
         for f in ["users.txt", "router.json5", "run-router.json5", "uav-0.json5", "world-0.json5", "inject.json5"] {
             let mode = std::fs::metadata(dir.join(f)).unwrap().permissions().mode() & 0o777;
             assert_eq!(mode, 0o600, "{f}");

@@ -1,6 +1,7 @@
 //! The orchestrator's children: spawned each in its own process group, signalled by
 //! group, and stopped with the ladder (stop message, then SIGTERM, then SIGKILL), reaping
-//! every one before the orchestrator exits.
+//! every one before the orchestrator exits. A child flies one agent, or several UAVs
+//! (`net.uavs_per_process`): a signal to one of them reaches its whole process.
 
 use std::fs::File;
 use std::os::unix::process::CommandExt;
@@ -10,11 +11,16 @@ use std::time::{Duration, Instant};
 
 use decswarm_core::ids::{AgentId, Role};
 
-/// How a child is started: its name and the `decswarm` arguments of its role.
-pub fn role_args(who: AgentId) -> Vec<String> {
+/// How a child is started: the `decswarm` arguments of its role, for the agents it flies
+/// (one, or consecutive UAVs).
+pub fn role_args(agents: &[AgentId]) -> Vec<String> {
+    let who = agents[0];
     let id = who.index.to_string();
     match who.role {
         Role::World => vec!["world".into()],
+        Role::Uav if agents.len() > 1 => {
+            vec!["agent".into(), "uav".into(), "--id".into(), id, "--count".into(), agents.len().to_string()]
+        }
         Role::Uav => vec!["agent".into(), "uav".into(), "--id".into(), id],
         Role::Sensor => vec!["agent".into(), "sensor".into(), "--id".into(), id],
         Role::Central => vec!["agent".into(), "central".into()],
@@ -23,7 +29,8 @@ pub fn role_args(who: AgentId) -> Vec<String> {
 
 #[derive(Default)]
 pub struct Children {
-    procs: Vec<(AgentId, Child)>,
+    /// Each child with the agents it flies.
+    procs: Vec<(Vec<AgentId>, Child)>,
 }
 
 /// Where and how the children reach the run.
@@ -37,13 +44,15 @@ pub struct Spawn<'a> {
 }
 
 impl Children {
-    /// Starts one child, its stderr to `logs/<name>.log`.
-    pub fn spawn(&mut self, who: AgentId, how: &Spawn) -> std::io::Result<()> {
+    /// Starts one child flying `agents` (one, or consecutive UAVs), its stderr to
+    /// `logs/<name>.log`: the agent's name, or `uavs-<first>-<last>`, as its user's.
+    pub fn spawn(&mut self, agents: &[AgentId], how: &Spawn) -> std::io::Result<()> {
         let exe = std::env::current_exe()?;
         let me = std::process::id().to_string();
-        let log = File::create(how.logs.join(format!("{who}.log")))?;
+        let name = decswarm_net::access::User::of_process(agents).name();
+        let log = File::create(how.logs.join(format!("{name}.log")))?;
         let mut cmd = std::process::Command::new(exe);
-        cmd.args(role_args(who))
+        cmd.args(role_args(agents))
             .args(["--run", how.run_id, "--connect", how.endpoint, "--parent-pid", &me])
             .stdin(Stdio::null())
             .stdout(Stdio::null())
@@ -53,30 +62,41 @@ impl Children {
             cmd.arg("--zenoh-config").arg(z);
         }
         if let Some(dir) = how.access {
-            cmd.arg("--zenoh-config").arg(dir.join(format!("{who}.json5")));
+            cmd.arg("--zenoh-config").arg(dir.join(format!("{name}.json5")));
         }
-        self.procs.push((who, cmd.spawn()?));
+        self.procs.push((agents.to_vec(), cmd.spawn()?));
         Ok(())
     }
 
     pub fn pid_of(&self, who: AgentId) -> Option<i32> {
-        self.procs.iter().find(|(n, _)| *n == who).map(|(_, c)| c.id() as i32)
+        self.procs.iter().find(|(n, _)| n.contains(&who)).map(|(_, c)| c.id() as i32)
+    }
+
+    /// The agents that fly in `who`'s process, `who` among them (none if it is not a child).
+    pub fn hosted_with(&self, who: AgentId) -> Vec<AgentId> {
+        self.procs.iter().find(|(n, _)| n.contains(&who)).map(|(n, _)| n.clone()).unwrap_or_default()
     }
 
     pub fn exited(&mut self, who: AgentId) -> bool {
-        self.procs.iter_mut().find(|(n, _)| *n == who).is_some_and(|(_, c)| matches!(c.try_wait(), Ok(Some(_))))
+        self.procs.iter_mut().find(|(n, _)| n.contains(&who)).is_some_and(|(_, c)| matches!(c.try_wait(), Ok(Some(_))))
     }
 
-    /// The children that have exited.
+    /// The agents whose processes have exited.
     pub fn exited_all(&mut self) -> Vec<AgentId> {
-        self.procs.iter_mut().filter_map(|(n, c)| matches!(c.try_wait(), Ok(Some(_))).then_some(*n)).collect()
+        let mut out = vec![];
+        for (n, c) in self.procs.iter_mut() {
+            if matches!(c.try_wait(), Ok(Some(_))) {
+                out.extend(n.iter().copied());
+            }
+        }
+        out
     }
 
     fn all_exited(&mut self) -> bool {
         self.procs.iter_mut().all(|(_, c)| matches!(c.try_wait(), Ok(Some(_))))
     }
 
-    /// Sends `sig` to the process group of a child that has not been reaped.
+    /// Sends `sig` to the process group of the child that flies `who`, if not reaped.
     pub fn signal_one(&mut self, who: AgentId, sig: i32) -> Result<(), String> {
         let Some(pid) = self.pid_of(who) else {
             return Err(format!("{who} is not a process this orchestrator started (remote, or unknown)"));

@@ -8,14 +8,15 @@ use serde_json::json;
 
 use super::children::Children;
 
-/// Applies one fault (already checked against the scenario). Returns the agent it
-/// killed, whose death is then awaited.
+/// Applies one fault (already checked against the scenario). Returns the agents it
+/// killed, whose deaths are then awaited: the target, and the UAVs that fly in its process
+/// (`net.uavs_per_process`).
 pub async fn apply(
     f: &InjectRequest,
     children: &mut Children,
     session: &Session,
     keys: &Keys,
-) -> Result<Option<AgentId>, String> {
+) -> Result<Vec<AgentId>, String> {
     let sig = match f.kind {
         FaultKind::Kill => libc::SIGKILL,
         FaultKind::Pause => libc::SIGSTOP,
@@ -23,12 +24,12 @@ pub async fn apply(
         FaultKind::LinkDown | FaultKind::LinkUp | FaultKind::Loss | FaultKind::Delay => {
             let cmd = LinkCmd::of(f).ok_or_else(|| format!("a {} fault needs a link", f.kind))?;
             session.put(keys.ctl(), encode(&Ctl::Link(cmd))).await.map_err(|e| format!("cannot publish: {e}"))?;
-            return Ok(None);
+            return Ok(vec![]);
         }
     };
     let target = f.target.ok_or_else(|| format!("a {} fault needs a target", f.kind))?;
     children.signal_one(target, sig)?;
-    Ok((f.kind == FaultKind::Kill).then_some(target))
+    Ok(if f.kind == FaultKind::Kill { children.hosted_with(target) } else { vec![] })
 }
 
 /// The `events.jsonl` line of a fault, before its outcome is added.

@@ -173,6 +173,27 @@ fn processes(sc: &Scenario) -> Vec<AgentId> {
     v
 }
 
+/// The run's processes, each with the agents it flies: one agent each, except that local
+/// UAVs go `net.uavs_per_process` consecutive ids to a process (a UAV that joins from
+/// another host is a process of its own, and ends the block before it).
+fn process_units(sc: &Scenario, remote: &BTreeSet<AgentId>) -> Vec<Vec<AgentId>> {
+    let k = sc.net.uavs_per_process.max(1);
+    let mut units: Vec<Vec<AgentId>> = vec![];
+    for a in processes(sc) {
+        let joins_last = a.role == Role::Uav
+            && !remote.contains(&a)
+            && units.last().is_some_and(|u| {
+                u.len() < k
+                    && u.last().is_some_and(|l| l.role == Role::Uav && l.index + 1 == a.index && !remote.contains(l))
+            });
+        match units.last_mut() {
+            Some(u) if joins_last => u.push(a),
+            _ => units.push(vec![a]),
+        }
+    }
+    units
+}
+
 /// The session: the embedded router, on a free loopback port unless --listen says
 /// otherwise; or a client of an external router given with --connect. Returns it with the
 /// endpoint the children (and remote agents) use. A closed run's router takes the rules of
@@ -240,7 +261,8 @@ async fn run_swarm(p: &Plan) -> anyhow::Result<()> {
     std::fs::create_dir_all(p.out.join("logs"))?;
     let access = p.access_dir();
     if let Some(dir) = &access {
-        decswarm_net::access::write(dir, &p.run_id, &processes(&p.sc), decswarm_net::access::Reads::of(&p.sc))?;
+        let units = process_units(&p.sc, &p.remote);
+        decswarm_net::access::write(dir, &p.run_id, &units, decswarm_net::access::Reads::of(&p.sc))?;
     }
     let (session, endpoint) = open_session(&p.args.net, access.as_deref()).await?;
     say(&format!("run {} at {endpoint}", p.run_id));
@@ -367,10 +389,10 @@ async fn start_swarm(
         access: access.as_deref(),
         logs: &logs,
     };
-    for who in processes(&p.sc).into_iter().filter(|a| !p.remote.contains(a)) {
-        if let Err(e) = children.spawn(who, &how) {
+    for unit in process_units(&p.sc, &p.remote).into_iter().filter(|u| !p.remote.contains(&u[0])) {
+        if let Err(e) = children.spawn(&unit, &how) {
             children.shutdown(Duration::ZERO).await;
-            anyhow::bail!("cannot start {who}: {e}");
+            anyhow::bail!("cannot start {}: {e}", decswarm_net::access::User::of_process(&unit).name());
         }
     }
     if !p.remote.is_empty() {
@@ -489,8 +511,8 @@ impl Orchestrator<'_> {
         let due: Vec<InjectRequest> = self.sc.faults.iter().filter(|f| f.at_tick == tick).map(|f| f.action()).collect();
         for req in &due {
             let res = faults::apply(req, &mut self.children, self.session, self.keys).await;
-            if let Ok(Some(k)) = &res {
-                killed.insert(*k);
+            if let Ok(k) = &res {
+                killed.extend(k.iter().copied());
             }
             let mut ev = faults::event(req, "scenario", tick, self.wall());
             ev["applied"] = json!(res.is_ok());
@@ -538,7 +560,7 @@ impl Orchestrator<'_> {
                 self.out.event(&ev)?;
                 match res {
                     Ok(killed) => {
-                        if let Some(k) = killed {
+                        for k in killed {
                             self.kills.insert(k, Instant::now());
                         }
                         InjectReply { applied: true, tick, message: format!("{} applied at tick {tick}", req.kind) }
@@ -595,5 +617,25 @@ impl Orchestrator<'_> {
             Err(e) => self.own_errors.count(&e),
         }
         Ok(true)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn local_uavs_go_in_blocks_of_consecutive_ids_and_a_remote_one_alone() {
+        let mut sc = Scenario::default();
+        sc.uav.count = 8;
+        sc.net.uavs_per_process = 3;
+        let names = |remote: &BTreeSet<AgentId>| -> Vec<String> {
+            process_units(&sc, remote).iter().map(|u| decswarm_net::access::User::of_process(u).name()).collect()
+        };
+        assert_eq!(names(&BTreeSet::new()), ["world-0", "uavs-0-2", "uavs-3-5", "uavs-6-7"]);
+        let remote: BTreeSet<AgentId> = [AgentId::uav(1), AgentId::uav(5)].into();
+        assert_eq!(names(&remote), ["world-0", "uav-0", "uav-1", "uavs-2-4", "uav-5", "uavs-6-7"]);
+        sc.net.uavs_per_process = 1;
+        assert_eq!(process_units(&sc, &BTreeSet::new()).len(), 9);
     }
 }
