@@ -69,3 +69,16 @@ fn bad_echo_arguments_exit_2() {
         assert!(err.contains("--"), "{err}");
     }
 }
+
+/// `decswarm scale` refuses a bad size or count before it runs anything.
+#[test]
+fn bad_scale_arguments_exit_2() {
+    let dir = tmpdir("scale-bad");
+    let out = dir.join("out");
+    for args in [["--per-process", "0"], ["--reps", "0"], ["--uavs", "1"]] {
+        let (code, _, err) = decswarm(&["scale", args[0], args[1], "--out", out.to_str().unwrap()]);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(err.contains("--per-process"), "{err}");
+        assert!(!out.join("scale.csv").exists(), "{args:?}: nothing ran");
+    }
+}

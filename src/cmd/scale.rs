@@ -5,6 +5,9 @@
 //! Each N flies formation-circle.toml's mission at the same density: N UAVs start in a box
 //! of side 30·√N m (15 m apart) and fly to a circle of that radius (ours; 9 UAVs keep the
 //! launch file's 100 m box and r = 50 m). Every run is lockstep, to arrival or `--max-ticks`.
+//!
+//! `--per-process K` (K > 1) adds the scoped exchange with K UAVs a process
+//! (`net.uavs_per_process`) and its floor (`decswarm echo --per-process K`).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -36,7 +39,13 @@ pub struct Args {
     /// The scenario the swarm flies.
     #[arg(long, default_value = "launch/formation-circle.toml")]
     scenario: PathBuf,
+    /// Above 1: also the scoped runs with this many UAVs a process, and their floor.
+    #[arg(long, default_value_t = 1)]
+    per_process: usize,
 }
+
+/// The scoped exchange with `--per-process` UAVs a process, as scale.csv names it.
+const HOSTED: &str = "near-hosted";
 
 /// One run's figures.
 struct Measured {
@@ -49,9 +58,11 @@ struct Measured {
 }
 
 pub fn run(args: Args) -> Result<(), CmdError> {
-    if args.uavs.iter().any(|&n| !(2..=1000).contains(&n)) || args.reps == 0 {
-        return Err(CmdError::input("--uavs must lie in [2, 1000] and --reps be at least 1"));
+    if args.uavs.iter().any(|&n| !(2..=1000).contains(&n)) || args.reps == 0 || args.per_process == 0 {
+        return Err(CmdError::input("--uavs must lie in [2, 1000], and --reps and --per-process be at least 1"));
     }
+    let hosted = args.per_process > 1;
+    let kp = args.per_process;
     let text = std::fs::read_to_string(&args.scenario)
         .map_err(|e| CmdError::input(format!("cannot read {}: {e}", args.scenario.display())))?;
     Scenario::from_toml_str(&text).map_err(|e| CmdError::input(format!("{}: {e}", args.scenario.display())))?;
@@ -62,10 +73,11 @@ pub fn run(args: Args) -> Result<(), CmdError> {
     let mut rows: Vec<(usize, &str, Vec<f64>)> = vec![];
     let mut tc: Vec<(usize, Vec<f64>)> = vec![];
     let mut lines = vec![];
+    let mut hosted_lines = vec![];
     let mut cis = vec![];
     for &n in &args.uavs {
         let mut per: Vec<(&str, Vec<Measured>)> = vec![];
-        for exchange in ["near", "all"] {
+        for exchange in ["near", "all", HOSTED].into_iter().filter(|e| hosted || *e != HOSTED) {
             let mut v = vec![];
             for rep in 0..args.reps {
                 let dir = args.out.join(format!("n{n}-{exchange}-{rep}"));
@@ -83,9 +95,15 @@ pub fn run(args: Args) -> Result<(), CmdError> {
         let watch = mean(&per[0].1.iter().map(|m| m.mean_watch).collect::<Vec<_>>());
         let k = (watch.round() as usize).clamp(1, n - 1);
         let mut floors: Vec<(&str, Vec<f64>)> = vec![("echo, scoped", vec![]), ("echo, all", vec![])];
+        let mut runs = vec![(k, 1), (0, 1)];
+        if hosted {
+            floors.push(("echo, scoped, hosted", vec![]));
+            runs.push((k, kp.min(n)));
+        }
         for rep in 0..args.reps {
-            for (f, scope) in floors.iter_mut().zip([k, 0]) {
-                let t = echo(&exe, n, scope).map_err(|e| CmdError { message: format!("echo {n}: {e:#}"), code: 1 })?;
+            for (f, &(scope, pp)) in floors.iter_mut().zip(&runs) {
+                let t =
+                    echo(&exe, n, scope, pp).map_err(|e| CmdError { message: format!("echo {n}: {e:#}"), code: 1 })?;
                 csv += &format!("{n},{},{rep},{t:.3},,,,\n", f.0.replace(", ", "-"));
                 f.1.push(t);
             }
@@ -113,6 +131,20 @@ pub fn run(args: Args) -> Result<(), CmdError> {
             "unresolved (the intervals overlap)"
         };
         cis.push(format!("{n} UAVs: scoped [{a:.1}, {b:.1}] against all-to-all [{c:.1}, {d:.1}] ticks/s: {verdict}"));
+        if hosted {
+            let h = tps(2);
+            let htc: Vec<f64> = per[2].1.iter().map(|m| m.t_c_cpu_ms).collect();
+            let (lo, hi) = mean_ci(&h);
+            hosted_lines.push(format!(
+                "| {n} | {} | [{lo:.1}, {hi:.1}] | {:.2} × | {} | {:.3} |",
+                span(&h),
+                median(&h) / median(&near),
+                span(&floors[2].1),
+                median(&htc)
+            ));
+            rows.push((n, "scoped, hosted", h));
+            rows.push((n, "echo, scoped, hosted", floors[2].1.clone()));
+        }
         rows.push((n, "scoped", near));
         rows.push((n, "all to all", all));
         rows.push((n, "echo, scoped", floors[0].1.clone()));
@@ -133,6 +165,14 @@ pub fn run(args: Args) -> Result<(), CmdError> {
         args.reps,
         args.out.join("scale.csv").display()
     );
+    if hosted {
+        println!("\nthe scoped runs again with {kp} UAVs a process (net.uavs_per_process = {kp}):");
+        println!("| UAVs | scoped, {kp} a process | 95 % CI | against one a process | echo scoped, {kp} a process | T_c CPU (ms) |");
+        println!("|---|---|---|---|---|---|");
+        for l in &hosted_lines {
+            println!("{l}");
+        }
+    }
     println!("95 % CIs of the mean ticks/s (Student's t over the runs):");
     for l in &cis {
         println!("  {l}");
@@ -154,20 +194,30 @@ pub fn run(args: Args) -> Result<(), CmdError> {
         );
     }
     if let Some(stem) = &args.figure {
-        let series = ["scoped", "all to all", "echo, scoped", "echo, all"]
-            .iter()
-            .enumerate()
-            .map(|(i, label)| {
+        // (label in rows, legend, colour, dashed): each floor dashed in its runs' colour.
+        let mut kinds = vec![
+            ("scoped", "scoped".to_string(), 0, false),
+            ("all to all", "all to all".to_string(), 1, false),
+            ("echo, scoped", "echo, scoped".to_string(), 0, true),
+            ("echo, all", "echo, all".to_string(), 1, true),
+        ];
+        if hosted {
+            kinds.push(("scoped, hosted", format!("scoped, {kp} a process"), 2, false));
+            kinds.push(("echo, scoped, hosted", format!("echo, scoped, {kp} a process"), 2, true));
+        }
+        let series = kinds
+            .into_iter()
+            .map(|(label, legend, colour, dashed)| {
                 let points = rows
                     .iter()
-                    .filter(|r| r.1 == *label)
+                    .filter(|r| r.1 == label)
                     .map(|r| {
                         let (lo, hi) = (min(&r.2), max(&r.2));
                         Point { x: r.0 as f64, y: median(&r.2), sd: (hi - lo) / 2.0 }
                     })
                     .collect();
-                let style = if i < 2 { Style::LineMarkers } else { Style::Dashed };
-                Series { color: Some(i % 2), ..Series::new(*label, style, points) }
+                let style = if dashed { Style::Dashed } else { Style::LineMarkers };
+                Series { color: Some(colour), ..Series::new(legend, style, points) }
             })
             .collect();
         let chart = Chart {
@@ -199,7 +249,11 @@ fn one_run(exe: &Path, args: &Args, n: usize, exchange: &str, rep: u64, dir: &Pa
     set(format!("uav.count={n}"));
     set(format!("seed={}", rep + 1));
     set(format!("max_ticks={}", args.max_ticks));
-    set(format!("net.state_scope=\"{exchange}\""));
+    let scope = if exchange == HOSTED { "near" } else { exchange };
+    set(format!("net.state_scope=\"{scope}\""));
+    if exchange == HOSTED {
+        set(format!("net.uavs_per_process={}", args.per_process.min(n)));
+    }
     if n > 9 {
         let side = 30.0 * (n as f64).sqrt();
         set(format!("uav.start={{ center = [0.0, 0.0], size = [{side:.1}, {side:.1}], min_separation = 15.0 }}"));
@@ -208,7 +262,7 @@ fn one_run(exe: &Path, args: &Args, n: usize, exchange: &str, rep: u64, dir: &Pa
     let o = c.output()?;
     anyhow::ensure!(o.status.success(), "decswarm run failed: {}", String::from_utf8_lossy(&o.stderr));
     let s: decswarm_proto::Summary = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json"))?)?;
-    let mean_watch = if exchange == "near" { mean_watch(dir)? } else { (n - 1) as f64 };
+    let mean_watch = if exchange == "all" { (n - 1) as f64 } else { mean_watch(dir)? };
     // The per-tick rows are what a scale run is about only for this table: drop the MCAP.
     let _ = std::fs::remove_file(dir.join("run.mcap"));
     Ok(Measured {
@@ -254,12 +308,14 @@ fn mean_watch(dir: &Path) -> anyhow::Result<f64> {
     Ok(if count == 0 { 0.0 } else { sum as f64 / count as f64 })
 }
 
-/// `decswarm echo --uavs N --scope K`: its ticks/s.
-fn echo(exe: &Path, n: usize, scope: usize) -> anyhow::Result<f64> {
-    // About 20 s of protocol at most: fewer ticks for the larger all-to-all floors.
-    let ticks = (30_000 / (n * if scope == 0 { n } else { scope + 1 })).clamp(40, 2000);
+/// `decswarm echo --uavs N --scope K --per-process P`: its ticks/s.
+fn echo(exe: &Path, n: usize, scope: usize, per_process: usize) -> anyhow::Result<f64> {
+    // About 20 s of protocol at most: fewer ticks for the larger all-to-all floors, more
+    // for the faster floors of several UAVs a process.
+    let ticks = (30_000 * per_process / (n * if scope == 0 { n } else { scope + 1 })).clamp(40, 2000);
     let o = Command::new(exe)
         .args(["echo", "--uavs", &n.to_string(), "--scope", &scope.to_string(), "--ticks", &ticks.to_string()])
+        .args(["--per-process", &per_process.to_string()])
         .output()?;
     anyhow::ensure!(o.status.success(), "decswarm echo failed: {}", String::from_utf8_lossy(&o.stderr));
     let out = String::from_utf8_lossy(&o.stdout);
