@@ -43,8 +43,10 @@ pub fn run(args: Args) -> Result<(), CmdError> {
     Ok(())
 }
 
-/// The messages of one channel: (log time in ns, JSON).
-type Messages = Vec<(u64, Value)>;
+/// The messages of one channel: (log time in ns, JSON text). Each is serialized where it is
+/// made: a `Value` tree costs several times its text, and a 300-UAV run's messages held as
+/// trees took 1.4 GB (session 17, `decswarm export` of 136 ticks: 1.4 GB peak RSS, 5.8 s).
+type Messages = Vec<(u64, String)>;
 
 /// Nanoseconds of tick k.
 pub(crate) fn at(k: u64, dt: f64) -> u64 {
@@ -94,11 +96,11 @@ pub fn export(run: &Path, out: &Path) -> Result<usize> {
                 let nbrs: Vec<u64> = cell(col("neighbours")).split(';').filter_map(|x| x.parse().ok()).collect();
                 let vals = ["x", "y", "v", "heading", "f", "phi", "goal_x", "goal_y"].map(f);
                 let m = uav_msg(k, id, num(cell(t)), vals, &nbrs);
-                per_tick.entry(k).or_default().push(m.clone());
                 if let (Some(gx), Some(gy)) = (m["goal_x"].as_f64(), m["goal_y"].as_f64()) {
                     goals.entry(k).or_default().push([gx, gy]);
                 }
-                topics.entry(format!("/uav/{i}/state")).or_default().push((at(k, dt), m));
+                topics.entry(format!("/uav/{i}/state")).or_default().push((at(k, dt), m.to_string()));
+                per_tick.entry(k).or_default().push(m);
             } else if let Some(j) = who.strip_prefix("target-") {
                 // target rows: x, y, then speed and heading in the v and heading columns
                 let f = |name: &str| num(cell(col(name)));
@@ -106,7 +108,7 @@ pub fn export(run: &Path, out: &Path) -> Result<usize> {
                 if let (Some(x), Some(y)) = (m["x"].as_f64(), m["y"].as_f64()) {
                     targets_at.entry(k).or_default().push([x, y]);
                 }
-                topics.entry(format!("/target/{j}/state")).or_default().push((at(k, dt), m));
+                topics.entry(format!("/target/{j}/state")).or_default().push((at(k, dt), m.to_string()));
             }
         }
     }
@@ -124,7 +126,7 @@ pub fn export(run: &Path, out: &Path) -> Result<usize> {
             if let (Some(x), Some(y)) = (v["x_hat"][0].as_f64(), v["x_hat"][1].as_f64()) {
                 sensors_at.entry(k).or_default().push((i, [x, y]));
             }
-            topics.entry(format!("/sensor/{i}/estimate")).or_default().push((at(k, dt), m));
+            topics.entry(format!("/sensor/{i}/estimate")).or_default().push((at(k, dt), m.to_string()));
         }
     }
     regular(&run.join("metrics.csv"))?;
@@ -132,13 +134,13 @@ pub fn export(run: &Path, out: &Path) -> Result<usize> {
     let tick_col = metrics.col("tick");
     for r in &metrics.rows {
         let Some(k) = tick_col.and_then(|c| r.get(c)).and_then(|v| v.parse::<u64>().ok()) else { continue };
-        topics.entry("/metrics".into()).or_default().push((at(k, dt), metrics_msg(&metrics.header, r)));
+        topics.entry("/metrics".into()).or_default().push((at(k, dt), metrics_msg(&metrics.header, r).to_string()));
     }
     if let Ok(text) = read(&run.join("events.jsonl")) {
         for l in text.lines().filter(|l| !l.is_empty()) {
             let Ok(v) = serde_json::from_str::<Value>(l) else { continue };
             let ns = v["tick"].as_u64().map_or(0, |k| at(k, dt));
-            topics.entry("/events".into()).or_default().push((ns, log_msg(ns, &v, l)));
+            topics.entry("/events".into()).or_default().push((ns, log_msg(ns, &v, l).to_string()));
         }
     }
     // The scene: one update per tick of the UAVs (or the sensors).
@@ -151,7 +153,8 @@ pub fn export(run: &Path, out: &Path) -> Result<usize> {
     };
     let mut trail: BTreeMap<u64, Vec<[f64; 2]>> = BTreeMap::new();
     for k in all_ticks {
-        let uavs = per_tick.get(&k).cloned().unwrap_or_default();
+        // Each tick's UAV messages are needed for its scene only.
+        let uavs = per_tick.remove(&k).unwrap_or_default();
         for u in &uavs {
             if let (Some(id), Some(x), Some(y)) = (u["id"].as_u64(), u["x"].as_f64(), u["y"].as_f64()) {
                 let tr = trail.entry(id).or_default();
@@ -173,7 +176,7 @@ pub fn export(run: &Path, out: &Path) -> Result<usize> {
             truth_at.get(&k),
             &trail,
         );
-        topics.entry("/scene".into()).or_default().push((at(k, dt), scene));
+        topics.entry("/scene".into()).or_default().push((at(k, dt), scene.to_string()));
     }
     write(out, &topics)
 }
@@ -373,7 +376,7 @@ fn write(out: &Path, topics: &BTreeMap<String, Messages>) -> Result<usize> {
         channels.push((cid, msgs));
     }
     // Merge by log time so that readers that stream in order see the run in order.
-    let mut all: Vec<(u64, u16, u32, &Value)> = vec![];
+    let mut all: Vec<(u64, u16, u32, &String)> = vec![];
     for (cid, msgs) in &channels {
         for (seq, (t, v)) in msgs.iter().enumerate() {
             all.push((*t, *cid, seq as u32, v));
@@ -382,7 +385,7 @@ fn write(out: &Path, topics: &BTreeMap<String, Messages>) -> Result<usize> {
     all.sort_by_key(|(t, c, s, _)| (*t, *c, *s));
     for (t, cid, seq, v) in &all {
         let header = mcap::records::MessageHeader { channel_id: *cid, sequence: *seq, log_time: *t, publish_time: *t };
-        w.write_to_known_channel(&header, v.to_string().as_bytes())?;
+        w.write_to_known_channel(&header, v.as_bytes())?;
     }
     w.finish()?;
     Ok(all.len())
