@@ -119,12 +119,11 @@ fn uavs_flown_several_a_process_fly_the_same_trajectories_and_die_with_their_pro
     let (seven, seven_ticks) = run_with(&dir, "seven", &hosted);
     assert!(one.summary().t_f_s.is_some(), "the swarm arrives");
     assert!(one_ticks == seven_ticks, "30 processes and 5 fly different trajectories");
-    let logs: Vec<String> = std::fs::read_dir(seven.out.join("logs"))
+    let mut logs: Vec<String> = std::fs::read_dir(seven.out.join("logs"))
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .filter(|f| f.starts_with("uav"))
         .collect();
-    let mut logs = logs;
     logs.sort();
     assert_eq!(logs, ["uavs-0-6.log", "uavs-14-20.log", "uavs-21-27.log", "uavs-28-29.log", "uavs-7-13.log"]);
     let s = seven.summary();
@@ -141,8 +140,7 @@ fn uavs_flown_several_a_process_fly_the_same_trajectories_and_die_with_their_pro
         d.sort();
         d
     };
-    let expected: Vec<(String, u64)> = (7..14).map(|i| (format!("uav-{i}"), 10)).collect();
-    let mut expected = expected;
+    let mut expected: Vec<(String, u64)> = (7..14).map(|i| (format!("uav-{i}"), 10)).collect();
     expected.sort();
     assert_eq!(deaths(&host_killed), expected, "the kill took uav-9's process");
     assert_eq!(deaths(&killed), expected);

@@ -310,9 +310,12 @@ impl Uav {
 /// (`main`'s hook), so every UAV it flies shows as a death.
 pub async fn run(args: AgentArgs) -> Result<()> {
     let j = Arc::new(start(&args).await?);
-    let ids = args.id..args.id + args.count.max(1);
     let n = j.sc.n_uavs();
-    anyhow::ensure!(ids.end <= n, "uav ids {ids:?} are out of range (the run has {n} UAVs)");
+    let end = args.id.checked_add(args.count.max(1)).filter(|&e| e <= n);
+    let Some(end) = end else {
+        anyhow::bail!("uav ids from {} ({} of them) are out of range (the run has {n} UAVs)", args.id, args.count)
+    };
+    let ids = args.id..end;
     let mut set = tokio::task::JoinSet::new();
     for me in ids {
         set.spawn(fly(j.clone(), me));

@@ -148,12 +148,11 @@ pub fn node(args: NodeArgs) -> Result<(), CmdError> {
             echo_world(&session, &args).await
         } else {
             // Each UAV's subscriptions and token, held until the process is stopped.
-            let mut held = vec![];
-            for me in args.id..args.id + args.count.max(1) {
-                held.push(echo_uav(&session, &args, me).await?);
+            let mut _held = vec![];
+            for me in args.id..args.id.saturating_add(args.count.max(1)).min(args.uavs) {
+                _held.push(echo_uav(&session, &args, me).await?);
             }
             std::future::pending::<()>().await;
-            drop(held);
             Ok(())
         }
     })
