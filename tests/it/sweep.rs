@@ -1,9 +1,9 @@
 //! `decswarm sweep` end to end: a 2 × 2 grid of real fusion runs, its results.csv, a PNG
 //! and an SVG figure, the report, and resuming.
 
-mod common;
 
-use common::*;
+
+use crate::common::*;
 
 #[test]
 fn a_small_sweep_runs_plots_reports_and_resumes() {
@@ -39,16 +39,12 @@ check = [{{ kind = "decreasing" }}]
     let o = out.to_str().unwrap();
     let (code, _, stderr) = decswarm(&["sweep", file.to_str().unwrap(), "--out", o, "--jobs", "2"]);
     assert_eq!(code, 0, "{stderr}");
-    let csv = std::fs::read_to_string(out.join("small/results.csv")).unwrap();
-    let lines: Vec<&str> = csv.lines().collect();
-    assert_eq!(lines.len(), 1 + 4, "2 values × 2 graphs: {csv}");
-    let header: Vec<&str> = lines[0].split(',').collect();
-    let col = |n: &str| header.iter().position(|h| *h == n).unwrap();
-    for l in &lines[1..] {
-        let f: Vec<&str> = l.split(',').collect();
-        assert!(f[col("fusion_error")].parse::<f64>().unwrap().is_finite(), "{l}");
-        assert_eq!(f[col("ticks")], "40");
-    }
+    let text = std::fs::read_to_string(out.join("small/results.csv")).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    let csv = Csv::parse(&text);
+    assert_eq!(csv.rows.len(), 4, "2 values × 2 graphs: {:?}", csv.rows);
+    assert!(csv.numbers("fusion_error").iter().all(|e| e.is_finite()), "{:?}", csv.rows);
+    assert!(csv.rows.iter().all(|f| f[csv.col("ticks")] == "40"), "{:?}", csv.rows);
     let png = std::fs::read(out.join("figures/small-pe.png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "a PNG");
     assert!(png.len() > 5_000, "a drawn PNG, not an empty one");
@@ -103,7 +99,7 @@ fn plot_draws_a_runs_figures_from_its_files() {
     let dir = tmpdir("plot");
     let sc = variant("tracking-multi.toml", &dir, &[("max_ticks", "30")]);
     let f = run(&sc, &dir.join("out"), std::time::Duration::from_secs(60));
-    assert_eq!(f.code, 0, "{}", f.stderr);
+    f.assert_ok();
     let (code, stdout, stderr) = decswarm(&["plot", f.out.to_str().unwrap()]);
     assert_eq!(code, 0, "{stderr}");
     for stem in ["trajectories", "pairwise", "tracking_err_m", "t_c_ms_mean"] {

@@ -10,12 +10,12 @@
 //! compact JSON in that order). `DECSWARM_GOLDEN_PRINT=1` prints the table for the current
 //! code instead of checking it.
 
-mod common;
+
 
 use std::path::Path;
 use std::time::Duration;
 
-use common::*;
+use crate::common::*;
 use sha2::{Digest, Sha256};
 
 /// The short run: long enough that every fusion phase and the first formation moves show.

@@ -2,13 +2,13 @@
 //! protocol by hand, as the Foxglove app does) connects to a realtime run while it flies,
 //! sees the channels advertised, subscribes to `/uav/0/state` and receives its messages.
 
-mod common;
+
 
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::*;
+use crate::common::*;
 use futures_util::{SinkExt, StreamExt};
 use serde_json::{json, Value};
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;

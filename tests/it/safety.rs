@@ -3,12 +3,12 @@
 //! minimum over each tick's straight segments), and every run arrives: random assignment
 //! onto each shape, 30 UAVs from a 160 m box, 30 % loss, three UAVs killed and one paused.
 
-mod common;
+
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use common::*;
+use crate::common::*;
 use decswarm_core::ids::EndReason;
 
 const T: Duration = Duration::from_secs(300);
@@ -42,7 +42,7 @@ fn random_slots_on_every_shape_stay_five_metres_apart() {
     let dir = tmpdir("safety-shapes");
     // without the layer the circle's random slots bring a pair closer than 5 m
     let off = run(&scenario(&dir, "circle-off", &[], "", false), &dir.join("circle-off"), T);
-    assert_eq!(off.code, 0, "{}", off.stderr);
+    off.assert_ok();
     let d_off = off.summary().min_pairwise_distance_m.unwrap();
     assert!(d_off < 5.0, "the case is not a test of the layer: {d_off} m without it");
     let shapes: [(&str, &[(&str, &str)]); 3] = [

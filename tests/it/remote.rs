@@ -2,12 +2,12 @@
 //! router, and closed runs (per-run credentials and access rules). Real processes and real
 //! Zenoh sessions on loopback.
 
-mod common;
+
 
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use common::*;
+use crate::common::*;
 
 const T: Duration = Duration::from_secs(120);
 
@@ -46,7 +46,7 @@ fn remote_agents_join_with_their_credentials_directly_and_through_a_host_router(
     let agents = [remote_uav(&run_id, 7, &endpoint, &out), remote_uav(&run_id, 8, &host, &out)];
     let f = wait(orch, &out, T);
     stop(router);
-    assert_eq!(f.code, 0, "{}", f.stderr);
+    f.assert_ok();
     let csv = std::fs::read_to_string(out.join("ticks.csv")).unwrap();
     assert_eq!(csv.lines().count(), 1 + 9 * 40, "nine UAVs, two of them remote");
     for mut a in agents {
@@ -109,7 +109,7 @@ fn a_run_works_through_an_external_router() {
     assert!(stderr.contains("--open"), "{stderr}");
     let f = wait(start_with(&sc, &out, &["--connect", &ep, "--open"]), &out, T);
     stop(router);
-    assert_eq!(f.code, 0, "{}", f.stderr);
+    f.assert_ok();
     assert!(f.stdout.contains(&format!("at {ep}")), "{}", f.stdout);
     assert_eq!(f.summary().ticks, 40);
 }

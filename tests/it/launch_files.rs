@@ -1,6 +1,6 @@
 //! Every scenario in launch/ parses and validates, and sets up.
 
-mod common;
+
 
 use decswarm_core::scenario::Scenario;
 
@@ -66,7 +66,7 @@ fn every_fusion_target_stays_in_the_sensor_field() {
 /// starts.
 #[test]
 fn set_edits_the_scenario_and_a_bad_one_is_named() {
-    use common::{decswarm, launch, tmpdir};
+    use crate::common::{decswarm, launch, tmpdir};
     let dir = tmpdir("set");
     let out = dir.join("run");
     let circle = launch("formation-circle.toml");

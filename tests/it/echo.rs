@@ -1,11 +1,11 @@
 //! `decswarm echo`, the tick protocol alone, on real processes: it runs with both ways of
 //! taking messages, prints its figure, leaves no process behind, and refuses bad input.
 
-mod common;
+
 
 use std::time::{Duration, Instant};
 
-use common::*;
+use crate::common::*;
 
 #[test]
 fn the_protocol_alone_runs_both_ways_and_cleans_up() {

@@ -2,12 +2,12 @@
 //! recomputed from `scenario.toml` and `tracking.jsonl` alone, and the tracking error is the
 //! mean over every (tracker, target) pair.
 
-mod common;
+
 
 use std::collections::BTreeMap;
 use std::time::Duration;
 
-use common::*;
+use crate::common::*;
 use decswarm_core::kalman::Estimate;
 use decswarm_core::scenario::Scenario;
 use decswarm_core::target::TargetModel;
@@ -42,11 +42,9 @@ fn error_is_the_mean_over_pairs(out: &std::path::Path, lines: &[Value]) {
         let (x, t) = (floats(&l["x_hat"]), floats(&l["truth"]));
         by_tick.entry(l["tick"].as_u64().unwrap()).or_default().push((x[0] - t[0]).hypot(x[1] - t[1]));
     }
-    let metrics = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
-    let header: Vec<&str> = metrics.lines().next().unwrap().split(',').collect();
-    let col = header.iter().position(|h| *h == "tracking_err_m").unwrap();
-    for row in metrics.lines().skip(1) {
-        let cells: Vec<&str> = row.split(',').collect();
+    let metrics = Csv::read(&out.join("metrics.csv"));
+    let col = metrics.col("tracking_err_m");
+    for cells in &metrics.rows {
         let tick: u64 = cells[0].parse().unwrap();
         let errs = &by_tick[&tick];
         let mean = errs.iter().sum::<f64>() / errs.len() as f64;
@@ -60,7 +58,7 @@ fn the_fusion_centre_filter_is_recomputed_from_the_files() {
     let dir = tmpdir("central-track");
     let sc = variant("tracking-multi-central.toml", &dir, &[("max_ticks", "12"), ("tracking.measure", "\"all\"")]);
     let f = run(&sc, &dir.join("out"), T);
-    assert_eq!(f.code, 0, "{}", f.stderr);
+    f.assert_ok();
     let sc = Scenario::from_toml_str(&std::fs::read_to_string(f.out.join("scenario.toml")).unwrap()).unwrap();
     let tr = &sc.tracking;
     let model = TargetModel::new(tr.target_model, sc.dt, tr.q);
@@ -104,7 +102,7 @@ fn per_uav_filters_of_every_target_are_each_scored() {
     let dir = tmpdir("per-uav-track");
     let sc = variant("tracking-multi.toml", &dir, &[("max_ticks", "8"), ("tracking.measure", "\"all\"")]);
     let f = run(&sc, &dir.join("out"), T);
-    assert_eq!(f.code, 0, "{}", f.stderr);
+    f.assert_ok();
     let lines = lines(&f.out);
     assert_eq!(lines.len(), 8 * 5 * 3, "one line per tick, UAV and target");
     for l in &lines {

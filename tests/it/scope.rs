@@ -3,13 +3,13 @@
 //! stays within the scoped range; no wait on a subscription declared late; and fewer
 //! deliveries.
 
-mod common;
+
 
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Duration;
 
-use common::*;
+use crate::common::*;
 use decswarm_core::scenario::{Scenario, StateScope};
 use decswarm_core::scope::Scope;
 use decswarm_core::UavState;

@@ -1,11 +1,11 @@
 //! The swarm as real processes over a real Zenoh router. Each test starts `decswarm run`.
 
-mod common;
+
 
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use common::*;
+use crate::common::*;
 use decswarm_core::scenario::ControlMode;
 
 const T: Duration = Duration::from_secs(120);
@@ -34,7 +34,7 @@ fn circle_formation_arrives_with_every_uav_its_own_process() {
         std::thread::sleep(Duration::from_millis(20));
     }
     let f = wait(child, &out, T);
-    assert_eq!(f.code, 0, "{}", f.stderr);
+    f.assert_ok();
     assert_eq!(most, 9, "nine separate UAV processes");
     let s = f.summary();
     assert_eq!(s.n_uavs, 9);
@@ -49,7 +49,7 @@ fn optimal_assignment_keeps_every_pair_five_metres_apart() {
     let dir = tmpdir("optimal");
     let sc = variant("formation-circle.toml", &dir, &[("assignment", "\"optimal\"")]);
     let f = run(&sc, &dir.join("out"), T);
-    assert_eq!(f.code, 0, "{}", f.stderr);
+    f.assert_ok();
     let s = f.summary();
     assert!(s.t_f_s.is_some(), "{s:?}");
     let d = s.min_pairwise_distance_m.unwrap();
@@ -61,7 +61,7 @@ fn centralized_twin_runs_to_the_end() {
     let dir = tmpdir("central");
     let sc = variant("formation-circle-central.toml", &dir, &[("max_ticks", "120")]);
     let f = run(&sc, &dir.join("out"), T);
-    assert_eq!(f.code, 0, "{}", f.stderr);
+    f.assert_ok();
     let s = f.summary();
     assert_eq!(s.control, ControlMode::Centralized);
     let ticks = s.ticks;
@@ -76,8 +76,8 @@ fn concurrent_lockstep_runs_with_one_seed_are_byte_identical() {
     let (oa, ob) = (dir.join("a"), dir.join("b"));
     let (a, b) = (start(&sc, &oa), start(&sc, &ob));
     let (fa, fb) = (wait(a, &oa, T), wait(b, &ob, T));
-    assert_eq!(fa.code, 0, "{}", fa.stderr);
-    assert_eq!(fb.code, 0, "{}", fb.stderr);
+    fa.assert_ok();
+    fb.assert_ok();
     let ta = std::fs::read(oa.join("ticks.csv")).unwrap();
     let tb = std::fs::read(ob.join("ticks.csv")).unwrap();
     assert_eq!(fa.summary().ticks, 80);
@@ -157,12 +157,12 @@ fn tracking_and_fusion_give_finite_errors() {
     let dir = tmpdir("missions");
     let tr = variant("tracking-multi.toml", &dir, &[("max_ticks", "40")]);
     let f = run(&tr, &dir.join("tr"), T);
-    assert_eq!(f.code, 0, "{}", f.stderr);
+    f.assert_ok();
     let e = f.summary().tracking_error_m.unwrap();
     assert!(e.is_finite() && e > 0.0, "tracking error {e}");
     let fu = variant("fusion-bayesian.toml", &dir, &[("max_ticks", "60")]);
     let f = run(&fu, &dir.join("fu"), T);
-    assert_eq!(f.code, 0, "{}", f.stderr);
+    f.assert_ok();
     let s = f.summary();
     assert!(s.fusion_error.unwrap().is_finite());
     assert!(s.nees.unwrap().is_finite());
@@ -207,7 +207,7 @@ fn a_sensor_filter_can_be_recomputed_from_the_logged_files() {
     let dir = tmpdir("recompute");
     let sc = variant("fusion-consensus.toml", &dir, &[("max_ticks", "6"), ("m", "3")]);
     let f = run(&sc, &dir.join("out"), T);
-    assert_eq!(f.code, 0, "{}", f.stderr);
+    f.assert_ok();
     // Everything comes from the run's own output, not from the launch file.
     let resolved = Scenario::from_toml_str(&std::fs::read_to_string(f.out.join("scenario.toml")).unwrap()).unwrap();
     assert_eq!(resolved.fusion.positions.len(), 10, "sensor positions are in the resolved scenario");

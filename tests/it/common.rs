@@ -13,11 +13,69 @@ pub fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_decswarm")
 }
 
-pub fn tmpdir(tag: &str) -> PathBuf {
+/// A test's own directory under the system's temp dir, removed when it goes out of scope.
+/// A failing test keeps it, and says where, so that its run can be read.
+pub struct TempDir(PathBuf);
+
+impl std::ops::Deref for TempDir {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<Path> for TempDir {
+    fn as_ref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            eprintln!("kept {} for the failing test", self.0.display());
+        } else {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+pub fn tmpdir(tag: &str) -> TempDir {
     let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos();
     let d = std::env::temp_dir().join(format!("decswarm-test-{tag}-{}-{nanos}", std::process::id()));
     std::fs::create_dir_all(&d).unwrap();
-    d
+    TempDir(d)
+}
+
+/// A CSV file read whole: its header and its rows, every cell a string.
+pub struct Csv {
+    pub header: Vec<String>,
+    pub rows: Vec<Vec<String>>,
+}
+
+impl Csv {
+    pub fn read(path: &Path) -> Csv {
+        let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        Csv::parse(&text)
+    }
+
+    pub fn parse(text: &str) -> Csv {
+        let mut lines = text.lines();
+        let split = |l: &str| l.split(',').map(str::to_string).collect::<Vec<_>>();
+        let header = lines.next().map(split).unwrap_or_default();
+        Csv { header, rows: lines.map(split).collect() }
+    }
+
+    /// The index of a column, which must exist.
+    pub fn col(&self, name: &str) -> usize {
+        self.header.iter().position(|h| h == name).unwrap_or_else(|| panic!("no column {name} in {:?}", self.header))
+    }
+
+    /// A column's cells parsed as numbers (an empty cell is NaN).
+    pub fn numbers(&self, name: &str) -> Vec<f64> {
+        let c = self.col(name);
+        self.rows.iter().map(|r| r[c].parse().unwrap_or(f64::NAN)).collect()
+    }
 }
 
 pub fn launch(name: &str) -> PathBuf {
@@ -51,6 +109,19 @@ pub struct Finished {
 }
 
 impl Finished {
+    /// Asserts the run exited with `code`, showing its stderr if not.
+    #[track_caller]
+    pub fn assert_code(&self, code: i32) -> &Self {
+        assert_eq!(self.code, code, "exit status {}, expected {code}: {}", self.code, self.stderr);
+        self
+    }
+
+    /// Asserts the run exited 0.
+    #[track_caller]
+    pub fn assert_ok(&self) -> &Self {
+        self.assert_code(0)
+    }
+
     pub fn summary(&self) -> Summary {
         let s = std::fs::read_to_string(self.out.join("summary.json"))
             .unwrap_or_else(|e| panic!("no summary ({e}): {}", self.stderr));

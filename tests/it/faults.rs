@@ -2,25 +2,23 @@
 //! enforced by the receivers' link filters, and a hostile flood. Real processes, real
 //! Zenoh, real signals.
 
-mod common;
+
 
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use common::*;
+use crate::common::*;
 use decswarm_core::ids::EndReason;
 
 const T: Duration = Duration::from_secs(120);
 
 /// ticks.csv rows as (tick, agent, neighbours).
 fn neighbour_rows(out: &std::path::Path) -> Vec<(u64, String, Vec<String>)> {
-    let csv = std::fs::read_to_string(out.join("ticks.csv")).unwrap();
-    let mut lines = csv.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = header.iter().position(|h| *h == "neighbours").expect("a neighbours column");
-    lines
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
+    let csv = Csv::read(&out.join("ticks.csv"));
+    let col = csv.col("neighbours");
+    csv.rows
+        .iter()
+        .map(|f| {
             let n = f[col].split(';').filter(|s| !s.is_empty()).map(|s| format!("uav-{s}")).collect();
             (f[0].parse().unwrap(), f[2].to_string(), n)
         })
@@ -32,7 +30,7 @@ fn link_down_between_mutual_nearest_neighbours_makes_each_pick_another() {
     let dir = tmpdir("linkdown");
     let base = variant("formation-circle.toml", &dir, &[("max_ticks", "25")]);
     let f = run(&base, &dir.join("base"), T);
-    assert_eq!(f.code, 0, "{}", f.stderr);
+    f.assert_ok();
     let rows = neighbour_rows(&f.out);
     let at = |k: u64, a: &str| rows.iter().find(|r| r.0 == k && r.1 == a).map(|r| r.2.clone()).unwrap_or_default();
     let (a, b) = (0..9)
@@ -45,7 +43,7 @@ fn link_down_between_mutual_nearest_neighbours_makes_each_pick_another() {
     let faults = format!("\n[[faults]]\nat_tick = 20\nkind = \"link_down\"\nlink = [\"{a}\", \"{b}\"]\n");
     let sc = with_faults("formation-circle.toml", &dir, &[("max_ticks", "60")], &faults);
     let g = run(&sc, &dir.join("cut"), T);
-    assert_eq!(g.code, 0, "{}", g.stderr);
+    g.assert_ok();
     let cut = neighbour_rows(&g.out);
     // Up to the fault the runs agree; from it on neither hears the other.
     assert_eq!(
@@ -73,14 +71,14 @@ fn thirty_percent_loss_on_every_link_completes_formation_and_fusion() {
     let loss = "\n[[faults]]\nat_tick = 0\nkind = \"loss\"\np = 0.3\n";
     let sc = with_faults("formation-circle.toml", &dir, &[], loss);
     let f = run(&sc, &dir.join("formation"), T);
-    assert_eq!(f.code, 0, "{}", f.stderr);
+    f.assert_ok();
     let s = f.summary();
     assert!([EndReason::Arrived, EndReason::MaxTicks].contains(&s.end_reason), "{s:?}");
     assert!(s.ticks > 0);
     eprintln!("30% loss: t_f {:?} s, min pair {:?} m", s.t_f_s, s.min_pairwise_distance_m);
     let sc = with_faults("fusion-consensus.toml", &dir, &[], loss);
     let f = run(&sc, &dir.join("fusion"), T);
-    assert_eq!(f.code, 0, "{}", f.stderr);
+    f.assert_ok();
     let s = f.summary();
     let e = s.fusion_error.expect("a fusion error");
     assert!(e.is_finite(), "{s:?}");
@@ -91,7 +89,7 @@ fn a_flood_of_bad_messages_crashes_nothing_and_changes_no_row() {
     let dir = tmpdir("flood");
     let sc = variant("formation-circle.toml", &dir, &[("max_ticks", "600"), ("formation.stop_on_arrival", "false")]);
     let clean = run(&sc, &dir.join("clean"), T);
-    assert_eq!(clean.code, 0, "{}", clean.stderr);
+    clean.assert_ok();
     let out = dir.join("flooded");
     let mut child = start(&sc, &out);
     let (run_id, endpoint) = run_id_and_endpoint(&first_line(&mut child));
@@ -106,7 +104,7 @@ fn a_flood_of_bad_messages_crashes_nothing_and_changes_no_row() {
     let f = wait(child, &out, T);
     let _ = flood.kill();
     let fo = flood.wait_with_output().unwrap();
-    assert_eq!(f.code, 0, "{}", f.stderr);
+    f.assert_ok();
     let s = f.summary();
     assert!(s.decode_errors > 0, "the flood reached the run: {s:?} / {}", String::from_utf8_lossy(&fo.stderr));
     let events = std::fs::read_to_string(out.join("events.jsonl")).unwrap();
@@ -155,7 +153,7 @@ fn inject_kills_a_uav_of_a_realtime_run_from_another_process() {
     assert_eq!(code, 2);
     assert!(stderr.contains("uav-01"), "{stderr}");
     let f = wait(child, &out, T);
-    assert_eq!(f.code, 0, "{}", f.stderr);
+    f.assert_ok();
     let s = f.summary();
     let deaths = &s.deaths;
     assert_eq!(deaths.len(), 1, "{s:?}");
@@ -173,13 +171,13 @@ fn two_runs_at_once_are_unaffected_by_each_others_faults() {
     let faults = "\n[[faults]]\nat_tick = 5\nkind = \"loss\"\np = 0.3\n\n[[faults]]\nat_tick = 10\nkind = \"kill\"\ntarget = \"uav-1\"\n\n[[faults]]\nat_tick = 12\nkind = \"link_down\"\nlink = [\"uav-2\", \"uav-3\"]\n";
     let broken = with_faults("formation-circle.toml", &dir, &[("max_ticks", "150"), ("seed", "1")], faults);
     let solo = run(&clean, &dir.join("solo"), T);
-    assert_eq!(solo.code, 0, "{}", solo.stderr);
+    solo.assert_ok();
     let a = start(&broken, &dir.join("broken"));
     let b = start(&clean, &dir.join("clean"));
     let fa = wait(a, &dir.join("broken"), T);
     let fb = wait(b, &dir.join("clean"), T);
-    assert_eq!(fa.code, 0, "{}", fa.stderr);
-    assert_eq!(fb.code, 0, "{}", fb.stderr);
+    fa.assert_ok();
+    fb.assert_ok();
     assert_eq!(fa.summary().deaths.len(), 1);
     assert!(fb.summary().deaths.is_empty());
     let x = std::fs::read(solo.out.join("ticks.csv")).unwrap();
@@ -196,7 +194,7 @@ fn killing_three_of_nine_is_detected_in_the_tick_and_the_survivors_arrive() {
         .collect();
     let sc = with_faults("formation-circle.toml", &dir, &[("assignment", "\"optimal\"")], &faults);
     let f = run(&sc, &dir.join("out"), T);
-    assert_eq!(f.code, 0, "{}", f.stderr);
+    f.assert_ok();
     let s = f.summary();
     let deaths = &s.deaths;
     assert_eq!(deaths.len(), 3, "{s:?}");
@@ -227,7 +225,7 @@ fn a_kill_decides_its_tick_alike_in_every_repetition() {
     let mut first: Option<Vec<u8>> = None;
     for rep in 0..4 {
         let f = run(&sc, &dir.join(format!("out{rep}")), T);
-        assert_eq!(f.code, 0, "{}", f.stderr);
+        f.assert_ok();
         assert_eq!(f.summary().deaths.len(), 1);
         let ticks = std::fs::read(f.out.join("ticks.csv")).unwrap();
         match &first {
@@ -243,7 +241,7 @@ fn pause_then_resume_counts_deadline_misses_and_completes() {
     let faults = "\n[[faults]]\nat_tick = 10\nkind = \"pause\"\ntarget = \"uav-2\"\n\n[[faults]]\nat_tick = 30\nkind = \"resume\"\ntarget = \"uav-2\"\n";
     let sc = with_faults("formation-circle.toml", &dir, &[("step_deadline_ms", "100.0"), ("max_ticks", "150")], faults);
     let f = run(&sc, &dir.join("out"), T);
-    assert_eq!(f.code, 0, "{}", f.stderr);
+    f.assert_ok();
     let s = f.summary();
     let misses = s.deadline_misses;
     assert!(misses >= 19, "a paused UAV misses its deadline every paused tick: {misses}");
@@ -286,13 +284,13 @@ fn an_insider_cannot_stop_end_or_steer_a_closed_run_and_its_forgeries_change_no_
     let dir = tmpdir("steer");
     let sc = variant("tracking-single.toml", &dir, &[("max_ticks", "60")]);
     let clean = run(&sc, &dir.join("clean"), T);
-    assert_eq!(clean.code, 0, "{}", clean.stderr);
+    clean.assert_ok();
     // The forger holds uav-4's own credentials: it stops the run on `ctl`, ends it with a
     // Done on the world's key, forges the other UAVs' controls and states and phantom
     // tokens (all dropped at the router by the run's rules), and sends NaN and wrong-size
     // messages on uav-4's own keys (dropped and counted by the receivers).
     let f = steered_run(&sc, &dir.join("forged"), &[], Some("uav-4"));
-    assert_eq!(f.code, 0, "{}", f.stderr);
+    f.assert_ok();
     let s = f.summary();
     assert!(s.decode_errors > 0, "the forgeries on its own keys reached the run: {s:?}");
     assert!(s.deaths.is_empty(), "no phantom death, nothing crashed: {s:?}");
@@ -343,7 +341,7 @@ fn a_panic_in_a_receive_callback_is_a_death_not_a_deaf_process() {
         .spawn()
         .unwrap();
     let f = wait(child, &out, T);
-    assert_eq!(f.code, 0, "{}", f.stderr);
+    f.assert_ok();
     let s = f.summary();
     let dead: Vec<String> = s.deaths.iter().map(|d| format!("{}@{}", d.id, d.tick)).collect();
     assert_eq!(dead, ["uav-3@10"], "the panic is seen as a death in its tick: {s:?}");

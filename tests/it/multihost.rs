@@ -13,13 +13,13 @@
 //! installs them and sets CI=true. Without them the test prints that it was skipped and
 //! why; with CI=true it fails instead.
 
-mod common;
+
 
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::*;
+use crate::common::*;
 
 /// A's address towards B is 10.77.1.1, B is 10.77.1.2; towards C 10.77.2.1, C is 10.77.2.2.
 /// The addresses live only inside this test's namespaces, so concurrent runs do not clash;
@@ -293,7 +293,7 @@ fn a_formation_across_three_hosts_completes_and_survives_cutting_one_off() {
     // A local run, for the shape of summary.json.
     let local_sc = variant("formation-circle.toml", &dir, &[("max_ticks", "30")]);
     let local = run(&local_sc, &dir.join("local"), Duration::from_secs(60));
-    assert_eq!(local.code, 0, "{}", local.stderr);
+    local.assert_ok();
 
     // Run 1: 9 UAVs on three hosts, to the formation.
     let sc = variant("formation-circle.toml", &dir, &[]);
@@ -301,7 +301,7 @@ fn a_formation_across_three_hosts_completes_and_survives_cutting_one_off() {
     let orch = orchestrator(&h, &sc, &out, "spread1", &zcfg);
     let mut agents = remote_uavs(&h, "spread1", &zcfg, &out, &dir);
     let f = wait(orch, &out, Duration::from_secs(120));
-    assert_eq!(f.code, 0, "{}", f.stderr);
+    f.assert_ok();
     assert!(f.stdout.contains(&format!("at tls/0.0.0.0:{}", port())), "the run listens on TLS only: {}", f.stdout);
     let s = f.summary();
     assert!(s.t_f_s.is_some(), "the spread swarm arrives: {s:?}");
@@ -322,7 +322,7 @@ fn a_formation_across_three_hosts_completes_and_survives_cutting_one_off() {
     h.cut_off(2);
     let cut_at = std::fs::read_to_string(out.join("ticks.csv")).unwrap().lines().count() / 9;
     let f = wait(orch, &out, Duration::from_secs(180));
-    assert_eq!(f.code, 0, "{}", f.stderr);
+    f.assert_ok();
     let s = f.summary();
     let mut dead: Vec<String> = s.deaths.iter().map(|d| d.id.to_string()).collect();
     dead.sort();
@@ -437,7 +437,7 @@ fn a_hundred_uavs_across_three_hosts_each_with_its_router_survive_cutting_one_of
     h.cut_off(2);
     let cut_at = std::fs::read_to_string(out.join("ticks.csv")).unwrap().lines().count() / N;
     let f = wait(orch, &out, Duration::from_secs(240));
-    assert_eq!(f.code, 0, "{}", f.stderr);
+    f.assert_ok();
     let s = f.summary();
     let mut dead: Vec<String> = s.deaths.iter().map(|d| d.id.to_string()).collect();
     dead.sort();

@@ -1,12 +1,12 @@
 //! `run.mcap`, which every run writes and `decswarm export` rewrites from a run's files:
 //! read back with the mcap crate's reader, it holds the run's own values.
 
-mod common;
+
 
 use std::collections::BTreeMap;
 use std::time::Duration;
 
-use common::*;
+use crate::common::*;
 use serde_json::Value;
 
 const T: Duration = Duration::from_secs(120);
@@ -29,7 +29,7 @@ fn messages(path: &std::path::Path) -> BTreeMap<String, Vec<(u64, Value)>> {
 fn a_formation_run_exports_its_ticks_and_a_scene_per_tick_the_same_bytes_every_time() {
     let dir = tmpdir("export");
     let f = run(&variant("formation-circle.toml", &dir, &[("max_ticks", "30")]), &dir.join("out"), T);
-    assert_eq!(f.code, 0, "{}", f.stderr);
+    f.assert_ok();
     let mcap = f.out.join("run.mcap");
     let topics = messages(&mcap);
     let ticks = std::fs::read_to_string(f.out.join("ticks.csv")).unwrap();
@@ -71,7 +71,7 @@ fn a_formation_run_exports_its_ticks_and_a_scene_per_tick_the_same_bytes_every_t
 fn a_fusion_run_exports_each_sensor_estimate_as_fusion_jsonl_has_it() {
     let dir = tmpdir("export-fusion");
     let f = run(&variant("fusion-consensus.toml", &dir, &[("max_ticks", "12")]), &dir.join("out"), T);
-    assert_eq!(f.code, 0, "{}", f.stderr);
+    f.assert_ok();
     let topics = messages(&f.out.join("run.mcap"));
     let lines = std::fs::read_to_string(f.out.join("fusion.jsonl")).unwrap();
     let mut n = 0;
