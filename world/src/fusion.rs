@@ -17,7 +17,7 @@ use crate::sample_gauss2;
 
 /// Whether tick k is a sensing tick: ticks [0, M) sense, [M, 2M) communicate, and so on.
 pub fn sensing(k: u64, m: usize) -> bool {
-    (k / m as u64) % 2 == 0
+    (k / m as u64).is_multiple_of(2)
 }
 
 /// What one scored tick gives.

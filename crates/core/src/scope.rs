@@ -41,7 +41,7 @@
 //! of tick k is in (or i is dead), so UAV j's state of tick k + 1, put after j's navigation
 //! of tick k + 1, reaches a router that already routes it to i. With routers on several
 //! hosts the same chain holds while the routers form a tree (each logged in to one other,
-//! as the README's star of host routers is): the declaration travels the one path from i's
+//! as the user guide's star of host routers is): the declaration travels the one path from i's
 //! router to j's, and on each link of it ahead of i's control or of the world's navigation
 //! for j, whichever comes that way behind it. A lockstep deadline miss (i's control
 //! not in within `step_deadline_ms`) breaks the chain for that UAV, as does the realtime
@@ -593,7 +593,7 @@ mod tests {
                 let salt: u64 = rng.random();
                 let faulty = round % 2 == 1;
                 let hears = move |i: usize, j: usize, t: u64| {
-                    !faulty || (salt ^ (i as u64 * 7919) ^ (j as u64 * 104_729) ^ (t * 31)) % 5 != 0
+                    !faulty || !(salt ^ (i as u64 * 7919) ^ (j as u64 * 104_729) ^ (t * 31)).is_multiple_of(5)
                 };
                 let tick = rng.random_range(0..5);
                 assert_eq!(
