@@ -511,7 +511,7 @@ fn first_watch(sc: &Scenario, scope: &Scope, me: usize) -> Vec<usize> {
     }
     let (mut now, mut soon) = (LinkFilter::new(AgentId::uav(me), sc.seed), LinkFilter::new(AgentId::uav(me), sc.seed));
     for f in sc.faults.iter().filter(|f| f.at_tick <= scope.lead) {
-        if let Some(cmd) = LinkCmd::of(&f.action()) {
+        if let Some(cmd) = LinkCmd::of(&f.fault) {
             if f.at_tick == 0 {
                 now.apply(&cmd);
             }

@@ -19,6 +19,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use decswarm_core::scenario::{Mission, Scenario};
+use decswarm_proto::{Event, Level};
 use serde_json::{json, Value};
 
 use super::figures::Csv;
@@ -138,9 +139,10 @@ pub fn export(run: &Path, out: &Path) -> Result<usize> {
     }
     if let Ok(text) = read(&run.join("events.jsonl")) {
         for l in text.lines().filter(|l| !l.is_empty()) {
-            let Ok(v) = serde_json::from_str::<Value>(l) else { continue };
-            let ns = v["tick"].as_u64().map_or(0, |k| at(k, dt));
-            topics.entry("/events".into()).or_default().push((ns, log_msg(ns, &v, l).to_string()));
+            // A line that is not an event (a foreign or truncated file) is left out.
+            let Ok(ev) = serde_json::from_str::<Event>(l) else { continue };
+            let ns = ev.tick().map_or(0, |k| at(k, dt));
+            topics.entry("/events".into()).or_default().push((ns, log_msg(ns, &ev, l).to_string()));
         }
     }
     // The scene: one update per tick of the UAVs (or the sensors).
@@ -209,14 +211,14 @@ pub(crate) fn metrics_msg<S: AsRef<str>>(header: &[String], row: &[S]) -> Value 
     Value::Object(header.iter().zip(row).map(|(h, v)| (h.clone(), num(v.as_ref()))).collect())
 }
 
-/// An `/events` message: one events.jsonl line `line` (parsed: `v`) as a `foxglove.Log`.
-pub(crate) fn log_msg(ns: u64, v: &Value, line: &str) -> Value {
-    let level = match v["event"].as_str() {
-        Some("death" | "deadline_miss" | "safety" | "join_failed") => 3, // WARNING
-        Some("failed" | "write_error") => 4,                             // ERROR
-        _ => 2,                                                          // INFO
+/// An `/events` message: one events.jsonl line `line` (parsed: `ev`) as a `foxglove.Log`.
+pub(crate) fn log_msg(ns: u64, ev: &Event, line: &str) -> Value {
+    // foxglove.Log's levels: 2 INFO, 3 WARNING.
+    let level = match ev.level() {
+        Level::Info => 2,
+        Level::Warning => 3,
     };
-    let name = v["event"].as_str().unwrap_or("event").to_string();
+    let name = ev.name();
     json!({
         "timestamp": {"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000},
         "level": level, "message": line, "name": name, "file": "events.jsonl", "line": 0,

@@ -56,7 +56,7 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<(), CmdError> {
-    decswarm_net::seconds("--seconds", args.seconds).map_err(CmdError::input)?;
+    decswarm_net::seconds("--seconds", args.seconds).map_err(|e| CmdError::input(e.to_string()))?;
     if args.net.connect.is_empty() && args.net.zenoh_config.is_empty() {
         return Err(CmdError::input("give the run's endpoint with --connect (decswarm run prints it)"));
     }

@@ -10,7 +10,8 @@
 
 use std::time::Duration;
 
-use decswarm_core::ids::{AgentId, FaultKind, FaultParam, FaultScope};
+use decswarm_core::fault::Fault;
+use decswarm_core::ids::AgentId;
 use decswarm_net::ConnectArgs;
 use decswarm_proto::{decode, encode, InjectReply, InjectRequest, Keys};
 
@@ -58,28 +59,47 @@ pub fn run(args: Args) -> Result<(), CmdError> {
     }
 }
 
+/// The fault the command line asks for, read by the fault's own serde form: one agent is
+/// its `target`, two are its `link`. So the kinds, and the fields each takes, are the
+/// [`Fault`] enum's and no list here.
 fn request(a: &Args) -> Result<InjectRequest, String> {
-    let kind: FaultKind = a.kind.parse()?;
     let agents: Vec<AgentId> = a.agents.iter().map(|s| s.parse()).collect::<Result<_, _>>()?;
-    let n = agents.len();
-    let (target, link) = match (kind.scope(), agents.as_slice()) {
-        (FaultScope::Agent, &[t]) => (Some(t), None),
-        (FaultScope::Agent, _) => return Err(format!("{kind} takes one agent, e.g. `uav-3`; got {n}")),
-        (FaultScope::Link | FaultScope::LinkOrAll, &[x, y]) => (None, Some([x, y])),
-        (FaultScope::LinkOrAll, &[]) => (None, None),
-        (FaultScope::Link, _) => {
-            return Err(format!("{kind} takes the two ends of a link, e.g. `uav-1 uav-2`; got {n} agents"))
-        }
-        (FaultScope::LinkOrAll, _) => {
-            return Err(format!("{kind} takes no agent (every link) or two (one link); got {n}"))
-        }
-    };
-    match kind.param() {
-        Some(FaultParam::P) if a.p.is_none() => return Err(format!("{kind} needs --p, the loss probability")),
-        Some(FaultParam::Ms) if a.ms.is_none() => return Err(format!("{kind} needs --ms, the delay in ms")),
-        Some(FaultParam::P | FaultParam::Ms) | None => {}
+    let mut table = serde_json::Map::new();
+    table.insert("kind".into(), a.kind.clone().into());
+    match agents.as_slice() {
+        [] => {}
+        [t] => drop(table.insert("target".into(), t.to_string().into())),
+        [x, y] => drop(table.insert("link".into(), serde_json::json!([x, y]))),
+        more => return Err(format!("{} takes at most two agents (the ends of a link); got {}", a.kind, more.len())),
     }
-    Ok(InjectRequest { kind, target, link, p: a.p, ms: a.ms })
+    if let Some(p) = a.p {
+        table.insert("p".into(), p.into());
+    }
+    if let Some(ms) = a.ms {
+        table.insert("ms".into(), ms.into());
+    }
+    serde_json::from_value::<Fault>(table.into()).map(InjectRequest).map_err(|e| format!("{}: {}", a.kind, says(&e)))
+}
+
+/// serde's word on a fault, as this command line spells the fields.
+fn says(e: &serde_json::Error) -> String {
+    let m = e.to_string();
+    // (field, what a missing one needs, what an extra one is)
+    let fields = [
+        ("target", "one agent, e.g. `uav-3`", "single agent"),
+        ("link", "the two ends of a link, e.g. `uav-1 uav-2`", "link"),
+        ("p", "--p, the loss probability", "--p"),
+        ("ms", "--ms, the delay in ms", "--ms"),
+    ];
+    for (f, needs, extra) in fields {
+        if m.starts_with(&format!("missing field `{f}`")) {
+            return format!("needs {needs}");
+        }
+        if m.starts_with(&format!("unknown field `{f}`")) {
+            return format!("takes no {extra} ({m})");
+        }
+    }
+    m
 }
 
 async fn ask(a: &Args, req: &InjectRequest) -> Result<InjectReply, CmdError> {
@@ -89,8 +109,9 @@ async fn ask(a: &Args, req: &InjectRequest) -> Result<InjectReply, CmdError> {
         .await
         .map_err(|e| CmdError::input(format!("cannot reach {endpoint}: {e}; {CLOSED}")))?;
     let keys = Keys::new(&a.run);
-    let timeout =
-        decswarm_net::seconds("--timeout", a.timeout).map_err(CmdError::input)?.max(Duration::from_millis(100));
+    let timeout = decswarm_net::seconds("--timeout", a.timeout)
+        .map_err(|e| CmdError::input(e.to_string()))?
+        .max(Duration::from_millis(100));
     let replies = session
         .get(keys.inject())
         .payload(encode(req))

@@ -162,7 +162,11 @@ fn to_problem(inst: Instance) -> Result<(NboProblem, SolverOptions), String> {
         uavs: inst.uavs.iter().map(|u| UavState { x: u.x, y: u.y, v: u.v, heading: u.heading }).collect(),
         objective: Objective::Formation { goals: inst.uavs.iter().map(|u| u.goal).collect() },
     };
-    problem.validate().map_err(|e| e.replace("`v_", "`params.v_").replace("`horizon", "`params.horizon"))?;
+    problem.validate().map_err(|e| {
+        // The kinematics' and weights' keys are under `params` in the input.
+        let whole = ["uavs", "goals", "tracks"].iter().any(|k| e.key.starts_with(k));
+        if whole { e } else { e.under("params") }.to_string()
+    })?;
     let opts = SolverOptions {
         max_iterations: p.max_iterations.max(1),
         tolerance: p.tolerance,

@@ -1,8 +1,6 @@
 //! `decswarm echo`, the tick protocol alone, on real processes: it runs with both ways of
 //! taking messages, prints its figure, leaves no process behind, and refuses bad input.
 
-
-
 use std::time::{Duration, Instant};
 
 use crate::common::*;

@@ -1,8 +1,6 @@
 //! `run.mcap`, which every run writes and `decswarm export` rewrites from a run's files:
 //! read back with the mcap crate's reader, it holds the run's own values.
 
-
-
 use std::collections::BTreeMap;
 use std::time::Duration;
 

@@ -2,8 +2,6 @@
 //! enforced by the receivers' link filters, and a hostile flood. Real processes, real
 //! Zenoh, real signals.
 
-
-
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
@@ -152,6 +150,22 @@ fn inject_kills_a_uav_of_a_realtime_run_from_another_process() {
     let (code, _, stderr) = decswarm(&["inject", "kill", "uav-01", "--run", &run_id, "--connect", &endpoint]);
     assert_eq!(code, 2);
     assert!(stderr.contains("uav-01"), "{stderr}");
+    // Refused by the fault's own form before anything is sent: the run sees none of these.
+    for (args, says) in [
+        (&["explode", "uav-1"][..], "link_down"),
+        (&["kill"][..], "needs one agent"),
+        (&["link_down", "uav-1"][..], "takes no single agent"),
+        (&["kill", "uav-1", "--p", "0.5"][..], "takes no --p"),
+        (&["loss"][..], "--p"),
+        (&["delay", "uav-1", "uav-2"][..], "--ms"),
+    ] {
+        let mut v = vec!["inject"];
+        v.extend(args);
+        v.extend(["--run", &run_id, "--connect", &endpoint]);
+        let (code, _, stderr) = decswarm(&v);
+        assert_eq!(code, 2, "{args:?}: {stderr}");
+        assert!(stderr.contains(says) && stderr.trim_end().lines().count() == 1, "{args:?}: {stderr}");
+    }
     let f = wait(child, &out, T);
     f.assert_ok();
     let s = f.summary();

@@ -2,8 +2,6 @@
 //! protocol by hand, as the Foxglove app does) connects to a realtime run while it flies,
 //! sees the channels advertised, subscribes to `/uav/0/state` and receives its messages.
 
-
-
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};

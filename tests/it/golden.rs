@@ -10,8 +10,6 @@
 //! compact JSON in that order). `DECSWARM_GOLDEN_PRINT=1` prints the table for the current
 //! code instead of checking it.
 
-
-
 use std::path::Path;
 use std::time::Duration;
 

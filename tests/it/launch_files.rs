@@ -1,7 +1,5 @@
 //! Every scenario in launch/ parses and validates, and sets up.
 
-
-
 use decswarm_core::scenario::Scenario;
 
 #[test]

@@ -13,8 +13,6 @@
 //! installs them and sets CI=true. Without them the test prints that it was skipped and
 //! why; with CI=true it fails instead.
 
-
-
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};

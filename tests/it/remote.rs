@@ -2,8 +2,6 @@
 //! router, and closed runs (per-run credentials and access rules). Real processes and real
 //! Zenoh sessions on loopback.
 
-
-
 use std::process::{Command, Stdio};
 use std::time::Duration;
 

@@ -3,8 +3,6 @@
 //! minimum over each tick's straight segments), and every run arrives: random assignment
 //! onto each shape, 30 UAVs from a 160 m box, 30 % loss, three UAVs killed and one paused.
 
-
-
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 

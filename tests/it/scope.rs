@@ -3,8 +3,6 @@
 //! stays within the scoped range; no wait on a subscription declared late; and fewer
 //! deliveries.
 
-
-
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Duration;

@@ -1,7 +1,5 @@
 //! The swarm as real processes over a real Zenoh router. Each test starts `decswarm run`.
 
-
-
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -132,7 +130,13 @@ fn bad_scenarios_exit_2_naming_the_key_and_start_nothing() {
         ("clock = \"realtime\"\nspeed = 1e-30\n", "speed"),
         ("[formation]\ncenter = [1e200, 0.0]\nassignment = \"optimal\"\n", "formation.center"),
         ("mission = \"fusion\"\n[fusion]\nsensors = 1000\ngraph = { kind = \"gnp\", pe = 1e-9 }\n", "fusion.graph"),
+        // A section of another mission, and a fault with a field its kind does not take.
+        ("[uav]\ncount = 9\n[fusion]\nsensors = 4\n", "`fusion` is a section of fusion scenarios"),
+        ("mission = \"fusion\"\n[fusion]\nsensors = 4\n[formation]\nradius = 3.0\n", "`formation`"),
+        ("[[faults]]\nat_tick = 1\nkind = \"kill\"\ntarget = \"uav-1\"\nms = 5\n", "`ms`"),
     ];
+    // Where the line is known, the sentence names it: the file's line 1 is `name`.
+    let lines = [(0, 2), (1, 3), (2, 3), (3, 3), (9, 4), (10, 5)];
     for (i, (text, key)) in cases.iter().enumerate() {
         let started = Instant::now();
         let p = dir.join(format!("bad{i}.toml"));
@@ -142,6 +146,9 @@ fn bad_scenarios_exit_2_naming_the_key_and_start_nothing() {
         assert_eq!(o.status.code(), Some(2), "{text}: {err}");
         assert_eq!(err.trim_end().lines().count(), 1, "one sentence: {err}");
         assert!(err.contains(key) && err.contains(&p.display().to_string()), "{err} names {key} and the file");
+        if let Some((_, line)) = lines.iter().find(|(case, _)| *case == i) {
+            assert!(err.contains(&format!(": line {line}: ")), "{err} names line {line}");
+        }
         assert!(o.stdout.is_empty(), "no run was started");
         assert!(processes_with(&format!("bad{i}")).is_empty());
         assert!(

@@ -1,8 +1,6 @@
 //! `decswarm sweep` end to end: a 2 × 2 grid of real fusion runs, its results.csv, a PNG
 //! and an SVG figure, the report, and resuming.
 
-
-
 use crate::common::*;
 
 #[test]

@@ -2,8 +2,6 @@
 //! recomputed from `scenario.toml` and `tracking.jsonl` alone, and the tracking error is the
 //! mean over every (tracker, target) pair.
 
-
-
 use std::collections::BTreeMap;
 use std::time::Duration;
 

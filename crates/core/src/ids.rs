@@ -102,106 +102,6 @@ impl<'de> Deserialize<'de> for AgentId {
     }
 }
 
-/// A fault kind, as `[[faults]] kind`, `decswarm inject KIND` and the orchestrator know it.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum FaultKind {
-    /// SIGKILL to the agent's process group.
-    Kill,
-    /// SIGSTOP.
-    Pause,
-    /// SIGCONT.
-    Resume,
-    /// A symmetric link cut.
-    LinkDown,
-    /// The cut healed.
-    LinkUp,
-    /// Loss with probability `p`, on one link or every link.
-    Loss,
-    /// Every message on one link held `ms` milliseconds.
-    Delay,
-}
-
-/// What a fault acts on.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum FaultScope {
-    /// One agent (`target`).
-    Agent,
-    /// One link (`link`).
-    Link,
-    /// One link, or every link when none is given.
-    LinkOrAll,
-}
-
-/// A fault's number: `p`, a loss probability in [0, 1], or `ms`, a delay of 0 ms or more.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum FaultParam {
-    P,
-    Ms,
-}
-
-impl FaultKind {
-    pub const ALL: [FaultKind; 7] = [
-        FaultKind::Kill,
-        FaultKind::Pause,
-        FaultKind::Resume,
-        FaultKind::LinkDown,
-        FaultKind::LinkUp,
-        FaultKind::Loss,
-        FaultKind::Delay,
-    ];
-
-    pub fn as_str(self) -> &'static str {
-        match self {
-            FaultKind::Kill => "kill",
-            FaultKind::Pause => "pause",
-            FaultKind::Resume => "resume",
-            FaultKind::LinkDown => "link_down",
-            FaultKind::LinkUp => "link_up",
-            FaultKind::Loss => "loss",
-            FaultKind::Delay => "delay",
-        }
-    }
-
-    pub fn scope(self) -> FaultScope {
-        match self {
-            FaultKind::Kill | FaultKind::Pause | FaultKind::Resume => FaultScope::Agent,
-            FaultKind::LinkDown | FaultKind::LinkUp | FaultKind::Delay => FaultScope::Link,
-            FaultKind::Loss => FaultScope::LinkOrAll,
-        }
-    }
-
-    /// The number the fault needs besides its agent or link.
-    pub fn param(self) -> Option<FaultParam> {
-        match self {
-            FaultKind::Loss => Some(FaultParam::P),
-            FaultKind::Delay => Some(FaultParam::Ms),
-            FaultKind::Kill | FaultKind::Pause | FaultKind::Resume | FaultKind::LinkDown | FaultKind::LinkUp => None,
-        }
-    }
-
-    /// "kill, pause, …, delay": for error messages.
-    pub fn list() -> String {
-        FaultKind::ALL.map(FaultKind::as_str).join(", ")
-    }
-}
-
-impl fmt::Display for FaultKind {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
-
-impl FromStr for FaultKind {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        FaultKind::ALL
-            .into_iter()
-            .find(|k| k.as_str() == s)
-            .ok_or_else(|| format!("unknown fault kind `{s}`; expected one of {}", FaultKind::list()))
-    }
-}
-
 /// Why a run ended (`summary.json`'s `end_reason`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum EndReason {
@@ -246,13 +146,7 @@ mod tests {
     }
 
     #[test]
-    fn fault_kinds_round_trip() {
-        for k in FaultKind::ALL {
-            assert_eq!(k.as_str().parse::<FaultKind>(), Ok(k));
-            let t: toml::Value = toml::Value::try_from(k).unwrap();
-            assert_eq!(t.as_str(), Some(k.as_str()), "serde name is the display name");
-        }
-        assert!("explode".parse::<FaultKind>().unwrap_err().contains("link_down"));
+    fn end_reasons_serialize_as_summary_json_spells_them() {
         assert_eq!(serde_json::json!(EndReason::WorldDied), "world died");
     }
 }

@@ -13,6 +13,7 @@
 //! `max(V, v_turn_min)`. Position uses the speed and heading *before* the update
 //! (explicit Euler, as the thesis writes it).
 
+use crate::error::FieldError;
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
@@ -71,7 +72,7 @@ impl Default for UavParams {
 
 impl UavParams {
     /// Checks the values a model needs to be well defined; names the offending field.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), FieldError> {
         let fields = [
             ("dt", self.dt),
             ("g", self.g),
@@ -83,26 +84,29 @@ impl UavParams {
         ];
         for (k, v) in fields {
             if !v.is_finite() {
-                return Err(format!("`{k}` must be a finite number"));
+                return Err(FieldError::new(k, "must be a finite number"));
             }
         }
         if self.dt <= 0.0 {
-            return Err("`dt` must be positive".into());
+            return Err(FieldError::new("dt", "must be positive"));
         }
         if self.v_min < 0.0 {
-            return Err("`v_min` must be at least 0".into());
+            return Err(FieldError::new("v_min", "must be at least 0"));
         }
         if self.v_max < self.v_min {
-            return Err(format!("`v_max` ({}) must be at least `v_min` ({})", self.v_max, self.v_min));
+            return Err(FieldError::new(
+                "v_max",
+                format!("({}) must be at least `v_min` ({})", self.v_max, self.v_min),
+            ));
         }
         if self.v_turn_min <= 0.0 {
-            return Err("`v_turn_min` must be positive (it guards the division by V)".into());
+            return Err(FieldError::new("v_turn_min", "must be positive (it guards the division by V)"));
         }
         if self.f_max < 0.0 {
-            return Err("`f_max` must be at least 0".into());
+            return Err(FieldError::new("f_max", "must be at least 0"));
         }
         if !(0.0..std::f64::consts::FRAC_PI_2).contains(&self.phi_max) {
-            return Err("`phi_max` must lie in [0, π/2)".into());
+            return Err(FieldError::new("phi_max", "must lie in [0, π/2)"));
         }
         Ok(())
     }

@@ -10,13 +10,17 @@
 //! - [`sensor`]: range- and bearing-dependent measurement noise R.
 //! - [`kalman`]: Kalman filter in covariance and information form.
 //! - [`formation`]: formation shapes and goal assignment (random, bottleneck-optimal).
-//! - [`ids`]: agent names, roles, fault kinds and end reasons, typed.
+//! - [`ids`]: agent names, roles and end reasons, typed.
+//! - [`error`]: typed errors of the scenario and its values.
+//! - [`fault`]: the faults a run can be given, typed, and their checks.
 //! - [`graph`]: seeded sensor-graph generators (thesis configurations I, II, III).
 //! - [`fusion`]: fusion rules as pure functions of own and neighbour estimates.
 //! - [`fusion_node`]: one sensor's filter and exchange, as a pure state machine.
 //! - [`nbo`]: the NBO cost, its analytic gradient and the PANOC solver.
 //! - [`scope`]: which neighbours' states a UAV must hear (neighbour-scoped exchange).
 
+pub mod error;
+pub mod fault;
 pub mod formation;
 pub mod fusion;
 pub mod fusion_node;

@@ -42,6 +42,7 @@
 //! ticks (braking together, say) has its noise margin eroded once per tick; that case is
 //! not covered, and the tests measure it.
 
+use crate::error::FieldError;
 use serde::{Deserialize, Serialize};
 
 use crate::kinematics::{step, Control, ProcessNoise, UavParams, UavState};
@@ -85,12 +86,12 @@ impl SafetySection {
         self.min_separation > 0.0
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), FieldError> {
         if !self.min_separation.is_finite() || !(0.0..=1000.0).contains(&self.min_separation) {
-            return Err("`safety.min_separation` must lie in [0, 1000] metres".into());
+            return Err(FieldError::new("safety.min_separation", "must lie in [0, 1000] metres"));
         }
         if !self.noise_sigmas.is_finite() || !(0.5..=10.0).contains(&self.noise_sigmas) {
-            return Err("`safety.noise_sigmas` must lie in [0.5, 10]".into());
+            return Err(FieldError::new("safety.noise_sigmas", "must lie in [0.5, 10]"));
         }
         Ok(())
     }

@@ -9,10 +9,12 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::error::{FieldError, ScenarioError};
+use crate::fault::{Fault, ScheduledFault};
 use crate::formation::{assign, Assignment, Shape, ShapeKind};
 use crate::fusion::FusionRule;
 use crate::graph::{self, Graph};
-use crate::ids::{AgentId, FaultKind, FaultParam, FaultScope};
+use crate::ids::AgentId;
 use crate::kinematics::{ProcessNoise, UavParams, UavState};
 use crate::nbo::NboWeights;
 use crate::safety::SafetySection;
@@ -25,6 +27,29 @@ pub enum Mission {
     Formation,
     Tracking,
     Fusion,
+}
+
+impl Mission {
+    pub const ALL: [Mission; 3] = [Mission::Formation, Mission::Tracking, Mission::Fusion];
+
+    /// The name `mission = "…"` gives it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Mission::Formation => "formation",
+            Mission::Tracking => "tracking",
+            Mission::Fusion => "fusion",
+        }
+    }
+
+    /// The scenario sections that belong to this mission; any other mission's section in
+    /// its file is an error.
+    pub fn sections(self) -> &'static [&'static str] {
+        match self {
+            Mission::Formation => &["uav", "formation", "nbo", "safety", "net"],
+            Mission::Tracking => &["uav", "tracking", "nbo", "safety", "net"],
+            Mission::Fusion => &["fusion"],
+        }
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -340,42 +365,6 @@ impl Default for FusionSection {
     }
 }
 
-/// The longest link delay a fault may set: a minute.
-pub const MAX_DELAY_MS: f64 = 60_000.0;
-
-/// One `[[faults]]` entry: a [`FaultAction`] due at the start of tick `at_tick`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Fault {
-    pub at_tick: u64,
-    pub kind: FaultKind,
-    #[serde(default)]
-    pub target: Option<AgentId>,
-    #[serde(default)]
-    pub link: Option<[AgentId; 2]>,
-    #[serde(default)]
-    pub p: Option<f64>,
-    #[serde(default)]
-    pub ms: Option<f64>,
-}
-
-impl Fault {
-    pub fn action(&self) -> FaultAction {
-        FaultAction { kind: self.kind, target: self.target, link: self.link, p: self.p, ms: self.ms }
-    }
-}
-
-/// A fault to apply now: what a `[[faults]]` entry or `decswarm inject` asks for. The
-/// fields a kind does not use are None; [`Scenario::check_fault`] says which it needs.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct FaultAction {
-    pub kind: FaultKind,
-    pub target: Option<AgentId>,
-    pub link: Option<[AgentId; 2]>,
-    pub p: Option<f64>,
-    pub ms: Option<f64>,
-}
-
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Scenario {
@@ -399,7 +388,7 @@ pub struct Scenario {
     pub safety: SafetySection,
     /// How the UAVs exchange their states.
     pub net: NetSection,
-    pub faults: Vec<Fault>,
+    pub faults: Vec<ScheduledFault>,
 }
 
 /// `[net]`: the state exchange, and how many UAVs a process flies.
@@ -411,7 +400,7 @@ pub struct NetSection {
     /// default). Above 1, consecutive UAVs share one process and one zenoh session, each
     /// still its own agent with its own keys, token and decisions: the same trajectories in
     /// lockstep, for a fraction of the per-process cost (kernel wake-ups and the router's
-    /// links; see README's scaling section). A kill or pause of one of them takes the
+    /// links; see docs/performance.md, "Scaling"). A kill or pause of one of them takes the
     /// whole process, so its co-hosted UAVs with it. UAVs that join from another host
     /// (`--remote`) are one a process whatever this says.
     pub uavs_per_process: usize,
@@ -459,11 +448,11 @@ impl Default for Scenario {
     }
 }
 
-fn pos(k: &str, v: f64) -> Result<(), String> {
+fn pos(k: &str, v: f64) -> Result<(), FieldError> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(format!("`{k}` must be a positive number, found {v}"))
+        Err(FieldError::new(k, format!("must be a positive number, found {v}")))
     }
 }
 
@@ -472,30 +461,30 @@ fn pos(k: &str, v: f64) -> Result<(), String> {
 pub const MAX_COORD_M: f64 = 1e6;
 
 /// A number within [lo, hi] (NaN is not).
-fn within(k: &str, v: f64, lo: f64, hi: f64) -> Result<(), String> {
+fn within(k: &str, v: f64, lo: f64, hi: f64) -> Result<(), FieldError> {
     if (lo..=hi).contains(&v) {
         Ok(())
     } else {
-        Err(format!("`{k}` must lie in [{lo}, {hi}], found {v}"))
+        Err(FieldError::new(k, format!("must lie in [{lo}, {hi}], found {v}")))
     }
 }
 
 /// A point with finite coordinates within ±MAX_COORD_M.
-fn point(k: &str, p: [f64; 2]) -> Result<(), String> {
+fn point(k: &str, p: [f64; 2]) -> Result<(), FieldError> {
     within(&format!("{k}[0]"), p[0], -MAX_COORD_M, MAX_COORD_M)?;
     within(&format!("{k}[1]"), p[1], -MAX_COORD_M, MAX_COORD_M)
 }
 
-fn nonneg(k: &str, v: f64) -> Result<(), String> {
+fn nonneg(k: &str, v: f64) -> Result<(), FieldError> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
     } else {
-        Err(format!("`{k}` must be a number ≥ 0, found {v}"))
+        Err(FieldError::new(k, format!("must be a number ≥ 0, found {v}")))
     }
 }
 
 impl FormationSection {
-    fn validate(&self) -> Result<(), String> {
+    fn validate(&self) -> Result<(), FieldError> {
         point("formation.center", self.center)?;
         within("formation.radius", self.radius, 0.0, MAX_COORD_M)?;
         point("formation.size", self.size)?;
@@ -511,9 +500,9 @@ impl FormationSection {
 }
 
 impl TrackingSection {
-    fn validate(&self, uavs: usize) -> Result<(), String> {
+    fn validate(&self, uavs: usize) -> Result<(), FieldError> {
         if self.targets == 0 || self.targets > uavs {
-            return Err("`tracking.targets` must be between 1 and `uav.count`".into());
+            return Err(FieldError::new("tracking.targets", "must be between 1 and `uav.count`"));
         }
         nonneg("tracking.q", self.q)?;
         within("tracking.target_speed", self.target_speed, 0.0, 1e3)?;
@@ -525,16 +514,16 @@ impl TrackingSection {
 }
 
 impl FusionSection {
-    fn validate(&self) -> Result<(), String> {
+    fn validate(&self) -> Result<(), FieldError> {
         let f = self;
         if f.sensors < 2 || f.sensors > 1000 {
-            return Err("`fusion.sensors` must be between 2 and 1000".into());
+            return Err(FieldError::new("fusion.sensors", "must be between 2 and 1000"));
         }
         if f.m == 0 {
-            return Err("`fusion.m` must be at least 1".into());
+            return Err(FieldError::new("fusion.m", "must be at least 1"));
         }
         if !(0.0..=1.0).contains(&f.alpha) {
-            return Err(format!("`fusion.alpha` must lie in [0, 1], found {}", f.alpha));
+            return Err(FieldError::new("fusion.alpha", format!("must lie in [0, 1], found {}", f.alpha)));
         }
         nonneg("fusion.q", f.q)?;
         nonneg("fusion.truth_q", f.truth_q)?;
@@ -554,34 +543,37 @@ impl FusionSection {
             point(&format!("fusion.positions[{i}]"), *p)?;
         }
         if !f.positions.is_empty() && f.positions.len() != f.sensors {
-            return Err(format!("`fusion.positions` lists {} positions for {} sensors", f.positions.len(), f.sensors));
+            return Err(FieldError::new(
+                "fusion.positions",
+                format!("lists {} positions for {} sensors", f.positions.len(), f.sensors),
+            ));
         }
         f.graph.validate(f.sensors)
     }
 }
 
 impl GraphSection {
-    fn validate(&self, sensors: usize) -> Result<(), String> {
+    fn validate(&self, sensors: usize) -> Result<(), FieldError> {
         match self.kind {
             GraphKind::Regular => {
                 if self.degree == 0 || self.degree >= sensors || (self.degree * sensors) % 2 == 1 {
-                    return Err(format!(
-                        "`fusion.graph.degree` = {} admits no regular graph on {sensors} sensors",
-                        self.degree
+                    return Err(FieldError::new(
+                        "fusion.graph.degree",
+                        format!("= {} admits no regular graph on {sensors} sensors", self.degree),
                     ));
                 }
             }
             GraphKind::Gnp => {
                 if !(self.pe > 0.0 && self.pe <= 1.0) {
-                    return Err(format!("`fusion.graph.pe` must lie in (0, 1], found {}", self.pe));
+                    return Err(FieldError::new("fusion.graph.pe", format!("must lie in (0, 1], found {}", self.pe)));
                 }
             }
             GraphKind::Gnm => {
                 let hi = sensors * (sensors - 1) / 2;
                 if self.edges + 1 < sensors || self.edges > hi {
-                    return Err(format!(
-                        "`fusion.graph.edges` must lie in [{}, {hi}] for a connected graph",
-                        sensors - 1
+                    return Err(FieldError::new(
+                        "fusion.graph.edges",
+                        format!("must lie in [{}, {hi}] for a connected graph", sensors - 1),
                     ));
                 }
             }
@@ -600,10 +592,17 @@ pub struct Setup {
 }
 
 impl Scenario {
-    /// Parses TOML; an error names the key (and line) but not the file, which the caller adds.
-    pub fn from_toml_str(text: &str) -> Result<Scenario, String> {
+    /// Parses TOML and validates it. An error names the line and the dotted key, but not
+    /// the file, which the caller adds ([`ScenarioError::in_file`]). A section of another
+    /// mission (`[fusion]` in a formation scenario) is an error, not ignored.
+    pub fn from_toml_str(text: &str) -> Result<Scenario, ScenarioError> {
+        let doc = toml_edit::ImDocument::parse(text).map_err(|e| syntax_error(text, &e))?;
+        foreign_sections(text, &doc)?;
         let s: Scenario = toml::from_str(text).map_err(|e| describe_toml_error(text, &e))?;
-        s.validate()?;
+        s.validate().map_err(|e| {
+            let line = line_of_key(text, &doc, &e.key);
+            ScenarioError { line, ..ScenarioError::from(e) }
+        })?;
         Ok(s)
     }
 
@@ -636,8 +635,15 @@ impl Scenario {
         }
     }
 
+    /// The scenario as TOML, with only its own mission's sections.
     pub fn to_toml(&self) -> String {
-        toml::to_string(self).unwrap_or_default()
+        let Ok(toml::Value::Table(mut t)) = toml::Value::try_from(self) else { return String::new() };
+        for section in Mission::ALL.iter().flat_map(|m| m.sections()) {
+            if !self.mission.sections().contains(section) {
+                t.remove(*section);
+            }
+        }
+        toml::to_string(&t).unwrap_or_default()
     }
 
     /// The kinematics with the scenario's dt.
@@ -659,9 +665,9 @@ impl Scenario {
         }
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), FieldError> {
         if self.name.is_empty() || self.name.contains(['/', '*', '?', '#', '$']) {
-            return Err("`name` must be non-empty and free of / * ? # $".into());
+            return Err(FieldError::new("name", "must be non-empty and free of / * ? # $"));
         }
         pos("dt", self.dt)?;
         within("dt", self.dt, 0.0, 60.0)?;
@@ -669,11 +675,9 @@ impl Scenario {
         pos("step_deadline_ms", self.step_deadline_ms)?;
         within("step_deadline_ms", self.step_deadline_ms, 0.0, 3.6e6)?;
         if self.max_ticks == 0 || self.max_ticks > 100_000_000 {
-            return Err(format!("`max_ticks` must lie in [1, 100000000], found {}", self.max_ticks));
+            return Err(FieldError::new("max_ticks", format!("must lie in [1, 100000000], found {}", self.max_ticks)));
         }
-        self.kinematics()
-            .validate()
-            .map_err(|e| e.replace('`', "`uav.kinematics.").replace("`uav.kinematics. ", "` "))?;
+        self.kinematics().validate().map_err(|e| e.under("uav.kinematics"))?;
         let n = &self.uav.noise;
         for (k, v) in [("speed", n.speed), ("heading", n.heading), ("x", n.x), ("y", n.y)] {
             nonneg(&format!("uav.noise.{k}"), v)?;
@@ -687,29 +691,33 @@ impl Scenario {
                 self.validate_uavs()?;
                 self.tracking.validate(self.uav.count)?;
                 if self.tracking.fusion == Some(TrackFusion::Central) && self.control == ControlMode::Decentralized {
-                    return Err("`tracking.fusion` = \"central\" needs `control` = \"centralized\": decentralized \
-                                UAVs have no fusion centre"
-                        .into());
+                    return Err(FieldError::new(
+                        "tracking.fusion",
+                        "= \"central\" needs `control` = \"centralized\": decentralized UAVs have no fusion centre",
+                    ));
                 }
             }
             Mission::Fusion => self.fusion.validate()?,
         }
         for (i, f) in self.faults.iter().enumerate() {
-            self.check_fault(&f.action()).map_err(|e| format!("`faults[{i}].{e}"))?;
+            self.check_fault(&f.fault).map_err(|e| e.under(&format!("faults[{i}]")))?;
         }
         Ok(())
     }
 
     /// The UAV missions' `[uav]` and `[nbo]`.
-    fn validate_uavs(&self) -> Result<(), String> {
+    fn validate_uavs(&self) -> Result<(), FieldError> {
         if self.uav.count == 0 {
-            return Err("`uav.count` must be at least 1".into());
+            return Err(FieldError::new("uav.count", "must be at least 1"));
         }
         if self.uav.count > 1000 {
-            return Err("`uav.count` must be at most 1000".into());
+            return Err(FieldError::new("uav.count", "must be at most 1000"));
         }
         if !(1..=1000).contains(&self.net.uavs_per_process) {
-            return Err(format!("`net.uavs_per_process` must lie in [1, 1000], found {}", self.net.uavs_per_process));
+            return Err(FieldError::new(
+                "net.uavs_per_process",
+                format!("must lie in [1, 1000], found {}", self.net.uavs_per_process),
+            ));
         }
         let st = &self.uav.start;
         point("uav.start.center", st.center)?;
@@ -720,15 +728,18 @@ impl Scenario {
         nonneg("uav.start.speed", st.speed)?;
         within("uav.start.heading", st.heading, -1e3, 1e3)?;
         let w = self.nbo.weights();
-        w.validate().map_err(|e| e.replace('`', "`nbo.").replace("`nbo. ", "` "))?;
+        w.validate().map_err(|e| e.under("nbo"))?;
         if let Neighbourhood::Radius(r) = self.nbo.neighbourhood_radius {
             pos("nbo.neighbourhood_radius", r)?;
         }
         if self.nbo.max_iterations == 0 || self.nbo.max_iterations > 1_000_000 {
-            return Err(format!("`nbo.max_iterations` must lie in [1, 1000000], found {}", self.nbo.max_iterations));
+            return Err(FieldError::new(
+                "nbo.max_iterations",
+                format!("must lie in [1, 1000000], found {}", self.nbo.max_iterations),
+            ));
         }
         if self.nbo.horizon > 100 {
-            return Err(format!("`nbo.horizon` must be at most 100, found {}", self.nbo.horizon));
+            return Err(FieldError::new("nbo.horizon", format!("must be at most 100, found {}", self.nbo.horizon)));
         }
         pos("nbo.tolerance", self.nbo.tolerance)?;
         self.safety.validate()
@@ -758,63 +769,13 @@ impl Scenario {
         self.control == ControlMode::Centralized && self.mission != Mission::Fusion
     }
 
-    /// Checks one fault against this run. The error starts with the offending field's name
-    /// and a backtick (`target`, `link`, …), so a caller can prefix where the fault came from.
-    pub fn check_fault(&self, f: &FaultAction) -> Result<(), String> {
-        let kind = f.kind;
-        let agents = self.agents();
-        let known = |field: &str, n: AgentId| -> Result<(), String> {
-            if agents.contains(&n) {
-                Ok(())
-            } else {
-                Err(format!(
-                    "{field}` names \"{n}\", which is not an agent of this run (uav-0 … uav-{}{})",
-                    self.n_uavs().saturating_sub(1),
-                    if self.n_sensors() > 0 {
-                        format!(", sensor-0 … sensor-{}", self.n_sensors() - 1)
-                    } else {
-                        String::new()
-                    }
-                ))
-            }
-        };
-        match (kind.scope(), f.target, f.link) {
-            (FaultScope::Agent, Some(t), _) => known("target", t)?,
-            (FaultScope::Agent, None, _) => {
-                return Err(format!("target` is missing; a {kind} fault names its agent, e.g. target = \"uav-3\""))
-            }
-            (FaultScope::Link | FaultScope::LinkOrAll, _, Some([a, b])) => {
-                known("link", a)?;
-                known("link", b)?;
-                if a == b {
-                    return Err(format!("link` joins \"{a}\" to itself"));
-                }
-            }
-            (FaultScope::LinkOrAll, _, None) => {}
-            (FaultScope::Link, _, None) => {
-                return Err(format!(
-                    "link` is missing; a {kind} fault names two agents, e.g. link = [\"uav-1\", \"uav-2\"]"
-                ))
-            }
-        }
-        match kind.param() {
-            Some(FaultParam::P) => match f.p {
-                Some(p) if (0.0..=1.0).contains(&p) => {}
-                Some(p) => return Err(format!("p` is {p}; expected a probability in [0, 1]")),
-                None => return Err(format!("p` is missing; a {kind} fault gives its probability, e.g. p = 0.3")),
-            },
-            Some(FaultParam::Ms) => match f.ms {
-                Some(ms) if (0.0..=MAX_DELAY_MS).contains(&ms) => {}
-                Some(ms) => return Err(format!("ms` is {ms}; expected a delay from 0 to {MAX_DELAY_MS} ms")),
-                None => return Err(format!("ms` is missing; a {kind} fault gives its delay, e.g. ms = 50")),
-            },
-            None => {}
-        }
-        Ok(())
+    /// Checks one fault's values against this run's agents.
+    pub fn check_fault(&self, f: &Fault) -> Result<(), FieldError> {
+        f.check(&self.agents())
     }
 
     /// Start states, goals, target assignment and sensor graph, all from the seed.
-    pub fn setup(&self) -> Result<Setup, String> {
+    pub fn setup(&self) -> Result<Setup, FieldError> {
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
         let n = self.n_uavs();
         let starts = self.start_states(&mut rng);
@@ -840,7 +801,7 @@ impl Scenario {
                     GraphKind::Gnp => graph::gnp(f.sensors, f.graph.pe, &mut grng),
                     GraphKind::Gnm => graph::gnm_connected(f.sensors, f.graph.edges, &mut grng),
                 }
-                .map_err(|e| format!("`fusion.graph`: {e}"))?
+                .map_err(|e| FieldError::new("fusion.graph", format!("cannot be drawn: {e}")))?
             }
             _ => Graph::empty(0),
         };
@@ -884,22 +845,101 @@ impl Scenario {
     }
 }
 
-/// Turns a toml error into one sentence: the line, the key on it, and the message.
-fn describe_toml_error(text: &str, e: &toml::de::Error) -> String {
-    let msg = e.message().trim().trim_end_matches('.').replace('\n', " ");
-    match e.span() {
-        Some(span) => {
-            let line_no = text[..span.start.min(text.len())].matches('\n').count() + 1;
-            let line = text.lines().nth(line_no - 1).unwrap_or("");
-            let key = line.split('=').next().unwrap_or("").trim();
-            if line.contains('=') && !key.is_empty() {
-                format!("line {line_no}: key `{key}`: {msg}")
-            } else {
-                format!("line {line_no}: {msg}")
+/// A toml error as a [`ScenarioError`]: the line, the key on it, and the message.
+fn describe_toml_error(text: &str, e: &toml::de::Error) -> ScenarioError {
+    located(text, e.span(), e.message())
+}
+
+/// A TOML syntax error, the same way.
+fn syntax_error(text: &str, e: &toml_edit::TomlError) -> ScenarioError {
+    located(text, e.span(), e.message())
+}
+
+fn located(text: &str, span: Option<std::ops::Range<usize>>, message: &str) -> ScenarioError {
+    let reason = message.trim().trim_end_matches('.').replace('\n', " ");
+    let Some(span) = span else { return ScenarioError::new(reason) };
+    let line_no = line_at(text, span.start);
+    let line = text.lines().nth(line_no - 1).unwrap_or("");
+    let key = line.split('=').next().unwrap_or("").trim();
+    let key = (line.contains('=') && !key.is_empty()).then(|| key.to_string());
+    ScenarioError { file: None, line: Some(line_no), key, reason }
+}
+
+/// The 1-based line of a byte offset.
+fn line_at(text: &str, offset: usize) -> usize {
+    text[..offset.min(text.len())].matches('\n').count() + 1
+}
+
+/// The line a dotted key (`uav.start.size[0]`, `faults[2].p`) stands on, or the line of the
+/// nearest enclosing key that is written out (a default has no line).
+fn line_of_key(text: &str, doc: &toml_edit::ImDocument<&str>, key: &str) -> Option<usize> {
+    let mut item: &toml_edit::Item = doc.as_item();
+    let mut found = None;
+    for part in key.split('.') {
+        let (name, index) = match part.split_once('[') {
+            Some((n, i)) => (n, i.trim_end_matches(']').parse::<usize>().ok()),
+            None => (part, None),
+        };
+        let Some((k, next)) = item.as_table_like().and_then(|t| t.get_key_value(name)) else { break };
+        found = k.span().or(found);
+        item = next;
+        if let Some(i) = index {
+            match item {
+                toml_edit::Item::ArrayOfTables(a) => match a.get(i) {
+                    Some(t) => return line_in_table(text, t, key, found),
+                    None => break,
+                },
+                toml_edit::Item::Value(toml_edit::Value::Array(a)) => {
+                    found = a.get(i).and_then(|v| v.span()).or(found);
+                    break;
+                }
+                _ => break,
             }
         }
-        None => msg,
     }
+    found.map(|s| line_at(text, s.start))
+}
+
+/// The rest of a dotted key inside one table of an array of tables (`[[faults]]`).
+fn line_in_table(
+    text: &str,
+    table: &toml_edit::Table,
+    key: &str,
+    found: Option<std::ops::Range<usize>>,
+) -> Option<usize> {
+    let rest = key.split_once("].").map(|(_, r)| r).unwrap_or("");
+    let span = table.get_key_value(rest).and_then(|(k, _)| k.span()).or(found);
+    span.map(|s| line_at(text, s.start))
+}
+
+/// A section of another mission is refused, naming it and its line.
+fn foreign_sections(text: &str, doc: &toml_edit::ImDocument<&str>) -> Result<(), ScenarioError> {
+    let root = doc.as_table();
+    let mission = match root.get("mission").and_then(|m| m.as_str()) {
+        Some(m) => match Mission::ALL.iter().find(|x| x.name() == m) {
+            Some(&x) => x,
+            None => return Ok(()), // serde names the bad value next
+        },
+        None => Scenario::default().mission,
+    };
+    for (key, _) in root.iter() {
+        let owners: Vec<&str> = Mission::ALL.iter().filter(|m| m.sections().contains(&key)).map(|m| m.name()).collect();
+        if !owners.is_empty() && !mission.sections().contains(&key) {
+            let line = root.key(key).and_then(|k| k.span()).map(|s| line_at(text, s.start));
+            return Err(ScenarioError {
+                file: None,
+                line,
+                key: Some(key.to_string()),
+                reason: format!(
+                    "is a section of {} scenarios, and this is a {} scenario (`mission = \"{}\"`): remove it",
+                    owners.join(" and "),
+                    mission.name(),
+                    mission.name()
+                ),
+            });
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -914,23 +954,78 @@ mod tests {
         assert_eq!(back, s);
     }
 
+    /// The error of a scenario text: its line and its dotted key.
+    fn err(text: &str) -> (Option<usize>, Option<String>, String) {
+        let e = Scenario::from_toml_str(text).unwrap_err();
+        (e.line, e.key.clone(), e.to_string())
+    }
+
     #[test]
-    fn errors_name_the_key() {
-        let e = Scenario::from_toml_str("name = \"x\"\ncolour = 3\n").unwrap_err();
-        assert!(e.contains("colour"), "{e}");
-        let e = Scenario::from_toml_str("[uav]\ncount = \"nine\"\n").unwrap_err();
-        assert!(e.contains("count"), "{e}");
-        let e = Scenario::from_toml_str("[uav]\ncount = -3\n").unwrap_err();
-        assert!(e.contains("count"), "{e}");
-        let e = Scenario::from_toml_str("dt = -1.0\n").unwrap_err();
-        assert!(e.contains("`dt`"), "{e}");
-        let e = Scenario::from_toml_str("[nbo]\nhorizon = 0\n").unwrap_err();
-        assert!(e.contains("nbo.horizon"), "{e}");
-        let e = Scenario::from_toml_str("[uav.kinematics]\nv_max = -2.0\n").unwrap_err();
-        assert!(e.contains("uav.kinematics.v_max"), "{e}");
-        let e = Scenario::from_toml_str("[net]\nuavs_per_process = 0\n").unwrap_err();
-        assert!(e.contains("`net.uavs_per_process`"), "{e}");
+    fn errors_name_the_key_and_its_line() {
+        assert_eq!(err("name = \"x\"\ncolour = 3\n").1.as_deref(), Some("colour"));
+        assert_eq!(err("name = \"x\"\ncolour = 3\n").0, Some(2));
+        let (line, key, msg) = err("[uav]\ncount = \"nine\"\n");
+        assert_eq!((line, key.as_deref()), (Some(2), Some("count")), "{msg}");
+        assert_eq!(err("[uav]\ncount = -3\n").1.as_deref(), Some("count"));
+        // Semantic checks name the dotted key and find its line.
+        let (line, key, msg) = err("name = \"x\"\n\ndt = -1.0\n");
+        assert_eq!((line, key.as_deref()), (Some(3), Some("dt")), "{msg}");
+        assert!(msg.starts_with("line 3: `dt` must be a positive number"), "{msg}");
+        let (line, key, _) = err("seed = 2\n[nbo]\nw1 = 1.0\nhorizon = 0\n");
+        assert_eq!((line, key.as_deref()), (Some(4), Some("nbo.horizon")));
+        let (line, key, _) = err("[uav.kinematics]\nv_max = -2.0\n");
+        assert_eq!((line, key.as_deref()), (Some(2), Some("uav.kinematics.v_max")));
+        let (line, key, _) = err("[uav]\nstart = { center = [0.0, 0.0], size = [-5.0, 10.0] }\n");
+        assert_eq!((line, key.as_deref()), (Some(2), Some("uav.start.size[0]")));
+        let (line, key, _) = err("[net]\nuavs_per_process = 0\n");
+        assert_eq!((line, key.as_deref()), (Some(2), Some("net.uavs_per_process")));
+        let text = "[[faults]]\nat_tick = 1\nkind = \"kill\"\ntarget = \"uav-1\"\n\n[[faults]]\nat_tick = 2\nkind = \"loss\"\np = 3.0\n";
+        let (line, key, _) = err(text);
+        assert_eq!((line, key.as_deref()), (Some(9), Some("faults[1].p")));
+        // A key left to its default has no line of its own.
+        assert_eq!(err("[uav]\ncount = 1001\n").0, Some(2));
         assert_eq!(Scenario::from_toml_str("[net]\nstate_scope = \"all\"\n").unwrap().net.uavs_per_process, 1);
+    }
+
+    #[test]
+    fn a_fault_takes_only_its_own_fields() {
+        let text = "[[faults]]\nat_tick = 1\nkind = \"kill\"\ntarget = \"uav-1\"\np = 0.5\n";
+        let (line, _, msg) = err(text);
+        assert!(msg.contains("`p`") && line.is_some(), "{msg}");
+        assert!(err("[[faults]]\nat_tick = 1\nkind = \"explode\"\n").2.contains("link_down"));
+    }
+
+    #[test]
+    fn a_section_of_another_mission_is_refused_with_its_line() {
+        let (line, key, msg) = err("mission = \"formation\"\n\n[fusion]\nsensors = 4\n");
+        assert_eq!((line, key.as_deref()), (Some(3), Some("fusion")), "{msg}");
+        assert!(msg.contains("fusion scenarios") && msg.contains("formation scenario"), "{msg}");
+        let (line, key, msg) = err("mission = \"fusion\"\n[fusion]\nsensors = 4\n[formation]\nradius = 3.0\n");
+        assert_eq!((line, key.as_deref()), (Some(4), Some("formation")), "{msg}");
+        let (_, key, msg) = err("mission = \"fusion\"\n[uav]\ncount = 3\n");
+        assert_eq!(key.as_deref(), Some("uav"));
+        assert!(msg.contains("formation and tracking scenarios"), "{msg}");
+        // The default mission is formation; a tracking section there is foreign too.
+        assert_eq!(err("[tracking]\ntargets = 1\n").1.as_deref(), Some("tracking"));
+    }
+
+    #[test]
+    fn the_written_scenario_holds_only_its_missions_sections() {
+        for mission in Mission::ALL {
+            let s = Scenario { mission, ..Scenario::default() }.resolved();
+            let text = s.to_toml();
+            let t: toml::Table = toml::from_str(&text).unwrap();
+            for m in Mission::ALL {
+                for section in m.sections() {
+                    assert_eq!(
+                        t.contains_key(*section),
+                        mission.sections().contains(section),
+                        "{mission:?}: {section}"
+                    );
+                }
+            }
+            assert_eq!(Scenario::from_toml_str(&text).unwrap(), s, "{mission:?} reads back as itself");
+        }
     }
 
     #[test]

@@ -296,10 +296,9 @@ pub fn close(config: &mut zenoh::Config, dir: &Path, side: Side) -> Result<(), N
         NetError::Config(format!("{}: cannot read: {e} (is it a run's access directory?)", rules.display()))
     })?;
     let v: Value = json5::from_str(&text).map_err(|e| NetError::Config(format!("{}: {e}", rules.display())))?;
-    crate::layer(config, &v).map_err(|e| NetError::Config(format!("{}: {e}", rules.display())))?;
+    crate::layer_fragment(config, &v).map_err(|e| NetError::Config(format!("{}: {e}", rules.display())))?;
     let users = std::path::absolute(dir.join("users.txt")).map_err(|e| NetError::Config(e.to_string()))?;
     crate::layer(config, &json!({"transport": {"auth": {"usrpwd": {"dictionary_file": users}}}}))
-        .map_err(NetError::Config)
 }
 
 #[cfg(test)]

@@ -54,7 +54,7 @@ impl RoleArgs {
         if let Some(p) = self.parent_pid {
             spawn_orphan_guard(p);
         }
-        let timeout = seconds("--join-timeout", self.join_timeout).map_err(NetError::Config)?;
+        let timeout = seconds("--join-timeout", self.join_timeout)?;
         join(&self.net, &self.run, timeout).await
     }
 }
@@ -68,6 +68,9 @@ pub enum NetError {
     /// The run answered, with a configuration that does not fit its own scenario.
     #[error("{0}")]
     Refused(String),
+    /// A command-line value out of range.
+    #[error("{0}")]
+    Flag(String),
 }
 
 /// Builds a zenoh config: the files if given (routers, TLS, user/password), each layered
@@ -84,7 +87,7 @@ pub fn config(args: &ConnectArgs, mode: &str) -> Result<zenoh::Config, NetError>
         }
         let text = std::fs::read_to_string(p).map_err(|e| bad(format!("cannot read: {e}")))?;
         let v: serde_json::Value = json5::from_str(&text).map_err(|e| bad(e.to_string()))?;
-        layer(&mut c, &v).map_err(bad)?;
+        layer_fragment(&mut c, &v).map_err(bad)?;
     }
     let set = |c: &mut zenoh::Config, k: &str, v: String| {
         c.insert_json5(k, &v).map_err(|e| NetError::Config(format!("{k}: {e}")))
@@ -109,7 +112,12 @@ pub fn config(args: &ConnectArgs, mode: &str) -> Result<zenoh::Config, NetError>
 /// Sets every leaf of a JSON object (a zenoh configuration fragment) in `c`, by its path:
 /// `{transport: {auth: {usrpwd: {user: "a"}}}}` sets `transport/auth/usrpwd/user`. Arrays
 /// are leaves, so a later list replaces an earlier one whole.
-pub fn layer(c: &mut zenoh::Config, v: &serde_json::Value) -> Result<(), String> {
+pub fn layer(c: &mut zenoh::Config, v: &serde_json::Value) -> Result<(), NetError> {
+    layer_fragment(c, v).map_err(NetError::Config)
+}
+
+/// [`layer`], its error the bare reason, for callers that name the file it came from.
+pub(crate) fn layer_fragment(c: &mut zenoh::Config, v: &serde_json::Value) -> Result<(), String> {
     fn walk(c: &mut zenoh::Config, path: &str, v: &serde_json::Value) -> Result<(), String> {
         match v {
             serde_json::Value::Object(m) if !m.is_empty() => {
@@ -149,11 +157,11 @@ pub fn lock<T>(m: &std::sync::Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 
 /// A command-line duration in seconds, checked: from 0 to a day. `Duration::from_secs_f64`
 /// panics on a negative, infinite or NaN value, and a flag must get an error instead.
-pub fn seconds(flag: &str, v: f64) -> Result<std::time::Duration, String> {
+pub fn seconds(flag: &str, v: f64) -> Result<std::time::Duration, NetError> {
     if (0.0..=86_400.0).contains(&v) {
         Ok(std::time::Duration::from_secs_f64(v))
     } else {
-        Err(format!("{flag} is {v}; expected seconds from 0 to 86400"))
+        Err(NetError::Flag(format!("{flag} is {v}; expected seconds from 0 to 86400")))
     }
 }
 
@@ -228,9 +236,9 @@ mod tests {
 
     #[test]
     fn flag_seconds_are_checked_not_panicked_on() {
-        assert_eq!(seconds("--t", 1.5), Ok(std::time::Duration::from_millis(1500)));
+        assert_eq!(seconds("--t", 1.5).unwrap(), std::time::Duration::from_millis(1500));
         for bad in [-1.0, f64::NAN, f64::INFINITY, 1e23] {
-            assert!(seconds("--t", bad).unwrap_err().contains("--t"), "{bad}");
+            assert!(seconds("--t", bad).unwrap_err().to_string().contains("--t"), "{bad}");
         }
     }
 }

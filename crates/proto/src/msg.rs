@@ -1,6 +1,8 @@
 //! Message types. Each carries the tick it belongs to; the codec adds the version.
 
-use decswarm_core::ids::{AgentId, EndReason, FaultKind};
+use decswarm_core::error::FieldError;
+use decswarm_core::fault::Fault;
+use decswarm_core::ids::{AgentId, EndReason};
 use serde::{Deserialize, Serialize};
 
 /// UAV navigation state (x, y, v, heading) on the wire.
@@ -301,24 +303,37 @@ pub enum LinkCmd {
 }
 
 impl LinkCmd {
-    /// The link command of a link fault; None for agent faults (kill, pause, resume) and
-    /// for a link fault without the link it needs (`Scenario::check_fault` rejects those).
-    pub fn of(f: &InjectRequest) -> Option<LinkCmd> {
-        let link = f.link.map(|[a, b]| (a, b));
-        match (f.kind, link) {
-            (FaultKind::LinkDown, Some((a, b))) => Some(LinkCmd::Down { a, b }),
-            (FaultKind::LinkUp, Some((a, b))) => Some(LinkCmd::Up { a, b }),
-            (FaultKind::Loss, link) => Some(LinkCmd::Loss { link, p: f.p.unwrap_or(0.0) }),
-            (FaultKind::Delay, Some((a, b))) => Some(LinkCmd::Delay { a, b, ms: f.ms.unwrap_or(0.0) }),
-            (FaultKind::LinkDown | FaultKind::LinkUp | FaultKind::Delay, None) => None,
-            (FaultKind::Kill | FaultKind::Pause | FaultKind::Resume, _) => None,
+    /// The link command of a link fault; None for process faults (kill, pause, resume).
+    pub fn of(f: &Fault) -> Option<LinkCmd> {
+        match *f {
+            Fault::LinkDown { link: [a, b] } => Some(LinkCmd::Down { a, b }),
+            Fault::LinkUp { link: [a, b] } => Some(LinkCmd::Up { a, b }),
+            Fault::Loss { link, p } => Some(LinkCmd::Loss { link: link.map(|[a, b]| (a, b)), p }),
+            Fault::Delay { link: [a, b], ms } => Some(LinkCmd::Delay { a, b, ms }),
+            Fault::Kill { .. } | Fault::Pause { .. } | Fault::Resume { .. } => None,
         }
     }
 }
 
-/// A fault as `decswarm inject` asks for it (the `ctl/inject` queryable's payload): the
-/// same fields as a `[[faults]]` entry, without the tick.
-pub type InjectRequest = decswarm_core::scenario::FaultAction;
+/// A fault as `decswarm inject` asks for it (the `ctl/inject` queryable's payload): a
+/// [`Fault`], carried as its JSON text. The fault's tagged form is what serde checks (a
+/// field its kind does not take, or one missing, is refused on decode), and bincode cannot
+/// read a tagged enum, so the one field is that form's text.
+#[derive(Clone, Debug, PartialEq)]
+pub struct InjectRequest(pub Fault);
+
+impl Serialize for InjectRequest {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&serde_json::to_string(&self.0).map_err(serde::ser::Error::custom)?)
+    }
+}
+
+impl<'de> Deserialize<'de> for InjectRequest {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let text = String::deserialize(d)?;
+        serde_json::from_str(&text).map(InjectRequest).map_err(serde::de::Error::custom)
+    }
+}
 
 /// The orchestrator's answer to an [`InjectRequest`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -487,29 +502,32 @@ impl ConfigReply {
     /// scenario's coordinate bound), a tracked target per UAV among the scenario's targets
     /// (tracking), and graph edges between distinct sensors of the run (fusion). Agents
     /// refuse an incoherent reply rather than index out of range later.
-    pub fn check(&self, sc: &decswarm_core::scenario::Scenario) -> Result<(), String> {
+    pub fn check(&self, sc: &decswarm_core::scenario::Scenario) -> Result<(), FieldError> {
         use decswarm_core::scenario::{Mission, MAX_COORD_M};
         let n = sc.n_uavs();
         if self.goals.len() != n {
-            return Err(format!("{} goals for {n} UAVs", self.goals.len()));
+            return Err(FieldError::new("goals", format!("holds {} goals for {n} UAVs", self.goals.len())));
         }
         if let Some(g) = self.goals.iter().find(|g| !g.iter().all(|v| v.is_finite() && v.abs() <= MAX_COORD_M)) {
-            return Err(format!("a goal out of range: {g:?}"));
+            return Err(FieldError::new("goals", format!("holds a goal out of range: {g:?}")));
         }
         match sc.mission {
             Mission::Tracking => {
                 if self.observes.len() != n {
-                    return Err(format!("{} tracked targets for {n} UAVs", self.observes.len()));
+                    return Err(FieldError::new(
+                        "observes",
+                        format!("holds {} tracked targets for {n} UAVs", self.observes.len()),
+                    ));
                 }
                 if let Some(t) = self.observes.iter().find(|&&t| t as usize >= sc.tracking.targets) {
-                    return Err(format!("target {t} of {}", sc.tracking.targets));
+                    return Err(FieldError::new("observes", format!("names target {t} of {}", sc.tracking.targets)));
                 }
             }
             Mission::Formation | Mission::Fusion => {}
         }
         let m = sc.n_sensors();
         if let Some(e) = self.edges.iter().find(|(a, b)| a == b || *a as usize >= m || *b as usize >= m) {
-            return Err(format!("edge {e:?} in a graph of {m} sensors"));
+            return Err(FieldError::new("edges", format!("holds edge {e:?} in a graph of {m} sensors")));
         }
         Ok(())
     }
@@ -563,13 +581,13 @@ mod tests {
             ConfigReply { scenario_toml: String::new(), goals: vec![[0.0; 2]; 2], observes: vec![0, 0], edges: vec![] };
         assert_eq!(good.check(&sc), Ok(()));
         let short = ConfigReply { goals: vec![[0.0; 2]], ..good.clone() };
-        assert!(short.check(&sc).unwrap_err().contains("1 goals for 2 UAVs"));
+        assert!(short.check(&sc).unwrap_err().to_string().contains("1 goals for 2 UAVs"));
         let nan = ConfigReply { goals: vec![[f64::NAN, 0.0]; 2], ..good.clone() };
         assert!(nan.check(&sc).is_err());
         let target = ConfigReply { observes: vec![0, 7], ..good.clone() };
-        assert!(target.check(&sc).unwrap_err().contains("target 7"));
+        assert!(target.check(&sc).unwrap_err().to_string().contains("target 7"));
         let edge = ConfigReply { edges: vec![(0, 1)], ..good };
-        assert!(edge.check(&sc).unwrap_err().contains("0 sensors"), "no sensors in a tracking run");
+        assert!(edge.check(&sc).unwrap_err().to_string().contains("0 sensors"), "no sensors in a tracking run");
     }
 
     #[test]

@@ -8,8 +8,7 @@ use decswarm_core::ids::AgentId;
 use decswarm_core::scenario::Scenario;
 use decswarm_net::zenoh::{handlers::FifoChannelHandler, query::Query, query::Queryable, sample::Sample};
 use decswarm_net::zenoh::{pubsub::Subscriber, sample::SampleKind};
-use decswarm_proto::{encode, InjectReply, Keys};
-use serde_json::json;
+use decswarm_proto::{encode, Event, InjectReply, Keys};
 
 use super::children::Children;
 use super::outputs::Outputs;
@@ -108,7 +107,7 @@ impl Join<'_> {
         let names = |v: &mut dyn Iterator<Item = &AgentId>| v.map(AgentId::to_string).collect::<Vec<_>>();
         let (missing, died_names) = (names(&mut expected.iter()), names(&mut died.iter()));
         children.shutdown(Duration::ZERO).await;
-        out.event(&json!({"event": "join_failed", "missing": missing, "exited_early": died_names}))?;
+        out.event(&Event::JoinFailed { missing: expected.iter().copied().collect(), exited_early: died.to_vec() })?;
         if died.is_empty() && expected.iter().all(|m| self.remote.contains(m)) {
             return Err(super::super::InputError(format!(
                 "remote agents did not join run {} at {} within {:.0} s: {}",

@@ -11,7 +11,7 @@ use std::sync::Arc;
 
 use anyhow::{Context as _, Result};
 use decswarm_core::scenario::Scenario;
-use decswarm_proto::MissionTick;
+use decswarm_proto::{Event, MissionTick};
 use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer, WebSocketServerHandle};
 use serde_json::{json, Value};
 
@@ -171,10 +171,10 @@ impl Live {
         self.log("/metrics", at(k, self.dt), || metrics_msg(&header, &cells));
     }
 
-    /// One events.jsonl line, as written.
-    pub fn event(&mut self, ev: &Value) {
-        let ns = ev["tick"].as_u64().map_or(0, |k| at(k, self.dt));
-        self.log("/events", ns, || log_msg(ns, ev, &ev.to_string()));
+    /// One events.jsonl line `line`, as written, of the event `ev`.
+    pub fn event(&mut self, ev: &Event, line: &str) {
+        let ns = ev.tick().map_or(0, |k| at(k, self.dt));
+        self.log("/events", ns, || log_msg(ns, ev, line));
     }
 }
 

@@ -26,6 +26,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use decswarm_core::fault::Fault;
 use decswarm_core::ids::{AgentId, EndReason, Role};
 use decswarm_core::scenario::Scenario;
 use decswarm_net::zenoh::{
@@ -37,9 +38,9 @@ use decswarm_net::zenoh::{
 };
 use decswarm_net::ConnectArgs;
 use decswarm_proto::{
-    decode, encode, ConfigReply, Ctl, Death, ErrorReport, InjectReply, InjectRequest, Keys, WorldReport,
+    decode, encode, ConfigReply, Ctl, Death, ErrorReport, Event, FaultSource, InjectReply, InjectRequest, Keys,
+    WorldReport,
 };
-use serde_json::json;
 
 use super::CmdError;
 use children::{Children, Spawn};
@@ -108,11 +109,8 @@ pub fn run(args: Args) -> Result<(), CmdError> {
     let sc = Scenario::from_toml_str(&text)
         .map_err(|e| {
             // A line number of the edited text would point nowhere in the file.
-            let e = match (args.set.is_empty(), e.strip_prefix("line ").and_then(|r| r.split_once(": "))) {
-                (false, Some((_, rest))) => rest.to_string(),
-                _ => e,
-            };
-            CmdError::input(format!("{file}: {e}"))
+            let e = if args.set.is_empty() { e } else { e.without_line() };
+            CmdError::input(e.in_file(Path::new(&file)).to_string())
         })?
         .resolved();
     let setup = sc.setup().map_err(|e| CmdError::input(format!("{file}: {e}")))?;
@@ -121,7 +119,8 @@ pub fn run(args: Args) -> Result<(), CmdError> {
         Some(id) => return Err(CmdError::input(format!("--run-id `{id}` may hold only letters, digits, - and _"))),
         None => format!("{:08x}", rand::random::<u32>()),
     };
-    let join_timeout = decswarm_net::seconds("--join-timeout", args.join_timeout).map_err(CmdError::input)?;
+    let join_timeout =
+        decswarm_net::seconds("--join-timeout", args.join_timeout).map_err(|e| CmdError::input(e.to_string()))?;
     if !args.net.connect.is_empty() && !args.open {
         return Err(CmdError::input(
             "--connect runs through an external router, which enforces its own access rules, not the run's: \
@@ -289,10 +288,7 @@ async fn run_swarm(p: &Plan) -> anyhow::Result<()> {
         say(&format!("foxglove ws://{}", live.addr));
         out.live = Some(live);
     }
-    out.event(&match &access {
-        Some(dir) => json!({"event": "access", "closed": true, "dir": dir}),
-        None => json!({"event": "access", "closed": false}),
-    })?;
+    out.event(&Event::Access { closed: access.is_some(), dir: access.as_ref().map(|d| d.display().to_string()) })?;
 
     let mut children = Children::default();
     if let Err(e) = start_swarm(p, &keys, &endpoint, &alive, &inject, &mut children, &mut out).await {
@@ -401,7 +397,7 @@ async fn start_swarm(
         if let Some(dir) = &access {
             say(&format!("each starts with --zenoh-config {}/<agent>.json5, its own credentials", dir.display()));
         }
-        out.event(&json!({"event": "remote", "agents": list, "endpoint": endpoint}))?;
+        out.event(&Event::Remote { agents: p.remote.iter().copied().collect(), endpoint: endpoint.to_string() })?;
     }
     let join =
         join::Join { keys, run_id: &p.run_id, endpoint, remote: &p.remote, timeout: p.join_timeout, logs: &logs };
@@ -508,18 +504,13 @@ impl Orchestrator<'_> {
         self.faults_done.insert(tick);
         let injected = Instant::now();
         let mut killed: BTreeSet<AgentId> = BTreeSet::new();
-        let due: Vec<InjectRequest> = self.sc.faults.iter().filter(|f| f.at_tick == tick).map(|f| f.action()).collect();
-        for req in &due {
-            let res = faults::apply(req, &mut self.children, self.session, self.keys).await;
+        let due: Vec<Fault> = self.sc.faults.iter().filter(|f| f.at_tick == tick).map(|f| f.fault).collect();
+        for fault in due {
+            let res = faults::apply(&fault, &mut self.children, self.session, self.keys).await;
             if let Ok(k) = &res {
                 killed.extend(k.iter().copied());
             }
-            let mut ev = faults::event(req, "scenario", tick, self.wall());
-            ev["applied"] = json!(res.is_ok());
-            if let Err(e) = &res {
-                ev["error"] = json!(e);
-            }
-            self.out.event(&ev)?;
+            self.out.event(&faults::event(fault, FaultSource::Scenario, tick, self.wall(), &res))?;
         }
         let applied = Ctl::FaultsApplied { tick, killed: killed.iter().copied().collect() };
         // Wait for the liveliness Delete of every killed agent before the tick runs.
@@ -547,23 +538,18 @@ impl Orchestrator<'_> {
                 self.own_errors.count(&e);
                 InjectReply { applied: false, tick, message: format!("the request does not decode: {e}") }
             }
-            Ok(req) => {
-                let res = match self.sc.check_fault(&req).map_err(|e| format!("`{e}")) {
-                    Ok(()) => faults::apply(&req, &mut self.children, self.session, self.keys).await,
-                    Err(e) => Err(e),
+            Ok(InjectRequest(fault)) => {
+                let res = match self.sc.check_fault(&fault) {
+                    Ok(()) => faults::apply(&fault, &mut self.children, self.session, self.keys).await,
+                    Err(e) => Err(e.to_string()),
                 };
-                let mut ev = faults::event(&req, "inject", tick, self.wall());
-                ev["applied"] = json!(res.is_ok());
-                if let Err(e) = &res {
-                    ev["error"] = json!(e);
-                }
-                self.out.event(&ev)?;
+                self.out.event(&faults::event(fault, FaultSource::Inject, tick, self.wall(), &res))?;
                 match res {
                     Ok(killed) => {
                         for k in killed {
                             self.kills.insert(k, Instant::now());
                         }
-                        InjectReply { applied: true, tick, message: format!("{} applied at tick {tick}", req.kind) }
+                        InjectReply { applied: true, tick, message: format!("{} applied at tick {tick}", fault.kind()) }
                     }
                     Err(e) => InjectReply { applied: false, tick, message: e },
                 }
@@ -602,13 +588,18 @@ impl Orchestrator<'_> {
                 let name = who.to_string();
                 let (before, late) = self.agent_errors.get(&name).map(|e| (e.total(), e.late)).unwrap_or((0, 0));
                 if r.total() > before {
-                    let ev = json!({"event": "decode_errors", "agent": name, "tick": self.st.ticks, "new": r.total() - before,
-                        "malformed": r.malformed, "version": r.version, "stale": r.stale});
+                    let ev = Event::DecodeErrors {
+                        agent: who,
+                        tick: self.st.ticks,
+                        new: r.total() - before,
+                        malformed: r.malformed,
+                        version: r.version,
+                        stale: r.stale,
+                    };
                     self.out.event(&ev)?;
                 }
                 if r.late > late {
-                    let ev = json!({"event": "late_subscription", "agent": name, "tick": self.st.ticks, "new": r.late - late});
-                    self.out.event(&ev)?;
+                    self.out.event(&Event::LateSubscription { agent: who, tick: self.st.ticks, new: r.late - late })?;
                 }
                 if r.total() > before || r.late > late {
                     self.agent_errors.insert(name, r);

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 
 use decswarm_core::ids::AgentId;
 use decswarm_core::scenario::{Mission, Scenario};
-use decswarm_proto::{Death, MissionTick, SensorRow, TargetRow, TrackRow, UavRow};
+use decswarm_proto::{Death, Event, MissionTick, SensorRow, TargetRow, TrackRow, UavRow};
 use serde_json::json;
 
 use super::summary::Stats;
@@ -77,13 +77,14 @@ impl Outputs {
     }
 
     /// One line of `events.jsonl`, flushed.
-    pub fn event(&mut self, ev: &serde_json::Value) -> std::io::Result<()> {
-        let ev = cut_strings(ev);
-        let written = writeln!(self.events, "{ev}")
+    pub fn event(&mut self, ev: &Event) -> std::io::Result<()> {
+        let value = serde_json::to_value(ev).expect("an event always serializes");
+        let line = cut_strings(&value).to_string();
+        let written = writeln!(self.events, "{line}")
             .and_then(|()| self.events.flush())
             .map_err(|e| named(e, &self.dir, "events.jsonl"));
         if let Some(live) = self.live.as_mut() {
-            live.event(&ev);
+            live.event(ev, &line);
         }
         written
     }
@@ -91,11 +92,7 @@ impl Outputs {
     /// One death: a line in events.jsonl and an entry of the summary's `deaths`, with the
     /// detection latency when the death followed a kill the orchestrator sent.
     pub fn death(&mut self, who: AgentId, tick: u64, wall_s: f64, latency: Option<f64>) -> std::io::Result<Death> {
-        let mut ev = json!({"event": "death", "agent": who, "tick": tick, "wall_s": wall_s});
-        if let Some(l) = latency {
-            ev["detection_latency_s"] = json!(l);
-        }
-        self.event(&ev)?;
+        self.event(&Event::Death { agent: who, tick, wall_s, detection_latency_s: latency })?;
         Ok(Death { id: who, tick, detection_latency_s: latency })
     }
 
@@ -109,15 +106,15 @@ impl Outputs {
         self.metrics_row(r).map_err(|e| named(e, &self.dir, "metrics.csv"))?;
         st.add(r);
         if r.deadline_misses > 0 {
-            self.event(&json!({"event": "deadline_miss", "tick": r.tick, "count": r.deadline_misses}))?;
+            self.event(&Event::DeadlineMiss { tick: r.tick, count: r.deadline_misses })?;
         }
         let overridden = match r.mission {
             MissionTick::Formation { overridden, .. } | MissionTick::Tracking { overridden, .. } => &overridden[..],
             MissionTick::Fusion { .. } => &[],
         };
         if !overridden.is_empty() {
-            let uavs: Vec<String> = overridden.iter().map(|&i| AgentId::uav(i as usize).to_string()).collect();
-            self.event(&json!({"event": "safety", "tick": r.tick, "uavs": uavs}))?;
+            let uavs = overridden.iter().map(|&i| AgentId::uav(i as usize)).collect();
+            self.event(&Event::Safety { tick: r.tick, uavs })?;
         }
         Ok(())
     }

@@ -31,6 +31,7 @@ pub use solver::{
     pursuit_guess, pursuit_guess_scaled, shifted_guess, NboSolution, NboSolver, SolveStatus, SolverOptions,
 };
 
+use crate::error::FieldError;
 use crate::ids::AgentId;
 use crate::kalman::Estimate;
 use crate::kinematics::{UavParams, UavState};
@@ -58,13 +59,13 @@ impl Default for NboWeights {
 }
 
 impl NboWeights {
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), FieldError> {
         if self.horizon == 0 {
-            return Err("`horizon` must be at least 1".into());
+            return Err(FieldError::new("horizon", "must be at least 1"));
         }
         for (k, v) in [("w1", self.w1), ("w2", self.w2), ("d_coll", self.d_coll), ("smoothing", self.smoothing)] {
             if !v.is_finite() || v < 0.0 {
-                return Err(format!("`{k}` must be a finite number ≥ 0"));
+                return Err(FieldError::new(k, "must be a finite number ≥ 0"));
             }
         }
         Ok(())
@@ -125,34 +126,34 @@ impl NboProblem {
         2 * self.weights.horizon * self.uavs.len()
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), FieldError> {
         self.kin.validate()?;
         self.weights.validate()?;
         if self.uavs.is_empty() {
-            return Err("`uavs` must not be empty".into());
+            return Err(FieldError::new("uavs", "must not be empty"));
         }
         for (i, s) in self.uavs.iter().enumerate() {
             for (k, v) in [("x", s.x), ("y", s.y), ("v", s.v), ("heading", s.heading)] {
                 if !v.is_finite() {
-                    return Err(format!("`uavs[{i}].{k}` must be a finite number"));
+                    return Err(FieldError::new(format!("uavs[{i}].{k}"), "must be a finite number"));
                 }
             }
         }
         match &self.objective {
             Objective::Formation { goals } => {
                 if goals.len() != self.uavs.len() {
-                    return Err("one goal per UAV is needed".into());
+                    return Err(FieldError::new("goals", "must hold one goal per UAV"));
                 }
                 if goals.iter().flatten().any(|v| !v.is_finite()) {
-                    return Err("every goal must be finite".into());
+                    return Err(FieldError::new("goals", "must be finite"));
                 }
             }
             Objective::Tracking(t) => {
                 if t.tracks.iter().flat_map(|tr| &tr.observers).any(|&o| o >= self.uavs.len()) {
-                    return Err("a track's observer is not one of the UAVs".into());
+                    return Err(FieldError::new("tracks", "name an observer that is not one of the UAVs"));
                 }
                 if t.tracks.iter().any(|tr| tr.prior.x.len() != t.model.dim()) {
-                    return Err("a track's belief has the wrong dimension".into());
+                    return Err(FieldError::new("tracks", "hold a belief of the wrong dimension"));
                 }
             }
         }
