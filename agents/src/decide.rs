@@ -403,7 +403,7 @@ mod tests {
     /// measurements the executing filter gets. Every fusion and measurement mode.
     #[test]
     fn the_planner_predicts_the_filters_that_run() {
-        use decswarm_core::nbo::{CostEval, Workspace};
+        use decswarm_core::nbo::{CostEval, Eval, Workspace};
         use decswarm_core::scenario::{ControlMode, TrackMeasure};
         use decswarm_core::sensor::row_major;
         use decswarm_proto::Measurement;
@@ -498,9 +498,8 @@ mod tests {
                 objective: objective.clone(),
             };
             let mut ws = Workspace::default();
-            ws.keep_covariances = true;
             let u: Vec<f64> = (0..problem.n_vars()).map(|v| if v % 2 == 0 { 1.5 } else { -0.2 }).collect();
-            ws.evaluate(&problem, &u, CostEval::Exact, None);
+            ws.evaluate(&problem, &u, Eval { keep_covariances: true, ..CostEval::Exact.into() }, None);
             assert_eq!(ws.covariances.len(), tr.tracks.len() * h, "{label}");
             // tick 1: the filters run with each UAV where the plan put it
             let planned = |i: usize| ws.nominal(ids.iter().position(|&x| x == i).unwrap(), 1, h).pos();

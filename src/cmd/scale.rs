@@ -61,29 +61,52 @@ pub fn run(args: Args) -> Result<(), CmdError> {
     if args.uavs.iter().any(|&n| !(2..=1000).contains(&n)) || args.reps == 0 || args.per_process == 0 {
         return Err(CmdError::input("--uavs must lie in [2, 1000], and --reps and --per-process be at least 1"));
     }
-    let hosted = args.per_process > 1;
-    let kp = args.per_process;
     let text = std::fs::read_to_string(&args.scenario)
         .map_err(|e| CmdError::input(format!("cannot read {}: {e}", args.scenario.display())))?;
-    Scenario::from_toml_str(&text).map_err(|e| CmdError::input(format!("{}: {e}", args.scenario.display())))?;
+    Scenario::from_toml_str(&text).map_err(|e| CmdError::input(e.in_file(&args.scenario).to_string()))?;
     std::fs::create_dir_all(&args.out)?;
     let exe = std::env::current_exe()?;
-    let mut csv = String::from("uavs,exchange,rep,ticks_per_s,t_c_cpu_ms,mean_watch,late_subscriptions,min_pass_m\n");
-    // (N, exchange) → the reps' ticks/s; and the T_c of the scoped runs.
-    let mut rows: Vec<(usize, &str, Vec<f64>)> = vec![];
-    let mut tc: Vec<(usize, Vec<f64>)> = vec![];
-    let mut lines = vec![];
-    let mut hosted_lines = vec![];
-    let mut cis = vec![];
+    let mut t = Tables {
+        csv: String::from("uavs,exchange,rep,ticks_per_s,t_c_cpu_ms,mean_watch,late_subscriptions,min_pass_m\n"),
+        ..Tables::default()
+    };
     for &n in &args.uavs {
+        t.size(&exe, &args, n)?;
+    }
+    std::fs::write(args.out.join("scale.csv"), &t.csv)?;
+    t.print(&args);
+    if let Some(stem) = &args.figure {
+        draw(&t.rows, &args, stem)?;
+    }
+    Ok(())
+}
+
+/// What `decswarm scale` measured, size by size: the CSV, the figure's points, and the
+/// printed tables' rows.
+#[derive(Default)]
+struct Tables {
+    csv: String,
+    /// (N, series) → the reps' ticks/s.
+    rows: Vec<(usize, &'static str, Vec<f64>)>,
+    /// The scoped runs' T_c (CPU), per N.
+    tc: Vec<(usize, Vec<f64>)>,
+    lines: Vec<String>,
+    hosted_lines: Vec<String>,
+    cis: Vec<String>,
+}
+
+impl Tables {
+    /// Every run and floor of N UAVs, and their rows.
+    fn size(&mut self, exe: &Path, args: &Args, n: usize) -> Result<(), CmdError> {
+        let hosted = args.per_process > 1;
         let mut per: Vec<(&str, Vec<Measured>)> = vec![];
         for exchange in ["near", "all", HOSTED].into_iter().filter(|e| hosted || *e != HOSTED) {
             let mut v = vec![];
             for rep in 0..args.reps {
                 let dir = args.out.join(format!("n{n}-{exchange}-{rep}"));
-                let m = one_run(&exe, &args, n, exchange, rep, &dir)
+                let m = one_run(exe, args, n, exchange, rep, &dir)
                     .map_err(|e| CmdError { message: format!("{n} UAVs, {exchange}, rep {rep}: {e:#}"), code: 1 })?;
-                csv += &format!(
+                self.csv += &format!(
                     "{n},{exchange},{rep},{:.3},{:.5},{:.2},{},{:.3}\n",
                     m.ticks_per_s, m.t_c_cpu_ms, m.mean_watch, m.late, m.min_pass_m
                 );
@@ -91,29 +114,55 @@ pub fn run(args: Args) -> Result<(), CmdError> {
             }
             per.push((exchange, v));
         }
-        // The floors: the protocol alone, all to all and with the scoped runs' watch lists.
         let watch = mean(&per[0].1.iter().map(|m| m.mean_watch).collect::<Vec<_>>());
         let k = (watch.round() as usize).clamp(1, n - 1);
+        let floors = self.floors(exe, args, n, k)?;
+        self.summarize(args, n, k, watch, &per, &floors);
+        Ok(())
+    }
+
+    /// The floors: the protocol alone, all to all and with the scoped runs' watch lists
+    /// (`k` states a UAV), and that again hosted.
+    fn floors(
+        &mut self,
+        exe: &Path,
+        args: &Args,
+        n: usize,
+        k: usize,
+    ) -> Result<Vec<(&'static str, Vec<f64>)>, CmdError> {
         let mut floors: Vec<(&str, Vec<f64>)> = vec![("echo, scoped", vec![]), ("echo, all", vec![])];
         let mut runs = vec![(k, 1), (0, 1)];
-        if hosted {
+        if args.per_process > 1 {
             floors.push(("echo, scoped, hosted", vec![]));
-            runs.push((k, kp.min(n)));
+            runs.push((k, args.per_process.min(n)));
         }
         for rep in 0..args.reps {
             for (f, &(scope, pp)) in floors.iter_mut().zip(&runs) {
                 let t =
-                    echo(&exe, n, scope, pp).map_err(|e| CmdError { message: format!("echo {n}: {e:#}"), code: 1 })?;
-                csv += &format!("{n},{},{rep},{t:.3},,,,\n", f.0.replace(", ", "-"));
+                    echo(exe, n, scope, pp).map_err(|e| CmdError { message: format!("echo {n}: {e:#}"), code: 1 })?;
+                self.csv += &format!("{n},{},{rep},{t:.3},,,,\n", f.0.replace(", ", "-"));
                 f.1.push(t);
             }
         }
+        Ok(floors)
+    }
+
+    /// The rows of N UAVs: the table's line, the CIs, the figure's points.
+    fn summarize(
+        &mut self,
+        args: &Args,
+        n: usize,
+        k: usize,
+        watch: f64,
+        per: &[(&str, Vec<Measured>)],
+        floors: &[(&'static str, Vec<f64>)],
+    ) {
         let tps = |i: usize| per[i].1.iter().map(|m| m.ticks_per_s).collect::<Vec<f64>>();
         let (near, all) = (tps(0), tps(1));
         let tcs: Vec<f64> = per[0].1.iter().map(|m| m.t_c_cpu_ms).collect();
         let late: u64 = per.iter().flat_map(|p| &p.1).map(|m| m.late).sum();
         let pass = per[0].1.iter().map(|m| m.min_pass_m).fold(f64::INFINITY, f64::min);
-        lines.push(format!(
+        self.lines.push(format!(
             "| {n} | {} | {} | {:.2} × | {} ({k} states) | {} | {:.3} | {watch:.1} | {late} | {pass:.2} |",
             span(&near),
             span(&all),
@@ -130,112 +179,119 @@ pub fn run(args: Args) -> Result<(), CmdError> {
         } else {
             "unresolved (the intervals overlap)"
         };
-        cis.push(format!("{n} UAVs: scoped [{a:.1}, {b:.1}] against all-to-all [{c:.1}, {d:.1}] ticks/s: {verdict}"));
-        if hosted {
+        self.cis
+            .push(format!("{n} UAVs: scoped [{a:.1}, {b:.1}] against all-to-all [{c:.1}, {d:.1}] ticks/s: {verdict}"));
+        if args.per_process > 1 {
             let h = tps(2);
             let htc: Vec<f64> = per[2].1.iter().map(|m| m.t_c_cpu_ms).collect();
             let (lo, hi) = mean_ci(&h);
-            hosted_lines.push(format!(
+            self.hosted_lines.push(format!(
                 "| {n} | {} | [{lo:.1}, {hi:.1}] | {:.2} × | {} | {:.3} |",
                 span(&h),
                 median(&h) / median(&near),
                 span(&floors[2].1),
                 median(&htc)
             ));
-            rows.push((n, "scoped, hosted", h));
-            rows.push((n, "echo, scoped, hosted", floors[2].1.clone()));
+            self.rows.push((n, "scoped, hosted", h));
+            self.rows.push((n, "echo, scoped, hosted", floors[2].1.clone()));
         }
-        rows.push((n, "scoped", near));
-        rows.push((n, "all to all", all));
-        rows.push((n, "echo, scoped", floors[0].1.clone()));
-        rows.push((n, "echo, all", floors[1].1.clone()));
-        tc.push((n, tcs));
+        self.rows.push((n, "scoped", near));
+        self.rows.push((n, "all to all", all));
+        self.rows.push((n, "echo, scoped", floors[0].1.clone()));
+        self.rows.push((n, "echo, all", floors[1].1.clone()));
+        self.tc.push((n, tcs));
     }
-    std::fs::write(args.out.join("scale.csv"), &csv)?;
-    println!(
-        "| UAVs | scoped ticks/s | all-to-all ticks/s | ratio | echo scoped | echo all | T_c CPU (ms) | mean watch | late | closest pass (m) |"
-    );
-    println!("|---|---|---|---|---|---|---|---|---|---|");
-    for l in &lines {
-        println!("{l}");
-    }
-    println!(
-        "medians [min–max] of {} runs each; closest pass: the scoped runs' least distance between two UAVs, in \
-         continuous time; {}",
-        args.reps,
-        args.out.join("scale.csv").display()
-    );
-    if hosted {
-        println!("\nthe scoped runs again with {kp} UAVs a process (net.uavs_per_process = {kp}):");
-        println!("| UAVs | scoped, {kp} a process | 95 % CI | against one a process | echo scoped, {kp} a process | T_c CPU (ms) |");
-        println!("|---|---|---|---|---|---|");
-        for l in &hosted_lines {
+
+    fn print(&self, args: &Args) {
+        let kp = args.per_process;
+        println!(
+            "| UAVs | scoped ticks/s | all-to-all ticks/s | ratio | echo scoped | echo all | T_c CPU (ms) | mean watch | late | closest pass (m) |"
+        );
+        println!("|---|---|---|---|---|---|---|---|---|---|");
+        for l in &self.lines {
             println!("{l}");
         }
-    }
-    println!("95 % CIs of the mean ticks/s (Student's t over the runs):");
-    for l in &cis {
-        println!("  {l}");
-    }
-    // T_c's growth with N: each size against the smallest.
-    for (a, b) in tc.first().into_iter().flat_map(|a| tc.iter().skip(1).map(move |b| (a, b))) {
-        let (r, lo, hi) = ratio_ci(&b.1, &a.1);
-        let verdict = if hi <= TC_RATIO_TARGET {
-            "within"
-        } else if lo > TC_RATIO_TARGET {
-            "over"
-        } else {
-            "unresolved against" // also when the interval is NaN (one run)
-        };
         println!(
-            "T_c (CPU) ratio, {} to {} UAVs: {r:.2} (geometric means of the runs' means; 95 % CI [{lo:.2}, {hi:.2}]): \
-             {verdict} issue 15's {TC_RATIO_TARGET}",
-            b.0, a.0
+            "medians [min–max] of {} runs each; closest pass: the scoped runs' least distance between two UAVs, in \
+             continuous time; {}",
+            args.reps,
+            args.out.join("scale.csv").display()
         );
-    }
-    if let Some(stem) = &args.figure {
-        // (label in rows, legend, colour, dashed): each floor dashed in its runs' colour.
-        let mut kinds = vec![
-            ("scoped", "scoped".to_string(), 0, false),
-            ("all to all", "all to all".to_string(), 1, false),
-            ("echo, scoped", "echo, scoped".to_string(), 0, true),
-            ("echo, all", "echo, all".to_string(), 1, true),
-        ];
-        if hosted {
-            kinds.push(("scoped, hosted", format!("scoped, {kp} a process"), 2, false));
-            kinds.push(("echo, scoped, hosted", format!("echo, scoped, {kp} a process"), 2, true));
+        if kp > 1 {
+            println!("\nthe scoped runs again with {kp} UAVs a process (net.uavs_per_process = {kp}):");
+            println!("| UAVs | scoped, {kp} a process | 95 % CI | against one a process | echo scoped, {kp} a process | T_c CPU (ms) |");
+            println!("|---|---|---|---|---|---|");
+            for l in &self.hosted_lines {
+                println!("{l}");
+            }
         }
-        let series = kinds
-            .into_iter()
-            .map(|(label, legend, colour, dashed)| {
-                let points = rows
-                    .iter()
-                    .filter(|r| r.1 == label)
-                    .map(|r| {
-                        let (lo, hi) = (min(&r.2), max(&r.2));
-                        Point { x: r.0 as f64, y: median(&r.2), sd: (hi - lo) / 2.0 }
-                    })
-                    .collect();
-                let style = if dashed { Style::Dashed } else { Style::LineMarkers };
-                Series { color: Some(colour), ..Series::new(legend, style, points) }
-            })
-            .collect();
-        let chart = Chart {
-            title: "Lockstep ticks/s against the number of UAVs".into(),
-            x_label: "UAVs".into(),
-            y_label: "ticks/s (median; bars: half the range)".into(),
-            series,
-            log_y: true,
-            legend: true,
-            ..Chart::default()
-        };
-        if let Some(p) = stem.parent() {
-            std::fs::create_dir_all(p)?;
+        println!("95 % CIs of the mean ticks/s (Student's t over the runs):");
+        for l in &self.cis {
+            println!("  {l}");
         }
-        let (png, _) =
-            decswarm_plot::draw(&chart, stem).map_err(|e| CmdError { message: format!("{e:#}"), code: 1 })?;
-        println!("figure {}", png.display());
+        // T_c's growth with N: each size against the smallest.
+        let tc = &self.tc;
+        for (a, b) in tc.first().into_iter().flat_map(|a| tc.iter().skip(1).map(move |b| (a, b))) {
+            let (r, lo, hi) = ratio_ci(&b.1, &a.1);
+            let verdict = if hi <= TC_RATIO_TARGET {
+                "within"
+            } else if lo > TC_RATIO_TARGET {
+                "over"
+            } else {
+                "unresolved against" // also when the interval is NaN (one run)
+            };
+            println!(
+                "T_c (CPU) ratio, {} to {} UAVs: {r:.2} (geometric means of the runs' means; 95 % CI [{lo:.2}, {hi:.2}]): \
+                 {verdict} the bound of {TC_RATIO_TARGET}",
+                b.0, a.0
+            );
+        }
     }
+}
+
+/// The figure: ticks/s against N, each floor dashed in its runs' colour.
+fn draw(rows: &[(usize, &str, Vec<f64>)], args: &Args, stem: &Path) -> Result<(), CmdError> {
+    let kp = args.per_process;
+    // (label in rows, legend, colour, dashed)
+    let mut kinds = vec![
+        ("scoped", "scoped".to_string(), 0, false),
+        ("all to all", "all to all".to_string(), 1, false),
+        ("echo, scoped", "echo, scoped".to_string(), 0, true),
+        ("echo, all", "echo, all".to_string(), 1, true),
+    ];
+    if kp > 1 {
+        kinds.push(("scoped, hosted", format!("scoped, {kp} a process"), 2, false));
+        kinds.push(("echo, scoped, hosted", format!("echo, scoped, {kp} a process"), 2, true));
+    }
+    let series = kinds
+        .into_iter()
+        .map(|(label, legend, colour, dashed)| {
+            let points = rows
+                .iter()
+                .filter(|r| r.1 == label)
+                .map(|r| {
+                    let (lo, hi) = (min(&r.2), max(&r.2));
+                    Point { x: r.0 as f64, y: median(&r.2), sd: (hi - lo) / 2.0 }
+                })
+                .collect();
+            let style = if dashed { Style::Dashed } else { Style::LineMarkers };
+            Series { color: Some(colour), ..Series::new(legend, style, points) }
+        })
+        .collect();
+    let chart = Chart {
+        title: "Lockstep ticks/s against the number of UAVs".into(),
+        x_label: "UAVs".into(),
+        y_label: "ticks/s (median; bars: half the range)".into(),
+        series,
+        log_y: true,
+        legend: true,
+        ..Chart::default()
+    };
+    if let Some(p) = stem.parent() {
+        std::fs::create_dir_all(p)?;
+    }
+    let (png, _) = decswarm_plot::draw(&chart, stem).map_err(|e| CmdError { message: format!("{e:#}"), code: 1 })?;
+    println!("figure {}", png.display());
     Ok(())
 }
 

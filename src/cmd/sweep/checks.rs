@@ -139,114 +139,136 @@ pub fn check(c: &Check, table: &Table, ax: &Axis) -> String {
 
 /// A check's line (without its verdict) and its verdict; None when there is no data.
 pub fn judge(c: &Check, table: &Table, ax: &Axis) -> (String, Option<Verdict>) {
-    let prefix = |claim: &str| if claim.is_empty() { String::new() } else { format!("{claim}: ") };
     match c {
-        Check::Lower { series, than, claim } | Check::Higher { series, than, claim } => {
-            let lower = matches!(c, Check::Lower { .. });
-            match (mean_of(table, series), mean_of(table, than)) {
-                (Some((a, ca)), Some((b, cb))) => {
-                    let (holds, fails) =
-                        if lower { (ca.below(cb), cb.below(ca)) } else { (cb.below(ca), ca.below(cb)) };
-                    let line = format!(
-                        "{}{series} {} ({}) vs {than} {} ({}), mean over the x values",
-                        prefix(claim),
-                        sig(a),
-                        ca.show(),
-                        sig(b),
-                        cb.show()
-                    );
-                    (line, Some(Verdict::of(holds, fails)))
-                }
-                _ => (format!("{}no data for {series} or {than}", prefix(claim)), None),
-            }
-        }
-        Check::Increasing { series, claim } | Check::Decreasing { series, claim } => {
-            let Some(v) = table.get(series) else { return (format!("{}no data for {series}", prefix(claim)), None) };
-            let (b, ci) = slope(v, ax);
-            let (pos, neg) = (ci.lo > 0.0, ci.hi < 0.0);
-            let verdict =
-                if matches!(c, Check::Increasing { .. }) { Verdict::of(pos, neg) } else { Verdict::of(neg, pos) };
-            let name = if series.is_empty() { "the measurement".to_string() } else { series.clone() };
-            (
-                format!(
-                    "{}{name} has a least-squares slope of {} per unit of x ({})",
-                    prefix(claim),
-                    sig(b),
-                    ci.show()
-                ),
-                Some(verdict),
-            )
-        }
-        Check::Near { series, x, expect, tol, claim } => {
-            let xn = plain(x);
-            let xi = ax.names.iter().position(|n| *n == xn);
-            let got = xi.and_then(|xi| table.get(series)?.iter().find(|e| e.xi == xi).copied());
-            let Some(g) = got else { return (format!("{}no data for {series}", prefix(claim)), None) };
-            let band = Ci { lo: expect - expect.abs() * tol, hi: expect + expect.abs() * tol };
-            let ci = g.ci();
-            let inside = ci.lo >= band.lo && ci.hi <= band.hi;
-            let outside = ci.below(band) || band.below(ci);
-            let line = format!(
-                "{}{series} at {xn}: {} ({}) against the thesis's {} (within {:.0} %?)",
-                prefix(claim),
-                sig(g.mean),
-                ci.show(),
-                sig(*expect),
-                tol * 100.0
-            );
-            (line, Some(Verdict::of(inside, outside)))
-        }
-        Check::Argmin { series, x, claim } => {
-            let Some(v) = table.get(series) else { return (format!("{}no data for {series}", prefix(claim)), None) };
-            let Some(best) = v.iter().min_by(|a, b| a.mean.total_cmp(&b.mean)) else {
-                return (format!("{}no data", prefix(claim)), None);
-            };
-            let want = plain(x);
-            let got = &ax.names[best.xi];
-            let Some(w) = ax.names.iter().position(|n| *n == want).and_then(|wi| v.iter().find(|e| e.xi == wi)) else {
-                return (format!("{}no data for {series} at {want}", prefix(claim)), None);
-            };
-            // The thesis's x is lowest for sure when its CI is below every other's; it is
-            // not when another's CI is below its own.
-            let holds = v.iter().filter(|e| e.xi != w.xi).all(|e| w.ci().below(e.ci()));
-            let fails = v.iter().any(|e| e.xi != w.xi && e.ci().below(w.ci()));
-            let line = format!(
-                "{}{series} is lowest at {got} ({}, {}); the thesis says {want} ({}, {})",
-                prefix(claim),
-                sig(best.mean),
-                best.ci().show(),
-                sig(w.mean),
-                w.ci().show()
-            );
-            (line, Some(Verdict::of(holds, fails)))
-        }
-        Check::Above { series, expect, claim } | Check::Below { series, expect, claim } => {
-            let Some(v) = table.get(series) else { return (format!("{}no data for {series}", prefix(claim)), None) };
-            let above = matches!(c, Check::Above { .. });
-            let at = Ci { lo: *expect, hi: *expect };
-            let worst = if above {
-                v.iter().min_by(|a, b| a.mean.total_cmp(&b.mean))
-            } else {
-                v.iter().max_by(|a, b| a.mean.total_cmp(&b.mean))
-            };
-            let Some(worst) = worst else { return (format!("{}no data", prefix(claim)), None) };
-            let (holds, fails) = if above {
-                (v.iter().all(|e| at.below(e.ci())), v.iter().any(|e| e.ci().below(at)))
-            } else {
-                (v.iter().all(|e| e.ci().below(at)), v.iter().any(|e| at.below(e.ci())))
-            };
-            let word = if above { "lowest" } else { "highest" };
-            let name = if series.is_empty() { "the measurement".to_string() } else { series.clone() };
-            let line = format!(
-                "{}{name}'s {word} mean is {} ({}) against {}",
-                prefix(claim),
-                sig(worst.mean),
-                worst.ci().show(),
-                sig(*expect)
-            );
-            (line, Some(Verdict::of(holds, fails)))
-        }
+        Check::Lower { series, than, claim } => compare(table, series, than, claim, true),
+        Check::Higher { series, than, claim } => compare(table, series, than, claim, false),
+        Check::Increasing { series, claim } => trend(table, ax, series, claim, true),
+        Check::Decreasing { series, claim } => trend(table, ax, series, claim, false),
+        Check::Near { series, x, expect, tol, claim } => near(table, ax, series, x, (*expect, *tol), claim),
+        Check::Argmin { series, x, claim } => argmin(table, ax, series, x, claim),
+        Check::Above { series, expect, claim } => bound(table, series, *expect, claim, true),
+        Check::Below { series, expect, claim } => bound(table, series, *expect, claim, false),
     }
+}
+
+/// "claim: " before a line, when the check states its claim.
+fn prefix(claim: &str) -> String {
+    if claim.is_empty() {
+        String::new()
+    } else {
+        format!("{claim}: ")
+    }
+}
+
+/// `lower` / `higher`: one series against another.
+fn compare(table: &Table, series: &str, than: &str, claim: &str, lower: bool) -> (String, Option<Verdict>) {
+    match (mean_of(table, series), mean_of(table, than)) {
+        (Some((a, ca)), Some((b, cb))) => {
+            let (holds, fails) = if lower { (ca.below(cb), cb.below(ca)) } else { (cb.below(ca), ca.below(cb)) };
+            let line = format!(
+                "{}{series} {} ({}) vs {than} {} ({}), mean over the x values",
+                prefix(claim),
+                sig(a),
+                ca.show(),
+                sig(b),
+                cb.show()
+            );
+            (line, Some(Verdict::of(holds, fails)))
+        }
+        _ => (format!("{}no data for {series} or {than}", prefix(claim)), None),
+    }
+}
+
+/// `increasing` / `decreasing`: the sign of a series' slope against x.
+fn trend(table: &Table, ax: &Axis, series: &str, claim: &str, increasing: bool) -> (String, Option<Verdict>) {
+    let Some(v) = table.get(series) else { return (format!("{}no data for {series}", prefix(claim)), None) };
+    let (b, ci) = slope(v, ax);
+    let (pos, neg) = (ci.lo > 0.0, ci.hi < 0.0);
+    let verdict = if increasing { Verdict::of(pos, neg) } else { Verdict::of(neg, pos) };
+    let name = if series.is_empty() { "the measurement" } else { series };
+    let line = format!("{}{name} has a least-squares slope of {} per unit of x ({})", prefix(claim), sig(b), ci.show());
+    (line, Some(verdict))
+}
+
+/// `near`: a series at one x within a relative band of the thesis's value.
+fn near(
+    table: &Table,
+    ax: &Axis,
+    series: &str,
+    x: &toml::Value,
+    (expect, tol): (f64, f64),
+    claim: &str,
+) -> (String, Option<Verdict>) {
+    let xn = plain(x);
+    let xi = ax.names.iter().position(|n| *n == xn);
+    let got = xi.and_then(|xi| table.get(series)?.iter().find(|e| e.xi == xi).copied());
+    let Some(g) = got else { return (format!("{}no data for {series}", prefix(claim)), None) };
+    let band = Ci { lo: expect - expect.abs() * tol, hi: expect + expect.abs() * tol };
+    let ci = g.ci();
+    let inside = ci.lo >= band.lo && ci.hi <= band.hi;
+    let outside = ci.below(band) || band.below(ci);
+    let line = format!(
+        "{}{series} at {xn}: {} ({}) against the thesis's {} (within {:.0} %?)",
+        prefix(claim),
+        sig(g.mean),
+        ci.show(),
+        sig(expect),
+        tol * 100.0
+    );
+    (line, Some(Verdict::of(inside, outside)))
+}
+
+/// `argmin`: where a series is lowest, against the thesis's x.
+fn argmin(table: &Table, ax: &Axis, series: &str, x: &toml::Value, claim: &str) -> (String, Option<Verdict>) {
+    let Some(v) = table.get(series) else { return (format!("{}no data for {series}", prefix(claim)), None) };
+    let Some(best) = v.iter().min_by(|a, b| a.mean.total_cmp(&b.mean)) else {
+        return (format!("{}no data", prefix(claim)), None);
+    };
+    let want = plain(x);
+    let got = &ax.names[best.xi];
+    let Some(w) = ax.names.iter().position(|n| *n == want).and_then(|wi| v.iter().find(|e| e.xi == wi)) else {
+        return (format!("{}no data for {series} at {want}", prefix(claim)), None);
+    };
+    // The thesis's x is lowest for sure when its CI is below every other's; it is not
+    // when another's CI is below its own.
+    let holds = v.iter().filter(|e| e.xi != w.xi).all(|e| w.ci().below(e.ci()));
+    let fails = v.iter().any(|e| e.xi != w.xi && e.ci().below(w.ci()));
+    let line = format!(
+        "{}{series} is lowest at {got} ({}, {}); the thesis says {want} ({}, {})",
+        prefix(claim),
+        sig(best.mean),
+        best.ci().show(),
+        sig(w.mean),
+        w.ci().show()
+    );
+    (line, Some(Verdict::of(holds, fails)))
+}
+
+/// `above` / `below`: every point of a series against a bound.
+fn bound(table: &Table, series: &str, expect: f64, claim: &str, above: bool) -> (String, Option<Verdict>) {
+    let Some(v) = table.get(series) else { return (format!("{}no data for {series}", prefix(claim)), None) };
+    let at = Ci { lo: expect, hi: expect };
+    let worst = if above {
+        v.iter().min_by(|a, b| a.mean.total_cmp(&b.mean))
+    } else {
+        v.iter().max_by(|a, b| a.mean.total_cmp(&b.mean))
+    };
+    let Some(worst) = worst else { return (format!("{}no data", prefix(claim)), None) };
+    let (holds, fails) = if above {
+        (v.iter().all(|e| at.below(e.ci())), v.iter().any(|e| e.ci().below(at)))
+    } else {
+        (v.iter().all(|e| e.ci().below(at)), v.iter().any(|e| at.below(e.ci())))
+    };
+    let word = if above { "lowest" } else { "highest" };
+    let name = if series.is_empty() { "the measurement" } else { series };
+    let line = format!(
+        "{}{name}'s {word} mean is {} ({}) against {}",
+        prefix(claim),
+        sig(worst.mean),
+        worst.ci().show(),
+        sig(expect)
+    );
+    (line, Some(Verdict::of(holds, fails)))
 }
 
 #[cfg(test)]

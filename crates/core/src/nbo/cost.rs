@@ -62,24 +62,14 @@ pub struct Workspace {
     /// then the gradient at the same point, and the second call reuses the forward pass.
     last_u: Vec<f64>,
     last_kin: Option<crate::kinematics::UavParams>,
-    /// When set, the odd entries of u are tan φ rather than φ. The solver searches over
-    /// tan φ (the box |φ| ≤ φ_max is |tan φ| ≤ tan φ_max, since tan is monotonic there),
-    /// which spares one tan() per UAV and step in every evaluation.
-    pub bank_as_tan: bool,
+    /// The stored trajectory's [`Eval::bank_as_tan`] and whether it rounded the speed clamp.
     last_bank_as_tan: bool,
-    /// When set, the surrogate (not the exact J) rounds the speed clamp's corners (see
-    /// `speed`): the Newton steps' surrogate, which needs a continuous gradient.
-    pub round_speed: bool,
     last_round: bool,
-    /// When set, a tracking evaluation keeps every track's nominal P(k), column-major,
-    /// track by track and k = 1..H within a track (for tests that hold the planner to the
-    /// filters).
-    pub keep_covariances: bool,
+    /// With [`Eval::keep_covariances`], a tracking evaluation's nominal P(k), column-major,
+    /// track by track and k = 1..H within a track.
     pub covariances: Vec<Vec<f64>>,
-    /// When set, an evaluation also splits J into its terms in `parts`: UAV m's goal
-    /// distances at `parts[m]`, and the collision terms of the pair a < b at
-    /// `parts[|U| + a·|U| + b]` (the Newton steps' per-group line search).
-    pub keep_parts: bool,
+    /// With [`Eval::keep_parts`], J split into its terms: UAV m's goal distances at
+    /// `parts[m]`, and the collision terms of the pair a < b at `parts[|U| + a·|U| + b]`.
     pub parts: Vec<f64>,
     /// Per UAV: whether the last forward pass kept its trajectory.
     kept: Vec<bool>,
@@ -94,10 +84,58 @@ pub enum CostEval {
     Smooth,
 }
 
+/// How to evaluate: the cost, and the options of this one call. A bare [`CostEval`] is
+/// the options' defaults (the bank as φ, the hard speed clamp, nothing kept).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Eval {
+    pub cost: CostEval,
+    /// The odd entries of u are tan φ rather than φ. The solver searches over tan φ (the
+    /// box |φ| ≤ φ_max is |tan φ| ≤ tan φ_max, since tan is monotonic there), which
+    /// spares one tan() per UAV and step in every evaluation.
+    pub bank_as_tan: bool,
+    /// The surrogate (not the exact J) rounds the speed clamp's corners (see `speed`): the
+    /// Newton steps' surrogate, which needs a continuous gradient.
+    pub round_speed: bool,
+    /// Keep a tracking evaluation's nominal covariances in [`Workspace::covariances`].
+    pub keep_covariances: bool,
+    /// Keep J's terms in [`Workspace::parts`] (the Newton steps' per-group line search).
+    pub keep_parts: bool,
+}
+
+impl From<CostEval> for Eval {
+    fn from(cost: CostEval) -> Eval {
+        Eval { cost, bank_as_tan: false, round_speed: false, keep_covariances: false, keep_parts: false }
+    }
+}
+
+impl Eval {
+    /// The surrogate over tan φ, as the solver searches it; `round` rounds the speed clamp.
+    pub fn search(round: bool) -> Eval {
+        Eval { bank_as_tan: true, round_speed: round, ..CostEval::Smooth.into() }
+    }
+}
+
+/// What one evaluation pass computes beside J.
+#[derive(Clone, Copy)]
+struct Pass {
+    cost: CostEval,
+    /// Split J into `Workspace::parts`.
+    parts: bool,
+    /// Accumulate ∂J/∂pos for the gradient.
+    want_grad: bool,
+}
+
 #[inline]
 fn control(u: &[f64], m: usize, k: usize, h: usize) -> Control {
     let i = (m * h + k) * 2;
     Control { f: u[i], phi: u[i + 1] }
+}
+
+/// The inverse of a symmetric positive-definite matrix by its Cholesky factor,
+/// symmetrised; None when it is not positive definite.
+fn sym_inverse<const D: usize>(m: &SMatrix<f64, D, D>) -> Option<SMatrix<f64, D, D>> {
+    let i = m.cholesky()?.inverse();
+    Some((i + i.transpose()) * 0.5)
 }
 
 /// Collision term c(d) and its derivative.
@@ -129,8 +167,8 @@ fn collision(d: f64, d_coll: f64, width: f64, eval: CostEval) -> (f64, f64) {
 }
 
 impl Workspace {
-    fn forward(&mut self, p: &NboProblem, u: &[f64], smooth: bool) {
-        let round = smooth && self.round_speed;
+    fn forward(&mut self, p: &NboProblem, u: &[f64], eval: Eval) {
+        let round = eval.cost == CostEval::Smooth && eval.round_speed;
         let h = p.weights.horizon;
         let nu = p.uavs.len();
         let same_start = self.states.len() == nu * (h + 1)
@@ -140,7 +178,7 @@ impl Workspace {
         // move one group of UAVs at a time).
         let same = same_start
             && self.last_u.len() == u.len()
-            && self.last_bank_as_tan == self.bank_as_tan
+            && self.last_bank_as_tan == eval.bank_as_tan
             && self.last_round == round;
         if same && self.last_u == u {
             return;
@@ -149,7 +187,7 @@ impl Workspace {
         let mut kept = std::mem::take(&mut self.kept);
         kept.clear();
         kept.extend((0..nu).map(keep));
-        self.last_bank_as_tan = self.bank_as_tan;
+        self.last_bank_as_tan = eval.bank_as_tan;
         self.last_round = round;
         self.last_kin = Some(p.kin);
         self.last_u.clear();
@@ -166,7 +204,7 @@ impl Workspace {
                 let s = self.states[base + k];
                 let c = control(u, m, k, h);
                 let (sin, cos) = s.heading.sin_cos();
-                let tan = if self.bank_as_tan { c.phi } else { c.phi.tan() };
+                let tan = if eval.bank_as_tan { c.phi } else { c.phi.tan() };
                 self.trig[m * h + k] = [sin, cos, tan];
                 let (v, dv, ddv) = speed(s.v + c.f * kin.dt, kin.v_min, kin.v_max, round);
                 self.dspeed[m * h + k] = [dv, ddv];
@@ -192,17 +230,19 @@ impl Workspace {
     }
 
     /// J (or the surrogate) at u. With `grad`, also its gradient (surrogate only).
-    pub fn evaluate(&mut self, p: &NboProblem, u: &[f64], eval: CostEval, grad: Option<&mut [f64]>) -> f64 {
+    pub fn evaluate(&mut self, p: &NboProblem, u: &[f64], eval: impl Into<Eval>, grad: Option<&mut [f64]>) -> f64 {
+        let opts: Eval = eval.into();
+        let eval = opts.cost;
         let h = p.weights.horizon;
         let nu = p.uavs.len();
         let w = &p.weights;
-        self.forward(p, u, eval == CostEval::Smooth);
+        self.forward(p, u, opts);
         let want_grad = grad.is_some();
         if want_grad {
             self.dpos.clear();
             self.dpos.resize(nu * (h + 1), [0.0; 2]);
         }
-        let parts = self.keep_parts;
+        let parts = opts.keep_parts;
         if parts {
             self.parts.clear();
             self.parts.resize(nu * (nu + 1), 0.0);
@@ -210,65 +250,20 @@ impl Workspace {
         // Beyond this distance the collision term and its slope are exactly zero.
         let reach = w.d_coll + if eval == CostEval::Smooth { w.smoothing.max(0.0) } else { 0.0 };
         let mut j = 0.0;
+        let pass = Pass { cost: eval, parts, want_grad };
         for k in 1..=h {
-            if let Objective::Formation { goals } = &p.objective {
-                for (m, g) in goals.iter().enumerate() {
-                    let s = self.state(m, k, h);
-                    let (dx, dy) = (s.x - g[0], s.y - g[1]);
-                    let d2 = dx * dx + dy * dy;
-                    match eval {
-                        CostEval::Exact => {
-                            let term = w.w1 * d2.sqrt();
-                            j += term;
-                            if parts {
-                                self.parts[m] += term;
-                            }
-                        }
-                        CostEval::Smooth => {
-                            let r = (d2 + GOAL_EPS * GOAL_EPS).sqrt();
-                            j += w.w1 * r;
-                            if parts {
-                                self.parts[m] += w.w1 * r;
-                            }
-                            if want_grad {
-                                let dp = &mut self.dpos[m * (h + 1) + k];
-                                dp[0] += w.w1 * dx / r;
-                                dp[1] += w.w1 * dy / r;
-                            }
-                        }
-                    }
-                }
+            match &p.objective {
+                Objective::Formation { goals } => self.goal_terms(goals, k, h, w.w1, pass, &mut j),
+                // Its term is the covariance recursion over every step at once (below).
+                Objective::Tracking(_) => {}
             }
             if w.w2 != 0.0 {
-                for a in 0..nu {
-                    for b in a + 1..nu {
-                        let sa = *self.state(a, k, h);
-                        let sb = *self.state(b, k, h);
-                        let (dx, dy) = (sa.x - sb.x, sa.y - sb.y);
-                        let d2 = dx * dx + dy * dy;
-                        if beyond(d2, reach) {
-                            continue; // c = c' = 0
-                        }
-                        let d = d2.sqrt();
-                        let (c, dc) = collision(d, w.d_coll, w.smoothing, eval);
-                        j += w.w2 * c;
-                        if parts && c != 0.0 {
-                            self.parts[nu + a * nu + b] += w.w2 * c;
-                        }
-                        if want_grad && dc != 0.0 && d > MIN_DIST {
-                            let gx = w.w2 * dc * dx / d;
-                            let gy = w.w2 * dc * dy / d;
-                            self.dpos[a * (h + 1) + k][0] += gx;
-                            self.dpos[a * (h + 1) + k][1] += gy;
-                            self.dpos[b * (h + 1) + k][0] -= gx;
-                            self.dpos[b * (h + 1) + k][1] -= gy;
-                        }
-                    }
-                }
+                self.collision_terms(p, k, reach, pass, &mut j);
             }
         }
-        if let Objective::Tracking(t) = &p.objective {
-            j += self.tracking(p, t, want_grad);
+        match &p.objective {
+            Objective::Tracking(t) => j += self.tracking(p, t, want_grad, opts.keep_covariances),
+            Objective::Formation { .. } => {}
         }
         if let Some(g) = grad {
             self.backward(p, g);
@@ -276,23 +271,89 @@ impl Workspace {
         j
     }
 
+    /// The goal terms of step k: w1·‖pos_m(k) − goal_m‖ of every UAV, added to `j` one by
+    /// one (the order of the sum is the bits of J).
+    fn goal_terms(&mut self, goals: &[[f64; 2]], k: usize, h: usize, w1: f64, pass: Pass, j: &mut f64) {
+        let Pass { cost: eval, parts, want_grad } = pass;
+        for (m, g) in goals.iter().enumerate() {
+            let s = self.state(m, k, h);
+            let (dx, dy) = (s.x - g[0], s.y - g[1]);
+            let d2 = dx * dx + dy * dy;
+            match eval {
+                CostEval::Exact => {
+                    let term = w1 * d2.sqrt();
+                    *j += term;
+                    if parts {
+                        self.parts[m] += term;
+                    }
+                }
+                CostEval::Smooth => {
+                    let r = (d2 + GOAL_EPS * GOAL_EPS).sqrt();
+                    *j += w1 * r;
+                    if parts {
+                        self.parts[m] += w1 * r;
+                    }
+                    if want_grad {
+                        let dp = &mut self.dpos[m * (h + 1) + k];
+                        dp[0] += w1 * dx / r;
+                        dp[1] += w1 * dy / r;
+                    }
+                }
+            }
+        }
+    }
+
+    /// The collision terms of step k: w2·c(d_ab) of every pair within `reach`, added to `j`.
+    fn collision_terms(&mut self, p: &NboProblem, k: usize, reach: f64, pass: Pass, j: &mut f64) {
+        let Pass { cost: eval, parts, want_grad } = pass;
+        let (h, nu, w) = (p.weights.horizon, p.uavs.len(), &p.weights);
+        for a in 0..nu {
+            for b in a + 1..nu {
+                let sa = *self.state(a, k, h);
+                let sb = *self.state(b, k, h);
+                let (dx, dy) = (sa.x - sb.x, sa.y - sb.y);
+                let d2 = dx * dx + dy * dy;
+                if beyond(d2, reach) {
+                    continue; // c = c' = 0
+                }
+                let d = d2.sqrt();
+                let (c, dc) = collision(d, w.d_coll, w.smoothing, eval);
+                *j += w.w2 * c;
+                if parts && c != 0.0 {
+                    self.parts[nu + a * nu + b] += w.w2 * c;
+                }
+                if want_grad && dc != 0.0 && d > MIN_DIST {
+                    let gx = w.w2 * dc * dx / d;
+                    let gy = w.w2 * dc * dy / d;
+                    self.dpos[a * (h + 1) + k][0] += gx;
+                    self.dpos[a * (h + 1) + k][1] += gy;
+                    self.dpos[b * (h + 1) + k][0] -= gx;
+                    self.dpos[b * (h + 1) + k][1] -= gy;
+                }
+            }
+        }
+    }
+
     /// Σ_k w1·Σ_t tr P_t(k), and with `want_grad` its ∂/∂pos added to dpos.
-    fn tracking(&mut self, p: &NboProblem, t: &TrackingObjective, want_grad: bool) -> f64 {
+    fn tracking(&mut self, p: &NboProblem, t: &TrackingObjective, want_grad: bool, keep: bool) -> f64 {
         // Fixed-size matrices: the recursion runs hundreds of times per solve, and heap
         // matrices made it allocation-bound.
         match t.model.dim() {
-            4 => self.tracking_fixed::<4>(p, t, want_grad),
-            6 => self.tracking_fixed::<6>(p, t, want_grad),
+            4 => self.tracking_fixed::<4>(p, t, want_grad, keep),
+            6 => self.tracking_fixed::<6>(p, t, want_grad, keep),
             d => unreachable!("target models have 4 or 6 states, not {d}"),
         }
     }
 
-    fn tracking_fixed<const D: usize>(&mut self, p: &NboProblem, t: &TrackingObjective, want_grad: bool) -> f64 {
+    fn tracking_fixed<const D: usize>(
+        &mut self,
+        p: &NboProblem,
+        t: &TrackingObjective,
+        want_grad: bool,
+        keep: bool,
+    ) -> f64 {
         type M<const D: usize> = SMatrix<f64, D, D>;
-        let inv = |m: &M<D>| -> Option<M<D>> {
-            let i = m.cholesky()?.inverse();
-            Some((i + i.transpose()) * 0.5)
-        };
+        let inv = sym_inverse::<D>;
         let h = p.weights.horizon;
         let w1 = p.weights.w1;
         let f = M::<D>::from_column_slice(t.model.f.as_slice());
@@ -329,7 +390,7 @@ impl Workspace {
                 }
                 let Some(pn) = inv(&yy) else { return f64::INFINITY };
                 pk = pn;
-                if self.keep_covariances {
+                if keep {
                     self.covariances.push(pk.as_slice().to_vec());
                 }
                 j += w1 * pk.trace();
@@ -385,7 +446,7 @@ impl Workspace {
                 let vt = s.v.max(kin.v_turn_min);
                 let gi = (m * h + k - 1) * 2;
                 g[gi] = lv * dv * dt;
-                let dtan = if self.bank_as_tan { 1.0 } else { 1.0 + tan * tan };
+                let dtan = if self.last_bank_as_tan { 1.0 } else { 1.0 + tan * tan };
                 g[gi + 1] = lth * kin.g * dt * dtan / vt;
                 let nlv = lx * dt * cos
                     + ly * dt * sin
@@ -412,12 +473,16 @@ impl Workspace {
     /// gradient's sweep: Σ_k λ_{k+1}ᵀ ∇²Φ(s_k, u_k)[S, S]. Returns false (and leaves `hess`
     /// undefined) for a tracking objective or with the bank as φ.
     pub fn hessian(&mut self, p: &NboProblem, u: &[f64], hess: &mut [f64], active: &[bool], coupled: &[bool]) -> bool {
-        let Objective::Formation { goals } = &p.objective else { return false };
+        let goals = match &p.objective {
+            Objective::Formation { goals } => goals,
+            // Through the Kalman recursion: not written; PANOC solves tracking alone.
+            Objective::Tracking(_) => return false,
+        };
         let h = p.weights.horizon;
         let nu = p.uavs.len();
         let n = 2 * h * nu;
         let nm = 2 * h;
-        if !self.bank_as_tan
+        if !self.last_bank_as_tan
             || self.last_u != u
             || self.lam.len() != nu * (h + 1)
             || hess.len() != n * n
@@ -426,11 +491,22 @@ impl Workspace {
         {
             return false;
         }
-        let (kin, w) = (&p.kin, &p.weights);
-        let dt = kin.dt;
         for m in (0..nu).filter(|&m| active[m]) {
             hess[m * nm * n..(m + 1) * nm * n].fill(0.0);
         }
+        self.sensitivities(p, hess, active);
+        self.position_terms(p, goals, hess, active, coupled);
+        true
+    }
+
+    /// The Hessian's first stage: every UAV's forward sensitivities S_k = ∂s(k)/∂u into
+    /// `sens` (an active UAV's collision blocks read its partner's), and in the active rows
+    /// the kinematics' own curvature Σ_k λ_{k+1}ᵀ ∇²Φ(s_k, u_k)[S, S].
+    fn sensitivities(&mut self, p: &NboProblem, hess: &mut [f64], active: &[bool]) {
+        let (h, nu) = (p.weights.horizon, p.uavs.len());
+        let (n, nm) = (2 * h * nu, 2 * h);
+        let kin = &p.kin;
+        let dt = kin.dt;
         // Forward sensitivities, and the kinematics' curvature at each transition.
         let row = 4 * nm;
         self.sens.clear();
@@ -500,6 +576,15 @@ impl Workspace {
                 }
             }
         }
+    }
+
+    /// The Hessian's second stage: the position terms Σ_k S_kᵀ ∇²φ_k S_k, the goal distance
+    /// per active UAV and the collision term per coupled pair.
+    fn position_terms(&self, p: &NboProblem, goals: &[[f64; 2]], hess: &mut [f64], active: &[bool], coupled: &[bool]) {
+        let (h, nu) = (p.weights.horizon, p.uavs.len());
+        let (n, nm) = (2 * h * nu, 2 * h);
+        let w = &p.weights;
+        let row = 4 * nm;
         // Position terms: the goal distance per UAV, the collision term per pair.
         let pos = |m: usize, k: usize| {
             let base = (m * (h + 1) + k) * row;
@@ -563,7 +648,6 @@ impl Workspace {
                 }
             }
         }
-        true
     }
 
     /// Sets `coupled[a·|U| + b]` (and `[b·|U| + a]`) where the last evaluation's plan brings
@@ -727,16 +811,15 @@ mod tests {
             let p = NboProblem { kin, weights: NboWeights::default(), uavs, objective: Objective::Formation { goals } };
             let u = random_u(&mut rng, p.n_vars(), &kin);
             // the Newton steps' surrogate: tan φ, and the speed clamp rounded
-            let mut ws = Workspace { bank_as_tan: true, round_speed: trial % 2 == 0, ..Default::default() };
+            let (mut ws, opts) = (Workspace::default(), Eval::search(trial % 2 == 0));
             let mut g = vec![0.0; u.len()];
-            ws.evaluate(&p, &u, CostEval::Smooth, Some(&mut g));
+            ws.evaluate(&p, &u, opts, Some(&mut g));
             let scale = g.iter().fold(0.0f64, |a, b| a.max(b.abs())).max(1e-6);
             for i in 0..u.len() {
                 let (mut up, mut dn) = (u.clone(), u.clone());
                 up[i] += 1e-6;
                 dn[i] -= 1e-6;
-                let fd = (ws.evaluate(&p, &up, CostEval::Smooth, None) - ws.evaluate(&p, &dn, CostEval::Smooth, None))
-                    / 2e-6;
+                let fd = (ws.evaluate(&p, &up, opts, None) - ws.evaluate(&p, &dn, opts, None)) / 2e-6;
                 assert!((g[i] - fd).abs() / scale <= 1e-5, "trial {trial} var {i}: {} vs {fd}", g[i]);
             }
         }
@@ -818,9 +901,9 @@ mod tests {
                 .enumerate()
                 .map(|(i, v)| if i % 2 == 1 { v.tan() } else { *v })
                 .collect();
-            let mut ws = Workspace { bank_as_tan: true, round_speed: true, ..Default::default() };
+            let (mut ws, opts) = (Workspace::default(), Eval::search(true));
             let mut g = vec![0.0; n];
-            ws.evaluate(&p, &u, CostEval::Smooth, Some(&mut g));
+            ws.evaluate(&p, &u, opts, Some(&mut g));
             let (mut hess, mut coupled) = (vec![0.0; n * n], vec![false; nu * nu]);
             ws.coupling(&p, &mut coupled);
             assert!(ws.hessian(&p, &u, &mut hess, &vec![true; nu], &coupled));
@@ -852,8 +935,8 @@ mod tests {
                 up[j] += step;
                 dn[j] -= step;
                 let (mut gu, mut gd) = (vec![0.0; n], vec![0.0; n]);
-                ws.evaluate(&p, &up, CostEval::Smooth, Some(&mut gu));
-                ws.evaluate(&p, &dn, CostEval::Smooth, Some(&mut gd));
+                ws.evaluate(&p, &up, opts, Some(&mut gu));
+                ws.evaluate(&p, &dn, opts, Some(&mut gd));
                 for i in 0..n {
                     let fd = (gu[i] - gd[i]) / (2.0 * step);
                     let err = (hess[i * n + j] - fd).abs() / scale;
@@ -898,7 +981,7 @@ mod tests {
         let p = NboProblem { kin, weights: NboWeights::default(), uavs, objective: Objective::Formation { goals } };
         let u = random_u(&mut rng, p.n_vars(), &kin);
         let mut ws = Workspace::default();
-        ws.forward(&p, &u, false);
+        ws.forward(&p, &u, CostEval::Exact.into());
         for m in 0..3 {
             let mut s = p.uavs[m];
             for k in 0..7 {

@@ -26,7 +26,7 @@ mod cost;
 mod newton;
 mod solver;
 
-pub use cost::{CostEval, Workspace};
+pub use cost::{CostEval, Eval, Workspace};
 pub use solver::{
     pursuit_guess, pursuit_guess_scaled, shifted_guess, NboSolution, NboSolver, SolveStatus, SolverOptions,
 };

@@ -21,8 +21,13 @@
 
 use std::time::Instant;
 
-use super::cost::{CostEval, Workspace};
+use super::cost::{CostEval, Eval, Workspace};
 use super::NboProblem;
+
+/// The Newton steps' evaluation: the surrogate over tan φ with the speed clamp's corners
+/// rounded, and J split into its terms for the per-group line search.
+const NEWTON: Eval =
+    Eval { cost: CostEval::Smooth, bank_as_tan: true, round_speed: true, keep_covariances: false, keep_parts: true };
 
 /// Newton's stop: the largest entry of the projected gradient in the scaled variables.
 /// PANOC's own criterion then certifies the point.
@@ -92,9 +97,9 @@ impl Newton {
             self.u[i] = z[i] * scale[i];
         }
         if !grad {
-            return ws.evaluate(p, &self.u, CostEval::Smooth, None);
+            return ws.evaluate(p, &self.u, NEWTON, None);
         }
-        let j = ws.evaluate(p, &self.u, CostEval::Smooth, Some(&mut self.g));
+        let j = ws.evaluate(p, &self.u, NEWTON, Some(&mut self.g));
         for i in 0..z.len() {
             self.g[i] *= scale[i];
         }
@@ -108,8 +113,8 @@ impl Newton {
     /// J is a sum of per-UAV goal terms and per-pair collision terms, so UAVs that no
     /// collision term joins are separate problems: each coupled group takes its own step
     /// length ([`Newton::group_search`]), and a group that has converged stops taking
-    /// steps and costs no Hessian rows. One step length for all (the first version) held
-    /// every UAV to the slowest: on the criterion bench's ten 9-UAV instances the joint
+    /// steps and costs no Hessian rows. One step length for all would hold every UAV to the
+    /// slowest: on the criterion bench's ten 9-UAV instances the joint
     /// solve took 12–40 iterations from the half pursuit, each UAV alone (without the
     /// others' collision terms) 4–14.
     pub fn run(
@@ -141,10 +146,7 @@ impl Newton {
             v.resize(nu, 0.0);
         }
         self.mu = 0.0;
-        let keep = std::mem::replace(&mut ws.keep_parts, true);
-        let iterations = self.iterate(ws, p, scale, z, (max_iter, until));
-        ws.keep_parts = keep;
-        iterations
+        self.iterate(ws, p, scale, z, (max_iter, until))
     }
 
     /// [`Newton::run`]'s iterations, with its buffers sized and J's terms kept.
@@ -160,92 +162,21 @@ impl Newton {
             if !j.is_finite() || until.is_some_and(|t| Instant::now() >= t) {
                 return iterations;
             }
-            let pg_of = |g: &[f64], i: usize| (z[i] - (z[i] - g[i]).clamp(-1.0, 1.0)).abs();
-            let pg = (0..n).map(|i| pg_of(&self.g, i)).fold(0.0, f64::max);
+            let pg = (0..n).map(|i| projected(z, &self.g, i)).fold(0.0, f64::max);
             if pg <= TOL {
                 return iterations;
             }
-            // Coupled groups of UAVs (union by a collision term), each solved on its own;
-            // settled groups stay where they are.
-            ws.coupling(p, &mut self.coupled);
-            for m in 0..nu {
-                self.group[m] = m;
-            }
-            for a in 0..nu {
-                for b in a + 1..nu {
-                    if self.coupled[a * nu + b] {
-                        let (ra, rb) = (root(&mut self.group, a), root(&mut self.group, b));
-                        self.group[ra.max(rb)] = ra.min(rb);
-                    }
-                }
-            }
-            self.gpg.fill(0.0);
-            for m in 0..nu {
-                let r = root(&mut self.group, m);
-                self.root_of[m] = r;
-                let most = (m * nm..(m + 1) * nm).map(|i| pg_of(&self.g, i)).fold(0.0, f64::max);
-                self.gpg[r] = self.gpg[r].max(most);
-            }
-            // A group all of whose UAVs stalled twice stops too (PANOC goes on).
-            for m in 0..nu {
-                let r = self.root_of[m];
-                let going = (0..nu).any(|b| self.root_of[b] == r && self.stalls[b] < 2);
-                self.active[m] = self.gpg[r] > SETTLED && going;
-                self.var_root[m * nm..(m + 1) * nm].fill(r);
-            }
+            self.find_groups(ws, p, z, nm);
             if !ws.hessian(p, &self.u, &mut self.hess, &self.active, &self.coupled) {
                 return iterations;
             }
             // The Hessian stays in u; entries are scaled into z (H_z = D H D) as they are read.
             iterations += 1;
-            // The ε-active set: at (or within ε of) a bound, pushed outwards.
-            for i in 0..n {
-                let r = self.var_root[i];
-                let (eps, active) = (self.gpg[r].min(1e-3), self.active[r]);
-                let pushed_out = (z[i] <= -1.0 + eps && self.g[i] > 0.0) || (z[i] >= 1.0 - eps && self.g[i] < 0.0);
-                let inert = !active || (self.g[i] == 0.0 && self.hess[i * n + i] == 0.0);
-                self.free[i] = !pushed_out && !inert;
-                self.d[i] = match (pushed_out && active, self.g[i] > 0.0) {
-                    (true, true) => -1.0 - z[i],
-                    (true, false) => 1.0 - z[i],
-                    (false, _) => 0.0,
-                };
+            self.fix_bounds(z);
+            if !self.step_within_box(z, nu, nm, scale) {
+                return iterations;
             }
-            // A free variable at a bound whose step points out of the box would be clipped
-            // by the projection, and the projected step might then not descend: fix it at
-            // its bound and take the step again (a few rounds at most).
-            for _ in 0..4 {
-                if !self.newton_step(n, nu, nm, scale) {
-                    return iterations;
-                }
-                let mut refixed = false;
-                for i in 0..n {
-                    let eps = self.gpg[self.var_root[i]].min(1e-3);
-                    let out = (z[i] <= -1.0 + eps && self.d[i] < 0.0) || (z[i] >= 1.0 - eps && self.d[i] > 0.0);
-                    if self.free[i] && out {
-                        self.free[i] = false;
-                        self.d[i] = 0.0;
-                        refixed = true;
-                    }
-                }
-                if !refixed {
-                    break;
-                }
-            }
-            // Each group backtracks on its own; if that fails, all together along the
-            // Newton step, and then along the projected gradient scaled by the Hessian's
-            // diagonal.
-            let mut accepted = self.group_search(ws, p, scale, z, j);
-            if accepted.is_none() {
-                accepted = self.line_search(ws, p, scale, z, j);
-            }
-            if accepted.is_none() {
-                for i in 0..n {
-                    self.d[i] = if self.active[self.var_root[i]] { self.scaled_gradient(i, n, scale) } else { 0.0 };
-                }
-                accepted = self.line_search(ws, p, scale, z, j);
-            }
-            let Some(jt) = accepted else { return iterations };
+            let Some(jt) = self.search(ws, p, scale, z, j) else { return iterations };
             let moved = (0..n).map(|i| (self.trial[i] - z[i]).abs()).fold(0.0, f64::max);
             z.copy_from_slice(&self.trial);
             j = self.eval(ws, p, scale, z, true);
@@ -256,6 +187,102 @@ impl Newton {
             }
         }
         iterations
+    }
+
+    /// The coupled groups of UAVs at z (union by a collision term), each solved on its own,
+    /// with each group's largest projected-gradient entry; settled groups stay where they
+    /// are, and a group all of whose UAVs stalled twice stops too (PANOC goes on).
+    fn find_groups(&mut self, ws: &Workspace, p: &NboProblem, z: &[f64], nm: usize) {
+        let nu = p.uavs.len();
+        ws.coupling(p, &mut self.coupled);
+        for m in 0..nu {
+            self.group[m] = m;
+        }
+        for a in 0..nu {
+            for b in a + 1..nu {
+                if self.coupled[a * nu + b] {
+                    let (ra, rb) = (root(&mut self.group, a), root(&mut self.group, b));
+                    self.group[ra.max(rb)] = ra.min(rb);
+                }
+            }
+        }
+        self.gpg.fill(0.0);
+        for m in 0..nu {
+            let r = root(&mut self.group, m);
+            self.root_of[m] = r;
+            let most = (m * nm..(m + 1) * nm).map(|i| projected(z, &self.g, i)).fold(0.0, f64::max);
+            self.gpg[r] = self.gpg[r].max(most);
+        }
+        for m in 0..nu {
+            let r = self.root_of[m];
+            let going = (0..nu).any(|b| self.root_of[b] == r && self.stalls[b] < 2);
+            self.active[m] = self.gpg[r] > SETTLED && going;
+            self.var_root[m * nm..(m + 1) * nm].fill(r);
+        }
+    }
+
+    /// The ε-active set: a variable at (or within ε of) a bound that the gradient pushes
+    /// outwards is fixed there, and its step goes to the bound.
+    fn fix_bounds(&mut self, z: &[f64]) {
+        let n = z.len();
+        for i in 0..n {
+            let r = self.var_root[i];
+            let (eps, active) = (self.gpg[r].min(1e-3), self.active[r]);
+            let pushed_out = (z[i] <= -1.0 + eps && self.g[i] > 0.0) || (z[i] >= 1.0 - eps && self.g[i] < 0.0);
+            let inert = !active || (self.g[i] == 0.0 && self.hess[i * n + i] == 0.0);
+            self.free[i] = !pushed_out && !inert;
+            self.d[i] = match (pushed_out && active, self.g[i] > 0.0) {
+                (true, true) => -1.0 - z[i],
+                (true, false) => 1.0 - z[i],
+                (false, _) => 0.0,
+            };
+        }
+    }
+
+    /// The Newton step on the free variables. A free variable at a bound whose step points
+    /// out of the box would be clipped by the projection, and the projected step might then
+    /// not descend: fix it at its bound and take the step again (a few rounds at most).
+    /// False when no step could be taken.
+    fn step_within_box(&mut self, z: &[f64], nu: usize, nm: usize, scale: &[f64]) -> bool {
+        let n = z.len();
+        for _ in 0..4 {
+            if !self.newton_step(n, nu, nm, scale) {
+                return false;
+            }
+            let mut refixed = false;
+            for i in 0..n {
+                let eps = self.gpg[self.var_root[i]].min(1e-3);
+                let out = (z[i] <= -1.0 + eps && self.d[i] < 0.0) || (z[i] >= 1.0 - eps && self.d[i] > 0.0);
+                if self.free[i] && out {
+                    self.free[i] = false;
+                    self.d[i] = 0.0;
+                    refixed = true;
+                }
+            }
+            if !refixed {
+                break;
+            }
+        }
+        true
+    }
+
+    /// Each group backtracks on its own; if that fails, all together along the Newton step,
+    /// and then along the projected gradient scaled by the Hessian's diagonal. The accepted
+    /// point is in `trial`; returns its J.
+    fn search(&mut self, ws: &mut Workspace, p: &NboProblem, scale: &[f64], z: &[f64], j: f64) -> Option<f64> {
+        let n = z.len();
+        let accepted = self.group_search(ws, p, scale, z, j);
+        if accepted.is_some() {
+            return accepted;
+        }
+        let accepted = self.line_search(ws, p, scale, z, j);
+        if accepted.is_some() {
+            return accepted;
+        }
+        for i in 0..n {
+            self.d[i] = if self.active[self.var_root[i]] { self.scaled_gradient(i, n, scale) } else { 0.0 };
+        }
+        self.line_search(ws, p, scale, z, j)
     }
 
     /// The descent direction of variable i along the projected gradient, scaled by the
@@ -486,6 +513,11 @@ fn group_terms(parts: &[f64], root_of: &[usize], out: &mut [f64]) {
     }
 }
 
+/// The projected gradient's entry i at z in the box [−1, 1]ⁿ.
+fn projected(z: &[f64], g: &[f64], i: usize) -> f64 {
+    (z[i] - (z[i] - g[i]).clamp(-1.0, 1.0)).abs()
+}
+
 fn root(group: &mut [usize], mut m: usize) -> usize {
     while group[m] != m {
         group[m] = group[group[m]];
@@ -546,17 +578,16 @@ mod tests {
             .map(|v| v.clamp(-1.0, 1.0))
             .collect();
         let mut ws = Workspace::default();
-        (ws.bank_as_tan, ws.round_speed) = (true, true);
         let steps = Newton::default().run(&mut ws, p, &scale, &mut z, 200, None);
         let u: Vec<f64> = z.iter().zip(&scale).map(|(a, b)| a * b).collect();
-        (steps, ws.evaluate(p, &u, CostEval::Smooth, None))
+        (steps, ws.evaluate(p, &u, Eval::search(true), None))
     }
 
     #[test]
     fn uavs_that_never_meet_end_where_each_ends_alone() {
         // Four UAVs kilometres apart: four separate problems in one. Each group backtracks
         // on its own terms of J, so together they end at the J each ends at alone, in about
-        // the steps of the slowest. One step length for all (the first version) ended one
+        // the steps of the slowest. One step length for all ended one
         // of these ten (trial 5) in another local minimum, 0.1 % higher.
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
         let (mut together, mut slowest) = (0, 0);

@@ -12,7 +12,7 @@ use optimization_engine::core::panoc::{PANOCCache, PANOCOptimizer};
 use optimization_engine::core::{ExitStatus, Problem};
 use serde::{Deserialize, Serialize};
 
-use super::cost::{curving, CostEval, Workspace};
+use super::cost::{curving, CostEval, Eval, Workspace};
 use super::newton::{self, Newton};
 use super::{NboProblem, Objective};
 use crate::kinematics::Control;
@@ -115,7 +115,7 @@ impl NboSolver {
             self.scale = vec![0.0; n];
             self.ubuf.borrow_mut().resize(n, 0.0);
         }
-        // Even entries are f; odd ones are searched as tan φ (see Workspace::bank_as_tan).
+        // Even entries are f; odd ones are searched as tan φ (see Eval::bank_as_tan).
         for i in 0..n {
             self.scale[i] = if i % 2 == 0 { p.kin.f_max } else { p.kin.phi_max.tan() }.max(1e-12);
         }
@@ -136,11 +136,7 @@ impl NboSolver {
             .enumerate()
             .map(|(i, (a, b))| if i % 2 == 0 { a * b } else { (a * b).atan() })
             .collect();
-        let j = {
-            let mut ws = self.ws.borrow_mut();
-            ws.bank_as_tan = false;
-            ws.evaluate(p, &u, CostEval::Exact, None)
-        };
+        let j = self.ws.borrow_mut().evaluate(p, &u, CostEval::Exact, None);
         let h = p.weights.horizon;
         let controls = (0..p.uavs.len())
             .map(|m| (0..h).map(|k| Control { f: u[(m * h + k) * 2], phi: u[(m * h + k) * 2 + 1] }).collect())
@@ -157,17 +153,13 @@ impl NboSolver {
     }
 
     /// [`NboSolver::solve`], with Newton steps first where `newton` and [`Self::uses_newton`].
-    /// Newton's surrogate rounds the speed clamp's corners (`Workspace::round_speed`), and
+    /// Newton's surrogate rounds the speed clamp's corners (`Eval::round_speed`), and
     /// PANOC then certifies the point on that same surrogate.
     fn solve_with(&mut self, p: &NboProblem, guess: &[f64], newton: bool) -> NboSolution {
         let start = Instant::now();
         let mut z = self.scaled_start(p, guess);
         let newton = newton && self.uses_newton(p);
-        {
-            let mut ws = self.ws.borrow_mut();
-            ws.bank_as_tan = true;
-            ws.round_speed = newton;
-        }
+        let search = Eval::search(newton);
         let start_z = z.clone();
         let until = (self.opts.deadline_ms > 0.0).then(|| start + Duration::from_secs_f64(self.opts.deadline_ms / 1e3));
         let mut newton_iterations = 0;
@@ -184,7 +176,7 @@ impl NboSolver {
             for i in 0..x.len() {
                 u[i] = x[i] * scale[i];
             }
-            *c = ws.borrow_mut().evaluate(p, &u, CostEval::Smooth, None);
+            *c = ws.borrow_mut().evaluate(p, &u, search, None);
             Ok(())
         };
         let grad = |x: &[f64], g: &mut [f64]| {
@@ -192,7 +184,7 @@ impl NboSolver {
             for i in 0..x.len() {
                 u[i] = x[i] * scale[i];
             }
-            ws.borrow_mut().evaluate(p, &u, CostEval::Smooth, Some(g));
+            ws.borrow_mut().evaluate(p, &u, search, Some(g));
             for i in 0..g.len() {
                 g[i] *= scale[i];
             }
@@ -301,9 +293,7 @@ pub fn pursuit_guess_scaled(p: &NboProblem, strength: f64) -> Vec<f64> {
 impl NboSolver {
     /// The exact J of a decision vector.
     pub fn cost_of(&self, p: &NboProblem, u: &[f64]) -> f64 {
-        let mut ws = self.ws.borrow_mut();
-        ws.bank_as_tan = false;
-        ws.evaluate(p, u, CostEval::Exact, None)
+        self.ws.borrow_mut().evaluate(p, u, CostEval::Exact, None)
     }
 
     /// The per-tick solve of an agent: from the warm start, and again from the pursuit
@@ -394,7 +384,6 @@ impl NboSolver {
     /// groups' own terms and the lone UAVs' goal terms at u and near it.
     fn groups(&self, p: &NboProblem, u: &[f64]) -> Vec<Vec<usize>> {
         let mut ws = self.ws.borrow_mut();
-        ws.bank_as_tan = false;
         ws.evaluate(p, u, CostEval::Exact, None);
         let (h, nu) = (p.weights.horizon, p.uavs.len());
         // Union-find over the pairs that meet, each set labelled by its least UAV.
