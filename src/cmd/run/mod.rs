@@ -218,23 +218,8 @@ fn with_sets(text: &str, file: &str, sets: &[String]) -> Result<(String, String)
     if sets.is_empty() {
         return Ok((text.to_string(), file.to_string()));
     }
-    let mut table: toml::Table = toml::from_str(text).map_err(|e| CmdError::input(format!("{file}: {e}")))?;
-    for s in sets {
-        let Some((key, value)) = s.split_once('=') else {
-            return Err(CmdError::input(format!("--set {s}: expected KEY=VALUE, e.g. --set clock=realtime")));
-        };
-        let key = key.trim();
-        if key.is_empty() || key.split('.').any(|p| p.is_empty()) {
-            return Err(CmdError::input(format!("--set {s}: `{key}` is not a dotted key")));
-        }
-        // A TOML value, or else the text as a string (so clock=realtime needs no quotes).
-        let value = toml::from_str::<toml::Table>(&format!("v = {value}"))
-            .ok()
-            .and_then(|mut t| t.remove("v"))
-            .unwrap_or_else(|| toml::Value::String(value.to_string()));
-        super::sweep::grid::set_key(&mut table, key, value).map_err(|e| CmdError::input(format!("--set {s}: {e}")))?;
-    }
-    let edited = toml::to_string(&table).map_err(|e| CmdError::input(format!("{file}: {e}")))?;
+    let edited =
+        decswarm_core::scenario::apply_sets(text, Path::new(file), sets).map_err(|e| CmdError::input(e.to_string()))?;
     Ok((edited, format!("{file} with --set {}", sets.join(" --set "))))
 }
 

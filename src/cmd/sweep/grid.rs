@@ -47,7 +47,8 @@ pub fn jobs(spec: &SweepFile, base: &toml::Table, dir: &Path) -> Result<Vec<Job>
         let mut table = base.clone();
         let mut labels = vec![];
         for (v, &i) in spec.vary.iter().zip(&combo) {
-            set_key(&mut table, &v.key, v.values[i].clone()).map_err(|e| format!("`{}`: {e}", v.key))?;
+            decswarm_core::scenario::set_key(&mut table, &v.key, v.values[i].clone())
+                .map_err(|e| format!("`{}`: {e}", v.key))?;
             labels.push(value_name(v, i));
         }
         let point: String =
@@ -87,30 +88,6 @@ pub fn value_name(v: &Vary, i: usize) -> String {
     }
 }
 
-/// Sets a dotted key (`fusion.graph.pe`) in a TOML table, creating tables on the way.
-pub fn set_key(t: &mut toml::Table, key: &str, v: toml::Value) -> Result<(), String> {
-    let parts: Vec<&str> = key.split('.').collect();
-    let mut cur = t;
-    for p in &parts[..parts.len() - 1] {
-        let e = cur.entry(p.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
-        cur = e.as_table_mut().ok_or_else(|| format!("`{p}` is not a table"))?;
-    }
-    let last = parts[parts.len() - 1];
-    // A table value is merged into an existing table (a formation shape with its size),
-    // anything else replaces.
-    match (cur.get_mut(last), v) {
-        (Some(toml::Value::Table(old)), toml::Value::Table(new)) => {
-            for (k, x) in new {
-                old.insert(k, x);
-            }
-        }
-        (_, v) => {
-            cur.insert(last.to_string(), v);
-        }
-    }
-    Ok(())
-}
-
 /// A TOML value as results.csv and `only` filters write it: strings bare.
 pub fn plain(v: &toml::Value) -> String {
     match v {
@@ -122,18 +99,6 @@ pub fn plain(v: &toml::Value) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn dotted_keys_create_tables_and_merge_them() {
-        let mut t: toml::Table = toml::from_str("[formation]\nshape = \"circle\"\nradius = 50.0\n").unwrap();
-        set_key(&mut t, "fusion.graph.pe", toml::Value::Float(0.3)).unwrap();
-        assert_eq!(t["fusion"]["graph"]["pe"].as_float(), Some(0.3));
-        let size: toml::Table = toml::from_str("shape = \"square\"").unwrap();
-        set_key(&mut t, "formation", toml::Value::Table(size)).unwrap();
-        assert_eq!(t["formation"]["shape"].as_str(), Some("square"));
-        assert_eq!(t["formation"]["radius"].as_float(), Some(50.0), "merged, not replaced");
-        assert!(set_key(&mut t, "formation.shape.x", toml::Value::Integer(1)).is_err(), "a string is not a table");
-    }
 
     #[test]
     fn the_grid_varies_the_first_key_slowest() {

@@ -239,7 +239,8 @@ pub fn load(file: &Path, out: &Path) -> Result<Sweep, CmdError> {
     let mut base: toml::Table =
         toml::from_str(&base_text).map_err(|e| input_err(&base_path, one_line(&e.to_string())))?;
     for (k, v) in &spec.set {
-        grid::set_key(&mut base, k, v.clone()).map_err(|e| input_err(file, format!("`set.{k}`: {e}")))?;
+        decswarm_core::scenario::set_key(&mut base, k, v.clone())
+            .map_err(|e| input_err(file, format!("`set.{k}`: {e}")))?;
     }
     check_vary(&spec).map_err(|e| input_err(file, e))?;
     check_plots(&spec).map_err(|e| input_err(file, e))?;

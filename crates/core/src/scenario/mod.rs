@@ -1,21 +1,27 @@
-//! The scenario file (TOML): schema, defaults (DESIGN.md's thesis settings), validation,
-//! and the deterministic set-up every process derives from it (start states, goals,
-//! assignment, sensor graph).
+//! The scenario file (TOML): its schema and defaults (DESIGN.md's thesis settings) here;
+//! reading it, with errors that name the line and the dotted key, in `parse`; the range of
+//! every value in `validate`; the deterministic set-up every process derives from it (start
+//! states, goals, assignment, sensor graph) in `setup`; and `--set`'s edits in `edit`.
 //!
-//! Unknown keys are errors; every value is validated; an error names the key. Parsing is
-//! a pure function of the text, so the orchestrator and every child agree.
+//! Unknown keys are errors, and so is a section of another mission. Parsing is a pure
+//! function of the text, so the orchestrator and every child agree.
 
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
+mod edit;
+mod parse;
+mod setup;
+mod validate;
+
+pub use edit::{apply_sets, set_key};
+pub use setup::Setup;
+
 use serde::{Deserialize, Serialize};
 
-use crate::error::{FieldError, ScenarioError};
+use crate::error::FieldError;
 use crate::fault::{Fault, ScheduledFault};
-use crate::formation::{assign, Assignment, Shape, ShapeKind};
+use crate::formation::{Assignment, Shape, ShapeKind};
 use crate::fusion::FusionRule;
-use crate::graph::{self, Graph};
 use crate::ids::AgentId;
-use crate::kinematics::{ProcessNoise, UavParams, UavState};
+use crate::kinematics::{ProcessNoise, UavParams};
 use crate::nbo::NboWeights;
 use crate::safety::SafetySection;
 use crate::sensor::SensorNoise;
@@ -448,164 +454,11 @@ impl Default for Scenario {
     }
 }
 
-fn pos(k: &str, v: f64) -> Result<(), FieldError> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err(FieldError::new(k, format!("must be a positive number, found {v}")))
-    }
-}
-
 /// The largest coordinate a position may have, in metres: far beyond any swarm, and small
 /// enough that squares and sums of distances stay finite and exact to a millimetre.
 pub const MAX_COORD_M: f64 = 1e6;
 
-/// A number within [lo, hi] (NaN is not).
-fn within(k: &str, v: f64, lo: f64, hi: f64) -> Result<(), FieldError> {
-    if (lo..=hi).contains(&v) {
-        Ok(())
-    } else {
-        Err(FieldError::new(k, format!("must lie in [{lo}, {hi}], found {v}")))
-    }
-}
-
-/// A point with finite coordinates within ±MAX_COORD_M.
-fn point(k: &str, p: [f64; 2]) -> Result<(), FieldError> {
-    within(&format!("{k}[0]"), p[0], -MAX_COORD_M, MAX_COORD_M)?;
-    within(&format!("{k}[1]"), p[1], -MAX_COORD_M, MAX_COORD_M)
-}
-
-fn nonneg(k: &str, v: f64) -> Result<(), FieldError> {
-    if v.is_finite() && v >= 0.0 {
-        Ok(())
-    } else {
-        Err(FieldError::new(k, format!("must be a number ≥ 0, found {v}")))
-    }
-}
-
-impl FormationSection {
-    fn validate(&self) -> Result<(), FieldError> {
-        point("formation.center", self.center)?;
-        within("formation.radius", self.radius, 0.0, MAX_COORD_M)?;
-        point("formation.size", self.size)?;
-        match self.shape {
-            ShapeKind::Circle => pos("formation.radius", self.radius)?,
-            ShapeKind::Rectangle | ShapeKind::Square => {
-                pos("formation.size[0]", self.size[0])?;
-                pos("formation.size[1]", self.size[1])?;
-            }
-        }
-        pos("formation.arrive_tolerance", self.arrive_tolerance)
-    }
-}
-
-impl TrackingSection {
-    fn validate(&self, uavs: usize) -> Result<(), FieldError> {
-        if self.targets == 0 || self.targets > uavs {
-            return Err(FieldError::new("tracking.targets", "must be between 1 and `uav.count`"));
-        }
-        nonneg("tracking.q", self.q)?;
-        within("tracking.target_speed", self.target_speed, 0.0, 1e3)?;
-        within("tracking.spread_deg", self.spread_deg, -360.0, 360.0)?;
-        pos("tracking.p0_pos", self.p0_pos)?;
-        pos("tracking.p0_vel", self.p0_vel)?;
-        pos("tracking.p0_acc", self.p0_acc)
-    }
-}
-
-impl FusionSection {
-    fn validate(&self) -> Result<(), FieldError> {
-        let f = self;
-        if f.sensors < 2 || f.sensors > 1000 {
-            return Err(FieldError::new("fusion.sensors", "must be between 2 and 1000"));
-        }
-        if f.m == 0 {
-            return Err(FieldError::new("fusion.m", "must be at least 1"));
-        }
-        if !(0.0..=1.0).contains(&f.alpha) {
-            return Err(FieldError::new("fusion.alpha", format!("must lie in [0, 1], found {}", f.alpha)));
-        }
-        nonneg("fusion.q", f.q)?;
-        nonneg("fusion.truth_q", f.truth_q)?;
-        within("fusion.q", f.q, 0.0, 1e6)?;
-        within("fusion.truth_q", f.truth_q, 0.0, 1e6)?;
-        pos("fusion.p0_pos", f.p0_pos)?;
-        pos("fusion.p0_vel", f.p0_vel)?;
-        pos("fusion.p0_acc", f.p0_acc)?;
-        pos("fusion.sensor_radius", f.sensor_radius)?;
-        within("fusion.sensor_radius", f.sensor_radius, 0.0, MAX_COORD_M)?;
-        point("fusion.center", f.center)?;
-        point("fusion.target_start", f.target_start)?;
-        within("fusion.target_velocity[0]", f.target_velocity[0], -1e3, 1e3)?;
-        within("fusion.target_velocity[1]", f.target_velocity[1], -1e3, 1e3)?;
-        point("fusion.x0_offset", f.x0_offset)?;
-        for (i, p) in f.positions.iter().enumerate() {
-            point(&format!("fusion.positions[{i}]"), *p)?;
-        }
-        if !f.positions.is_empty() && f.positions.len() != f.sensors {
-            return Err(FieldError::new(
-                "fusion.positions",
-                format!("lists {} positions for {} sensors", f.positions.len(), f.sensors),
-            ));
-        }
-        f.graph.validate(f.sensors)
-    }
-}
-
-impl GraphSection {
-    fn validate(&self, sensors: usize) -> Result<(), FieldError> {
-        match self.kind {
-            GraphKind::Regular => {
-                if self.degree == 0 || self.degree >= sensors || (self.degree * sensors) % 2 == 1 {
-                    return Err(FieldError::new(
-                        "fusion.graph.degree",
-                        format!("= {} admits no regular graph on {sensors} sensors", self.degree),
-                    ));
-                }
-            }
-            GraphKind::Gnp => {
-                if !(self.pe > 0.0 && self.pe <= 1.0) {
-                    return Err(FieldError::new("fusion.graph.pe", format!("must lie in (0, 1], found {}", self.pe)));
-                }
-            }
-            GraphKind::Gnm => {
-                let hi = sensors * (sensors - 1) / 2;
-                if self.edges + 1 < sensors || self.edges > hi {
-                    return Err(FieldError::new(
-                        "fusion.graph.edges",
-                        format!("must lie in [{}, {hi}] for a connected graph", sensors - 1),
-                    ));
-                }
-            }
-        }
-        Ok(())
-    }
-}
-
-/// The deterministic set-up of a run, derived from the scenario alone.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Setup {
-    pub uav_starts: Vec<UavState>,
-    pub goals: Vec<[f64; 2]>,
-    pub observes: Vec<u32>,
-    pub graph: Graph,
-}
-
 impl Scenario {
-    /// Parses TOML and validates it. An error names the line and the dotted key, but not
-    /// the file, which the caller adds ([`ScenarioError::in_file`]). A section of another
-    /// mission (`[fusion]` in a formation scenario) is an error, not ignored.
-    pub fn from_toml_str(text: &str) -> Result<Scenario, ScenarioError> {
-        let doc = toml_edit::ImDocument::parse(text).map_err(|e| syntax_error(text, &e))?;
-        foreign_sections(text, &doc)?;
-        let s: Scenario = toml::from_str(text).map_err(|e| describe_toml_error(text, &e))?;
-        s.validate().map_err(|e| {
-            let line = line_of_key(text, &doc, &e.key);
-            ScenarioError { line, ..ScenarioError::from(e) }
-        })?;
-        Ok(s)
-    }
-
     /// The scenario with everything derived filled in (sensor positions), as written to
     /// `scenario.toml` and served to the children.
     pub fn resolved(&self) -> Scenario {
@@ -665,86 +518,6 @@ impl Scenario {
         }
     }
 
-    pub fn validate(&self) -> Result<(), FieldError> {
-        if self.name.is_empty() || self.name.contains(['/', '*', '?', '#', '$']) {
-            return Err(FieldError::new("name", "must be non-empty and free of / * ? # $"));
-        }
-        pos("dt", self.dt)?;
-        within("dt", self.dt, 0.0, 60.0)?;
-        within("speed", self.speed, 1e-3, 1e3)?;
-        pos("step_deadline_ms", self.step_deadline_ms)?;
-        within("step_deadline_ms", self.step_deadline_ms, 0.0, 3.6e6)?;
-        if self.max_ticks == 0 || self.max_ticks > 100_000_000 {
-            return Err(FieldError::new("max_ticks", format!("must lie in [1, 100000000], found {}", self.max_ticks)));
-        }
-        self.kinematics().validate().map_err(|e| e.under("uav.kinematics"))?;
-        let n = &self.uav.noise;
-        for (k, v) in [("speed", n.speed), ("heading", n.heading), ("x", n.x), ("y", n.y)] {
-            nonneg(&format!("uav.noise.{k}"), v)?;
-        }
-        match self.mission {
-            Mission::Formation => {
-                self.validate_uavs()?;
-                self.formation.validate()?;
-            }
-            Mission::Tracking => {
-                self.validate_uavs()?;
-                self.tracking.validate(self.uav.count)?;
-                if self.tracking.fusion == Some(TrackFusion::Central) && self.control == ControlMode::Decentralized {
-                    return Err(FieldError::new(
-                        "tracking.fusion",
-                        "= \"central\" needs `control` = \"centralized\": decentralized UAVs have no fusion centre",
-                    ));
-                }
-            }
-            Mission::Fusion => self.fusion.validate()?,
-        }
-        for (i, f) in self.faults.iter().enumerate() {
-            self.check_fault(&f.fault).map_err(|e| e.under(&format!("faults[{i}]")))?;
-        }
-        Ok(())
-    }
-
-    /// The UAV missions' `[uav]` and `[nbo]`.
-    fn validate_uavs(&self) -> Result<(), FieldError> {
-        if self.uav.count == 0 {
-            return Err(FieldError::new("uav.count", "must be at least 1"));
-        }
-        if self.uav.count > 1000 {
-            return Err(FieldError::new("uav.count", "must be at most 1000"));
-        }
-        if !(1..=1000).contains(&self.net.uavs_per_process) {
-            return Err(FieldError::new(
-                "net.uavs_per_process",
-                format!("must lie in [1, 1000], found {}", self.net.uavs_per_process),
-            ));
-        }
-        let st = &self.uav.start;
-        point("uav.start.center", st.center)?;
-        pos("uav.start.size[0]", st.size[0])?;
-        pos("uav.start.size[1]", st.size[1])?;
-        point("uav.start.size", st.size)?;
-        within("uav.start.min_separation", st.min_separation, 0.0, 1e4)?;
-        nonneg("uav.start.speed", st.speed)?;
-        within("uav.start.heading", st.heading, -1e3, 1e3)?;
-        let w = self.nbo.weights();
-        w.validate().map_err(|e| e.under("nbo"))?;
-        if let Neighbourhood::Radius(r) = self.nbo.neighbourhood_radius {
-            pos("nbo.neighbourhood_radius", r)?;
-        }
-        if self.nbo.max_iterations == 0 || self.nbo.max_iterations > 1_000_000 {
-            return Err(FieldError::new(
-                "nbo.max_iterations",
-                format!("must lie in [1, 1000000], found {}", self.nbo.max_iterations),
-            ));
-        }
-        if self.nbo.horizon > 100 {
-            return Err(FieldError::new("nbo.horizon", format!("must be at most 100, found {}", self.nbo.horizon)));
-        }
-        pos("nbo.tolerance", self.nbo.tolerance)?;
-        self.safety.validate()
-    }
-
     /// The run's safety filter, when the layer is on.
     pub fn safety_filter(&self) -> Option<crate::safety::Filter> {
         let s = &self.safety;
@@ -768,178 +541,6 @@ impl Scenario {
     pub fn has_central(&self) -> bool {
         self.control == ControlMode::Centralized && self.mission != Mission::Fusion
     }
-
-    /// Checks one fault's values against this run's agents.
-    pub fn check_fault(&self, f: &Fault) -> Result<(), FieldError> {
-        f.check(&self.agents())
-    }
-
-    /// Start states, goals, target assignment and sensor graph, all from the seed.
-    pub fn setup(&self) -> Result<Setup, FieldError> {
-        let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
-        let n = self.n_uavs();
-        let starts = self.start_states(&mut rng);
-        let goals = match self.mission {
-            Mission::Formation => {
-                let points = self.formation.shape().goals(n);
-                let pos: Vec<[f64; 2]> = starts.iter().map(|s| s.pos()).collect();
-                let a = assign(self.formation.assignment, &pos, &points, &mut rng);
-                a.iter().map(|&g| points[g]).collect()
-            }
-            _ => vec![[0.0, 0.0]; n],
-        };
-        let observes = match self.mission {
-            Mission::Tracking => (0..n).map(|i| (i % self.tracking.targets) as u32).collect(),
-            _ => vec![],
-        };
-        let graph = match self.mission {
-            Mission::Fusion => {
-                let f = &self.fusion;
-                let mut grng = ChaCha8Rng::seed_from_u64(f.graph.seed.unwrap_or(self.seed) ^ 0x6772_6170_6800);
-                match f.graph.kind {
-                    GraphKind::Regular => graph::regular(f.sensors, f.graph.degree, &mut grng),
-                    GraphKind::Gnp => graph::gnp(f.sensors, f.graph.pe, &mut grng),
-                    GraphKind::Gnm => graph::gnm_connected(f.sensors, f.graph.edges, &mut grng),
-                }
-                .map_err(|e| FieldError::new("fusion.graph", format!("cannot be drawn: {e}")))?
-            }
-            _ => Graph::empty(0),
-        };
-        Ok(Setup { uav_starts: starts, goals, observes, graph })
-    }
-
-    /// Uniform draws in the start box, at least `min_separation` apart (relaxed step by
-    /// step if the box is too small for it).
-    fn start_states(&self, rng: &mut ChaCha8Rng) -> Vec<UavState> {
-        let s = &self.uav.start;
-        let mut sep = s.min_separation;
-        let mut out: Vec<UavState> = Vec::with_capacity(self.n_uavs());
-        let mut tries = 0;
-        while out.len() < self.n_uavs() {
-            let x = s.center[0] + (rng.random::<f64>() - 0.5) * s.size[0];
-            let y = s.center[1] + (rng.random::<f64>() - 0.5) * s.size[1];
-            tries += 1;
-            if tries > 10_000 {
-                sep *= 0.9;
-                tries = 0;
-            }
-            if out.iter().all(|o| (o.x - x).hypot(o.y - y) >= sep) {
-                out.push(UavState { x, y, v: s.speed, heading: s.heading });
-            }
-        }
-        out
-    }
-
-    /// Sensor positions, evenly on a circle.
-    pub fn sensor_positions(&self) -> Vec<[f64; 2]> {
-        let f = &self.fusion;
-        if !f.positions.is_empty() {
-            return f.positions.clone();
-        }
-        (0..f.sensors)
-            .map(|i| {
-                let a = std::f64::consts::TAU * i as f64 / f.sensors as f64;
-                [f.center[0] + f.sensor_radius * a.cos(), f.center[1] + f.sensor_radius * a.sin()]
-            })
-            .collect()
-    }
-}
-
-/// A toml error as a [`ScenarioError`]: the line, the key on it, and the message.
-fn describe_toml_error(text: &str, e: &toml::de::Error) -> ScenarioError {
-    located(text, e.span(), e.message())
-}
-
-/// A TOML syntax error, the same way.
-fn syntax_error(text: &str, e: &toml_edit::TomlError) -> ScenarioError {
-    located(text, e.span(), e.message())
-}
-
-fn located(text: &str, span: Option<std::ops::Range<usize>>, message: &str) -> ScenarioError {
-    let reason = message.trim().trim_end_matches('.').replace('\n', " ");
-    let Some(span) = span else { return ScenarioError::new(reason) };
-    let line_no = line_at(text, span.start);
-    let line = text.lines().nth(line_no - 1).unwrap_or("");
-    let key = line.split('=').next().unwrap_or("").trim();
-    let key = (line.contains('=') && !key.is_empty()).then(|| key.to_string());
-    ScenarioError { file: None, line: Some(line_no), key, reason }
-}
-
-/// The 1-based line of a byte offset.
-fn line_at(text: &str, offset: usize) -> usize {
-    text[..offset.min(text.len())].matches('\n').count() + 1
-}
-
-/// The line a dotted key (`uav.start.size[0]`, `faults[2].p`) stands on, or the line of the
-/// nearest enclosing key that is written out (a default has no line).
-fn line_of_key(text: &str, doc: &toml_edit::ImDocument<&str>, key: &str) -> Option<usize> {
-    let mut item: &toml_edit::Item = doc.as_item();
-    let mut found = None;
-    for part in key.split('.') {
-        let (name, index) = match part.split_once('[') {
-            Some((n, i)) => (n, i.trim_end_matches(']').parse::<usize>().ok()),
-            None => (part, None),
-        };
-        let Some((k, next)) = item.as_table_like().and_then(|t| t.get_key_value(name)) else { break };
-        found = k.span().or(found);
-        item = next;
-        if let Some(i) = index {
-            match item {
-                toml_edit::Item::ArrayOfTables(a) => match a.get(i) {
-                    Some(t) => return line_in_table(text, t, key, found),
-                    None => break,
-                },
-                toml_edit::Item::Value(toml_edit::Value::Array(a)) => {
-                    found = a.get(i).and_then(|v| v.span()).or(found);
-                    break;
-                }
-                _ => break,
-            }
-        }
-    }
-    found.map(|s| line_at(text, s.start))
-}
-
-/// The rest of a dotted key inside one table of an array of tables (`[[faults]]`).
-fn line_in_table(
-    text: &str,
-    table: &toml_edit::Table,
-    key: &str,
-    found: Option<std::ops::Range<usize>>,
-) -> Option<usize> {
-    let rest = key.split_once("].").map(|(_, r)| r).unwrap_or("");
-    let span = table.get_key_value(rest).and_then(|(k, _)| k.span()).or(found);
-    span.map(|s| line_at(text, s.start))
-}
-
-/// A section of another mission is refused, naming it and its line.
-fn foreign_sections(text: &str, doc: &toml_edit::ImDocument<&str>) -> Result<(), ScenarioError> {
-    let root = doc.as_table();
-    let mission = match root.get("mission").and_then(|m| m.as_str()) {
-        Some(m) => match Mission::ALL.iter().find(|x| x.name() == m) {
-            Some(&x) => x,
-            None => return Ok(()), // serde names the bad value next
-        },
-        None => Scenario::default().mission,
-    };
-    for (key, _) in root.iter() {
-        let owners: Vec<&str> = Mission::ALL.iter().filter(|m| m.sections().contains(&key)).map(|m| m.name()).collect();
-        if !owners.is_empty() && !mission.sections().contains(&key) {
-            let line = root.key(key).and_then(|k| k.span()).map(|s| line_at(text, s.start));
-            return Err(ScenarioError {
-                file: None,
-                line,
-                key: Some(key.to_string()),
-                reason: format!(
-                    "is a section of {} scenarios, and this is a {} scenario (`mission = \"{}\"`): remove it",
-                    owners.join(" and "),
-                    mission.name(),
-                    mission.name()
-                ),
-            });
-        }
-    }
-    Ok(())
 }
 
 #[cfg(test)]

@@ -1,0 +1,118 @@
+//! Reading a scenario file: TOML, the sections of its mission only, and errors that name
+//! the line and the dotted key.
+
+use super::{Mission, Scenario};
+use crate::error::ScenarioError;
+
+impl Scenario {
+    /// Parses TOML and validates it. An error names the line and the dotted key, but not
+    /// the file, which the caller adds ([`ScenarioError::in_file`]). A section of another
+    /// mission (`[fusion]` in a formation scenario) is an error, not ignored.
+    pub fn from_toml_str(text: &str) -> Result<Scenario, ScenarioError> {
+        let doc = toml_edit::ImDocument::parse(text).map_err(|e| syntax_error(text, &e))?;
+        foreign_sections(text, &doc)?;
+        let s: Scenario = toml::from_str(text).map_err(|e| describe_toml_error(text, &e))?;
+        s.validate().map_err(|e| {
+            let line = line_of_key(text, &doc, &e.key);
+            ScenarioError { line, ..ScenarioError::from(e) }
+        })?;
+        Ok(s)
+    }
+}
+
+/// A toml error as a [`ScenarioError`]: the line, the key on it, and the message.
+pub(super) fn describe_toml_error(text: &str, e: &toml::de::Error) -> ScenarioError {
+    located(text, e.span(), e.message())
+}
+
+/// A TOML syntax error, the same way.
+fn syntax_error(text: &str, e: &toml_edit::TomlError) -> ScenarioError {
+    located(text, e.span(), e.message())
+}
+
+fn located(text: &str, span: Option<std::ops::Range<usize>>, message: &str) -> ScenarioError {
+    let reason = message.trim().trim_end_matches('.').replace('\n', " ");
+    let Some(span) = span else { return ScenarioError::new(reason) };
+    let line_no = line_at(text, span.start);
+    let line = text.lines().nth(line_no - 1).unwrap_or("");
+    let key = line.split('=').next().unwrap_or("").trim();
+    let key = (line.contains('=') && !key.is_empty()).then(|| key.to_string());
+    ScenarioError { file: None, line: Some(line_no), key, reason }
+}
+
+/// The 1-based line of a byte offset.
+fn line_at(text: &str, offset: usize) -> usize {
+    text[..offset.min(text.len())].matches('\n').count() + 1
+}
+
+/// The line a dotted key (`uav.start.size[0]`, `faults[2].p`) stands on, or the line of the
+/// nearest enclosing key that is written out (a default has no line).
+fn line_of_key(text: &str, doc: &toml_edit::ImDocument<&str>, key: &str) -> Option<usize> {
+    let mut item: &toml_edit::Item = doc.as_item();
+    let mut found = None;
+    for part in key.split('.') {
+        let (name, index) = match part.split_once('[') {
+            Some((n, i)) => (n, i.trim_end_matches(']').parse::<usize>().ok()),
+            None => (part, None),
+        };
+        let Some((k, next)) = item.as_table_like().and_then(|t| t.get_key_value(name)) else { break };
+        found = k.span().or(found);
+        item = next;
+        if let Some(i) = index {
+            match item {
+                toml_edit::Item::ArrayOfTables(a) => match a.get(i) {
+                    Some(t) => return line_in_table(text, t, key, found),
+                    None => break,
+                },
+                toml_edit::Item::Value(toml_edit::Value::Array(a)) => {
+                    found = a.get(i).and_then(|v| v.span()).or(found);
+                    break;
+                }
+                _ => break,
+            }
+        }
+    }
+    found.map(|s| line_at(text, s.start))
+}
+
+/// The rest of a dotted key inside one table of an array of tables (`[[faults]]`).
+fn line_in_table(
+    text: &str,
+    table: &toml_edit::Table,
+    key: &str,
+    found: Option<std::ops::Range<usize>>,
+) -> Option<usize> {
+    let rest = key.split_once("].").map(|(_, r)| r).unwrap_or("");
+    let span = table.get_key_value(rest).and_then(|(k, _)| k.span()).or(found);
+    span.map(|s| line_at(text, s.start))
+}
+
+/// A section of another mission is refused, naming it and its line.
+fn foreign_sections(text: &str, doc: &toml_edit::ImDocument<&str>) -> Result<(), ScenarioError> {
+    let root = doc.as_table();
+    let mission = match root.get("mission").and_then(|m| m.as_str()) {
+        Some(m) => match Mission::ALL.iter().find(|x| x.name() == m) {
+            Some(&x) => x,
+            None => return Ok(()), // serde names the bad value next
+        },
+        None => Scenario::default().mission,
+    };
+    for (key, _) in root.iter() {
+        let owners: Vec<&str> = Mission::ALL.iter().filter(|m| m.sections().contains(&key)).map(|m| m.name()).collect();
+        if !owners.is_empty() && !mission.sections().contains(&key) {
+            let line = root.key(key).and_then(|k| k.span()).map(|s| line_at(text, s.start));
+            return Err(ScenarioError {
+                file: None,
+                line,
+                key: Some(key.to_string()),
+                reason: format!(
+                    "is a section of {} scenarios, and this is a {} scenario (`mission = \"{}\"`): remove it",
+                    owners.join(" and "),
+                    mission.name(),
+                    mission.name()
+                ),
+            });
+        }
+    }
+    Ok(())
+}
