@@ -3,9 +3,9 @@
 
 use std::collections::HashMap;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use decswarm_core::ids::AgentId;
-use decswarm_core::scenario::{Clock, Mission, TrackFusion};
+use decswarm_core::scenario::Clock;
 use decswarm_net::{outlet, send, tick_near, Errors, LinkFilter, Liveness};
 use decswarm_proto::{decode, UavStateMsg};
 
@@ -16,16 +16,17 @@ use crate::track::Trackers;
 pub async fn run(args: AgentArgs) -> Result<()> {
     let j = start(&args).await?;
     let (session, keys, reply, sc) = (&j.session, &j.keys, &j.reply, &j.sc);
+    let mission =
+        sc.mission.uav().with_context(|| format!("a {} scenario has no UAVs to plan for", sc.mission.name()))?;
     let states = session.declare_subscriber(keys.state_all()).await.map_err(anyhow::Error::msg)?;
     let ctl = session.declare_subscriber(keys.ctl()).await.map_err(anyhow::Error::msg)?;
     let mut live = Liveness::new(session, keys).await?;
     let plan_pub = outlet(session, keys.plan()).await?;
     // The token goes last: once the orchestrator sees it, every subscription is in place.
     let _token = session.liveliness().declare_token(keys.alive(AgentId::CENTRAL)).await.map_err(anyhow::Error::msg)?;
-    let mut planner = CentralPlanner::new(sc, reply.observes.clone());
+    let mut planner = CentralPlanner::new(sc, mission, reply.observes.clone());
     // The fusion centre's filters (central tracking fusion).
-    let mut centre =
-        (sc.mission == Mission::Tracking && sc.track_fusion() == TrackFusion::Central).then(|| Trackers::new(sc));
+    let mut centre = sc.fusion_centre().then(|| Trackers::new(sc));
     let n_targets = sc.tracking.targets as u32;
     // How far ahead of the last plan a state may be: two ticks in lockstep, a minute of
     // ticks in realtime.

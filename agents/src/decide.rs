@@ -11,7 +11,7 @@ use decswarm_core::nbo::{
     TrackingObjective,
 };
 use decswarm_core::safety::{checks_fully, Filter, Other, Seen};
-use decswarm_core::scenario::{Clock, Mission, Neighbourhood, Scenario, TrackFusion};
+use decswarm_core::scenario::{Clock, Neighbourhood, Scenario, TrackFusion, UavMission};
 use decswarm_core::target::TargetModel;
 use decswarm_core::UavState;
 use decswarm_proto::{ControlMsg, Plan, TrackRecord, UavStateMsg, WireStatus};
@@ -76,6 +76,7 @@ impl Known<'_> {
 /// A UAV's decision maker: the solver, and the previous plan it warm-starts from.
 pub struct Decider {
     sc: Scenario,
+    mission: UavMission,
     safety: Option<Filter>,
     starts: Vec<UavState>,
     model: TargetModel,
@@ -96,11 +97,11 @@ fn shared_prior(sc: &Scenario, model: &TargetModel, m: &UavStateMsg, target: u32
 }
 
 impl Decider {
-    pub fn new(sc: &Scenario, observes: Vec<u32>) -> Self {
+    pub fn new(sc: &Scenario, mission: UavMission, observes: Vec<u32>) -> Self {
         let model = TargetModel::new(sc.tracking.target_model, sc.dt, sc.tracking.q);
         let (safety, starts) = (sc.safety_filter(), starts(sc));
         let solver = NboSolver::new(solver_options(sc));
-        Decider { sc: sc.clone(), safety, starts, model, observes, solver, prev: None }
+        Decider { sc: sc.clone(), mission, safety, starts, model, observes, solver, prev: None }
     }
 
     fn assigned(&self, i: usize) -> u32 {
@@ -115,10 +116,9 @@ impl Decider {
         let nbrs = self.neighbours(k);
         let mut uavs = vec![k.state];
         uavs.extend(nbrs.iter().map(|i| state_of(&k.heard[i].state)));
-        let objective = match self.sc.mission {
-            Mission::Formation => self.formation(k, &nbrs),
-            Mission::Tracking => self.tracking(k, &nbrs),
-            Mission::Fusion => unreachable!("the fusion mission has no UAVs"),
+        let objective = match self.mission {
+            UavMission::Formation => self.formation(k, &nbrs),
+            UavMission::Tracking => self.tracking(k, &nbrs),
         };
         let problem = NboProblem { kin: self.sc.kinematics(), weights: self.sc.nbo.weights(), uavs, objective };
         let sol = self.solve(&problem, &nbrs);
@@ -237,15 +237,16 @@ pub fn seen(
 /// Every UAV's start state, as the scenario fixes it (the safety layer's knowledge of a
 /// UAV not heard from yet).
 pub fn starts(sc: &Scenario) -> Vec<UavState> {
-    match sc.mission {
-        Mission::Fusion => vec![],
-        _ => sc.setup().map(|s| s.uav_starts).unwrap_or_default(),
+    match sc.mission.uav() {
+        Some(_) => sc.setup().map(|s| s.uav_starts).unwrap_or_default(),
+        None => vec![],
     }
 }
 
 /// The command centre's planner: one NBO over every UAV whose state came.
 pub struct CentralPlanner {
     sc: Scenario,
+    mission: UavMission,
     safety: Option<Filter>,
     starts: Vec<UavState>,
     model: TargetModel,
@@ -255,11 +256,12 @@ pub struct CentralPlanner {
 }
 
 impl CentralPlanner {
-    pub fn new(sc: &Scenario, observes: Vec<u32>) -> Self {
+    pub fn new(sc: &Scenario, mission: UavMission, observes: Vec<u32>) -> Self {
         let model = TargetModel::new(sc.tracking.target_model, sc.dt, sc.tracking.q);
         let safety = sc.safety_filter();
         CentralPlanner {
             sc: sc.clone(),
+            mission,
             safety,
             starts: starts(sc),
             model,
@@ -324,10 +326,9 @@ impl CentralPlanner {
         let cpu = decswarm_net::thread_cpu_us();
         let uavs: Vec<UavState> = ids.iter().map(|i| state_of(&latest[i].state)).collect();
         let sc = &self.sc;
-        let objective = match sc.mission {
-            Mission::Formation => Objective::Formation { goals: ids.iter().map(|i| latest[i].goal).collect() },
-            Mission::Tracking => self.tracking(ids, latest, centre),
-            Mission::Fusion => unreachable!("the fusion mission has no UAVs"),
+        let objective = match self.mission {
+            UavMission::Formation => Objective::Formation { goals: ids.iter().map(|i| latest[i].goal).collect() },
+            UavMission::Tracking => self.tracking(ids, latest, centre),
         };
         let problem = NboProblem { kin: sc.kinematics(), weights: sc.nbo.weights(), uavs, objective };
         let sol = match self.prev.as_ref() {
@@ -366,7 +367,7 @@ mod tests {
     #[test]
     fn a_uav_optimises_with_its_nearest_live_neighbour_of_this_tick() {
         let sc = Scenario::default();
-        let mut d = Decider::new(&sc, vec![]);
+        let mut d = Decider::new(&sc, UavMission::Formation, vec![]);
         let heard = HashMap::from([
             (1, msg(1, 4, 20.0, 0.0)),
             (2, msg(2, 4, 5.0, 0.0)),
@@ -390,7 +391,7 @@ mod tests {
     #[test]
     fn the_centre_plans_every_uav_it_heard() {
         let sc = Scenario::default();
-        let mut p = CentralPlanner::new(&sc, vec![]);
+        let mut p = CentralPlanner::new(&sc, UavMission::Formation, vec![]);
         let latest = HashMap::from([(0, msg(0, 2, 0.0, 0.0)), (1, msg(1, 2, 30.0, 0.0))]);
         let plan = p.plan(2, &[0, 1], &latest, None, vec![], &BTreeSet::new());
         assert_eq!(plan.tick, 2);
@@ -404,7 +405,7 @@ mod tests {
     #[test]
     fn the_planner_predicts_the_filters_that_run() {
         use decswarm_core::nbo::{CostEval, Eval, Workspace};
-        use decswarm_core::scenario::{ControlMode, TrackMeasure};
+        use decswarm_core::scenario::{ControlMode, Mission, TrackMeasure};
         use decswarm_core::sensor::row_major;
         use decswarm_proto::Measurement;
 
@@ -468,7 +469,7 @@ mod tests {
             // the planner's objective, from the agents' own code
             let (ids, objective) = match control {
                 ControlMode::Decentralized => {
-                    let d = Decider::new(&sc, observes.clone());
+                    let d = Decider::new(&sc, UavMission::Tracking, observes.clone());
                     let dead = BTreeSet::new();
                     let k = Known {
                         me: 0,
@@ -483,7 +484,7 @@ mod tests {
                     (vec![0, 1], d.tracking(&k, &[1]))
                 }
                 ControlMode::Centralized => {
-                    let p = CentralPlanner::new(&sc, observes.clone());
+                    let p = CentralPlanner::new(&sc, UavMission::Tracking, observes.clone());
                     let ids = vec![0, 1, 2, 3];
                     let obj = p.tracking(&ids, &msgs, (fusion == TrackFusion::Central).then_some(&centre));
                     (ids, obj)

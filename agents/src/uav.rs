@@ -4,9 +4,9 @@ use std::collections::{BTreeSet, HashMap, HashSet};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use decswarm_core::ids::AgentId;
-use decswarm_core::scenario::{ControlMode, Mission, Scenario, TrackFusion};
+use decswarm_core::scenario::{ControlMode, Scenario};
 use decswarm_core::scope::Scope;
 use decswarm_core::target::TargetModel;
 use decswarm_core::UavState;
@@ -329,6 +329,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
 /// One UAV on the process's session.
 async fn fly(j: Arc<Joined>, me: usize) -> Result<()> {
     let (session, keys, reply, sc) = (&j.session, &j.keys, &j.reply, &j.sc);
+    let mission = sc.mission.uav().with_context(|| format!("a {} scenario has no UAVs to fly", sc.mission.name()))?;
     let mut live = Liveness::new(session, keys).await?;
     let scope = Scope::of(sc);
     let pubs = Pubs {
@@ -341,10 +342,9 @@ async fn fly(j: Arc<Joined>, me: usize) -> Result<()> {
         goal: reply.goals.get(me).copied().unwrap_or([0.0, 0.0]),
         centralized: sc.control == ControlMode::Centralized,
         dim: TargetModel::new(sc.tracking.target_model, sc.dt, sc.tracking.q).dim(),
-        trackers: (sc.mission == Mission::Tracking && sc.track_fusion() == TrackFusion::PerUav)
-            .then(|| Trackers::new(sc)),
+        trackers: sc.per_uav_trackers().then(|| Trackers::new(sc)),
         records: vec![],
-        decider: Decider::new(sc, reply.observes.clone()),
+        decider: Decider::new(sc, mission, reply.observes.clone()),
         latest: HashMap::new(),
         scope,
         watched: HashMap::new(),

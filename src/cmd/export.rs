@@ -18,7 +18,7 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use decswarm_core::scenario::{Mission, Scenario};
+use decswarm_core::scenario::Scenario;
 use decswarm_proto::{Event, Level};
 use serde_json::{json, Value};
 
@@ -85,7 +85,7 @@ pub fn export(run: &Path, out: &Path) -> Result<usize> {
     let mut per_tick: BTreeMap<u64, Vec<Value>> = BTreeMap::new();
     let mut goals: BTreeMap<u64, Vec<[f64; 2]>> = BTreeMap::new();
     let mut targets_at: BTreeMap<u64, Vec<[f64; 2]>> = BTreeMap::new();
-    if sc.mission != Mission::Fusion {
+    if sc.mission.uav().is_some() {
         let (tick, t, agent) = (col("tick"), col("t"), col("agent"));
         for r in &ticks.rows {
             let cell = |c: Option<usize>| c.and_then(|c| r.get(c)).map(String::as_str).unwrap_or("");
@@ -148,10 +148,9 @@ pub fn export(run: &Path, out: &Path) -> Result<usize> {
     // The scene: one update per tick of the UAVs (or the sensors).
     let positions = sc.fusion.positions.clone();
     let edges = graph_edges(run);
-    let all_ticks: Vec<u64> = if sc.mission == Mission::Fusion {
-        truth_at.keys().copied().collect()
-    } else {
-        per_tick.keys().copied().collect()
+    let all_ticks: Vec<u64> = match sc.mission.uav() {
+        Some(_) => per_tick.keys().copied().collect(),
+        None => truth_at.keys().copied().collect(),
     };
     let mut trail: BTreeMap<u64, Vec<[f64; 2]>> = BTreeMap::new();
     for k in all_ticks {

@@ -258,11 +258,8 @@ pub fn plot_run(run: &Path) -> Result<Vec<std::path::PathBuf>> {
     let name = &sc.name;
     use decswarm_core::scenario::Mission;
     let mut charts: Vec<(&str, Chart)> = vec![];
-    if sc.mission != Mission::Fusion {
-        charts.push((
-            "trajectories",
-            trajectories(run, &format!("{name}: trajectories"), sc.mission == Mission::Formation)?,
-        ));
+    if let Some(uavs) = sc.mission.uav() {
+        charts.push(("trajectories", trajectories(run, &format!("{name}: trajectories"), uavs.has_goals())?));
         charts.push(("pairwise", pairwise(run, &format!("{name}: pairwise distances"), sc.nbo.d_coll)?));
     }
     let cols: &[&str] = match sc.mission {

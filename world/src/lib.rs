@@ -14,7 +14,7 @@ pub mod uavs;
 use anyhow::{Context, Result};
 use decswarm_core::ids::AgentId;
 use decswarm_core::kinematics::gauss;
-use decswarm_core::scenario::{Mission, Scenario};
+use decswarm_core::scenario::{Mission, Scenario, UavMission};
 use decswarm_proto::{decode, Ctl};
 use nalgebra::{Matrix2, Vector2};
 use rand_chacha::ChaCha8Rng;
@@ -56,9 +56,15 @@ pub async fn run(args: WorldArgs) -> Result<()> {
         links: vec![],
         killed: Default::default(),
     };
+    let (goals, observes) = (reply.goals.clone(), reply.observes.clone());
     let r = match sc.mission {
-        Mission::Formation | Mission::Tracking => {
-            driver.run(uavs::UavWorld::new(&sc, setup.uav_starts, reply.goals.clone(), reply.observes.clone())).await
+        Mission::Formation => {
+            let world = uavs::UavWorld::new(&sc, UavMission::Formation, setup.uav_starts, goals, observes);
+            driver.run(world).await
+        }
+        Mission::Tracking => {
+            let world = uavs::UavWorld::new(&sc, UavMission::Tracking, setup.uav_starts, goals, observes);
+            driver.run(world).await
         }
         Mission::Fusion => driver.run(fusion::FusionWorld::new(&sc)).await,
     };

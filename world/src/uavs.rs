@@ -6,7 +6,7 @@ use std::collections::HashMap;
 
 use decswarm_core::ids::AgentId;
 use decswarm_core::kinematics::{step_noisy_cut, Control, ProcessNoise, UavParams, UavState};
-use decswarm_core::scenario::{Mission, Scenario, TrackFusion};
+use decswarm_core::scenario::{Scenario, UavMission};
 use decswarm_core::scope::{Scope, NOISE_CUT};
 use decswarm_core::sensor::{row_major, SensorNoise};
 use decswarm_core::target::TargetModel;
@@ -121,13 +121,18 @@ pub struct UavWorld {
 impl UavWorld {
     /// `goals[i]` and `observes[i]` are UAV i's goal and tracked target, as the run's
     /// configuration gives them.
-    pub fn new(sc: &Scenario, starts: Vec<UavState>, goals: Vec<[f64; 2]>, observes: Vec<u32>) -> Self {
+    pub fn new(
+        sc: &Scenario,
+        mission: UavMission,
+        starts: Vec<UavState>,
+        goals: Vec<[f64; 2]>,
+        observes: Vec<u32>,
+    ) -> Self {
         let n = starts.len();
         let scope = Scope::of(sc);
-        let targets = match sc.mission {
-            Mission::Formation => None,
-            Mission::Tracking => Some(Targets::new(sc, &observes)),
-            Mission::Fusion => unreachable!("the fusion mission has no UAVs"),
+        let targets = match mission {
+            UavMission::Formation => None,
+            UavMission::Tracking => Some(Targets::new(sc, &observes)),
         };
         UavWorld {
             kin: sc.kinematics(),
@@ -139,7 +144,7 @@ impl UavWorld {
             held: vec![Control::default(); n],
             rng: ChaCha8Rng::seed_from_u64(sc.seed ^ 0x0077_6f72_6c64),
             targets,
-            wants_plan: sc.mission == Mission::Tracking && sc.track_fusion() == TrackFusion::Central,
+            wants_plan: sc.fusion_centre(),
             safety: sc.safety.on(),
             noise_cut: [sc.safety.on().then_some(sc.safety.noise_sigmas), scope.map(|_| NOISE_CUT)]
                 .into_iter()
@@ -351,20 +356,24 @@ mod tests {
         }
     }
 
-    fn two_uavs(mission: Mission) -> UavWorld {
-        let mut sc = Scenario { mission, ..Scenario::default() };
+    fn two_uavs(mission: UavMission) -> UavWorld {
+        let mission_kind = match mission {
+            UavMission::Formation => decswarm_core::scenario::Mission::Formation,
+            UavMission::Tracking => decswarm_core::scenario::Mission::Tracking,
+        };
+        let mut sc = Scenario { mission: mission_kind, ..Scenario::default() };
         sc.uav.noise = ProcessNoise { speed: 0.0, heading: 0.0, x: 0.0, y: 0.0 };
         sc.formation.arrive_tolerance = 1.0;
         let starts = vec![
             UavState { x: 0.0, y: 0.0, v: 10.0, heading: 0.0 },
             UavState { x: 0.0, y: 30.0, v: 0.0, heading: 0.0 },
         ];
-        UavWorld::new(&sc, starts, vec![[100.0, 0.0], [0.0, 30.0]], vec![0, 0])
+        UavWorld::new(&sc, mission, starts, vec![[100.0, 0.0], [0.0, 30.0]], vec![0, 0])
     }
 
     #[test]
     fn a_formation_tick_flies_the_controls_holds_a_miss_and_scores() {
-        let mut w = two_uavs(Mission::Formation);
+        let mut w = two_uavs(UavMission::Formation);
         let navs = w.navs(0, &[false, false]);
         assert_eq!(navs.len(), 2);
         assert!(navs[0].1.meas.is_empty(), "no targets in a formation");
@@ -401,7 +410,7 @@ mod tests {
 
     #[test]
     fn a_tracking_tick_measures_scores_and_moves_the_targets() {
-        let mut w = two_uavs(Mission::Tracking);
+        let mut w = two_uavs(UavMission::Tracking);
         let navs = w.navs(0, &[false, true]);
         assert_eq!(navs.len(), 1, "the dead UAV gets nothing");
         let m = navs[0].1.meas.first().expect("a measurement");

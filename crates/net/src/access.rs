@@ -108,9 +108,7 @@ pub struct Reads {
 
 impl Reads {
     pub fn of(sc: &decswarm_core::scenario::Scenario) -> Self {
-        let central = sc.mission == decswarm_core::scenario::Mission::Fusion
-            && sc.fusion.algorithm == decswarm_core::fusion::FusionRule::Centralized;
-        Reads { sensors_hear_all: central }
+        Reads { sensors_hear_all: sc.sensors_hear_all() }
     }
 }
 

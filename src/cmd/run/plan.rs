@@ -100,7 +100,7 @@ pub fn run(args: Args) -> Result<(), CmdError> {
         observes: setup.observes.clone(),
         edges: setup.graph.edges().iter().map(|&(a, b)| (a as u32, b as u32)).collect(),
     };
-    let t_f_bound = (sc.mission == decswarm_core::scenario::Mission::Formation).then(|| {
+    let t_f_bound = sc.mission.has_goals().then(|| {
         let k = &sc.uav.kinematics;
         let starts: Vec<([f64; 2], f64)> = setup.uav_starts.iter().map(|u| (u.pos(), u.v)).collect();
         decswarm_core::formation::t_f_lower_bound(

@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use decswarm_core::scenario::{Mission, Scenario};
+use decswarm_core::scenario::Scenario;
 use decswarm_plot::{mean_sd, Chart, Point, Series, Style};
 
 use super::checks::{self, Cell, Table};
@@ -235,7 +235,7 @@ fn per_point(md: &mut String, s: &Sweep, p: &PlotSpec, out: &Out) -> anyhow::Res
         let title = format!("{}: {label}", p.title);
         let sc = Scenario::from_toml_str(&job.scenario).map_err(anyhow::Error::msg)?;
         let chart = match p.kind {
-            PlotKind::Trajectories => figures::trajectories(&job.dir, &title, sc.mission == Mission::Formation)?,
+            PlotKind::Trajectories => figures::trajectories(&job.dir, &title, sc.mission.has_goals())?,
             PlotKind::Pairwise => figures::pairwise(&job.dir, &title, p.hline.unwrap_or(sc.nbo.d_coll))?,
             PlotKind::Xy | PlotKind::Series | PlotKind::Graphs => {
                 unreachable!("one figure per point only for trajectories and pairwise")

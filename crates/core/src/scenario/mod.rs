@@ -47,6 +47,21 @@ impl Mission {
         }
     }
 
+    /// The mission as the code that only UAVs run takes it; None for a mission without
+    /// UAVs (fusion), so that code never has to rule one out at run time.
+    pub fn uav(self) -> Option<UavMission> {
+        match self {
+            Mission::Formation => Some(UavMission::Formation),
+            Mission::Tracking => Some(UavMission::Tracking),
+            Mission::Fusion => None,
+        }
+    }
+
+    /// Whether its UAVs fly to goals of their own (a formation's slots, T_f).
+    pub fn has_goals(self) -> bool {
+        self.uav().is_some_and(UavMission::has_goals)
+    }
+
     /// The scenario sections that belong to this mission; any other mission's section in
     /// its file is an error.
     pub fn sections(self) -> &'static [&'static str] {
@@ -54,6 +69,31 @@ impl Mission {
             Mission::Formation => &["uav", "formation", "nbo", "safety", "net"],
             Mission::Tracking => &["uav", "tracking", "nbo", "safety", "net"],
             Mission::Fusion => &["fusion"],
+        }
+    }
+}
+
+/// A mission whose agents are UAVs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum UavMission {
+    Formation,
+    Tracking,
+}
+
+impl UavMission {
+    /// Whether each UAV flies to a goal of its own.
+    pub fn has_goals(self) -> bool {
+        match self {
+            UavMission::Formation => true,
+            UavMission::Tracking => false,
+        }
+    }
+
+    /// Whether the UAVs track targets.
+    pub fn tracks(self) -> bool {
+        match self {
+            UavMission::Formation => false,
+            UavMission::Tracking => true,
         }
     }
 }
@@ -463,11 +503,10 @@ impl Scenario {
     /// `scenario.toml` and served to the children.
     pub fn resolved(&self) -> Scenario {
         let mut s = self.clone();
-        if s.mission == Mission::Fusion {
-            s.fusion.positions = self.sensor_positions();
-        }
-        if s.mission == Mission::Tracking {
-            s.tracking.fusion = Some(self.track_fusion());
+        match s.mission {
+            Mission::Formation => {}
+            Mission::Tracking => s.tracking.fusion = Some(self.track_fusion()),
+            Mission::Fusion => s.fusion.positions = self.sensor_positions(),
         }
         s
     }
@@ -506,15 +545,15 @@ impl Scenario {
 
     pub fn n_uavs(&self) -> usize {
         match self.mission {
+            Mission::Formation | Mission::Tracking => self.uav.count,
             Mission::Fusion => 0,
-            _ => self.uav.count,
         }
     }
 
     pub fn n_sensors(&self) -> usize {
         match self.mission {
+            Mission::Formation | Mission::Tracking => 0,
             Mission::Fusion => self.fusion.sensors,
-            _ => 0,
         }
     }
 
@@ -537,9 +576,24 @@ impl Scenario {
         v
     }
 
+    /// Whether each UAV keeps tracking filters of its own (per-UAV tracking fusion).
+    pub fn per_uav_trackers(&self) -> bool {
+        self.mission.uav().is_some_and(UavMission::tracks) && self.track_fusion() == TrackFusion::PerUav
+    }
+
+    /// Whether the command centre is also the fusion centre (central tracking fusion).
+    pub fn fusion_centre(&self) -> bool {
+        self.mission.uav().is_some_and(UavMission::tracks) && self.track_fusion() == TrackFusion::Central
+    }
+
+    /// Whether every sensor hears every measurement (the centralized fusion bound).
+    pub fn sensors_hear_all(&self) -> bool {
+        self.mission.uav().is_none() && self.fusion.algorithm == FusionRule::Centralized
+    }
+
     /// Whether the run has a central agent (centralized UAV missions).
     pub fn has_central(&self) -> bool {
-        self.control == ControlMode::Centralized && self.mission != Mission::Fusion
+        self.control == ControlMode::Centralized && self.mission.uav().is_some()
     }
 }
 

@@ -32,11 +32,11 @@ impl Scenario {
                 let a = assign(self.formation.assignment, &pos, &points, &mut rng);
                 a.iter().map(|&g| points[g]).collect()
             }
-            _ => vec![[0.0, 0.0]; n],
+            Mission::Tracking | Mission::Fusion => vec![[0.0, 0.0]; n],
         };
         let observes = match self.mission {
             Mission::Tracking => (0..n).map(|i| (i % self.tracking.targets) as u32).collect(),
-            _ => vec![],
+            Mission::Formation | Mission::Fusion => vec![],
         };
         let graph = match self.mission {
             Mission::Fusion => {
@@ -49,7 +49,7 @@ impl Scenario {
                 }
                 .map_err(|e| FieldError::new("fusion.graph", format!("cannot be drawn: {e}")))?
             }
-            _ => Graph::empty(0),
+            Mission::Formation | Mission::Tracking => Graph::empty(0),
         };
         Ok(Setup { uav_starts: starts, goals, observes, graph })
     }
