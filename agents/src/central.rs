@@ -5,9 +5,9 @@ use std::collections::HashMap;
 
 use anyhow::{Context, Result};
 use decswarm_core::ids::AgentId;
-use decswarm_core::scenario::Clock;
+use decswarm_core::scenario::{Clock, Scenario};
 use decswarm_net::{outlet, send, tick_near, Errors, LinkFilter, Liveness};
-use decswarm_proto::{decode, UavStateMsg};
+use decswarm_proto::{decode, Keys, UavStateMsg};
 
 use crate::common::{drain_ctl, handle_ctl, start, AgentArgs};
 use crate::decide::CentralPlanner;
@@ -27,50 +27,23 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     let mut planner = CentralPlanner::new(sc, mission, reply.observes.clone());
     // The fusion centre's filters (central tracking fusion).
     let mut centre = sc.fusion_centre().then(|| Trackers::new(sc));
-    let n_targets = sc.tracking.targets as u32;
-    // How far ahead of the last plan a state may be: two ticks in lockstep, a minute of
-    // ticks in realtime.
-    let ahead = match sc.clock {
-        Clock::Lockstep => 2,
-        Clock::Realtime => (60.0 * sc.speed / sc.dt).ceil() as u64,
-    };
-    let dim = decswarm_core::target::TargetModel::new(sc.tracking.target_model, sc.dt, sc.tracking.q).dim();
-    let mut latest: HashMap<usize, UavStateMsg> = HashMap::new();
-    let mut done_tick: Option<u64> = None;
-    let mut errors = Errors::new(keys, AgentId::CENTRAL);
-    let mut links = LinkFilter::new(AgentId::CENTRAL, sc.seed);
+    let mut inbox = Inbox::new(sc, keys);
     loop {
-        errors.report(session, false).await;
+        inbox.errors.report(session, false).await;
         tokio::select! {
             s = states.recv_async() => {
                 let Ok(s) = s else { break };
-                if drain_ctl(&ctl, &mut links, &mut errors) { break; }
-                // The sender is who its key says, and its numbers are in range.
+                if drain_ctl(&ctl, &mut inbox.links, &mut inbox.errors) { break; }
                 let from = keys.parse_index(s.key_expr().as_str(), "uav");
-                match decode::<UavStateMsg>(&s.payload().to_bytes()) {
-                    Ok(m) if from != Some(m.id as usize) || !m.valid(dim) || m.meas.iter().any(|z| z.target >= n_targets) => {
-                        errors.malformed()
-                    }
-                    Ok(m) if (m.id as usize) < sc.n_uavs() => {
-                        let newer = latest.get(&(m.id as usize)).is_some_and(|o| o.tick > m.tick);
-                        // Far behind is stale; ahead is allowed further in realtime, where a central
-                        // solve slower than a tick lets the UAVs run ahead and it must catch up.
-                        if newer || !tick_near(m.tick, done_tick.map_or(0, |d| d.saturating_add(1)), 2, ahead) {
-                            errors.stale();
-                        } else if links.allow(AgentId::uav(m.id as usize), m.tick) {
-                            latest.insert(m.id as usize, m);
-                        }
-                    }
-                    Ok(_) => errors.stale(),
-                    Err(e) => errors.decode(&e),
-                }
+                inbox.take(sc, from, &s.payload().to_bytes());
             }
             s = ctl.recv_async() => {
                 let Ok(s) = s else { break };
-                if handle_ctl(&s.payload().to_bytes(), &mut links, &mut errors) { break; }
+                if handle_ctl(&s.payload().to_bytes(), &mut inbox.links, &mut inbox.errors) { break; }
             }
             _ = live.next() => if live.world_gone() { break },
         }
+        let Inbox { latest, done_tick, links, .. } = &mut inbox;
         let Some(k) = latest.values().map(|m| m.tick).max() else { continue };
         if done_tick.is_some_and(|d| d >= k) {
             continue;
@@ -91,10 +64,69 @@ pub async fn run(args: AgentArgs) -> Result<()> {
             }
             None => vec![],
         };
-        let plan = planner.plan(k, &ids, &latest, centre.as_ref(), tracks, live.dead_uavs());
+        let plan = planner.plan(k, &ids, latest, centre.as_ref(), tracks, live.dead_uavs());
         send(&plan_pub, &plan).await;
-        done_tick = Some(k);
+        *done_tick = Some(k);
     }
-    errors.report(session, true).await;
+    inbox.errors.report(session, true).await;
     Ok(())
+}
+
+/// What the centre has heard: each UAV's latest state, the last tick it planned, its
+/// error counts and its link filter.
+struct Inbox {
+    latest: HashMap<usize, UavStateMsg>,
+    done_tick: Option<u64>,
+    errors: Errors,
+    links: LinkFilter,
+    /// The target model's dimension, and the run's number of targets.
+    dim: usize,
+    n_targets: u32,
+    /// How far ahead of the last plan a state may be: two ticks in lockstep, a minute of
+    /// ticks in realtime.
+    ahead: u64,
+}
+
+impl Inbox {
+    fn new(sc: &Scenario, keys: &Keys) -> Self {
+        Inbox {
+            latest: HashMap::new(),
+            done_tick: None,
+            errors: Errors::new(keys, AgentId::CENTRAL),
+            links: LinkFilter::new(AgentId::CENTRAL, sc.seed),
+            dim: decswarm_core::target::TargetModel::new(sc.tracking.target_model, sc.dt, sc.tracking.q).dim(),
+            n_targets: sc.tracking.targets as u32,
+            ahead: match sc.clock {
+                Clock::Lockstep => 2,
+                Clock::Realtime => (60.0 * sc.speed / sc.dt).ceil() as u64,
+            },
+        }
+    }
+
+    /// A UAV's state from UAV `from`'s key. The sender is who its key says, and its
+    /// numbers are in range.
+    fn take(&mut self, sc: &Scenario, from: Option<usize>, bytes: &[u8]) {
+        match decode::<UavStateMsg>(bytes) {
+            Ok(m)
+                if from != Some(m.id as usize)
+                    || !m.valid(self.dim)
+                    || m.meas.iter().any(|z| z.target >= self.n_targets) =>
+            {
+                self.errors.malformed()
+            }
+            Ok(m) if (m.id as usize) < sc.n_uavs() => {
+                let newer = self.latest.get(&(m.id as usize)).is_some_and(|o| o.tick > m.tick);
+                // Far behind is stale; ahead is allowed further in realtime, where a central
+                // solve slower than a tick lets the UAVs run ahead and it must catch up.
+                let next = self.done_tick.map_or(0, |d| d.saturating_add(1));
+                if newer || !tick_near(m.tick, next, 2, self.ahead) {
+                    self.errors.stale();
+                } else if self.links.allow(AgentId::uav(m.id as usize), m.tick) {
+                    self.latest.insert(m.id as usize, m);
+                }
+            }
+            Ok(_) => self.errors.stale(),
+            Err(e) => self.errors.decode(&e),
+        }
+    }
 }

@@ -138,24 +138,26 @@ async fn subscribe(
             decide();
         }
     };
-    let ctl = {
-        let (uav, wake) = (uav.clone(), wake.clone());
-        move |s: Sample| {
-            let mut u = lock(&uav);
-            let u = &mut *u;
-            if handle_ctl(&s.payload().to_bytes(), &mut u.links, &mut u.errors) {
-                u.stop = true;
-                wake.notify_one();
-            }
-        }
-    };
     let mut subs = vec![
         declare(keys.nav(me), Box::new(nav)).await?,
         declare(keys.plan(), Box::new(plans)).await?,
-        declare(keys.ctl(), Box::new(ctl)).await?,
+        declare(keys.ctl(), Box::new(on_ctl(uav, wake))).await?,
     ];
     subs.extend(all_states);
     Ok(subs)
+}
+
+/// The `ctl` callback: link faults go to the node's filter; a stop wakes the task to end.
+fn on_ctl(uav: &Arc<Mutex<UavNode>>, wake: &Arc<Notify>) -> impl Fn(Sample) + Send + Sync + 'static {
+    let (uav, wake) = (uav.clone(), wake.clone());
+    move |s: Sample| {
+        let mut u = lock(&uav);
+        let u = &mut *u;
+        if handle_ctl(&s.payload().to_bytes(), &mut u.links, &mut u.errors) {
+            u.stop = true;
+            wake.notify_one();
+        }
+    }
 }
 
 /// Decides the pending tick if it can, and sends the control.

@@ -75,61 +75,17 @@ fn regular(path: &Path) -> Result<()> {
 pub fn export(run: &Path, out: &Path) -> Result<usize> {
     let text = read(&run.join("scenario.toml"))?;
     let sc =
-        Scenario::from_toml_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", run.join("scenario.toml").display()))?;
+        Scenario::from_toml_str(&text).map_err(|e| anyhow::anyhow!("{}", e.in_file(&run.join("scenario.toml"))))?;
     let dt = sc.dt;
     // topic → messages; BTreeMap keeps the channel order, and so the bytes, fixed.
     let mut topics: BTreeMap<String, Messages> = BTreeMap::new();
+    let mut seen = Seen::default();
     regular(&run.join("ticks.csv"))?;
     let ticks = Csv::read(&run.join("ticks.csv"))?;
-    let col = |name: &str| ticks.col(name);
-    let mut per_tick: BTreeMap<u64, Vec<Value>> = BTreeMap::new();
-    let mut goals: BTreeMap<u64, Vec<[f64; 2]>> = BTreeMap::new();
-    let mut targets_at: BTreeMap<u64, Vec<[f64; 2]>> = BTreeMap::new();
     if sc.mission.uav().is_some() {
-        let (tick, t, agent) = (col("tick"), col("t"), col("agent"));
-        for r in &ticks.rows {
-            let cell = |c: Option<usize>| c.and_then(|c| r.get(c)).map(String::as_str).unwrap_or("");
-            let Ok(k) = cell(tick).parse::<u64>() else { continue };
-            let who = cell(agent);
-            if let Some(i) = who.strip_prefix("uav-") {
-                let Ok(id) = i.parse::<u64>() else { continue };
-                let f = |name: &str| num(cell(col(name)));
-                let nbrs: Vec<u64> = cell(col("neighbours")).split(';').filter_map(|x| x.parse().ok()).collect();
-                let vals = ["x", "y", "v", "heading", "f", "phi", "goal_x", "goal_y"].map(f);
-                let m = uav_msg(k, id, num(cell(t)), vals, &nbrs);
-                if let (Some(gx), Some(gy)) = (m["goal_x"].as_f64(), m["goal_y"].as_f64()) {
-                    goals.entry(k).or_default().push([gx, gy]);
-                }
-                topics.entry(format!("/uav/{i}/state")).or_default().push((at(k, dt), m.to_string()));
-                per_tick.entry(k).or_default().push(m);
-            } else if let Some(j) = who.strip_prefix("target-") {
-                // target rows: x, y, then speed and heading in the v and heading columns
-                let f = |name: &str| num(cell(col(name)));
-                let m = target_msg(k, num(cell(t)), [f("x"), f("y"), f("v"), f("heading")]);
-                if let (Some(x), Some(y)) = (m["x"].as_f64(), m["y"].as_f64()) {
-                    targets_at.entry(k).or_default().push([x, y]);
-                }
-                topics.entry(format!("/target/{j}/state")).or_default().push((at(k, dt), m.to_string()));
-            }
-        }
+        uav_rows(&ticks, dt, &mut topics, &mut seen);
     }
-    let mut sensors_at: BTreeMap<u64, Vec<(u64, [f64; 2])>> = BTreeMap::new();
-    let mut truth_at: BTreeMap<u64, [f64; 2]> = BTreeMap::new();
-    if let Ok(text) = read(&run.join("fusion.jsonl")) {
-        for l in text.lines().filter(|l| !l.is_empty()) {
-            let v: Value =
-                serde_json::from_str(l).with_context(|| format!("{}", run.join("fusion.jsonl").display()))?;
-            let (Some(k), Some(i)) = (v["tick"].as_u64(), v["sensor"].as_u64()) else { continue };
-            let m = sensor_msg(k, &v["x_hat"], &v["P"], &v["z"], &v["truth"]);
-            if let (Some(x), Some(y)) = (v["truth"][0].as_f64(), v["truth"][1].as_f64()) {
-                truth_at.insert(k, [x, y]);
-            }
-            if let (Some(x), Some(y)) = (v["x_hat"][0].as_f64(), v["x_hat"][1].as_f64()) {
-                sensors_at.entry(k).or_default().push((i, [x, y]));
-            }
-            topics.entry(format!("/sensor/{i}/estimate")).or_default().push((at(k, dt), m.to_string()));
-        }
-    }
+    sensor_rows(run, dt, &mut topics, &mut seen)?;
     regular(&run.join("metrics.csv"))?;
     let metrics = Csv::read(&run.join("metrics.csv"))?;
     let tick_col = metrics.col("tick");
@@ -145,17 +101,82 @@ pub fn export(run: &Path, out: &Path) -> Result<usize> {
             topics.entry("/events".into()).or_default().push((ns, log_msg(ns, &ev, l).to_string()));
         }
     }
-    // The scene: one update per tick of the UAVs (or the sensors).
+    scenes(run, &sc, &mut topics, seen);
+    write(out, &topics)
+}
+
+/// What the scene needs of the rows, per tick.
+#[derive(Default)]
+struct Seen {
+    uavs: BTreeMap<u64, Vec<Value>>,
+    goals: BTreeMap<u64, Vec<[f64; 2]>>,
+    targets: BTreeMap<u64, Vec<[f64; 2]>>,
+    sensors: BTreeMap<u64, Vec<(u64, [f64; 2])>>,
+    truth: BTreeMap<u64, [f64; 2]>,
+}
+
+/// ticks.csv's UAV and target rows: `/uav/<i>/state` and `/target/<j>/state`.
+fn uav_rows(ticks: &Csv, dt: f64, topics: &mut BTreeMap<String, Messages>, seen: &mut Seen) {
+    let col = |name: &str| ticks.col(name);
+    let (tick, t, agent) = (col("tick"), col("t"), col("agent"));
+    for r in &ticks.rows {
+        let cell = |c: Option<usize>| c.and_then(|c| r.get(c)).map(String::as_str).unwrap_or("");
+        let Ok(k) = cell(tick).parse::<u64>() else { continue };
+        let who = cell(agent);
+        if let Some(i) = who.strip_prefix("uav-") {
+            let Ok(id) = i.parse::<u64>() else { continue };
+            let f = |name: &str| num(cell(col(name)));
+            let nbrs: Vec<u64> = cell(col("neighbours")).split(';').filter_map(|x| x.parse().ok()).collect();
+            let vals = ["x", "y", "v", "heading", "f", "phi", "goal_x", "goal_y"].map(f);
+            let m = uav_msg(k, id, num(cell(t)), vals, &nbrs);
+            if let (Some(gx), Some(gy)) = (m["goal_x"].as_f64(), m["goal_y"].as_f64()) {
+                seen.goals.entry(k).or_default().push([gx, gy]);
+            }
+            topics.entry(format!("/uav/{i}/state")).or_default().push((at(k, dt), m.to_string()));
+            seen.uavs.entry(k).or_default().push(m);
+        } else if let Some(j) = who.strip_prefix("target-") {
+            // target rows: x, y, then speed and heading in the v and heading columns
+            let f = |name: &str| num(cell(col(name)));
+            let m = target_msg(k, num(cell(t)), [f("x"), f("y"), f("v"), f("heading")]);
+            if let (Some(x), Some(y)) = (m["x"].as_f64(), m["y"].as_f64()) {
+                seen.targets.entry(k).or_default().push([x, y]);
+            }
+            topics.entry(format!("/target/{j}/state")).or_default().push((at(k, dt), m.to_string()));
+        }
+    }
+}
+
+/// fusion.jsonl's lines: `/sensor/<i>/estimate`.
+fn sensor_rows(run: &Path, dt: f64, topics: &mut BTreeMap<String, Messages>, seen: &mut Seen) -> Result<()> {
+    let Ok(text) = read(&run.join("fusion.jsonl")) else { return Ok(()) };
+    for l in text.lines().filter(|l| !l.is_empty()) {
+        let v: Value = serde_json::from_str(l).with_context(|| format!("{}", run.join("fusion.jsonl").display()))?;
+        let (Some(k), Some(i)) = (v["tick"].as_u64(), v["sensor"].as_u64()) else { continue };
+        let m = sensor_msg(k, &v["x_hat"], &v["P"], &v["z"], &v["truth"]);
+        if let (Some(x), Some(y)) = (v["truth"][0].as_f64(), v["truth"][1].as_f64()) {
+            seen.truth.insert(k, [x, y]);
+        }
+        if let (Some(x), Some(y)) = (v["x_hat"][0].as_f64(), v["x_hat"][1].as_f64()) {
+            seen.sensors.entry(k).or_default().push((i, [x, y]));
+        }
+        topics.entry(format!("/sensor/{i}/estimate")).or_default().push((at(k, dt), m.to_string()));
+    }
+    Ok(())
+}
+
+/// The scene: one update per tick of the UAVs (or the sensors).
+fn scenes(run: &Path, sc: &Scenario, topics: &mut BTreeMap<String, Messages>, mut seen: Seen) {
+    let dt = sc.dt;
     let positions = sc.fusion.positions.clone();
     let edges = graph_edges(run);
     let all_ticks: Vec<u64> = match sc.mission.uav() {
-        Some(_) => per_tick.keys().copied().collect(),
-        None => truth_at.keys().copied().collect(),
+        Some(_) => seen.uavs.keys().copied().collect(),
+        None => seen.truth.keys().copied().collect(),
     };
     let mut trail: BTreeMap<u64, Vec<[f64; 2]>> = BTreeMap::new();
     for k in all_ticks {
         // Each tick's UAV messages are needed for its scene only.
-        let uavs = per_tick.remove(&k).unwrap_or_default();
+        let uavs = seen.uavs.remove(&k).unwrap_or_default();
         for u in &uavs {
             if let (Some(id), Some(x), Some(y)) = (u["id"].as_u64(), u["x"].as_f64(), u["y"].as_f64()) {
                 let tr = trail.entry(id).or_default();
@@ -169,17 +190,16 @@ pub fn export(run: &Path, out: &Path) -> Result<usize> {
             k,
             dt,
             &uavs,
-            goals.get(&k),
-            targets_at.get(&k),
+            seen.goals.get(&k),
+            seen.targets.get(&k),
             &positions,
             &edges,
-            &sensors_at,
-            truth_at.get(&k),
+            &seen.sensors,
+            seen.truth.get(&k),
             &trail,
         );
         topics.entry("/scene".into()).or_default().push((at(k, dt), scene.to_string()));
     }
-    write(out, &topics)
 }
 
 /// How many past positions a UAV's trail in the scene shows.

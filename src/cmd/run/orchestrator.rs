@@ -43,23 +43,7 @@ async fn run_swarm(p: &Plan) -> anyhow::Result<()> {
     }
     let (session, endpoint) = open_session(&p.args.net, access.as_deref()).await?;
     say(&format!("run {} at {endpoint}", p.run_id));
-
-    let queryable = session.declare_queryable(keys.config()).await.map_err(anyhow::Error::msg)?;
-    let (reply_bytes, config_key) = (encode(&p.reply), keys.config());
-    tokio::spawn(async move {
-        while let Ok(q) = queryable.recv_async().await {
-            let _ = q.reply(config_key.clone(), reply_bytes.clone()).await;
-        }
-    });
-    let alive = session
-        .liveliness()
-        .declare_subscriber(keys.alive_all())
-        .history(true)
-        .with(FifoChannel::new(decswarm_net::LIVELINESS_TOKENS))
-        .await
-        .map_err(anyhow::Error::msg)?;
-    let metrics = session.declare_subscriber(keys.metrics_all()).await.map_err(anyhow::Error::msg)?;
-    let inject = session.declare_queryable(keys.inject()).await.map_err(anyhow::Error::msg)?;
+    let (alive, metrics, inject) = serve(p, &keys, &session).await?;
     let mut out = Outputs::create(&p.out, &p.sc, &p.reply.edges)?;
     if let Some(addr) = p.foxglove {
         let live = live::Live::start(addr, &p.sc, &p.reply.edges, outputs::METRICS_HEADER).await?;
@@ -125,9 +109,40 @@ async fn run_swarm(p: &Plan) -> anyhow::Result<()> {
         wall_s,
         ticking_s,
     };
-    let written = summary::write(&summary::summary(&p.sc, &o.st, ending), &p.out);
-    // The run as one MCAP file, from the files just written (`decswarm export`), unless
-    // writing them failed; a failure here loses nothing, and says so.
+    conclude(p, &o.st, ending, failure)
+}
+
+/// The run's own keys: the configuration every process fetches (answered from a task of
+/// its own), the liveliness tokens, the processes' reports, and the inject queryable.
+async fn serve(p: &Plan, keys: &Keys, session: &Session) -> anyhow::Result<Served> {
+    let queryable = session.declare_queryable(keys.config()).await.map_err(anyhow::Error::msg)?;
+    let (reply_bytes, config_key) = (encode(&p.reply), keys.config());
+    tokio::spawn(async move {
+        while let Ok(q) = queryable.recv_async().await {
+            let _ = q.reply(config_key.clone(), reply_bytes.clone()).await;
+        }
+    });
+    let alive = session
+        .liveliness()
+        .declare_subscriber(keys.alive_all())
+        .history(true)
+        .with(FifoChannel::new(decswarm_net::LIVELINESS_TOKENS))
+        .await
+        .map_err(anyhow::Error::msg)?;
+    let metrics = session.declare_subscriber(keys.metrics_all()).await.map_err(anyhow::Error::msg)?;
+    let inject = session.declare_queryable(keys.inject()).await.map_err(anyhow::Error::msg)?;
+    Ok((alive, metrics, inject))
+}
+
+/// The liveliness subscriber, the reports' subscriber and the inject queryable.
+type Served = (Sub, Sub, Inject);
+
+/// The summary, then `run.mcap` from the files just written (`decswarm export`) unless
+/// writing them failed; a failure of the export loses nothing, and says so. The run's
+/// error, if it had one, or an interruption, comes last.
+fn conclude(p: &Plan, st: &Stats, ending: Ending, failure: Option<anyhow::Error>) -> anyhow::Result<()> {
+    let interrupted = ending.interrupted;
+    let written = summary::write(&summary::summary(&p.sc, st, ending), &p.out);
     if failure.is_none() && written.is_ok() {
         if let Err(e) = super::super::export::export(&p.out, &p.out.join("run.mcap")) {
             tracing::warn!("run.mcap not written: {e:#}");
