@@ -45,8 +45,8 @@ pub fn run(args: Args) -> Result<(), CmdError> {
 }
 
 /// The messages of one channel: (log time in ns, JSON text). Each is serialized where it is
-/// made: a `Value` tree costs several times its text, and a 300-UAV run's messages held as
-/// trees took 1.4 GB (session 17, `decswarm export` of 136 ticks: 1.4 GB peak RSS, 5.8 s).
+/// made: a `Value` tree costs several times its text (a 300-UAV run of 136 ticks held as
+/// trees peaks at 1.4 GB, as text at 0.22 GB).
 type Messages = Vec<(u64, String)>;
 
 /// Nanoseconds of tick k.

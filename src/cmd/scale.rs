@@ -385,7 +385,7 @@ fn echo(exe: &Path, n: usize, scope: usize, per_process: usize) -> anyhow::Resul
     Ok(t)
 }
 
-/// Issue 15's bound on T_c (CPU) at the largest N against the smallest.
+/// The bound on T_c (CPU) at the largest N against the smallest (ours).
 const TC_RATIO_TARGET: f64 = 1.3;
 
 /// The ratio of the geometric means of `b` and `a` with its 95 % CI: Student's t on the

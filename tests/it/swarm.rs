@@ -124,7 +124,7 @@ fn bad_scenarios_exit_2_naming_the_key_and_start_nothing() {
         ("[uav]\ncount = \"nine\"\n", "count"),
         ("[uav]\ncount = -3\n", "count"),
         ("[formation]\nradius = -5.0\n", "formation.radius"),
-        // values that used to hang or crash a run (issue 12)
+        // values that would hang or crash a run if unchecked
         ("[uav]\nstart = { center = [nan, 0.0] }\n", "uav.start.center"),
         ("step_deadline_ms = 1e23\n", "step_deadline_ms"),
         ("clock = \"realtime\"\nspeed = 1e-30\n", "speed"),

@@ -2,7 +2,7 @@
 //! the centralized solve (9 UAVs, 126 variables), one Kalman step and one fusion step, and
 //! the world's scope lists of a tick.
 //!
-//! Cold solves on random instances too (issue 15), from a fixed seed, so that the figures
+//! Cold solves on random instances too, from a fixed seed, so that the figures
 //! are not those of one favourable instance: 30 pairs (positions in a 100 m box, the
 //! second UAV within 25 m of the first, speeds 0–20 m/s, any heading, goals about 300 m
 //! away) and 10 nine-UAV centralized instances. Before timing them, the bench prints each
@@ -227,7 +227,7 @@ fn bench_random(c: &mut Criterion) {
             capped
         );
         // The median again in units of one cost-and-gradient evaluation of the same
-        // instances (the unit issue 15 put its target in: "about 1 µs for the pair"), timed
+        // instances (the unit the solver's targets are stated in), timed
         // right after. Not a correction for this shared machine's drift: it drifts too.
         let eval = eval_us(&set);
         println!(

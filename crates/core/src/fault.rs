@@ -10,7 +10,7 @@ use std::fmt;
 use serde::{Deserialize, Serialize};
 
 use crate::error::FieldError;
-use crate::ids::AgentId;
+use crate::ids::{AgentId, Role};
 
 /// The longest link delay a fault may set: a minute.
 pub const MAX_DELAY_MS: f64 = 60_000.0;
@@ -104,35 +104,16 @@ impl Fault {
     }
 }
 
-impl fmt::Display for Fault {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.kind())?;
-        if let Some(t) = self.target() {
-            write!(f, " {t}")?;
-        }
-        if let Some([a, b]) = self.link() {
-            write!(f, " {a}–{b}")?;
-        }
-        match self {
-            Fault::Loss { p, .. } => write!(f, " p = {p}"),
-            Fault::Delay { ms, .. } => write!(f, " {ms} ms"),
-            _ => Ok(()),
-        }
-    }
-}
-
 /// A run's agents for an error message: "uav-0 … uav-8, sensor-0 … sensor-9".
 struct Roster<'a>(&'a [AgentId]);
 
 impl fmt::Display for Roster<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let mut first = true;
-        for role in ["uav", "sensor", "central"] {
-            let of: Vec<AgentId> = self.0.iter().copied().filter(|a| a.to_string().starts_with(role)).collect();
+        for role in Role::ALL {
+            let of: Vec<&AgentId> = self.0.iter().filter(|a| a.role == role).collect();
             let (Some(lo), Some(hi)) = (of.first(), of.last()) else { continue };
-            if !first {
-                f.write_str(", ")?;
-            }
+            f.write_str(if first { "" } else { ", " })?;
             first = false;
             if lo == hi {
                 write!(f, "{lo}")?;

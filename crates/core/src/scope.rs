@@ -48,11 +48,10 @@
 //! clock, which starts a tick whatever came: realtime takes two ticks of margin instead, a
 //! whole tick for the declaration to travel.
 //!
-//! Until session 15 the lead was 2 in both clocks and b grew from the present positions
-//! (two ticks of flight in any direction, 20.8 m at full speed): the watch list held 32
-//! UAVs at the peak of a 100-UAV flight, 14 with one tick, 3.1 now (session 15; the near
-//! list holds 2.4 then), and the router paid for every state it delivered and for every
-//! subscription declared.
+//! Why from the next positions: at the peak of a 100-UAV flight the watch list holds 3.1
+//! UAVs (the near list 2.4), against 32 with two ticks of flight in any direction (20.8 m
+//! at full speed) and 14 with one, and the router pays for every state it delivers and for
+//! every subscription declared.
 //!
 //! What the scope cannot foresee is a link fault injected while the run goes; a UAV then
 //! leaves out, for that one tick, a near neighbour it had not subscribed to before the tick
@@ -504,8 +503,7 @@ mod tests {
         }
     }
 
-    /// The lists by comparing every pair, as the world computed them until session 16: the
-    /// oracle of the sweep's.
+    /// The lists by comparing every pair: the oracle of the sweep's.
     fn lists_by_pairs(
         scope: &Scope,
         tick: u64,

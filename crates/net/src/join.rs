@@ -77,18 +77,17 @@ pub async fn put<T: serde::Serialize>(session: &Session, key: &str, msg: &T) {
 /// *interest* in the subscribers of its key, and the router checks every subscriber
 /// declaration of the run against every interest of every client (`propagate_subscriber`)
 /// and forwards the matching ones to the publisher. The scoped exchange declares and drops
-/// subscriptions as the swarm moves (2.6 a UAV a tick at 300 UAVs, 1.6 at 100: counted in
-/// session 14), and our per-tick keys always have subscribers, so the filtering cost the
-/// router without saving a message. The world takes each agent's answer on its own key, and
-/// the scoped exchange each watched UAV's state, which keeps a key's route cheap to
-/// recompute after a declaration: for a key taken only by a wildcard (the world's
-/// `uav/*/control`, before), the router walked its key tree for the key's route
-/// (`Resource::get_matches`). The wildcards left (sensor estimates, the centre's and
-/// all-to-all runs' states, the orchestrator's `metrics/**`) have no declarations during a
-/// run, so their routes are computed once. Whole scoped flights of formation-circle.toml
-/// scaled as `decswarm scale` does, seeds 1–4, the two builds interleaved (session 14): 300
-/// UAVs 8.22 ticks/s against 6.61 with publishers (paired ratio 1.24, 95 % CI [1.15,
-/// 1.34]), 100 UAVs 36.5 against 33.7 (1.08, [1.04, 1.13]).
+/// subscriptions as the swarm moves (about 1.6 a UAV a tick at 100 UAVs, 2.6 at 300), and
+/// our per-tick keys always have subscribers, so the filtering would cost the router
+/// without saving a message. The world takes each agent's answer on its own key, and the
+/// scoped exchange each watched UAV's state, which keeps a key's route cheap to recompute
+/// after a declaration: for a key taken only by a wildcard, the router walks its key tree
+/// for the key's route (`Resource::get_matches`). The wildcards left (sensor estimates,
+/// the centre's and all-to-all runs' states, the orchestrator's `metrics/**`) have no
+/// declarations during a run, so their routes are computed once. Against publishers, whole
+/// scoped flights (`decswarm scale`'s recipe, seeds 1–4, interleaved) ran 1.24× as many
+/// ticks a second at 300 UAVs (paired ratio, 95 % CI [1.15, 1.34]) and 1.08× at 100
+/// ([1.04, 1.13]).
 pub struct Outlet {
     session: Session,
     key: zenoh::key_expr::KeyExpr<'static>,

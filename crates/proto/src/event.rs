@@ -107,11 +107,6 @@ impl Event {
             }
         }
     }
-
-    /// The line as `events.jsonl` holds it (no newline).
-    pub fn to_line(&self) -> String {
-        serde_json::to_string(self).expect("an event always serializes")
-    }
 }
 
 #[cfg(test)]
@@ -149,7 +144,7 @@ mod tests {
             Event::LateSubscription { agent: a, tick: 3, new: 1 },
         ];
         for e in all {
-            let line = e.to_line();
+            let line = serde_json::to_string(&e).unwrap();
             let v: serde_json::Value = serde_json::from_str(&line).unwrap();
             assert_eq!(v["event"], e.name(), "{line}");
             assert_eq!(serde_json::from_str::<Event>(&line).unwrap(), e, "{line}");
@@ -166,7 +161,7 @@ mod tests {
             applied: true,
             error: None,
         };
-        let v: serde_json::Value = serde_json::from_str(&e.to_line()).unwrap();
+        let v: serde_json::Value = serde_json::from_str(&serde_json::to_string(&e).unwrap()).unwrap();
         assert_eq!(v["kind"], "delay");
         assert_eq!(v["link"], serde_json::json!(["uav-0", "uav-1"]));
         assert_eq!(v["ms"], 50.0);

@@ -1,4 +1,4 @@
-//! Projected Newton steps with the exact Hessian, ahead of PANOC (issue 15).
+//! Projected Newton steps with the exact Hessian, ahead of PANOC.
 //!
 //! The formation surrogate is small (2·H·|U| variables, 28 for a pair) and smooth, and its
 //! exact Hessian costs about as much as a few gradients ([`Workspace::hessian`]). PANOC's
