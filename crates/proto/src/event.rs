@@ -119,7 +119,7 @@ mod tests {
         let all = [
             Event::Access { closed: true, dir: Some("out/access".into()) },
             Event::Access { closed: false, dir: None },
-            Event::Remote { agents: vec![a, b], endpoint: "tls/10.0.0.1:7447".into() },
+            Event::Remote { agents: vec![a, b], endpoint: "tls/192.0.2.1:40123".into() },
             Event::JoinFailed { missing: vec![a], exited_early: vec![] },
             Event::Fault {
                 fault: Fault::Loss { link: None, p: 0.3 },
