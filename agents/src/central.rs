@@ -5,7 +5,7 @@ use std::collections::HashMap;
 
 use anyhow::{Context, Result};
 use decswarm_core::ids::AgentId;
-use decswarm_core::scenario::{Clock, Scenario};
+use decswarm_mission::scenario::{Clock, Scenario};
 use decswarm_net::{outlet, send, tick_near, Errors, LinkFilter, Liveness};
 use decswarm_proto::{decode, Keys, UavStateMsg};
 

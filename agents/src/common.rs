@@ -1,7 +1,7 @@
 use std::time::Duration;
 
 use anyhow::{Context, Result};
-use decswarm_core::scenario::Scenario;
+use decswarm_mission::scenario::Scenario;
 use decswarm_net::zenoh::Session;
 use decswarm_net::zenoh::{handlers::FifoChannelHandler, pubsub::Subscriber, sample::Sample};
 use decswarm_net::{Errors, LinkFilter};
@@ -36,7 +36,7 @@ pub async fn start(args: &AgentArgs) -> Result<Joined> {
 /// How long an agent waits for its neighbours' messages of a tick before deciding
 /// with what it has.
 pub fn neighbour_wait(sc: &Scenario) -> Duration {
-    use decswarm_core::scenario::Clock;
+    use decswarm_mission::scenario::Clock;
     match sc.clock {
         // Just inside the world's own deadline: waiting shorter would make a slow tick
         // decide on partial information, which breaks lockstep determinism.

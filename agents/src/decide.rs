@@ -11,9 +11,9 @@ use decswarm_core::nbo::{
     TrackingObjective,
 };
 use decswarm_core::safety::{checks_fully, Filter, Other, Seen};
-use decswarm_core::scenario::{Clock, Neighbourhood, Scenario, TrackFusion, UavMission};
 use decswarm_core::target::TargetModel;
 use decswarm_core::UavState;
+use decswarm_mission::scenario::{Clock, Neighbourhood, Scenario, TrackFusion, UavMission};
 use decswarm_proto::{ControlMsg, Plan, TrackRecord, UavStateMsg, WireStatus};
 
 use crate::track::Trackers;
@@ -405,8 +405,8 @@ mod tests {
     #[test]
     fn the_planner_predicts_the_filters_that_run() {
         use decswarm_core::nbo::{CostEval, Eval, Workspace};
-        use decswarm_core::scenario::{ControlMode, Mission, TrackMeasure};
         use decswarm_core::sensor::row_major;
+        use decswarm_mission::scenario::{ControlMode, Mission, TrackMeasure};
         use decswarm_proto::Measurement;
 
         let modes = [

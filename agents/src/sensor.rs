@@ -7,8 +7,8 @@ use std::time::Instant;
 
 use anyhow::Result;
 use decswarm_core::fusion::FusionRule;
-use decswarm_core::fusion_node::{FusionNode, Heard, Meas, Shared};
 use decswarm_core::ids::AgentId;
+use decswarm_mission::fusion_node::{FusionNode, Heard, Meas, Shared};
 use decswarm_net::zenoh::{handlers::FifoChannelHandler, pubsub::Subscriber, sample::Sample};
 use decswarm_net::{outlet, send, tick_near, Delayed, Errors, LinkFilter, Liveness};
 use decswarm_proto::{decode, Keys, SensorEstimate, SensorMeas};

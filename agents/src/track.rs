@@ -5,9 +5,9 @@
 use std::collections::BTreeMap;
 
 use decswarm_core::kalman::Estimate;
-use decswarm_core::scenario::Scenario;
 use decswarm_core::sensor::from_row_major;
 use decswarm_core::target::TargetModel;
+use decswarm_mission::scenario::Scenario;
 use decswarm_proto::{Measurement, TargetEstimate, TrackRecord};
 use nalgebra::Vector2;
 
@@ -82,8 +82,8 @@ impl Trackers {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use decswarm_core::scenario::Mission;
     use decswarm_core::sensor::row_major;
+    use decswarm_mission::scenario::Mission;
 
     #[test]
     fn a_filter_starts_at_its_first_measurement_and_takes_each_in_order() {

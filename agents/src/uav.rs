@@ -7,9 +7,9 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use decswarm_core::ids::AgentId;
-use decswarm_core::scenario::Scenario;
-use decswarm_core::scope::Scope;
 use decswarm_core::UavState;
+use decswarm_mission::scenario::Scenario;
+use decswarm_mission::scope::Scope;
 use decswarm_net::zenoh::{pubsub::Subscriber, sample::Sample, Session, Wait};
 use decswarm_net::{lock, outlet, send, send_now, LinkFilter, Liveness, Outlet};
 use decswarm_proto::{Keys, LinkCmd};

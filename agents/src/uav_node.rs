@@ -7,10 +7,10 @@ use std::collections::{BTreeSet, HashMap, HashSet};
 use std::time::{Duration, Instant};
 
 use decswarm_core::ids::AgentId;
-use decswarm_core::scenario::{ControlMode, Scenario, UavMission};
-use decswarm_core::scope::Scope;
 use decswarm_core::target::TargetModel;
 use decswarm_core::UavState;
+use decswarm_mission::scenario::{ControlMode, Scenario, UavMission};
+use decswarm_mission::scope::Scope;
 use decswarm_net::{tick_near, Delayed, Errors, LinkFilter};
 use decswarm_proto::{decode, ControlMsg, Keys, Nav, NavScope, Plan, TrackRecord, UavStateMsg};
 
@@ -352,7 +352,7 @@ fn take_state(latest: &mut HashMap<usize, UavStateMsg>, m: UavStateMsg, errors: 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use decswarm_core::scenario::StateScope;
+    use decswarm_mission::scenario::StateScope;
     use decswarm_proto::{encode, WireStatus, WIRE_VERSION};
 
     /// `n` UAVs exchanging every state (the navigation then carries no scope).

@@ -18,7 +18,7 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use decswarm_core::scenario::Scenario;
+use decswarm_mission::scenario::Scenario;
 use decswarm_proto::{Event, Level};
 use serde_json::{json, Value};
 

@@ -173,10 +173,10 @@ pub fn graph_width(run: &Path) -> Result<f64> {
     Ok(2.6 * sc.fusion.sensor_radius)
 }
 
-fn run_scenario(run: &Path) -> Result<decswarm_core::scenario::Scenario> {
+fn run_scenario(run: &Path) -> Result<decswarm_mission::scenario::Scenario> {
     let path = run.join("scenario.toml");
     let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
-    decswarm_core::scenario::Scenario::from_toml_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+    decswarm_mission::scenario::Scenario::from_toml_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 
 /// A sensor graph: the positions, and the edges between them.
@@ -252,11 +252,11 @@ pub fn metric_label(col: &str) -> &str {
 pub fn plot_run(run: &Path) -> Result<Vec<std::path::PathBuf>> {
     let sc_text = std::fs::read_to_string(run.join("scenario.toml"))
         .with_context(|| format!("{}: not a run directory (no scenario.toml)", run.display()))?;
-    let sc = decswarm_core::scenario::Scenario::from_toml_str(&sc_text).map_err(anyhow::Error::msg)?;
+    let sc = decswarm_mission::scenario::Scenario::from_toml_str(&sc_text).map_err(anyhow::Error::msg)?;
     let dir = run.join("figures");
     let mut out = vec![];
     let name = &sc.name;
-    use decswarm_core::scenario::Mission;
+    use decswarm_mission::scenario::Mission;
     let mut charts: Vec<(&str, Chart)> = vec![];
     if let Some(uavs) = sc.mission.uav() {
         charts.push(("trajectories", trajectories(run, &format!("{name}: trajectories"), uavs.has_goals())?));

@@ -22,7 +22,7 @@
 use std::time::{Duration, Instant};
 
 use decswarm_core::ids::{AgentId, EndReason};
-use decswarm_core::scenario::Scenario;
+use decswarm_mission::scenario::Scenario;
 use decswarm_net::zenoh::liveliness::LivelinessToken;
 use decswarm_net::zenoh::{pubsub::Subscriber, sample::SampleKind, Session, Wait};
 use decswarm_net::ConnectArgs;

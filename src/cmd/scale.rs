@@ -12,9 +12,9 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use decswarm_core::scenario::Scenario;
-use decswarm_core::scope::Scope;
 use decswarm_core::UavState;
+use decswarm_mission::scenario::Scenario;
+use decswarm_mission::scope::Scope;
 use decswarm_plot::{Chart, Point, Series, Style};
 
 use super::CmdError;
@@ -317,7 +317,7 @@ fn one_run(exe: &Path, args: &Args, n: usize, exchange: &str, rep: u64, dir: &Pa
     }
     let o = c.output()?;
     anyhow::ensure!(o.status.success(), "decswarm run failed: {}", String::from_utf8_lossy(&o.stderr));
-    let s: decswarm_proto::Summary = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json"))?)?;
+    let s: decswarm_mission::Summary = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json"))?)?;
     let mean_watch = if exchange == "all" { (n - 1) as f64 } else { mean_watch(dir)? };
     // The per-tick rows are what a scale run is about only for this table: drop the MCAP.
     let _ = std::fs::remove_file(dir.join("run.mcap"));

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-pub use decswarm_proto::Summary;
+pub use decswarm_mission::Summary;
 
 pub fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_decswarm")

@@ -1,6 +1,6 @@
 //! Every scenario in launch/ parses and validates, and sets up.
 
-use decswarm_core::scenario::Scenario;
+use decswarm_mission::scenario::Scenario;
 
 #[test]
 fn every_launch_file_parses() {
@@ -24,7 +24,7 @@ fn every_launch_file_parses() {
 /// stepped by the world's own code, with no processes.
 #[test]
 fn every_fusion_target_stays_in_the_sensor_field() {
-    use decswarm_core::scenario::Mission;
+    use decswarm_mission::scenario::Mission;
     use decswarm_world::fusion::FusionWorld;
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("launch");
     let mut checked = 0;
@@ -84,9 +84,10 @@ fn set_edits_the_scenario_and_a_bad_one_is_named() {
         "name=edited",
     ]);
     assert_eq!(code, 0, "{stderr}");
-    let sc =
-        decswarm_core::scenario::Scenario::from_toml_str(&std::fs::read_to_string(out.join("scenario.toml")).unwrap())
-            .unwrap();
+    let sc = decswarm_mission::scenario::Scenario::from_toml_str(
+        &std::fs::read_to_string(out.join("scenario.toml")).unwrap(),
+    )
+    .unwrap();
     assert_eq!((sc.max_ticks, sc.uav.count, sc.formation.size, sc.name.as_str()), (4, 3, [80.0, 40.0], "edited"));
     for (set, names) in [
         ("nbo.horizn=3", "horizn"),

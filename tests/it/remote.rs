@@ -188,7 +188,7 @@ fn a_closed_run_admits_only_its_users_each_as_itself() {
 
 #[test]
 fn an_agent_refuses_a_config_reply_that_does_not_fit_its_scenario() {
-    use decswarm_core::scenario::Scenario;
+    use decswarm_mission::scenario::Scenario;
     use decswarm_proto::{encode, ConfigReply, Keys};
     let (router, ep) = plain_router();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();

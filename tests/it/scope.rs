@@ -8,9 +8,9 @@ use std::path::Path;
 use std::time::Duration;
 
 use crate::common::*;
-use decswarm_core::scenario::{Scenario, StateScope};
-use decswarm_core::scope::Scope;
 use decswarm_core::UavState;
+use decswarm_mission::scenario::{Scenario, StateScope};
+use decswarm_mission::scope::Scope;
 
 const T: Duration = Duration::from_secs(120);
 

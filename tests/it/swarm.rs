@@ -4,7 +4,7 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use crate::common::*;
-use decswarm_core::scenario::ControlMode;
+use decswarm_mission::scenario::ControlMode;
 
 const T: Duration = Duration::from_secs(120);
 
@@ -207,8 +207,8 @@ fn centralized_kalman_filter_bounds_every_decentralized_rule() {
 #[test]
 fn a_sensor_filter_can_be_recomputed_from_the_logged_files() {
     use decswarm_core::kalman::Estimate;
-    use decswarm_core::scenario::Scenario;
     use decswarm_core::target::TargetModel;
+    use decswarm_mission::scenario::Scenario;
     use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
 
     let dir = tmpdir("recompute");

@@ -7,8 +7,8 @@ use std::time::Duration;
 
 use crate::common::*;
 use decswarm_core::kalman::Estimate;
-use decswarm_core::scenario::Scenario;
 use decswarm_core::target::TargetModel;
+use decswarm_mission::scenario::Scenario;
 use nalgebra::{Matrix2, Vector2};
 use serde_json::Value;
 

@@ -5,9 +5,9 @@
 use std::collections::HashMap;
 
 use decswarm_core::kalman::Estimate;
-use decswarm_core::scenario::Scenario;
 use decswarm_core::sensor::{row_major, SensorNoise};
 use decswarm_core::target::TargetModel;
+use decswarm_mission::scenario::Scenario;
 use decswarm_proto::{MissionTick, SensorEstimate, SensorMeas, SensorRow};
 use nalgebra::{DVector, Vector2};
 use rand::SeedableRng;
@@ -143,7 +143,7 @@ impl FusionWorld {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use decswarm_core::scenario::Mission;
+    use decswarm_mission::scenario::Mission;
 
     fn world() -> FusionWorld {
         let mut sc = Scenario { mission: Mission::Fusion, ..Scenario::default() };

@@ -14,7 +14,7 @@ pub mod uavs;
 use anyhow::{Context, Result};
 use decswarm_core::ids::AgentId;
 use decswarm_core::kinematics::gauss;
-use decswarm_core::scenario::{Mission, Scenario, UavMission};
+use decswarm_mission::scenario::{Mission, Scenario, UavMission};
 use decswarm_proto::{decode, Ctl};
 use nalgebra::{Matrix2, Vector2};
 use rand_chacha::ChaCha8Rng;

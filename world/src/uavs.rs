@@ -6,10 +6,10 @@ use std::collections::HashMap;
 
 use decswarm_core::ids::AgentId;
 use decswarm_core::kinematics::{step_noisy_cut, Control, ProcessNoise, UavParams, UavState};
-use decswarm_core::scenario::{Scenario, UavMission};
-use decswarm_core::scope::{Scope, NOISE_CUT};
 use decswarm_core::sensor::{row_major, SensorNoise};
 use decswarm_core::target::TargetModel;
+use decswarm_mission::scenario::{Scenario, UavMission};
+use decswarm_mission::scope::{Scope, NOISE_CUT};
 use decswarm_net::LinkFilter;
 use decswarm_proto::{
     ControlMsg, LinkCmd, Measurement, MissionTick, Nav, NavScope, Separation, TargetRow, TrackRecord, TrackRow, UavRow,
@@ -106,7 +106,7 @@ pub struct UavWorld {
     /// guarantee assumes).
     safety: bool,
     /// The noise draws are cut at this many σ: the safety layer's bound, the scope's
-    /// ([`decswarm_core::scope::NOISE_CUT`]), the smaller when both hold. Only the tails
+    /// ([`decswarm_mission::scope::NOISE_CUT`]), the smaller when both hold. Only the tails
     /// are clamped, so a draw within them is the same either way.
     noise_cut: Option<f64>,
     /// The neighbour-scoped exchange: the navigation names each UAV's neighbours in range.
@@ -358,8 +358,8 @@ mod tests {
 
     fn two_uavs(mission: UavMission) -> UavWorld {
         let mission_kind = match mission {
-            UavMission::Formation => decswarm_core::scenario::Mission::Formation,
-            UavMission::Tracking => decswarm_core::scenario::Mission::Tracking,
+            UavMission::Formation => decswarm_mission::scenario::Mission::Formation,
+            UavMission::Tracking => decswarm_mission::scenario::Mission::Tracking,
         };
         let mut sc = Scenario { mission: mission_kind, ..Scenario::default() };
         sc.uav.noise = ProcessNoise { speed: 0.0, heading: 0.0, x: 0.0, y: 0.0 };

@@ -1,6 +1,6 @@
 //! Criterion benchmarks of the hot paths: the pair NBO solve (2 UAVs, H = 7, 28 variables),
-//! the centralized solve (9 UAVs, 126 variables), one Kalman step and one fusion step, and
-//! the world's scope lists of a tick.
+//! the centralized solve (9 UAVs, 126 variables), one Kalman step and one fusion step
+//! (the world's scope lists are `decswarm-mission`'s bench).
 //!
 //! Cold solves on random instances too, from a fixed seed, so that the figures
 //! are not those of one favourable instance: 30 pairs (positions in a 100 m box, the
@@ -281,31 +281,5 @@ fn bench_filters(c: &mut Criterion) {
     c.bench_function("fusion_step_ci_3nbrs", |b| b.iter(|| black_box(fusion::covariance_intersection(&own, &refs))));
 }
 
-/// The world's per-tick scope lists (`Scope::lists`) for the scale runs' 100- and 300-UAV
-/// swarms at their start: a box of side 30·√N m, UAVs at least 15 m apart, random speeds
-/// and headings, seed 15.
-fn bench_scope(c: &mut Criterion) {
-    use decswarm_core::scenario::Scenario;
-    use decswarm_core::scope::Scope;
-    use rand::{Rng, SeedableRng};
-    use std::f64::consts::PI;
-    let scope = Scope::of(&Scenario::default()).expect("the default scenario is scoped");
-    for n in [100usize, 300] {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(15);
-        let side = 30.0 * (n as f64).sqrt();
-        let mut states: Vec<Option<UavState>> = vec![];
-        while states.len() < n {
-            let (x, y) = (rng.random_range(0.0..side), rng.random_range(0.0..side));
-            if states.iter().flatten().all(|s| (s.x - x).hypot(s.y - y) >= 15.0) {
-                let (v, heading) = (rng.random_range(0.0..20.0), rng.random_range(-PI..PI));
-                states.push(Some(UavState { x, y, v, heading }));
-            }
-        }
-        c.bench_function(&format!("scope_lists_{n}uav"), |b| {
-            b.iter(|| black_box(scope.lists(3, &states, &|_, _, _| true)))
-        });
-    }
-}
-
-criterion_group!(benches, bench_nbo, bench_random, bench_filters, bench_scope);
+criterion_group!(benches, bench_nbo, bench_random, bench_filters);
 criterion_main!(benches);

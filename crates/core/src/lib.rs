@@ -15,23 +15,21 @@
 //! - [`fault`]: the faults a run can be given, typed, and their checks.
 //! - [`graph`]: seeded sensor-graph generators (thesis configurations I, II, III).
 //! - [`fusion`]: fusion rules as pure functions of own and neighbour estimates.
-//! - [`fusion_node`]: one sensor's filter and exchange, as a pure state machine.
 //! - [`nbo`]: the NBO cost, its analytic gradient and the PANOC solver.
-//! - [`scope`]: which neighbours' states a UAV must hear (neighbour-scoped exchange).
+//! - [`safety`]: the safety filter over the UAVs' controls.
+//!
+//! The scenario file and the missions are `decswarm-mission`'s.
 
 pub mod error;
 pub mod fault;
 pub mod formation;
 pub mod fusion;
-pub mod fusion_node;
 pub mod graph;
 pub mod ids;
 pub mod kalman;
 pub mod kinematics;
 pub mod nbo;
 pub mod safety;
-pub mod scenario;
-pub mod scope;
 pub mod sensor;
 pub mod target;
 

@@ -107,7 +107,7 @@ pub struct Reads {
 }
 
 impl Reads {
-    pub fn of(sc: &decswarm_core::scenario::Scenario) -> Self {
+    pub fn of(sc: &decswarm_mission::scenario::Scenario) -> Self {
         Reads { sensors_hear_all: sc.sensors_hear_all() }
     }
 }

@@ -58,8 +58,8 @@ pub async fn join(
 
 /// A configuration reply that parses and fits its scenario.
 fn coherent(c: &ConfigReply) -> Result<(), String> {
-    let sc = decswarm_core::scenario::Scenario::from_toml_str(&c.scenario_toml).map_err(|e| e.to_string())?;
-    c.check(&sc).map_err(|e| e.to_string())
+    let sc = decswarm_mission::scenario::Scenario::from_toml_str(&c.scenario_toml).map_err(|e| e.to_string())?;
+    sc.check_config(c).map_err(|e| e.to_string())
 }
 
 /// Publishes one message on a key.

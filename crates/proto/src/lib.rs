@@ -10,10 +10,8 @@ mod codec;
 pub mod event;
 pub mod keys;
 mod msg;
-pub mod summary;
 
 pub use codec::{decode, encode, DecodeError, WIRE_VERSION};
 pub use event::{Event, FaultSource, Level};
 pub use keys::Keys;
 pub use msg::*;
-pub use summary::{Death, Summary};

@@ -1,6 +1,5 @@
 //! Message types. Each carries the tick it belongs to; the codec adds the version.
 
-use decswarm_core::error::FieldError;
 use decswarm_core::fault::Fault;
 use decswarm_core::ids::{AgentId, EndReason};
 use serde::{Deserialize, Serialize};
@@ -18,7 +17,7 @@ pub struct Measurement {
 
 /// `uav/<i>/nav`: UAV i's own state at tick k, and what its sensor saw (tracking): one
 /// measurement of each target it measures (`tracking.measure`). With the neighbour-scoped
-/// exchange, also which UAVs are within its range (`decswarm_core::scope`): the world plays
+/// exchange, also which UAVs are within its range (`decswarm_mission::scope`): the world plays
 /// the radio.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Nav {
@@ -497,42 +496,6 @@ pub struct ConfigReply {
     pub edges: Vec<(u32, u32)>,
 }
 
-impl ConfigReply {
-    /// Whether the reply fits its own scenario: one finite goal per UAV (within the
-    /// scenario's coordinate bound), a tracked target per UAV among the scenario's targets
-    /// (tracking), and graph edges between distinct sensors of the run (fusion). Agents
-    /// refuse an incoherent reply rather than index out of range later.
-    pub fn check(&self, sc: &decswarm_core::scenario::Scenario) -> Result<(), FieldError> {
-        use decswarm_core::scenario::{Mission, MAX_COORD_M};
-        let n = sc.n_uavs();
-        if self.goals.len() != n {
-            return Err(FieldError::new("goals", format!("holds {} goals for {n} UAVs", self.goals.len())));
-        }
-        if let Some(g) = self.goals.iter().find(|g| !g.iter().all(|v| v.is_finite() && v.abs() <= MAX_COORD_M)) {
-            return Err(FieldError::new("goals", format!("holds a goal out of range: {g:?}")));
-        }
-        match sc.mission {
-            Mission::Tracking => {
-                if self.observes.len() != n {
-                    return Err(FieldError::new(
-                        "observes",
-                        format!("holds {} tracked targets for {n} UAVs", self.observes.len()),
-                    ));
-                }
-                if let Some(t) = self.observes.iter().find(|&&t| t as usize >= sc.tracking.targets) {
-                    return Err(FieldError::new("observes", format!("names target {t} of {}", sc.tracking.targets)));
-                }
-            }
-            Mission::Formation | Mission::Fusion => {}
-        }
-        let m = sc.n_sensors();
-        if let Some(e) = self.edges.iter().find(|(a, b)| a == b || *a as usize >= m || *b as usize >= m) {
-            return Err(FieldError::new("edges", format!("holds edge {e:?} in a graph of {m} sensors")));
-        }
-        Ok(())
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -569,25 +532,6 @@ mod tests {
         }
         want.extend([0, 0]); // two empty lists
         assert_eq!(encode(&m), want);
-    }
-
-    #[test]
-    fn an_incoherent_config_reply_is_refused() {
-        use decswarm_core::scenario::{Mission, Scenario};
-        let mut sc = Scenario { mission: Mission::Tracking, ..Scenario::default() };
-        sc.uav.count = 2;
-        sc.tracking.targets = 1;
-        let good =
-            ConfigReply { scenario_toml: String::new(), goals: vec![[0.0; 2]; 2], observes: vec![0, 0], edges: vec![] };
-        assert_eq!(good.check(&sc), Ok(()));
-        let short = ConfigReply { goals: vec![[0.0; 2]], ..good.clone() };
-        assert!(short.check(&sc).unwrap_err().to_string().contains("1 goals for 2 UAVs"));
-        let nan = ConfigReply { goals: vec![[f64::NAN, 0.0]; 2], ..good.clone() };
-        assert!(nan.check(&sc).is_err());
-        let target = ConfigReply { observes: vec![0, 7], ..good.clone() };
-        assert!(target.check(&sc).unwrap_err().to_string().contains("target 7"));
-        let edge = ConfigReply { edges: vec![(0, 1)], ..good };
-        assert!(edge.check(&sc).unwrap_err().to_string().contains("0 sensors"), "no sensors in a tracking run");
     }
 
     #[test]

@@ -5,7 +5,7 @@ use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
 
 use decswarm_core::ids::AgentId;
-use decswarm_core::scenario::Scenario;
+use decswarm_mission::scenario::Scenario;
 use decswarm_net::zenoh::{handlers::FifoChannelHandler, query::Query, query::Queryable, sample::Sample};
 use decswarm_net::zenoh::{pubsub::Subscriber, sample::SampleKind};
 use decswarm_proto::{encode, Event, InjectReply, Keys};

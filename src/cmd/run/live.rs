@@ -10,7 +10,7 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 
 use anyhow::{Context as _, Result};
-use decswarm_core::scenario::Scenario;
+use decswarm_mission::scenario::Scenario;
 use decswarm_proto::{Event, MissionTick};
 use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer, WebSocketServerHandle};
 use serde_json::{json, Value};

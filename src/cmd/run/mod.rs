@@ -31,7 +31,8 @@ use std::time::{Duration, Instant};
 
 use decswarm_core::fault::Fault;
 use decswarm_core::ids::{AgentId, EndReason, Role};
-use decswarm_core::scenario::Scenario;
+use decswarm_mission::scenario::Scenario;
+use decswarm_mission::Death;
 use decswarm_net::zenoh::{
     handlers::{FifoChannel, FifoChannelHandler},
     query::Query,
@@ -41,8 +42,7 @@ use decswarm_net::zenoh::{
 };
 use decswarm_net::ConnectArgs;
 use decswarm_proto::{
-    decode, encode, ConfigReply, Ctl, Death, ErrorReport, Event, FaultSource, InjectReply, InjectRequest, Keys,
-    WorldReport,
+    decode, encode, ConfigReply, Ctl, ErrorReport, Event, FaultSource, InjectReply, InjectRequest, Keys, WorldReport,
 };
 
 use super::CmdError;

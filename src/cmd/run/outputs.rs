@@ -9,8 +9,9 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use decswarm_core::ids::AgentId;
-use decswarm_core::scenario::{Mission, Scenario};
-use decswarm_proto::{Death, Event, MissionTick, SensorRow, TargetRow, TrackRow, UavRow};
+use decswarm_mission::scenario::{Mission, Scenario};
+use decswarm_mission::Death;
+use decswarm_proto::{Event, MissionTick, SensorRow, TargetRow, TrackRow, UavRow};
 use serde_json::json;
 
 use super::summary::Stats;

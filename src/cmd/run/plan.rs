@@ -155,7 +155,7 @@ fn with_sets(text: &str, file: &str, sets: &[String]) -> Result<(String, String)
     if sets.is_empty() {
         return Ok((text.to_string(), file.to_string()));
     }
-    let edited =
-        decswarm_core::scenario::apply_sets(text, Path::new(file), sets).map_err(|e| CmdError::input(e.to_string()))?;
+    let edited = decswarm_mission::scenario::apply_sets(text, Path::new(file), sets)
+        .map_err(|e| CmdError::input(e.to_string()))?;
     Ok((edited, format!("{file} with --set {}", sets.join(" --set "))))
 }

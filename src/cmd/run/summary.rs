@@ -6,8 +6,9 @@ use std::path::Path;
 use std::time::Instant;
 
 use decswarm_core::ids::EndReason;
-use decswarm_core::scenario::Scenario;
-use decswarm_proto::{Death, ErrorReport, MissionTick, Summary};
+use decswarm_mission::scenario::Scenario;
+use decswarm_mission::{Death, Summary};
+use decswarm_proto::{ErrorReport, MissionTick};
 
 use super::outputs::TickReport;
 

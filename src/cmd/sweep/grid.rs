@@ -47,7 +47,7 @@ pub fn jobs(spec: &SweepFile, base: &toml::Table, dir: &Path) -> Result<Vec<Job>
         let mut table = base.clone();
         let mut labels = vec![];
         for (v, &i) in spec.vary.iter().zip(&combo) {
-            decswarm_core::scenario::set_key(&mut table, &v.key, v.values[i].clone())
+            decswarm_mission::scenario::set_key(&mut table, &v.key, v.values[i].clone())
                 .map_err(|e| format!("`{}`: {e}", v.key))?;
             labels.push(value_name(v, i));
         }

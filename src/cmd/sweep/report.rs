@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use decswarm_core::scenario::Scenario;
+use decswarm_mission::scenario::Scenario;
 use decswarm_plot::{mean_sd, Chart, Point, Series, Style};
 
 use super::checks::{self, Cell, Table};

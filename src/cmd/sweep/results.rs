@@ -6,7 +6,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 use std::sync::Mutex;
 
-use decswarm_proto::Summary;
+use decswarm_mission::Summary;
 
 use super::grid::Job;
 use super::input_err;

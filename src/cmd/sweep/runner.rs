@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use decswarm_proto::Summary;
+use decswarm_mission::Summary;
 
 use super::grid::Job;
 use super::results;

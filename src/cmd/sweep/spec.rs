@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
-use decswarm_core::scenario::Scenario;
+use decswarm_mission::scenario::Scenario;
 use serde::Deserialize;
 
 use super::grid::{self, Job};
@@ -239,7 +239,7 @@ pub fn load(file: &Path, out: &Path) -> Result<Sweep, CmdError> {
     let mut base: toml::Table =
         toml::from_str(&base_text).map_err(|e| input_err(&base_path, one_line(&e.to_string())))?;
     for (k, v) in &spec.set {
-        decswarm_core::scenario::set_key(&mut base, k, v.clone())
+        decswarm_mission::scenario::set_key(&mut base, k, v.clone())
             .map_err(|e| input_err(file, format!("`set.{k}`: {e}")))?;
     }
     check_vary(&spec).map_err(|e| input_err(file, e))?;

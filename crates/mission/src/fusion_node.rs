@@ -8,11 +8,11 @@
 
 use nalgebra::{DMatrix, DVector, Vector2};
 
-use crate::fusion::{self, FusionRule, Neighbour};
-use crate::kalman::{row_major, Estimate, InfoEstimate};
 use crate::scenario::FusionSection;
-use crate::sensor::from_row_major;
-use crate::target::TargetModel;
+use decswarm_core::fusion::{self, FusionRule, Neighbour};
+use decswarm_core::kalman::{row_major, Estimate, InfoEstimate};
+use decswarm_core::sensor::from_row_major;
+use decswarm_core::target::TargetModel;
 
 /// A measurement as the sensor gets it: z (None in a communication tick) and row-major R.
 #[derive(Clone, Debug, PartialEq)]

@@ -16,16 +16,16 @@ pub use setup::Setup;
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::FieldError;
-use crate::fault::{Fault, ScheduledFault};
-use crate::formation::{Assignment, Shape, ShapeKind};
-use crate::fusion::FusionRule;
-use crate::ids::AgentId;
-use crate::kinematics::{ProcessNoise, UavParams};
-use crate::nbo::NboWeights;
-use crate::safety::SafetySection;
-use crate::sensor::SensorNoise;
-use crate::target::TargetKind;
+use decswarm_core::error::FieldError;
+use decswarm_core::fault::{Fault, ScheduledFault};
+use decswarm_core::formation::{Assignment, Shape, ShapeKind};
+use decswarm_core::fusion::FusionRule;
+use decswarm_core::ids::AgentId;
+use decswarm_core::kinematics::{ProcessNoise, UavParams};
+use decswarm_core::nbo::NboWeights;
+use decswarm_core::safety::SafetySection;
+use decswarm_core::sensor::SensorNoise;
+use decswarm_core::target::TargetKind;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -558,10 +558,10 @@ impl Scenario {
     }
 
     /// The run's safety filter, when the layer is on.
-    pub fn safety_filter(&self) -> Option<crate::safety::Filter> {
+    pub fn safety_filter(&self) -> Option<decswarm_core::safety::Filter> {
         let s = &self.safety;
         s.on().then(|| {
-            crate::safety::Filter::new(&self.kinematics(), s.min_separation, &self.uav.noise, s.noise_sigmas)
+            decswarm_core::safety::Filter::new(&self.kinematics(), s.min_separation, &self.uav.noise, s.noise_sigmas)
                 .with_method(s.method)
         })
     }

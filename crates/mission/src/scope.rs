@@ -58,9 +58,9 @@
 //! (the same in every repetition), and `ErrorReport::late` counts it. A UAV that waited out
 //! its neighbour wait on one whose subscription never delivered counts it there too.
 
-use crate::kinematics::{ProcessNoise, UavParams, UavState};
-use crate::nbo::NboWeights;
 use crate::scenario::{Clock, ControlMode, Neighbourhood, Scenario, StateScope};
+use decswarm_core::kinematics::{ProcessNoise, UavParams, UavState};
+use decswarm_core::nbo::NboWeights;
 
 /// The scope of one run.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -234,7 +234,7 @@ fn heard(
 /// and stops where the x gap passes its bound. The lists are those of comparing every
 /// pair (the same distances, computed alike, compared alike), at a fraction of the pairs:
 /// a 300-UAV swarm's lists took 3.8–4.3 ms by every pair and take 0.74–0.86 ms so
-/// (`cargo bench -p decswarm-core --bench core -- scope_lists`), on the tick's critical
+/// (`cargo bench -p decswarm-mission --bench mission`), on the tick's critical
 /// path.
 struct Sweep {
     pos: Vec<Option<[f64; 2]>>,
@@ -332,7 +332,7 @@ impl Sweep {
 /// first moves it a tick later). `the_next_position_does_not_depend_on_the_control` holds
 /// the kinematics to that.
 pub fn next_position(s: &UavState, kin: &UavParams) -> [f64; 2] {
-    crate::kinematics::step(s, &crate::kinematics::Control::default(), kin).pos()
+    decswarm_core::kinematics::step(s, &decswarm_core::kinematics::Control::default(), kin).pos()
 }
 
 /// The horizon's reach: two UAVs farther apart than this cannot meet within the collision
@@ -344,7 +344,7 @@ pub fn reach(kin: &UavParams, w: &NboWeights) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kinematics::{step, Control};
+    use decswarm_core::kinematics::{step, Control};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 

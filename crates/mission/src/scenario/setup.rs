@@ -4,11 +4,12 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::{GraphKind, Mission, Scenario};
-use crate::error::FieldError;
-use crate::formation::assign;
-use crate::graph::{self, Graph};
-use crate::kinematics::UavState;
+use super::{GraphKind, Mission, Scenario, MAX_COORD_M};
+use decswarm_core::error::FieldError;
+use decswarm_core::formation::assign;
+use decswarm_core::graph::{self, Graph};
+use decswarm_core::kinematics::UavState;
+use decswarm_proto::ConfigReply;
 
 /// The deterministic set-up of a run, derived from the scenario alone.
 #[derive(Clone, Debug, PartialEq)]
@@ -88,5 +89,62 @@ impl Scenario {
                 [f.center[0] + f.sensor_radius * a.cos(), f.center[1] + f.sensor_radius * a.sin()]
             })
             .collect()
+    }
+
+    /// Whether a configuration reply fits this, its own scenario: one finite goal per UAV (within the
+    /// scenario's coordinate bound), a tracked target per UAV among the scenario's targets
+    /// (tracking), and graph edges between distinct sensors of the run (fusion). Agents
+    /// refuse an incoherent reply rather than index out of range later.
+    pub fn check_config(&self, c: &ConfigReply) -> Result<(), FieldError> {
+        let sc = self;
+        let n = sc.n_uavs();
+        if c.goals.len() != n {
+            return Err(FieldError::new("goals", format!("holds {} goals for {n} UAVs", c.goals.len())));
+        }
+        if let Some(g) = c.goals.iter().find(|g| !g.iter().all(|v| v.is_finite() && v.abs() <= MAX_COORD_M)) {
+            return Err(FieldError::new("goals", format!("holds a goal out of range: {g:?}")));
+        }
+        match sc.mission {
+            Mission::Tracking => {
+                if c.observes.len() != n {
+                    return Err(FieldError::new(
+                        "observes",
+                        format!("holds {} tracked targets for {n} UAVs", c.observes.len()),
+                    ));
+                }
+                if let Some(t) = c.observes.iter().find(|&&t| t as usize >= sc.tracking.targets) {
+                    return Err(FieldError::new("observes", format!("names target {t} of {}", sc.tracking.targets)));
+                }
+            }
+            Mission::Formation | Mission::Fusion => {}
+        }
+        let m = sc.n_sensors();
+        if let Some(e) = c.edges.iter().find(|(a, b)| a == b || *a as usize >= m || *b as usize >= m) {
+            return Err(FieldError::new("edges", format!("holds edge {e:?} in a graph of {m} sensors")));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_incoherent_config_reply_is_refused() {
+        let mut sc = Scenario { mission: Mission::Tracking, ..Scenario::default() };
+        sc.uav.count = 2;
+        sc.tracking.targets = 1;
+        let good =
+            ConfigReply { scenario_toml: String::new(), goals: vec![[0.0; 2]; 2], observes: vec![0, 0], edges: vec![] };
+        assert_eq!(sc.check_config(&good), Ok(()));
+        let short = ConfigReply { goals: vec![[0.0; 2]], ..good.clone() };
+        assert!(sc.check_config(&short).unwrap_err().to_string().contains("1 goals for 2 UAVs"));
+        let nan = ConfigReply { goals: vec![[f64::NAN, 0.0]; 2], ..good.clone() };
+        assert!(sc.check_config(&nan).is_err());
+        let target = ConfigReply { observes: vec![0, 7], ..good.clone() };
+        assert!(sc.check_config(&target).unwrap_err().to_string().contains("target 7"));
+        let edge = ConfigReply { edges: vec![(0, 1)], ..good };
+        assert!(sc.check_config(&edge).unwrap_err().to_string().contains("0 sensors"), "no sensors in a tracking run");
     }
 }

@@ -3,8 +3,8 @@
 
 use std::collections::BTreeMap;
 
+use crate::scenario::{Clock, ControlMode, Mission};
 use decswarm_core::ids::{AgentId, EndReason};
-use decswarm_core::scenario::{Clock, ControlMode, Mission};
 use serde::{Deserialize, Serialize};
 
 /// One death the orchestrator saw (a liveliness token's Delete).

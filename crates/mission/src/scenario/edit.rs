@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use crate::error::{FieldError, ScenarioError};
+use decswarm_core::error::{FieldError, ScenarioError};
 
 /// Sets a dotted key (`fusion.graph.pe`) in a TOML table, creating tables on the way. A
 /// table value is merged into an existing table (a formation shape with its size);

@@ -2,7 +2,7 @@
 //! the line and the dotted key.
 
 use super::{Mission, Scenario};
-use crate::error::ScenarioError;
+use decswarm_core::error::ScenarioError;
 
 impl Scenario {
     /// Parses TOML and validates it. An error names the line and the dotted key, but not
