@@ -5,7 +5,7 @@ use std::collections::HashMap;
 
 use anyhow::{Context, Result};
 use decswarm_core::ids::AgentId;
-use decswarm_mission::scenario::{Clock, Scenario};
+use decswarm_mission::scenario::{Clock, Flight, Scenario};
 use decswarm_net::{outlet, send, tick_near, Errors, LinkFilter, Liveness};
 use decswarm_proto::{decode, Keys, UavStateMsg};
 
@@ -16,18 +16,17 @@ use crate::track::Trackers;
 pub async fn run(args: AgentArgs) -> Result<()> {
     let j = start(&args).await?;
     let (session, keys, reply, sc) = (&j.session, &j.keys, &j.reply, &j.sc);
-    let mission =
-        sc.mission.uav().with_context(|| format!("a {} scenario has no UAVs to plan for", sc.mission.name()))?;
+    let flight = sc.flight().with_context(|| format!("a {} scenario has no UAVs to plan for", sc.kind().name()))?;
     let states = session.declare_subscriber(keys.state_all()).await.map_err(anyhow::Error::msg)?;
     let ctl = session.declare_subscriber(keys.ctl()).await.map_err(anyhow::Error::msg)?;
     let mut live = Liveness::new(session, keys).await?;
     let plan_pub = outlet(session, keys.plan()).await?;
     // The token goes last: once the orchestrator sees it, every subscription is in place.
     let _token = session.liveliness().declare_token(keys.alive(AgentId::CENTRAL)).await.map_err(anyhow::Error::msg)?;
-    let mut planner = CentralPlanner::new(sc, mission, reply.observes.clone());
+    let mut planner = CentralPlanner::new(&flight, reply.observes.clone());
     // The fusion centre's filters (central tracking fusion).
-    let mut centre = sc.fusion_centre().then(|| Trackers::new(sc));
-    let mut inbox = Inbox::new(sc, keys);
+    let mut centre = flight.tracking().filter(|_| sc.fusion_centre()).map(|t| Trackers::new(t, sc.dt));
+    let mut inbox = Inbox::new(&flight, keys);
     loop {
         inbox.errors.report(session, false).await;
         tokio::select! {
@@ -88,14 +87,15 @@ struct Inbox {
 }
 
 impl Inbox {
-    fn new(sc: &Scenario, keys: &Keys) -> Self {
+    fn new(sc: &Flight, keys: &Keys) -> Self {
+        let tracking = sc.tracking();
         Inbox {
             latest: HashMap::new(),
             done_tick: None,
             errors: Errors::new(keys, AgentId::CENTRAL),
             links: LinkFilter::new(AgentId::CENTRAL, sc.seed),
-            dim: decswarm_core::target::TargetModel::new(sc.tracking.target_model, sc.dt, sc.tracking.q).dim(),
-            n_targets: sc.tracking.targets as u32,
+            dim: tracking.map_or(0, |t| t.model(sc.dt).dim()),
+            n_targets: tracking.map_or(0, |t| t.targets as u32),
             ahead: match sc.clock {
                 Clock::Lockstep => 2,
                 Clock::Realtime => (60.0 * sc.speed / sc.dt).ceil() as u64,

@@ -4,16 +4,14 @@
 use std::collections::{BTreeSet, HashMap};
 use std::time::Instant;
 
-use decswarm_core::ids::AgentId;
 use decswarm_core::kalman::Estimate;
 use decswarm_core::nbo::{
-    pursuit_guess, shifted_guess, NboProblem, NboSolution, NboSolver, Objective, SolveStatus, SolverOptions, Track,
-    TrackingObjective,
+    pursuit_guess, shifted_guess, NboProblem, NboSolution, NboSolver, Objective, SolveStatus, SolverOptions,
 };
 use decswarm_core::safety::{checks_fully, Filter, Other, Seen};
-use decswarm_core::target::TargetModel;
-use decswarm_core::UavState;
-use decswarm_mission::scenario::{Clock, Neighbourhood, Scenario, TrackFusion, UavMission};
+use decswarm_core::{UavParams, UavState};
+use decswarm_mission::scenario::{Clock, Flight, NboSection, Neighbourhood, Scenario};
+use decswarm_mission::uav::{Planned, UavMission};
 use decswarm_proto::{ControlMsg, Plan, TrackRecord, UavStateMsg, WireStatus};
 
 use crate::track::Trackers;
@@ -33,22 +31,16 @@ pub fn wire_status(s: SolveStatus) -> WireStatus {
 
 /// The solver options an agent uses: no wall-clock deadline in lockstep, so that the
 /// same seed gives the same trajectory; half a tick's wall time in realtime.
-pub fn solver_options(sc: &Scenario) -> SolverOptions {
+pub fn solver_options(sc: &Flight) -> SolverOptions {
     SolverOptions {
-        max_iterations: sc.nbo.max_iterations,
-        tolerance: sc.nbo.tolerance,
+        max_iterations: sc.nbo().max_iterations,
+        tolerance: sc.nbo().tolerance,
         deadline_ms: match sc.clock {
             Clock::Lockstep => 0.0,
             Clock::Realtime => 500.0 * sc.dt / sc.speed,
         },
         ..SolverOptions::default()
     }
-}
-
-/// The tracking prior of a target: truth-free, from the scenario's P₀ around a position.
-pub fn tracking_prior(sc: &Scenario, model: &TargetModel, at: [f64; 2]) -> Estimate {
-    let t = &sc.tracking;
-    Estimate::new(model.state(at, [0.0, 0.0]), model.p0(t.p0_pos, t.p0_vel, t.p0_acc))
 }
 
 /// What one UAV knows when it decides tick `tick`.
@@ -75,37 +67,81 @@ impl Known<'_> {
 
 /// A UAV's decision maker: the solver, and the previous plan it warm-starts from.
 pub struct Decider {
+    /// The scenario's common keys, for the mission's objective.
     sc: Scenario,
-    mission: UavMission,
+    mission: Box<dyn UavMission>,
+    kin: UavParams,
+    nbo: NboSection,
     safety: Option<Filter>,
     starts: Vec<UavState>,
-    model: TargetModel,
     /// observes[i] is the target UAV i is assigned to (tracking).
     observes: Vec<u32>,
     solver: NboSolver,
     prev: Option<(Vec<usize>, Vec<f64>)>,
 }
 
-/// The prior a planner assumes for UAV `i`'s filter of `target`: the estimate the UAV
-/// shared, or the scenario's prior around the UAV when it has none yet.
-fn shared_prior(sc: &Scenario, model: &TargetModel, m: &UavStateMsg, target: u32) -> Estimate {
-    m.estimates
-        .iter()
-        .find(|e| e.target == target)
-        .and_then(|e| Estimate::from_row_major(&e.x, &e.p))
-        .unwrap_or_else(|| tracking_prior(sc, model, [m.state[0], m.state[1]]))
+/// What a deciding UAV knows of itself (m = 0) and of the neighbours it plans with.
+struct Around<'a> {
+    k: &'a Known<'a>,
+    nbrs: &'a [usize],
+    observes: &'a [u32],
+}
+
+impl Planned for Around<'_> {
+    fn count(&self) -> usize {
+        1 + self.nbrs.len()
+    }
+    fn id(&self, m: usize) -> usize {
+        if m == 0 {
+            self.k.me
+        } else {
+            self.nbrs[m - 1]
+        }
+    }
+    fn state(&self, m: usize) -> UavState {
+        if m == 0 {
+            self.k.state
+        } else {
+            state_of(&self.k.heard[&self.nbrs[m - 1]].state)
+        }
+    }
+    fn goal(&self, m: usize) -> [f64; 2] {
+        if m == 0 {
+            self.k.goal
+        } else {
+            self.k.heard[&self.nbrs[m - 1]].goal
+        }
+    }
+    fn assigned(&self, m: usize) -> u32 {
+        self.observes.get(self.id(m)).copied().unwrap_or(0)
+    }
+    fn centre(&self) -> bool {
+        false
+    }
+    /// Its own filters only: a neighbour's are its neighbour's to plan for.
+    fn estimate(&self, m: usize, target: u32) -> Option<Estimate> {
+        (m == 0).then(|| self.k.trackers.and_then(|t| t.get(target)).cloned()).flatten()
+    }
+    fn centre_estimate(&self, _target: u32) -> Option<Estimate> {
+        None
+    }
 }
 
 impl Decider {
-    pub fn new(sc: &Scenario, mission: UavMission, observes: Vec<u32>) -> Self {
-        let model = TargetModel::new(sc.tracking.target_model, sc.dt, sc.tracking.q);
+    pub fn new(sc: &Flight, observes: Vec<u32>) -> Self {
         let (safety, starts) = (sc.safety_filter(), starts(sc));
         let solver = NboSolver::new(solver_options(sc));
-        Decider { sc: sc.clone(), mission, safety, starts, model, observes, solver, prev: None }
-    }
-
-    fn assigned(&self, i: usize) -> u32 {
-        self.observes.get(i).copied().unwrap_or(0)
+        Decider {
+            sc: sc.sc.clone(),
+            mission: sc.mission.boxed(),
+            kin: sc.kinematics(),
+            nbo: sc.nbo().clone(),
+            safety,
+            starts,
+            observes,
+            solver,
+            prev: None,
+        }
     }
 
     /// The decentralized decision: pick the neighbours among the states received for the
@@ -116,11 +152,8 @@ impl Decider {
         let nbrs = self.neighbours(k);
         let mut uavs = vec![k.state];
         uavs.extend(nbrs.iter().map(|i| state_of(&k.heard[i].state)));
-        let objective = match self.mission {
-            UavMission::Formation => self.formation(k, &nbrs),
-            UavMission::Tracking => self.tracking(k, &nbrs),
-        };
-        let problem = NboProblem { kin: self.sc.kinematics(), weights: self.sc.nbo.weights(), uavs, objective };
+        let objective = self.objective(k, &nbrs);
+        let problem = NboProblem { kin: self.kin, weights: self.nbo.weights(), uavs, objective };
         let sol = self.solve(&problem, &nbrs);
         if !sol.cost.is_finite() || sol.status != SolveStatus::Converged {
             tracing::debug!("tick {}: solve {:?}, J = {}, nbrs {:?}", k.tick, sol.status, sol.cost, nbrs);
@@ -146,6 +179,11 @@ impl Decider {
         }
     }
 
+    /// The mission's objective over the deciding UAV and the neighbours `nbrs`.
+    pub fn objective(&self, k: &Known, nbrs: &[usize]) -> Objective {
+        self.mission.objective(&self.sc, &Around { k, nbrs, observes: &self.observes })
+    }
+
     /// The live UAVs heard for this tick that the neighbourhood takes, nearest first
     /// (ties by id).
     fn neighbours(&self, k: &Known) -> Vec<usize> {
@@ -156,38 +194,17 @@ impl Decider {
             .map(|(&i, m)| (k.state.dist(&state_of(&m.state)), i))
             .collect();
         heard.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        match self.sc.nbo.neighbourhood_radius {
+        match self.nbo.neighbourhood_radius {
             Neighbourhood::Nearest => heard.iter().take(1).map(|h| h.1).collect(),
             Neighbourhood::Radius(r) => heard.iter().filter(|h| h.0 <= r).map(|h| h.1).collect(),
             Neighbourhood::All => heard.iter().map(|h| h.1).collect(),
         }
     }
 
-    fn formation(&self, k: &Known, nbrs: &[usize]) -> Objective {
-        let mut goals = vec![k.goal];
-        goals.extend(nbrs.iter().map(|i| k.heard[i].goal));
-        Objective::Formation { goals }
-    }
-
-    /// Tracking (per-UAV fusion, the only kind a decentralized run has): the thesis's
-    /// cost at UAV i (eq. 3.1) is w1·tr P of its own filter of its assigned target, fed by
-    /// its own measurements only, plus the collision term with its neighbour. The
-    /// neighbour's controls are optimised jointly, but its filter is not UAV i's cost (its
-    /// own planner scores it). A UAV's filters of other targets (`measure = "all"`) are
-    /// scored but not planned for.
-    pub fn tracking(&self, k: &Known, _nbrs: &[usize]) -> Objective {
-        let sc = &self.sc;
-        let mine = self.assigned(k.me);
-        let own = k.trackers.and_then(|t| t.get(mine)).cloned();
-        let prior = own.unwrap_or_else(|| tracking_prior(sc, &self.model, [k.state.x, k.state.y]));
-        let tracks = vec![Track { tracker: AgentId::uav(k.me), target: mine, prior, observers: vec![0] }];
-        Objective::Tracking(TrackingObjective { model: self.model.clone(), noise: sc.tracking.sensor, tracks })
-    }
-
     /// Warm-starts from the previous plan: shifted when the neighbours are the same; the
     /// own plan shifted and the others from pursuit when they changed; cold the first time.
     fn solve(&mut self, problem: &NboProblem, nbrs: &[usize]) -> NboSolution {
-        let h = self.sc.nbo.horizon;
+        let h = self.nbo.horizon;
         match self.prev.as_ref() {
             Some((ids, u)) if ids == nbrs => self.solver.solve_warm(problem, &shifted_guess(u, nbrs.len() + 1, h)),
             Some((_, u)) => {
@@ -237,77 +254,84 @@ pub fn seen(
 /// Every UAV's start state, as the scenario fixes it (the safety layer's knowledge of a
 /// UAV not heard from yet).
 pub fn starts(sc: &Scenario) -> Vec<UavState> {
-    match sc.mission.uav() {
-        Some(_) => sc.setup().map(|s| s.uav_starts).unwrap_or_default(),
-        None => vec![],
-    }
+    sc.setup().map(|s| s.uav_starts).unwrap_or_default()
 }
 
 /// The command centre's planner: one NBO over every UAV whose state came.
 pub struct CentralPlanner {
     sc: Scenario,
-    mission: UavMission,
+    mission: Box<dyn UavMission>,
+    kin: UavParams,
+    nbo: NboSection,
     safety: Option<Filter>,
     starts: Vec<UavState>,
-    model: TargetModel,
     observes: Vec<u32>,
     solver: NboSolver,
     prev: Option<(Vec<usize>, Vec<f64>)>,
 }
 
+/// What the centre knows of the UAVs `ids`: the states (and estimates) they shared, and
+/// its own filters (central tracking fusion).
+struct AtCentre<'a> {
+    ids: &'a [usize],
+    latest: &'a HashMap<usize, UavStateMsg>,
+    centre: Option<&'a Trackers>,
+    observes: &'a [u32],
+}
+
+impl Planned for AtCentre<'_> {
+    fn count(&self) -> usize {
+        self.ids.len()
+    }
+    fn id(&self, m: usize) -> usize {
+        self.ids[m]
+    }
+    fn state(&self, m: usize) -> UavState {
+        state_of(&self.latest[&self.ids[m]].state)
+    }
+    fn goal(&self, m: usize) -> [f64; 2] {
+        self.latest[&self.ids[m]].goal
+    }
+    fn assigned(&self, m: usize) -> u32 {
+        self.observes.get(self.ids[m]).copied().unwrap_or(0)
+    }
+    fn centre(&self) -> bool {
+        true
+    }
+    /// The estimate the UAV shared.
+    fn estimate(&self, m: usize, target: u32) -> Option<Estimate> {
+        let shared = self.latest[&self.ids[m]].estimates.iter().find(|e| e.target == target)?;
+        Estimate::from_row_major(&shared.x, &shared.p)
+    }
+    fn centre_estimate(&self, target: u32) -> Option<Estimate> {
+        self.centre.and_then(|c| c.get(target)).cloned()
+    }
+}
+
 impl CentralPlanner {
-    pub fn new(sc: &Scenario, mission: UavMission, observes: Vec<u32>) -> Self {
-        let model = TargetModel::new(sc.tracking.target_model, sc.dt, sc.tracking.q);
-        let safety = sc.safety_filter();
+    pub fn new(sc: &Flight, observes: Vec<u32>) -> Self {
         CentralPlanner {
-            sc: sc.clone(),
-            mission,
-            safety,
+            sc: sc.sc.clone(),
+            mission: sc.mission.boxed(),
+            kin: sc.kinematics(),
+            nbo: sc.nbo().clone(),
+            safety: sc.safety_filter(),
             starts: starts(sc),
-            model,
             observes,
             solver: NboSolver::new(solver_options(sc)),
             prev: None,
         }
     }
 
-    /// The tracking objective over the UAVs `ids`. Per-UAV fusion: each UAV's filter of
-    /// its assigned target, fed by its own measurements, from the estimates the UAVs
-    /// shared. Central fusion: the centre's filter of every target, fed by every UAV that
-    /// measures it (`tracking.measure`), from the centre's own filters.
-    pub fn tracking(
+    /// The mission's objective over the UAVs `ids`, whose states are in `latest`; `centre`
+    /// holds the fusion centre's filters (central tracking fusion).
+    pub fn objective(
         &self,
         ids: &[usize],
         latest: &HashMap<usize, UavStateMsg>,
         centre: Option<&Trackers>,
     ) -> Objective {
-        let sc = &self.sc;
-        let assigned = |i: usize| self.observes.get(i).copied().unwrap_or(0);
-        let tracks = match sc.track_fusion() {
-            TrackFusion::PerUav => ids
-                .iter()
-                .enumerate()
-                .map(|(m, &i)| Track {
-                    tracker: AgentId::uav(i),
-                    target: assigned(i),
-                    prior: shared_prior(sc, &self.model, &latest[&i], assigned(i)),
-                    observers: vec![m],
-                })
-                .collect(),
-            TrackFusion::Central => (0..sc.tracking.targets as u32)
-                .map(|t| {
-                    let first = &latest[&ids[0]].state;
-                    let prior = centre
-                        .and_then(|c| c.get(t))
-                        .cloned()
-                        .unwrap_or_else(|| tracking_prior(sc, &self.model, [first[0], first[1]]));
-                    let observers =
-                        (0..ids.len()).filter(|&m| sc.measured_targets(assigned(ids[m])).contains(&t)).collect();
-                    Track { tracker: AgentId::CENTRAL, target: t, prior, observers }
-                })
-                .collect(),
-        };
-        Objective::Tracking(TrackingObjective { model: self.model.clone(), noise: sc.tracking.sensor, tracks })
+        self.mission.objective(&self.sc, &AtCentre { ids, latest, centre, observes: &self.observes })
     }
 
     /// Plans tick `tick` for the UAVs `ids` (their states in `latest`). `centre` holds the
@@ -325,14 +349,12 @@ impl CentralPlanner {
         let started = Instant::now();
         let cpu = decswarm_net::thread_cpu_us();
         let uavs: Vec<UavState> = ids.iter().map(|i| state_of(&latest[i].state)).collect();
-        let sc = &self.sc;
-        let objective = match self.mission {
-            UavMission::Formation => Objective::Formation { goals: ids.iter().map(|i| latest[i].goal).collect() },
-            UavMission::Tracking => self.tracking(ids, latest, centre),
-        };
-        let problem = NboProblem { kin: sc.kinematics(), weights: sc.nbo.weights(), uavs, objective };
+        let objective = self.objective(ids, latest, centre);
+        let problem = NboProblem { kin: self.kin, weights: self.nbo.weights(), uavs, objective };
         let sol = match self.prev.as_ref() {
-            Some((p, u)) if p == ids => self.solver.solve_warm(&problem, &shifted_guess(u, ids.len(), sc.nbo.horizon)),
+            Some((p, u)) if p == ids => {
+                self.solver.solve_warm(&problem, &shifted_guess(u, ids.len(), self.nbo.horizon))
+            }
             _ => self.solver.solve_cold(&problem),
         };
         self.prev = Some((ids.to_vec(), sol.u.clone()));
@@ -367,7 +389,7 @@ mod tests {
     #[test]
     fn a_uav_optimises_with_its_nearest_live_neighbour_of_this_tick() {
         let sc = Scenario::default();
-        let mut d = Decider::new(&sc, UavMission::Formation, vec![]);
+        let mut d = Decider::new(&sc.flight().unwrap(), vec![]);
         let heard = HashMap::from([
             (1, msg(1, 4, 20.0, 0.0)),
             (2, msg(2, 4, 5.0, 0.0)),
@@ -380,7 +402,7 @@ mod tests {
             Known { me: 0, tick: 4, state, goal: [300.0, 0.0], trackers: None, heard: &heard, dead: &dead, near: None };
         let c = d.decide(&k);
         assert_eq!((c.tick, c.id, c.neighbours.clone()), (4, 0, vec![2]));
-        let kin = sc.kinematics();
+        let kin = sc.flight().unwrap().kinematics();
         assert!(c.f.abs() <= kin.f_max + 1e-9 && c.phi.abs() <= kin.phi_max + 1e-9, "within the bounds");
         assert!(c.f > 0.0, "the goal is 300 m ahead: speed up");
         // the same inputs again warm-start from the shifted plan, and decide the same way
@@ -391,7 +413,7 @@ mod tests {
     #[test]
     fn the_centre_plans_every_uav_it_heard() {
         let sc = Scenario::default();
-        let mut p = CentralPlanner::new(&sc, UavMission::Formation, vec![]);
+        let mut p = CentralPlanner::new(&sc.flight().unwrap(), vec![]);
         let latest = HashMap::from([(0, msg(0, 2, 0.0, 0.0)), (1, msg(1, 2, 30.0, 0.0))]);
         let plan = p.plan(2, &[0, 1], &latest, None, vec![], &BTreeSet::new());
         assert_eq!(plan.tick, 2);
@@ -406,7 +428,7 @@ mod tests {
     fn the_planner_predicts_the_filters_that_run() {
         use decswarm_core::nbo::{CostEval, Eval, Workspace};
         use decswarm_core::sensor::row_major;
-        use decswarm_mission::scenario::{ControlMode, Mission, TrackMeasure};
+        use decswarm_mission::scenario::{ControlMode, TrackFusion, TrackMeasure};
         use decswarm_proto::Measurement;
 
         let modes = [
@@ -419,12 +441,23 @@ mod tests {
         ];
         for (control, fusion, measure) in modes {
             let label = format!("{control:?}/{fusion:?}/{measure:?}");
-            let mut sc = Scenario { mission: Mission::Tracking, control, ..Scenario::default() };
-            sc.uav.count = 4;
-            sc.tracking.targets = 2;
-            sc.tracking.fusion = Some(fusion);
-            sc.tracking.measure = measure;
-            sc.validate().unwrap();
+            let name = |v: &dyn std::fmt::Debug| {
+                let d = format!("{v:?}");
+                if d == "PerUav" {
+                    "per_uav".to_string()
+                } else {
+                    d.to_lowercase()
+                }
+            };
+            let text = format!(
+                "mission = \"tracking\"\ncontrol = \"{}\"\n[uav]\ncount = 4\n[tracking]\ntargets = 2\nfusion = \"{}\"\nmeasure = \"{}\"\n",
+                name(&control),
+                name(&fusion),
+                name(&measure)
+            );
+            let sc = Scenario::from_toml_str(&text).unwrap();
+            let flight = sc.flight().unwrap();
+            let tracking = flight.tracking().unwrap();
             let observes = vec![0, 1, 0, 1];
             let states = [
                 UavState { x: 0.0, y: 0.0, v: 10.0, heading: 0.3 },
@@ -433,16 +466,17 @@ mod tests {
                 UavState { x: 60.0, y: 60.0, v: 0.0, heading: 0.0 },
             ];
             let truth = [[80.0, 40.0], [-60.0, 90.0]];
-            let noise = sc.tracking.sensor;
+            let noise = tracking.sensor;
             let measure_at = |i: usize, pos: [f64; 2], at: &dyn Fn(u32) -> [f64; 2]| -> Vec<Measurement> {
-                sc.measured_targets(observes[i])
+                tracking
+                    .measured_targets(observes[i])
                     .into_iter()
                     .map(|t| Measurement { target: t, z: at(t), r: row_major(&noise.r(pos, at(t))) })
                     .collect()
             };
             // tick 0: every filter takes its measurements, as the agents run them
-            let mut own: Vec<Trackers> = (0..4).map(|_| Trackers::new(&sc)).collect();
-            let mut centre = Trackers::new(&sc);
+            let mut own: Vec<Trackers> = (0..4).map(|_| Trackers::new(tracking, sc.dt)).collect();
+            let mut centre = Trackers::new(tracking, sc.dt);
             let meas0: Vec<Vec<Measurement>> =
                 (0..4).map(|i| measure_at(i, states[i].pos(), &|t| truth[t as usize])).collect();
             match fusion {
@@ -469,7 +503,7 @@ mod tests {
             // the planner's objective, from the agents' own code
             let (ids, objective) = match control {
                 ControlMode::Decentralized => {
-                    let d = Decider::new(&sc, UavMission::Tracking, observes.clone());
+                    let d = Decider::new(&flight, observes.clone());
                     let dead = BTreeSet::new();
                     let k = Known {
                         me: 0,
@@ -481,20 +515,20 @@ mod tests {
                         dead: &dead,
                         near: None,
                     };
-                    (vec![0, 1], d.tracking(&k, &[1]))
+                    (vec![0, 1], d.objective(&k, &[1]))
                 }
                 ControlMode::Centralized => {
-                    let p = CentralPlanner::new(&sc, UavMission::Tracking, observes.clone());
+                    let p = CentralPlanner::new(&flight, observes.clone());
                     let ids = vec![0, 1, 2, 3];
-                    let obj = p.tracking(&ids, &msgs, (fusion == TrackFusion::Central).then_some(&centre));
+                    let obj = p.objective(&ids, &msgs, (fusion == TrackFusion::Central).then_some(&centre));
                     (ids, obj)
                 }
             };
             let Objective::Tracking(tr) = &objective else { panic!("tracking") };
-            let h = sc.nbo.horizon;
+            let h = flight.nbo().horizon;
             let problem = NboProblem {
-                kin: sc.kinematics(),
-                weights: sc.nbo.weights(),
+                kin: flight.kinematics(),
+                weights: flight.nbo().weights(),
                 uavs: ids.iter().map(|&i| states[i]).collect(),
                 objective: objective.clone(),
             };
@@ -504,7 +538,7 @@ mod tests {
             assert_eq!(ws.covariances.len(), tr.tracks.len() * h, "{label}");
             // tick 1: the filters run with each UAV where the plan put it
             let planned = |i: usize| ws.nominal(ids.iter().position(|&x| x == i).unwrap(), 1, h).pos();
-            let model = TargetModel::new(sc.tracking.target_model, sc.dt, sc.tracking.q);
+            let model = tracking.model(sc.dt);
             let predicted = |tk: &Trackers, t: u32| {
                 let x = &model.f * &tk.get(t).unwrap().x;
                 [x[0], x[1]]

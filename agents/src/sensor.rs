@@ -9,6 +9,7 @@ use anyhow::Result;
 use decswarm_core::fusion::FusionRule;
 use decswarm_core::ids::AgentId;
 use decswarm_mission::fusion_node::{FusionNode, Heard, Meas, Shared};
+use decswarm_mission::scenario::Agents;
 use decswarm_net::zenoh::{handlers::FifoChannelHandler, pubsub::Subscriber, sample::Sample};
 use decswarm_net::{outlet, send, tick_near, Delayed, Errors, LinkFilter, Liveness};
 use decswarm_proto::{decode, Keys, SensorEstimate, SensorMeas};
@@ -47,7 +48,10 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     let j = start(&args).await?;
     let (session, keys, reply, sc) = (&j.session, &j.keys, &j.reply, &j.sc);
     let me = args.id;
-    let f = &sc.fusion;
+    let Agents::Sensors(mission) = sc.agents_kind() else {
+        anyhow::bail!("a {} scenario has no sensors", sc.kind().name())
+    };
+    let f = &mission.fusion;
     anyhow::ensure!(me < f.sensors, "sensor id {me} is out of range (the run has {} sensors)", f.sensors);
     let n = f.sensors;
     let ends = |&(a, b): &(u32, u32)| [a as usize, b as usize];

@@ -7,15 +7,13 @@ use std::collections::BTreeMap;
 use decswarm_core::kalman::Estimate;
 use decswarm_core::sensor::from_row_major;
 use decswarm_core::target::TargetModel;
-use decswarm_mission::scenario::Scenario;
+use decswarm_mission::tracking::TrackingSection;
 use decswarm_proto::{Measurement, TargetEstimate, TrackRecord};
 use nalgebra::Vector2;
 
-use crate::decide::tracking_prior;
-
 /// One tracker's filters, by target.
 pub struct Trackers {
-    sc: Scenario,
+    tracking: TrackingSection,
     model: TargetModel,
     filters: BTreeMap<u32, Estimate>,
     /// The last tick stepped: a tick that never came (a lost navigation, a skipped plan)
@@ -24,9 +22,9 @@ pub struct Trackers {
 }
 
 impl Trackers {
-    pub fn new(sc: &Scenario) -> Self {
-        let model = TargetModel::new(sc.tracking.target_model, sc.dt, sc.tracking.q);
-        Trackers { sc: sc.clone(), model, filters: BTreeMap::new(), last: None }
+    /// The filters of a run's targets, stepped every `dt`.
+    pub fn new(tracking: &TrackingSection, dt: f64) -> Self {
+        Trackers { tracking: tracking.clone(), model: tracking.model(dt), filters: BTreeMap::new(), last: None }
     }
 
     /// Tick `tick`: every filter predicts to this tick (once per tick since the last
@@ -34,7 +32,7 @@ impl Trackers {
     /// around its first measurement; then each measurement updates its target's filter,
     /// in order. One record per filter.
     pub fn step(&mut self, tick: u64, meas: &[Measurement]) -> Vec<TrackRecord> {
-        let (sc, model) = (&self.sc, &self.model);
+        let (tracking, model) = (&self.tracking, &self.model);
         // At most 10,000 predictions: a filter that far behind is lost anyway.
         let ticks = self.last.map_or(0, |l| tick.saturating_sub(l)).min(10_000);
         self.last = Some(tick);
@@ -44,7 +42,7 @@ impl Trackers {
             }
         }
         for m in meas {
-            self.filters.entry(m.target).or_insert_with(|| tracking_prior(sc, model, m.z));
+            self.filters.entry(m.target).or_insert_with(|| tracking.prior(model, m.z));
         }
         let mut records = Vec::with_capacity(self.filters.len());
         for (&target, e) in self.filters.iter_mut() {
@@ -83,20 +81,19 @@ impl Trackers {
 mod tests {
     use super::*;
     use decswarm_core::sensor::row_major;
-    use decswarm_mission::scenario::Mission;
 
     #[test]
     fn a_filter_starts_at_its_first_measurement_and_takes_each_in_order() {
-        let sc = Scenario { mission: Mission::Tracking, ..Scenario::default() };
-        let mut t = Trackers::new(&sc);
-        let r = row_major(&sc.tracking.sensor.r([0.0, 0.0], [50.0, 0.0]));
+        let tracking = TrackingSection::default();
+        let mut t = Trackers::new(&tracking, 0.5);
+        let r = row_major(&tracking.sensor.r([0.0, 0.0], [50.0, 0.0]));
         let m = |target, x: f64| Measurement { target, z: [x, 0.0], r };
         let recs = t.step(0, &[m(0, 50.0), m(0, 52.0)]);
         assert_eq!(recs.len(), 1);
         assert_eq!(recs[0].x_prior[..2], [50.0, 0.0], "the prior sits on the first measurement");
         assert_eq!(recs[0].z, vec![[50.0, 0.0], [52.0, 0.0]]);
         // by hand: the same two updates on the same prior
-        let mut e = tracking_prior(&sc, &t.model, [50.0, 0.0]);
+        let mut e = tracking.prior(&t.model, [50.0, 0.0]);
         for x in [50.0, 52.0] {
             e.update(&t.model, &Vector2::new(x, 0.0), &from_row_major(&r)).unwrap();
         }

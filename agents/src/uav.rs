@@ -43,14 +43,14 @@ pub async fn run(args: AgentArgs) -> Result<()> {
 /// One UAV on the process's session.
 async fn fly(j: Arc<Joined>, me: usize) -> Result<()> {
     let (session, keys, reply, sc) = (&j.session, &j.keys, &j.reply, &j.sc);
-    let mission = sc.mission.uav().with_context(|| format!("a {} scenario has no UAVs to fly", sc.mission.name()))?;
+    let flight = sc.flight().with_context(|| format!("a {} scenario has no UAVs to fly", sc.kind().name()))?;
     let mut live = Liveness::new(session, keys).await?;
     let pubs = Pubs {
         state: Arc::new(outlet(session, keys.state(me)).await?),
         control: Arc::new(outlet(session, keys.control(me)).await?),
     };
     let goal = reply.goals.get(me).copied().unwrap_or([0.0, 0.0]);
-    let uav = Arc::new(Mutex::new(UavNode::new(sc, mission, me, goal, reply.observes.clone(), keys)));
+    let uav = Arc::new(Mutex::new(UavNode::new(&flight, me, goal, reply.observes.clone(), keys)));
     let wake = Arc::new(Notify::new());
     let _subs = subscribe(session, keys, me, &uav, &pubs, &wake).await?;
     // The token goes last: once the orchestrator sees it, every subscription is in place.

@@ -7,9 +7,8 @@ use std::collections::{BTreeSet, HashMap, HashSet};
 use std::time::{Duration, Instant};
 
 use decswarm_core::ids::AgentId;
-use decswarm_core::target::TargetModel;
 use decswarm_core::UavState;
-use decswarm_mission::scenario::{ControlMode, Scenario, UavMission};
+use decswarm_mission::scenario::{ControlMode, Flight, Scenario};
 use decswarm_mission::scope::Scope;
 use decswarm_net::{tick_near, Delayed, Errors, LinkFilter};
 use decswarm_proto::{decode, ControlMsg, Keys, Nav, NavScope, Plan, TrackRecord, UavStateMsg};
@@ -27,8 +26,11 @@ pub struct UavNode {
     pub(crate) me: usize,
     pub(crate) goal: [f64; 2],
     pub(crate) centralized: bool,
-    /// The target model's dimension (the size of the estimates neighbours share).
+    /// The target model's dimension (the size of the estimates neighbours share); 0
+    /// without targets.
     pub(crate) dim: usize,
+    /// The run's targets (none without).
+    pub(crate) n_targets: u32,
     /// The own filters (per-UAV tracking fusion); None when the centre filters.
     pub(crate) trackers: Option<Trackers>,
     /// The own filters' record of the pending tick, for the control message.
@@ -107,8 +109,7 @@ impl UavNode {
         if self.panic_at == Some(n.tick) {
             panic!("DECSWARM_PANIC: a panic on purpose at tick {}", n.tick);
         }
-        let n_targets = self.sc.tracking.targets as u32;
-        if n.meas.iter().any(|m| m.target >= n_targets) {
+        if n.meas.iter().any(|m| m.target >= self.n_targets) {
             self.errors.malformed();
             return None;
         }
@@ -202,7 +203,7 @@ impl UavNode {
 
     /// Whether every target a state message names is one of the run's.
     fn known_targets(&self, m: &UavStateMsg) -> bool {
-        let n = self.sc.tracking.targets as u32;
+        let n = self.n_targets;
         m.estimates.iter().all(|e| e.target < n) && m.meas.iter().all(|z| z.target < n)
     }
 
@@ -306,18 +307,20 @@ impl UavNode {
 }
 
 impl UavNode {
-    /// UAV `me` of the run `sc`, flying `mission` to `goal` (formation) or with the targets
+    /// UAV `me` of the run `sc`, flying to `goal` (formation) or with the targets
     /// `observes` assigns (tracking); its error counts report on `keys`.
-    pub fn new(sc: &Scenario, mission: UavMission, me: usize, goal: [f64; 2], observes: Vec<u32>, keys: &Keys) -> Self {
+    pub fn new(sc: &Flight, me: usize, goal: [f64; 2], observes: Vec<u32>, keys: &Keys) -> Self {
+        let tracking = sc.tracking();
         UavNode {
-            sc: sc.clone(),
+            sc: sc.sc.clone(),
             me,
             goal,
             centralized: sc.control == ControlMode::Centralized,
-            dim: TargetModel::new(sc.tracking.target_model, sc.dt, sc.tracking.q).dim(),
-            trackers: sc.per_uav_trackers().then(|| Trackers::new(sc)),
+            dim: tracking.map_or(0, |t| t.model(sc.dt).dim()),
+            n_targets: tracking.map_or(0, |t| t.targets as u32),
+            trackers: tracking.filter(|_| sc.per_uav_trackers()).map(|t| Trackers::new(t, sc.dt)),
             records: vec![],
-            decider: Decider::new(sc, mission, observes),
+            decider: Decider::new(sc, observes),
             latest: HashMap::new(),
             scope: Scope::of(sc),
             watched: HashMap::new(),
@@ -352,19 +355,17 @@ fn take_state(latest: &mut HashMap<usize, UavStateMsg>, m: UavStateMsg, errors: 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use decswarm_mission::scenario::StateScope;
     use decswarm_proto::{encode, WireStatus, WIRE_VERSION};
 
     /// `n` UAVs exchanging every state (the navigation then carries no scope).
     fn scenario(n: usize, control: ControlMode) -> Scenario {
-        let mut sc = Scenario { control, ..Scenario::default() };
-        sc.uav.count = n;
-        sc.net.state_scope = StateScope::All;
-        sc
+        let control = format!("{control:?}").to_lowercase();
+        let text = format!("control = \"{control}\"\n[uav]\ncount = {n}\n[net]\nstate_scope = \"all\"\n");
+        Scenario::from_toml_str(&text).unwrap()
     }
 
     fn node(sc: &Scenario, me: usize) -> UavNode {
-        UavNode::new(sc, UavMission::Formation, me, [300.0, 300.0], vec![], &Keys::new("test"))
+        UavNode::new(&sc.flight().unwrap(), me, [300.0, 300.0], vec![], &Keys::new("test"))
     }
 
     fn nav(tick: u64, x: f64, y: f64) -> Vec<u8> {

@@ -18,7 +18,7 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use decswarm_mission::scenario::Scenario;
+use decswarm_mission::scenario::{Agents, Scenario};
 use decswarm_proto::{Event, Level};
 use serde_json::{json, Value};
 
@@ -82,7 +82,7 @@ pub fn export(run: &Path, out: &Path) -> Result<usize> {
     let mut seen = Seen::default();
     regular(&run.join("ticks.csv"))?;
     let ticks = Csv::read(&run.join("ticks.csv"))?;
-    if sc.mission.uav().is_some() {
+    if sc.flight().is_some() {
         uav_rows(&ticks, dt, &mut topics, &mut seen);
     }
     sensor_rows(run, dt, &mut topics, &mut seen)?;
@@ -167,11 +167,11 @@ fn sensor_rows(run: &Path, dt: f64, topics: &mut BTreeMap<String, Messages>, see
 /// The scene: one update per tick of the UAVs (or the sensors).
 fn scenes(run: &Path, sc: &Scenario, topics: &mut BTreeMap<String, Messages>, mut seen: Seen) {
     let dt = sc.dt;
-    let positions = sc.fusion.positions.clone();
+    let positions = sc.sensor_positions();
     let edges = graph_edges(run);
-    let all_ticks: Vec<u64> = match sc.mission.uav() {
-        Some(_) => seen.uavs.keys().copied().collect(),
-        None => seen.truth.keys().copied().collect(),
+    let all_ticks: Vec<u64> = match sc.agents_kind() {
+        Agents::Uavs(_) => seen.uavs.keys().copied().collect(),
+        Agents::Sensors(_) => seen.truth.keys().copied().collect(),
     };
     let mut trail: BTreeMap<u64, Vec<[f64; 2]>> = BTreeMap::new();
     for k in all_ticks {

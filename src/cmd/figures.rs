@@ -5,6 +5,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::{Context, Result};
+use decswarm_mission::scenario::{Agents, Scenario};
 use decswarm_plot::{Chart, Series, Style};
 
 /// A CSV file as its header and rows of cells; a cell may be quoted ("a,b", "say ""x""").
@@ -169,14 +170,16 @@ pub fn graph_size(run: &Path) -> Result<(usize, usize)> {
 
 /// How far right the next graph goes: this run's field, 2.6 sensor radii wide.
 pub fn graph_width(run: &Path) -> Result<f64> {
-    let sc = run_scenario(run)?;
-    Ok(2.6 * sc.fusion.sensor_radius)
+    match run_scenario(run)?.agents_kind() {
+        Agents::Sensors(f) => Ok(2.6 * f.fusion.sensor_radius),
+        Agents::Uavs(_) => anyhow::bail!("{}: not a fusion run, so no sensor graph", run.display()),
+    }
 }
 
-fn run_scenario(run: &Path) -> Result<decswarm_mission::scenario::Scenario> {
+fn run_scenario(run: &Path) -> Result<Scenario> {
     let path = run.join("scenario.toml");
     let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
-    decswarm_mission::scenario::Scenario::from_toml_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+    Scenario::from_toml_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 
 /// A sensor graph: the positions, and the edges between them.
@@ -192,7 +195,7 @@ fn graph_of(run: &Path) -> Result<Drawn> {
         .as_array()
         .map(|a| a.iter().filter_map(|e| Some((e.get(0)?.as_u64()? as usize, e.get(1)?.as_u64()? as usize))).collect())
         .unwrap_or_default();
-    Ok((sc.fusion.positions.clone(), edges))
+    Ok((sc.sensor_positions(), edges))
 }
 
 /// The distance between every pair of UAVs over time, with the collision distance.
@@ -252,22 +255,17 @@ pub fn metric_label(col: &str) -> &str {
 pub fn plot_run(run: &Path) -> Result<Vec<std::path::PathBuf>> {
     let sc_text = std::fs::read_to_string(run.join("scenario.toml"))
         .with_context(|| format!("{}: not a run directory (no scenario.toml)", run.display()))?;
-    let sc = decswarm_mission::scenario::Scenario::from_toml_str(&sc_text).map_err(anyhow::Error::msg)?;
+    let sc = Scenario::from_toml_str(&sc_text).map_err(anyhow::Error::msg)?;
     let dir = run.join("figures");
     let mut out = vec![];
     let name = &sc.name;
-    use decswarm_mission::scenario::Mission;
     let mut charts: Vec<(&str, Chart)> = vec![];
-    if let Some(uavs) = sc.mission.uav() {
-        charts.push(("trajectories", trajectories(run, &format!("{name}: trajectories"), uavs.has_goals())?));
-        charts.push(("pairwise", pairwise(run, &format!("{name}: pairwise distances"), sc.nbo.d_coll)?));
+    if let Some(f) = sc.flight() {
+        let goals = f.mission.arrival().is_some();
+        charts.push(("trajectories", trajectories(run, &format!("{name}: trajectories"), goals)?));
+        charts.push(("pairwise", pairwise(run, &format!("{name}: pairwise distances"), f.nbo().d_coll)?));
     }
-    let cols: &[&str] = match sc.mission {
-        Mission::Formation => &["t_c_ms_mean", "mean_pair_m"],
-        Mission::Tracking => &["tracking_err_m", "t_c_ms_mean"],
-        Mission::Fusion => &["fusion_sq_err", "nees"],
-    };
-    for col in cols {
+    for col in sc.kind().plot_columns() {
         let pts = metric(run, col)?;
         let chart = Chart {
             title: format!("{name}: {}", metric_label(col)),

@@ -28,7 +28,7 @@ use decswarm_net::zenoh::{pubsub::Subscriber, sample::SampleKind, Session, Wait}
 use decswarm_net::ConnectArgs;
 use decswarm_proto::{
     decode, encode, ControlMsg, Ctl, Keys, Measurement, MissionTick, Nav, Plan, SensorEstimate, SensorMeas,
-    TargetEstimate, UavStateMsg, WireStatus, WorldReport, WIRE_VERSION,
+    TargetEstimate, UavStateMsg, UavTick, WireStatus, WorldReport, WIRE_VERSION,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -187,7 +187,7 @@ fn well_formed(keys: &Keys, n_uavs: usize, n_sensors: usize, ticks: &[u64]) -> V
     }
     v.push((keys.ctl(), encode(&Ctl::FaultsApplied { tick: 0, killed: vec![] })));
     each_tick(&mut v, ticks, keys.world_report(), |tick| {
-        let mission = MissionTick::Formation { uavs: vec![], separation: None, arrived: true, overridden: vec![] };
+        let mission = MissionTick::Uavs(UavTick { arrived: true, ..UavTick::default() });
         encode(&WorldReport::Tick { tick, t: 0.0, mission, solve_us: vec![], cpu_us: vec![], deadline_misses: 0 })
     });
     v

@@ -335,7 +335,8 @@ fn one_run(exe: &Path, args: &Args, n: usize, exchange: &str, rep: u64, dir: &Pa
 fn mean_watch(dir: &Path) -> anyhow::Result<f64> {
     let sc =
         Scenario::from_toml_str(&std::fs::read_to_string(dir.join("scenario.toml"))?).map_err(anyhow::Error::msg)?;
-    let scope = Scope::of(&sc).ok_or_else(|| anyhow::anyhow!("the run is not scoped"))?;
+    let flight = sc.flight().ok_or_else(|| anyhow::anyhow!("a {} run has no UAVs", sc.kind().name()))?;
+    let scope = Scope::of(&flight).ok_or_else(|| anyhow::anyhow!("the run is not scoped"))?;
     let text = std::fs::read_to_string(dir.join("ticks.csv"))?;
     let mut ticks: std::collections::BTreeMap<u64, Vec<Option<UavState>>> = Default::default();
     for line in text.lines().skip(1) {
@@ -347,7 +348,7 @@ fn mean_watch(dir: &Path) -> anyhow::Result<f64> {
         };
         let id: usize = id.parse()?;
         let num = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
-        let v = ticks.entry(k).or_insert_with(|| vec![None; sc.uav.count]);
+        let v = ticks.entry(k).or_insert_with(|| vec![None; flight.uav().count]);
         if id < v.len() {
             v[id] = Some(UavState { x: num(3), y: num(4), v: num(5), heading: num(6) });
         }

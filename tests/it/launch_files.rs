@@ -24,8 +24,8 @@ fn every_launch_file_parses() {
 /// stepped by the world's own code, with no processes.
 #[test]
 fn every_fusion_target_stays_in_the_sensor_field() {
-    use decswarm_mission::scenario::Mission;
-    use decswarm_world::fusion::FusionWorld;
+    use decswarm_mission::fusion::FusionWorld;
+    use decswarm_mission::MissionScenario;
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("launch");
     let mut checked = 0;
     for e in std::fs::read_dir(&dir).unwrap().flatten() {
@@ -34,13 +34,12 @@ fn every_fusion_target_stays_in_the_sensor_field() {
             continue;
         }
         let base = Scenario::from_toml_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
-        if base.mission != Mission::Fusion {
-            continue;
-        }
+        let MissionScenario::Fusion(fusion) = &base.mission else { continue };
         for seed in 1..=10 {
             let sc = Scenario { seed, ..base.clone() }.resolved();
-            let (c, r) = (sc.fusion.center, sc.fusion.sensor_radius);
-            let mut w = FusionWorld::new(&sc);
+            let f = &fusion.fusion;
+            let (c, r) = (f.center, f.sensor_radius);
+            let mut w = FusionWorld::new(&sc, f);
             let dead = vec![false; w.n()];
             let mut farthest: f64 = 0.0;
             for k in 0..sc.max_ticks {
@@ -88,7 +87,8 @@ fn set_edits_the_scenario_and_a_bad_one_is_named() {
         &std::fs::read_to_string(out.join("scenario.toml")).unwrap(),
     )
     .unwrap();
-    assert_eq!((sc.max_ticks, sc.uav.count, sc.formation.size, sc.name.as_str()), (4, 3, [80.0, 40.0], "edited"));
+    let decswarm_mission::MissionScenario::Formation(m) = &sc.mission else { panic!("a formation") };
+    assert_eq!((sc.max_ticks, m.uavs.uav.count, m.formation.size, sc.name.as_str()), (4, 3, [80.0, 40.0], "edited"));
     for (set, names) in [
         ("nbo.horizn=3", "horizn"),
         ("max_ticks=0", "max_ticks"),

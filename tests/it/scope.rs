@@ -72,8 +72,9 @@ fn scoped_and_all_to_all_fly_the_same_trajectories() {
         // The scoped run did scope, and re-subscribed as the UAVs moved: recompute each
         // tick's lists from the positions, with the run's own scope.
         let sc = Scenario::from_toml_str(&std::fs::read_to_string(near.out.join("scenario.toml")).unwrap()).unwrap();
-        assert_eq!(sc.net.state_scope, StateScope::Near);
-        let scope = Scope::of(&sc).unwrap();
+        let flight = sc.flight().unwrap();
+        assert_eq!(flight.net().state_scope, StateScope::Near);
+        let scope = Scope::of(&flight).unwrap();
         let (mut watched, mut entered, mut used_beyond) = (0usize, 0usize, 0usize);
         let mut prev: Option<Vec<Vec<u32>>> = None;
         let at = states(&near_ticks);

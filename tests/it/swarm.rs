@@ -217,8 +217,9 @@ fn a_sensor_filter_can_be_recomputed_from_the_logged_files() {
     f.assert_ok();
     // Everything comes from the run's own output, not from the launch file.
     let resolved = Scenario::from_toml_str(&std::fs::read_to_string(f.out.join("scenario.toml")).unwrap()).unwrap();
-    assert_eq!(resolved.fusion.positions.len(), 10, "sensor positions are in the resolved scenario");
-    let fu = &resolved.fusion;
+    let decswarm_mission::MissionScenario::Fusion(fusion) = &resolved.mission else { panic!("a fusion run") };
+    let fu = &fusion.fusion;
+    assert_eq!(fu.positions.len(), 10, "sensor positions are in the resolved scenario");
     let model = TargetModel::new(fu.target_model, resolved.dt, fu.q);
     let mut x0 = model.state(fu.target_start, fu.target_velocity);
     x0[0] += fu.x0_offset[0];

@@ -58,7 +58,7 @@ fn the_fusion_centre_filter_is_recomputed_from_the_files() {
     let f = run(&sc, &dir.join("out"), T);
     f.assert_ok();
     let sc = Scenario::from_toml_str(&std::fs::read_to_string(f.out.join("scenario.toml")).unwrap()).unwrap();
-    let tr = &sc.tracking;
+    let tr = sc.flight().and_then(|f| f.tracking()).expect("a tracking run");
     let model = TargetModel::new(tr.target_model, sc.dt, tr.q);
     let lines = lines(&f.out);
     assert_eq!(lines.len(), 12 * 3, "one line per tick and target, from the centre alone");

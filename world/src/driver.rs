@@ -9,13 +9,13 @@ use std::time::{Duration, Instant};
 
 use anyhow::Result;
 use decswarm_core::ids::{AgentId, EndReason, Role};
+use decswarm_mission::fusion::FusionWorld;
 use decswarm_mission::scenario::{Clock, Scenario};
 use decswarm_net::zenoh::{handlers::FifoChannelHandler, pubsub::Subscriber, sample::Sample, Session};
 use decswarm_net::{lock, outlet, send, Errors, Liveness, Outlet};
 use decswarm_proto::{decode, ControlMsg, Ctl, Keys, LinkCmd, MissionTick, Plan, SensorEstimate, WorldReport};
 use tokio::sync::Notify;
 
-use crate::fusion::FusionWorld;
 use crate::inbox::{Inbound, Inbox};
 use crate::uavs::UavWorld;
 

@@ -2,22 +2,21 @@
 //! motion), produces every measurement, runs the tick protocol, and reports the
 //! truth-based figures to the orchestrator each tick.
 //!
-//! The missions' truth is pure ([`uavs::UavWorld`] for formation and tracking,
-//! [`fusion::FusionWorld`]); [`driver`] is the one zenoh tick loop around them. The whole
+//! The truth is pure: [`uavs::UavWorld`] flies the UAVs of every UAV mission, with the
+//! mission's own part ([`decswarm_mission::uav::UavTruth`]); the fusion mission's sensors
+//! have [`decswarm_mission::fusion::FusionWorld`]. [`driver`] is the one zenoh tick loop
+//! around them. The whole
 //! per-tick sequence is in `docs/tick.md`.
 
 mod driver;
-pub mod fusion;
 mod inbox;
 pub mod uavs;
 
 use anyhow::{Context, Result};
 use decswarm_core::ids::AgentId;
-use decswarm_core::kinematics::gauss;
-use decswarm_mission::scenario::{Mission, Scenario, UavMission};
+use decswarm_mission::fusion::FusionWorld;
+use decswarm_mission::scenario::{Agents, Flight, Scenario};
 use decswarm_proto::{decode, Ctl};
-use nalgebra::{Matrix2, Vector2};
-use rand_chacha::ChaCha8Rng;
 
 pub use decswarm_net::Liveness;
 
@@ -57,23 +56,13 @@ pub async fn run(args: WorldArgs) -> Result<()> {
         killed: Default::default(),
     };
     let (goals, observes) = (reply.goals.clone(), reply.observes.clone());
-    let r = match sc.mission {
-        Mission::Formation => {
-            let world = uavs::UavWorld::new(&sc, UavMission::Formation, setup.uav_starts, goals, observes);
-            driver.run(world).await
+    let r = match sc.agents_kind() {
+        Agents::Uavs(mission) => {
+            let flight = Flight { sc: &sc, mission };
+            driver.run(uavs::UavWorld::new(&flight, setup.uav_starts, goals, observes)).await
         }
-        Mission::Tracking => {
-            let world = uavs::UavWorld::new(&sc, UavMission::Tracking, setup.uav_starts, goals, observes);
-            driver.run(world).await
-        }
-        Mission::Fusion => driver.run(fusion::FusionWorld::new(&sc)).await,
+        Agents::Sensors(m) => driver.run(FusionWorld::new(&sc, &m.fusion)).await,
     };
     errors.report(&session, true).await;
     r
-}
-
-/// One draw of N(0, R) for a 2×2 covariance.
-pub fn sample_gauss2(rng: &mut ChaCha8Rng, r: &Matrix2<f64>) -> Vector2<f64> {
-    let l = r.cholesky().map(|c| c.l()).unwrap_or_else(Matrix2::zeros);
-    l * Vector2::new(gauss(rng, 1.0), gauss(rng, 1.0))
 }

@@ -1,70 +1,19 @@
-//! The UAV missions' truth (formation and tracking), as pure steps: the navigation each
-//! live UAV gets at a tick, then the integration of the controls that came and the tick's
-//! figures. No zenoh here; the driver moves the bytes.
+//! The UAVs' truth, for every UAV mission, as pure steps: the navigation each live UAV gets
+//! at a tick (with what the mission has it measure), then the integration of the controls
+//! that came, the separation, and the mission's figures of the tick. No zenoh here; the
+//! driver moves the bytes.
 
 use std::collections::HashMap;
 
 use decswarm_core::ids::AgentId;
 use decswarm_core::kinematics::{step_noisy_cut, Control, ProcessNoise, UavParams, UavState};
-use decswarm_core::sensor::{row_major, SensorNoise};
-use decswarm_core::target::TargetModel;
-use decswarm_mission::scenario::{Scenario, UavMission};
+use decswarm_mission::scenario::Flight;
 use decswarm_mission::scope::{Scope, NOISE_CUT};
+use decswarm_mission::uav::{Closing, UavTruth};
 use decswarm_net::LinkFilter;
-use decswarm_proto::{
-    ControlMsg, LinkCmd, Measurement, MissionTick, Nav, NavScope, Separation, TargetRow, TrackRecord, TrackRow, UavRow,
-};
-use nalgebra::{DVector, Vector2};
+use decswarm_proto::{ControlMsg, LinkCmd, MissionTick, Nav, NavScope, Separation, TrackRecord, UavRow, UavTick};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-
-use crate::sample_gauss2;
-
-/// The truth of the targets (tracking).
-struct Targets {
-    model: TargetModel,
-    x: Vec<DVector<f64>>,
-    sensor: SensorNoise,
-    /// measures[i]: the targets UAV i measures each tick, in order.
-    measures: Vec<Vec<u32>>,
-}
-
-impl Targets {
-    fn new(sc: &Scenario, observes: &[u32]) -> Self {
-        let t = &sc.tracking;
-        let model = TargetModel::new(t.target_model, sc.dt, t.q);
-        let x = (0..t.targets)
-            .map(|j| {
-                // one target flies along 45°; three diverge at −spread, 0, +spread around it
-                let off = if t.targets == 1 { 0.0 } else { (j as f64 - (t.targets as f64 - 1.0) / 2.0) * t.spread_deg };
-                let a = (45.0 + off).to_radians();
-                model.state([20.0 + 5.0 * j as f64, 20.0], [t.target_speed * a.cos(), t.target_speed * a.sin()])
-            })
-            .collect();
-        let measures = observes.iter().map(|&o| sc.measured_targets(o)).collect();
-        Targets { model, x, sensor: t.sensor, measures }
-    }
-
-    fn rows(&self) -> Vec<TargetRow> {
-        let row = |(j, x): (usize, &DVector<f64>)| TargetRow {
-            id: j as u32,
-            pos: [x[0], x[1]],
-            speed: x[2].hypot(x[3]),
-            heading: x[3].atan2(x[2]),
-        };
-        self.x.iter().enumerate().map(row).collect()
-    }
-
-    /// Constant speed, as the thesis and DESIGN.md have it: the truth moves without
-    /// process noise. The trackers' filters still model it as NCA with q (their assumed
-    /// noise); with that noise in the truth too, a target's speed random-walks to over
-    /// 100 m/s within the 75-s run and no 20-m/s UAV can follow.
-    fn advance(&mut self) {
-        for x in self.x.iter_mut() {
-            *x = self.model.predict(x);
-        }
-    }
-}
 
 /// The closest two points come while each moves at constant velocity from `a0` to `a1`
 /// (and `b0` to `b1`) over the same interval: the relative position d(s) = d0 + s·(d1 − d0),
@@ -83,25 +32,21 @@ pub struct Stepped {
     pub solve_us: Vec<f64>,
     pub cpu_us: Vec<f64>,
     pub misses: u32,
-    /// Formation only: every live UAV is within the tolerance of its goal.
+    /// Every live UAV is within the tolerance of its goal (a mission with goals).
     pub arrived: bool,
 }
 
-/// The UAVs' (and targets') truth.
+/// The UAVs' truth, with the mission's own part.
 pub struct UavWorld {
     kin: UavParams,
     noise: ProcessNoise,
-    arrive_tolerance: f64,
     stop_on_arrival: bool,
     goals: Vec<[f64; 2]>,
     states: Vec<UavState>,
     held: Vec<Control>,
     rng: ChaCha8Rng,
-    /// Some for tracking, None for formation.
-    targets: Option<Targets>,
-    /// The fusion centre's filters are scored (central tracking fusion): the world takes
-    /// the command centre's plan, which carries their record.
-    wants_plan: bool,
+    /// The mission's part: what the UAVs measure, and its figures of a tick.
+    mission: Box<dyn UavTruth>,
     /// The safety layer is on: a UAV whose control did not come brakes (the watchdog the
     /// guarantee assumes).
     safety: bool,
@@ -121,32 +66,21 @@ pub struct UavWorld {
 impl UavWorld {
     /// `goals[i]` and `observes[i]` are UAV i's goal and tracked target, as the run's
     /// configuration gives them.
-    pub fn new(
-        sc: &Scenario,
-        mission: UavMission,
-        starts: Vec<UavState>,
-        goals: Vec<[f64; 2]>,
-        observes: Vec<u32>,
-    ) -> Self {
+    pub fn new(sc: &Flight, starts: Vec<UavState>, goals: Vec<[f64; 2]>, observes: Vec<u32>) -> Self {
         let n = starts.len();
         let scope = Scope::of(sc);
-        let targets = match mission {
-            UavMission::Formation => None,
-            UavMission::Tracking => Some(Targets::new(sc, &observes)),
-        };
+        let safety = sc.safety();
         UavWorld {
             kin: sc.kinematics(),
-            noise: sc.uav.noise,
-            arrive_tolerance: sc.formation.arrive_tolerance,
-            stop_on_arrival: sc.formation.stop_on_arrival,
+            noise: sc.uav().noise,
+            stop_on_arrival: sc.mission.arrival().is_some_and(|a| a.stop),
             goals,
             states: starts,
             held: vec![Control::default(); n],
             rng: ChaCha8Rng::seed_from_u64(sc.seed ^ 0x0077_6f72_6c64),
-            targets,
-            wants_plan: sc.fusion_centre(),
-            safety: sc.safety.on(),
-            noise_cut: [sc.safety.on().then_some(sc.safety.noise_sigmas), scope.map(|_| NOISE_CUT)]
+            mission: sc.mission.truth(sc, &observes),
+            safety: safety.on(),
+            noise_cut: [safety.on().then_some(safety.noise_sigmas), scope.map(|_| NOISE_CUT)]
                 .into_iter()
                 .flatten()
                 .reduce(f64::min),
@@ -161,7 +95,7 @@ impl UavWorld {
     }
 
     pub fn wants_plan(&self) -> bool {
-        self.wants_plan
+        self.mission.wants_plan()
     }
 
     pub fn dt(&self) -> f64 {
@@ -176,9 +110,9 @@ impl UavWorld {
         self.goals.get(i).copied().unwrap_or([0.0, 0.0])
     }
 
-    /// The target model's dimension (tracking), 0 without targets.
+    /// The state dimension of the filters' records the controls carry (tracking), 0 without.
     pub fn dim(&self) -> usize {
-        self.targets.as_ref().map_or(0, |t| t.model.dim())
+        self.mission.dim()
     }
 
     /// A link fault, as every UAV's filter takes it.
@@ -188,8 +122,8 @@ impl UavWorld {
         }
     }
 
-    /// Tick k's navigation for every live UAV: its true state, and (tracking) a draw of
-    /// its sensor's measurement of each target it measures.
+    /// Tick k's navigation for every live UAV: its true state, and what the mission has it
+    /// measure (tracking: a draw of its measurement of each target it measures).
     pub fn navs(&mut self, k: u64, dead: &[bool]) -> Vec<(usize, Nav)> {
         let mut out = Vec::with_capacity(self.n());
         let mut lists = self.scope.map(|s| {
@@ -204,15 +138,7 @@ impl UavWorld {
         });
         for i in (0..self.n()).filter(|&i| !dead[i]) {
             let s = self.states[i];
-            let mut meas = vec![];
-            if let Some(tg) = self.targets.as_ref() {
-                for &j in tg.measures.get(i).into_iter().flatten() {
-                    let tx = &tg.x[j as usize];
-                    let r = tg.sensor.r(s.pos(), [tx[0], tx[1]]);
-                    let z = sample_gauss2(&mut self.rng, &r) + Vector2::new(tx[0], tx[1]);
-                    meas.push(Measurement { target: j, z: [z[0], z[1]], r: row_major(&r) });
-                }
-            }
+            let meas = self.mission.measure(i, &s, &mut self.rng);
             let scope = lists.as_mut().map(|l| {
                 let l = std::mem::take(&mut l[i]);
                 NavScope { near: l.near, watch: l.watch }
@@ -223,9 +149,9 @@ impl UavWorld {
     }
 
     /// Integrates tick k: each live UAV flies the control it sent (clamped to the bounds),
-    /// or holds its last one when none came; then the targets move. The tracking error is
-    /// scored over every filter's record of the tick: the UAVs' own (per-UAV fusion) and
-    /// the fusion centre's, which `central` holds when its plan came.
+    /// or holds its last one when none came; then the mission closes the tick with every
+    /// filter's record of it: the UAVs' own (per-UAV fusion) and the fusion centre's, which
+    /// `central` holds when its plan came.
     pub fn step(
         &mut self,
         got: &HashMap<usize, ControlMsg>,
@@ -273,29 +199,12 @@ impl UavWorld {
             self.states[i] = step_noisy_cut(&s, &c, &self.kin, &self.noise, &mut self.rng, self.noise_cut);
         }
         let separation = self.separation(&before, dead);
-        let (mission, arrived) = match self.targets.as_mut() {
-            None => {
-                let arrived = self.arrived(dead);
-                (MissionTick::Formation { uavs: rows, separation, arrived, overridden }, arrived)
-            }
-            Some(tg) => {
-                let targets = tg.rows();
-                records.extend(central.into_iter().flatten().map(|r| (AgentId::CENTRAL, r)));
-                // A record of a target the run does not have is nobody's: dropped.
-                let tracks: Vec<TrackRow> = records
-                    .into_iter()
-                    .filter_map(|(tracker, record)| {
-                        let truth = tg.x.get(record.target as usize)?.as_slice().to_vec();
-                        Some(TrackRow { tracker, record, truth })
-                    })
-                    .collect();
-                let err = |t: &TrackRow| (t.record.x[0] - t.truth[0]).hypot(t.record.x[1] - t.truth[1]);
-                let tracking_err_m =
-                    (!tracks.is_empty()).then(|| tracks.iter().map(err).sum::<f64>() / tracks.len() as f64);
-                tg.advance();
-                (MissionTick::Tracking { uavs: rows, targets, separation, tracking_err_m, tracks, overridden }, false)
-            }
-        };
+        records.extend(central.into_iter().flatten().map(|r| (AgentId::CENTRAL, r)));
+        let mut tick = UavTick { uavs: rows, separation, overridden, ..UavTick::default() };
+        let at = Closing { states: &self.states, goals: &self.goals, dead };
+        self.mission.close(&mut tick, &at, records);
+        let arrived = tick.arrived;
+        let mission = MissionTick::Uavs(tick);
         Stepped { mission, solve_us, cpu_us, misses, arrived }
     }
 
@@ -316,15 +225,6 @@ impl UavWorld {
             }
         }
         (pairs > 0).then(|| Separation { min_m, mean_m: sum / pairs as f64, min_segment_m })
-    }
-
-    fn arrived(&self, dead: &[bool]) -> bool {
-        let mut alive = (0..self.n()).filter(|&i| !dead[i]).peekable();
-        alive.peek().is_some()
-            && alive.all(|i| {
-                let g = self.goal(i);
-                (self.states[i].x - g[0]).hypot(self.states[i].y - g[1]) <= self.arrive_tolerance
-            })
     }
 }
 
@@ -356,24 +256,23 @@ mod tests {
         }
     }
 
-    fn two_uavs(mission: UavMission) -> UavWorld {
-        let mission_kind = match mission {
-            UavMission::Formation => decswarm_mission::scenario::Mission::Formation,
-            UavMission::Tracking => decswarm_mission::scenario::Mission::Tracking,
-        };
-        let mut sc = Scenario { mission: mission_kind, ..Scenario::default() };
-        sc.uav.noise = ProcessNoise { speed: 0.0, heading: 0.0, x: 0.0, y: 0.0 };
-        sc.formation.arrive_tolerance = 1.0;
+    /// Two UAVs without noise, of a formation (arrival within 1 m) or tracking scenario.
+    fn two_uavs(mission: &str) -> UavWorld {
+        let text = format!(
+            "mission = \"{mission}\"\n[uav]\ncount = 2\nnoise = {{ speed = 0.0, heading = 0.0, x = 0.0, y = 0.0 }}\n{}",
+            if mission == "formation" { "[formation]\narrive_tolerance = 1.0\n" } else { "" }
+        );
+        let sc = decswarm_mission::scenario::Scenario::from_toml_str(&text).unwrap();
         let starts = vec![
             UavState { x: 0.0, y: 0.0, v: 10.0, heading: 0.0 },
             UavState { x: 0.0, y: 30.0, v: 0.0, heading: 0.0 },
         ];
-        UavWorld::new(&sc, mission, starts, vec![[100.0, 0.0], [0.0, 30.0]], vec![0, 0])
+        UavWorld::new(&sc.flight().unwrap(), starts, vec![[100.0, 0.0], [0.0, 30.0]], vec![0, 0])
     }
 
     #[test]
     fn a_formation_tick_flies_the_controls_holds_a_miss_and_scores() {
-        let mut w = two_uavs(UavMission::Formation);
+        let mut w = two_uavs("formation");
         let navs = w.navs(0, &[false, false]);
         assert_eq!(navs.len(), 2);
         assert!(navs[0].1.meas.is_empty(), "no targets in a formation");
@@ -381,7 +280,7 @@ mod tests {
         let got = HashMap::from([(0, control(0, 99.0))]);
         let s = w.step(&got, None, &[false, false]);
         assert_eq!((s.misses, s.solve_us.clone()), (1, vec![10.0]));
-        let MissionTick::Formation { uavs, separation, arrived, .. } = s.mission else { panic!("formation") };
+        let MissionTick::Uavs(UavTick { uavs, separation, arrived, .. }) = s.mission else { panic!("UAVs") };
         assert_eq!(uavs[0].control[0], w.kin.f_max, "clamped");
         assert_eq!(uavs[0].neighbours, vec![1]);
         assert!(uavs[1].neighbours.is_empty(), "a held control has no neighbours");
@@ -392,7 +291,7 @@ mod tests {
         // with uav 0 dead and uav 1 on its goal, the formation has arrived
         let s = w.step(&HashMap::new(), None, &[true, false]);
         assert!(s.arrived);
-        assert!(matches!(s.mission, MissionTick::Formation { separation: None, .. }), "one UAV: no pairs");
+        assert!(matches!(s.mission, MissionTick::Uavs(UavTick { separation: None, .. })), "one UAV: no pairs");
     }
 
     #[test]
@@ -410,20 +309,23 @@ mod tests {
 
     #[test]
     fn a_tracking_tick_measures_scores_and_moves_the_targets() {
-        let mut w = two_uavs(UavMission::Tracking);
+        let mut w = two_uavs("tracking");
         let navs = w.navs(0, &[false, true]);
         assert_eq!(navs.len(), 1, "the dead UAV gets nothing");
         let m = navs[0].1.meas.first().expect("a measurement");
         assert_eq!(m.r[1], m.r[2], "R is symmetric");
-        let before = w.targets.as_ref().unwrap().x[0].clone();
         let s = w.step(&HashMap::from([(0, control(0, 0.0))]), None, &[false, true]);
-        let MissionTick::Tracking { targets, tracking_err_m, tracks, .. } = s.mission else { panic!("tracking") };
+        let MissionTick::Uavs(UavTick { targets, tracking_err_m, tracks, .. }) = s.mission else { panic!("UAVs") };
+        // The default target starts at (20, 20) and flies at 5 m/s along 45°.
+        let a = 45f64.to_radians();
+        let before = [20.0, 20.0, 5.0 * a.cos(), 5.0 * a.sin(), 0.0, 0.0];
         assert_eq!(targets[0].pos, [before[0], before[1]], "the rows hold the tick's start");
         assert!((tracking_err_m.unwrap() - before[0].hypot(before[1])).abs() < 1e-9);
         assert_eq!((tracks.len(), tracks[0].tracker), (1, AgentId::uav(0)));
         assert_eq!(tracks[0].truth, before.as_slice(), "scored against the tick's start");
         assert!(!s.arrived, "tracking never arrives");
-        let after = &w.targets.as_ref().unwrap().x[0];
-        assert!((after[0] - before[0] - 0.5 * before[2]).abs() < 1e-9, "constant velocity");
+        let s = w.step(&HashMap::from([(0, control(0, 0.0))]), None, &[false, true]);
+        let MissionTick::Uavs(UavTick { targets, .. }) = s.mission else { panic!("UAVs") };
+        assert!((targets[0].pos[0] - before[0] - 0.5 * before[2]).abs() < 1e-9, "constant velocity");
     }
 }

@@ -74,6 +74,12 @@ impl SensorNoise {
     }
 }
 
+/// One draw of N(0, R) for a 2×2 covariance.
+pub fn sample_gauss2(rng: &mut rand_chacha::ChaCha8Rng, r: &nalgebra::Matrix2<f64>) -> nalgebra::Vector2<f64> {
+    let l = r.cholesky().map(|c| c.l()).unwrap_or_else(nalgebra::Matrix2::zeros);
+    l * nalgebra::Vector2::new(crate::kinematics::gauss(rng, 1.0), crate::kinematics::gauss(rng, 1.0))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

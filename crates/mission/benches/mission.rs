@@ -11,7 +11,8 @@ fn bench_scope(c: &mut Criterion) {
     use decswarm_mission::scope::Scope;
     use rand::{Rng, SeedableRng};
     use std::f64::consts::PI;
-    let scope = Scope::of(&Scenario::default()).expect("the default scenario is scoped");
+    let sc = Scenario::default();
+    let scope = Scope::of(&sc.flight().expect("a formation flies UAVs")).expect("the default scenario is scoped");
     for n in [100usize, 300] {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(15);
         let side = 30.0 * (n as f64).sqrt();

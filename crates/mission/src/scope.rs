@@ -58,7 +58,8 @@
 //! (the same in every repetition), and `ErrorReport::late` counts it. A UAV that waited out
 //! its neighbour wait on one whose subscription never delivered counts it there too.
 
-use crate::scenario::{Clock, ControlMode, Neighbourhood, Scenario, StateScope};
+use crate::scenario::{Clock, ControlMode, Neighbourhood, StateScope};
+use crate::uav::Flight;
 use decswarm_core::kinematics::{ProcessNoise, UavParams, UavState};
 use decswarm_core::nbo::NboWeights;
 
@@ -106,18 +107,18 @@ impl Scope {
     /// The scope of a run, or None when its UAVs exchange states all to all (`[net]
     /// state_scope = "all"`) or none (centralized: the centre hears every UAV, and the UAVs
     /// take its plan).
-    pub fn of(sc: &Scenario) -> Option<Scope> {
-        if sc.net.state_scope == StateScope::All || sc.control == ControlMode::Centralized {
+    pub fn of(sc: &Flight) -> Option<Scope> {
+        if sc.net().state_scope == StateScope::All || sc.control == ControlMode::Centralized {
             return None;
         }
         let kin = sc.kinematics();
-        let w = sc.nbo.weights();
-        let n: &ProcessNoise = &sc.uav.noise;
+        let w = sc.nbo().weights();
+        let n: &ProcessNoise = &sc.uav().noise;
         let lead = lead(sc.clock);
         Some(Scope {
             reach: reach(&kin, &w),
             slack: w.d_coll + w.smoothing,
-            neighbourhood: sc.nbo.neighbourhood_radius,
+            neighbourhood: sc.nbo().neighbourhood_radius,
             safety: sc.safety_filter().map_or(0.0, |f| f.interaction_radius()),
             kin,
             lead,
@@ -344,9 +345,19 @@ pub fn reach(kin: &UavParams, w: &NboWeights) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::scenario::Scenario;
     use decswarm_core::kinematics::{step, Control};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
+
+    /// A formation scenario from its TOML text.
+    fn sc(text: &str) -> Scenario {
+        Scenario::from_toml_str(text).unwrap()
+    }
+
+    fn scope(sc: &Scenario) -> Option<Scope> {
+        Scope::of(&sc.flight().unwrap())
+    }
 
     fn at(x: f64, y: f64, v: f64) -> Option<UavState> {
         Some(UavState { x, y, v, heading: 0.0 })
@@ -354,20 +365,17 @@ mod tests {
 
     #[test]
     fn the_default_reach_is_151_m() {
-        let s = Scope::of(&Scenario::default()).unwrap();
+        let s = scope(&Scenario::default()).unwrap();
         assert!((s.reach - 151.0).abs() < 1e-9, "{}", s.reach);
         assert_eq!(s.lead, 1, "lockstep");
         assert!((s.noise2 - 6.0 * 0.05f64.hypot(0.05)).abs() < 1e-12);
         assert_eq!(s.ahead(20.0), s.noise2, "one tick: the next position is known but for the noise");
         assert_eq!(s.ahead(0.0), s.noise2);
-        let rt = Scenario { clock: Clock::Realtime, ..Default::default() };
-        let s = Scope::of(&rt).unwrap();
+        let s = scope(&sc("clock = \"realtime\"\n")).unwrap();
         assert_eq!(s.lead, 2);
         assert!((s.ahead(20.0) - 10.0 - s.noise2).abs() < 1e-9, "the second tick at full speed");
         assert!((s.ahead(0.0) - 1.4 - s.noise2).abs() < 1e-9, "from rest: 2.5 + 0.3 m/s for the second tick");
-        let mut all = Scenario::default();
-        all.net.state_scope = StateScope::All;
-        assert_eq!(Scope::of(&all), None);
+        assert_eq!(scope(&sc("[net]\nstate_scope = \"all\"\n")), None);
     }
 
     /// Each neighbourhood, in both clocks (lead 1 and 2), with and without the safety
@@ -377,10 +385,16 @@ mod tests {
         for neighbourhood in [Neighbourhood::Nearest, Neighbourhood::Radius(60.0), Neighbourhood::All] {
             for clock in [Clock::Lockstep, Clock::Realtime] {
                 for safety in [0.0, 5.0] {
-                    let mut sc = Scenario { clock, ..Default::default() };
-                    sc.nbo.neighbourhood_radius = neighbourhood;
-                    sc.safety.min_separation = safety;
-                    let s = Scope::of(&sc).unwrap();
+                    let radius = match neighbourhood {
+                        Neighbourhood::Nearest => "\"nearest\"".to_string(),
+                        Neighbourhood::Radius(r) => format!("{r:?}"),
+                        Neighbourhood::All => "\"inf\"".to_string(),
+                    };
+                    let clock_name = format!("{clock:?}").to_lowercase();
+                    let sc = sc(&format!(
+                        "clock = \"{clock_name}\"\n[nbo]\nneighbourhood_radius = {radius}\n[safety]\nmin_separation = {safety:?}\n"
+                    ));
+                    let s = scope(&sc).unwrap();
                     out.push((format!("{neighbourhood:?}, {clock:?}, safety {safety}"), sc, s));
                 }
             }
@@ -397,9 +411,10 @@ mod tests {
     fn a_uav_in_use_within_the_lead_is_watched_now() {
         let mut rng = ChaCha8Rng::seed_from_u64(15);
         for (kind, sc, s) in every_kind() {
-            let kin = sc.kinematics();
-            let cut = 6.0 * sc.uav.noise.x.hypot(sc.uav.noise.y);
-            let dv_noise = 6.0 * sc.uav.noise.speed;
+            let f = sc.flight().unwrap();
+            let (kin, noise) = (f.kinematics(), f.uav().noise);
+            let cut = 6.0 * noise.x.hypot(noise.y);
+            let dv_noise = 6.0 * noise.speed;
             let fly = |rng: &mut ChaCha8Rng, st: &[Option<UavState>]| -> Vec<Option<UavState>> {
                 st.iter()
                     .map(|p| {
@@ -465,7 +480,7 @@ mod tests {
 
     #[test]
     fn the_nearest_is_always_near_within_the_reach_and_a_dead_uav_in_no_list() {
-        let s = Scope::of(&Scenario::default()).unwrap();
+        let s = scope(&Scenario::default()).unwrap();
         let st = vec![at(0.0, 0.0, 0.0), at(100.0, 0.0, 0.0), None, at(400.0, 0.0, 0.0), at(105.0, 0.0, 0.0)];
         let l = s.lists(0, &st, &|_, _, _| true);
         assert_eq!(l[0].near, vec![1, 4], "the nearest at 100 m, and 4 at 105 m within 11 m of it");
@@ -481,8 +496,7 @@ mod tests {
     #[test]
     fn the_use_radius_follows_the_nearest_one_heard() {
         for clock in [Clock::Lockstep, Clock::Realtime] {
-            let sc = Scenario { clock, ..Default::default() };
-            let s = Scope::of(&sc).unwrap();
+            let s = scope(&sc(&format!("clock = \"{}\"\n", format!("{clock:?}").to_lowercase()))).unwrap();
             let st = vec![at(0.0, 0.0, 0.0), at(20.0, 0.0, 0.0), at(70.0, 0.0, 0.0), at(140.0, 0.0, 0.0)];
             // 0 stops hearing 1 from tick `lead` on.
             let lead = s.lead;

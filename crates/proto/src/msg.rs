@@ -183,37 +183,41 @@ pub struct Separation {
     pub min_segment_m: f64,
 }
 
-/// A tick's rows and truth-based figures, one variant per mission.
+/// A tick's figures, by who the agents are: UAVs (every UAV mission; what a mission does
+/// not score stays empty) or sensors.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum MissionTick {
-    Formation {
-        uavs: Vec<UavRow>,
-        separation: Option<Separation>,
-        /// Every live UAV is within `arrive_tolerance` of its goal.
-        arrived: bool,
-        /// The UAVs whose control the safety layer overrode this tick.
-        overridden: Vec<u32>,
-    },
-    Tracking {
-        uavs: Vec<UavRow>,
-        targets: Vec<TargetRow>,
-        separation: Option<Separation>,
-        /// Mean over the (tracker, target) pairs scored this tick of ‖x̂ − x‖ (position).
-        tracking_err_m: Option<f64>,
-        /// Every filter's tick, with the target's true state.
-        tracks: Vec<TrackRow>,
-        /// The UAVs whose control the safety layer overrode this tick.
-        overridden: Vec<u32>,
-    },
-    Fusion {
-        /// The target's true state, the same for every sensor.
-        truth: Vec<f64>,
-        sensors: Vec<SensorRow>,
-        /// Means over the sensors scored this tick: ‖x̂ − x‖², its position part, and NEES.
-        sq_err: Option<f64>,
-        pos_sq_err: Option<f64>,
-        nees: Option<f64>,
-    },
+    Uavs(UavTick),
+    Sensors(SensorTick),
+}
+
+/// A UAV mission's tick.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct UavTick {
+    pub uavs: Vec<UavRow>,
+    pub separation: Option<Separation>,
+    /// The UAVs whose control the safety layer overrode this tick.
+    pub overridden: Vec<u32>,
+    /// Every live UAV is within the arrival tolerance of its goal (a mission with goals).
+    pub arrived: bool,
+    /// The targets' truth (a mission with targets).
+    pub targets: Vec<TargetRow>,
+    /// Mean over the (tracker, target) pairs scored this tick of ‖x̂ − x‖ (position).
+    pub tracking_err_m: Option<f64>,
+    /// Every filter's tick, with the target's true state.
+    pub tracks: Vec<TrackRow>,
+}
+
+/// The sensors' tick (fusion).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SensorTick {
+    /// The target's true state, the same for every sensor.
+    pub truth: Vec<f64>,
+    pub sensors: Vec<SensorRow>,
+    /// Means over the sensors scored this tick: ‖x̂ − x‖², its position part, and NEES.
+    pub sq_err: Option<f64>,
+    pub pos_sq_err: Option<f64>,
+    pub nees: Option<f64>,
 }
 
 impl MissionTick {
@@ -222,13 +226,10 @@ impl MissionTick {
     /// fails this is dropped, so no row can index out of range.
     pub fn valid(&self) -> bool {
         match self {
-            MissionTick::Formation { .. } => true,
-            MissionTick::Tracking { tracks, .. } => {
-                tracks.iter().all(|t| t.truth.len() >= 2 && t.record.valid(t.truth.len()))
-            }
-            MissionTick::Fusion { truth, sensors, .. } => {
-                let d = truth.len();
-                d >= 2 && sensors.iter().all(|s| s.x_hat.len() == d && s.p.len() == d * d)
+            MissionTick::Uavs(u) => u.tracks.iter().all(|t| t.truth.len() >= 2 && t.record.valid(t.truth.len())),
+            MissionTick::Sensors(s) => {
+                let d = s.truth.len();
+                d >= 2 && s.sensors.iter().all(|r| r.x_hat.len() == d && r.p.len() == d * d)
             }
         }
     }

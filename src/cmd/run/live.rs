@@ -11,7 +11,7 @@ use std::sync::Arc;
 
 use anyhow::{Context as _, Result};
 use decswarm_mission::scenario::Scenario;
-use decswarm_proto::{Event, MissionTick};
+use decswarm_proto::{Event, MissionTick, SensorTick};
 use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer, WebSocketServerHandle};
 use serde_json::{json, Value};
 
@@ -52,7 +52,7 @@ impl Live {
             ctx,
             channels: HashMap::new(),
             dt: sc.dt,
-            sensors: sc.fusion.positions.clone(),
+            sensors: sc.sensor_positions(),
             edges: edges.iter().map(|&(a, b)| (a as usize, b as usize)).collect(),
             trails: BTreeMap::new(),
             metrics_header: Arc::new(metrics_header.split(',').map(str::to_string).collect()),
@@ -101,9 +101,8 @@ impl Live {
         let mut estimates: BTreeMap<u64, Vec<(u64, [f64; 2])>> = BTreeMap::new();
         let mut truth_at = None;
         let rows = match r.mission {
-            MissionTick::Formation { uavs, .. } => (&uavs[..], &[][..]),
-            MissionTick::Tracking { uavs, targets, .. } => (&uavs[..], &targets[..]),
-            MissionTick::Fusion { truth, sensors, .. } => {
+            MissionTick::Uavs(u) => (&u.uavs[..], &u.targets[..]),
+            MissionTick::Sensors(SensorTick { truth, sensors, .. }) => {
                 for s in sensors {
                     let make = || sensor_msg(k, &json!(s.x_hat), &json!(s.p), &json!(s.z), &json!(truth));
                     self.log(&format!("/sensor/{}/estimate", s.id), ns, make);

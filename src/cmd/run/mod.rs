@@ -31,7 +31,7 @@ use std::time::{Duration, Instant};
 
 use decswarm_core::fault::Fault;
 use decswarm_core::ids::{AgentId, EndReason, Role};
-use decswarm_mission::scenario::Scenario;
+use decswarm_mission::scenario::{Agents, Scenario};
 use decswarm_mission::Death;
 use decswarm_net::zenoh::{
     handlers::{FifoChannel, FifoChannelHandler},
@@ -65,16 +65,14 @@ mod tests {
 
     #[test]
     fn local_uavs_go_in_blocks_of_consecutive_ids_and_a_remote_one_alone() {
-        let mut sc = Scenario::default();
-        sc.uav.count = 8;
-        sc.net.uavs_per_process = 3;
+        let sc = Scenario::from_toml_str("[uav]\ncount = 8\n[net]\nuavs_per_process = 3\n").unwrap();
         let names = |remote: &BTreeSet<AgentId>| -> Vec<String> {
             process_units(&sc, remote).iter().map(|u| decswarm_net::access::User::of_process(u).name()).collect()
         };
         assert_eq!(names(&BTreeSet::new()), ["world-0", "uavs-0-2", "uavs-3-5", "uavs-6-7"]);
         let remote: BTreeSet<AgentId> = [AgentId::uav(1), AgentId::uav(5)].into();
         assert_eq!(names(&remote), ["world-0", "uav-0", "uav-1", "uavs-2-4", "uav-5", "uavs-6-7"]);
-        sc.net.uavs_per_process = 1;
+        let sc = Scenario::from_toml_str("[uav]\ncount = 8\n").unwrap();
         assert_eq!(process_units(&sc, &BTreeSet::new()).len(), 9);
     }
 }

@@ -67,7 +67,10 @@ async fn run_swarm(p: &Plan) -> anyhow::Result<()> {
         alive: &alive,
         children,
         out,
-        st: Stats::centred(p.sc.fusion.center),
+        st: Stats::centred(match p.sc.agents_kind() {
+            Agents::Sensors(f) => f.fusion.center,
+            Agents::Uavs(_) => [0.0, 0.0],
+        }),
         run_started: Instant::now(),
         deaths: vec![],
         own_errors: ErrorReport::default(),

@@ -9,9 +9,9 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use decswarm_core::ids::AgentId;
-use decswarm_mission::scenario::{Mission, Scenario};
+use decswarm_mission::scenario::{Agents, Scenario};
 use decswarm_mission::Death;
-use decswarm_proto::{Event, MissionTick, SensorRow, TargetRow, TrackRow, UavRow};
+use decswarm_proto::{Event, MissionTick, SensorTick, TargetRow, TrackRow, UavRow};
 use serde_json::json;
 
 use super::summary::Stats;
@@ -53,19 +53,18 @@ impl Outputs {
     pub fn create(out: &Path, sc: &Scenario, edges: &[(u32, u32)]) -> std::io::Result<Outputs> {
         std::fs::write(out.join("scenario.toml"), sc.to_toml())?;
         let mut ticks = BufWriter::new(File::create(out.join("ticks.csv"))?);
-        let fusion = match sc.mission {
-            Mission::Formation => {
+        let fusion = match sc.agents_kind() {
+            Agents::Uavs(m) => {
                 writeln!(ticks, "{UAV_HEADER}")?;
-                None
+                match m.tracking() {
+                    Some(_) => Some(BufWriter::new(File::create(out.join("tracking.jsonl"))?)),
+                    None => None,
+                }
             }
-            Mission::Tracking => {
-                writeln!(ticks, "{UAV_HEADER}")?;
-                Some(BufWriter::new(File::create(out.join("tracking.jsonl"))?))
-            }
-            Mission::Fusion => {
+            Agents::Sensors(f) => {
                 writeln!(ticks, "{SENSOR_HEADER}")?;
                 let edges: Vec<[u32; 2]> = edges.iter().map(|&(a, b)| [a, b]).collect();
-                std::fs::write(out.join("graph.json"), json!({"n": sc.fusion.sensors, "edges": edges}).to_string())?;
+                std::fs::write(out.join("graph.json"), json!({"n": f.fusion.sensors, "edges": edges}).to_string())?;
                 Some(BufWriter::new(File::create(out.join("fusion.jsonl"))?))
             }
         };
@@ -110,8 +109,8 @@ impl Outputs {
             self.event(&Event::DeadlineMiss { tick: r.tick, count: r.deadline_misses })?;
         }
         let overridden = match r.mission {
-            MissionTick::Formation { overridden, .. } | MissionTick::Tracking { overridden, .. } => &overridden[..],
-            MissionTick::Fusion { .. } => &[],
+            MissionTick::Uavs(u) => &u.overridden[..],
+            MissionTick::Sensors(_) => &[],
         };
         if !overridden.is_empty() {
             let uavs = overridden.iter().map(|&i| AgentId::uav(i as usize)).collect();
@@ -123,13 +122,12 @@ impl Outputs {
     fn rows(&mut self, r: &TickReport) -> std::io::Result<()> {
         let (k, row_t) = (r.tick, r.tick as f64 * self.dt);
         match r.mission {
-            MissionTick::Formation { uavs, .. } => self.uav_rows(k, row_t, uavs)?,
-            MissionTick::Tracking { uavs, targets, tracks, .. } => {
-                self.uav_rows(k, row_t, uavs)?;
-                self.target_rows(k, row_t, targets)?;
-                self.track_lines(k, tracks)?;
+            MissionTick::Uavs(u) => {
+                self.uav_rows(k, row_t, &u.uavs)?;
+                self.target_rows(k, row_t, &u.targets)?;
+                self.track_lines(k, &u.tracks)?;
             }
-            MissionTick::Fusion { truth, sensors, .. } => self.sensor_rows(k, row_t, truth, sensors)?,
+            MissionTick::Sensors(s) => self.sensor_rows(k, row_t, s)?,
         }
         self.ticks.flush()?;
         if let Some(f) = self.fusion.as_mut() {
@@ -172,9 +170,10 @@ impl Outputs {
     }
 
     /// Fusion rows; `MissionTick::valid` made sure every estimate has the truth's dimension.
-    fn sensor_rows(&mut self, k: u64, t: f64, truth: &[f64], sensors: &[SensorRow]) -> std::io::Result<()> {
+    fn sensor_rows(&mut self, k: u64, t: f64, tick: &SensorTick) -> std::io::Result<()> {
+        let truth = &tick.truth;
         let dim = truth.len();
-        for s in sensors {
+        for s in &tick.sensors {
             let id = AgentId::sensor(s.id as usize);
             let (tx, ty, ex, ey) = (truth[0], truth[1], s.x_hat[0], s.x_hat[1]);
             let (pxx, pyy) = (s.p[0], s.p[dim + 1]);
@@ -192,14 +191,11 @@ impl Outputs {
     fn metrics_row(&mut self, r: &TickReport) -> std::io::Result<()> {
         let cell = |v: Option<f64>| v.filter(|x| x.is_finite()).map(|x| format!("{x:.6}")).unwrap_or_default();
         let (live, sep, track, fusion, safety) = match r.mission {
-            MissionTick::Formation { uavs, separation, overridden, .. } => {
-                (uavs.len().to_string(), *separation, None, None, overridden.len().to_string())
+            MissionTick::Uavs(u) => {
+                (u.uavs.len().to_string(), u.separation, u.tracking_err_m, None, u.overridden.len().to_string())
             }
-            MissionTick::Tracking { uavs, separation, tracking_err_m, overridden, .. } => {
-                (uavs.len().to_string(), *separation, *tracking_err_m, None, overridden.len().to_string())
-            }
-            MissionTick::Fusion { sq_err, pos_sq_err, nees, .. } => {
-                (String::new(), None, None, Some((*sq_err, *pos_sq_err, *nees)), String::new())
+            MissionTick::Sensors(s) => {
+                (String::new(), None, None, Some((s.sq_err, s.pos_sq_err, s.nees)), String::new())
             }
         };
         let (fsq, fpos, nees) = fusion.unwrap_or((None, None, None));

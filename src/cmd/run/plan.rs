@@ -100,16 +100,11 @@ pub fn run(args: Args) -> Result<(), CmdError> {
         observes: setup.observes.clone(),
         edges: setup.graph.edges().iter().map(|&(a, b)| (a as u32, b as u32)).collect(),
     };
-    let t_f_bound = sc.mission.has_goals().then(|| {
-        let k = &sc.uav.kinematics;
+    let t_f_bound = sc.flight().and_then(|f| {
+        let arrival = f.mission.arrival()?;
+        let k = &f.uav().kinematics;
         let starts: Vec<([f64; 2], f64)> = setup.uav_starts.iter().map(|u| (u.pos(), u.v)).collect();
-        decswarm_core::formation::t_f_lower_bound(
-            &starts,
-            &setup.goals,
-            sc.formation.arrive_tolerance,
-            k.v_max,
-            k.f_max,
-        )
+        Some(decswarm_core::formation::t_f_lower_bound(&starts, &setup.goals, arrival.tolerance, k.v_max, k.f_max))
     });
     super::super::role(orchestrate(Plan { args, sc, reply, run_id, out, remote, join_timeout, t_f_bound, foxglove }))
 }
@@ -132,7 +127,7 @@ pub(super) fn processes(sc: &Scenario) -> Vec<AgentId> {
 /// UAVs go `net.uavs_per_process` consecutive ids to a process (a UAV that joins from
 /// another host is a process of its own, and ends the block before it).
 pub(super) fn process_units(sc: &Scenario, remote: &BTreeSet<AgentId>) -> Vec<Vec<AgentId>> {
-    let k = sc.net.uavs_per_process.max(1);
+    let k = sc.flight().map_or(1, |f| f.net().uavs_per_process.max(1));
     let mut units: Vec<Vec<AgentId>> = vec![];
     for a in processes(sc) {
         let joins_last = a.role == Role::Uav

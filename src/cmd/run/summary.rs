@@ -84,24 +84,20 @@ impl Stats {
         self.cpu_us.extend_from_slice(r.cpu_us);
         self.misses += r.deadline_misses as u64;
         let sep = match r.mission {
-            MissionTick::Formation { separation, arrived, overridden, .. } => {
-                self.interventions += overridden.len() as u64;
-                if *arrived && self.t_f.is_none() {
+            MissionTick::Uavs(u) => {
+                self.interventions += u.overridden.len() as u64;
+                if u.arrived && self.t_f.is_none() {
                     self.t_f = Some(r.t);
                 }
-                *separation
+                self.track.extend(u.tracking_err_m);
+                u.separation
             }
-            MissionTick::Tracking { separation, tracking_err_m, overridden, .. } => {
-                self.interventions += overridden.len() as u64;
-                self.track.extend(*tracking_err_m);
-                *separation
-            }
-            MissionTick::Fusion { truth, sq_err, pos_sq_err, nees, .. } => {
-                let r = (truth[0] - self.center[0]).hypot(truth[1] - self.center[1]);
+            MissionTick::Sensors(s) => {
+                let r = (s.truth[0] - self.center[0]).hypot(s.truth[1] - self.center[1]);
                 self.target_range = Some(self.target_range.map_or(r, |m| m.max(r)));
-                self.fusion_sq.extend(*sq_err);
-                self.fusion_pos.extend(*pos_sq_err);
-                self.nees.extend(*nees);
+                self.fusion_sq.extend(s.sq_err);
+                self.fusion_pos.extend(s.pos_sq_err);
+                self.nees.extend(s.nees);
                 None
             }
         };
@@ -149,7 +145,7 @@ pub fn summary(sc: &Scenario, st: &Stats, e: Ending) -> Summary {
         name: sc.name.clone(),
         run_id: e.run_id,
         endpoint: e.endpoint,
-        mission: sc.mission,
+        mission: sc.kind(),
         control: sc.control,
         clock: sc.clock,
         seed: sc.seed,

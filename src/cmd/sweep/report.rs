@@ -234,9 +234,12 @@ fn per_point(md: &mut String, s: &Sweep, p: &PlotSpec, out: &Out) -> anyhow::Res
             job.values.join("-").chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '-' }).collect();
         let title = format!("{}: {label}", p.title);
         let sc = Scenario::from_toml_str(&job.scenario).map_err(anyhow::Error::msg)?;
+        let f = sc
+            .flight()
+            .ok_or_else(|| anyhow::anyhow!("{}: a {} run has no UAVs", job.dir.display(), sc.kind().name()))?;
         let chart = match p.kind {
-            PlotKind::Trajectories => figures::trajectories(&job.dir, &title, sc.mission.has_goals())?,
-            PlotKind::Pairwise => figures::pairwise(&job.dir, &title, p.hline.unwrap_or(sc.nbo.d_coll))?,
+            PlotKind::Trajectories => figures::trajectories(&job.dir, &title, f.mission.arrival().is_some())?,
+            PlotKind::Pairwise => figures::pairwise(&job.dir, &title, p.hline.unwrap_or(f.nbo().d_coll))?,
             PlotKind::Xy | PlotKind::Series | PlotKind::Graphs => {
                 unreachable!("one figure per point only for trajectories and pairwise")
             }

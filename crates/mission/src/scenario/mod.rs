@@ -1,10 +1,12 @@
-//! The scenario file (TOML): its schema and defaults (DESIGN.md's thesis settings) here;
-//! reading it, with errors that name the line and the dotted key, in `parse`; the range of
-//! every value in `validate`; the deterministic set-up every process derives from it (start
-//! states, goals, assignment, sensor graph) in `setup`; and `--set`'s edits in `edit`.
+//! The scenario file (TOML): its common keys and defaults (DESIGN.md's thesis settings)
+//! here, the mission's own sections in the mission's module; reading it, with errors that
+//! name the line and the dotted key, in `parse`; the range of every value in `validate`;
+//! the deterministic set-up every process derives from it (start states, goals,
+//! assignment, sensor graph) in `setup`; and `--set`'s edits in `edit`.
 //!
-//! Unknown keys are errors, and so is a section of another mission. Parsing is a pure
-//! function of the text, so the orchestrator and every child agree.
+//! A [`Scenario`] holds its own mission's sections only ([`MissionScenario`]). Unknown keys
+//! are errors, and so is a section of another mission. Parsing is a pure function of the
+//! text, so the orchestrator and every child agree.
 
 mod edit;
 mod parse;
@@ -14,89 +16,18 @@ mod validate;
 pub use edit::{apply_sets, set_key};
 pub use setup::Setup;
 
-use serde::{Deserialize, Serialize};
+pub use crate::formation::FormationSection;
+pub use crate::fusion::{FusionSection, GraphKind, GraphSection};
+pub use crate::tracking::{TrackFusion, TrackMeasure, TrackingSection};
+pub use crate::uav::{Flight, NboSection, Neighbourhood, NetSection, StartBox, StateScope, UavSection, UavSections};
+pub use crate::{Agents, Mission, MissionScenario};
 
 use decswarm_core::error::FieldError;
-use decswarm_core::fault::{Fault, ScheduledFault};
-use decswarm_core::formation::{Assignment, Shape, ShapeKind};
+use decswarm_core::fault::ScheduledFault;
 use decswarm_core::fusion::FusionRule;
 use decswarm_core::ids::AgentId;
-use decswarm_core::kinematics::{ProcessNoise, UavParams};
-use decswarm_core::nbo::NboWeights;
-use decswarm_core::safety::SafetySection;
-use decswarm_core::sensor::SensorNoise;
-use decswarm_core::target::TargetKind;
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Mission {
-    Formation,
-    Tracking,
-    Fusion,
-}
-
-impl Mission {
-    pub const ALL: [Mission; 3] = [Mission::Formation, Mission::Tracking, Mission::Fusion];
-
-    /// The name `mission = "…"` gives it.
-    pub fn name(self) -> &'static str {
-        match self {
-            Mission::Formation => "formation",
-            Mission::Tracking => "tracking",
-            Mission::Fusion => "fusion",
-        }
-    }
-
-    /// The mission as the code that only UAVs run takes it; None for a mission without
-    /// UAVs (fusion), so that code never has to rule one out at run time.
-    pub fn uav(self) -> Option<UavMission> {
-        match self {
-            Mission::Formation => Some(UavMission::Formation),
-            Mission::Tracking => Some(UavMission::Tracking),
-            Mission::Fusion => None,
-        }
-    }
-
-    /// Whether its UAVs fly to goals of their own (a formation's slots, T_f).
-    pub fn has_goals(self) -> bool {
-        self.uav().is_some_and(UavMission::has_goals)
-    }
-
-    /// The scenario sections that belong to this mission; any other mission's section in
-    /// its file is an error.
-    pub fn sections(self) -> &'static [&'static str] {
-        match self {
-            Mission::Formation => &["uav", "formation", "nbo", "safety", "net"],
-            Mission::Tracking => &["uav", "tracking", "nbo", "safety", "net"],
-            Mission::Fusion => &["fusion"],
-        }
-    }
-}
-
-/// A mission whose agents are UAVs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum UavMission {
-    Formation,
-    Tracking,
-}
-
-impl UavMission {
-    /// Whether each UAV flies to a goal of its own.
-    pub fn has_goals(self) -> bool {
-        match self {
-            UavMission::Formation => true,
-            UavMission::Tracking => false,
-        }
-    }
-
-    /// Whether the UAVs track targets.
-    pub fn tracks(self) -> bool {
-        match self {
-            UavMission::Formation => false,
-            UavMission::Tracking => true,
-        }
-    }
-}
+use decswarm_proto::ConfigReply;
+use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -112,310 +43,10 @@ pub enum Clock {
     Realtime,
 }
 
-/// `neighbourhood_radius`: "nearest" (the thesis), a radius in metres, or "inf".
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Neighbourhood {
-    Nearest,
-    Radius(f64),
-    All,
-}
-
-impl Serialize for Neighbourhood {
-    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        match self {
-            Neighbourhood::Nearest => s.serialize_str("nearest"),
-            Neighbourhood::All => s.serialize_str("inf"),
-            Neighbourhood::Radius(r) => s.serialize_f64(*r),
-        }
-    }
-}
-
-impl<'de> Deserialize<'de> for Neighbourhood {
-    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        #[derive(Deserialize)]
-        #[serde(untagged)]
-        enum Raw {
-            S(String),
-            F(f64),
-            I(i64),
-        }
-        match Raw::deserialize(d)? {
-            Raw::S(s) if s == "nearest" => Ok(Neighbourhood::Nearest),
-            Raw::S(s) if s == "inf" => Ok(Neighbourhood::All),
-            Raw::S(s) => {
-                Err(serde::de::Error::custom(format!("expected \"nearest\", \"inf\" or metres, found \"{s}\"")))
-            }
-            Raw::F(f) => Ok(Neighbourhood::Radius(f)),
-            Raw::I(i) => Ok(Neighbourhood::Radius(i as f64)),
-        }
-    }
-}
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct StartBox {
-    pub center: [f64; 2],
-    pub size: [f64; 2],
-    pub min_separation: f64,
-    /// Initial speed (m/s) and heading (rad) of every UAV.
-    pub speed: f64,
-    pub heading: f64,
-}
-
-impl Default for StartBox {
-    fn default() -> Self {
-        StartBox { center: [0.0, 0.0], size: [100.0, 100.0], min_separation: 15.0, speed: 5.0, heading: 0.785 }
-    }
-}
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct UavSection {
-    pub count: usize,
-    pub start: StartBox,
-    pub kinematics: UavParams,
-    pub noise: ProcessNoise,
-}
-
-impl Default for UavSection {
-    fn default() -> Self {
-        UavSection {
-            count: 9,
-            start: StartBox::default(),
-            kinematics: UavParams::default(),
-            noise: ProcessNoise::default(),
-        }
-    }
-}
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct FormationSection {
-    pub shape: ShapeKind,
-    pub center: [f64; 2],
-    pub radius: f64,
-    /// [w, h] for rectangle and square; a square uses w for both.
-    pub size: [f64; 2],
-    pub assignment: Assignment,
-    pub arrive_tolerance: f64,
-    /// End the run once every live UAV has arrived.
-    pub stop_on_arrival: bool,
-}
-
-impl Default for FormationSection {
-    fn default() -> Self {
-        FormationSection {
-            shape: ShapeKind::Circle,
-            center: [300.0, 300.0],
-            radius: 50.0,
-            size: [160.0, 80.0],
-            assignment: Assignment::Random,
-            arrive_tolerance: 2.0,
-            stop_on_arrival: true,
-        }
-    }
-}
-
-impl FormationSection {
-    pub fn shape(&self) -> Shape {
-        match self.shape {
-            ShapeKind::Circle => Shape::Circle { center: self.center, radius: self.radius },
-            ShapeKind::Rectangle => Shape::Rectangle { center: self.center, size: self.size },
-            ShapeKind::Square => Shape::Rectangle { center: self.center, size: [self.size[0], self.size[0]] },
-        }
-    }
-}
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct NboSection {
-    pub horizon: usize,
-    pub w1: f64,
-    pub w2: f64,
-    pub d_coll: f64,
-    pub neighbourhood_radius: Neighbourhood,
-    pub max_iterations: usize,
-    pub tolerance: f64,
-}
-
-impl Default for NboSection {
-    fn default() -> Self {
-        let w = NboWeights::default();
-        NboSection {
-            horizon: w.horizon,
-            w1: w.w1,
-            w2: w.w2,
-            d_coll: w.d_coll,
-            neighbourhood_radius: Neighbourhood::Nearest,
-            max_iterations: 200,
-            tolerance: 1e-4,
-        }
-    }
-}
-
-impl NboSection {
-    pub fn weights(&self) -> NboWeights {
-        NboWeights { horizon: self.horizon, w1: self.w1, w2: self.w2, d_coll: self.d_coll, ..NboWeights::default() }
-    }
-}
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct TrackingSection {
-    pub targets: usize,
-    pub target_model: TargetKind,
-    /// Process-noise intensity q of the target model.
-    pub q: f64,
-    /// Target speed (m/s); with 3 targets they diverge at ±spread_deg.
-    pub target_speed: f64,
-    pub spread_deg: f64,
-    /// Initial P₀ diagonal: position and velocity (and acceleration) variances.
-    pub p0_pos: f64,
-    pub p0_vel: f64,
-    pub p0_acc: f64,
-    pub sensor: SensorNoise,
-    /// Who filters the targets: each UAV its own (`per_uav`), or one fusion centre at the
-    /// command centre (`central`). Unset, it is `central` under centralized control and
-    /// `per_uav` under decentralized; `resolved()` writes it out.
-    pub fusion: Option<TrackFusion>,
-    /// Which targets each UAV measures every tick: its assigned one, or all of them.
-    pub measure: TrackMeasure,
-}
-
-/// Where the tracking filters run (thesis §1 and ch. 3: a centralized system has a fusion
-/// centre that takes every UAV's measurements).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum TrackFusion {
-    /// Each UAV keeps one Kalman filter per target it measures, fed by its own
-    /// measurements only.
-    PerUav,
-    /// The command centre keeps one Kalman filter per target, fed every tick by every
-    /// UAV's measurement of that target.
-    Central,
-}
-
-/// Which targets a UAV measures each tick.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum TrackMeasure {
-    /// Only the target it is assigned to.
-    #[default]
-    Assigned,
-    /// Every target (thesis §3.3: UAVs other than the assigned one measure each target).
-    All,
-}
-
-impl Default for TrackingSection {
-    fn default() -> Self {
-        TrackingSection {
-            targets: 1,
-            target_model: TargetKind::Nca,
-            q: 0.05,
-            target_speed: 5.0,
-            spread_deg: 40.0,
-            p0_pos: 100.0,
-            p0_vel: 25.0,
-            p0_acc: 1.0,
-            sensor: SensorNoise::default(),
-            fusion: None,
-            measure: TrackMeasure::Assigned,
-        }
-    }
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum GraphKind {
-    /// Configuration I: D-regular.
-    Regular,
-    /// Configuration II: G(n, P_e), connected.
-    Gnp,
-    /// Configuration III: N_e edges, connected.
-    Gnm,
-}
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct GraphSection {
-    pub kind: GraphKind,
-    pub degree: usize,
-    pub pe: f64,
-    pub edges: usize,
-    /// Seed of the graph draw; defaults to the scenario seed.
-    pub seed: Option<u64>,
-}
-
-impl Default for GraphSection {
-    fn default() -> Self {
-        GraphSection { kind: GraphKind::Gnp, degree: 3, pe: 0.3, edges: 15, seed: None }
-    }
-}
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct FusionSection {
-    pub sensors: usize,
-    pub graph: GraphSection,
-    pub algorithm: FusionRule,
-    pub alpha: f64,
-    /// M: sensing ticks, then M communication ticks.
-    pub m: usize,
-    /// Sensors sit evenly on a circle of this radius around `center`.
-    pub sensor_radius: f64,
-    pub center: [f64; 2],
-    /// Explicit sensor positions; empty means evenly on the circle above. The resolved
-    /// scenario always lists them, so another tool can recompute every filter.
-    pub positions: Vec<[f64; 2]>,
-    /// The filters' model and their process-noise intensity q.
-    pub target_model: TargetKind,
-    pub q: f64,
-    /// The truth's own process-noise intensity, in the same model: 0 (the default) moves
-    /// the target at exactly constant velocity, the thesis's "constant velocity model",
-    /// so that it stays inside the sensor field. With the filters' q = 0.05 instead, the
-    /// jerk noise random-walked its speed until it left the field (12.6 km out after 300
-    /// ticks, seed 1). Ours: the thesis gives no value.
-    pub truth_q: f64,
-    pub target_start: [f64; 2],
-    pub target_velocity: [f64; 2],
-    /// x̂₀ is the true start plus this offset in position; P₀ is diagonal.
-    pub x0_offset: [f64; 2],
-    pub p0_pos: f64,
-    pub p0_vel: f64,
-    pub p0_acc: f64,
-    pub sensor: SensorNoise,
-}
-
-impl Default for FusionSection {
-    fn default() -> Self {
-        FusionSection {
-            sensors: 10,
-            graph: GraphSection::default(),
-            algorithm: FusionRule::Consensus,
-            alpha: 0.5,
-            m: 3,
-            sensor_radius: 200.0,
-            center: [0.0, 0.0],
-            positions: vec![],
-            target_model: TargetKind::Nca,
-            q: 0.05,
-            truth_q: 0.0,
-            target_start: [-100.0, -50.0],
-            target_velocity: [2.0, 1.0],
-            x0_offset: [5.0, -5.0],
-            p0_pos: 100.0,
-            p0_vel: 25.0,
-            p0_acc: 1.0,
-            sensor: SensorNoise::default(),
-        }
-    }
-}
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+/// A scenario: the keys every mission has, and its mission with that mission's sections.
+#[derive(Clone, Debug, PartialEq)]
 pub struct Scenario {
     pub name: String,
-    pub mission: Mission,
     pub control: ControlMode,
     pub clock: Clock,
     /// Realtime only: sim seconds per wall second.
@@ -425,54 +56,35 @@ pub struct Scenario {
     pub max_ticks: u64,
     /// Lockstep: how long the world waits for a control before holding the last one.
     pub step_deadline_ms: f64,
-    pub uav: UavSection,
-    pub formation: FormationSection,
-    pub nbo: NboSection,
-    pub tracking: TrackingSection,
-    pub fusion: FusionSection,
-    /// The safety layer (off unless `min_separation` > 0).
-    pub safety: SafetySection,
-    /// How the UAVs exchange their states.
-    pub net: NetSection,
+    pub faults: Vec<ScheduledFault>,
+    pub mission: MissionScenario,
+}
+
+/// The keys every mission has, as the file writes them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub(crate) struct Common {
+    pub name: String,
+    pub mission: Mission,
+    pub control: ControlMode,
+    pub clock: Clock,
+    pub speed: f64,
+    pub seed: u64,
+    pub dt: f64,
+    pub max_ticks: u64,
+    pub step_deadline_ms: f64,
     pub faults: Vec<ScheduledFault>,
 }
 
-/// `[net]`: the state exchange, and how many UAVs a process flies.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct NetSection {
-    pub state_scope: StateScope,
-    /// How many UAVs each UAV process of `decswarm run` flies (ours; DESIGN.md has one, the
-    /// default). Above 1, consecutive UAVs share one process and one zenoh session, each
-    /// still its own agent with its own keys, token and decisions: the same trajectories in
-    /// lockstep, for a fraction of the per-process cost (kernel wake-ups and the router's
-    /// links; see docs/performance.md, "Scaling"). A kill or pause of one of them takes the
-    /// whole process, so its co-hosted UAVs with it. UAVs that join from another host
-    /// (`--remote`) are one a process whatever this says.
-    pub uavs_per_process: usize,
+impl Common {
+    /// Their names: with the mission's sections, every key a file's top level may hold.
+    pub const KEYS: [&'static str; 10] =
+        ["name", "mission", "control", "clock", "speed", "seed", "dt", "max_ticks", "step_deadline_ms", "faults"];
 }
 
-impl Default for NetSection {
+impl Default for Common {
     fn default() -> Self {
-        NetSection { state_scope: StateScope::default(), uavs_per_process: 1 }
-    }
-}
-
-/// `net.state_scope`: which other UAVs' states a UAV subscribes to.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum StateScope {
-    /// Only those that can change its control, and those that may within a tick
-    /// ([`crate::scope`]): the default.
-    #[default]
-    Near,
-    /// Every other UAV's (N − 1 deliveries per UAV and tick), for comparison.
-    All,
-}
-
-impl Default for Scenario {
-    fn default() -> Self {
-        Scenario {
+        Common {
             name: "scenario".into(),
             mission: Mission::Formation,
             control: ControlMode::Decentralized,
@@ -482,15 +94,41 @@ impl Default for Scenario {
             dt: 0.5,
             max_ticks: 400,
             step_deadline_ms: 2000.0,
-            uav: UavSection::default(),
-            formation: FormationSection::default(),
-            nbo: NboSection::default(),
-            tracking: TrackingSection::default(),
-            fusion: FusionSection::default(),
-            safety: SafetySection::default(),
-            net: NetSection::default(),
             faults: vec![],
         }
+    }
+}
+
+/// What a mission's module gives the scenario: its sections, read and written, checked and
+/// resolved. Every method is required.
+pub trait MissionFile: Sized {
+    /// The top-level sections it owns.
+    const SECTIONS: &'static [&'static str];
+    /// The metrics.csv columns `decswarm plot` draws for it.
+    const PLOT_COLUMNS: &'static [&'static str];
+    /// Its sections from the scenario's text (whose top-level keys are already checked).
+    fn read(text: &str) -> Result<Self, toml::de::Error>;
+    /// Its sections as TOML tables, merged into the file's top level.
+    fn write(&self) -> Vec<toml::Table>;
+    /// Every value of its sections in range, against the common keys.
+    fn validate(&self, sc: &Scenario) -> Result<(), FieldError>;
+    /// Fills in what the scenario derives (sensor positions, the filters' place).
+    fn resolve(&mut self, sc: &Scenario);
+    /// Whether a configuration reply fits its part (the tracked targets).
+    fn check_config(&self, c: &ConfigReply) -> Result<(), FieldError>;
+}
+
+/// A value as a TOML table (a struct of sections).
+pub(crate) fn table<T: Serialize>(v: &T) -> toml::Table {
+    match toml::Value::try_from(v) {
+        Ok(toml::Value::Table(t)) => t,
+        _ => toml::Table::new(),
+    }
+}
+
+impl Default for Scenario {
+    fn default() -> Self {
+        Scenario::of(Mission::Formation)
     }
 }
 
@@ -499,71 +137,96 @@ impl Default for Scenario {
 pub const MAX_COORD_M: f64 = 1e6;
 
 impl Scenario {
-    /// The scenario with everything derived filled in (sensor positions), as written to
-    /// `scenario.toml` and served to the children.
+    /// The default scenario of a mission.
+    pub fn of(mission: Mission) -> Scenario {
+        Scenario::from_parts(Common { mission, ..Common::default() }, mission.defaults())
+    }
+
+    pub(crate) fn from_parts(c: Common, mission: MissionScenario) -> Scenario {
+        Scenario {
+            name: c.name,
+            control: c.control,
+            clock: c.clock,
+            speed: c.speed,
+            seed: c.seed,
+            dt: c.dt,
+            max_ticks: c.max_ticks,
+            step_deadline_ms: c.step_deadline_ms,
+            faults: c.faults,
+            mission,
+        }
+    }
+
+    fn common(&self) -> Common {
+        Common {
+            name: self.name.clone(),
+            mission: self.mission.kind(),
+            control: self.control,
+            clock: self.clock,
+            speed: self.speed,
+            seed: self.seed,
+            dt: self.dt,
+            max_ticks: self.max_ticks,
+            step_deadline_ms: self.step_deadline_ms,
+            faults: self.faults.clone(),
+        }
+    }
+
+    /// The mission's kind.
+    pub fn kind(&self) -> Mission {
+        self.mission.kind()
+    }
+
+    /// Who the agents are, with the mission's part for them.
+    pub fn agents_kind(&self) -> Agents<'_> {
+        self.mission.agents()
+    }
+
+    /// The scenario as a UAV mission; None when its agents are sensors.
+    pub fn flight(&self) -> Option<Flight<'_>> {
+        match self.mission.agents() {
+            Agents::Uavs(mission) => Some(Flight { sc: self, mission }),
+            Agents::Sensors(_) => None,
+        }
+    }
+
+    /// The scenario with everything derived filled in (sensor positions, the filters'
+    /// place), as written to `scenario.toml` and served to the children.
     pub fn resolved(&self) -> Scenario {
         let mut s = self.clone();
-        match s.mission {
-            Mission::Formation => {}
-            Mission::Tracking => s.tracking.fusion = Some(self.track_fusion()),
-            Mission::Fusion => s.fusion.positions = self.sensor_positions(),
-        }
+        s.mission.resolve(self);
         s
     }
 
-    /// The tracking filters' place: as set, or by the control mode.
-    pub fn track_fusion(&self) -> TrackFusion {
-        self.tracking.fusion.unwrap_or(match self.control {
-            ControlMode::Centralized => TrackFusion::Central,
-            ControlMode::Decentralized => TrackFusion::PerUav,
-        })
-    }
-
-    /// The targets a UAV assigned to `assigned` measures each tick, in order.
-    pub fn measured_targets(&self, assigned: u32) -> Vec<u32> {
-        match self.tracking.measure {
-            TrackMeasure::Assigned => vec![assigned],
-            TrackMeasure::All => (0..self.tracking.targets as u32).collect(),
-        }
-    }
-
-    /// The scenario as TOML, with only its own mission's sections.
+    /// The scenario as TOML: the common keys and its own mission's sections.
     pub fn to_toml(&self) -> String {
-        let Ok(toml::Value::Table(mut t)) = toml::Value::try_from(self) else { return String::new() };
-        for section in Mission::ALL.iter().flat_map(|m| m.sections()) {
-            if !self.mission.sections().contains(section) {
-                t.remove(*section);
-            }
+        let mut t = table(&self.common());
+        for part in self.mission.write() {
+            t.extend(part);
         }
         toml::to_string(&t).unwrap_or_default()
     }
 
-    /// The kinematics with the scenario's dt.
-    pub fn kinematics(&self) -> UavParams {
-        UavParams { dt: self.dt, ..self.uav.kinematics }
-    }
-
     pub fn n_uavs(&self) -> usize {
-        match self.mission {
-            Mission::Formation | Mission::Tracking => self.uav.count,
-            Mission::Fusion => 0,
+        match self.mission.agents() {
+            Agents::Uavs(m) => m.uavs().uav.count,
+            Agents::Sensors(_) => 0,
         }
     }
 
     pub fn n_sensors(&self) -> usize {
-        match self.mission {
-            Mission::Formation | Mission::Tracking => 0,
-            Mission::Fusion => self.fusion.sensors,
+        match self.mission.agents() {
+            Agents::Uavs(_) => 0,
+            Agents::Sensors(f) => f.fusion.sensors,
         }
     }
 
-    /// The run's safety filter, when the layer is on.
-    pub fn safety_filter(&self) -> Option<decswarm_core::safety::Filter> {
-        let s = &self.safety;
-        s.on().then(|| {
-            decswarm_core::safety::Filter::new(&self.kinematics(), s.min_separation, &self.uav.noise, s.noise_sigmas)
-                .with_method(s.method)
-        })
+    /// The sensors' positions; none when the agents are UAVs.
+    pub fn sensor_positions(&self) -> Vec<[f64; 2]> {
+        match self.mission.agents() {
+            Agents::Uavs(_) => vec![],
+            Agents::Sensors(f) => f.fusion.sensor_positions(),
+        }
     }
 
     /// The agents of this run: every UAV, every sensor, and the central agent when centralized.
@@ -576,24 +239,32 @@ impl Scenario {
         v
     }
 
+    /// The place of the UAVs' tracking filters, when they track targets.
+    fn track_fusion(&self) -> Option<TrackFusion> {
+        self.flight().and_then(|f| f.tracking()).map(|t| t.fusion_under(self.control))
+    }
+
     /// Whether each UAV keeps tracking filters of its own (per-UAV tracking fusion).
     pub fn per_uav_trackers(&self) -> bool {
-        self.mission.uav().is_some_and(UavMission::tracks) && self.track_fusion() == TrackFusion::PerUav
+        self.track_fusion() == Some(TrackFusion::PerUav)
     }
 
     /// Whether the command centre is also the fusion centre (central tracking fusion).
     pub fn fusion_centre(&self) -> bool {
-        self.mission.uav().is_some_and(UavMission::tracks) && self.track_fusion() == TrackFusion::Central
+        self.track_fusion() == Some(TrackFusion::Central)
     }
 
     /// Whether every sensor hears every measurement (the centralized fusion bound).
     pub fn sensors_hear_all(&self) -> bool {
-        self.mission.uav().is_none() && self.fusion.algorithm == FusionRule::Centralized
+        match self.mission.agents() {
+            Agents::Uavs(_) => false,
+            Agents::Sensors(f) => f.fusion.algorithm == FusionRule::Centralized,
+        }
     }
 
     /// Whether the run has a central agent (centralized UAV missions).
     pub fn has_central(&self) -> bool {
-        self.control == ControlMode::Centralized && self.mission.uav().is_some()
+        self.control == ControlMode::Centralized && self.flight().is_some()
     }
 }
 
@@ -639,7 +310,12 @@ mod tests {
         assert_eq!((line, key.as_deref()), (Some(9), Some("faults[1].p")));
         // A key left to its default has no line of its own.
         assert_eq!(err("[uav]\ncount = 1001\n").0, Some(2));
-        assert_eq!(Scenario::from_toml_str("[net]\nstate_scope = \"all\"\n").unwrap().net.uavs_per_process, 1);
+        let sc = Scenario::from_toml_str("[net]\nstate_scope = \"all\"\n").unwrap();
+        assert_eq!(sc.flight().unwrap().net().uavs_per_process, 1);
+        // A key that is nobody's is named with its line.
+        let (line, key, msg) = err("seed = 2\n[wind]\nspeed = 3.0\n");
+        assert_eq!((line, key.as_deref()), (Some(2), Some("wind")), "{msg}");
+        assert!(msg.contains("not a key of a formation scenario"), "{msg}");
     }
 
     #[test]
@@ -667,7 +343,7 @@ mod tests {
     #[test]
     fn the_written_scenario_holds_only_its_missions_sections() {
         for mission in Mission::ALL {
-            let s = Scenario { mission, ..Scenario::default() }.resolved();
+            let s = Scenario::of(mission).resolved();
             let text = s.to_toml();
             let t: toml::Table = toml::from_str(&text).unwrap();
             for m in Mission::ALL {

@@ -1,7 +1,7 @@
 //! Reading a scenario file: TOML, the sections of its mission only, and errors that name
 //! the line and the dotted key.
 
-use super::{Mission, Scenario};
+use super::{Common, Mission, Scenario};
 use decswarm_core::error::ScenarioError;
 
 impl Scenario {
@@ -10,8 +10,10 @@ impl Scenario {
     /// mission (`[fusion]` in a formation scenario) is an error, not ignored.
     pub fn from_toml_str(text: &str) -> Result<Scenario, ScenarioError> {
         let doc = toml_edit::ImDocument::parse(text).map_err(|e| syntax_error(text, &e))?;
-        foreign_sections(text, &doc)?;
-        let s: Scenario = toml::from_str(text).map_err(|e| describe_toml_error(text, &e))?;
+        let common: Common = toml::from_str(text).map_err(|e| describe_toml_error(text, &e))?;
+        top_level_keys(text, &doc, common.mission)?;
+        let mission = common.mission.read(text).map_err(|e| describe_toml_error(text, &e))?;
+        let s = Scenario::from_parts(common, mission);
         s.validate().map_err(|e| {
             let line = line_of_key(text, &doc, &e.key);
             ScenarioError { line, ..ScenarioError::from(e) }
@@ -87,32 +89,28 @@ fn line_in_table(
     span.map(|s| line_at(text, s.start))
 }
 
-/// A section of another mission is refused, naming it and its line.
-fn foreign_sections(text: &str, doc: &toml_edit::ImDocument<&str>) -> Result<(), ScenarioError> {
+/// Every top-level key is a common key or one of the mission's sections. A section of
+/// another mission is refused as such; either way the error names the key and its line.
+fn top_level_keys(text: &str, doc: &toml_edit::ImDocument<&str>, mission: Mission) -> Result<(), ScenarioError> {
     let root = doc.as_table();
-    let mission = match root.get("mission").and_then(|m| m.as_str()) {
-        Some(m) => match Mission::ALL.iter().find(|x| x.name() == m) {
-            Some(&x) => x,
-            None => return Ok(()), // serde names the bad value next
-        },
-        None => Scenario::default().mission,
-    };
     for (key, _) in root.iter() {
-        let owners: Vec<&str> = Mission::ALL.iter().filter(|m| m.sections().contains(&key)).map(|m| m.name()).collect();
-        if !owners.is_empty() && !mission.sections().contains(&key) {
-            let line = root.key(key).and_then(|k| k.span()).map(|s| line_at(text, s.start));
-            return Err(ScenarioError {
-                file: None,
-                line,
-                key: Some(key.to_string()),
-                reason: format!(
-                    "is a section of {} scenarios, and this is a {} scenario (`mission = \"{}\"`): remove it",
-                    owners.join(" and "),
-                    mission.name(),
-                    mission.name()
-                ),
-            });
+        if Common::KEYS.contains(&key) || mission.sections().contains(&key) {
+            continue;
         }
+        let owners: Vec<&str> = Mission::ALL.iter().filter(|m| m.sections().contains(&key)).map(|m| m.name()).collect();
+        let line = root.key(key).and_then(|k| k.span()).map(|s| line_at(text, s.start));
+        let name = mission.name();
+        let reason = if owners.is_empty() {
+            let mut keys: Vec<&str> = Common::KEYS.to_vec();
+            keys.extend(mission.sections());
+            format!("is not a key of a {name} scenario, which has {}", keys.join(", "))
+        } else {
+            format!(
+                "is a section of {} scenarios, and this is a {name} scenario (`mission = \"{name}\"`): remove it",
+                owners.join(" and "),
+            )
+        };
+        return Err(ScenarioError { file: None, line, key: Some(key.to_string()), reason });
     }
     Ok(())
 }
