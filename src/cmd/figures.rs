@@ -233,10 +233,12 @@ pub fn metric(run: &Path, col: &str) -> Result<Vec<(f64, f64)>> {
     Ok(Csv::read(&run.join("metrics.csv"))?.numbers("t", col))
 }
 
-/// Human names of metrics.csv columns, with units.
+/// Human names of metrics.csv columns, with units: a mission's figure by its own label.
 pub fn metric_label(col: &str) -> &str {
+    if let Some(f) = decswarm_mission::figure_of_column(col) {
+        return f.label;
+    }
     match col {
-        "tracking_err_m" => "mean tracking error (m)",
         "t_c_ms_mean" => "T_c, mean over agents (ms)",
         "t_c_ms_max" => "T_c, slowest agent (ms)",
         "t_c_cpu_ms_mean" => "T_c in CPU time, mean over agents (ms)",
@@ -244,9 +246,6 @@ pub fn metric_label(col: &str) -> &str {
         "min_pair_m" => "closest pair at the tick (m)",
         "min_pass_m" => "closest pass during the tick (m)",
         "mean_pair_m" => "mean pairwise distance (m)",
-        "fusion_sq_err" => "fusion error (1/n)Σ‖x̂ − x‖²",
-        "fusion_pos_sq_err" => "position error² (m²)",
-        "nees" => "NEES",
         other => other,
     }
 }
@@ -271,7 +270,7 @@ pub fn plot_run(run: &Path) -> Result<Vec<std::path::PathBuf>> {
             title: format!("{name}: {}", metric_label(col)),
             x_label: "t (s)".into(),
             y_label: metric_label(col).into(),
-            log_y: *col == "fusion_sq_err",
+            log_y: decswarm_mission::figure_of_column(col).is_some_and(|f| f.log_y),
             series: vec![Series::xy(*col, Style::Line, pts)],
             ..Chart::default()
         };

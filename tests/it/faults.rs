@@ -78,7 +78,7 @@ fn thirty_percent_loss_on_every_link_completes_formation_and_fusion() {
     let f = run(&sc, &dir.join("fusion"), T);
     f.assert_ok();
     let s = f.summary();
-    let e = s.fusion_error.expect("a fusion error");
+    let e = s.figure("fusion_error").expect("a fusion error");
     assert!(e.is_finite(), "{s:?}");
 }
 

@@ -165,14 +165,14 @@ fn tracking_and_fusion_give_finite_errors() {
     let tr = variant("tracking-multi.toml", &dir, &[("max_ticks", "40")]);
     let f = run(&tr, &dir.join("tr"), T);
     f.assert_ok();
-    let e = f.summary().tracking_error_m.unwrap();
+    let e = f.summary().figure("tracking_error_m").unwrap();
     assert!(e.is_finite() && e > 0.0, "tracking error {e}");
     let fu = variant("fusion-bayesian.toml", &dir, &[("max_ticks", "60")]);
     let f = run(&fu, &dir.join("fu"), T);
     f.assert_ok();
     let s = f.summary();
-    assert!(s.fusion_error.unwrap().is_finite());
-    assert!(s.nees.unwrap().is_finite());
+    assert!(s.figure("fusion_error").unwrap().is_finite());
+    assert!(s.figure("nees").unwrap().is_finite());
     assert!(f.out.join("graph.json").exists());
     let lines = std::fs::read_to_string(f.out.join("fusion.jsonl")).unwrap();
     assert_eq!(lines.lines().count(), 60 * 10, "one line per sensor and tick");
@@ -193,7 +193,7 @@ fn centralized_kalman_filter_bounds_every_decentralized_rule() {
             );
             let f = run(&sc, &dir.join(format!("{rule}-{seed}")), T);
             assert_eq!(f.code, 0, "{rule}: {}", f.stderr);
-            total += f.summary().fusion_error.unwrap();
+            total += f.summary().figure("fusion_error").unwrap();
         }
         mean_err.push((rule, total / 5.0));
     }

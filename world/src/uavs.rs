@@ -315,12 +315,12 @@ mod tests {
         let m = navs[0].1.meas.first().expect("a measurement");
         assert_eq!(m.r[1], m.r[2], "R is symmetric");
         let s = w.step(&HashMap::from([(0, control(0, 0.0))]), None, &[false, true]);
-        let MissionTick::Uavs(UavTick { targets, tracking_err_m, tracks, .. }) = s.mission else { panic!("UAVs") };
+        let MissionTick::Uavs(UavTick { targets, figures, tracks, .. }) = s.mission else { panic!("UAVs") };
         // The default target starts at (20, 20) and flies at 5 m/s along 45°.
         let a = 45f64.to_radians();
         let before = [20.0, 20.0, 5.0 * a.cos(), 5.0 * a.sin(), 0.0, 0.0];
         assert_eq!(targets[0].pos, [before[0], before[1]], "the rows hold the tick's start");
-        assert!((tracking_err_m.unwrap() - before[0].hypot(before[1])).abs() < 1e-9);
+        assert!((figures[0].unwrap() - before[0].hypot(before[1])).abs() < 1e-9, "the mean tracking error");
         assert_eq!((tracks.len(), tracks[0].tracker), (1, AgentId::uav(0)));
         assert_eq!(tracks[0].truth, before.as_slice(), "scored against the tick's start");
         assert!(!s.arrived, "tracking never arrives");

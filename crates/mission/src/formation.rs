@@ -13,6 +13,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::scenario::{MissionFile, Scenario, MAX_COORD_M};
+use crate::summary::Figure;
 use crate::tracking::TrackingSection;
 use crate::uav::{Arrival, Closing, Planned, UavMission, UavSections, UavTruth};
 use crate::validate::{point, pos, within};
@@ -29,6 +30,8 @@ pub struct Formation {
 impl MissionFile for Formation {
     const SECTIONS: &'static [&'static str] = &["uav", "formation", "nbo", "safety", "net"];
     const PLOT_COLUMNS: &'static [&'static str] = &["t_c_ms_mean", "mean_pair_m"];
+    /// T_f and the separation are every UAV mission's.
+    const FIGURES: &'static [Figure] = &[];
 
     fn read(text: &str) -> Result<Self, toml::de::Error> {
         Ok(Formation { uavs: toml::from_str(text)?, ..toml::from_str(text)? })

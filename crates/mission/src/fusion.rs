@@ -19,6 +19,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::scenario::{MissionFile, Scenario, MAX_COORD_M};
+use crate::summary::{Figure, Over};
 use crate::validate::{nonneg, point, pos, within};
 
 /// A fusion scenario's own section.
@@ -31,6 +32,28 @@ pub struct Fusion {
 impl MissionFile for Fusion {
     const SECTIONS: &'static [&'static str] = &["fusion"];
     const PLOT_COLUMNS: &'static [&'static str] = &["fusion_sq_err", "nees"];
+    const FIGURES: &'static [Figure] = &[
+        Figure {
+            column: Some("fusion_sq_err"),
+            label: "fusion error (1/n)Σ‖x̂ − x‖²",
+            log_y: true,
+            // The thesis's (1/Z)(1/n) Σ Σ ‖x̂ − x‖², over the Z ticks scored.
+            summary: &[("fusion_error", Over::Mean), ("fusion_ticks", Over::Count)],
+        },
+        Figure {
+            column: Some("fusion_pos_sq_err"),
+            label: "position error² (m²)",
+            log_y: false,
+            summary: &[("fusion_pos_rmse_m", Over::RootMean)],
+        },
+        Figure { column: Some("nees"), label: "NEES", log_y: false, summary: &[("nees", Over::Mean)] },
+        Figure {
+            column: None,
+            label: "the target's distance from the sensor field's centre (m)",
+            log_y: false,
+            summary: &[("target_max_range_m", Over::Max)],
+        },
+    ];
 
     fn read(text: &str) -> Result<Self, toml::de::Error> {
         toml::from_str(text)
@@ -253,6 +276,8 @@ pub struct FusionWorld {
     noise: SensorNoise,
     m: usize,
     sensors: Vec<[f64; 2]>,
+    /// The sensor field's centre.
+    center: [f64; 2],
     rng: ChaCha8Rng,
     /// The target's true state.
     x: DVector<f64>,
@@ -273,6 +298,7 @@ impl FusionWorld {
             noise: f.sensor,
             m: f.m,
             sensors,
+            center: f.center,
             rng: ChaCha8Rng::seed_from_u64(sc.seed ^ 0x6675_7369_6f6e),
             x,
             zs: vec![None; n],
@@ -320,7 +346,8 @@ impl FusionWorld {
     }
 
     /// Scores tick k's estimates against the truth: squared error, its position part and
-    /// NEES, averaged over the sensors that answered with an estimate of the right size.
+    /// NEES, averaged over the sensors that answered with an estimate of the right size;
+    /// and the target's distance from the field's centre (the mission's `FIGURES`).
     pub fn score(&self, got: &HashMap<usize, SensorEstimate>, dead: &[bool]) -> Scored {
         let dim = self.model.dim();
         let (mut sq, mut pos_sq, mut nees, mut cnt) = (0.0, 0.0, 0.0, 0usize);
@@ -346,13 +373,12 @@ impl FusionWorld {
         }
         let c = cnt.max(1) as f64;
         let mean = |v: f64| (cnt > 0).then_some(v / c);
+        let range = (self.x[0] - self.center[0]).hypot(self.x[1] - self.center[1]);
         Scored {
             mission: MissionTick::Sensors(SensorTick {
                 truth: self.x.as_slice().to_vec(),
                 sensors,
-                sq_err: mean(sq),
-                pos_sq_err: mean(pos_sq),
-                nees: mean(nees),
+                figures: vec![mean(sq), mean(pos_sq), mean(nees), Some(range)],
             }),
             misses,
         }
@@ -390,11 +416,11 @@ mod tests {
         let got = HashMap::from([(0, est(0, x.clone())), (1, est(1, vec![0.0; 2]))]);
         let s = w.score(&got, &[false, false, false]);
         assert_eq!(s.misses, 1, "sensor 2 did not answer");
-        let MissionTick::Sensors(SensorTick { truth, sensors, sq_err, pos_sq_err, nees }) = s.mission else {
-            panic!("fusion")
-        };
+        let MissionTick::Sensors(SensorTick { truth, sensors, figures }) = s.mission else { panic!("fusion") };
         assert_eq!(sensors.len(), 1, "the wrongly sized estimate is not scored");
-        assert_eq!((sq_err, pos_sq_err, nees), (Some(25.0), Some(25.0), Some(25.0)), "P = I: NEES = ‖e‖²");
+        assert_eq!(figures[..3], [Some(25.0), Some(25.0), Some(25.0)], "P = I: NEES = ‖e‖²");
+        let range = (truth[0] - w.center[0]).hypot(truth[1] - w.center[1]);
+        assert_eq!(figures[3], Some(range), "the target's distance from the field's centre");
         assert_eq!(truth, w.x.as_slice());
     }
 }

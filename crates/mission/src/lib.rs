@@ -24,7 +24,9 @@ pub mod tracking;
 pub mod uav;
 mod validate;
 
-pub use summary::{Death, Summary};
+pub use summary::{Death, Figure, Over, Summary};
+
+use std::collections::BTreeMap;
 
 use decswarm_core::error::FieldError;
 use decswarm_proto::ConfigReply;
@@ -100,6 +102,15 @@ impl Mission {
         }
     }
 
+    /// The figures it scores every tick, in the order the world sends them.
+    pub fn figures(self) -> &'static [Figure] {
+        match self {
+            Mission::Formation => formation::Formation::FIGURES,
+            Mission::Tracking => tracking::Tracking::FIGURES,
+            Mission::Fusion => fusion::Fusion::FIGURES,
+        }
+    }
+
     /// Its sections at their defaults.
     pub fn defaults(self) -> MissionScenario {
         match self {
@@ -151,4 +162,49 @@ impl MissionScenario {
     pub(crate) fn check_config(&self, c: &ConfigReply) -> Result<(), FieldError> {
         each!(self, m => m.check_config(c))
     }
+}
+
+/// The metrics.csv columns of the missions' figures: every mission's, in the registry's
+/// order, so that every run's file has the same columns (a run leaves the other missions'
+/// empty). Each with the index of its value among `own`'s figures.
+pub fn figure_columns(own: Mission) -> Vec<(&'static str, Option<usize>)> {
+    let of = |m: Mission| {
+        let own = (m == own).then_some(());
+        m.figures().iter().enumerate().filter_map(move |(i, f)| f.column.map(|c| (c, own.map(|()| i))))
+    };
+    Mission::ALL.into_iter().flat_map(of).collect()
+}
+
+/// Every mission's figure columns of metrics.csv, in the registry's order.
+pub fn metric_columns() -> Vec<&'static str> {
+    Mission::ALL.into_iter().flat_map(|m| m.figures()).filter_map(|f| f.column).collect()
+}
+
+/// A run's figures for summary.json: `values[i]` holds the ticks' values of `own`'s figure
+/// i; every other mission's keys are there too, absent (null, or 0 for a count).
+pub fn summary_figures(own: Mission, values: &[Vec<f64>]) -> BTreeMap<String, serde_json::Value> {
+    let mut out = BTreeMap::new();
+    for m in Mission::ALL {
+        for (i, f) in m.figures().iter().enumerate() {
+            for &(key, over) in f.summary {
+                let v = match values.get(i).filter(|_| m == own) {
+                    Some(v) => over.of(v),
+                    None => over.absent(),
+                };
+                out.insert(key.to_string(), v);
+            }
+        }
+    }
+    out
+}
+
+/// Every mission's summary keys that are figures (not counts), in the registry's order.
+pub fn summary_keys() -> Vec<&'static str> {
+    let keys = Mission::ALL.into_iter().flat_map(|m| m.figures()).flat_map(|f| f.summary);
+    keys.filter(|(_, over)| *over != Over::Count).map(|(k, _)| *k).collect()
+}
+
+/// The figure a metrics.csv column holds, when it is a mission's.
+pub fn figure_of_column(column: &str) -> Option<&'static Figure> {
+    Mission::ALL.into_iter().flat_map(|m| m.figures()).find(|f| f.column == Some(column))
 }

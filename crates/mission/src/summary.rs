@@ -6,6 +6,7 @@ use std::collections::BTreeMap;
 use crate::scenario::{Clock, ControlMode, Mission};
 use decswarm_core::ids::{AgentId, EndReason};
 use serde::{Deserialize, Serialize};
+use serde_json::Value;
 
 /// One death the orchestrator saw (a liveliness token's Delete).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -58,15 +59,11 @@ pub struct Summary {
     /// (`decswarm_core::formation::t_f_lower_bound`). No run can arrive sooner.
     #[serde(default)]
     pub t_f_lower_bound_s: Option<f64>,
-    /// Fusion: the target's farthest distance from the sensor field's centre.
-    #[serde(default)]
-    pub target_max_range_m: Option<f64>,
-    pub tracking_error_m: Option<f64>,
-    /// The thesis's (1/Z)(1/n) Σ Σ ‖x̂ − x‖².
-    pub fusion_error: Option<f64>,
-    pub fusion_pos_rmse_m: Option<f64>,
-    pub nees: Option<f64>,
-    pub fusion_ticks: usize,
+    /// Every mission's figures over the run (`tracking_error_m`, `fusion_error`, …: each
+    /// mission's [`Figure`]s), as top-level keys; another mission's are null (0 for a
+    /// count).
+    #[serde(flatten)]
+    pub figures: BTreeMap<String, serde_json::Value>,
     pub deaths: Vec<Death>,
     pub deadline_misses: u64,
     /// How many times the safety layer overrode a UAV's NBO control (UAV missions with
@@ -83,4 +80,58 @@ pub struct Summary {
     pub startup_s: f64,
     pub wall_s: f64,
     pub ticks_per_s: f64,
+}
+
+impl Summary {
+    /// A mission's figure over the run, by its summary key; None when null or absent.
+    pub fn figure(&self, key: &str) -> Option<f64> {
+        self.figures.get(key).and_then(Value::as_f64)
+    }
+}
+
+/// A figure a mission scores every tick: what the world sends in the tick's `figures`, in
+/// the order of the mission's list.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Figure {
+    /// Its metrics.csv column; None for one that only the summary holds.
+    pub column: Option<&'static str>,
+    /// Its name with its unit, for plots.
+    pub label: &'static str,
+    /// Whether plots draw it on a log scale.
+    pub log_y: bool,
+    /// The summary.json keys it gives, each with how the run's ticks add up to it.
+    pub summary: &'static [(&'static str, Over)],
+}
+
+/// How a figure's values over the run's ticks add up (a tick without a value counts for
+/// none of them).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Over {
+    Mean,
+    /// The square root of the mean (an RMS from squared errors).
+    RootMean,
+    Max,
+    /// How many ticks had a value.
+    Count,
+}
+
+impl Over {
+    /// The summary value of the ticks' values `v`.
+    pub fn of(self, v: &[f64]) -> Value {
+        let mean = (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
+        match self {
+            Over::Mean => mean.into(),
+            Over::RootMean => mean.map(f64::sqrt).into(),
+            Over::Max => v.iter().copied().reduce(f64::max).into(),
+            Over::Count => v.len().into(),
+        }
+    }
+
+    /// Its value for a run of another mission.
+    pub fn absent(self) -> Value {
+        match self {
+            Over::Count => 0.into(),
+            Over::Mean | Over::RootMean | Over::Max => Value::Null,
+        }
+    }
 }

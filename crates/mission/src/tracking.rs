@@ -16,6 +16,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::scenario::{ControlMode, MissionFile, Scenario};
+use crate::summary::{Figure, Over};
 use crate::uav::{Arrival, Closing, Planned, UavMission, UavSections, UavTruth};
 use crate::validate::{nonneg, pos, within};
 
@@ -31,6 +32,12 @@ pub struct Tracking {
 impl MissionFile for Tracking {
     const SECTIONS: &'static [&'static str] = &["uav", "tracking", "nbo", "safety", "net"];
     const PLOT_COLUMNS: &'static [&'static str] = &["tracking_err_m", "t_c_ms_mean"];
+    const FIGURES: &'static [Figure] = &[Figure {
+        column: Some("tracking_err_m"),
+        label: "mean tracking error (m)",
+        log_y: false,
+        summary: &[("tracking_error_m", Over::Mean)],
+    }];
 
     fn read(text: &str) -> Result<Self, toml::de::Error> {
         Ok(Tracking { uavs: toml::from_str(text)?, ..toml::from_str(text)? })
@@ -301,7 +308,7 @@ impl UavTruth for Targets {
         self.central
     }
     /// The targets' rows, every filter's record of the tick against its target's truth and
-    /// their mean position error; then the targets move.
+    /// their mean position error (the figure `tracking_err_m`); then the targets move.
     fn close(&mut self, tick: &mut UavTick, _at: &Closing, records: Vec<(AgentId, TrackRecord)>) {
         tick.targets = self.rows();
         // A record of a target the run does not have is nobody's: dropped.
@@ -314,7 +321,7 @@ impl UavTruth for Targets {
             .collect();
         let err = |t: &TrackRow| (t.record.x[0] - t.truth[0]).hypot(t.record.x[1] - t.truth[1]);
         let n = tick.tracks.len();
-        tick.tracking_err_m = (n > 0).then(|| tick.tracks.iter().map(err).sum::<f64>() / n as f64);
+        tick.figures = vec![(n > 0).then(|| tick.tracks.iter().map(err).sum::<f64>() / n as f64)];
         self.advance();
     }
 }

@@ -202,8 +202,9 @@ pub struct UavTick {
     pub arrived: bool,
     /// The targets' truth (a mission with targets).
     pub targets: Vec<TargetRow>,
-    /// Mean over the (tracker, target) pairs scored this tick of ‖x̂ − x‖ (position).
-    pub tracking_err_m: Option<f64>,
+    /// The mission's figures of the tick, in the order of its list (tracking: the mean
+    /// over the (tracker, target) pairs scored of ‖x̂ − x‖ in position).
+    pub figures: Vec<Option<f64>>,
     /// Every filter's tick, with the target's true state.
     pub tracks: Vec<TrackRow>,
 }
@@ -214,13 +215,21 @@ pub struct SensorTick {
     /// The target's true state, the same for every sensor.
     pub truth: Vec<f64>,
     pub sensors: Vec<SensorRow>,
-    /// Means over the sensors scored this tick: ‖x̂ − x‖², its position part, and NEES.
-    pub sq_err: Option<f64>,
-    pub pos_sq_err: Option<f64>,
-    pub nees: Option<f64>,
+    /// The mission's figures of the tick, in the order of its list (fusion: the means over
+    /// the sensors scored of ‖x̂ − x‖², of its position part and of NEES, and the target's
+    /// distance from the field's centre).
+    pub figures: Vec<Option<f64>>,
 }
 
 impl MissionTick {
+    /// The mission's figures of the tick.
+    pub fn figures(&self) -> &[Option<f64>] {
+        match self {
+            MissionTick::Uavs(u) => &u.figures,
+            MissionTick::Sensors(s) => &s.figures,
+        }
+    }
+
     /// Whether the rows have the sizes the files are written from: a fusion truth of at
     /// least a position, and every estimate of its dimension. A report from the wire that
     /// fails this is dropped, so no row can index out of range.

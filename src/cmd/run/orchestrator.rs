@@ -46,7 +46,7 @@ async fn run_swarm(p: &Plan) -> anyhow::Result<()> {
     let (alive, metrics, inject) = serve(p, &keys, &session).await?;
     let mut out = Outputs::create(&p.out, &p.sc, &p.reply.edges)?;
     if let Some(addr) = p.foxglove {
-        let live = live::Live::start(addr, &p.sc, &p.reply.edges, outputs::METRICS_HEADER).await?;
+        let live = live::Live::start(addr, &p.sc, &p.reply.edges, &outputs::metrics_header()).await?;
         say(&format!("foxglove ws://{}", live.addr));
         out.live = Some(live);
     }
@@ -67,10 +67,7 @@ async fn run_swarm(p: &Plan) -> anyhow::Result<()> {
         alive: &alive,
         children,
         out,
-        st: Stats::centred(match p.sc.agents_kind() {
-            Agents::Sensors(f) => f.fusion.center,
-            Agents::Uavs(_) => [0.0, 0.0],
-        }),
+        st: Stats::default(),
         run_started: Instant::now(),
         deaths: vec![],
         own_errors: ErrorReport::default(),

@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 use decswarm_core::ids::AgentId;
 use decswarm_mission::scenario::{Agents, Scenario};
 use decswarm_mission::Death;
+use decswarm_mission::{figure_columns, metric_columns};
 use decswarm_proto::{Event, MissionTick, SensorTick, TargetRow, TrackRow, UavRow};
 use serde_json::json;
 
@@ -22,6 +23,9 @@ pub struct Outputs {
     pub events: BufWriter<File>,
     /// `fusion.jsonl` (fusion) or `tracking.jsonl` (tracking).
     fusion: Option<BufWriter<File>>,
+    /// The figure columns of metrics.csv, each with the index of its value in the run's
+    /// figures (None: another mission's).
+    figures: Vec<(&'static str, Option<usize>)>,
     dt: f64,
     dir: PathBuf,
     /// `--foxglove`: every row and event written is also served live.
@@ -35,8 +39,18 @@ fn named(e: std::io::Error, dir: &Path, file: &str) -> std::io::Error {
 
 const UAV_HEADER: &str = "tick,t,agent,x,y,v,heading,f,phi,goal_x,goal_y,neighbours";
 const SENSOR_HEADER: &str = "tick,t,agent,truth_x,truth_y,est_x,est_y,p_xx,p_yy";
-/// Wall-clock columns are last: everything before them is reproducible.
-pub const METRICS_HEADER: &str = "tick,t,live_uavs,min_pair_m,min_pass_m,mean_pair_m,tracking_err_m,fusion_sq_err,fusion_pos_sq_err,nees,deadline_misses,safety_interventions,t_c_ms_mean,t_c_ms_max,t_c_cpu_ms_mean,t_c_cpu_ms_max";
+/// metrics.csv's columns before the missions' figures.
+const METRICS_FIRST: &str = "tick,t,live_uavs,min_pair_m,min_pass_m,mean_pair_m";
+/// And after them. Wall-clock columns are last: everything before them is reproducible.
+const METRICS_LAST: &str = "deadline_misses,safety_interventions,t_c_ms_mean,t_c_ms_max,t_c_cpu_ms_mean,t_c_cpu_ms_max";
+
+/// metrics.csv's header: every mission's figure columns between the common ones.
+pub fn metrics_header() -> String {
+    let mut cols = vec![METRICS_FIRST];
+    cols.extend(metric_columns());
+    cols.push(METRICS_LAST);
+    cols.join(",")
+}
 
 /// One tick's report, as the world sent it.
 pub struct TickReport<'a> {
@@ -71,9 +85,10 @@ impl Outputs {
         ticks.flush()?;
         let events = BufWriter::new(File::create(out.join("events.jsonl"))?);
         let mut metrics = BufWriter::new(File::create(out.join("metrics.csv"))?);
-        writeln!(metrics, "{METRICS_HEADER}")?;
+        writeln!(metrics, "{}", metrics_header())?;
         metrics.flush()?;
-        Ok(Outputs { ticks, metrics, events, fusion, dt: sc.dt, dir: out.to_path_buf(), live: None })
+        let figures = figure_columns(sc.kind());
+        Ok(Outputs { ticks, metrics, events, fusion, figures, dt: sc.dt, dir: out.to_path_buf(), live: None })
     }
 
     /// One line of `events.jsonl`, flushed.
@@ -187,37 +202,35 @@ impl Outputs {
         Ok(())
     }
 
-    /// metrics.csv: the mission's figures, empty where the mission has none.
+    /// metrics.csv: the common figures, and the mission's, empty where it has none.
     fn metrics_row(&mut self, r: &TickReport) -> std::io::Result<()> {
         let cell = |v: Option<f64>| v.filter(|x| x.is_finite()).map(|x| format!("{x:.6}")).unwrap_or_default();
-        let (live, sep, track, fusion, safety) = match r.mission {
-            MissionTick::Uavs(u) => {
-                (u.uavs.len().to_string(), u.separation, u.tracking_err_m, None, u.overridden.len().to_string())
-            }
-            MissionTick::Sensors(s) => {
-                (String::new(), None, None, Some((s.sq_err, s.pos_sq_err, s.nees)), String::new())
-            }
+        let (live, sep, safety) = match r.mission {
+            MissionTick::Uavs(u) => (u.uavs.len().to_string(), u.separation, u.overridden.len().to_string()),
+            MissionTick::Sensors(_) => (String::new(), None, String::new()),
         };
-        let (fsq, fpos, nees) = fusion.unwrap_or((None, None, None));
+        let own = r.mission.figures();
+        let figures = self.figures.iter().map(|&(_, i)| cell(i.and_then(|i| own.get(i).copied().flatten())));
         let (t_c_mean, t_c_max) = mean_max_ms(r.solve_us);
         let (cpu_mean, cpu_max) = mean_max_ms(r.cpu_us);
-        let line = format!(
-            "{},{:.3},{live},{},{},{},{},{},{},{},{},{safety},{},{},{},{}",
-            r.tick,
-            r.t,
+        let mut cells = vec![
+            r.tick.to_string(),
+            format!("{:.3}", r.t),
+            live,
             cell(sep.map(|s| s.min_m)),
             cell(sep.map(|s| s.min_segment_m)),
             cell(sep.map(|s| s.mean_m)),
-            cell(track),
-            cell(fsq),
-            cell(fpos),
-            cell(nees),
-            r.deadline_misses,
+        ];
+        cells.extend(figures);
+        cells.extend([
+            r.deadline_misses.to_string(),
+            safety,
             cell(t_c_mean),
             cell(t_c_max),
             cell(cpu_mean),
-            cell(cpu_max)
-        );
+            cell(cpu_max),
+        ]);
+        let line = cells.join(",");
         if let Some(l) = self.live.as_mut() {
             l.metrics(r.tick, &line);
         }

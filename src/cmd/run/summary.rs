@@ -22,15 +22,10 @@ pub struct Stats {
     min_segment: f64,
     mean_pair_sum: f64,
     mean_pair_n: u64,
-    track: Vec<f64>,
-    fusion_sq: Vec<f64>,
-    fusion_pos: Vec<f64>,
-    nees: Vec<f64>,
+    /// figures[i]: the values of the mission's figure i over the ticks that had one.
+    figures: Vec<Vec<f64>>,
     misses: u64,
     interventions: u64,
-    /// The fusion target's farthest distance from `center`.
-    target_range: Option<f64>,
-    center: [f64; 2],
     pub first_tick_at: Option<Instant>,
 }
 
@@ -45,14 +40,9 @@ impl Default for Stats {
             min_segment: f64::INFINITY,
             mean_pair_sum: 0.0,
             mean_pair_n: 0,
-            track: vec![],
-            fusion_sq: vec![],
-            fusion_pos: vec![],
-            nees: vec![],
+            figures: vec![],
             misses: 0,
             interventions: 0,
-            target_range: None,
-            center: [0.0, 0.0],
             first_tick_at: None,
         }
     }
@@ -72,11 +62,6 @@ fn percentile(v: &[f64], q: f64) -> Option<f64> {
 }
 
 impl Stats {
-    /// Empty, with the sensor field's centre for the fusion target's range.
-    pub fn centred(center: [f64; 2]) -> Self {
-        Stats { center, ..Stats::default() }
-    }
-
     pub fn add(&mut self, r: &TickReport) {
         self.first_tick_at.get_or_insert_with(Instant::now);
         self.ticks = r.tick + 1;
@@ -89,18 +74,17 @@ impl Stats {
                 if u.arrived && self.t_f.is_none() {
                     self.t_f = Some(r.t);
                 }
-                self.track.extend(u.tracking_err_m);
                 u.separation
             }
-            MissionTick::Sensors(s) => {
-                let r = (s.truth[0] - self.center[0]).hypot(s.truth[1] - self.center[1]);
-                self.target_range = Some(self.target_range.map_or(r, |m| m.max(r)));
-                self.fusion_sq.extend(s.sq_err);
-                self.fusion_pos.extend(s.pos_sq_err);
-                self.nees.extend(s.nees);
-                None
-            }
+            MissionTick::Sensors(_) => None,
         };
+        let figures = r.mission.figures();
+        if self.figures.len() < figures.len() {
+            self.figures.resize(figures.len(), vec![]);
+        }
+        for (all, v) in self.figures.iter_mut().zip(figures) {
+            all.extend(*v);
+        }
         if let Some(s) = sep {
             if s.min_m.is_finite() {
                 self.min_pair = self.min_pair.min(s.min_m);
@@ -164,12 +148,7 @@ pub fn summary(sc: &Scenario, st: &Stats, e: Ending) -> Summary {
         min_pairwise_distance_sampled_m: st.min_pair.is_finite().then_some(st.min_pair),
         mean_pairwise_distance_m: (st.mean_pair_n > 0).then(|| st.mean_pair_sum / st.mean_pair_n as f64),
         t_f_lower_bound_s: e.t_f_lower_bound_s,
-        target_max_range_m: st.target_range,
-        tracking_error_m: mean(&st.track),
-        fusion_error: mean(&st.fusion_sq),
-        fusion_pos_rmse_m: mean(&st.fusion_pos).map(f64::sqrt),
-        nees: mean(&st.nees),
-        fusion_ticks: st.fusion_sq.len(),
+        figures: decswarm_mission::summary_figures(sc.kind(), &st.figures),
         deaths: e.deaths,
         deadline_misses: st.misses,
         safety_interventions: st.interventions,
@@ -198,7 +177,7 @@ fn print_table(s: &serde_json::Value, out: &Path) {
     };
     let mut o = std::io::stdout().lock();
     let _ = writeln!(o, "{:<26} {}", "name", f("name"));
-    for k in [
+    let mut keys = vec![
         "mission",
         "control",
         "ticks",
@@ -211,15 +190,10 @@ fn print_table(s: &serde_json::Value, out: &Path) {
         "min_pairwise_distance_m",
         "min_pairwise_distance_sampled_m",
         "mean_pairwise_distance_m",
-        "tracking_error_m",
-        "fusion_error",
-        "nees",
-        "target_max_range_m",
-        "deadline_misses",
-        "safety_interventions",
-        "startup_s",
-        "ticks_per_s",
-    ] {
+    ];
+    keys.extend(decswarm_mission::summary_keys());
+    keys.extend(["deadline_misses", "safety_interventions", "startup_s", "ticks_per_s"]);
+    for k in keys {
         let _ = writeln!(o, "{k:<26} {}", f(k));
     }
     let _ = writeln!(o, "{:<26} {}", "output", out.display());

@@ -13,8 +13,9 @@ use super::input_err;
 use super::spec::Sweep;
 use crate::cmd::CmdError;
 
-/// Summary keys copied into results.csv.
-pub const FIGURES: [&str; 20] = [
+/// Summary keys copied into results.csv: these, with every mission's figures after
+/// `mean_pairwise_distance_m`.
+const FIRST: [&str; 10] = [
     "ticks",
     "end_reason",
     "t_c_ms",
@@ -25,17 +26,16 @@ pub const FIGURES: [&str; 20] = [
     "min_pairwise_distance_m",
     "min_pairwise_distance_sampled_m",
     "mean_pairwise_distance_m",
-    "tracking_error_m",
-    "fusion_error",
-    "fusion_pos_rmse_m",
-    "nees",
-    "target_max_range_m",
-    "deaths",
-    "deadline_misses",
-    "safety_interventions",
-    "decode_errors",
-    "wall_s",
 ];
+const LAST: [&str; 5] = ["deaths", "deadline_misses", "safety_interventions", "decode_errors", "wall_s"];
+
+/// Every summary key results.csv holds, in its order.
+pub fn figures() -> Vec<&'static str> {
+    let mut v = FIRST.to_vec();
+    v.extend(decswarm_mission::summary_keys());
+    v.extend(LAST);
+    v
+}
 
 /// One finished run's row: a null is empty, a list is its length (`deaths`), a number is
 /// written as summary.json writes it.
@@ -44,7 +44,7 @@ pub type Row = BTreeMap<String, String>;
 pub fn header(s: &Sweep) -> Vec<String> {
     let mut h = vec!["point".to_string(), "rep".into(), "run_id".into(), "seed".into()];
     h.extend(s.spec.vary.iter().map(|v| v.key.clone()));
-    h.extend(FIGURES.iter().map(|f| f.to_string()));
+    h.extend(figures().iter().map(|f| f.to_string()));
     h
 }
 
@@ -52,7 +52,7 @@ fn cells(job: &Job, sum: &Summary) -> Vec<String> {
     let v = serde_json::to_value(sum).unwrap_or_default();
     let mut row = vec![job.point.clone(), job.rep.to_string(), job.run_id.clone(), job.seed.to_string()];
     row.extend(job.values.iter().cloned());
-    for f in FIGURES {
+    for f in figures() {
         row.push(match &v[f] {
             serde_json::Value::Null => String::new(),
             serde_json::Value::String(x) => x.clone(),

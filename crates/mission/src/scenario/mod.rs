@@ -106,6 +106,8 @@ pub trait MissionFile: Sized {
     const SECTIONS: &'static [&'static str];
     /// The metrics.csv columns `decswarm plot` draws for it.
     const PLOT_COLUMNS: &'static [&'static str];
+    /// The figures it scores every tick, in the order the world sends them.
+    const FIGURES: &'static [crate::summary::Figure];
     /// Its sections from the scenario's text (whose top-level keys are already checked).
     fn read(text: &str) -> Result<Self, toml::de::Error>;
     /// Its sections as TOML tables, merged into the file's top level.
