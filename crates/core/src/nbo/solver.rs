@@ -426,7 +426,11 @@ impl NboSolver {
     /// (the pair's way) left no instance of either draw above IPOPT's and SLSQP's best,
     /// against one, but cost 1.7–2.3× (ours: one kind of start).
     fn mirror_groups(&mut self, p: &NboProblem, best: NboSolution) -> NboSolution {
-        let Objective::Formation { goals } = &p.objective else { return best };
+        let goals = match &p.objective {
+            Objective::Formation { goals } => goals,
+            // Its starts aim at the targets, which the mirror does not move.
+            Objective::Tracking(_) => return best,
+        };
         let groups = self.groups(p, &best.u);
         if groups.is_empty() {
             return best;
@@ -482,9 +486,12 @@ impl NboSolver {
 
     /// Whether a solve of `p` takes Newton steps before PANOC.
     pub fn uses_newton(&self, p: &NboProblem) -> bool {
-        self.opts.newton_steps > 0
-            && p.n_vars() <= newton::MAX_VARS
-            && matches!(p.objective, Objective::Formation { .. })
+        let exact_hessian = match p.objective {
+            Objective::Formation { .. } => true,
+            // No exact Hessian: PANOC alone.
+            Objective::Tracking(_) => false,
+        };
+        self.opts.newton_steps > 0 && p.n_vars() <= newton::MAX_VARS && exact_hessian
     }
 
     /// Solves from each start and keeps the lowest exact J. The time and iteration
