@@ -271,7 +271,7 @@ fn draw(rows: &[(usize, &str, Vec<f64>)], args: &Args, stem: &Path) -> Result<()
                 .filter(|r| r.1 == label)
                 .map(|r| {
                     let (lo, hi) = (min(&r.2), max(&r.2));
-                    Point { x: r.0 as f64, y: median(&r.2), sd: (hi - lo) / 2.0 }
+                    Point { x: r.0 as f64, y: median(&r.2), err: Some((lo, hi)) }
                 })
                 .collect();
             let style = if dashed { Style::Dashed } else { Style::LineMarkers };
@@ -281,7 +281,7 @@ fn draw(rows: &[(usize, &str, Vec<f64>)], args: &Args, stem: &Path) -> Result<()
     let chart = Chart {
         title: "Lockstep ticks/s against the number of UAVs".into(),
         x_label: "UAVs".into(),
-        y_label: "ticks/s (median; bars: half the range)".into(),
+        y_label: "ticks/s (median; bars: lowest to highest)".into(),
         series,
         log_y: true,
         legend: true,
@@ -402,7 +402,7 @@ fn ratio_ci(b: &[f64], a: &[f64]) -> (f64, f64, f64) {
         return (d.exp(), f64::NAN, f64::NAN);
     }
     let se = (sb * sb / lb.len() as f64 + sa * sa / la.len() as f64).sqrt();
-    let h = super::sweep::checks::t95(lb.len().min(la.len()) - 1) * se;
+    let h = super::sweep::stats::t95(lb.len().min(la.len()) - 1) * se;
     (d.exp(), (d - h).exp(), (d + h).exp())
 }
 
@@ -411,9 +411,8 @@ fn mean_ci(v: &[f64]) -> (f64, f64) {
     if v.len() < 2 {
         return (f64::NAN, f64::NAN);
     }
-    let (m, sd) = decswarm_plot::mean_sd(v);
-    let h = super::sweep::checks::half_width(sd, v.len());
-    (m - h, m + h)
+    let (_, lo, hi) = super::sweep::stats::mean_ci(v).unwrap_or((f64::NAN, f64::NAN, f64::NAN));
+    (lo, hi)
 }
 
 fn mean(v: &[f64]) -> f64 {

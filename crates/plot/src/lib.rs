@@ -15,7 +15,7 @@ use plotters::prelude::*;
 /// How a series is drawn.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Style {
-    /// Lines between the points, a marker on each, and error bars where sd > 0.
+    /// Lines between the points, a marker on each, and error bars where a point has one.
     LineMarkers,
     /// Lines only (time series, trajectories).
     Line,
@@ -25,12 +25,13 @@ pub enum Style {
     Dashed,
 }
 
-/// One point: x, y and the standard deviation of y (0 for none).
+/// One point: x, y and the ends of its error bar (an interval the caller computed, such
+/// as a 95 % CI), drawn as given.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Point {
     pub x: f64,
     pub y: f64,
-    pub sd: f64,
+    pub err: Option<(f64, f64)>,
 }
 
 #[derive(Clone, Debug)]
@@ -48,7 +49,7 @@ impl Series {
     }
     /// A series from (x, y) pairs without error bars.
     pub fn xy(label: impl Into<String>, style: Style, xy: impl IntoIterator<Item = (f64, f64)>) -> Self {
-        Series::new(label, style, xy.into_iter().map(|(x, y)| Point { x, y, sd: 0.0 }).collect())
+        Series::new(label, style, xy.into_iter().map(|(x, y)| Point { x, y, err: None }).collect())
     }
 }
 
@@ -118,19 +119,22 @@ pub fn draw(chart: &Chart, stem: &Path) -> Result<(PathBuf, PathBuf)> {
     Ok((png, svg))
 }
 
-/// The value drawn for y (log10 on a log axis), and the (low, high) of its error bar.
-fn ty(log: bool, y: f64, sd: f64) -> Option<(f64, f64, f64)> {
+/// The value drawn for y (log10 on a log axis), and the (low, high) of its error bar: the
+/// point itself without one. On a log axis an end at or below 0 cannot be drawn, so the
+/// bar is left out rather than given an invented end.
+fn ty(log: bool, y: f64, err: Option<(f64, f64)>) -> Option<(f64, f64, f64)> {
     if !y.is_finite() {
         return None;
     }
+    let (lo, hi) = err.filter(|(lo, hi)| lo.is_finite() && hi.is_finite()).unwrap_or((y, y));
     if log {
         if y <= 0.0 {
             return None;
         }
-        let lo = if y - sd > 0.0 { (y - sd).log10() } else { y.log10() - 1.0 };
-        Some((y.log10(), lo, (y + sd).log10()))
+        let (lo, hi) = if lo > 0.0 { (lo, hi) } else { (y, y) };
+        Some((y.log10(), lo.log10(), hi.log10()))
     } else {
-        Some((y, y - sd, y + sd))
+        Some((y, lo, hi))
     }
 }
 
@@ -140,7 +144,7 @@ fn bounds(c: &Chart) -> (f64, f64, f64, f64) {
     let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
     for s in &c.series {
         for p in &s.points {
-            if let Some((_, lo, hi)) = ty(c.log_y, p.y, p.sd) {
+            if let Some((_, lo, hi)) = ty(c.log_y, p.y, p.err) {
                 if p.x.is_finite() {
                     x0 = x0.min(p.x);
                     x1 = x1.max(p.x);
@@ -151,7 +155,7 @@ fn bounds(c: &Chart) -> (f64, f64, f64, f64) {
         }
     }
     for (y, _) in &c.hlines {
-        if let Some((v, _, _)) = ty(c.log_y, *y, 0.0) {
+        if let Some((v, _, _)) = ty(c.log_y, *y, None) {
             y0 = y0.min(v);
             y1 = y1.max(v);
         }
@@ -188,7 +192,7 @@ where
 {
     let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing {}: {e:?}", c.title);
     for (y, label) in &c.hlines {
-        let Some((v, _, _)) = ty(c.log_y, *y, 0.0) else { continue };
+        let Some((v, _, _)) = ty(c.log_y, *y, None) else { continue };
         let style = ShapeStyle { color: BLACK.mix(0.7), filled: false, stroke_width: 1 };
         chart
             .draw_series(DashedLineSeries::new([(x0, v), (x1, v)], 6, 4, style))
@@ -202,7 +206,7 @@ where
             .points
             .iter()
             .filter(|p| p.x.is_finite())
-            .filter_map(|p| ty(c.log_y, p.y, p.sd).map(|(y, lo, hi)| (p.x, y, lo, hi)))
+            .filter_map(|p| ty(c.log_y, p.y, p.err).map(|(y, lo, hi)| (p.x, y, lo, hi)))
             .collect();
         let line: Vec<(f64, f64)> = pts.iter().map(|p| (p.0, p.1)).collect();
         let anno = match s.style {
@@ -378,7 +382,7 @@ mod tests {
             series: vec![Series::new(
                 "a",
                 Style::LineMarkers,
-                vec![Point { x: 1.0, y: 2.0, sd: 0.5 }, Point { x: 2.0, y: 3.0, sd: 0.1 }],
+                vec![Point { x: 1.0, y: 2.0, err: Some((1.5, 2.5)) }, Point { x: 2.0, y: 3.0, err: Some((2.9, 3.1)) }],
             )],
             log_y: true,
             hlines: vec![(2.5, "ref".into())],

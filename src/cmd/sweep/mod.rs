@@ -18,6 +18,7 @@ mod report;
 mod results;
 mod runner;
 mod spec;
+pub(crate) mod stats;
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};

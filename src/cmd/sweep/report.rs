@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use decswarm_mission::scenario::Scenario;
 use decswarm_plot::{mean_sd, Chart, Point, Series, Style};
 
-use super::checks::{self, Cell, Table};
+use super::checks::{self, Cell, Run, Scale, Table};
 use super::grid::{plain, value_name, Job};
 use super::results::{self, num, Row};
 use super::spec::{PlotKind, PlotSpec, Sweep, TableSpec, Vary};
@@ -107,21 +107,27 @@ fn xy(md: &mut String, s: &Sweep, p: &PlotSpec, rows: &[&Row], out: &Out) -> any
         let mut pts = vec![];
         let mut raw = vec![];
         for (xi, xn) in ax.names.iter().enumerate() {
-            let ys: Vec<f64> = rows
+            let runs: Vec<Run> = rows
                 .iter()
                 .filter(|r| r.get(xk) == Some(xn))
                 .filter(|r| p.series.as_ref().is_none_or(|k| r.get(k) == Some(sv)))
-                .filter_map(|r| num(r, yk))
+                .filter_map(|r| Some(Run { seed: r.get("seed")?.parse().ok()?, value: num(r, yk)? }))
                 .collect();
-            raw.extend(ys.iter().map(|&y| (ax.at[xi], y)));
-            if ys.is_empty() {
+            raw.extend(runs.iter().map(|r| (ax.at[xi], r.value)));
+            if runs.is_empty() {
                 continue;
             }
-            let (m, sd) = mean_sd(&ys);
-            pts.push(Point { x: ax.at[xi], y: m, sd });
-            table.entry(sv.clone()).or_default().push(Cell { xi, mean: m, sd, n: ys.len() });
+            table.entry(sv.clone()).or_default().push(Cell { xi, runs });
         }
         let label = if sv.is_empty() { yk.to_string() } else { sv.clone() };
+        let scale = if p.log_y { Scale::Log } else { Scale::Linear };
+        for c in table.get(sv).into_iter().flatten() {
+            // The 95 % CI of the mean, or of the geometric mean on a log axis.
+            let ci = c.interval(scale).or_else(|| c.interval(Scale::Linear));
+            if let Some((m, lo, hi)) = ci {
+                pts.push(Point { x: ax.at[c.xi], y: m, err: (c.n() > 1).then_some((lo, hi)) });
+            }
+        }
         if let Some(f) = fit(p, sv, &label, &raw, &ax) {
             fits.push(f);
         }
@@ -131,7 +137,11 @@ fn xy(md: &mut String, s: &Sweep, p: &PlotSpec, rows: &[&Row], out: &Out) -> any
     let chart = Chart {
         title: p.title.clone(),
         x_label: p.x_label.clone(),
-        y_label: p.y_label.clone(),
+        y_label: format!(
+            "{} (bars: 95 % CI of the {}mean over seeds)",
+            p.y_label,
+            if p.log_y { "geometric " } else { "" }
+        ),
         series: chart_series,
         log_y: p.log_y,
         hlines: p.hline.map(|h| vec![(h, p.hline_label.clone())]).unwrap_or_default(),
@@ -140,9 +150,10 @@ fn xy(md: &mut String, s: &Sweep, p: &PlotSpec, rows: &[&Row], out: &Out) -> any
         ..Chart::default()
     };
     figure(md, p, &chart, out)?;
-    measured(md, xk, yk, &series_vals, &table, &ax)?;
+    let scale = Scale::of(p.log_y, &table);
+    measured(md, xk, yk, &series_vals, &table, &ax, scale)?;
     for c in &p.check {
-        writeln!(md, "- {}", checks::check(c, &table, &ax))?;
+        writeln!(md, "- {}", checks::check(c, &table, &ax, scale))?;
     }
     if !p.check.is_empty() {
         writeln!(md)?;
@@ -163,9 +174,22 @@ fn fit(p: &PlotSpec, sv: &str, label: &str, raw: &[(f64, f64)], ax: &Axis) -> Op
     Some(Series::xy(format!("{label}: degree-{deg} fit"), Style::Dashed, xs.iter().map(|&x| (x, f(x)))))
 }
 
-/// The measured table of an xy plot: x down, series across.
-fn measured(md: &mut String, xk: &str, yk: &str, cols: &[String], table: &Table, ax: &Axis) -> std::fmt::Result {
-    writeln!(md, "**decswarm** ({yk}, mean ± the half-width of its 95 % CI over seeds, n runs):\n")?;
+/// The measured table of an xy plot: x down, series across; on a log axis the geometric
+/// mean and its interval.
+fn measured(
+    md: &mut String,
+    xk: &str,
+    yk: &str,
+    cols: &[String],
+    table: &Table,
+    ax: &Axis,
+    scale: Scale,
+) -> std::fmt::Result {
+    let what = match scale {
+        Scale::Linear => "mean ± the half-width of its 95 % CI over seeds",
+        Scale::Log => "geometric mean [its 95 % CI] over seeds",
+    };
+    writeln!(md, "**decswarm** ({yk}, {what}, n runs):\n")?;
     let head: Vec<String> = cols.iter().map(|c| if c.is_empty() { yk.to_string() } else { c.to_string() }).collect();
     writeln!(md, "| {xk} | {} |", head.join(" | "))?;
     writeln!(md, "|---|{}", "---|".repeat(cols.len()))?;
@@ -176,7 +200,13 @@ fn measured(md: &mut String, xk: &str, yk: &str, cols: &[String], table: &Table,
                 table
                     .get(c)
                     .and_then(|v| v.iter().find(|e| e.xi == xi))
-                    .map(|e| format!("{} ± {} ({})", sig(e.mean), sig(e.half_width()), e.n))
+                    .and_then(|e| {
+                        let (m, lo, hi) = e.interval(scale)?;
+                        Some(match scale {
+                            Scale::Linear => format!("{} ± {} ({})", sig(m), sig(hi - m), e.n()),
+                            Scale::Log => format!("{} [{}, {}] ({})", sig(m), sig(lo), sig(hi), e.n()),
+                        })
+                    })
                     .unwrap_or_else(|| "–".into())
             })
             .collect();
@@ -198,7 +228,7 @@ fn series(md: &mut String, s: &Sweep, p: &PlotSpec, out: &Out) -> anyhow::Result
             }
         }
         let pts: Vec<Point> =
-            by_t.iter().map(|(t, v)| Point { x: *t as f64 / 1e3, y: mean_sd(v).0, sd: 0.0 }).collect();
+            by_t.iter().map(|(t, v)| Point { x: *t as f64 / 1e3, y: mean_sd(v).0, err: None }).collect();
         let all: Vec<f64> = by_t.values().flatten().copied().collect();
         let (m, sd) = mean_sd(&all);
         let label = point_label(s, job);
@@ -323,8 +353,8 @@ fn table_cell(t: &TableSpec, rows: &[Row], rn: &str, c: &str) -> String {
     let m = if ys.is_empty() {
         format!("none of {n_all}")
     } else {
-        let (m, sd) = mean_sd(&ys);
-        let h = checks::half_width(sd, ys.len());
+        let (m, lo, _) = super::stats::mean_ci(&ys).unwrap_or((f64::NAN, f64::NAN, f64::NAN));
+        let h = m - lo;
         let missing =
             if ys.len() < n_all { format!(", {} of {n_all} had none", n_all - ys.len()) } else { String::new() };
         format!("{} ± {} {} (95 % CI){missing}", sig(m), sig(h), t.unit)

@@ -114,39 +114,43 @@ pub struct PlotSpec {
     pub check: Vec<Check>,
 }
 
-/// A claim checked against the measured means (see `checks.rs`).
+/// A claim checked against the runs, seed by seed; `checks.rs` says which test each kind
+/// makes, and every report line names it.
 #[derive(Deserialize, Clone, Debug, PartialEq)]
 #[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
 pub enum Check {
-    /// `series` below `than` (means over x).
+    /// `series` below `than` at every x: paired over the seeds (the ratio on a log axis),
+    /// the exact Wilcoxon signed-rank test Holm-corrected over x, and the paired 95 % CI.
     Lower {
         series: String,
         than: String,
         #[serde(default)]
         claim: String,
     },
-    /// `series` above `than` (means over x).
+    /// `series` above `than` at every x, tested as `lower`.
     Higher {
         series: String,
         than: String,
         #[serde(default)]
         claim: String,
     },
-    /// The series' least-squares slope is positive.
+    /// Each seed's trend over x rises (the slope, per decade over a log-spaced axis;
+    /// Spearman's ρ over ordered categories), tested over the seeds.
     Increasing {
         #[serde(default)]
         series: String,
         #[serde(default)]
         claim: String,
     },
-    /// The series' least-squares slope is negative.
+    /// Each seed's trend over x falls, tested as `increasing`.
     Decreasing {
         #[serde(default)]
         series: String,
         #[serde(default)]
         claim: String,
     },
-    /// The value at `x` within `tol` (relative) of `expect`.
+    /// The mean (geometric on a log axis) at `x` within `tol` (relative) of `expect`: its
+    /// 95 % CI against the band.
     Near {
         #[serde(default)]
         series: String,
@@ -157,7 +161,7 @@ pub enum Check {
         #[serde(default)]
         claim: String,
     },
-    /// Every mean of the series above `expect`.
+    /// Every run of the series above `expect`: a worst case, over the runs.
     Above {
         #[serde(default)]
         series: String,
@@ -165,7 +169,7 @@ pub enum Check {
         #[serde(default)]
         claim: String,
     },
-    /// Every mean of the series below `expect`.
+    /// Every run of the series below `expect`: a worst case, over the runs.
     Below {
         #[serde(default)]
         series: String,
@@ -173,7 +177,7 @@ pub enum Check {
         #[serde(default)]
         claim: String,
     },
-    /// The series is lowest at `x`.
+    /// The series is lowest at `x`: against each other x, paired as `lower`.
     Argmin {
         #[serde(default)]
         series: String,
