@@ -6,7 +6,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 use decswarm_mission::scenario::{Agents, Scenario};
-use decswarm_plot::{Chart, Series, Style};
+use decswarm_plot::{Chart, Series, Style, INK};
 
 /// A CSV file as its header and rows of cells; a cell may be quoted ("a,b", "say ""x""").
 pub struct Csv {
@@ -86,23 +86,29 @@ fn agent_order(a: &str) -> (String, usize) {
     (role.to_string(), id.parse().unwrap_or(0))
 }
 
+/// A UAV run's tracks: the mission's outlines under them (a formation's shape), every
+/// UAV, its goals when it has them, and the targets' tracks drawn last, above the UAVs'.
+/// The title names the run's seed.
 pub fn trajectories(run: &Path, title: &str, formation: bool) -> Result<Chart> {
     let p = paths(run)?;
+    let sc = run_scenario(run)?;
     let mut agents: Vec<&String> = p.paths.keys().collect();
-    agents.sort_by_key(|a| agent_order(a));
-    let mut series: Vec<Series> = agents
+    agents.sort_by_key(|a| (a.starts_with("target"), agent_order(a)));
+    let outlines = sc.flight().map(|f| f.mission.outlines()).unwrap_or_default();
+    let mut series: Vec<Series> = outlines
         .iter()
-        .map(|a| {
-            let style = if a.starts_with("target") { Style::Dashed } else { Style::Line };
-            Series::xy(a.as_str(), style, p.paths[*a].iter().map(|&(_, x, y)| (x, y)))
-        })
+        .map(|o| Series { color: Some(INK), ..Series::xy("formation", Style::Dashed, o.iter().map(|q| (q[0], q[1]))) })
         .collect();
+    series.extend(agents.iter().enumerate().map(|(i, a)| {
+        let style = if a.starts_with("target") { Style::Dashed } else { Style::Line };
+        Series { color: Some(i), ..Series::xy(a.as_str(), style, p.paths[*a].iter().map(|&(_, x, y)| (x, y))) }
+    }));
     let goals: Vec<(f64, f64)> = p.goals.values().copied().collect();
     if formation && !goals.is_empty() {
         series.push(Series::xy("goals", Style::Markers, goals));
     }
     Ok(Chart {
-        title: title.into(),
+        title: format!("{title} (seed {})", sc.seed),
         x_label: "x (m)".into(),
         y_label: "y (m)".into(),
         series,

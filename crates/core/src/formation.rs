@@ -30,6 +30,23 @@ pub enum Shape {
 }
 
 impl Shape {
+    /// The outline, as a closed polyline (a circle as 72 segments).
+    pub fn outline(&self) -> Vec<[f64; 2]> {
+        match *self {
+            Shape::Circle { center, radius } => (0..=72)
+                .map(|k| {
+                    let a = std::f64::consts::TAU * k as f64 / 72.0;
+                    [center[0] + radius * a.cos(), center[1] + radius * a.sin()]
+                })
+                .collect(),
+            Shape::Rectangle { center, size } => {
+                let (hw, hh) = (size[0] / 2.0, size[1] / 2.0);
+                let c = |sx: f64, sy: f64| [center[0] + sx * hw, center[1] + sy * hh];
+                vec![c(-1.0, -1.0), c(1.0, -1.0), c(1.0, 1.0), c(-1.0, 1.0), c(-1.0, -1.0)]
+            }
+        }
+    }
+
     /// N goal points evenly spaced along the perimeter.
     pub fn goals(&self, n: usize) -> Vec<[f64; 2]> {
         match *self {
@@ -259,6 +276,16 @@ pub fn t_f_lower_bound(starts: &[([f64; 2], f64)], goals: &[[f64; 2]], tolerance
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn an_outline_is_closed_and_on_the_shape() {
+        use super::Shape;
+        let c = Shape::Circle { center: [300.0, 300.0], radius: 50.0 }.outline();
+        assert_eq!(c.first().map(|p| p.map(f64::round)), c.last().map(|p| p.map(f64::round)));
+        assert!(c.iter().all(|p| ((p[0] - 300.0).hypot(p[1] - 300.0) - 50.0).abs() < 1e-9));
+        let r = Shape::Rectangle { center: [0.0, 0.0], size: [160.0, 80.0] }.outline();
+        assert_eq!(r, vec![[-80.0, -40.0], [80.0, -40.0], [80.0, 40.0], [-80.0, 40.0], [-80.0, -40.0]]);
+    }
+
     #[test]
     fn the_travel_time_bound_ramps_then_cruises() {
         use super::min_travel_time;

@@ -132,6 +132,10 @@ impl UavMission for Formation {
     fn boxed(&self) -> Box<dyn UavMission> {
         Box::new(self.clone())
     }
+    /// The shape the slots lie on.
+    fn outlines(&self) -> Vec<Vec<[f64; 2]>> {
+        vec![self.formation.shape().outline()]
+    }
 }
 
 /// The formation's truth: only whether the UAVs have arrived.

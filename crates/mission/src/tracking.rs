@@ -238,6 +238,10 @@ impl UavMission for Tracking {
     fn boxed(&self) -> Box<dyn UavMission> {
         Box::new(self.clone())
     }
+    /// The targets' tracks are the run's own rows; nothing else to draw.
+    fn outlines(&self) -> Vec<Vec<[f64; 2]>> {
+        vec![]
+    }
 }
 
 /// The truth of the targets (tracking).

@@ -261,6 +261,9 @@ pub trait UavMission: Send + Sync {
     fn objective(&self, sc: &Scenario, p: &dyn Planned) -> Objective;
     /// Itself, owned (an agent keeps its mission for the whole run).
     fn boxed(&self) -> Box<dyn UavMission>;
+    /// What a plot of the UAVs' tracks draws under them (a formation's outline), as
+    /// polylines; none to draw.
+    fn outlines(&self) -> Vec<Vec<[f64; 2]>>;
 }
 
 /// A UAV mission's part of the world's truth: what the UAVs measure, and the mission's

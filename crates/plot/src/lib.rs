@@ -86,8 +86,15 @@ fn palette(i: usize) -> RGBColor {
         RGBColor(188, 189, 34),
         RGBColor(23, 190, 207),
     ];
+    if i == INK {
+        return RGBColor(40, 40, 40);
+    }
     C[i % C.len()]
 }
+
+/// The palette entry of reference drawings (a formation's outline): near-black, never a
+/// series' own colour.
+pub const INK: usize = usize::MAX;
 
 static FONT: Once = Once::new();
 
@@ -138,8 +145,12 @@ fn ty(log: bool, y: f64, err: Option<(f64, f64)>) -> Option<(f64, f64, f64)> {
     }
 }
 
+/// The share of the data's x span left free on the right for the legend.
+const LEGEND_ROOM: f64 = 0.38;
+
 /// The plotted range: every point with its error bar and every reference line, the
-/// categorical labels' span, an equal aspect when asked, and a 6 % margin.
+/// categorical labels' span, room for the legend, an equal aspect when asked, and a 6 %
+/// margin.
 fn bounds(c: &Chart) -> (f64, f64, f64, f64) {
     let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
     for s in &c.series {
@@ -166,6 +177,10 @@ fn bounds(c: &Chart) -> (f64, f64, f64, f64) {
     if let Some(l) = &c.x_labels {
         x0 = x0.min(0.0);
         x1 = x1.max(l.len().saturating_sub(1) as f64);
+    }
+    // The legend goes in the upper right: room for it beyond the data, so it covers none.
+    if c.legend && (c.series.iter().any(|s| !s.label.is_empty()) || !c.hlines.is_empty()) {
+        x1 += (x1 - x0).max(1e-9) * LEGEND_ROOM;
     }
     if c.equal_aspect {
         let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
@@ -371,6 +386,16 @@ pub fn polyfit(xy: &[(f64, f64)], degree: usize) -> Option<impl Fn(f64) -> f64> 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A bar is drawn as given; on a log axis one that reaches 0 is left out, not cut.
+    #[test]
+    fn error_bars_are_the_given_interval_and_never_invented() {
+        assert_eq!(ty(false, 2.0, Some((1.5, 3.0))), Some((2.0, 1.5, 3.0)));
+        let (y, lo, hi) = ty(true, 10.0, Some((1.0, 100.0))).unwrap();
+        assert!((y - 1.0).abs() < 1e-12 && lo.abs() < 1e-12 && (hi - 2.0).abs() < 1e-12);
+        assert_eq!(ty(true, 10.0, Some((-5.0, 30.0))), Some((1.0, 1.0, 1.0)), "no invented lower end");
+        assert_eq!(ty(true, -1.0, None), None);
+    }
 
     #[test]
     fn draws_a_png_and_an_svg() {
