@@ -188,7 +188,15 @@ fn well_formed(keys: &Keys, n_uavs: usize, n_sensors: usize, ticks: &[u64]) -> V
     v.push((keys.ctl(), encode(&Ctl::FaultsApplied { tick: 0, killed: vec![] })));
     each_tick(&mut v, ticks, keys.world_report(), |tick| {
         let mission = MissionTick::Uavs(UavTick { arrived: true, ..UavTick::default() });
-        encode(&WorldReport::Tick { tick, t: 0.0, mission, solve_us: vec![], cpu_us: vec![], deadline_misses: 0 })
+        encode(&WorldReport::Tick {
+            tick,
+            t: 0.0,
+            mission,
+            solve_us: vec![],
+            cpu_us: vec![],
+            capped: 0,
+            deadline_misses: 0,
+        })
     });
     v
 }

@@ -19,21 +19,35 @@ fn every_launch_file_parses() {
     assert!(n >= 12, "{n} launch files");
 }
 
-/// Every fusion launch file's target stays inside the sensor field, within 2 × sensor_radius
-/// of its centre, for the whole run and for every seed a sweep gives it (1–10). The truth is
+/// Every fusion scenario's target stays inside the sensor field, within 2 × sensor_radius
+/// of its centre, for the whole run and for every seed a sweep gives it (1–10): each launch
+/// file, and each sweep's base with the sweep's `[set]` (a noisy truth). The truth is
 /// stepped by the world's own code, with no processes.
 #[test]
 fn every_fusion_target_stays_in_the_sensor_field() {
     use decswarm_mission::fusion::FusionWorld;
     use decswarm_mission::MissionScenario;
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("launch");
-    let mut checked = 0;
-    for e in std::fs::read_dir(&dir).unwrap().flatten() {
-        let p = e.path();
-        if p.extension().is_none_or(|x| x != "toml") {
-            continue;
+    let toml_files = |d: &std::path::Path| -> Vec<std::path::PathBuf> {
+        let mut v: Vec<_> = std::fs::read_dir(d).unwrap().flatten().map(|e| e.path()).collect();
+        v.retain(|p| p.extension().is_some_and(|x| x == "toml"));
+        v
+    };
+    let mut scenarios: Vec<(String, String)> =
+        toml_files(&dir).into_iter().map(|p| (p.display().to_string(), std::fs::read_to_string(&p).unwrap())).collect();
+    for p in toml_files(&dir.join("sweeps")) {
+        let sweep: toml::Table = toml::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+        let Some(set) = sweep.get("set").and_then(|s| s.as_table()).filter(|s| !s.is_empty()) else { continue };
+        let base = dir.join("sweeps").join(sweep["base"].as_str().unwrap());
+        let mut t: toml::Table = toml::from_str(&std::fs::read_to_string(&base).unwrap()).unwrap();
+        for (k, v) in set {
+            decswarm_mission::scenario::set_key(&mut t, k, v.clone()).unwrap();
         }
-        let base = Scenario::from_toml_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+        scenarios.push((p.display().to_string(), toml::to_string(&t).unwrap()));
+    }
+    let mut checked = 0;
+    for (p, text) in scenarios {
+        let base = Scenario::from_toml_str(&text).unwrap();
         let MissionScenario::Fusion(fusion) = &base.mission else { continue };
         for seed in 1..=10 {
             let sc = Scenario { seed, ..base.clone() }.resolved();
@@ -47,11 +61,7 @@ fn every_fusion_target_stays_in_the_sensor_field() {
                 let [x, y] = w.truth_pos();
                 farthest = farthest.max((x - c[0]).hypot(y - c[1]));
             }
-            assert!(
-                farthest <= 2.0 * r,
-                "{} seed {seed}: the target goes {farthest:.1} m out, past 2 × {r} m",
-                p.display()
-            );
+            assert!(farthest <= 2.0 * r, "{p} seed {seed}: the target goes {farthest:.1} m out, past 2 × {r} m");
             checked += 1;
         }
     }

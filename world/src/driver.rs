@@ -57,6 +57,8 @@ pub struct Step {
     pub mission: MissionTick,
     pub solve_us: Vec<f64>,
     pub cpu_us: Vec<f64>,
+    /// How many of the computations stopped at NBO's iteration cap.
+    pub capped: u32,
     pub misses: u32,
 }
 
@@ -94,7 +96,10 @@ impl MissionWorld for UavWorld {
         let s = UavWorld::step(self, got, plan.map(|p| p.tracks), dead);
         let end = (s.arrived && self.stop_on_arrival()).then_some(EndReason::Arrived);
         let t = (k + 1) as f64 * self.dt();
-        (Step { t, mission: s.mission, solve_us: s.solve_us, cpu_us: s.cpu_us, misses: s.misses }, end)
+        (
+            Step { t, mission: s.mission, solve_us: s.solve_us, cpu_us: s.cpu_us, capped: s.capped, misses: s.misses },
+            end,
+        )
     }
 }
 
@@ -124,7 +129,8 @@ impl MissionWorld for FusionWorld {
         dead: &[bool],
     ) -> (Step, Option<EndReason>) {
         let s = self.score(got, dead);
-        (Step { t: k as f64 * self.dt(), mission: s.mission, solve_us: vec![], cpu_us: vec![], misses: s.misses }, None)
+        let t = k as f64 * self.dt();
+        (Step { t, mission: s.mission, solve_us: vec![], cpu_us: vec![], capped: 0, misses: s.misses }, None)
     }
 }
 
@@ -201,6 +207,7 @@ impl Driver<'_> {
                 mission: step.mission,
                 solve_us: step.solve_us,
                 cpu_us: step.cpu_us,
+                capped: step.capped,
                 deadline_misses: step.misses,
             };
             send(&report, &tick).await;

@@ -11,7 +11,9 @@ use decswarm_mission::scenario::Flight;
 use decswarm_mission::scope::{Scope, NOISE_CUT};
 use decswarm_mission::uav::{Closing, UavTruth};
 use decswarm_net::LinkFilter;
-use decswarm_proto::{ControlMsg, LinkCmd, MissionTick, Nav, NavScope, Separation, TrackRecord, UavRow, UavTick};
+use decswarm_proto::{
+    ControlMsg, LinkCmd, MissionTick, Nav, NavScope, Separation, TrackRecord, UavRow, UavTick, WireStatus,
+};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -31,6 +33,8 @@ pub struct Stepped {
     pub mission: MissionTick,
     pub solve_us: Vec<f64>,
     pub cpu_us: Vec<f64>,
+    /// How many of the controls stopped at NBO's iteration cap.
+    pub capped: u32,
     pub misses: u32,
     /// Every live UAV is within the tolerance of its goal (a mission with goals).
     pub arrived: bool,
@@ -158,7 +162,7 @@ impl UavWorld {
         central: Option<Vec<TrackRecord>>,
         dead: &[bool],
     ) -> Stepped {
-        let mut misses = 0u32;
+        let (mut misses, mut capped) = (0u32, 0u32);
         let (mut solve_us, mut cpu_us) = (vec![], vec![]);
         let mut rows = Vec::with_capacity(self.n());
         let mut records: Vec<(AgentId, TrackRecord)> = vec![];
@@ -171,6 +175,7 @@ impl UavWorld {
                 Some(m) => {
                     neighbours = m.neighbours.clone();
                     solve_us.push(m.solve_us);
+                    capped += (m.status == WireStatus::MaxIterations) as u32;
                     cpu_us.push(m.cpu_us);
                     records.extend(m.tracks.iter().map(|r| (AgentId::uav(i), r.clone())));
                     if m.safety {
@@ -205,7 +210,7 @@ impl UavWorld {
         self.mission.close(&mut tick, &at, records);
         let arrived = tick.arrived;
         let mission = MissionTick::Uavs(tick);
-        Stepped { mission, solve_us, cpu_us, misses, arrived }
+        Stepped { mission, solve_us, cpu_us, capped, misses, arrived }
     }
 
     /// The live UAVs' pairwise distances: sampled at the end of the tick, and the closest
@@ -231,7 +236,6 @@ impl UavWorld {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use decswarm_proto::WireStatus;
 
     fn control(i: u32, f: f64) -> ControlMsg {
         ControlMsg {
@@ -279,7 +283,7 @@ mod tests {
         // uav 0 asks for more than f_max: clamped; uav 1 sent nothing: it holds (0, 0)
         let got = HashMap::from([(0, control(0, 99.0))]);
         let s = w.step(&got, None, &[false, false]);
-        assert_eq!((s.misses, s.solve_us.clone()), (1, vec![10.0]));
+        assert_eq!((s.misses, s.solve_us.clone(), s.capped), (1, vec![10.0], 0));
         let MissionTick::Uavs(UavTick { uavs, separation, arrived, .. }) = s.mission else { panic!("UAVs") };
         assert_eq!(uavs[0].control[0], w.kin.f_max, "clamped");
         assert_eq!(uavs[0].neighbours, vec![1]);
@@ -288,6 +292,10 @@ mod tests {
         let d = separation.unwrap().min_m;
         assert!((d - (30f64.powi(2) + w.states[0].x.powi(2)).sqrt()).abs() < 1e-9, "{d}");
         assert!(!arrived);
+        // a solve that stopped at the iteration cap is counted
+        let capped = ControlMsg { status: WireStatus::MaxIterations, ..control(0, 1.0) };
+        let s = w.step(&HashMap::from([(0, capped), (1, control(1, 1.0))]), None, &[false, false]);
+        assert_eq!(s.capped, 1);
         // with uav 0 dead and uav 1 on its goal, the formation has arrived
         let s = w.step(&HashMap::new(), None, &[true, false]);
         assert!(s.arrived);

@@ -66,6 +66,10 @@ pub struct Summary {
     pub figures: BTreeMap<String, serde_json::Value>,
     pub deaths: Vec<Death>,
     pub deadline_misses: u64,
+    /// The share of control computations that stopped at NBO's iteration cap
+    /// (`nbo.max_iterations`) before converging: their T_c is the cap's, not a solve's.
+    #[serde(default)]
+    pub nbo_capped_fraction: Option<f64>,
     /// How many times the safety layer overrode a UAV's NBO control (UAV missions with
     /// `[safety]` on; 0 otherwise).
     #[serde(default)]

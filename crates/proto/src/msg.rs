@@ -260,6 +260,8 @@ pub enum WorldReport {
         solve_us: Vec<f64>,
         /// The solving threads' CPU time of the same computations, µs.
         cpu_us: Vec<f64>,
+        /// How many of those computations stopped at NBO's iteration cap.
+        capped: u32,
         deadline_misses: u32,
     },
     /// The run ended (max ticks, arrival, or a stop).

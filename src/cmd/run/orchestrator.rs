@@ -272,9 +272,16 @@ impl Orchestrator<'_> {
             Ok(WorldReport::Tick { tick, .. }) if tick != self.st.ticks => self.own_errors.add_stale(),
             // Rows of the wrong size would index out of range in the writers.
             Ok(WorldReport::Tick { mission, .. }) if !mission.valid() => self.own_errors.add_malformed(),
-            Ok(WorldReport::Tick { tick, t, mission, solve_us, cpu_us, deadline_misses }) => {
-                let r =
-                    TickReport { tick, t, mission: &mission, solve_us: &solve_us, cpu_us: &cpu_us, deadline_misses };
+            Ok(WorldReport::Tick { tick, t, mission, solve_us, cpu_us, capped, deadline_misses }) => {
+                let r = TickReport {
+                    tick,
+                    t,
+                    mission: &mission,
+                    solve_us: &solve_us,
+                    cpu_us: &cpu_us,
+                    capped,
+                    deadline_misses,
+                };
                 self.out.tick(&r, &mut self.st)?;
             }
             Ok(WorldReport::Done { reason, .. }) => return Ok(Some(reason)),

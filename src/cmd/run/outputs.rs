@@ -59,6 +59,8 @@ pub struct TickReport<'a> {
     pub mission: &'a MissionTick,
     pub solve_us: &'a [f64],
     pub cpu_us: &'a [f64],
+    /// How many of the tick's control computations stopped at the iteration cap.
+    pub capped: u32,
     pub deadline_misses: u32,
 }
 

@@ -25,6 +25,8 @@ pub struct Stats {
     /// figures[i]: the values of the mission's figure i over the ticks that had one.
     figures: Vec<Vec<f64>>,
     misses: u64,
+    /// Control computations that stopped at the iteration cap.
+    capped: u64,
     interventions: u64,
     pub first_tick_at: Option<Instant>,
 }
@@ -42,6 +44,7 @@ impl Default for Stats {
             mean_pair_n: 0,
             figures: vec![],
             misses: 0,
+            capped: 0,
             interventions: 0,
             first_tick_at: None,
         }
@@ -68,6 +71,7 @@ impl Stats {
         self.solve_us.extend_from_slice(r.solve_us);
         self.cpu_us.extend_from_slice(r.cpu_us);
         self.misses += r.deadline_misses as u64;
+        self.capped += r.capped as u64;
         let sep = match r.mission {
             MissionTick::Uavs(u) => {
                 self.interventions += u.overridden.len() as u64;
@@ -151,6 +155,7 @@ pub fn summary(sc: &Scenario, st: &Stats, e: Ending) -> Summary {
         figures: decswarm_mission::summary_figures(sc.kind(), &st.figures),
         deaths: e.deaths,
         deadline_misses: st.misses,
+        nbo_capped_fraction: (!st.solve_us.is_empty()).then(|| st.capped as f64 / st.solve_us.len() as f64),
         safety_interventions: st.interventions,
         decode_errors: e.own_errors.total() + e.agent_errors.values().map(|x| x.total()).sum::<u64>(),
         decode_errors_by_process: by_process,
@@ -192,7 +197,7 @@ fn print_table(s: &serde_json::Value, out: &Path) {
         "mean_pairwise_distance_m",
     ];
     keys.extend(decswarm_mission::summary_keys());
-    keys.extend(["deadline_misses", "safety_interventions", "startup_s", "ticks_per_s"]);
+    keys.extend(["nbo_capped_fraction", "deadline_misses", "safety_interventions", "startup_s", "ticks_per_s"]);
     for k in keys {
         let _ = writeln!(o, "{k:<26} {}", f(k));
     }

@@ -126,3 +126,28 @@ pub fn run(args: Args) -> Result<(), CmdError> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every sweep of the reproduction loads: its spec, and every point and seed of its grid
+    /// as a valid scenario (what `decswarm sweep` checks before the first run).
+    #[test]
+    fn every_thesis_sweep_loads() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("launch/sweeps");
+        let args = Args {
+            files: vec![dir],
+            out: std::env::temp_dir().join("decswarm-sweep-load"),
+            figures: None,
+            report: None,
+            jobs: 1,
+        };
+        let files = sweep_files(&args).unwrap();
+        assert!(files.len() >= 19, "{files:?}");
+        for f in &files {
+            let s = spec::load(f, &args.out).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+            assert!(!s.jobs.is_empty(), "{}", f.display());
+        }
+    }
+}

@@ -27,7 +27,8 @@ const FIRST: [&str; 10] = [
     "min_pairwise_distance_sampled_m",
     "mean_pairwise_distance_m",
 ];
-const LAST: [&str; 5] = ["deaths", "deadline_misses", "safety_interventions", "decode_errors", "wall_s"];
+const LAST: [&str; 6] =
+    ["nbo_capped_fraction", "deaths", "deadline_misses", "safety_interventions", "decode_errors", "wall_s"];
 
 /// Every summary key results.csv holds, in its order.
 pub fn figures() -> Vec<&'static str> {
