@@ -329,6 +329,11 @@ mod tests {
         let before = [20.0, 20.0, 5.0 * a.cos(), 5.0 * a.sin(), 0.0, 0.0];
         assert_eq!(targets[0].pos, [before[0], before[1]], "the rows hold the tick's start");
         assert!((figures[0].unwrap() - before[0].hypot(before[1])).abs() < 1e-9, "the mean tracking error");
+        // The live UAV, 5 m along x after the tick (10 m/s, no thrust, no noise), from its
+        // target half a tick along its 45° path.
+        let (tx, ty) = (before[0] + 0.5 * before[2], before[1] + 0.5 * before[3]);
+        assert!((figures[1].unwrap() - (tx - w.states[0].x).hypot(ty - w.states[0].y)).abs() < 1e-9);
+        assert!((w.states[0].x - 5.0).abs() < 1e-9, "{:?}", w.states[0]);
         assert_eq!((tracks.len(), tracks[0].tracker), (1, AgentId::uav(0)));
         assert_eq!(tracks[0].truth, before.as_slice(), "scored against the tick's start");
         assert!(!s.arrived, "tracking never arrives");

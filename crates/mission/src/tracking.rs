@@ -32,12 +32,20 @@ pub struct Tracking {
 impl MissionFile for Tracking {
     const SECTIONS: &'static [&'static str] = &["uav", "tracking", "nbo", "safety", "net"];
     const PLOT_COLUMNS: &'static [&'static str] = &["tracking_err_m", "t_c_ms_mean"];
-    const FIGURES: &'static [Figure] = &[Figure {
-        column: Some("tracking_err_m"),
-        label: "mean tracking error (m)",
-        log_y: false,
-        summary: &[("tracking_error_m", Over::Mean)],
-    }];
+    const FIGURES: &'static [Figure] = &[
+        Figure {
+            column: Some("tracking_err_m"),
+            label: "mean tracking error (m)",
+            log_y: false,
+            summary: &[("tracking_error_m", Over::Mean)],
+        },
+        Figure {
+            column: None,
+            label: "mean distance of a live UAV from its assigned target (m)",
+            log_y: false,
+            summary: &[("uav_target_range_m", Over::Mean), ("uav_target_range_max_m", Over::Max)],
+        },
+    ];
 
     fn read(text: &str) -> Result<Self, toml::de::Error> {
         Ok(Tracking { uavs: toml::from_str(text)?, ..toml::from_str(text)? })
@@ -251,6 +259,8 @@ struct Targets {
     sensor: SensorNoise,
     /// measures[i]: the targets UAV i measures each tick, in order.
     measures: Vec<Vec<u32>>,
+    /// assigned[i]: the target UAV i follows.
+    assigned: Vec<u32>,
     /// The fusion centre's filters are scored (central tracking fusion): the world takes
     /// the command centre's plan, which carries their record.
     central: bool,
@@ -269,7 +279,7 @@ impl Targets {
             .collect();
         let measures = observes.iter().map(|&o| t.measured_targets(o)).collect();
         let central = t.fusion_under(sc.control) == TrackFusion::Central;
-        Targets { model, x, sensor: t.sensor, measures, central }
+        Targets { model, x, sensor: t.sensor, measures, assigned: observes.to_vec(), central }
     }
 
     fn rows(&self) -> Vec<TargetRow> {
@@ -312,8 +322,10 @@ impl UavTruth for Targets {
         self.central
     }
     /// The targets' rows, every filter's record of the tick against its target's truth and
-    /// their mean position error (the figure `tracking_err_m`); then the targets move.
-    fn close(&mut self, tick: &mut UavTick, _at: &Closing, records: Vec<(AgentId, TrackRecord)>) {
+    /// their mean position error (the figure `tracking_err_m`); then the targets move, and
+    /// the live UAVs' mean distance from their assigned targets at the tick's end is the
+    /// second figure.
+    fn close(&mut self, tick: &mut UavTick, at: &Closing, records: Vec<(AgentId, TrackRecord)>) {
         tick.targets = self.rows();
         // A record of a target the run does not have is nobody's: dropped.
         tick.tracks = records
@@ -325,7 +337,16 @@ impl UavTruth for Targets {
             .collect();
         let err = |t: &TrackRow| (t.record.x[0] - t.truth[0]).hypot(t.record.x[1] - t.truth[1]);
         let n = tick.tracks.len();
-        tick.figures = vec![(n > 0).then(|| tick.tracks.iter().map(err).sum::<f64>() / n as f64)];
+        let tracking_err = (n > 0).then(|| tick.tracks.iter().map(err).sum::<f64>() / n as f64);
         self.advance();
+        let ranges: Vec<f64> = (0..at.states.len())
+            .filter(|&i| !at.dead[i])
+            .filter_map(|i| {
+                let x = self.x.get(*self.assigned.get(i)? as usize)?;
+                Some((at.states[i].x - x[0]).hypot(at.states[i].y - x[1]))
+            })
+            .collect();
+        let range = (!ranges.is_empty()).then(|| ranges.iter().sum::<f64>() / ranges.len() as f64);
+        tick.figures = vec![tracking_err, range];
     }
 }
