@@ -88,14 +88,14 @@ struct Inbox {
 
 impl Inbox {
     fn new(sc: &Flight, keys: &Keys) -> Self {
-        let tracking = sc.tracking();
+        let (n_targets, dim) = sc.targets();
         Inbox {
             latest: HashMap::new(),
             done_tick: None,
             errors: Errors::new(keys, AgentId::CENTRAL),
             links: LinkFilter::new(AgentId::CENTRAL, sc.seed),
-            dim: tracking.map_or(0, |t| t.model(sc.dt).dim()),
-            n_targets: tracking.map_or(0, |t| t.targets as u32),
+            dim,
+            n_targets,
             ahead: match sc.clock {
                 Clock::Lockstep => 2,
                 Clock::Realtime => (60.0 * sc.speed / sc.dt).ceil() as u64,

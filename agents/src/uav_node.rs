@@ -311,13 +311,14 @@ impl UavNode {
     /// `observes` assigns (tracking); its error counts report on `keys`.
     pub fn new(sc: &Flight, me: usize, goal: [f64; 2], observes: Vec<u32>, keys: &Keys) -> Self {
         let tracking = sc.tracking();
+        let (n_targets, dim) = sc.targets();
         UavNode {
             sc: sc.sc.clone(),
             me,
             goal,
             centralized: sc.control == ControlMode::Centralized,
-            dim: tracking.map_or(0, |t| t.model(sc.dt).dim()),
-            n_targets: tracking.map_or(0, |t| t.targets as u32),
+            dim,
+            n_targets,
             trackers: tracking.filter(|_| sc.per_uav_trackers()).map(|t| Trackers::new(t, sc.dt)),
             records: vec![],
             decider: Decider::new(sc, observes),

@@ -339,14 +339,14 @@ impl UavTruth for Targets {
         let n = tick.tracks.len();
         let tracking_err = (n > 0).then(|| tick.tracks.iter().map(err).sum::<f64>() / n as f64);
         self.advance();
-        let ranges: Vec<f64> = (0..at.states.len())
+        let (sum, n) = (0..at.states.len())
             .filter(|&i| !at.dead[i])
             .filter_map(|i| {
                 let x = self.x.get(*self.assigned.get(i)? as usize)?;
                 Some((at.states[i].x - x[0]).hypot(at.states[i].y - x[1]))
             })
-            .collect();
-        let range = (!ranges.is_empty()).then(|| ranges.iter().sum::<f64>() / ranges.len() as f64);
+            .fold((0.0, 0usize), |(s, n), d| (s + d, n + 1));
+        let range = (n > 0).then(|| sum / n as f64);
         tick.figures = vec![tracking_err, range];
     }
 }

@@ -344,6 +344,11 @@ impl<'a> Flight<'a> {
     pub fn kinematics(&self) -> UavParams {
         self.mission.uavs().kinematics(self.sc.dt)
     }
+    /// How many targets the UAVs track, and the state dimension of their filters (of the
+    /// estimates they share); 0 and 0 without targets.
+    pub fn targets(&self) -> (u32, usize) {
+        self.tracking().map_or((0, 0), |t| (t.targets as u32, t.model(self.sc.dt).dim()))
+    }
     /// The run's safety filter, when the layer is on.
     pub fn safety_filter(&self) -> Option<decswarm_core::safety::Filter> {
         let s = self.safety();

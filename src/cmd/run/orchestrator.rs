@@ -272,6 +272,10 @@ impl Orchestrator<'_> {
             Ok(WorldReport::Tick { tick, .. }) if tick != self.st.ticks => self.own_errors.add_stale(),
             // Rows of the wrong size would index out of range in the writers.
             Ok(WorldReport::Tick { mission, .. }) if !mission.valid() => self.own_errors.add_malformed(),
+            // More capped computations than computations would put the capped share above 1.
+            Ok(WorldReport::Tick { solve_us, capped, .. }) if capped as usize > solve_us.len() => {
+                self.own_errors.add_malformed()
+            }
             Ok(WorldReport::Tick { tick, t, mission, solve_us, cpu_us, capped, deadline_misses }) => {
                 let r = TickReport {
                     tick,

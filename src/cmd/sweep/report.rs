@@ -101,11 +101,8 @@ fn xy(md: &mut String, s: &Sweep, p: &PlotSpec, rows: &[&Row], out: &Out) -> any
         None => vec![String::new()],
     };
     let mut table = Table::new();
-    let mut chart_series = vec![];
-    let mut fits = vec![];
+    let mut raw: BTreeMap<&str, Vec<(f64, f64)>> = BTreeMap::new();
     for sv in &series_vals {
-        let mut pts = vec![];
-        let mut raw = vec![];
         for (xi, xn) in ax.names.iter().enumerate() {
             let runs: Vec<Run> = rows
                 .iter()
@@ -113,22 +110,29 @@ fn xy(md: &mut String, s: &Sweep, p: &PlotSpec, rows: &[&Row], out: &Out) -> any
                 .filter(|r| p.series.as_ref().is_none_or(|k| r.get(k) == Some(sv)))
                 .filter_map(|r| Some(Run { seed: r.get("seed")?.parse().ok()?, value: num(r, yk)? }))
                 .collect();
-            raw.extend(runs.iter().map(|r| (ax.at[xi], r.value)));
-            if runs.is_empty() {
-                continue;
+            raw.entry(sv).or_default().extend(runs.iter().map(|r| (ax.at[xi], r.value)));
+            if !runs.is_empty() {
+                table.entry(sv.clone()).or_default().push(Cell { xi, runs });
             }
-            table.entry(sv.clone()).or_default().push(Cell { xi, runs });
         }
+    }
+    // One scale for the figure, the table and the checks.
+    let scale = Scale::of(p.log_y, &table);
+    let mut chart_series = vec![];
+    let mut fits = vec![];
+    for sv in &series_vals {
         let label = if sv.is_empty() { yk.to_string() } else { sv.clone() };
-        let scale = if p.log_y { Scale::Log } else { Scale::Linear };
-        for c in table.get(sv).into_iter().flatten() {
-            // The 95 % CI of the mean, or of the geometric mean on a log axis.
-            let ci = c.interval(scale).or_else(|| c.interval(Scale::Linear));
-            if let Some((m, lo, hi)) = ci {
-                pts.push(Point { x: ax.at[c.xi], y: m, err: (c.n() > 1).then_some((lo, hi)) });
-            }
-        }
-        if let Some(f) = fit(p, sv, &label, &raw, &ax) {
+        // The 95 % CI of the mean, or of the geometric mean on the log scale.
+        let pts = table
+            .get(sv)
+            .into_iter()
+            .flatten()
+            .filter_map(|c| {
+                let (m, lo, hi) = c.interval(scale)?;
+                Some(Point { x: ax.at[c.xi], y: m, err: (c.n() > 1).then_some((lo, hi)) })
+            })
+            .collect();
+        if let Some(f) = fit(p, sv, &label, raw.get(sv.as_str()).map_or(&[][..], |v| v), &ax) {
             fits.push(f);
         }
         chart_series.push(Series::new(label, Style::LineMarkers, pts));
@@ -140,7 +144,7 @@ fn xy(md: &mut String, s: &Sweep, p: &PlotSpec, rows: &[&Row], out: &Out) -> any
         y_label: format!(
             "{} (bars: 95 % CI of the {}mean over seeds)",
             p.y_label,
-            if p.log_y { "geometric " } else { "" }
+            if scale == Scale::Log { "geometric " } else { "" }
         ),
         series: chart_series,
         log_y: p.log_y,
@@ -150,7 +154,6 @@ fn xy(md: &mut String, s: &Sweep, p: &PlotSpec, rows: &[&Row], out: &Out) -> any
         ..Chart::default()
     };
     figure(md, p, &chart, out)?;
-    let scale = Scale::of(p.log_y, &table);
     measured(md, xk, yk, &series_vals, &table, &ax, scale)?;
     for c in &p.check {
         writeln!(md, "- {}", checks::check(c, &table, &ax, scale))?;

@@ -22,19 +22,9 @@ pub fn mean_ci(v: &[f64]) -> Option<(f64, f64, f64)> {
     if v.is_empty() {
         return None;
     }
-    let n = v.len() as f64;
-    let mean = v.iter().sum::<f64>() / n;
-    let sd = sd(v, mean);
-    let h = t95(v.len() - 1) * sd / n.sqrt();
+    let (mean, sd) = decswarm_plot::mean_sd(v);
+    let h = t95(v.len() - 1) * sd / (v.len() as f64).sqrt();
     Some((mean, mean - h, mean + h))
-}
-
-/// The sample standard deviation (n − 1); 0 for one value.
-pub fn sd(v: &[f64], mean: f64) -> f64 {
-    if v.len() < 2 {
-        return 0.0;
-    }
-    (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt()
 }
 
 /// The exact two-sided p of Wilcoxon's signed-rank test that `d` is centred on 0. Zeros

@@ -275,6 +275,14 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_common_keys_are_the_common_fields() {
+        let written: Vec<String> = table(&Common::default()).keys().cloned().collect();
+        let mut keys: Vec<String> = Common::KEYS.iter().map(|k| k.to_string()).collect();
+        keys.sort();
+        assert_eq!(written, keys, "Common::KEYS names every field the file form writes");
+    }
+
+    #[test]
     fn defaults_are_valid_and_round_trip() {
         let s = Scenario::default();
         s.validate().unwrap();
