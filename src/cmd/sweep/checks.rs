@@ -6,6 +6,7 @@
 //!   signed-rank test, Holm-corrected over the x values. A claim holds at an x when both
 //!   put it on the claimed side at 5 %; it agrees when it holds at every x, differs when
 //!   the opposite holds at some x, and is unresolved otherwise.
+//! - `within`: `lower` against the other series scaled by a factor ("at most 10 % more").
 //! - `increasing` / `decreasing`: each seed's trend over x (the least-squares slope, per
 //!   decade of x when the axis spans two decades or more; Spearman's ρ over an ordered
 //!   categorical axis), and the same two tests over the seeds.
@@ -113,7 +114,7 @@ impl Verdict {
             (false, false) => Verdict::Unresolved,
         }
     }
-    fn show(self) -> &'static str {
+    pub fn show(self) -> &'static str {
         match self {
             Verdict::Agrees => "**agrees**",
             Verdict::Differs => "**differs**",
@@ -142,7 +143,12 @@ struct Paired {
 }
 
 fn paired(a: &Cell, b: &Cell, scale: Scale) -> Option<Paired> {
-    let by: BTreeMap<u64, f64> = b.runs.iter().map(|r| (r.seed, r.value)).collect();
+    paired_by(a, b, 1.0, scale)
+}
+
+/// `paired` against `b` scaled by `factor`.
+fn paired_by(a: &Cell, b: &Cell, factor: f64, scale: Scale) -> Option<Paired> {
+    let by: BTreeMap<u64, f64> = b.runs.iter().map(|r| (r.seed, r.value * factor)).collect();
     let d: Vec<f64> = a.runs.iter().filter_map(|r| by.get(&r.seed).map(|&v| scale.to(r.value) - scale.to(v))).collect();
     over(&d)
 }
@@ -170,20 +176,23 @@ impl Paired {
     }
 }
 
-/// The report's line for one check, with its verdict.
-pub fn check(c: &Check, table: &Table, ax: &Axis, scale: Scale) -> String {
+/// The report's line for one check, with its verdict; and the verdict (None without data).
+pub fn check(c: &Check, table: &Table, ax: &Axis, scale: Scale) -> (String, Option<Verdict>) {
     let (line, v) = judge(c, table, ax, scale);
     match v {
-        Some(v) => format!("{line}: {}", v.show()),
-        None => line,
+        Some(v) => (format!("{line}: {}", v.show()), Some(v)),
+        None => (line, None),
     }
 }
 
 /// A check's line (without its verdict) and its verdict; None when there is no data.
 pub fn judge(c: &Check, table: &Table, ax: &Axis, scale: Scale) -> (String, Option<Verdict>) {
     match c {
-        Check::Lower { series, than, claim } => compare(table, ax, (series, than), claim, true, scale),
-        Check::Higher { series, than, claim } => compare(table, ax, (series, than), claim, false, scale),
+        Check::Lower { series, than, claim } => compare(table, ax, (series, than, 1.0), claim, true, scale),
+        Check::Higher { series, than, claim } => compare(table, ax, (series, than, 1.0), claim, false, scale),
+        Check::Within { series, than, factor, claim } => {
+            compare(table, ax, (series, than, *factor), claim, true, scale)
+        }
         Check::Increasing { series, claim } => trend(table, ax, series, claim, true, scale),
         Check::Decreasing { series, claim } => trend(table, ax, series, claim, false, scale),
         Check::Near { series, x, expect, tol, claim } => near(table, ax, series, x, (*expect, *tol), claim, scale),
@@ -206,11 +215,12 @@ fn no_data(claim: &str, what: &str) -> (String, Option<Verdict>) {
     (format!("{}no data for {what}", prefix(claim)), None)
 }
 
-/// `lower` / `higher`: one series against another, paired at each x.
+/// `lower` / `higher` / `within`: one series against another (scaled by `factor`), paired
+/// at each x.
 fn compare(
     table: &Table,
     ax: &Axis,
-    (series, than): (&str, &str),
+    (series, than, factor): (&str, &str, f64),
     claim: &str,
     lower: bool,
     scale: Scale,
@@ -222,7 +232,7 @@ fn compare(
         .iter()
         .filter_map(|ca| {
             let cb = b.iter().find(|c| c.xi == ca.xi)?;
-            Some((ca.xi, paired(ca, cb, scale)?))
+            Some((ca.xi, paired_by(ca, cb, factor, scale)?))
         })
         .collect();
     if pairs.is_empty() {
@@ -235,8 +245,9 @@ fn compare(
         pairs.iter().zip(&adj).map(|((xi, p), &q)| format!("{} {}", ax.names[*xi], p.show(scale, q))).collect();
     let n = pairs.iter().map(|(_, p)| p.n).min().unwrap_or(0);
     let count = |s: Side| sides.iter().filter(|x| **x == s).count();
+    let against = if factor == 1.0 { than.to_string() } else { format!("{} × {than}", sig(factor)) };
     let line = format!(
-        "{}{series} against {than}, paired at each x over {n}+ seeds (the {}, its 95 % CI, the exact \
+        "{}{series} against {against}, paired at each x over {n}+ seeds (the {}, its 95 % CI, the exact \
          Wilcoxon signed-rank p Holm-corrected over {} x values): {}; {} at {} of {}, {} at {}",
         prefix(claim),
         scale.difference(),
@@ -583,7 +594,19 @@ mod tests {
             claim: String::new(),
         };
         assert_eq!(verdict(&near, &t, &axis(3), Scale::Linear), Some(Verdict::Agrees));
-        assert!(check(&lower("", "z"), &t, &axis(3), Scale::Linear).contains("no data for  or z"));
+        assert!(check(&lower("", "z"), &t, &axis(3), Scale::Linear).0.contains("no data for  or z"));
+    }
+
+    #[test]
+    fn within_tests_against_the_scaled_series() {
+        // a is 5 % above b on every seed: within 1.1 × b, and not within 1.01 × b.
+        let b: Vec<Vec<f64>> = vec![(1..=10).map(|s| 10.0 + s as f64).collect()];
+        let a: Vec<Vec<f64>> = vec![b[0].iter().map(|v| v * 1.05).collect()];
+        let t: Table = [("a".to_string(), series(&a)), ("b".to_string(), series(&b))].into();
+        let within = |factor| Check::Within { series: "a".into(), than: "b".into(), factor, claim: String::new() };
+        assert_eq!(verdict(&within(1.1), &t, &axis(1), Scale::Log), Some(Verdict::Agrees));
+        assert_eq!(verdict(&within(1.01), &t, &axis(1), Scale::Log), Some(Verdict::Differs));
+        assert!(check(&within(1.1), &t, &axis(1), Scale::Log).0.contains("against 1.10 × b"));
     }
 
     #[test]

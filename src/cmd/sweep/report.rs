@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use decswarm_mission::scenario::Scenario;
 use decswarm_plot::{mean_sd, Chart, Point, Series, Style};
 
-use super::checks::{self, Cell, Run, Scale, Table};
+use super::checks::{self, Cell, Run, Scale, Table, Verdict};
 use super::grid::{plain, value_name, Job};
 use super::results::{self, num, Row};
 use super::spec::{PlotKind, PlotSpec, Sweep, TableSpec, Vary};
@@ -41,17 +41,27 @@ pub fn axis(v: &Vary) -> Axis {
     }
 }
 
+/// One check's outcome, for the report's verdict table.
+pub struct Claimed {
+    /// The sweep's title, whose section has the check's line.
+    pub study: String,
+    pub claim: String,
+    pub test: &'static str,
+    pub verdict: Option<Verdict>,
+}
+
 /// Where figures go, and where the report that links them is.
 struct Out<'a> {
     fig_dir: &'a Path,
     report_dir: &'a Path,
 }
 
-/// The report's section for one sweep.
-pub fn section(s: &Sweep, fig_dir: &Path, report_path: &Path) -> anyhow::Result<String> {
+/// The report's section for one sweep, and the outcome of its checks.
+pub fn section(s: &Sweep, fig_dir: &Path, report_path: &Path) -> anyhow::Result<(String, Vec<Claimed>)> {
     let rows = results::read(s).map_err(|e| anyhow::anyhow!("{e}"))?;
     let out = Out { fig_dir, report_dir: report_path.parent().unwrap_or(Path::new(".")) };
     let mut md = String::new();
+    let mut claims = vec![];
     let title = s.spec.title.clone().unwrap_or_else(|| s.spec.name.clone());
     let wall: f64 = rows.iter().filter_map(|r| num(r, "wall_s")).sum();
     writeln!(
@@ -71,7 +81,7 @@ pub fn section(s: &Sweep, fig_dir: &Path, report_path: &Path) -> anyhow::Result<
         let rows: Vec<&Row> = rows.iter().filter(keep).collect();
         writeln!(md, "### {}\n", p.title)?;
         match p.kind {
-            PlotKind::Xy => xy(&mut md, s, p, &rows, &out)?,
+            PlotKind::Xy => claims.extend(xy(&mut md, s, p, &rows, &out)?),
             PlotKind::Series => series(&mut md, s, p, &out)?,
             PlotKind::Trajectories | PlotKind::Pairwise => per_point(&mut md, s, p, &out)?,
             PlotKind::Graphs => graphs(&mut md, s, p, &out)?,
@@ -81,9 +91,74 @@ pub fn section(s: &Sweep, fig_dir: &Path, report_path: &Path) -> anyhow::Result<
         }
     }
     for t in &s.spec.table {
-        table(&mut md, s, t, &rows)?;
+        claims.extend(table(&mut md, s, t, &rows)?);
     }
-    Ok(md)
+    for c in &mut claims {
+        c.study.clone_from(&title);
+    }
+    Ok((md, claims))
+}
+
+/// The report's checks, written out and kept for the verdict table.
+fn write_checks(
+    md: &mut String,
+    list: &[super::spec::Check],
+    table: &Table,
+    ax: &Axis,
+    scale: Scale,
+) -> anyhow::Result<Vec<Claimed>> {
+    let mut out = vec![];
+    for c in list {
+        let (line, verdict) = checks::check(c, table, ax, scale);
+        writeln!(md, "- {line}")?;
+        out.push(Claimed { study: String::new(), claim: c.claim().to_string(), test: c.test(), verdict });
+    }
+    if !list.is_empty() {
+        writeln!(md)?;
+    }
+    Ok(out)
+}
+
+/// The verdict table: every check of every sweep, one line each, with its test and a link
+/// to the section that has its numbers.
+pub fn verdicts(claims: &[Claimed]) -> String {
+    let count = |v: Verdict| claims.iter().filter(|c| c.verdict == Some(v)).count();
+    let mut md = String::new();
+    let _ = writeln!(
+        md,
+        "\n## Verdicts\n\nEvery check of every study, one line each: {} agree, {} differ, {} unresolved{}. A \
+         claim named after a figure or the conclusions is the thesis's; \"(ours)\" marks decswarm's own. Each \
+         study's section has the numbers behind its lines, and why a result differs.\n",
+        count(Verdict::Agrees),
+        count(Verdict::Differs),
+        count(Verdict::Unresolved),
+        match claims.iter().filter(|c| c.verdict.is_none()).count() {
+            0 => String::new(),
+            n => format!(", {n} without data"),
+        }
+    );
+    let _ = writeln!(md, "| claim | verdict | test | study |\n|---|---|---|---|");
+    for c in claims {
+        let v = c.verdict.map_or("no data", Verdict::show);
+        let claim = if c.claim.is_empty() { "(unnamed)" } else { c.claim.as_str() };
+        let _ = writeln!(md, "| {claim} | {v} | {} | [{}](#{}) |", c.test, c.study, anchor(&c.study));
+    }
+    md
+}
+
+/// A heading's anchor as GitHub makes it: lower case, spaces to hyphens, other punctuation
+/// dropped.
+fn anchor(heading: &str) -> String {
+    heading
+        .chars()
+        .filter_map(|c| match c {
+            ' ' => Some('-'),
+            '-' | '_' => Some(c),
+            c if c.is_alphanumeric() => Some(c),
+            _ => None,
+        })
+        .flat_map(char::to_lowercase)
+        .collect()
 }
 
 fn vary_of<'a>(s: &'a Sweep, k: &str) -> Option<&'a Vary> {
@@ -92,7 +167,7 @@ fn vary_of<'a>(s: &'a Sweep, k: &str) -> Option<&'a Vary> {
 
 /// A results.csv column against a varied key: one line per series value, mean ± sd over
 /// seeds, optional polynomial fits; the measured table; the checks.
-fn xy(md: &mut String, s: &Sweep, p: &PlotSpec, rows: &[&Row], out: &Out) -> anyhow::Result<()> {
+fn xy(md: &mut String, s: &Sweep, p: &PlotSpec, rows: &[&Row], out: &Out) -> anyhow::Result<Vec<Claimed>> {
     let xk = p.x.as_deref().unwrap_or_default();
     let yk = p.y.as_deref().unwrap_or_default();
     let ax = axis(vary_of(s, xk).ok_or_else(|| anyhow::anyhow!("plot `{}`: x is not a varied key", p.title))?);
@@ -155,13 +230,7 @@ fn xy(md: &mut String, s: &Sweep, p: &PlotSpec, rows: &[&Row], out: &Out) -> any
     };
     figure(md, p, &chart, out)?;
     measured(md, xk, yk, &series_vals, &table, &ax, scale)?;
-    for c in &p.check {
-        writeln!(md, "- {}", checks::check(c, &table, &ax, scale))?;
-    }
-    if !p.check.is_empty() {
-        writeln!(md)?;
-    }
-    Ok(())
+    write_checks(md, &p.check, &table, &ax, scale)
 }
 
 /// The plot's least-squares polynomial of one series, when it asks for one.
@@ -321,8 +390,9 @@ fn graphs(md: &mut String, s: &Sweep, p: &PlotSpec, out: &Out) -> anyhow::Result
     Ok(())
 }
 
-/// A `[[table]]`: rows and columns two varied keys, decswarm's means next to the thesis's.
-fn table(md: &mut String, s: &Sweep, t: &TableSpec, rows: &[Row]) -> anyhow::Result<()> {
+/// A `[[table]]`: rows and columns two varied keys, decswarm's means next to the thesis's;
+/// its checks take the rows as x and the columns as series.
+fn table(md: &mut String, s: &Sweep, t: &TableSpec, rows: &[Row]) -> anyhow::Result<Vec<Claimed>> {
     let (Some(rv), Some(cv)) = (vary_of(s, &t.rows), vary_of(s, &t.cols)) else {
         anyhow::bail!("table `{}`: rows and cols must be varied keys", t.title);
     };
@@ -340,10 +410,25 @@ fn table(md: &mut String, s: &Sweep, t: &TableSpec, rows: &[Row]) -> anyhow::Res
         writeln!(md, "| {rn} | {} |", cells.join(" | "))?;
     }
     writeln!(md)?;
+    let ax = axis(rv);
+    let mut runs = Table::new();
+    for c in &cols {
+        for (xi, xn) in ax.names.iter().enumerate() {
+            let here: Vec<Run> = rows
+                .iter()
+                .filter(|r| r.get(&t.rows) == Some(xn) && r.get(&t.cols) == Some(c))
+                .filter_map(|r| Some(Run { seed: r.get("seed")?.parse().ok()?, value: num(r, &t.value)? }))
+                .collect();
+            if !here.is_empty() {
+                runs.entry(c.clone()).or_default().push(Cell { xi, runs: here });
+            }
+        }
+    }
+    let claims = write_checks(md, &t.check, &runs, &ax, Scale::Linear)?;
     if !t.note.is_empty() {
         writeln!(md, "**Why.** {}\n", t.note.trim())?;
     }
-    Ok(())
+    Ok(claims)
 }
 
 fn table_cell(t: &TableSpec, rows: &[Row], rn: &str, c: &str) -> String {
@@ -427,4 +512,41 @@ fn rel(from: &Path, to: &Path) -> String {
         p.push(c);
     }
     p.display().to_string()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn anchors_are_githubs() {
+        assert_eq!(
+            anchor("Fusion: error against M, M ∈ {1, …, 9} (thesis ch. 4)"),
+            "fusion-error-against-m-m--1--9-thesis-ch-4"
+        );
+        assert_eq!(
+            anchor("T_c against the number of UAVs (thesis ch. 1–2)"),
+            "t_c-against-the-number-of-uavs-thesis-ch-12"
+        );
+    }
+
+    #[test]
+    fn the_verdict_table_counts_and_links_every_check() {
+        let c = |claim: &str, verdict| Claimed {
+            study: "Formation control".into(),
+            claim: claim.into(),
+            test: "t",
+            verdict,
+        };
+        let md = verdicts(&[
+            c("Fig. 2.2: no pair closer than 10 m", Some(Verdict::Differs)),
+            c("(ours) a", Some(Verdict::Agrees)),
+            c("(ours) b", None),
+        ]);
+        assert!(md.contains("1 agree, 1 differ, 0 unresolved, 1 without data"), "{md}");
+        assert!(md.contains(
+            "| Fig. 2.2: no pair closer than 10 m | **differs** | t | [Formation control](#formation-control) |"
+        ));
+        assert!(md.contains("| (ours) b | no data |"));
+    }
 }

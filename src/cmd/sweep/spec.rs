@@ -134,6 +134,15 @@ pub enum Check {
         #[serde(default)]
         claim: String,
     },
+    /// `series` below `factor` × `than` at every x ("at most 10 % more": factor 1.1),
+    /// tested as `lower` against the scaled series.
+    Within {
+        series: String,
+        than: String,
+        factor: f64,
+        #[serde(default)]
+        claim: String,
+    },
     /// Each seed's trend over x rises (the slope, per decade over a log-spaced axis;
     /// Spearman's ρ over ordered categories), tested over the seeds.
     Increasing {
@@ -191,6 +200,38 @@ fn tol() -> f64 {
     0.2
 }
 
+impl Check {
+    /// The claim the check tests.
+    pub fn claim(&self) -> &str {
+        match self {
+            Check::Lower { claim, .. }
+            | Check::Higher { claim, .. }
+            | Check::Within { claim, .. }
+            | Check::Increasing { claim, .. }
+            | Check::Decreasing { claim, .. }
+            | Check::Near { claim, .. }
+            | Check::Above { claim, .. }
+            | Check::Below { claim, .. }
+            | Check::Argmin { claim, .. } => claim,
+        }
+    }
+
+    /// The test the check makes, in a few words (the report's verdict table).
+    pub fn test(&self) -> &'static str {
+        match self {
+            Check::Lower { .. } | Check::Higher { .. } | Check::Within { .. } => {
+                "paired over seeds at each x: t CI and exact Wilcoxon, Holm over x"
+            }
+            Check::Increasing { .. } | Check::Decreasing { .. } => {
+                "each seed's trend (slope, or Spearman's ρ): t CI and exact Wilcoxon over seeds"
+            }
+            Check::Near { .. } => "the 95 % t CI of the mean against the thesis's band",
+            Check::Above { .. } | Check::Below { .. } => "worst case: the worst run, and the runs past the bound",
+            Check::Argmin { .. } => "paired against every other x: exact Wilcoxon, Holm",
+        }
+    }
+}
+
 #[derive(Deserialize, Clone)]
 #[serde(deny_unknown_fields)]
 pub struct TableSpec {
@@ -207,6 +248,9 @@ pub struct TableSpec {
     /// The thesis's numbers: { row = "circle", col = "decentralized", value = 16.7 }.
     #[serde(default)]
     pub expect: Vec<Expect>,
+    /// Checks over the table's runs: its rows are the x values, its columns the series.
+    #[serde(default)]
+    pub check: Vec<Check>,
 }
 
 #[derive(Deserialize, Clone)]
@@ -305,6 +349,26 @@ fn check_plots(spec: &SweepFile) -> Result<(), String> {
         if missing {
             return Err(format!("`plot[{i}]` of kind {} needs x and y", p.kind.name()));
         }
+        check_checks(&p.check, &format!("plot[{i}]"))?;
+    }
+    for (i, t) in spec.table.iter().enumerate() {
+        for (field, k) in [("rows", &t.rows), ("cols", &t.cols)] {
+            if !keys.contains(&k.as_str()) {
+                return Err(format!("`table[{i}].{field}` is \"{k}\", which is not a varied key"));
+            }
+        }
+        check_checks(&t.check, &format!("table[{i}]"))?;
+    }
+    Ok(())
+}
+
+fn check_checks(checks: &[Check], at: &str) -> Result<(), String> {
+    for (j, c) in checks.iter().enumerate() {
+        if let Check::Within { factor, .. } = c {
+            if !(factor.is_finite() && *factor > 0.0) {
+                return Err(format!("`{at}.check[{j}].factor` is {factor}; it must be a positive number"));
+            }
+        }
     }
     Ok(())
 }
@@ -323,6 +387,15 @@ mod tests {
             n += 1;
         }
         assert!(n >= 13, "{n} sweep files");
+    }
+
+    #[test]
+    fn a_within_factor_must_be_positive() {
+        let text = "name = \"w\"\nbase = \"x.toml\"\n[[vary]]\nkey = \"control\"\nvalues = [\"a\", \"b\"]\n\
+                    [[plot]]\nfile = \"f\"\ntitle = \"t\"\nx = \"control\"\ny = \"t_f_s\"\n\
+                    check = [{ kind = \"within\", series = \"a\", than = \"b\", factor = -1.0 }]";
+        let spec: SweepFile = toml::from_str(text).unwrap();
+        assert!(check_plots(&spec).unwrap_err().contains("`plot[0].check[0].factor` is -1"));
     }
 
     #[test]
