@@ -5,7 +5,7 @@ use std::collections::HashMap;
 
 use anyhow::{Context, Result};
 use decswarm_core::ids::AgentId;
-use decswarm_mission::scenario::{Clock, Flight, Scenario};
+use decswarm_mission::scenario::{starts_of, Clock, Flight, Scenario};
 use decswarm_net::{outlet, send, tick_near, Errors, LinkFilter, Liveness};
 use decswarm_proto::{decode, Keys, UavStateMsg};
 
@@ -23,7 +23,7 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     let plan_pub = outlet(session, keys.plan()).await?;
     // The token goes last: once the orchestrator sees it, every subscription is in place.
     let _token = session.liveliness().declare_token(keys.alive(AgentId::CENTRAL)).await.map_err(anyhow::Error::msg)?;
-    let mut planner = CentralPlanner::new(&flight, reply.observes.clone());
+    let mut planner = CentralPlanner::new(&flight, reply.observes.clone(), starts_of(reply));
     // The fusion centre's filters (central tracking fusion).
     let mut centre = flight.tracking().filter(|_| sc.fusion_centre()).map(|t| Trackers::new(t, sc.dt));
     let mut inbox = Inbox::new(&flight, keys);

@@ -128,8 +128,9 @@ impl Planned for Around<'_> {
 }
 
 impl Decider {
-    pub fn new(sc: &Flight, observes: Vec<u32>) -> Self {
-        let (safety, starts) = (sc.safety_filter(), starts(sc));
+    /// `starts` are the UAVs' start states, from the configuration reply.
+    pub fn new(sc: &Flight, observes: Vec<u32>, starts: Vec<UavState>) -> Self {
+        let safety = sc.safety_filter();
         let solver = NboSolver::new(solver_options(sc));
         Decider {
             sc: sc.sc.clone(),
@@ -251,12 +252,6 @@ pub fn seen(
         .collect()
 }
 
-/// Every UAV's start state, as the scenario fixes it (the safety layer's knowledge of a
-/// UAV not heard from yet).
-pub fn starts(sc: &Scenario) -> Vec<UavState> {
-    sc.setup().map(|s| s.uav_starts).unwrap_or_default()
-}
-
 /// The command centre's planner: one NBO over every UAV whose state came.
 pub struct CentralPlanner {
     sc: Scenario,
@@ -309,14 +304,15 @@ impl Planned for AtCentre<'_> {
 }
 
 impl CentralPlanner {
-    pub fn new(sc: &Flight, observes: Vec<u32>) -> Self {
+    /// `starts` are the UAVs' start states, from the configuration reply.
+    pub fn new(sc: &Flight, observes: Vec<u32>, starts: Vec<UavState>) -> Self {
         CentralPlanner {
             sc: sc.sc.clone(),
             mission: sc.mission.boxed(),
             kin: sc.kinematics(),
             nbo: sc.nbo().clone(),
             safety: sc.safety_filter(),
-            starts: starts(sc),
+            starts,
             observes,
             solver: NboSolver::new(solver_options(sc)),
             prev: None,
@@ -389,7 +385,7 @@ mod tests {
     #[test]
     fn a_uav_optimises_with_its_nearest_live_neighbour_of_this_tick() {
         let sc = Scenario::default();
-        let mut d = Decider::new(&sc.flight().unwrap(), vec![]);
+        let mut d = Decider::new(&sc.flight().unwrap(), vec![], sc.setup().unwrap().uav_starts);
         let heard = HashMap::from([
             (1, msg(1, 4, 20.0, 0.0)),
             (2, msg(2, 4, 5.0, 0.0)),
@@ -413,7 +409,7 @@ mod tests {
     #[test]
     fn the_centre_plans_every_uav_it_heard() {
         let sc = Scenario::default();
-        let mut p = CentralPlanner::new(&sc.flight().unwrap(), vec![]);
+        let mut p = CentralPlanner::new(&sc.flight().unwrap(), vec![], sc.setup().unwrap().uav_starts);
         let latest = HashMap::from([(0, msg(0, 2, 0.0, 0.0)), (1, msg(1, 2, 30.0, 0.0))]);
         let plan = p.plan(2, &[0, 1], &latest, None, vec![], &BTreeSet::new());
         assert_eq!(plan.tick, 2);
@@ -503,7 +499,7 @@ mod tests {
             // the planner's objective, from the agents' own code
             let (ids, objective) = match control {
                 ControlMode::Decentralized => {
-                    let d = Decider::new(&flight, observes.clone());
+                    let d = Decider::new(&flight, observes.clone(), sc.setup().unwrap().uav_starts);
                     let dead = BTreeSet::new();
                     let k = Known {
                         me: 0,
@@ -518,7 +514,7 @@ mod tests {
                     (vec![0, 1], d.objective(&k, &[1]))
                 }
                 ControlMode::Centralized => {
-                    let p = CentralPlanner::new(&flight, observes.clone());
+                    let p = CentralPlanner::new(&flight, observes.clone(), sc.setup().unwrap().uav_starts);
                     let ids = vec![0, 1, 2, 3];
                     let obj = p.objective(&ids, &msgs, (fusion == TrackFusion::Central).then_some(&centre));
                     (ids, obj)

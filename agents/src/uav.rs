@@ -8,7 +8,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use decswarm_core::ids::AgentId;
 use decswarm_core::UavState;
-use decswarm_mission::scenario::Scenario;
+use decswarm_mission::scenario::{starts_of, Scenario};
 use decswarm_mission::scope::Scope;
 use decswarm_net::zenoh::{pubsub::Subscriber, sample::Sample, Session, Wait};
 use decswarm_net::{lock, outlet, send, send_now, LinkFilter, Liveness, Outlet};
@@ -16,7 +16,6 @@ use decswarm_proto::{Keys, LinkCmd};
 use tokio::sync::Notify;
 
 use crate::common::{handle_ctl, start, AgentArgs, Joined};
-use crate::decide::starts as sc_starts;
 use crate::uav_node::UavNode;
 
 /// Joins the run and flies UAVs `id` … `id + count − 1`, each a task of its own on the one
@@ -50,9 +49,10 @@ async fn fly(j: Arc<Joined>, me: usize) -> Result<()> {
         control: Arc::new(outlet(session, keys.control(me)).await?),
     };
     let goal = reply.goals.get(me).copied().unwrap_or([0.0, 0.0]);
-    let uav = Arc::new(Mutex::new(UavNode::new(&flight, me, goal, reply.observes.clone(), keys)));
+    let starts = starts_of(reply);
+    let uav = Arc::new(Mutex::new(UavNode::new(&flight, me, goal, reply.observes.clone(), starts.clone(), keys)));
     let wake = Arc::new(Notify::new());
-    let _subs = subscribe(session, keys, me, &uav, &pubs, &wake).await?;
+    let _subs = subscribe(session, keys, me, &uav, &pubs, &wake, &starts).await?;
     // The token goes last: once the orchestrator sees it, every subscription is in place.
     let _token = session.liveliness().declare_token(keys.alive(AgentId::uav(me))).await.map_err(anyhow::Error::msg)?;
     tend(session, &uav, &pubs, &wake, &mut live).await;
@@ -83,6 +83,7 @@ async fn subscribe(
     uav: &Arc<Mutex<UavNode>>,
     pubs: &Pubs,
     wake: &Arc<Notify>,
+    starts: &[UavState],
 ) -> Result<Vec<Subscriber<()>>> {
     let declare = |key: String, cb: Box<dyn Fn(Sample) + Send + Sync>| async move {
         session.declare_subscriber(key).callback(cb).await.map_err(anyhow::Error::msg)
@@ -115,7 +116,7 @@ async fn subscribe(
         // (the world's tick-0 list): subscribed before the liveliness token, so in place
         // when the run starts.
         Some(scope) => {
-            let first = first_watch(&lock(uav).sc, &scope, me);
+            let first = first_watch(&lock(uav).sc, &scope, me, starts);
             lock(&watch).apply(&first, &[])?;
             let mut u = lock(uav);
             for j in first {
@@ -210,8 +211,8 @@ fn on_nav(
 /// scenario fixes): the world's tick-0 list, with the link faults due at tick 0, and with
 /// those due within the lead too (a superset, so that a UAV needed within the lead is
 /// subscribed before the run starts).
-fn first_watch(sc: &Scenario, scope: &Scope, me: usize) -> Vec<usize> {
-    let states: Vec<Option<UavState>> = sc_starts(sc).into_iter().map(Some).collect();
+fn first_watch(sc: &Scenario, scope: &Scope, me: usize, starts: &[UavState]) -> Vec<usize> {
+    let states: Vec<Option<UavState>> = starts.iter().copied().map(Some).collect();
     if me >= states.len() {
         return vec![];
     }

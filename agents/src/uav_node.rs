@@ -309,7 +309,8 @@ impl UavNode {
 impl UavNode {
     /// UAV `me` of the run `sc`, flying to `goal` (formation) or with the targets
     /// `observes` assigns (tracking); its error counts report on `keys`.
-    pub fn new(sc: &Flight, me: usize, goal: [f64; 2], observes: Vec<u32>, keys: &Keys) -> Self {
+    /// `starts` are the UAVs' start states, from the configuration reply.
+    pub fn new(sc: &Flight, me: usize, goal: [f64; 2], observes: Vec<u32>, starts: Vec<UavState>, keys: &Keys) -> Self {
         let tracking = sc.tracking();
         let (n_targets, dim) = sc.targets();
         UavNode {
@@ -321,7 +322,7 @@ impl UavNode {
             n_targets,
             trackers: tracking.filter(|_| sc.per_uav_trackers()).map(|t| Trackers::new(t, sc.dt)),
             records: vec![],
-            decider: Decider::new(sc, observes),
+            decider: Decider::new(sc, observes, starts),
             latest: HashMap::new(),
             scope: Scope::of(sc),
             watched: HashMap::new(),
@@ -366,7 +367,14 @@ mod tests {
     }
 
     fn node(sc: &Scenario, me: usize) -> UavNode {
-        UavNode::new(&sc.flight().unwrap(), me, [300.0, 300.0], vec![], &Keys::new("test"))
+        UavNode::new(
+            &sc.flight().unwrap(),
+            me,
+            [300.0, 300.0],
+            vec![],
+            sc.setup().unwrap().uav_starts,
+            &Keys::new("test"),
+        )
     }
 
     fn nav(tick: u64, x: f64, y: f64) -> Vec<u8> {

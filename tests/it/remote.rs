@@ -199,8 +199,13 @@ fn an_agent_refuses_a_config_reply_that_does_not_fit_its_scenario() {
         let keys = Keys::new("badconfig");
         let text = std::fs::read_to_string(launch("formation-circle.toml")).unwrap();
         let sc = Scenario::from_toml_str(&text).unwrap();
-        let reply =
-            ConfigReply { scenario_toml: sc.to_toml(), goals: vec![[0.0, 0.0]; 2], observes: vec![], edges: vec![] };
+        let reply = ConfigReply {
+            scenario_toml: sc.to_toml(),
+            goals: vec![[0.0, 0.0]; 2],
+            observes: vec![],
+            edges: vec![],
+            starts: vec![[0.0, 0.0, 5.0, 0.0]; 9],
+        };
         let bytes = encode(&reply);
         let queryable = session.declare_queryable(keys.config()).await.unwrap();
         let key = keys.config();

@@ -256,3 +256,35 @@ fn a_sensor_filter_can_be_recomputed_from_the_logged_files() {
     }
     assert!(lines[3]["z"].is_null(), "tick 3 is a communication tick");
 }
+
+/// The orchestrator computes the run's set-up (starts, slots, the optimal assignment)
+/// once; the world and every UAV take it from the configuration reply. Each computation
+/// logs a line, so the orchestrator's stderr has one and no child's log has any.
+#[test]
+fn only_the_orchestrator_computes_the_set_up() {
+    let dir = tmpdir("setup-once");
+    let out = dir.join("out");
+    let child = Command::new(bin())
+        .arg("run")
+        .arg(launch("formation-circle.toml"))
+        .arg("--out")
+        .arg(&out)
+        .args(["--set", "formation.assignment=\"optimal\"", "--set", "max_ticks=5"])
+        .env("DECSWARM_LOG", "warn,decswarm_mission::scenario::setup=info")
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let f = wait(child, &out, T);
+    f.assert_ok();
+    const LINE: &str = "global set-up computed";
+    assert_eq!(f.stderr.matches(LINE).count(), 1, "the orchestrator computes it once: {}", f.stderr);
+    let mut logs = 0;
+    for e in std::fs::read_dir(out.join("logs")).unwrap().flatten() {
+        let text = std::fs::read_to_string(e.path()).unwrap();
+        assert!(!text.contains(LINE), "{} computed the set-up itself:\n{text}", e.path().display());
+        logs += 1;
+    }
+    assert_eq!(logs, 10, "nine UAVs and the world");
+}

@@ -15,7 +15,7 @@ pub mod uavs;
 use anyhow::{Context, Result};
 use decswarm_core::ids::AgentId;
 use decswarm_mission::fusion::FusionWorld;
-use decswarm_mission::scenario::{Agents, Flight, Scenario};
+use decswarm_mission::scenario::{starts_of, Agents, Flight, Scenario};
 use decswarm_proto::{decode, Ctl};
 
 pub use decswarm_net::Liveness;
@@ -25,7 +25,6 @@ pub type WorldArgs = decswarm_net::RoleArgs;
 pub async fn run(args: WorldArgs) -> Result<()> {
     let (session, keys, reply) = args.join().await?;
     let sc = Scenario::from_toml_str(&reply.scenario_toml).map_err(anyhow::Error::msg).context("scenario")?;
-    let setup = sc.setup().map_err(anyhow::Error::msg)?;
     let ctl = session.declare_subscriber(keys.ctl()).await.map_err(anyhow::Error::msg)?;
     let mut live = Liveness::new(&session, &keys).await?;
     // The token goes last: once the orchestrator sees it, every subscription is in place.
@@ -59,7 +58,7 @@ pub async fn run(args: WorldArgs) -> Result<()> {
     let r = match sc.agents_kind() {
         Agents::Uavs(mission) => {
             let flight = Flight { sc: &sc, mission };
-            driver.run(uavs::UavWorld::new(&flight, setup.uav_starts, goals, observes)).await
+            driver.run(uavs::UavWorld::new(&flight, starts_of(&reply), goals, observes)).await
         }
         Agents::Sensors(m) => driver.run(FusionWorld::new(&sc, &m.fusion)).await,
     };

@@ -506,6 +506,9 @@ pub struct ConfigReply {
     pub observes: Vec<u32>,
     /// The sensor graph's edge list (fusion).
     pub edges: Vec<(u32, u32)>,
+    /// starts[i] is UAV i's start state, [x, y, v, heading]: the set-up is computed once, by
+    /// the orchestrator, and every process takes it from here.
+    pub starts: Vec<[f64; 4]>,
 }
 
 #[cfg(test)]

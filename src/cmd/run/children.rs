@@ -41,6 +41,8 @@ pub struct Spawn<'a> {
     pub zenoh_config: &'a [std::path::PathBuf],
     pub access: Option<&'a Path>,
     pub logs: &'a Path,
+    /// The orchestrator's own join timeout: no child gives up on the run before it does.
+    pub join_timeout: std::time::Duration,
 }
 
 impl Children {
@@ -54,6 +56,8 @@ impl Children {
         let mut cmd = std::process::Command::new(exe);
         cmd.args(role_args(agents))
             .args(["--run", how.run_id, "--connect", how.endpoint, "--parent-pid", &me])
+            .arg("--join-timeout")
+            .arg(how.join_timeout.as_secs_f64().to_string())
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(log)

@@ -177,6 +177,7 @@ async fn start_swarm(
         zenoh_config: &p.args.net.zenoh_config,
         access: access.as_deref(),
         logs: &logs,
+        join_timeout: p.join_timeout,
     };
     for unit in process_units(&p.sc, &p.remote).into_iter().filter(|u| !p.remote.contains(&u[0])) {
         if let Err(e) = children.spawn(&unit, &how) {

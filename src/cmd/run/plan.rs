@@ -22,9 +22,10 @@ pub struct Args {
     /// (`--connect`), which enforces its own rules.
     #[arg(long)]
     pub(super) open: bool,
-    /// How long to wait for every agent's liveliness token, in seconds.
-    #[arg(long, default_value_t = 60.0)]
-    pub(super) join_timeout: f64,
+    /// How long to wait for every agent's liveliness token, in seconds; the children wait
+    /// as long for the run's configuration. Default: 60, or 0.1 a UAV and sensor if more.
+    #[arg(long)]
+    pub(super) join_timeout: Option<f64>,
     /// Edits the scenario before the run, as a sweep's `[set]` does: a dotted key and a TOML
     /// value (`--set clock=realtime --set uav.count=30 --set 'formation.size=[80, 40]'`);
     /// a value that is not TOML is a string. Repeatable; the resolved scenario.toml shows
@@ -75,8 +76,9 @@ pub fn run(args: Args) -> Result<(), CmdError> {
         Some(id) => return Err(CmdError::input(format!("--run-id `{id}` may hold only letters, digits, - and _"))),
         None => format!("{:08x}", rand::random::<u32>()),
     };
-    let join_timeout =
-        decswarm_net::seconds("--join-timeout", args.join_timeout).map_err(|e| CmdError::input(e.to_string()))?;
+    let agents = (sc.n_uavs() + sc.n_sensors()) as f64;
+    let join_timeout = decswarm_net::seconds("--join-timeout", args.join_timeout.unwrap_or((0.1 * agents).max(60.0)))
+        .map_err(|e| CmdError::input(e.to_string()))?;
     if !args.net.connect.is_empty() && !args.open {
         return Err(CmdError::input(
             "--connect runs through an external router, which enforces its own access rules, not the run's: \
@@ -94,12 +96,7 @@ pub fn run(args: Args) -> Result<(), CmdError> {
         None => BTreeSet::new(),
     };
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from("results").join(format!("{}-{run_id}", sc.name)));
-    let reply = ConfigReply {
-        scenario_toml: sc.to_toml(),
-        goals: setup.goals.clone(),
-        observes: setup.observes.clone(),
-        edges: setup.graph.edges().iter().map(|&(a, b)| (a as u32, b as u32)).collect(),
-    };
+    let reply = setup.reply(&sc);
     let t_f_bound = sc.flight().and_then(|f| {
         let arrival = f.mission.arrival()?;
         let k = &f.uav().kinematics;

@@ -14,7 +14,7 @@ mod setup;
 mod validate;
 
 pub use edit::{apply_sets, set_key};
-pub use setup::Setup;
+pub use setup::{starts_of, Setup};
 
 pub use crate::formation::FormationSection;
 pub use crate::fusion::{FusionSection, GraphKind, GraphSection};

@@ -19,14 +19,35 @@ pub struct Setup {
     pub graph: Graph,
 }
 
+impl Setup {
+    /// The configuration reply that carries this set-up to every process of the run.
+    pub fn reply(&self, sc: &Scenario) -> ConfigReply {
+        ConfigReply {
+            scenario_toml: sc.to_toml(),
+            goals: self.goals.clone(),
+            observes: self.observes.clone(),
+            edges: self.graph.edges().iter().map(|&(a, b)| (a as u32, b as u32)).collect(),
+            starts: self.uav_starts.iter().map(|s| [s.x, s.y, s.v, s.heading]).collect(),
+        }
+    }
+}
+
+/// The UAVs' start states a configuration reply carries.
+pub fn starts_of(c: &ConfigReply) -> Vec<UavState> {
+    c.starts.iter().map(|&[x, y, v, heading]| UavState { x, y, v, heading }).collect()
+}
+
 impl Scenario {
-    /// Start states, goals, target assignment and sensor graph, all from the seed.
+    /// Start states, goals, target assignment and sensor graph, all from the seed. The
+    /// orchestrator computes it once; every other process takes it from the configuration
+    /// reply (`Setup::reply`, `starts_of`).
     pub fn setup(&self) -> Result<Setup, FieldError> {
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
         match self.mission.agents() {
             Agents::Uavs(m) => {
                 let starts = start_states(&m.uavs().uav, &mut rng);
                 let goals = m.goals(&starts, &mut rng);
+                tracing::info!("global set-up computed: {} UAVs", starts.len());
                 let observes = m.observes(starts.len());
                 Ok(Setup { uav_starts: starts, goals, observes, graph: Graph::empty(0) })
             }
@@ -47,6 +68,15 @@ impl Scenario {
         }
         if let Some(g) = c.goals.iter().find(|g| !g.iter().all(|v| v.is_finite() && v.abs() <= MAX_COORD_M)) {
             return Err(FieldError::new("goals", format!("holds a goal out of range: {g:?}")));
+        }
+        if c.starts.len() != n {
+            return Err(FieldError::new("starts", format!("holds {} start states for {n} UAVs", c.starts.len())));
+        }
+        let fits = |s: &[f64; 4]| {
+            s.iter().all(|v| v.is_finite()) && s[0].abs() <= MAX_COORD_M && s[1].abs() <= MAX_COORD_M && s[2] >= 0.0
+        };
+        if let Some(s) = c.starts.iter().find(|s| !fits(s)) {
+            return Err(FieldError::new("starts", format!("holds a start state out of range: {s:?}")));
         }
         self.mission.check_config(c)?;
         let m = self.n_sensors();
@@ -84,11 +114,26 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_reply_carries_the_whole_set_up() {
+        let sc = Scenario::default();
+        let s = sc.setup().unwrap();
+        let r = s.reply(&sc);
+        assert_eq!(starts_of(&r), s.uav_starts);
+        assert_eq!((&r.goals, &r.observes), (&s.goals, &s.observes));
+        assert_eq!(sc.check_config(&r), Ok(()));
+    }
+
+    #[test]
     fn an_incoherent_config_reply_is_refused() {
         let sc =
             Scenario::from_toml_str("mission = \"tracking\"\n[uav]\ncount = 2\n[tracking]\ntargets = 1\n").unwrap();
-        let good =
-            ConfigReply { scenario_toml: String::new(), goals: vec![[0.0; 2]; 2], observes: vec![0, 0], edges: vec![] };
+        let good = ConfigReply {
+            scenario_toml: String::new(),
+            goals: vec![[0.0; 2]; 2],
+            observes: vec![0, 0],
+            edges: vec![],
+            starts: vec![[0.0, 0.0, 5.0, 0.0]; 2],
+        };
         assert_eq!(sc.check_config(&good), Ok(()));
         let short = ConfigReply { goals: vec![[0.0; 2]], ..good.clone() };
         assert!(sc.check_config(&short).unwrap_err().to_string().contains("1 goals for 2 UAVs"));
@@ -96,6 +141,10 @@ mod tests {
         assert!(sc.check_config(&nan).is_err());
         let target = ConfigReply { observes: vec![0, 7], ..good.clone() };
         assert!(sc.check_config(&target).unwrap_err().to_string().contains("target 7"));
+        let few = ConfigReply { starts: vec![[0.0; 4]], ..good.clone() };
+        assert!(sc.check_config(&few).unwrap_err().to_string().contains("1 start states for 2 UAVs"));
+        let far = ConfigReply { starts: vec![[1e12, 0.0, 5.0, 0.0]; 2], ..good.clone() };
+        assert!(sc.check_config(&far).unwrap_err().to_string().contains("start state out of range"));
         let edge = ConfigReply { edges: vec![(0, 1)], ..good };
         assert!(sc.check_config(&edge).unwrap_err().to_string().contains("0 sensors"), "no sensors in a tracking run");
     }
