@@ -9,6 +9,8 @@
 //! set's median, 90th percentile and iterations over its instances (the best of 5 solves
 //! each), and its cost against SLSQP's best of five starts.
 //!
+//! And the optimal assignment at 100, 300 and 1000 UAVs (`assignment/optimal_N`).
+//!
 //! Run: `cargo bench -p decswarm-core --bench core`. `DECSWARM_BENCH_SEED=N` draws the
 //! random sets from seed N instead of 15 (another draw of the same recipe, to check that a
 //! figure is not the one set's).
@@ -281,5 +283,26 @@ fn bench_filters(c: &mut Criterion) {
     c.bench_function("fusion_step_ci_3nbrs", |b| b.iter(|| black_box(fusion::covariance_intersection(&own, &refs))));
 }
 
-criterion_group!(benches, bench_nbo, bench_random, bench_filters);
+/// The optimal assignment (`formation.assignment = "optimal"`: the bottleneck, then the least
+/// sum of squares within it) of N UAVs drawn uniformly in a box of 15·√N m a side onto a
+/// circle of r = 200 m centred 300√2 m away, as the formation scenarios place them.
+fn bench_assignment(c: &mut Criterion) {
+    use rand::{Rng, SeedableRng};
+    let mut g = c.benchmark_group("assignment");
+    g.sample_size(10);
+    for n in [100usize, 300, 1000] {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(n as u64);
+        let side = 15.0 * (n as f64).sqrt();
+        let uavs: Vec<[f64; 2]> = (0..n)
+            .map(|_| [rng.random_range(-side / 2.0..side / 2.0), rng.random_range(-side / 2.0..side / 2.0)])
+            .collect();
+        let goals = Shape::Circle { center: [300.0, 300.0], radius: 200.0 }.goals(n);
+        g.bench_function(format!("optimal_{n}"), |b| {
+            b.iter(|| black_box(decswarm_core::formation::bottleneck_assignment(&uavs, &goals)))
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench_nbo, bench_random, bench_filters, bench_assignment);
 criterion_main!(benches);

@@ -128,78 +128,190 @@ pub fn bottleneck_cost(uavs: &[[f64; 2]], goals: &[[f64; 2]], a: &[usize]) -> f6
     a.iter().enumerate().map(|(i, &g)| dist(uavs[i], goals[g])).fold(0.0, f64::max)
 }
 
-/// Bottleneck assignment: binary search over the sorted distances for the least
-/// threshold that admits a perfect matching (Kuhn's augmenting paths), then the
+/// Bottleneck assignment: the least threshold that admits a perfect matching, then the
 /// min-sum-of-squares assignment among edges within that threshold.
+///
+/// The threshold is a binary search over the distinct distances at or above a lower bound
+/// (every UAV needs some goal and every goal some UAV), each step a Hopcroft–Karp matching
+/// warm-started from the largest matching of the last threshold that failed (its edges
+/// stay within every larger threshold). The min-sum step is the Hungarian algorithm from a
+/// column reduction, with the edges beyond the threshold priced out.
 pub fn bottleneck_assignment(uavs: &[[f64; 2]], goals: &[[f64; 2]]) -> Vec<usize> {
     let n = uavs.len();
     assert_eq!(n, goals.len(), "one goal per UAV");
     if n == 0 {
         return vec![];
     }
-    let d: Vec<Vec<f64>> = uavs.iter().map(|&u| goals.iter().map(|&g| dist(u, g)).collect()).collect();
-    let mut all: Vec<f64> = d.iter().flatten().copied().collect();
-    all.sort_by(f64::total_cmp);
-    all.dedup();
-    let (mut lo, mut hi) = (0usize, all.len() - 1);
+    let d: Vec<f64> = uavs.iter().flat_map(|&u| goals.iter().map(move |&g| dist(u, g))).collect();
+    let row_min = (0..n).map(|i| d[i * n..(i + 1) * n].iter().copied().fold(f64::INFINITY, f64::min));
+    let col_min = (0..n).map(|j| (0..n).map(|i| d[i * n + j]).fold(f64::INFINITY, f64::min));
+    let lb = row_min.chain(col_min).fold(0.0, f64::max);
+    let mut cand: Vec<f64> = d.iter().copied().filter(|&x| x >= lb).collect();
+    cand.sort_by(f64::total_cmp);
+    cand.dedup();
+    // cand's last entry is the largest distance, where every edge is allowed.
+    let (mut lo, mut hi) = (0usize, cand.len() - 1);
+    let mut warm = Matching::empty(n);
     while lo < hi {
         let mid = (lo + hi) / 2;
-        if has_perfect_matching(&d, all[mid]) {
+        let mut m = warm.clone();
+        if m.maximise(&d, cand[mid]) == n {
             hi = mid;
         } else {
             lo = mid + 1;
+            warm = m;
         }
     }
-    let t = all[lo];
+    let t = cand[lo];
     // Forbidden edges cost more than any full assignment of allowed ones.
-    let big = 1.0 + n as f64 * all[all.len() - 1].powi(2) * 2.0;
-    let cost: Vec<Vec<f64>> =
-        d.iter().map(|row| row.iter().map(|&x| if x <= t { x * x } else { big }).collect()).collect();
-    hungarian(&cost)
+    let big = 1.0 + n as f64 * cand[cand.len() - 1].powi(2) * 2.0;
+    let cost: Vec<f64> = d.iter().map(|&x| if x <= t { x * x } else { big }).collect();
+    hungarian_flat(&cost, n)
 }
 
-fn has_perfect_matching(d: &[Vec<f64>], t: f64) -> bool {
-    let n = d.len();
-    let mut goal_of: Vec<Option<usize>> = vec![None; n];
-    fn augment(u: usize, d: &[Vec<f64>], t: f64, seen: &mut [bool], goal_of: &mut [Option<usize>]) -> bool {
-        for g in 0..d.len() {
-            if d[u][g] <= t && !seen[g] {
-                seen[g] = true;
-                if goal_of[g].is_none_or(|w| augment(w, d, t, seen, goal_of)) {
-                    goal_of[g] = Some(u);
+/// A bipartite matching of UAVs (left) to goals (right), grown by Hopcroft–Karp over the
+/// edges within a threshold of a dense n × n distance matrix.
+#[derive(Clone)]
+struct Matching {
+    n: usize,
+    goal_of: Vec<usize>,
+    uav_of: Vec<usize>,
+}
+
+const FREE: usize = usize::MAX;
+
+impl Matching {
+    fn empty(n: usize) -> Self {
+        Matching { n, goal_of: vec![FREE; n], uav_of: vec![FREE; n] }
+    }
+
+    /// Augments to a maximum matching among the edges with d ≤ t; returns its size.
+    fn maximise(&mut self, d: &[f64], t: f64) -> usize {
+        let n = self.n;
+        let mut layer = vec![usize::MAX; n];
+        let mut queue = Vec::with_capacity(n);
+        let mut next = vec![0usize; n];
+        loop {
+            // BFS from the free UAVs, layering UAVs by alternating-path length.
+            queue.clear();
+            for u in 0..n {
+                if self.goal_of[u] == FREE {
+                    layer[u] = 0;
+                    queue.push(u);
+                } else {
+                    layer[u] = usize::MAX;
+                }
+            }
+            let mut found = false;
+            let mut head = 0;
+            while head < queue.len() {
+                let u = queue[head];
+                head += 1;
+                for g in 0..n {
+                    if d[u * n + g] > t {
+                        continue;
+                    }
+                    match self.uav_of[g] {
+                        FREE => found = true,
+                        w if layer[w] == usize::MAX => {
+                            layer[w] = layer[u] + 1;
+                            queue.push(w);
+                        }
+                        _ => {}
+                    }
+                }
+            }
+            if !found {
+                break;
+            }
+            // Vertex-disjoint shortest augmenting paths, along the layers.
+            next.iter_mut().for_each(|x| *x = 0);
+            for u in 0..n {
+                if self.goal_of[u] == FREE {
+                    self.augment(u, d, t, &mut layer, &mut next);
+                }
+            }
+        }
+        self.goal_of.iter().filter(|&&g| g != FREE).count()
+    }
+
+    /// One augmenting path from `root` along the BFS layers (an iterative DFS).
+    fn augment(&mut self, root: usize, d: &[f64], t: f64, layer: &mut [usize], next: &mut [usize]) -> bool {
+        let n = self.n;
+        // The path's UAVs, and the goal each one reaches: via[k] leads from path[k] on.
+        let mut path = vec![root];
+        let mut via: Vec<usize> = vec![];
+        while let Some(&u) = path.last() {
+            let mut advanced = false;
+            while next[u] < n {
+                let g = next[u];
+                next[u] += 1;
+                if d[u * n + g] > t {
+                    continue;
+                }
+                let w = self.uav_of[g];
+                if w == FREE {
+                    // Flip the path: every UAV on it takes the goal it reaches.
+                    via.push(g);
+                    for (&pu, &pg) in path.iter().zip(&via) {
+                        self.goal_of[pu] = pg;
+                        self.uav_of[pg] = pu;
+                    }
                     return true;
                 }
+                if layer[w] == layer[u] + 1 {
+                    via.push(g);
+                    path.push(w);
+                    advanced = true;
+                    break;
+                }
+            }
+            if !advanced {
+                // A dead end: no shortest path goes through u again in this phase.
+                layer[u] = usize::MAX;
+                path.pop();
+                via.pop();
             }
         }
         false
     }
-    (0..n).all(|u| {
-        let mut seen = vec![false; n];
-        augment(u, d, t, &mut seen, &mut goal_of)
-    })
 }
 
 /// Hungarian algorithm (Jonker–Volgenant potentials form), O(n³). Returns row → column.
 pub fn hungarian(c: &[Vec<f64>]) -> Vec<usize> {
     let n = c.len();
+    let flat: Vec<f64> = c.iter().flat_map(|r| r.iter().copied()).collect();
+    hungarian_flat(&flat, n)
+}
+
+/// `hungarian` on a row-major n × n matrix. The column potentials start at each column's
+/// least cost (a column reduction: feasible, and a row whose cheapest column is still free
+/// is then matched in one step).
+fn hungarian_flat(c: &[f64], n: usize) -> Vec<usize> {
     let inf = f64::INFINITY;
     let mut u = vec![0.0; n + 1];
     let mut v = vec![0.0; n + 1];
+    for j in 1..=n {
+        v[j] = (0..n).map(|i| c[i * n + j - 1]).fold(inf, f64::min);
+    }
     let mut p = vec![0usize; n + 1];
     let mut way = vec![0usize; n + 1];
+    let mut minv = vec![inf; n + 1];
+    let mut used = vec![false; n + 1];
     for i in 1..=n {
         p[0] = i;
         let mut j0 = 0;
-        let mut minv = vec![inf; n + 1];
-        let mut used = vec![false; n + 1];
+        minv.iter_mut().for_each(|x| *x = inf);
+        used.iter_mut().for_each(|x| *x = false);
         loop {
             used[j0] = true;
             let i0 = p[j0];
+            let row = &c[(i0 - 1) * n..i0 * n];
             let mut delta = inf;
             let mut j1 = 0;
             for j in 1..=n {
                 if !used[j] {
-                    let cur = c[i0 - 1][j - 1] - u[i0] - v[j];
+                    let cur = row[j - 1] - u[i0] - v[j];
                     if cur < minv[j] {
                         minv[j] = cur;
                         way[j] = j0;
@@ -332,6 +444,84 @@ mod tests {
             assert_eq!(sorted, (0..n).collect::<Vec<_>>(), "a permutation");
             let best = permutations(n).iter().map(|p| bottleneck_cost(&u, &g, p)).fold(f64::INFINITY, f64::min);
             assert!((bottleneck_cost(&u, &g, &a) - best).abs() < 1e-9, "trial {trial}");
+        }
+    }
+
+    /// The assignment's threshold as it was first written: a binary search over every
+    /// distinct distance with Kuhn's matching from scratch; then the Hungarian (whose own
+    /// test is against brute force).
+    fn reference(uavs: &[[f64; 2]], goals: &[[f64; 2]]) -> Vec<usize> {
+        let n = uavs.len();
+        let d: Vec<Vec<f64>> = uavs.iter().map(|&u| goals.iter().map(|&g| dist(u, g)).collect()).collect();
+        let mut all: Vec<f64> = d.iter().flatten().copied().collect();
+        all.sort_by(f64::total_cmp);
+        all.dedup();
+        fn augment(u: usize, d: &[Vec<f64>], t: f64, seen: &mut [bool], goal_of: &mut [Option<usize>]) -> bool {
+            for g in 0..d.len() {
+                if d[u][g] <= t && !seen[g] {
+                    seen[g] = true;
+                    if goal_of[g].is_none_or(|w| augment(w, d, t, seen, goal_of)) {
+                        goal_of[g] = Some(u);
+                        return true;
+                    }
+                }
+            }
+            false
+        }
+        let perfect = |t: f64| {
+            let mut goal_of = vec![None; n];
+            (0..n).all(|u| augment(u, &d, t, &mut vec![false; n], &mut goal_of))
+        };
+        let (mut lo, mut hi) = (0, all.len() - 1);
+        while lo < hi {
+            let mid = (lo + hi) / 2;
+            if perfect(all[mid]) {
+                hi = mid;
+            } else {
+                lo = mid + 1;
+            }
+        }
+        let big = 1.0 + n as f64 * all[all.len() - 1].powi(2) * 2.0;
+        let c: Vec<Vec<f64>> =
+            d.iter().map(|r| r.iter().map(|&x| if x <= all[lo] { x * x } else { big }).collect()).collect();
+        hungarian(&c)
+    }
+
+    fn points(n: usize, side: f64, rng: &mut ChaCha8Rng) -> Vec<[f64; 2]> {
+        (0..n).map(|_| [rng.random_range(0.0..side), rng.random_range(0.0..side)]).collect()
+    }
+
+    #[test]
+    fn the_least_sum_of_squares_within_the_bottleneck_against_brute_force() {
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        for trial in 0..200 {
+            let n = 1 + trial % 7;
+            let (u, g) = (points(n, 100.0, &mut rng), points(n, 100.0, &mut rng));
+            let a = bottleneck_assignment(&u, &g);
+            let sq = |p: &[usize]| p.iter().enumerate().map(|(i, &j)| dist(u[i], g[j]).powi(2)).sum::<f64>();
+            let best_b = permutations(n).iter().map(|p| bottleneck_cost(&u, &g, p)).fold(f64::INFINITY, f64::min);
+            let best = permutations(n)
+                .iter()
+                .filter(|p| bottleneck_cost(&u, &g, p) <= best_b)
+                .map(|p| sq(p))
+                .fold(f64::INFINITY, f64::min);
+            assert!((sq(&a) - best).abs() < 1e-9 * best.max(1.0), "trial {trial}");
+        }
+    }
+
+    #[test]
+    fn the_assignment_equals_the_first_written_one() {
+        let mut rng = ChaCha8Rng::seed_from_u64(13);
+        for (trial, n) in [2, 9, 30, 60, 100, 150].into_iter().cycle().take(24).enumerate() {
+            // Starts in a box and goals on a circle far off, as the scenarios place them,
+            // or both scattered over one field.
+            let u = points(n, 100.0, &mut rng);
+            let g: Vec<[f64; 2]> = if trial % 2 == 0 {
+                Shape::Circle { center: [300.0, 300.0], radius: 100.0 }.goals(n)
+            } else {
+                points(n, 100.0, &mut rng)
+            };
+            assert_eq!(bottleneck_assignment(&u, &g), reference(&u, &g), "trial {trial}, {n} UAVs");
         }
     }
 
