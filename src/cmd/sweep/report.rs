@@ -183,7 +183,7 @@ fn xy(md: &mut String, s: &Sweep, p: &PlotSpec, rows: &[&Row], out: &Out) -> any
                 .iter()
                 .filter(|r| r.get(xk) == Some(xn))
                 .filter(|r| p.series.as_ref().is_none_or(|k| r.get(k) == Some(sv)))
-                .filter_map(|r| Some(Run { seed: r.get("seed")?.parse().ok()?, value: num(r, yk)? }))
+                .filter_map(|r| run_of(r, yk))
                 .collect();
             raw.entry(sv).or_default().extend(runs.iter().map(|r| (ax.at[xi], r.value)));
             if !runs.is_empty() {
@@ -231,6 +231,11 @@ fn xy(md: &mut String, s: &Sweep, p: &PlotSpec, rows: &[&Row], out: &Out) -> any
     figure(md, p, &chart, out)?;
     measured(md, xk, yk, &series_vals, &table, &ax, scale)?;
     write_checks(md, &p.check, &table, &ax, scale)
+}
+
+/// A results.csv row as a check's run: its seed and its `y`, if it has both.
+fn run_of(r: &Row, y: &str) -> Option<Run> {
+    Some(Run { seed: r.get("seed")?.parse().ok()?, value: num(r, y)? })
 }
 
 /// The plot's least-squares polynomial of one series, when it asks for one.
@@ -417,7 +422,7 @@ fn table(md: &mut String, s: &Sweep, t: &TableSpec, rows: &[Row]) -> anyhow::Res
             let here: Vec<Run> = rows
                 .iter()
                 .filter(|r| r.get(&t.rows) == Some(xn) && r.get(&t.cols) == Some(c))
-                .filter_map(|r| Some(Run { seed: r.get("seed")?.parse().ok()?, value: num(r, &t.value)? }))
+                .filter_map(|r| run_of(r, &t.value))
                 .collect();
             if !here.is_empty() {
                 runs.entry(c.clone()).or_default().push(Cell { xi, runs: here });
