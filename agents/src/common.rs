@@ -1,6 +1,8 @@
+use std::collections::BTreeSet;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
+use decswarm_core::ids::Role;
 use decswarm_mission::scenario::Scenario;
 use decswarm_net::zenoh::Session;
 use decswarm_net::zenoh::{handlers::FifoChannelHandler, pubsub::Subscriber, sample::Sample};
@@ -47,7 +49,24 @@ pub fn neighbour_wait(sc: &Scenario) -> Duration {
 
 /// Applies one `ctl` message: link faults go to the filter. Returns true on Stop.
 pub fn handle_ctl(bytes: &[u8], links: &mut LinkFilter, errors: &mut Errors) -> bool {
+    handle_ctl_killed(bytes, links, errors, &mut BTreeSet::new())
+}
+
+/// [`handle_ctl`], and the UAVs a scenario fault killed (`Ctl::FaultsApplied`, which the
+/// orchestrator sends before the world starts the tick) go to `killed`: dead from that
+/// tick on whether or not this process has seen their liveliness token end yet, so that
+/// a lockstep run with kills decides alike every time.
+pub fn handle_ctl_killed(
+    bytes: &[u8],
+    links: &mut LinkFilter,
+    errors: &mut Errors,
+    killed: &mut BTreeSet<usize>,
+) -> bool {
     match decode::<Ctl>(bytes) {
+        Ok(Ctl::FaultsApplied { killed: k, .. }) => {
+            killed.extend(k.iter().filter(|a| a.role == Role::Uav).map(|a| a.index));
+            false
+        }
         Ok(Ctl::Stop) => true,
         Ok(Ctl::Link(cmd)) => {
             if links.apply(&cmd) {
@@ -55,7 +74,7 @@ pub fn handle_ctl(bytes: &[u8], links: &mut LinkFilter, errors: &mut Errors) -> 
             }
             false
         }
-        Ok(Ctl::Start | Ctl::FaultsApplied { .. }) => false,
+        Ok(Ctl::Start) => false,
         Err(e) => {
             errors.decode(&e);
             false

@@ -145,6 +145,11 @@ impl Decider {
         }
     }
 
+    /// Whether the safety layer filters the decisions.
+    pub fn safety_on(&self) -> bool {
+        self.safety.is_some()
+    }
+
     /// The decentralized decision: pick the neighbours among the states received for the
     /// tick, solve NBO over them jointly, apply only the own first control.
     pub fn decide(&mut self, k: &Known) -> ControlMsg {

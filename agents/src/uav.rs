@@ -15,7 +15,7 @@ use decswarm_net::{lock, outlet, send, send_now, LinkFilter, Liveness, Outlet};
 use decswarm_proto::{Keys, LinkCmd};
 use tokio::sync::Notify;
 
-use crate::common::{handle_ctl, start, AgentArgs, Joined};
+use crate::common::{handle_ctl_killed, start, AgentArgs, Joined};
 use crate::uav_node::UavNode;
 
 /// Joins the run and flies UAVs `id` … `id + count − 1`, each a task of its own on the one
@@ -154,10 +154,11 @@ fn on_ctl(uav: &Arc<Mutex<UavNode>>, wake: &Arc<Notify>) -> impl Fn(Sample) + Se
     move |s: Sample| {
         let mut u = lock(&uav);
         let u = &mut *u;
-        if handle_ctl(&s.payload().to_bytes(), &mut u.links, &mut u.errors) {
+        if handle_ctl_killed(&s.payload().to_bytes(), &mut u.links, &mut u.errors, &mut u.killed) {
             u.stop = true;
             wake.notify_one();
         }
+        u.dead.extend(u.killed.iter().copied());
     }
 }
 
@@ -275,7 +276,8 @@ async fn tend(session: &Session, uav: &Arc<Mutex<UavNode>>, pubs: &Pubs, wake: &
         tokio::select! {
             _ = live.next() => {
                 if live.world_gone() { break }
-                lock(uav).dead = live.dead_uavs().clone();
+                let mut u = lock(uav);
+                u.dead = live.dead_uavs() | &u.killed;
             }
             _ = wake.notified() => {}
             _ = tokio::time::sleep_until(until.into()) => {}

@@ -43,6 +43,11 @@ pub struct UavNode {
     pub(crate) watched: HashMap<usize, u64>,
     /// Scoped: the subscriptions that have delivered a state since they were declared.
     pub(crate) confirmed: HashSet<usize>,
+    /// Scoped: the tick at which each subscription declared during the run went out. Its
+    /// UAV's state of that tick may have been published before the subscription reached the
+    /// router, so it is not taken even if it comes: what the node holds of a UAV is then
+    /// the same on every repetition of a lockstep run.
+    pub(crate) subscribed_at: HashMap<usize, u64>,
     /// Scoped: the UAVs whose states the pending tick waits for and may use (the
     /// navigation's near list); None: every other UAV.
     pub(crate) near: Option<Vec<usize>>,
@@ -58,8 +63,10 @@ pub struct UavNode {
     pub(crate) delayed: Delayed<UavStateMsg>,
     /// The last tick of our own navigation: messages far from it are stale.
     pub(crate) cur: Option<u64>,
-    /// UAVs whose liveliness token went away.
+    /// UAVs whose liveliness token went away, or that a scenario fault killed.
     pub(crate) dead: BTreeSet<usize>,
+    /// UAVs a scenario fault killed (`Ctl::FaultsApplied`).
+    pub(crate) killed: BTreeSet<usize>,
     pub(crate) stop: bool,
     /// When the agent's task next looks at the timers; a callback that needs it sooner
     /// wakes it.
@@ -136,14 +143,19 @@ impl UavNode {
         for &j in &scope.watch {
             if self.watched.insert(j as usize, tick).is_none() {
                 self.resubscribe.0.push(j as usize);
+                self.subscribed_at.insert(j as usize, tick);
                 fresh.push(j as usize);
             }
         }
         let gone: Vec<usize> =
             self.watched.iter().filter(|(_, &t)| tick.saturating_sub(t) >= UNWATCH_TICKS).map(|(&j, _)| j).collect();
+        // What was held of a UAV no longer watched goes too: the state of the tick the
+        // subscription ends may or may not have come before it ended.
         for j in gone {
             self.watched.remove(&j);
             self.confirmed.remove(&j);
+            self.subscribed_at.remove(&j);
+            self.latest.remove(&j);
             self.resubscribe.1.push(j);
         }
         // A near UAV subscribed only now may have sent this tick's state before the
@@ -171,6 +183,9 @@ impl UavNode {
                 false
             }
             Ok(m) if (m.id as usize) < self.sc.n_uavs() => {
+                if !self.taken_when_scoped(&m) {
+                    return false; // an unwatched UAV's, or one sent before the subscription
+                }
                 if !tick_near(m.tick, self.cur.unwrap_or(0), 2, 2) {
                     self.errors.stale();
                     return false;
@@ -199,6 +214,14 @@ impl UavNode {
                 false
             }
         }
+    }
+
+    /// Scoped: whether a state is from a watched UAV and later than the tick its
+    /// subscription went out (always, unscoped).
+    fn taken_when_scoped(&self, m: &UavStateMsg) -> bool {
+        let j = m.id as usize;
+        self.scope.is_none()
+            || (self.watched.contains_key(&j) && self.subscribed_at.get(&j).is_none_or(|&s| m.tick > s))
     }
 
     /// Whether every target a state message names is one of the run's.
@@ -238,8 +261,18 @@ impl UavNode {
                     && u.links.allow(AgentId::uav(i), k)
                     && u.latest.get(&i).is_none_or(|m| m.tick != k)
             };
+            // With the safety layer, also every watched UAV subscribed before the tick: the
+            // layer takes a near UAV's last state when this tick's is lost, so that state
+            // must be whichever came last by the deadline, on every repetition (a delayed
+            // link would otherwise race it).
+            let settled = |u: &Self, i: usize| u.subscribed_at.get(&i).is_none_or(|&s| s < k);
             let ready = match &self.near {
-                Some(near) => !near.iter().any(|&i| missing(self, i)),
+                Some(near) => {
+                    let held_up = near.iter().any(|&i| missing(self, i))
+                        || (self.decider.safety_on()
+                            && self.watched.keys().any(|&i| settled(self, i) && missing(self, i)));
+                    !held_up
+                }
                 None => !(0..self.sc.n_uavs()).any(|i| missing(self, i)),
             };
             // A wait that ran out on a neighbour whose new subscription never delivered: the
@@ -327,6 +360,7 @@ impl UavNode {
             scope: Scope::of(sc),
             watched: HashMap::new(),
             confirmed: HashSet::new(),
+            subscribed_at: HashMap::new(),
             near: None,
             resubscribe: (vec![], vec![]),
             plan: None,
@@ -337,6 +371,7 @@ impl UavNode {
             delayed: Delayed::default(),
             cur: None,
             dead: BTreeSet::new(),
+            killed: BTreeSet::new(),
             stop: false,
             armed: Instant::now(),
             panic_at: panic_at(me),

@@ -104,3 +104,59 @@ fn the_centralized_benchmark_honours_the_layer_too() {
     let s = guaranteed(&dir, "central", &edits, "");
     assert!(s.safety_interventions > 0, "the centre never needed the layer: {s:?}");
 }
+
+/// A lockstep run reproduces byte for byte under every fault kind `[[faults]]` schedules,
+/// with the layer off, on (the fallback) and as the CBF alternative: three runs of each,
+/// at once on the same cores, give one `ticks.csv`. The layer takes a near UAV's last state
+/// when this tick's is lost, so that state must not depend on arrival order (a subscription
+/// declared or dropped mid-run, a delayed link); a kill counts from the orchestrator's word,
+/// not from each process's liveliness view; a pause holds before the world goes on.
+#[test]
+fn every_fault_kind_reruns_byte_identical_under_every_safety_method() {
+    let dir = tmpdir("safety-determinism");
+    let edits = [("seed", "3"), ("max_ticks", "40"), ("step_deadline_ms", "500.0")];
+    let sc = variant("formation-circle.toml", &dir, &edits);
+    let kinds = [
+        ("kill", r#"[{ at_tick = 10, kind = "kill", target = "uav-1" }]"#),
+        (
+            "pause",
+            r#"[{ at_tick = 10, kind = "pause", target = "uav-2" }, { at_tick = 16, kind = "resume", target = "uav-2" }]"#,
+        ),
+        (
+            "link",
+            r#"[{ at_tick = 5, kind = "link_down", link = ["uav-0", "uav-1"] }, { at_tick = 20, kind = "link_up", link = ["uav-0", "uav-1"] }]"#,
+        ),
+        ("loss", r#"[{ at_tick = 0, kind = "loss", p = 0.3 }]"#),
+        ("delay", r#"[{ at_tick = 5, kind = "delay", link = ["uav-0", "uav-1"], ms = 30.0 }]"#),
+    ];
+    let methods = [
+        ("off", "safety.min_separation=0.0"),
+        ("fallback", "safety.min_separation=5.0"),
+        ("cbf", r#"safety={ min_separation = 5.0, method = "cbf" }"#),
+    ];
+    for (kind, faults) in kinds {
+        for (method, safety) in methods {
+            let faults = format!("faults={faults}");
+            let outs: Vec<PathBuf> = (0..3).map(|r| dir.join(format!("{kind}-{method}-{r}"))).collect();
+            let children: Vec<_> =
+                outs.iter().map(|o| start_with(&sc, o, &["--set", safety, "--set", &faults])).collect();
+            let runs: Vec<Finished> = children.into_iter().zip(&outs).map(|(c, o)| wait(c, o, T)).collect();
+            let ticks: Vec<Vec<u8>> = runs
+                .iter()
+                .map(|f| {
+                    f.assert_ok();
+                    std::fs::read(f.out.join("ticks.csv")).unwrap()
+                })
+                .collect();
+            let s = runs[0].summary();
+            assert!(ticks.iter().all(|t| *t == ticks[0]), "{kind} under {method}: the three runs differ");
+            // each case is a test of what it names
+            match kind {
+                "kill" => assert_eq!(s.deaths.len(), 1, "{s:?}"),
+                "pause" => assert!(s.deadline_misses >= 5, "{s:?}"),
+                _ => {}
+            }
+            assert_eq!(s.safety_interventions > 0, method != "off", "{kind} under {method}: {s:?}");
+        }
+    }
+}

@@ -110,6 +110,9 @@ impl Children {
         }
         // SAFETY: kill(2) on the process group of a child we spawned and have not reaped.
         unsafe { libc::kill(-pid, sig) };
+        if sig == libc::SIGSTOP && !wait_stopped(pid, Duration::from_secs(2)) {
+            return Err(format!("{who} did not stop within 2 s of SIGSTOP"));
+        }
         Ok(())
     }
 
@@ -147,4 +150,38 @@ impl Children {
             let _ = c.wait();
         }
     }
+}
+
+/// Waits until every thread of process `pid` is stopped (`T` in `/proc/<pid>/task/*/stat`).
+/// SIGSTOP is not synchronous: the thread the kernel picks to take it starts the group stop
+/// only once it runs, and until then the process's other threads go on, so a paused UAV
+/// could still answer the next tick's navigation. The orchestrator lets the world go on
+/// only once the pause holds, so that a lockstep run with a pause decides alike every time.
+/// False if it does not hold within `timeout` (or there is no `/proc`).
+pub fn wait_stopped(pid: i32, timeout: Duration) -> bool {
+    let until = Instant::now() + timeout;
+    loop {
+        if all_threads_stopped(pid) {
+            return true;
+        }
+        if Instant::now() >= until {
+            return false;
+        }
+        std::thread::sleep(Duration::from_micros(200));
+    }
+}
+
+fn all_threads_stopped(pid: i32) -> bool {
+    let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) else { return false };
+    let mut any = false;
+    for t in tasks.flatten() {
+        let Ok(stat) = std::fs::read_to_string(t.path().join("stat")) else { continue };
+        // `pid (comm) S ...`: the state follows the last ')', as comm may hold one
+        let state = stat.rsplit_once(')').and_then(|(_, rest)| rest.split_whitespace().next());
+        if !matches!(state, Some("T" | "t")) {
+            return false;
+        }
+        any = true;
+    }
+    any
 }
