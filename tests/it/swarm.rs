@@ -4,6 +4,7 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use crate::common::*;
+use decswarm_core::ids::EndReason;
 use decswarm_mission::scenario::ControlMode;
 
 const T: Duration = Duration::from_secs(120);
@@ -287,4 +288,27 @@ fn only_the_orchestrator_computes_the_set_up() {
         logs += 1;
     }
     assert_eq!(logs, 10, "nine UAVs and the world");
+}
+
+/// 300 UAVs with the optimal assignment, 30 a process, start and end: the set-up (its
+/// assignment over 300 × 300 slots) is computed once and each child takes its part from the
+/// configuration reply, so ten processes of 30 UAVs join well inside the join timeout.
+#[test]
+fn three_hundred_uavs_with_the_optimal_assignment_reach_tick_zero_and_end() {
+    let dir = tmpdir("n300");
+    let edits = [
+        ("count", "300"),
+        ("start", "{ center = [0.0, 0.0], size = [520.0, 520.0], min_separation = 15.0 }"),
+        ("radius", "520.0"),
+        ("assignment", "\"optimal\""),
+        ("max_ticks", "3"),
+    ];
+    let sc = with_faults("formation-circle.toml", &dir, &edits, "\n[net]\nuavs_per_process = 30\n");
+    let f = run(&sc, &dir.join("out"), T);
+    f.assert_ok();
+    let s = f.summary();
+    assert_eq!((s.n_uavs, s.ticks, s.deadline_misses), (300, 3, 0), "{s:?}");
+    assert_eq!(s.end_reason, EndReason::MaxTicks, "{s:?}");
+    let workers = std::fs::read_dir(f.out.join("logs")).unwrap().count();
+    assert_eq!(workers, 11, "ten processes of 30 UAVs and the world");
 }

@@ -131,11 +131,11 @@ pub fn bottleneck_cost(uavs: &[[f64; 2]], goals: &[[f64; 2]], a: &[usize]) -> f6
 /// Bottleneck assignment: the least threshold that admits a perfect matching, then the
 /// min-sum-of-squares assignment among edges within that threshold.
 ///
-/// The threshold is a binary search over the distinct distances at or above a lower bound
-/// (every UAV needs some goal and every goal some UAV), each step a Hopcroft–Karp matching
+/// The threshold is a binary search over the distances at or above a lower bound (every
+/// UAV needs some goal and every goal some UAV), each step a Hopcroft–Karp matching
 /// warm-started from the largest matching of the last threshold that failed (its edges
-/// stay within every larger threshold). The min-sum step is the Hungarian algorithm from a
-/// column reduction, with the edges beyond the threshold priced out.
+/// stay within every larger threshold). The min-sum step is the Hungarian algorithm in
+/// LAPJV's form, with the edges beyond the threshold priced out.
 pub fn bottleneck_assignment(uavs: &[[f64; 2]], goals: &[[f64; 2]]) -> Vec<usize> {
     let n = uavs.len();
     assert_eq!(n, goals.len(), "one goal per UAV");
@@ -147,24 +147,25 @@ pub fn bottleneck_assignment(uavs: &[[f64; 2]], goals: &[[f64; 2]]) -> Vec<usize
     let col_min = (0..n).map(|j| (0..n).map(|i| d[i * n + j]).fold(f64::INFINITY, f64::min));
     let lb = row_min.chain(col_min).fold(0.0, f64::max);
     let mut cand: Vec<f64> = d.iter().copied().filter(|&x| x >= lb).collect();
-    cand.sort_by(f64::total_cmp);
-    cand.dedup();
-    // cand's last entry is the largest distance, where every edge is allowed.
-    let (mut lo, mut hi) = (0usize, cand.len() - 1);
+    let largest = cand.iter().copied().fold(0.0, f64::max);
+    // The least candidate that admits a perfect matching, by halving the candidates around
+    // their median (a selection, not a sort): at the largest distance every edge is allowed.
+    let (mut t, mut rest) = (largest, &mut cand[..]);
     let mut warm = Matching::empty(n);
-    while lo < hi {
-        let mid = (lo + hi) / 2;
+    while !rest.is_empty() {
+        let mid = rest.len() / 2;
+        let (below, &mut p, above) = rest.select_nth_unstable_by(mid, f64::total_cmp);
         let mut m = warm.clone();
-        if m.maximise(&d, cand[mid]) == n {
-            hi = mid;
+        if m.maximise(&d, p) == n {
+            t = p;
+            rest = below;
         } else {
-            lo = mid + 1;
             warm = m;
+            rest = above;
         }
     }
-    let t = cand[lo];
     // Forbidden edges cost more than any full assignment of allowed ones.
-    let big = 1.0 + n as f64 * cand[cand.len() - 1].powi(2) * 2.0;
+    let big = 1.0 + n as f64 * largest.powi(2) * 2.0;
     let cost: Vec<f64> = d.iter().map(|&x| if x <= t { x * x } else { big }).collect();
     hungarian_flat(&cost, n)
 }
@@ -284,73 +285,159 @@ pub fn hungarian(c: &[Vec<f64>]) -> Vec<usize> {
     hungarian_flat(&flat, n)
 }
 
-/// `hungarian` on a row-major n × n matrix. The column potentials start at each column's
-/// least cost (a column reduction: feasible, and a row whose cheapest column is still free
-/// is then matched in one step).
+/// `hungarian` on a row-major n × n matrix, in Jonker and Volgenant's form (LAPJV, 1987):
+/// a column reduction with reduction transfer assigns the rows it can, then each row left
+/// takes one shortest augmenting path (Dijkstra over the reduced costs, with lazy
+/// potentials). LAPJV's augmenting row reduction is left out: on the formation scenarios'
+/// geometry (a box of UAVs far from its goals, so every UAV prefers the same near goals)
+/// it cycled, and took twice as long as the paths alone (`assignment/optimal_N`).
 fn hungarian_flat(c: &[f64], n: usize) -> Vec<usize> {
-    let inf = f64::INFINITY;
-    let mut u = vec![0.0; n + 1];
-    let mut v = vec![0.0; n + 1];
-    for j in 1..=n {
-        v[j] = (0..n).map(|i| c[i * n + j - 1]).fold(inf, f64::min);
+    if n == 0 {
+        return vec![];
     }
-    let mut p = vec![0usize; n + 1];
-    let mut way = vec![0usize; n + 1];
-    let mut minv = vec![inf; n + 1];
-    let mut used = vec![false; n + 1];
-    for i in 1..=n {
-        p[0] = i;
-        let mut j0 = 0;
-        minv.iter_mut().for_each(|x| *x = inf);
-        used.iter_mut().for_each(|x| *x = false);
+    let mut x = vec![FREE; n]; // row → column
+    let mut y = vec![FREE; n]; // column → row
+    let mut v = vec![0.0; n];
+    let free = reduce_columns(c, n, &mut x, &mut y, &mut v);
+    let mut shortest = ShortestPath::new(n);
+    for &f in &free {
+        let mut j = shortest.run(c, n, f, &y, &mut v);
+        // Flip the path back to the free row.
         loop {
-            used[j0] = true;
-            let i0 = p[j0];
-            let row = &c[(i0 - 1) * n..i0 * n];
-            let mut delta = inf;
-            let mut j1 = 0;
-            for j in 1..=n {
-                if !used[j] {
-                    let cur = row[j - 1] - u[i0] - v[j];
-                    if cur < minv[j] {
-                        minv[j] = cur;
-                        way[j] = j0;
+            let i = shortest.pred[j];
+            y[j] = i;
+            let next = std::mem::replace(&mut x[i], j);
+            if i == f {
+                break;
+            }
+            j = next;
+        }
+    }
+    x
+}
+
+/// Column reduction and reduction transfer: each column's potential is its least cost, the
+/// column goes to that row if the row has none yet, and a row that got exactly one column
+/// passes on the slack to its second best. Returns the rows left free.
+fn reduce_columns(c: &[f64], n: usize, x: &mut [usize], y: &mut [usize], v: &mut [f64]) -> Vec<usize> {
+    for j in 0..n {
+        let (mut best, mut at) = (f64::INFINITY, 0);
+        for i in 0..n {
+            if c[i * n + j] < best {
+                best = c[i * n + j];
+                at = i;
+            }
+        }
+        v[j] = best;
+        y[j] = at;
+    }
+    let mut unique = vec![true; n];
+    for j in (0..n).rev() {
+        let i = y[j];
+        if x[i] == FREE {
+            x[i] = j;
+        } else {
+            unique[i] = false;
+            y[j] = FREE;
+        }
+    }
+    let mut free = vec![];
+    for i in 0..n {
+        if x[i] == FREE {
+            free.push(i);
+        } else if unique[i] {
+            let j = x[i];
+            let row = &c[i * n..(i + 1) * n];
+            let m = (0..n).filter(|&k| k != j).map(|k| row[k] - v[k]).fold(f64::INFINITY, f64::min);
+            if m.is_finite() {
+                v[j] -= m;
+            }
+        }
+    }
+    free
+}
+
+/// One shortest augmenting path from a free row over the reduced costs (Dijkstra with the
+/// columns kept in three parts: done, at the current least distance, and the rest).
+struct ShortestPath {
+    d: Vec<f64>,
+    cols: Vec<usize>,
+    pred: Vec<usize>,
+}
+
+impl ShortestPath {
+    fn new(n: usize) -> Self {
+        ShortestPath { d: vec![0.0; n], cols: (0..n).collect(), pred: vec![0; n] }
+    }
+
+    /// The free column the path from row `start` ends at; updates the potentials of the
+    /// columns it settled. Its loops over `hi..n` move `hi` on purpose: a column found at
+    /// the least distance is swapped to `hi` and joins that part, while the loop goes on
+    /// over the columns it had (the range is fixed when the loop starts).
+    #[allow(clippy::mut_range_bound)]
+    fn run(&mut self, c: &[f64], n: usize, start: usize, y: &[usize], v: &mut [f64]) -> usize {
+        let ShortestPath { d, cols, pred } = self;
+        for j in 0..n {
+            cols[j] = j;
+            d[j] = c[start * n + j] - v[j];
+            pred[j] = start;
+        }
+        let (mut lo, mut hi, mut ready) = (0usize, 0usize, 0usize);
+        // The least distance of the columns not yet settled.
+        let mut least = 0.0;
+        let end = 'search: loop {
+            if lo == hi {
+                // The next columns at the least distance.
+                ready = lo;
+                hi = lo + 1;
+                least = d[cols[lo]];
+                for k in hi..n {
+                    let j = cols[k];
+                    if d[j] <= least {
+                        if d[j] < least {
+                            hi = lo;
+                            least = d[j];
+                        }
+                        cols[k] = cols[hi];
+                        cols[hi] = j;
+                        hi += 1;
                     }
-                    if minv[j] < delta {
-                        delta = minv[j];
-                        j1 = j;
+                }
+                for &j in &cols[lo..hi] {
+                    if y[j] == FREE {
+                        break 'search j;
                     }
                 }
             }
-            for j in 0..=n {
-                if used[j] {
-                    u[p[j]] += delta;
-                    v[j] -= delta;
-                } else {
-                    minv[j] -= delta;
+            // Scan the rows of the columns at the least distance.
+            while lo != hi {
+                let j = cols[lo];
+                lo += 1;
+                let i = y[j];
+                let h = c[i * n + j] - v[j] - least;
+                for k in hi..n {
+                    let j = cols[k];
+                    let r = c[i * n + j] - v[j] - h;
+                    if r < d[j] {
+                        d[j] = r;
+                        pred[j] = i;
+                        if r == least {
+                            if y[j] == FREE {
+                                break 'search j;
+                            }
+                            cols[k] = cols[hi];
+                            cols[hi] = j;
+                            hi += 1;
+                        }
+                    }
                 }
             }
-            j0 = j1;
-            if p[j0] == 0 {
-                break;
-            }
+        };
+        for &j in &cols[..ready] {
+            v[j] += d[j] - least;
         }
-        loop {
-            let j1 = way[j0];
-            p[j0] = p[j1];
-            j0 = j1;
-            if j0 == 0 {
-                break;
-            }
-        }
+        end
     }
-    let mut a = vec![0usize; n];
-    for j in 1..=n {
-        if p[j] > 0 {
-            a[p[j] - 1] = j - 1;
-        }
-    }
-    a
 }
 
 /// The least time to cover `d` metres from speed `v0`, with acceleration at most `f_max`
@@ -522,6 +609,102 @@ mod tests {
                 points(n, 100.0, &mut rng)
             };
             assert_eq!(bottleneck_assignment(&u, &g), reference(&u, &g), "trial {trial}, {n} UAVs");
+        }
+    }
+
+    /// The O(n³) Hungarian algorithm with a column reduction, the one LAPJV replaced.
+    fn hungarian_reference(c: &[f64], n: usize) -> Vec<usize> {
+        let inf = f64::INFINITY;
+        let mut u = vec![0.0; n + 1];
+        let mut v = vec![0.0; n + 1];
+        for j in 1..=n {
+            v[j] = (0..n).map(|i| c[i * n + j - 1]).fold(inf, f64::min);
+        }
+        let mut p = vec![0usize; n + 1];
+        let mut way = vec![0usize; n + 1];
+        let mut minv = vec![inf; n + 1];
+        let mut used = vec![false; n + 1];
+        for i in 1..=n {
+            p[0] = i;
+            let mut j0 = 0;
+            minv.iter_mut().for_each(|x| *x = inf);
+            used.iter_mut().for_each(|x| *x = false);
+            loop {
+                used[j0] = true;
+                let i0 = p[j0];
+                let row = &c[(i0 - 1) * n..i0 * n];
+                let mut delta = inf;
+                let mut j1 = 0;
+                for j in 1..=n {
+                    if !used[j] {
+                        let cur = row[j - 1] - u[i0] - v[j];
+                        if cur < minv[j] {
+                            minv[j] = cur;
+                            way[j] = j0;
+                        }
+                        if minv[j] < delta {
+                            delta = minv[j];
+                            j1 = j;
+                        }
+                    }
+                }
+                for j in 0..=n {
+                    if used[j] {
+                        u[p[j]] += delta;
+                        v[j] -= delta;
+                    } else {
+                        minv[j] -= delta;
+                    }
+                }
+                j0 = j1;
+                if p[j0] == 0 {
+                    break;
+                }
+            }
+            loop {
+                let j1 = way[j0];
+                p[j0] = p[j1];
+                j0 = j1;
+                if j0 == 0 {
+                    break;
+                }
+            }
+        }
+        let mut a = vec![0usize; n];
+        for j in 1..=n {
+            if p[j] > 0 {
+                a[p[j] - 1] = j - 1;
+            }
+        }
+        a
+    }
+
+    /// LAPJV's sum equals the Hungarian algorithm's on random matrices: real costs,
+    /// small integer costs (many ties), and costs with forbidden entries priced out.
+    #[test]
+    fn lapjv_matches_the_hungarian_algorithm() {
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        for trial in 0..60 {
+            let n = [1, 2, 3, 5, 8, 13, 40, 90, 150][trial % 9];
+            let c: Vec<f64> = (0..n * n)
+                .map(|_| match trial % 3 {
+                    0 => rng.random_range(0.0..1000.0),
+                    1 => rng.random_range(0..4) as f64,
+                    _ if rng.random_bool(0.6) => 1e9,
+                    _ => rng.random_range(0.0..10.0),
+                })
+                .collect();
+            let sum = |a: &[usize]| a.iter().enumerate().map(|(i, &j)| c[i * n + j]).sum::<f64>();
+            let (a, r) = (hungarian_flat(&c, n), hungarian_reference(&c, n));
+            let mut seen = a.clone();
+            seen.sort();
+            assert_eq!(seen, (0..n).collect::<Vec<_>>(), "trial {trial}: not a permutation");
+            assert!(
+                (sum(&a) - sum(&r)).abs() <= 1e-9 * sum(&r).max(1.0),
+                "trial {trial}: {} against {}",
+                sum(&a),
+                sum(&r)
+            );
         }
     }
 
