@@ -42,6 +42,13 @@ pub struct Args {
     /// Above 1: also the scoped runs with this many UAVs a process, and their floor.
     #[arg(long, default_value_t = 1)]
     per_process: usize,
+    /// The formation's assignment (`formation.assignment`).
+    #[arg(long, default_value = "optimal")]
+    assignment: String,
+    /// The all-to-all runs only up to this many UAVs (their N² messages a tick make them
+    /// slow beyond).
+    #[arg(long, default_value_t = 100)]
+    all_up_to: usize,
 }
 
 /// The scoped exchange with `--per-process` UAVs a process, as scale.csv names it.
@@ -50,6 +57,12 @@ const HOSTED: &str = "near-hosted";
 /// One run's figures.
 struct Measured {
     ticks_per_s: f64,
+    /// From `decswarm run`'s start to the start message (every agent joined): to tick 0.
+    startup_s: f64,
+    ticks: u64,
+    /// CPU over the ticks by process kind, and the NBO solves' share.
+    cpu: Option<decswarm_mission::CpuSplit>,
+    nbo_cpu_s: f64,
     t_c_cpu_ms: f64,
     mean_watch: f64,
     late: u64,
@@ -92,6 +105,8 @@ struct Tables {
     tc: Vec<(usize, Vec<f64>)>,
     lines: Vec<String>,
     hosted_lines: Vec<String>,
+    ceiling_lines: Vec<String>,
+    cpu_lines: Vec<String>,
     cis: Vec<String>,
 }
 
@@ -102,6 +117,10 @@ impl Tables {
         let mut per: Vec<(&str, Vec<Measured>)> = vec![];
         for exchange in ["near", "all", HOSTED].into_iter().filter(|e| hosted || *e != HOSTED) {
             let mut v = vec![];
+            if exchange == "all" && n > args.all_up_to {
+                per.push((exchange, v)); // not run: the table shows a dash
+                continue;
+            }
             for rep in 0..args.reps {
                 let dir = args.out.join(format!("n{n}-{exchange}-{rep}"));
                 let m = one_run(exe, args, n, exchange, rep, &dir)
@@ -132,12 +151,16 @@ impl Tables {
     ) -> Result<Vec<(&'static str, Vec<f64>)>, CmdError> {
         let mut floors: Vec<(&str, Vec<f64>)> = vec![("echo, scoped", vec![]), ("echo, all", vec![])];
         let mut runs = vec![(k, 1), (0, 1)];
+        let all = n <= args.all_up_to;
         if args.per_process > 1 {
             floors.push(("echo, scoped, hosted", vec![]));
             runs.push((k, args.per_process.min(n)));
         }
         for rep in 0..args.reps {
             for (f, &(scope, pp)) in floors.iter_mut().zip(&runs) {
+                if scope == 0 && !all {
+                    continue;
+                }
                 let t =
                     echo(exe, n, scope, pp).map_err(|e| CmdError { message: format!("echo {n}: {e:#}"), code: 1 })?;
                 self.csv += &format!("{n},{},{rep},{t:.3},,,,\n", f.0.replace(", ", "-"));
@@ -163,14 +186,18 @@ impl Tables {
         let late: u64 = per.iter().flat_map(|p| &p.1).map(|m| m.late).sum();
         let pass = per[0].1.iter().map(|m| m.min_pass_m).fold(f64::INFINITY, f64::min);
         self.lines.push(format!(
-            "| {n} | {} | {} | {:.2} × | {} ({k} states) | {} | {:.3} | {watch:.1} | {late} | {pass:.2} |",
+            "| {n} | {} | {} | {} | {} ({k} states) | {} | {:.3} | {watch:.1} | {late} | {pass:.2} |",
             span(&near),
             span(&all),
-            median(&near) / median(&all),
+            if all.is_empty() { "–".to_string() } else { format!("{:.2} ×", median(&near) / median(&all)) },
             span(&floors[0].1),
             span(&floors[1].1),
             median(&tcs),
         ));
+        self.ceiling(n, "one a process", &per[0].1, &floors[0].1);
+        if args.per_process > 1 {
+            self.ceiling(n, &format!("{} a process", args.per_process), &per[2].1, &floors[2].1);
+        }
         let ((a, b), (c, d)) = (mean_ci(&near), mean_ci(&all));
         let verdict = if a > d {
             "faster"
@@ -179,8 +206,11 @@ impl Tables {
         } else {
             "unresolved (the intervals overlap)"
         };
-        self.cis
-            .push(format!("{n} UAVs: scoped [{a:.1}, {b:.1}] against all-to-all [{c:.1}, {d:.1}] ticks/s: {verdict}"));
+        if !all.is_empty() {
+            self.cis.push(format!(
+                "{n} UAVs: scoped [{a:.1}, {b:.1}] against all-to-all [{c:.1}, {d:.1}] ticks/s: {verdict}"
+            ));
+        }
         if args.per_process > 1 {
             let h = tps(2);
             let htc: Vec<f64> = per[2].1.iter().map(|m| m.t_c_cpu_ms).collect();
@@ -200,6 +230,44 @@ impl Tables {
         self.rows.push((n, "echo, scoped", floors[0].1.clone()));
         self.rows.push((n, "echo, all", floors[1].1.clone()));
         self.tc.push((n, tcs));
+    }
+
+    /// The scoped runs of one layout against their ceiling, and where their ticks' CPU
+    /// goes. A tick can go no faster than the protocol alone (`echo`, the same layout and
+    /// watch lists) nor than the solves alone (the swarm's NBO CPU time spread over the
+    /// cores): the ceiling is min(echo, cores / (N · T_c,cpu)), each run against its own
+    /// T_c and the echo run of its repetition.
+    fn ceiling(&mut self, n: usize, layout: &str, runs: &[Measured], echo: &[f64]) {
+        let cores = std::thread::available_parallelism().map(|c| c.get()).unwrap_or(1) as f64;
+        let solves = |m: &Measured| cores / (n as f64 * m.t_c_cpu_ms / 1e3);
+        let ratios: Vec<f64> = runs.iter().zip(echo).map(|(m, &e)| m.ticks_per_s / e.min(solves(m))).collect();
+        let startup: Vec<f64> = runs.iter().map(|m| m.startup_s).collect();
+        let (slo, shi) = mean_ci(&startup);
+        let (rlo, rhi) = mean_ci(&ratios);
+        let tps: Vec<f64> = runs.iter().map(|m| m.ticks_per_s).collect();
+        let ticks = runs.iter().map(|m| m.ticks).min().unwrap_or(0);
+        self.ceiling_lines.push(format!(
+            "| {n} | {layout} | {:.2} [{slo:.2}, {shi:.2}] | {ticks} | {} | {} | {} | {:.2} [{rlo:.2}, {rhi:.2}] |",
+            mean(&startup),
+            span(&tps),
+            span(echo),
+            span(&runs.iter().map(solves).collect::<Vec<_>>()),
+            mean(&ratios),
+        ));
+        let per_tick = |f: &dyn Fn(&Measured) -> f64| {
+            median(&runs.iter().map(|m| 1e3 * f(m) / m.ticks.max(1) as f64).collect::<Vec<_>>())
+        };
+        let cpu =
+            |f: fn(&decswarm_mission::CpuSplit) -> f64| move |m: &Measured| m.cpu.as_ref().map(f).unwrap_or(f64::NAN);
+        self.cpu_lines.push(format!(
+            "| {n} | {layout} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
+            median(&tps.iter().map(|t| 1e3 / t).collect::<Vec<_>>()),
+            per_tick(&cpu(|c| c.orchestrator)),
+            per_tick(&cpu(|c| c.world)),
+            per_tick(&cpu(|c| c.uavs)),
+            per_tick(&|m| m.nbo_cpu_s),
+            1e3 * cores / median(&tps),
+        ));
     }
 
     fn print(&self, args: &Args) {
@@ -224,6 +292,20 @@ impl Tables {
             for l in &self.hosted_lines {
                 println!("{l}");
             }
+        }
+        println!("\nthe scoped runs against their ceiling, min(echo, cores / (N · T_c,cpu)):");
+        println!(
+            "| UAVs | layout | start-up to tick 0 (s), mean [95 % CI] | ticks | ticks/s | echo | solves | ratio, mean [95 % CI] |"
+        );
+        println!("|---|---|---|---|---|---|---|---|");
+        for l in &self.ceiling_lines {
+            println!("{l}");
+        }
+        println!("\nwhere a tick's time goes (medians over the runs, ms a tick; CPU from /proc over the ticks):");
+        println!("| UAVs | layout | wall | router and orchestrator CPU | world CPU | UAV processes CPU | of which NBO | CPU the cores had |");
+        println!("|---|---|---|---|---|---|---|---|");
+        for l in &self.cpu_lines {
+            println!("{l}");
         }
         println!("95 % CIs of the mean ticks/s (Student's t over the runs):");
         for l in &self.cis {
@@ -305,6 +387,7 @@ fn one_run(exe: &Path, args: &Args, n: usize, exchange: &str, rep: u64, dir: &Pa
     set(format!("uav.count={n}"));
     set(format!("seed={}", rep + 1));
     set(format!("max_ticks={}", args.max_ticks));
+    set(format!("formation.assignment=\"{}\"", args.assignment));
     let scope = if exchange == HOSTED { "near" } else { exchange };
     set(format!("net.state_scope=\"{scope}\""));
     if exchange == HOSTED {
@@ -323,6 +406,10 @@ fn one_run(exe: &Path, args: &Args, n: usize, exchange: &str, rep: u64, dir: &Pa
     let _ = std::fs::remove_file(dir.join("run.mcap"));
     Ok(Measured {
         ticks_per_s: s.ticks_per_s,
+        startup_s: s.startup_s,
+        ticks: s.ticks,
+        cpu: s.cpu_s,
+        nbo_cpu_s: s.nbo_cpu_s.unwrap_or(0.0),
         t_c_cpu_ms: s.t_c_cpu_ms.unwrap_or(f64::NAN),
         mean_watch,
         late: s.late_subscriptions,
@@ -435,6 +522,9 @@ fn max(v: &[f64]) -> f64 {
 }
 /// "median [min–max]" of ticks/s.
 fn span(v: &[f64]) -> String {
+    if v.is_empty() {
+        return "–".into();
+    }
     let f = |x: f64| if x >= 100.0 { format!("{x:.0}") } else { format!("{x:.1}") };
     format!("{} [{}–{}]", f(median(v)), f(min(v)), f(max(v)))
 }

@@ -24,7 +24,7 @@ pub mod tracking;
 pub mod uav;
 mod validate;
 
-pub use summary::{Death, Figure, Over, Summary};
+pub use summary::{CpuSplit, Death, Figure, Over, Summary};
 
 use std::collections::BTreeMap;
 

@@ -84,6 +84,39 @@ pub struct Summary {
     pub startup_s: f64,
     pub wall_s: f64,
     pub ticks_per_s: f64,
+    /// CPU time over the ticks, from the start message to the last tick, by process; with
+    /// the ticks and `nbo_cpu_s`, where each tick's time goes. None where it was not
+    /// measured (remote agents, an external router, or no `/proc`).
+    #[serde(default)]
+    pub cpu_s: Option<CpuSplit>,
+    /// The NBO solves' CPU time over the run (the sum of every decision's `t_c_cpu`).
+    #[serde(default)]
+    pub nbo_cpu_s: Option<f64>,
+}
+
+/// CPU seconds by process kind (user + system).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CpuSplit {
+    /// The orchestrator's process, which hosts the embedded router.
+    pub orchestrator: f64,
+    pub world: f64,
+    /// Every UAV process (the NBO solves among it).
+    pub uavs: f64,
+    pub sensors: f64,
+    pub central: f64,
+}
+
+impl CpuSplit {
+    /// Each kind's time since `earlier`.
+    pub fn minus(&self, earlier: &CpuSplit) -> CpuSplit {
+        CpuSplit {
+            orchestrator: self.orchestrator - earlier.orchestrator,
+            world: self.world - earlier.world,
+            uavs: self.uavs - earlier.uavs,
+            sensors: self.sensors - earlier.sensors,
+            central: self.central - earlier.central,
+        }
+    }
 }
 
 impl Summary {

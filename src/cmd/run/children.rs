@@ -10,6 +10,7 @@ use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 
 use decswarm_core::ids::{AgentId, Role};
+use decswarm_mission::CpuSplit;
 
 /// How a child is started: the `decswarm` arguments of its role, for the agents it flies
 /// (one, or consecutive UAVs).
@@ -70,6 +71,27 @@ impl Children {
         }
         self.procs.push((agents.to_vec(), cmd.spawn()?));
         Ok(())
+    }
+
+    /// The CPU time (user + system, s) the live children have used so far, summed by the
+    /// role of the agents they fly, from `/proc/<pid>/stat`. A child that has exited is not
+    /// counted.
+    pub fn cpu_by_role(&mut self) -> CpuSplit {
+        let mut split = CpuSplit::default();
+        for (agents, c) in self.procs.iter_mut() {
+            if !matches!(c.try_wait(), Ok(None)) {
+                continue;
+            }
+            let Some(s) = cpu_seconds(&format!("/proc/{}/stat", c.id())) else { continue };
+            match agents.first().map(|a| a.role) {
+                Some(Role::World) => split.world += s,
+                Some(Role::Uav) => split.uavs += s,
+                Some(Role::Sensor) => split.sensors += s,
+                Some(Role::Central) => split.central += s,
+                None => {}
+            }
+        }
+        split
     }
 
     pub fn pid_of(&self, who: AgentId) -> Option<i32> {
@@ -184,4 +206,17 @@ fn all_threads_stopped(pid: i32) -> bool {
         any = true;
     }
     any
+}
+
+/// A process's user + system CPU time (s) from its `stat` file (fields 14 and 15, in clock
+/// ticks).
+pub fn cpu_seconds(stat: &str) -> Option<f64> {
+    let text = std::fs::read_to_string(stat).ok()?;
+    let mut f = text.rsplit_once(')')?.1.split_whitespace();
+    // after the comm: state is field 3, so utime (14) and stime (15) are the 12th and 13th
+    let utime: f64 = f.nth(11)?.parse().ok()?;
+    let stime: f64 = f.next()?.parse().ok()?;
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    (hz > 0).then(|| (utime + stime) / hz as f64)
 }

@@ -32,7 +32,7 @@ use std::time::{Duration, Instant};
 use decswarm_core::fault::Fault;
 use decswarm_core::ids::{AgentId, EndReason, Role};
 use decswarm_mission::scenario::Scenario;
-use decswarm_mission::Death;
+use decswarm_mission::{CpuSplit, Death};
 use decswarm_net::zenoh::{
     handlers::{FifoChannel, FifoChannelHandler},
     query::Query,

@@ -58,6 +58,7 @@ async fn run_swarm(p: &Plan) -> anyhow::Result<()> {
         return Err(e);
     }
     let startup_s = t0.elapsed().as_secs_f64();
+    let cpu_at_start = cpu_now(&mut children);
     session.put(keys.ctl(), encode(&Ctl::Start)).await.map_err(anyhow::Error::msg)?;
 
     let mut o = Orchestrator {
@@ -79,6 +80,10 @@ async fn run_swarm(p: &Plan) -> anyhow::Result<()> {
     let ticked = o.ticks(&metrics, &inject).await;
     let wall_s = o.run_started.elapsed().as_secs_f64();
     let ticking_s = o.st.first_tick_at.map(|t| t.elapsed().as_secs_f64()).unwrap_or(0.0);
+    // Measured only where every process is ours and alive to the end.
+    let cpu_s = (p.remote.is_empty() && o.deaths.is_empty() && p.args.net.connect.is_empty())
+        .then(|| cpu_now(&mut o.children).zip(cpu_at_start).map(|(b, a)| b.minus(&a)))
+        .flatten();
     // Stop ladder: the stop message first. It runs whatever ended the ticks, a write
     // error (a full disk) included, so no child outlives the run.
     let _ = session.put(keys.ctl(), encode(&Ctl::Stop)).await;
@@ -108,6 +113,7 @@ async fn run_swarm(p: &Plan) -> anyhow::Result<()> {
         t_f_lower_bound_s: p.t_f_bound,
         wall_s,
         ticking_s,
+        cpu_s,
     };
     conclude(p, &o.st, ending, failure)
 }
@@ -414,4 +420,11 @@ impl Orchestrator<'_> {
         }
         Ok(true)
     }
+}
+
+/// The CPU time used so far by the orchestrator (and the router it hosts) and by every
+/// child, by kind. None without `/proc`.
+fn cpu_now(children: &mut Children) -> Option<CpuSplit> {
+    let own = super::children::cpu_seconds("/proc/self/stat")?;
+    Some(CpuSplit { orchestrator: own, ..children.cpu_by_role() })
 }

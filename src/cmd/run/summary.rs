@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use decswarm_core::ids::EndReason;
 use decswarm_mission::scenario::Scenario;
-use decswarm_mission::{Death, Summary};
+use decswarm_mission::{CpuSplit, Death, Summary};
 use decswarm_proto::{ErrorReport, MissionTick};
 
 use super::outputs::TickReport;
@@ -120,6 +120,8 @@ pub struct Ending {
     pub wall_s: f64,
     /// From the first tick's report to the end of the loop.
     pub ticking_s: f64,
+    /// CPU time from the start message to the end of the loop, by process kind.
+    pub cpu_s: Option<CpuSplit>,
 }
 
 pub fn summary(sc: &Scenario, st: &Stats, e: Ending) -> Summary {
@@ -163,6 +165,8 @@ pub fn summary(sc: &Scenario, st: &Stats, e: Ending) -> Summary {
         startup_s: e.startup_s,
         wall_s: e.wall_s,
         ticks_per_s: if e.ticking_s > 0.0 { st.ticks as f64 / e.ticking_s } else { 0.0 },
+        cpu_s: e.cpu_s,
+        nbo_cpu_s: (!st.cpu_us.is_empty()).then(|| st.cpu_us.iter().sum::<f64>() / 1e6),
     }
 }
 
