@@ -135,7 +135,8 @@ pub fn bottleneck_cost(uavs: &[[f64; 2]], goals: &[[f64; 2]], a: &[usize]) -> f6
 /// UAV needs some goal and every goal some UAV), each step a Hopcroft–Karp matching
 /// warm-started from the largest matching of the last threshold that failed (its edges
 /// stay within every larger threshold). The min-sum step is the Hungarian algorithm in
-/// LAPJV's form, with the edges beyond the threshold priced out.
+/// LAPJV's form with the edges beyond the threshold priced out, or from [`SPARSE_FROM`]
+/// UAVs the same optimum by a sparse solve ([`min_sum_within`]).
 pub fn bottleneck_assignment(uavs: &[[f64; 2]], goals: &[[f64; 2]]) -> Vec<usize> {
     let n = uavs.len();
     assert_eq!(n, goals.len(), "one goal per UAV");
@@ -164,11 +165,193 @@ pub fn bottleneck_assignment(uavs: &[[f64; 2]], goals: &[[f64; 2]]) -> Vec<usize
             rest = above;
         }
     }
-    // Forbidden edges cost more than any full assignment of allowed ones.
-    let big = 1.0 + n as f64 * largest.powi(2) * 2.0;
-    let cost: Vec<f64> = d.iter().map(|&x| if x <= t { x * x } else { big }).collect();
-    hungarian_flat(&cost, n)
+    if n < SPARSE_FROM {
+        // Forbidden edges cost more than any full assignment of allowed ones.
+        let big = 1.0 + n as f64 * largest.powi(2) * 2.0;
+        let cost: Vec<f64> = d.iter().map(|&x| if x <= t { x * x } else { big }).collect();
+        return hungarian_flat(&cost, n);
+    }
+    // A perfect matching at t: the sparse solve starts from its edges.
+    let mut m = warm;
+    m.maximise(&d, t);
+    min_sum_within(&d, n, t, &m.goal_of)
 }
+
+/// From this many UAVs the min-sum step is the sparse solve, below it the dense one (ours:
+/// between the two sizes measured, `assignment/optimal_N`: at 300 the dense one took 34.4 ms
+/// against 40.7, at 1000 the sparse one 1.18 s against 2.04).
+const SPARSE_FROM: usize = 600;
+
+/// The least sum of squared distances over the assignments whose every edge is within `t`,
+/// given one (`within`, row → column). Solved on a sparse set of edges and checked against
+/// all of them: each row starts with its `SPARSE` cheapest edges by reduced cost (and its
+/// edge of `within`, so a perfect assignment exists); rows are assigned by shortest
+/// augmenting paths over those edges (Dijkstra with a heap, the potentials kept as in
+/// LAPJV); then every allowed edge's reduced cost is checked, a row with a negative one
+/// takes its most negative edges and is freed, and the freed rows are assigned again, until
+/// none is negative, which makes the assignment optimal over every allowed edge.
+fn min_sum_within(d: &[f64], n: usize, t: f64, within: &[usize]) -> Vec<usize> {
+    const SPARSE: usize = 16;
+    let cost = |i: usize, j: usize| {
+        let x = d[i * n + j];
+        (x <= t).then_some(x * x)
+    };
+    // Column potentials: each column's least allowed cost.
+    let mut v: Vec<f64> = (0..n).map(|j| (0..n).filter_map(|i| cost(i, j)).fold(f64::INFINITY, f64::min)).collect();
+    let mut has = vec![false; n * n];
+    let mut adj: Vec<Vec<usize>> = vec![vec![]; n];
+    for i in 0..n {
+        let mut r: Vec<(f64, usize)> = (0..n).filter_map(|j| cost(i, j).map(|c| (c - v[j], j))).collect();
+        let k = SPARSE.min(r.len());
+        if k < r.len() {
+            r.select_nth_unstable_by(k, |a, b| a.0.total_cmp(&b.0));
+        }
+        for &(_, j) in r[..k].iter().chain(std::iter::once(&(0.0, within[i]))) {
+            if !has[i * n + j] {
+                has[i * n + j] = true;
+                adj[i].push(j);
+            }
+        }
+    }
+    let mut x = vec![FREE; n];
+    let mut y = vec![FREE; n];
+    let mut free: Vec<usize> = (0..n).collect();
+    let mut search = SparsePath::new(n);
+    loop {
+        for &f in &free {
+            search.augment(f, &adj, &cost, &mut x, &mut y, &mut v);
+        }
+        // The check over every allowed edge: c_ij − v_j ≥ u_i = c_i,x(i) − v_x(i).
+        free.clear();
+        for i in 0..n {
+            let u = cost(i, x[i]).expect("an assigned edge is allowed") - v[x[i]];
+            let tol = 1e-9 * u.abs().max(1.0);
+            let mut neg: Vec<(f64, usize)> = (0..n)
+                .filter(|&j| !has[i * n + j])
+                .filter_map(|j| cost(i, j).map(|c| (c - v[j] - u, j)))
+                .filter(|&(r, _)| r < -tol)
+                .collect();
+            if neg.is_empty() {
+                continue;
+            }
+            let k = SPARSE.min(neg.len());
+            if k < neg.len() {
+                neg.select_nth_unstable_by(k, |a, b| a.0.total_cmp(&b.0));
+            }
+            for &(_, j) in &neg[..k] {
+                has[i * n + j] = true;
+                adj[i].push(j);
+            }
+            y[x[i]] = FREE;
+            x[i] = FREE;
+            free.push(i);
+        }
+        if free.is_empty() {
+            return x;
+        }
+    }
+}
+
+/// Shortest augmenting paths over a sparse edge set, with the buffers kept between rows.
+struct SparsePath {
+    dist: Vec<f64>,
+    pred: Vec<usize>,
+    done: Vec<bool>,
+    touched: Vec<usize>,
+    settled: Vec<usize>,
+    heap: std::collections::BinaryHeap<std::cmp::Reverse<(Ord64, usize)>>,
+}
+
+/// An f64 ordered by `total_cmp`, for the heap.
+#[derive(Clone, Copy, PartialEq)]
+struct Ord64(f64);
+impl Eq for Ord64 {}
+impl PartialOrd for Ord64 {
+    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(o))
+    }
+}
+impl Ord for Ord64 {
+    fn cmp(&self, o: &Self) -> std::cmp::Ordering {
+        self.0.total_cmp(&o.0)
+    }
+}
+
+impl SparsePath {
+    fn new(n: usize) -> Self {
+        SparsePath {
+            dist: vec![f64::INFINITY; n],
+            pred: vec![FREE; n],
+            done: vec![false; n],
+            touched: vec![],
+            settled: vec![],
+            heap: Default::default(),
+        }
+    }
+
+    /// Assigns the free row `f` by one shortest augmenting path over `adj` (reduced costs
+    /// c_ij − v_j, non-negative along assigned rows), then lowers the potentials of the
+    /// columns it settled before the free one it reached.
+    fn augment(&mut self, f: usize, adj: &[Vec<usize>], cost: &Cost, x: &mut [usize], y: &mut [usize], v: &mut [f64]) {
+        use std::cmp::Reverse;
+        self.relax(f, 0.0, adj, cost, v);
+        let (end, mu) = loop {
+            let Reverse((Ord64(dj), j)) = self.heap.pop().expect("a free column is reachable");
+            if self.done[j] || dj > self.dist[j] {
+                continue;
+            }
+            if y[j] == FREE {
+                break (j, dj);
+            }
+            self.done[j] = true;
+            self.settled.push(j);
+            let i = y[j];
+            self.relax(i, dj - (cost(i, j).expect("an assigned edge is allowed") - v[j]), adj, cost, v);
+        };
+        for &j in &self.settled {
+            v[j] += self.dist[j] - mu;
+        }
+        // Flip the path back to the free row.
+        let mut j = end;
+        loop {
+            let i = self.pred[j];
+            y[j] = i;
+            let next = std::mem::replace(&mut x[i], j);
+            if i == f {
+                break;
+            }
+            j = next;
+        }
+        for &j in &self.touched {
+            self.dist[j] = f64::INFINITY;
+            self.done[j] = false;
+        }
+        self.touched.clear();
+        self.settled.clear();
+        self.heap.clear();
+    }
+
+    /// Row i's edges from a settled column at h + (its reduced cost).
+    fn relax(&mut self, i: usize, h: f64, adj: &[Vec<usize>], cost: &Cost, v: &[f64]) {
+        for &j in &adj[i] {
+            if self.done[j] {
+                continue;
+            }
+            let r = h + cost(i, j).expect("a sparse edge is allowed") - v[j];
+            if r < self.dist[j] {
+                if self.dist[j] == f64::INFINITY {
+                    self.touched.push(j);
+                }
+                self.dist[j] = r;
+                self.pred[j] = i;
+                self.heap.push(std::cmp::Reverse((Ord64(r), j)));
+            }
+        }
+    }
+}
+
+/// An allowed edge's cost (None beyond the threshold).
+type Cost<'a> = dyn Fn(usize, usize) -> Option<f64> + 'a;
 
 /// A bipartite matching of UAVs (left) to goals (right), grown by Hopcroft–Karp over the
 /// edges within a threshold of a dense n × n distance matrix.
@@ -704,6 +887,40 @@ mod tests {
                 "trial {trial}: {} against {}",
                 sum(&a),
                 sum(&r)
+            );
+        }
+    }
+
+    /// The sparse solve within a threshold equals the dense Hungarian algorithm with the
+    /// edges beyond it priced out, on the scenarios' geometry (a box far from a circle) and
+    /// on scattered points, at thresholds from the bottleneck up.
+    #[test]
+    fn the_sparse_min_sum_equals_the_dense_one() {
+        let mut rng = ChaCha8Rng::seed_from_u64(31);
+        for trial in 0..25 {
+            // the last at the size from which bottleneck_assignment takes the sparse solve
+            let n = if trial == 24 { SPARSE_FROM } else { [3, 10, 40, 120][trial % 4] };
+            let u = points(n, 100.0, &mut rng);
+            let g: Vec<[f64; 2]> = if trial % 2 == 0 {
+                Shape::Circle { center: [300.0, 300.0], radius: 100.0 }.goals(n)
+            } else {
+                points(n, 100.0, &mut rng)
+            };
+            let d: Vec<f64> = u.iter().flat_map(|&a| g.iter().map(move |&b| dist(a, b))).collect();
+            let b = bottleneck_cost(&u, &g, &bottleneck_assignment(&u, &g));
+            let t = b * [1.0, 1.05, 1.5, 10.0][(trial / 4) % 4];
+            let mut m = Matching::empty(n);
+            assert_eq!(m.maximise(&d, t), n);
+            let sparse = min_sum_within(&d, n, t, &m.goal_of);
+            let big = 1e12;
+            let dense = hungarian_flat(&d.iter().map(|&x| if x <= t { x * x } else { big }).collect::<Vec<_>>(), n);
+            let sq = |a: &[usize]| a.iter().enumerate().map(|(i, &j)| d[i * n + j].powi(2)).sum::<f64>();
+            assert!(sparse.iter().enumerate().all(|(i, &j)| d[i * n + j] <= t), "trial {trial}: beyond t");
+            assert!(
+                (sq(&sparse) - sq(&dense)).abs() <= 1e-9 * sq(&dense),
+                "trial {trial}: {} against {}",
+                sq(&sparse),
+                sq(&dense)
             );
         }
     }
