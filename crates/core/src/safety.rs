@@ -190,6 +190,13 @@ fn braking_distance_at(v0: f64, t: f64, kin: &UavParams) -> f64 {
 
 /// Distance from `q` to the annular sector around `c` with radii [r0, r1] and headings
 /// [a0, a1] (a1 − a0 ≥ 2π: the whole annulus).
+/// √(x² + y²), without `hypot`'s guard against overflow, which no distance here needs and
+/// which made it the check's costliest call.
+fn len(x: f64, y: f64) -> f64 {
+    (x * x + y * y).sqrt()
+}
+
+#[cfg(test)]
 fn sector_distance(q: [f64; 2], c: [f64; 2], r0: f64, r1: f64, a0: f64, a1: f64) -> f64 {
     let (dx, dy) = (q[0] - c[0], q[1] - c[1]);
     let rho = dx.hypot(dy);
@@ -209,6 +216,48 @@ fn sector_distance(q: [f64; 2], c: [f64; 2], r0: f64, r1: f64, a0: f64, a1: f64)
         (dx - along * u0).hypot(dy - along * u1)
     };
     edge(a0).min(edge(a1))
+}
+
+/// A sector's headings [a0, a1] as unit vectors, for [`Sector::distance`], which is
+/// [`sector_distance`] without a trigonometric call per point: the clearance samples each
+/// reach about a hundred times a check.
+#[derive(Clone, Copy, Debug)]
+struct Sector {
+    /// The whole annulus (the headings span a turn or more).
+    full: bool,
+    mid: [f64; 2],
+    cos_half: f64,
+    edges: [[f64; 2]; 2],
+}
+
+impl Sector {
+    fn new(a0: f64, a1: f64) -> Sector {
+        let mid = 0.5 * (a0 + a1);
+        Sector {
+            full: a1 - a0 >= std::f64::consts::TAU,
+            mid: [mid.cos(), mid.sin()],
+            cos_half: (0.5 * (a1 - a0)).cos(),
+            edges: [[a0.cos(), a0.sin()], [a1.cos(), a1.sin()]],
+        }
+    }
+
+    /// The distance from `q` to the annular sector of centre `c`, radii [r0, r1] and these
+    /// headings. Inside the headings when the angle to the middle heading is at most half
+    /// the span: cos(angle) ≥ cos(half), as the span is under a turn.
+    fn distance(&self, q: [f64; 2], c: [f64; 2], r0: f64, r1: f64) -> f64 {
+        let (dx, dy) = (q[0] - c[0], q[1] - c[1]);
+        let rho = (dx * dx + dy * dy).sqrt();
+        let radial = (r0 - rho).max(rho - r1).max(0.0);
+        if self.full || rho == 0.0 || dx * self.mid[0] + dy * self.mid[1] >= self.cos_half * rho {
+            return radial;
+        }
+        let edge = |u: [f64; 2]| {
+            let along = (dx * u[0] + dy * u[1]).clamp(r0, r1);
+            let (ex, ey) = (dx - along * u[0], dy - along * u[1]);
+            (ex * ex + ey * ey).sqrt()
+        };
+        edge(self.edges[0]).min(edge(self.edges[1]))
+    }
 }
 
 /// One tick of process noise, cut at the layer's bound: how far it can move a position,
@@ -253,7 +302,7 @@ struct Reach {
     v_seg: f64,
     v: (f64, f64),
     /// Its heading range after the tick.
-    heading: (f64, f64),
+    sector: Sector,
     /// Stale: the disc's radius at k, its top speed over the tick, and after it.
     disc: Option<(f64, f64, f64)>,
     /// The longest time until it has surely stopped, and the farthest from `s` it can get.
@@ -317,7 +366,7 @@ impl Reach {
             // at (e1 − e0) / dt.
             v_seg: hi.max(s.v + (e1 - e) / kin.dt),
             v,
-            heading: (s.heading - theta1, s.heading + theta1),
+            sector: Sector::new(s.heading - theta1, s.heading + theta1),
             disc,
             end,
             reach,
@@ -329,7 +378,7 @@ impl Reach {
         let mut r = Reach::new(Seen::Now(s), kin, &Drift::default());
         let v = (s.v - kin.f_max * kin.dt).max(kin.v_min);
         r.v = (v, v);
-        r.heading = (s.heading, s.heading);
+        r.sector = Sector::new(s.heading, s.heading);
         r
     }
 
@@ -340,12 +389,12 @@ impl Reach {
         let (cone, speed) = if tau <= k.dt {
             let f = tau / k.dt;
             let p = [self.p0[0] + f * (self.p1[0] - self.p0[0]), self.p0[1] + f * (self.p1[1] - self.p0[1])];
-            ((q[0] - p[0]).hypot(q[1] - p[1]) - (self.e0 + f * (self.e1 - self.e0)), self.v_seg)
+            (len(q[0] - p[0], q[1] - p[1]) - (self.e0 + f * (self.e1 - self.e0)), self.v_seg)
         } else {
             let t = tau - k.dt;
             let r0 = braking_distance_at(self.v.0, t, k);
             let r1 = braking_distance_at(self.v.1, t, k);
-            let d = sector_distance(q, self.p1, r0, r1, self.heading.0, self.heading.1);
+            let d = self.sector.distance(q, self.p1, r0, r1);
             (d - self.e1, self.v.1)
         };
         let (d, rate) = match self.disc {
@@ -353,7 +402,7 @@ impl Reach {
             Some((r, w, w1)) => {
                 let radius = r + w * tau.min(k.dt) + braking_distance_at(w1, tau - k.dt, k);
                 let rate = speed.max(if tau <= k.dt { w } else { w1 });
-                (cone.max((q[0] - self.s[0]).hypot(q[1] - self.s[1]) - radius), rate)
+                (cone.max(len(q[0] - self.s[0], q[1] - self.s[1]) - radius), rate)
             }
         };
         (d.max(0.0), rate)
@@ -398,7 +447,7 @@ impl Filter {
     /// fallback the others may have after it.
     pub fn safe(&self, me: &UavState, u: Control, others: &[Seen]) -> bool {
         let others: Vec<Other> = others.iter().map(|&o| Other::full(o)).collect();
-        self.safe_among(me, u, &self.against(me, &others))
+        self.safe_among(me, u, &self.against(me, &others), &mut 0)
     }
 
     /// What `me` keeps clear of, and by how much, for each other UAV: its reach, or (when
@@ -470,10 +519,24 @@ impl Filter {
 
     /// [`Filter::safe`] against what [`Filter::against`] gives, built once for every
     /// candidate.
-    fn safe_among(&self, me: &UavState, u: Control, against: &[(Reach, f64)]) -> bool {
+    /// `first` is the one that blocked the last candidate, checked first (a UAV that
+    /// blocks one candidate mostly blocks the next); it becomes the one that blocks this.
+    fn safe_among(&self, me: &UavState, u: Control, against: &[(Reach, f64)], first: &mut usize) -> bool {
         let kin = &self.kin;
         let (pos, speed) = fallback(me, kin.clamp_control(u), kin);
-        against.iter().all(|(r, threshold)| self.clearance(me, &pos, &speed, r, *threshold, *threshold) >= *threshold)
+        let clear = |k: usize| {
+            let (r, threshold) = &against[k];
+            self.clearance(me, &pos, &speed, r, *threshold, *threshold) >= *threshold
+        };
+        let head = (*first).min(against.len().saturating_sub(1));
+        let order = std::iter::once(head).chain((0..against.len()).filter(|&k| k != head));
+        for k in order.take(against.len()) {
+            if !clear(k) {
+                *first = k;
+                return false;
+            }
+        }
+        true
     }
 
     /// The control to apply: `nominal` if it is safe; else the safe candidate nearest to
@@ -485,12 +548,13 @@ impl Filter {
             return self.cbf(me, nominal, others);
         }
         let reaches = self.against(me, others);
-        if self.safe_among(me, nominal, &reaches) {
+        let mut first = 0;
+        if self.safe_among(me, nominal, &reaches, &mut first) {
             return (nominal, false);
         }
         let b = brake(kin);
         for c in candidates(nominal, kin) {
-            if c != b && self.safe_among(me, c, &reaches) {
+            if c != b && self.safe_among(me, c, &reaches, &mut first) {
                 return (c, true);
             }
         }
@@ -580,6 +644,22 @@ mod tests {
         assert!((total - (10.0 + 10.0 + 0.5 * 70.0)).abs() < 1e-9, "{total}");
         assert!((pos.last().unwrap()[0] - total).abs() < 1e-9);
         assert!(pos.iter().all(|p| p[1] == 0.0), "straight on");
+    }
+
+    #[test]
+    fn the_precomputed_sector_measures_as_the_trigonometric_one() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        for case in 0..20_000 {
+            let c = [rng.random_range(-50.0..50.0), rng.random_range(-50.0..50.0)];
+            let q = [rng.random_range(-100.0..100.0), rng.random_range(-100.0..100.0)];
+            let r0 = rng.random_range(0.0..30.0);
+            let r1 = r0 + rng.random_range(0.0..30.0);
+            let a0 = rng.random_range(-7.0..7.0);
+            let a1 = a0 + rng.random_range(0.0..7.0);
+            let (want, got) = (sector_distance(q, c, r0, r1, a0, a1), Sector::new(a0, a1).distance(q, c, r0, r1));
+            assert!((want - got).abs() <= 1e-9 * want.max(1.0), "case {case}: {got} against {want}");
+        }
     }
 
     #[test]
