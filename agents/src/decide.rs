@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use decswarm_core::kalman::Estimate;
 use decswarm_core::nbo::{
-    pursuit_guess, shifted_guess, NboProblem, NboSolution, NboSolver, Objective, SolveStatus, SolverOptions,
+    pursuit_guess, shifted_guess, Env, NboProblem, NboSolution, NboSolver, Objective, SolveStatus, SolverOptions,
 };
 use decswarm_core::safety::{checks_fully, Filter, Other, Seen};
 use decswarm_core::{UavParams, UavState};
@@ -80,8 +80,8 @@ pub struct Decider {
     prev: Option<(Vec<usize>, Vec<f64>)>,
     /// `[net] range_m`, or infinity.
     range: f64,
-    /// The mean wind it plans with ([`decswarm_mission::uav::UavSections::planned_wind`]).
-    wind: [f64; 2],
+    /// The world it plans in ([`decswarm_mission::uav::UavSections::planned_env`]).
+    env: Env,
 }
 
 /// What a deciding UAV knows of itself (m = 0) and of the neighbours it plans with.
@@ -147,7 +147,7 @@ impl Decider {
             solver,
             prev: None,
             range: sc.net().range_m.unwrap_or(f64::INFINITY),
-            wind: sc.mission.uavs().planned_wind(),
+            env: sc.mission.uavs().planned_env(),
         }
     }
 
@@ -165,7 +165,7 @@ impl Decider {
         let mut uavs = vec![k.state];
         uavs.extend(nbrs.iter().map(|i| state_of(&k.heard[i].state)));
         let objective = self.objective(k, &nbrs);
-        let problem = NboProblem { wind: self.wind, kin: self.kin, weights: self.nbo.weights(), uavs, objective };
+        let problem = NboProblem { env: self.env.clone(), kin: self.kin, weights: self.nbo.weights(), uavs, objective };
         let sol = self.solve(&problem, &nbrs);
         if !sol.cost.is_finite() || sol.status != SolveStatus::Converged {
             tracing::debug!("tick {}: solve {:?}, J = {}, nbrs {:?}", k.tick, sol.status, sol.cost, nbrs);
@@ -275,7 +275,7 @@ pub struct CentralPlanner {
     observes: Vec<u32>,
     solver: NboSolver,
     prev: Option<(Vec<usize>, Vec<f64>)>,
-    wind: [f64; 2],
+    env: Env,
 }
 
 /// What the centre knows of the UAVs `ids`: the states (and estimates) they shared, and
@@ -329,7 +329,7 @@ impl CentralPlanner {
             observes,
             solver: NboSolver::new(solver_options(sc)),
             prev: None,
-            wind: sc.mission.uavs().planned_wind(),
+            env: sc.mission.uavs().planned_env(),
         }
     }
 
@@ -360,7 +360,7 @@ impl CentralPlanner {
         let cpu = decswarm_net::thread_cpu_us();
         let uavs: Vec<UavState> = ids.iter().map(|i| state_of(&latest[i].state)).collect();
         let objective = self.objective(ids, latest, centre);
-        let problem = NboProblem { wind: self.wind, kin: self.kin, weights: self.nbo.weights(), uavs, objective };
+        let problem = NboProblem { env: self.env.clone(), kin: self.kin, weights: self.nbo.weights(), uavs, objective };
         let sol = match self.prev.as_ref() {
             Some((p, u)) if p == ids => {
                 self.solver.solve_warm(&problem, &shifted_guess(u, ids.len(), self.nbo.horizon))
@@ -537,7 +537,7 @@ mod tests {
             let Objective::Tracking(tr) = &objective else { panic!("tracking") };
             let h = flight.nbo().horizon;
             let problem = NboProblem {
-                wind: [0.0, 0.0],
+                env: Env::default(),
                 kin: flight.kinematics(),
                 weights: flight.nbo().weights(),
                 uavs: ids.iter().map(|&i| states[i]).collect(),

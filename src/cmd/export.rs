@@ -169,6 +169,7 @@ fn scenes(run: &Path, sc: &Scenario, topics: &mut BTreeMap<String, Messages>, mu
     let dt = sc.dt;
     let positions = sc.sensor_positions();
     let edges = graph_edges(run);
+    let obstacles = obstacle_outlines(sc);
     let all_ticks: Vec<u64> = match sc.agents_kind() {
         Agents::Uavs(_) => seen.uavs.keys().copied().collect(),
         Agents::Sensors(_) => seen.truth.keys().copied().collect(),
@@ -194,12 +195,18 @@ fn scenes(run: &Path, sc: &Scenario, topics: &mut BTreeMap<String, Messages>, mu
             seen.targets.get(&k),
             &positions,
             &edges,
+            &obstacles,
             &seen.sensors,
             seen.truth.get(&k),
             &trail,
         );
         topics.entry("/scene".into()).or_default().push((at(k, dt), scene.to_string()));
     }
+}
+
+/// The obstacles' outlines, for the scene (a circle as 72 points).
+pub(crate) fn obstacle_outlines(sc: &Scenario) -> Vec<Vec<[f64; 2]>> {
+    sc.flight().map(|f| f.world().obstacles().iter().map(|o| o.outline(72)).collect()).unwrap_or_default()
 }
 
 /// How many past positions a UAV's trail in the scene shows.
@@ -275,6 +282,7 @@ pub(crate) fn scene(
     targets: Option<&Vec<[f64; 2]>>,
     sensors: &[[f64; 2]],
     edges: &[(usize, usize)],
+    obstacles: &[Vec<[f64; 2]>],
     estimates: &BTreeMap<u64, Vec<(u64, [f64; 2])>>,
     truth: Option<&[f64; 2]>,
     trails: &BTreeMap<u64, Vec<[f64; 2]>>,
@@ -332,6 +340,10 @@ pub(crate) fn scene(
     }
     if !partner_pts.is_empty() {
         lines.push(line(2, partner_pts, color(0.6, 0.6, 0.6)));
+    }
+    // the obstacles' outlines (LINE_LOOP = 1)
+    for o in obstacles {
+        lines.push(line(1, o.iter().map(|p| point(*p)).collect(), color(0.15, 0.15, 0.15)));
     }
     // trails (LINE_STRIP = 0)
     for tr in trails.values().filter(|t| t.len() > 1) {

@@ -99,6 +99,13 @@ pub fn trajectories(run: &Path, title: &str, formation: bool) -> Result<Chart> {
         .iter()
         .map(|o| Series { color: Some(INK), ..Series::xy("formation", Style::Dashed, o.iter().map(|q| (q[0], q[1]))) })
         .collect();
+    // The obstacles, as closed outlines in ink.
+    let obstacles = sc.flight().map(|f| f.world().obstacles()).unwrap_or_default();
+    series.extend(obstacles.iter().map(|o| {
+        let mut ring = o.outline(72);
+        ring.push(ring[0]);
+        Series { color: Some(INK), ..Series::xy("obstacle", Style::Line, ring.iter().map(|q| (q[0], q[1]))) }
+    }));
     series.extend(agents.iter().enumerate().map(|(i, a)| {
         let style = if a.starts_with("target") { Style::Dashed } else { Style::Line };
         Series { color: Some(i), ..Series::xy(a.as_str(), style, p.paths[*a].iter().map(|&(_, x, y)| (x, y))) }

@@ -9,7 +9,7 @@
 use std::io::Write;
 use std::path::PathBuf;
 
-use decswarm_core::nbo::{NboProblem, NboSolver, NboWeights, Objective, SolverOptions};
+use decswarm_core::nbo::{Env, NboProblem, NboSolver, NboWeights, Objective, SolverOptions};
 use decswarm_core::{UavParams, UavState};
 use serde::Deserialize;
 use serde_json::{json, Value};
@@ -157,7 +157,7 @@ fn to_problem(inst: Instance) -> Result<(NboProblem, SolverOptions), String> {
         }
     }
     let problem = NboProblem {
-        wind: [0.0, 0.0],
+        env: Env::default(),
         kin,
         weights,
         uavs: inst.uavs.iter().map(|u| UavState { x: u.x, y: u.y, v: u.v, heading: u.heading }).collect(),

@@ -86,3 +86,33 @@ fn a_fusion_run_exports_each_sensor_estimate_as_fusion_jsonl_has_it() {
     assert_eq!(total, n);
     assert_eq!(topics["/scene"].len(), 12);
 }
+
+/// A run among obstacles draws each in every scene: a closed line (LINE_LOOP) through a
+/// polygon's vertices, or around a circle at its radius.
+#[test]
+fn a_run_among_obstacles_draws_them_in_every_scene() {
+    let dir = tmpdir("export-obstacles");
+    let f = run(&variant("formation-obstacles.toml", &dir, &[("max_ticks", "5")]), &dir.join("out"), T);
+    f.assert_ok();
+    let topics = messages(&f.out.join("run.mcap"));
+    let scenes = &topics["/scene"];
+    assert_eq!(scenes.len(), 5);
+    for (_, s) in scenes {
+        let loops: Vec<&Value> =
+            s["entities"][0]["lines"].as_array().unwrap().iter().filter(|l| l["type"] == 1).collect();
+        assert_eq!(loops.len(), 3, "two walls and a disc");
+        let pts = |l: &Value| -> Vec<[f64; 2]> {
+            l["points"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|p| [p["x"].as_f64().unwrap(), p["y"].as_f64().unwrap()])
+                .collect()
+        };
+        assert!(pts(loops[0]).contains(&[190.61, 169.39]), "the first wall's vertices: {:?}", pts(loops[0]));
+        assert_eq!(pts(loops[0]).len(), 4);
+        for p in pts(loops[2]) {
+            assert!(((p[0] - 300.0).hypot(p[1] - 300.0) - 20.0).abs() < 1e-9, "on the disc's edge: {p:?}");
+        }
+    }
+}

@@ -56,6 +56,7 @@ const GOLDEN: &[(&str, &str, &str, &str, &str)] = &[
     ("formation-circle-central.toml", "f2967fed2369dad6", "-", "cd37b5e6ad71396d", "e99e138a68693fbc"),
     ("formation-circle.toml", "afbf7dcf3d83dc52", "-", "9a03eb0d385052ef", "5d5545538811c3f1"),
     ("formation-links.toml", "7691b1141c98ac81", "-", "7e057c3f911754ae", "0cd871d4c0e96c94"),
+    ("formation-obstacles.toml", "ea2a3c9b24f67bb1", "-", "1759ab65748dfe16", "02481b1571464da0"),
     ("formation-rectangle-central.toml", "83d5b4203b2c5bcf", "-", "8b0c5bced6d110e6", "00848cbdd21f1253"),
     ("formation-rectangle.toml", "25bbfff8f0e1c2a8", "-", "499865abbde867b3", "b240ffa3d8e291c9"),
     ("formation-square-central.toml", "7a82dc6e67334512", "-", "ac7bc6785a2fdf23", "f1ccdf51f0cd85d3"),

@@ -166,3 +166,119 @@ fn the_safety_layer_keeps_its_separation_in_gusty_wind_under_loss() {
         assert!(gusts > 0.5 && gusts <= 3.0 * 1.5 + 1e-9, "the gust moved and kept to the 3 σ cut: {gusts}");
     }
 }
+
+/// The obstacles of a run, as its own scenario.toml gives them.
+fn obstacles_of(out: &std::path::Path) -> Vec<decswarm_core::obstacle::Obstacle> {
+    let text = std::fs::read_to_string(out.join("scenario.toml")).unwrap();
+    let sc = decswarm_mission::scenario::Scenario::from_toml_str(&text).unwrap();
+    sc.flight().unwrap().world().obstacles()
+}
+
+/// Per tick, the least clearance of any UAV's segment to the next tick from any obstacle,
+/// recomputed from ticks.csv (its 6 decimals), tick by tick.
+fn clearance_from_ticks(out: &std::path::Path) -> Vec<(u64, f64)> {
+    let obstacles = obstacles_of(out);
+    let ticks = uav_ticks(out);
+    (0..ticks.len().saturating_sub(1))
+        .map(|k| {
+            let least = ticks[k]
+                .iter()
+                .filter_map(|(id, (a, _))| ticks[k + 1].get(id).map(|(b, _)| (*a, *b)))
+                .flat_map(|(a, b)| obstacles.iter().map(move |o| o.segment_clearance(a, b)))
+                .fold(f64::INFINITY, f64::min);
+            (k as u64, least)
+        })
+        .collect()
+}
+
+/// Among obstacles (a gap narrower than the formation, goals around a disc): with the
+/// safety layer no UAV comes within half the separation of one over any tick's segment;
+/// with NBO blind to them (`w_obs = 0`) and no layer, UAVs fly in, and each entry is an
+/// event. metrics.csv's column and the summary agree with the clearance recomputed from
+/// ticks.csv.
+#[test]
+fn with_the_safety_layer_no_uav_enters_an_obstacle() {
+    let dir = tmpdir("obstacles");
+    let sc = variant("formation-obstacles.toml", &dir, &[("max_ticks", "160")]);
+    for (name, flags, layer) in
+        [("safe", ["--set", "safety.min_separation=5.0"], true), ("blind", ["--set", "nbo.w_obs=0.0"], false)]
+    {
+        let out = dir.join(name);
+        let f = wait(start_with(&sc, &out, &flags), &out, T);
+        f.assert_ok();
+        let least = f.summary().min_obstacle_clearance_m.expect("a run among obstacles has a clearance");
+        let metrics = Csv::read(&out.join("metrics.csv"));
+        let column = metrics.numbers("min_obstacle_m");
+        let per_tick = clearance_from_ticks(&out);
+        for (k, c) in &per_tick {
+            let m = column[*k as usize];
+            assert!((m - c).abs() < 1e-4, "{name}, tick {k}: metrics.csv says {m}, ticks.csv gives {c}");
+        }
+        assert!((column.iter().copied().fold(f64::INFINITY, f64::min) - least).abs() < 1e-6, "{name}");
+        let events = std::fs::read_to_string(out.join("events.jsonl")).unwrap();
+        let contacts: Vec<serde_json::Value> = events
+            .lines()
+            .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+            .filter(|e| e["event"] == "obstacle_contact")
+            .collect();
+        if layer {
+            assert!(least >= 2.5, "with the layer a UAV came {least} m from an obstacle");
+            assert!(contacts.is_empty(), "{contacts:?}");
+            // and a rerun gives the same bytes, the layer's overrides included
+            let again = dir.join("safe-again");
+            wait(start_with(&sc, &again, &flags), &again, T).assert_ok();
+            let read = |d: &std::path::Path, f: &str| std::fs::read_to_string(d.join(f)).unwrap();
+            assert!(read(&out, "ticks.csv") == read(&again, "ticks.csv"), "ticks.csv differs on a rerun");
+            let overrides = |d: &std::path::Path| -> Vec<String> {
+                read(d, "events.jsonl")
+                    .lines()
+                    .filter(|l| l.contains("\"event\":\"safety\""))
+                    .map(String::from)
+                    .collect()
+            };
+            let first = overrides(&out);
+            assert!(!first.is_empty() && first == overrides(&again), "the layer's overrides differ on a rerun");
+        } else {
+            assert!(least < 0.0, "blind to the obstacles, no UAV entered one ({least} m): the case tests nothing");
+            assert!(!contacts.is_empty(), "an entry without its event");
+            for c in &contacts {
+                let k = c["tick"].as_u64().unwrap() as usize;
+                assert!(c["clearance_m"].as_f64().unwrap() < 0.0 && column[k] < 0.0, "{c}");
+            }
+        }
+    }
+}
+
+/// A wrong obstacle, or one the run cannot keep, is refused with one sentence naming the key,
+/// exit status 2.
+#[test]
+fn a_wrong_obstacle_is_refused_naming_its_key() {
+    let dir = tmpdir("obstacles-refused");
+    let out = dir.join("out");
+    let concave =
+        "world.obstacles=[{ polygon = [[0.0, 300.0], [10.0, 300.0], [5.0, 302.0], [10.0, 310.0], [0.0, 310.0]] }]";
+    let cases: [(&str, &[&str], &str); 5] = [
+        (
+            "radius",
+            &["--set", "world.obstacles=[{ center = [150.0, 150.0], radius = -3.0 }]"],
+            "world.obstacles[0].radius",
+        ),
+        ("concave", &["--set", concave], "world.obstacles[0].polygon"),
+        (
+            "over a goal",
+            &["--set", "world.obstacles=[{ center = [300.0, 300.0], radius = 60.0 }]"],
+            "world.obstacles[0]",
+        ),
+        ("in wind", &["--set", "safety.min_separation=5.0", "--set", "world.wind.mean=[-2.0, 0.0]"], "world.obstacles"),
+        ("cbf", &["--set", "safety.min_separation=5.0", "--set", "safety.method=\"cbf\""], "safety.method"),
+    ];
+    let sc = launch("formation-obstacles.toml");
+    for (name, flags, key) in cases {
+        let mut args = vec!["run", sc.to_str().unwrap(), "--out", out.to_str().unwrap()];
+        args.extend_from_slice(flags);
+        let (code, _, err) = decswarm(&args);
+        assert_eq!(code, 2, "{name}: {err}");
+        assert!(err.contains(key), "{name}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{name}: one sentence: {err}");
+    }
+}

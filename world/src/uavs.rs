@@ -7,13 +7,15 @@ use std::collections::HashMap;
 
 use decswarm_core::ids::AgentId;
 use decswarm_core::kinematics::{step_noisy_cut, Control, ProcessNoise, UavParams, UavState};
+use decswarm_core::obstacle::Obstacle;
 use decswarm_core::wind::WindField;
 use decswarm_mission::scenario::Flight;
 use decswarm_mission::scope::{Scope, NOISE_CUT};
 use decswarm_mission::uav::{Closing, UavTruth};
 use decswarm_net::LinkFilter;
 use decswarm_proto::{
-    ControlMsg, LinkCmd, MissionTick, Nav, NavScope, Separation, TrackRecord, UavRow, UavTick, WireStatus,
+    Contact, ControlMsg, LinkCmd, MissionTick, Nav, NavScope, ObstacleTick, Separation, TrackRecord, UavRow, UavTick,
+    WireStatus,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -68,6 +70,10 @@ pub struct UavWorld {
     faulty: bool,
     /// `[world.wind]`, when there is any: every UAV's ground velocity gains it.
     wind: Option<WindField>,
+    /// `[[world.obstacles]]`, and whether each UAV was inside each at the last tick
+    /// (`inside[i·n_obstacles + o]`).
+    obstacles: Vec<Obstacle>,
+    inside: Vec<bool>,
 }
 
 impl UavWorld {
@@ -100,6 +106,8 @@ impl UavWorld {
                 .wind
                 .on()
                 .then(|| sc.world().wind.field(sc.seed, sc.dt, safety.on().then_some(safety.noise_sigmas))),
+            inside: vec![false; n * sc.world().obstacles.len()],
+            obstacles: sc.world().obstacles(),
         }
     }
 
@@ -224,13 +232,36 @@ impl UavWorld {
             now
         });
         let separation = self.separation(&before, dead);
+        let obstacles = self.clearance(&before, dead);
         records.extend(central.into_iter().flatten().map(|r| (AgentId::CENTRAL, r)));
-        let mut tick = UavTick { uavs: rows, separation, overridden, wind, ..UavTick::default() };
+        let mut tick = UavTick { uavs: rows, separation, overridden, wind, obstacles, ..UavTick::default() };
         let at = Closing { states: &self.states, goals: &self.goals, dead };
         self.mission.close(&mut tick, &at, records);
         let arrived = tick.arrived;
         let mission = MissionTick::Uavs(tick);
         Stepped { mission, solve_us, cpu_us, capped, misses, arrived }
+    }
+
+    /// The live UAVs against the obstacles over the tick, each on its straight segment from
+    /// its state before the tick to its state after it: the least signed distance, and the
+    /// UAVs that went into an obstacle they were not in at the tick before.
+    fn clearance(&mut self, before: &[UavState], dead: &[bool]) -> Option<ObstacleTick> {
+        if self.obstacles.is_empty() {
+            return None;
+        }
+        let no = self.obstacles.len();
+        let (mut min_m, mut contacts) = (f64::INFINITY, vec![]);
+        for i in (0..self.n()).filter(|&i| !dead[i]) {
+            for (o, obstacle) in self.obstacles.iter().enumerate() {
+                let c = obstacle.segment_clearance(before[i].pos(), self.states[i].pos());
+                min_m = min_m.min(c);
+                let was = std::mem::replace(&mut self.inside[i * no + o], c < 0.0);
+                if c < 0.0 && !was {
+                    contacts.push(Contact { uav: i as u32, obstacle: o as u32, clearance_m: c });
+                }
+            }
+        }
+        Some(ObstacleTick { min_m, contacts })
     }
 
     /// The live UAVs' pairwise distances: sampled at the end of the tick, and the closest

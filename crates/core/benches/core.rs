@@ -19,7 +19,9 @@ use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use decswarm_core::formation::Shape;
 use decswarm_core::fusion::{self, Neighbour};
 use decswarm_core::kalman::Estimate;
-use decswarm_core::nbo::{pursuit_guess, shifted_guess, NboProblem, NboSolver, NboWeights, Objective, SolverOptions};
+use decswarm_core::nbo::{
+    pursuit_guess, shifted_guess, Env, NboProblem, NboSolver, NboWeights, Objective, SolverOptions,
+};
 use decswarm_core::sensor::SensorNoise;
 use decswarm_core::target::{TargetKind, TargetModel};
 use decswarm_core::{UavParams, UavState};
@@ -38,14 +40,14 @@ fn swarm() -> (Vec<UavState>, Vec<[f64; 2]>) {
 fn bench_nbo(c: &mut Criterion) {
     let (uavs, goals) = swarm();
     let pair = NboProblem {
-        wind: [0.0, 0.0],
+        env: Env::default(),
         kin: UavParams::default(),
         weights: NboWeights::default(),
         uavs: vec![uavs[4], uavs[5]],
         objective: Objective::Formation { goals: vec![goals[4], goals[5]] },
     };
     let central = NboProblem {
-        wind: [0.0, 0.0],
+        env: Env::default(),
         kin: UavParams::default(),
         weights: NboWeights::default(),
         uavs: uavs.clone(),
@@ -93,7 +95,7 @@ fn random_instances(n: usize, count: usize, seed: u64) -> Vec<NboProblem> {
                 goals.push([x + 250.0 + 60.0 * a.cos(), y + 150.0 + 60.0 * a.sin()]);
             }
             NboProblem {
-                wind: [0.0, 0.0],
+                env: Env::default(),
                 kin: UavParams::default(),
                 weights: NboWeights::default(),
                 uavs,

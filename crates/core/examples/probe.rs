@@ -8,7 +8,7 @@ fn main() {
         .collect();
     let goals = Shape::Circle { center: [300.0, 300.0], radius: 50.0 }.goals(9);
     let pair = NboProblem {
-        wind: [0.0, 0.0],
+        env: Env::default(),
         kin: UavParams::default(),
         weights: NboWeights::default(),
         uavs: vec![uavs[4], uavs[5]],

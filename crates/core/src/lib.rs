@@ -30,6 +30,7 @@ pub mod ids;
 pub mod kalman;
 pub mod kinematics;
 pub mod nbo;
+pub mod obstacle;
 pub mod safety;
 pub mod sensor;
 pub mod target;

@@ -29,6 +29,16 @@
 //! are now: such a pair may open up again instead of braking for good. The order changes
 //! from tick to tick so that neither of a stuck pair waits on the other for ever.
 //!
+//! **Obstacles.** A static obstacle is a neighbour that always brakes and never moves: a
+//! control is allowed only if the fallback it leads to keeps half `min_separation` (the UAV
+//! taken as a disc of that radius; ours) plus one UAV's noise margin from every obstacle,
+//! measured over the fallback's straight segments ([`Obstacle::polyline_clearance`]).
+//! Braking keeps the fallback, so it stays allowed; noise moves the next fallback by at
+//! most the margin, and the signed distance is 1-Lipschitz, so every segment the UAV flies
+//! keeps at least half `min_separation`. A UAV the noise has brought closer keeps what its
+//! braking fallback has, as a pair does. In wind a braking UAV drifts on, so its fallback
+//! never stops: the scenario refuses obstacles with the layer in wind.
+//!
 //! **What it assumes.** Every UAV runs the layer (the centralized planner runs it for
 //! all); the nominal kinematics, whose bounds (v ∈ [v_min, v_max] with
 //! v_min = 0, |f| ≤ f_max, |φ| ≤ φ_max) every control is clamped to; at tick 0 the
@@ -46,6 +56,7 @@ use crate::error::FieldError;
 use serde::{Deserialize, Serialize};
 
 use crate::kinematics::{step, Control, ProcessNoise, UavParams, UavState};
+use crate::obstacle::Obstacle;
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -149,6 +160,11 @@ pub struct Filter {
     /// One tick of noise, for the ticks a stale state has missed.
     drift: Drift,
     method: SafetyMethod,
+    /// Static obstacles: every fallback keeps `obstacle_need` from each.
+    obstacles: Vec<Obstacle>,
+    /// Half `min_separation` (the UAV taken as a disc of that radius) and one UAV's noise
+    /// margin.
+    obstacle_need: f64,
 }
 
 /// The brake: full deceleration, wings level.
@@ -435,7 +451,53 @@ impl Filter {
             gust: 0.0,
         };
         let noise_margin = 2.0 * Self::noise_margin(kin, noise, sigmas);
-        Filter { kin: *kin, d: min_separation, noise_margin, drift, method: SafetyMethod::Fallback }
+        let obstacle_need = 0.5 * (min_separation + noise_margin);
+        Filter {
+            kin: *kin,
+            d: min_separation,
+            noise_margin,
+            drift,
+            method: SafetyMethod::Fallback,
+            obstacles: vec![],
+            obstacle_need,
+        }
+    }
+
+    /// The same filter among static obstacles: no fallback comes within half
+    /// `min_separation`, plus the noise margin, of one. Calm air only: in wind a braking
+    /// UAV drifts on and its fallback never stops (the scenario refuses the two together).
+    pub fn with_obstacles(self, obstacles: Vec<Obstacle>) -> Filter {
+        Filter { obstacles, ..self }
+    }
+
+    /// How far a UAV keeps its fallback from every obstacle (m).
+    pub fn obstacle_need(&self) -> f64 {
+        self.obstacle_need
+    }
+
+    /// The least clearance of the fallback that brakes from `s` on (its path if it brakes
+    /// from now), over every obstacle, with the one that gives it; None without obstacles.
+    pub fn braking_clearance(&self, s: &UavState) -> Option<(usize, f64)> {
+        let (pos, _) = fallback(s, brake(&self.kin), &self.kin);
+        self.obstacles.iter().map(|o| o.polyline_clearance(&pos)).enumerate().min_by(|a, b| a.1.total_cmp(&b.1))
+    }
+
+    /// For each obstacle near enough to matter: its index and the clearance a fallback must
+    /// keep from it, `obstacle_need`, or what the braking fallback keeps now if that is less
+    /// (one the noise has brought closer may not close further, but may open).
+    fn walls(&self, me: &UavState) -> Vec<(usize, f64)> {
+        if self.obstacles.is_empty() {
+            return vec![];
+        }
+        let kin = &self.kin;
+        let longest = kin.v_max * kin.dt + braking_distance_at(kin.v_max, f64::INFINITY, kin);
+        let (pos, _) = fallback(me, brake(kin), kin);
+        self.obstacles
+            .iter()
+            .enumerate()
+            .filter(|(_, o)| o.signed_distance(me.pos()) <= longest + self.obstacle_need + 1.0)
+            .map(|(i, o)| (i, self.obstacle_need.min(o.polyline_clearance(&pos) - 1e-9)))
+            .collect()
     }
 
     /// Two UAVs farther apart than this at the start of a tick cannot bring their fallbacks
@@ -476,7 +538,7 @@ impl Filter {
     /// fallback the others may have after it.
     pub fn safe(&self, me: &UavState, u: Control, others: &[Seen]) -> bool {
         let others: Vec<Other> = others.iter().map(|&o| Other::full(o)).collect();
-        self.safe_among(me, u, &self.against(me, &others), &mut 0)
+        self.safe_among(me, u, &self.against(me, &others), &self.walls(me), &mut 0)
     }
 
     /// What `me` keeps clear of, and by how much, for each other UAV: its reach, or (when
@@ -550,9 +612,20 @@ impl Filter {
     /// candidate.
     /// `first` is the one that blocked the last candidate, checked first (a UAV that
     /// blocks one candidate mostly blocks the next); it becomes the one that blocks this.
-    fn safe_among(&self, me: &UavState, u: Control, against: &[(Reach, f64)], first: &mut usize) -> bool {
+    /// `walls` are [`Filter::walls`]: the fallback keeps each obstacle's clearance first.
+    fn safe_among(
+        &self,
+        me: &UavState,
+        u: Control,
+        against: &[(Reach, f64)],
+        walls: &[(usize, f64)],
+        first: &mut usize,
+    ) -> bool {
         let kin = &self.kin;
         let (pos, speed) = fallback(me, kin.clamp_control(u), kin);
+        if walls.iter().any(|&(i, need)| self.obstacles[i].polyline_clearance(&pos) < need) {
+            return false;
+        }
         let clear = |k: usize| {
             let (r, threshold) = &against[k];
             self.clearance(me, &pos, &speed, r, *threshold, *threshold) >= *threshold
@@ -577,13 +650,14 @@ impl Filter {
             return self.cbf(me, nominal, others);
         }
         let reaches = self.against(me, others);
+        let walls = self.walls(me);
         let mut first = 0;
-        if self.safe_among(me, nominal, &reaches, &mut first) {
+        if self.safe_among(me, nominal, &reaches, &walls, &mut first) {
             return (nominal, false);
         }
         let b = brake(kin);
         for c in candidates(nominal, kin) {
-            if c != b && self.safe_among(me, c, &reaches, &mut first) {
+            if c != b && self.safe_among(me, c, &reaches, &walls, &mut first) {
                 return (c, true);
             }
         }
@@ -920,5 +994,95 @@ mod tests {
             }
             assert!(closest >= 5.0, "offset {y_off}, heading {heading_b}: closest {closest}");
         }
+    }
+
+    fn rect(x0: f64, y0: f64, x1: f64, y1: f64) -> Obstacle {
+        Obstacle::Polygon(crate::obstacle::Polygon::new(vec![[x0, y0], [x1, y0], [x1, y1], [x0, y1]]).unwrap())
+    }
+
+    /// Three UAVs that fly full throttle at goals beyond or beside obstacles, with noise cut
+    /// at the layer's bound, the layer filtering each against the obstacles and the other
+    /// two: the least clearance over every tick's segment, and whether any arrived.
+    fn fly_among(obstacles: &[Obstacle], goals: [[f64; 2]; 3], layer: bool) -> (f64, bool) {
+        use rand::SeedableRng;
+        let kin = UavParams::default();
+        let noise = ProcessNoise::default();
+        let f = Filter::new(&kin, 5.0, &noise, 3.0).with_obstacles(obstacles.to_vec());
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let mut uavs = [uav(0.0, -12.0, 0.0, 0.0), uav(0.0, 0.0, 0.0, 0.0), uav(0.0, 12.0, 0.0, 0.0)];
+        let (mut least, mut arrived) = (f64::INFINITY, false);
+        for tick in 0..200 {
+            let next: Vec<UavState> = (0..3)
+                .map(|i| {
+                    let (s, g) = (uavs[i], goals[i]);
+                    let e = crate::kinematics::wrap_angle((g[1] - s.y).atan2(g[0] - s.x) - s.heading);
+                    let aim = Control { f: kin.f_max, phi: e.clamp(-kin.phi_max, kin.phi_max) };
+                    let others: Vec<Other> = (0..3)
+                        .filter(|&j| j != i)
+                        .map(|j| Other { seen: Seen::Now(uavs[j]), covers: !checks_fully(tick, i, j) })
+                        .collect();
+                    let u = if layer { f.filter(&s, aim, &others).0 } else { aim };
+                    crate::kinematics::step_noisy_cut(&s, &u, &kin, &noise, &mut rng, Some(3.0))
+                })
+                .collect();
+            for (a, b) in uavs.iter().zip(&next) {
+                for o in obstacles {
+                    least = least.min(o.segment_clearance(a.pos(), b.pos()));
+                }
+            }
+            uavs.copy_from_slice(&next);
+            arrived |= uavs.iter().zip(&goals).any(|(s, g)| (s.x - g[0]).hypot(s.y - g[1]) < 5.0);
+        }
+        (least, arrived)
+    }
+
+    #[test]
+    fn no_filtered_uav_enters_an_obstacle() {
+        type Case = (&'static str, Vec<Obstacle>, [[f64; 2]; 3]);
+        let cases: [Case; 4] = [
+            // a corridor 14 m wide between two walls, the goals beyond it
+            ("corridor", vec![rect(60.0, 7.0, 200.0, 60.0), rect(60.0, -60.0, 200.0, -7.0)], [[260.0, 0.0]; 3]),
+            // a gap of 4 m, narrower than the 24 m line abreast and than two UAVs' 5 m
+            (
+                "narrow gap",
+                vec![rect(80.0, 2.0, 90.0, 200.0), rect(80.0, -200.0, 90.0, -2.0)],
+                [[200.0, -10.0], [200.0, 0.0], [200.0, 10.0]],
+            ),
+            // a disc straight ahead of every UAV
+            (
+                "disc ahead",
+                vec![Obstacle::Circle { center: [90.0, 0.0], radius: 25.0 }],
+                [[200.0, -12.0], [200.0, 0.0], [200.0, 12.0]],
+            ),
+            // goals 1 m from a wall, and one inside the disc by its side
+            (
+                "near the goals",
+                vec![rect(150.0, -40.0, 170.0, 40.0), Obstacle::Circle { center: [140.0, 60.0], radius: 8.0 }],
+                [[149.0, -10.0], [149.0, 10.0], [140.0, 60.0]],
+            ),
+        ];
+        for (name, obstacles, goals) in cases {
+            let (with, arrived) = fly_among(&obstacles, goals, true);
+            assert!(with >= 2.5, "{name}: with the layer a UAV came {with:.3} m from an obstacle (need ≥ 2.5)");
+            let (without, _) = fly_among(&obstacles, goals, false);
+            assert!(
+                without < 0.0,
+                "{name}: without the layer no UAV entered an obstacle ({without:.3} m): the case tests nothing"
+            );
+            if name == "corridor" {
+                assert!(arrived, "{name}: the corridor is wide enough to fly through");
+            }
+        }
+    }
+
+    #[test]
+    fn the_braking_clearance_is_the_fallbacks() {
+        let f = quiet().with_obstacles(vec![Obstacle::Circle { center: [30.0, 0.0], radius: 5.0 }]);
+        // at rest: its position; at 10 m/s east: 5 m this tick, then 3.75, 2.5, 1.25 braking
+        let (i, c) = f.braking_clearance(&uav(0.0, 0.0, 0.0, 0.0)).unwrap();
+        assert_eq!((i, c), (0, 25.0));
+        let (_, c) = f.braking_clearance(&uav(0.0, 0.0, 10.0, 0.0)).unwrap();
+        assert!(c < 25.0 && c > 10.0, "{c}");
+        assert!(quiet().braking_clearance(&uav(0.0, 0.0, 0.0, 0.0)).is_none());
     }
 }

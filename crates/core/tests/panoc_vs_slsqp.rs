@@ -6,7 +6,7 @@
 //! Newton steps then PANOC, from the half and the full pursuit).
 
 use decswarm_core::nbo::{
-    pursuit_guess, CostEval, NboProblem, NboSolver, NboWeights, Objective, SolverOptions, Workspace,
+    pursuit_guess, CostEval, Env, NboProblem, NboSolver, NboWeights, Objective, SolverOptions, Workspace,
 };
 use decswarm_core::{UavParams, UavState};
 use rand::{Rng, SeedableRng};
@@ -30,7 +30,7 @@ fn instance(rng: &mut ChaCha8Rng, close: bool) -> NboProblem {
         })
         .collect();
     NboProblem {
-        wind: [0.0, 0.0],
+        env: Env::default(),
         kin: UavParams::default(),
         weights: NboWeights::default(),
         uavs,
@@ -104,7 +104,7 @@ fn panoc_is_within_one_percent_of_slsqp_on_random_pairs() {
 #[test]
 fn the_mirrored_start_finds_the_other_side_of_a_pass() {
     let p = NboProblem {
-        wind: [0.0, 0.0],
+        env: Env::default(),
         kin: UavParams::default(),
         weights: NboWeights::default(),
         uavs: vec![
@@ -128,7 +128,7 @@ fn the_mirrored_start_finds_the_other_side_of_a_pass() {
 fn the_groups_mirrored_starts_find_the_other_side_of_a_pass() {
     let s = |x, y, v, heading| UavState { x, y, v, heading };
     let p = NboProblem {
-        wind: [0.0, 0.0],
+        env: Env::default(),
         kin: UavParams::default(),
         weights: NboWeights::default(),
         uavs: vec![

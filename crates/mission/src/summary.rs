@@ -54,6 +54,10 @@ pub struct Summary {
     #[serde(default)]
     pub min_pairwise_distance_sampled_m: Option<f64>,
     pub mean_pairwise_distance_m: Option<f64>,
+    /// Among obstacles: the least signed distance of a live UAV from one, in continuous
+    /// time over each tick's straight segment (negative: inside). Absent without obstacles.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_obstacle_clearance_m: Option<f64>,
     /// Formation: the farthest UAV's least time to within the arrival tolerance of its
     /// slot, at full thrust to v_max from its start speed in a straight line
     /// (`decswarm_core::formation::t_f_lower_bound`). No run can arrive sooner.

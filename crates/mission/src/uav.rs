@@ -9,8 +9,10 @@ use decswarm_core::error::FieldError;
 use decswarm_core::ids::AgentId;
 use decswarm_core::kalman::Estimate;
 use decswarm_core::kinematics::{ProcessNoise, UavParams, UavState};
+use decswarm_core::nbo::Env;
 use decswarm_core::nbo::{NboWeights, Objective};
-use decswarm_core::safety::SafetySection;
+use decswarm_core::obstacle::{Obstacle, ObstacleSection};
+use decswarm_core::safety::{SafetyMethod, SafetySection};
 use decswarm_core::wind::WindSection;
 use decswarm_proto::{Measurement, TrackRecord, UavTick};
 use rand_chacha::ChaCha8Rng;
@@ -109,6 +111,9 @@ pub struct NboSection {
     /// Whether the UAVs plan with the mean wind of `[world.wind]` (ours; the gusts they
     /// never know).
     pub knows_wind: bool,
+    /// The obstacle term's weight and reach (m), ours: see `decswarm_core::nbo::NboWeights`.
+    pub w_obs: f64,
+    pub d_obs: f64,
 }
 
 impl Default for NboSection {
@@ -123,13 +128,23 @@ impl Default for NboSection {
             max_iterations: 200,
             tolerance: 1e-4,
             knows_wind: true,
+            w_obs: w.w_obs,
+            d_obs: w.d_obs,
         }
     }
 }
 
 impl NboSection {
     pub fn weights(&self) -> NboWeights {
-        NboWeights { horizon: self.horizon, w1: self.w1, w2: self.w2, d_coll: self.d_coll, ..NboWeights::default() }
+        NboWeights {
+            horizon: self.horizon,
+            w1: self.w1,
+            w2: self.w2,
+            d_coll: self.d_coll,
+            w_obs: self.w_obs,
+            d_obs: self.d_obs,
+            ..NboWeights::default()
+        }
     }
 }
 
@@ -176,6 +191,25 @@ pub enum StateScope {
 #[serde(deny_unknown_fields, default)]
 pub struct WorldSection {
     pub wind: WindSection,
+    /// `[[world.obstacles]]`: circles and convex polygons no UAV should enter.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub obstacles: Vec<ObstacleSection>,
+}
+
+impl WorldSection {
+    /// The obstacles, checked ([`WorldSection::validate`] has refused a wrong one).
+    pub fn obstacles(&self) -> Vec<Obstacle> {
+        decswarm_core::obstacle::obstacles(&self.obstacles).unwrap_or_default()
+    }
+
+    pub fn validate(&self) -> Result<(), FieldError> {
+        self.wind.validate()?;
+        decswarm_core::obstacle::obstacles(&self.obstacles)?;
+        if self.obstacles.len() > 1000 {
+            return Err(FieldError::new("world.obstacles", "must hold at most 1000 obstacles"));
+        }
+        Ok(())
+    }
 }
 
 /// The sections every UAV mission has. Each keeps its own unknown keys out; the top level
@@ -233,8 +267,25 @@ impl UavSections {
         within("uav.start.heading", st.heading, -1e3, 1e3)?;
         self.validate_nbo()?;
         self.safety.validate()?;
-        self.world.wind.validate()?;
+        self.world.validate()?;
+        if self.safety.on() && !self.world.obstacles.is_empty() && self.world.wind.on() {
+            return Err(FieldError::new(
+                "world.obstacles",
+                "cannot be kept clear by the safety layer in wind: a braking UAV drifts with the wind, so its fallback never stops short of a fixed obstacle (remove [world.wind] or set safety.min_separation = 0)",
+            ));
+        }
+        if self.safety.on() && !self.world.obstacles.is_empty() && self.safety.method == SafetyMethod::Cbf {
+            return Err(FieldError::new(
+                "safety.method",
+                "cbf keeps UAVs apart only, not out of obstacles: use \"fallback\" with [[world.obstacles]]",
+            ));
+        }
         self.validate_range(sc)
+    }
+
+    /// The world the UAVs plan in: the mean wind they know, and the obstacles.
+    pub fn planned_env(&self) -> Env {
+        Env { wind: self.planned_wind(), obstacles: self.world.obstacles() }
     }
 
     /// The mean wind the UAVs plan with: `[world.wind]`'s mean when `[nbo] knows_wind`.
@@ -426,7 +477,8 @@ impl<'a> Flight<'a> {
                 &self.uav().noise,
                 s.noise_sigmas,
             )
-            .with_method(s.method);
+            .with_method(s.method)
+            .with_obstacles(self.world().obstacles());
             // The wind the layer assumes: the mean when the UAVs know it, within the gust's
             // cut (the world keeps to it) and any mean they do not know.
             let w = &self.world().wind;

@@ -54,6 +54,9 @@ pub enum Event {
     DeadlineMiss { tick: u64, count: u32 },
     /// The safety layer overrode NBO for these UAVs.
     Safety { tick: u64, uavs: Vec<AgentId> },
+    /// A UAV entered obstacle `obstacle` (its index in `[[world.obstacles]]`) this tick,
+    /// coming `clearance_m` (≤ 0) from its boundary.
+    ObstacleContact { tick: u64, uav: AgentId, obstacle: u32, clearance_m: f64 },
     /// An agent dropped `new` more messages that failed to decode (running totals beside).
     DecodeErrors { agent: AgentId, tick: u64, new: u64, malformed: u64, version: u64, stale: u64 },
     /// An agent waited on `new` more neighbours whose subscription had not delivered yet.
@@ -78,6 +81,7 @@ impl Event {
             Event::Death { .. } => "death",
             Event::DeadlineMiss { .. } => "deadline_miss",
             Event::Safety { .. } => "safety",
+            Event::ObstacleContact { .. } => "obstacle_contact",
             Event::DecodeErrors { .. } => "decode_errors",
             Event::LateSubscription { .. } => "late_subscription",
         }
@@ -90,6 +94,7 @@ impl Event {
             | Event::Death { tick, .. }
             | Event::DeadlineMiss { tick, .. }
             | Event::Safety { tick, .. }
+            | Event::ObstacleContact { tick, .. }
             | Event::DecodeErrors { tick, .. }
             | Event::LateSubscription { tick, .. } => Some(tick),
             Event::Access { .. } | Event::Remote { .. } | Event::JoinFailed { .. } => None,
@@ -98,9 +103,11 @@ impl Event {
 
     pub fn level(&self) -> Level {
         match self {
-            Event::Death { .. } | Event::DeadlineMiss { .. } | Event::Safety { .. } | Event::JoinFailed { .. } => {
-                Level::Warning
-            }
+            Event::Death { .. }
+            | Event::DeadlineMiss { .. }
+            | Event::Safety { .. }
+            | Event::ObstacleContact { .. }
+            | Event::JoinFailed { .. } => Level::Warning,
             Event::Fault { applied: false, .. } | Event::DecodeErrors { .. } => Level::Warning,
             Event::Access { .. } | Event::Remote { .. } | Event::Fault { .. } | Event::LateSubscription { .. } => {
                 Level::Info
@@ -140,6 +147,7 @@ mod tests {
             Event::Death { agent: a, tick: 3, wall_s: 1.0, detection_latency_s: Some(0.01) },
             Event::DeadlineMiss { tick: 3, count: 2 },
             Event::Safety { tick: 3, uavs: vec![a, b] },
+            Event::ObstacleContact { tick: 3, uav: a, obstacle: 1, clearance_m: -0.5 },
             Event::DecodeErrors { agent: a, tick: 3, new: 1, malformed: 1, version: 0, stale: 0 },
             Event::LateSubscription { agent: a, tick: 3, new: 1 },
         ];

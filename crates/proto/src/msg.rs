@@ -209,6 +209,28 @@ pub struct UavTick {
     pub tracks: Vec<TrackRow>,
     /// The wind the UAVs flew in this tick (m/s), when the scenario has any.
     pub wind: Option<[f64; 2]>,
+    /// The live UAVs' clearance from the obstacles this tick, when the scenario has any.
+    pub obstacles: Option<ObstacleTick>,
+}
+
+/// The live UAVs against the obstacles over one tick, each flying its straight segment.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ObstacleTick {
+    /// The least signed distance of any UAV from any obstacle over the tick (m; negative:
+    /// inside).
+    pub min_m: f64,
+    /// The UAVs that entered an obstacle this tick (they were outside it the tick before).
+    pub contacts: Vec<Contact>,
+}
+
+/// A UAV's entry into an obstacle.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Contact {
+    pub uav: u32,
+    /// Its index in `[[world.obstacles]]`.
+    pub obstacle: u32,
+    /// The least signed distance over the tick (m, ≤ 0).
+    pub clearance_m: f64,
 }
 
 /// The sensors' tick (fusion).
@@ -237,7 +259,14 @@ impl MissionTick {
     /// fails this is dropped, so no row can index out of range.
     pub fn valid(&self) -> bool {
         match self {
-            MissionTick::Uavs(u) => u.tracks.iter().all(|t| t.truth.len() >= 2 && t.record.valid(t.truth.len())),
+            MissionTick::Uavs(u) => {
+                u.tracks.iter().all(|t| t.truth.len() >= 2 && t.record.valid(t.truth.len()))
+                    && u.obstacles.as_ref().is_none_or(|o| {
+                        !o.min_m.is_nan()
+                            && o.contacts.len() <= MAX_ITEMS
+                            && o.contacts.iter().all(|c| c.clearance_m.is_finite())
+                    })
+            }
             MissionTick::Sensors(s) => {
                 let d = s.truth.len();
                 d >= 2 && s.sensors.iter().all(|r| r.x_hat.len() == d && r.p.len() == d * d)

@@ -30,6 +30,8 @@ pub struct Live {
     dt: f64,
     sensors: Vec<[f64; 2]>,
     edges: Vec<(usize, usize)>,
+    /// The obstacles' outlines, drawn in every scene.
+    obstacles: Vec<Vec<[f64; 2]>>,
     trails: BTreeMap<u64, Vec<[f64; 2]>>,
     metrics_header: Arc<Vec<String>>,
     /// Where it listens (the port chosen, when ADDR's port is 0).
@@ -56,6 +58,7 @@ impl Live {
             dt: sc.dt,
             sensors: sc.sensor_positions(),
             edges: edges.iter().map(|&(a, b)| (a as usize, b as usize)).collect(),
+            obstacles: crate::cmd::export::obstacle_outlines(sc),
             trails: BTreeMap::new(),
             metrics_header: Arc::new(metrics_header.split(',').map(str::to_string).collect()),
             addr,
@@ -158,6 +161,7 @@ impl Live {
             targets,
             &self.sensors,
             &self.edges,
+            &self.obstacles,
             &estimates,
             truth_at.as_ref(),
             &self.trails,

@@ -47,7 +47,9 @@ async fn run_swarm(p: &Plan) -> anyhow::Result<()> {
     let (alive, metrics, inject) = serve(p, &keys, &session).await?;
     let mut out = Outputs::create(&p.out, &p.sc, &p.reply.edges)?;
     if let Some(addr) = p.foxglove {
-        let live = live::Live::start(addr, &p.sc, &p.reply.edges, &outputs::metrics_header()).await?;
+        let live =
+            live::Live::start(addr, &p.sc, &p.reply.edges, &outputs::metrics_header(outputs::has_obstacles(&p.sc)))
+                .await?;
         say(&format!("foxglove ws://{}", live.addr));
         out.live = Some(live);
     }

@@ -12,7 +12,7 @@ use decswarm_core::ids::AgentId;
 use decswarm_mission::scenario::{Agents, Scenario};
 use decswarm_mission::Death;
 use decswarm_mission::{figure_columns, metric_columns};
-use decswarm_proto::{Event, MissionTick, SensorTick, TargetRow, TrackRow, UavRow};
+use decswarm_proto::{Event, MissionTick, SensorTick, TargetRow, TrackRow, UavRow, UavTick};
 use serde_json::json;
 
 use super::summary::Stats;
@@ -32,6 +32,8 @@ pub struct Outputs {
     dir: PathBuf,
     /// `--foxglove`: every row and event written is also served live.
     pub live: Option<super::live::Live>,
+    /// The scenario has obstacles: metrics.csv has their column.
+    obstacles: bool,
 }
 
 /// An error writing one of the run's files, naming it (built only when there is one).
@@ -47,9 +49,16 @@ const METRICS_FIRST: &str = "tick,t,live_uavs,min_pair_m,min_pass_m,mean_pair_m"
 /// And after them. Wall-clock columns are last: everything before them is reproducible.
 const METRICS_LAST: &str = "deadline_misses,safety_interventions,t_c_ms_mean,t_c_ms_max,t_c_cpu_ms_mean,t_c_cpu_ms_max";
 
-/// metrics.csv's header: every mission's figure columns between the common ones.
-pub fn metrics_header() -> String {
+/// metrics.csv's column after the separation's, when the scenario has obstacles.
+const METRICS_OBSTACLES: &str = "min_obstacle_m";
+
+/// metrics.csv's header: every mission's figure columns between the common ones, and the
+/// obstacle clearance after the separation's in a scenario with obstacles.
+pub fn metrics_header(obstacles: bool) -> String {
     let mut cols = vec![METRICS_FIRST];
+    if obstacles {
+        cols.push(METRICS_OBSTACLES);
+    }
     cols.extend(metric_columns());
     cols.push(METRICS_LAST);
     cols.join(",")
@@ -109,10 +118,12 @@ impl Outputs {
         };
         let events = BufWriter::new(File::create(out.join("events.jsonl"))?);
         let mut metrics = BufWriter::new(File::create(out.join("metrics.csv"))?);
-        writeln!(metrics, "{}", metrics_header())?;
+        let obstacles = has_obstacles(sc);
+        writeln!(metrics, "{}", metrics_header(obstacles))?;
         metrics.flush()?;
         let figures = figure_columns(sc.kind());
-        Ok(Outputs { ticks, metrics, events, fusion, wind, figures, dt: sc.dt, dir: out.to_path_buf(), live: None })
+        let dir = out.to_path_buf();
+        Ok(Outputs { ticks, metrics, events, fusion, wind, figures, dt: sc.dt, dir, live: None, obstacles })
     }
 
     /// One line of `events.jsonl`, flushed.
@@ -154,6 +165,12 @@ impl Outputs {
         if !overridden.is_empty() {
             let uavs = overridden.iter().map(|&i| AgentId::uav(i as usize)).collect();
             self.event(&Event::Safety { tick: r.tick, uavs })?;
+        }
+        if let MissionTick::Uavs(UavTick { obstacles: Some(o), .. }) = r.mission {
+            for c in &o.contacts {
+                let (uav, obstacle, clearance_m) = (AgentId::uav(c.uav as usize), c.obstacle, c.clearance_m);
+                self.event(&Event::ObstacleContact { tick: r.tick, uav, obstacle, clearance_m })?;
+            }
         }
         Ok(())
     }
@@ -233,9 +250,11 @@ impl Outputs {
     /// metrics.csv: the common figures, and the mission's, empty where it has none.
     fn metrics_row(&mut self, r: &TickReport) -> std::io::Result<()> {
         let cell = |v: Option<f64>| v.filter(|x| x.is_finite()).map(|x| format!("{x:.6}")).unwrap_or_default();
-        let (live, sep, safety) = match r.mission {
-            MissionTick::Uavs(u) => (u.uavs.len().to_string(), u.separation, u.overridden.len().to_string()),
-            MissionTick::Sensors(_) => (String::new(), None, String::new()),
+        let (live, sep, safety, clear) = match r.mission {
+            MissionTick::Uavs(u) => {
+                (u.uavs.len().to_string(), u.separation, u.overridden.len().to_string(), u.obstacles.as_ref())
+            }
+            MissionTick::Sensors(_) => (String::new(), None, String::new(), None),
         };
         let own = r.mission.figures();
         let figures = self.figures.iter().map(|&(_, i)| cell(i.and_then(|i| own.get(i).copied().flatten())));
@@ -249,6 +268,9 @@ impl Outputs {
             cell(sep.map(|s| s.min_segment_m)),
             cell(sep.map(|s| s.mean_m)),
         ];
+        if self.obstacles {
+            cells.push(cell(clear.map(|o| o.min_m)));
+        }
         cells.extend(figures);
         cells.extend([
             r.deadline_misses.to_string(),
@@ -270,6 +292,11 @@ impl Outputs {
         self.ticks.flush()?;
         self.events.flush()
     }
+}
+
+/// Whether the scenario's UAVs fly among obstacles.
+pub fn has_obstacles(sc: &Scenario) -> bool {
+    sc.flight().is_some_and(|f| !f.world().obstacles.is_empty())
 }
 
 /// The longest string an `events.jsonl` value keeps, in characters: a message quoted from

@@ -20,6 +20,8 @@ pub struct Stats {
     t_f: Option<f64>,
     min_pair: f64,
     min_segment: f64,
+    /// The least obstacle clearance over the ticks that had obstacles.
+    min_obstacle: Option<f64>,
     mean_pair_sum: f64,
     mean_pair_n: u64,
     /// figures[i]: the values of the mission's figure i over the ticks that had one.
@@ -40,6 +42,7 @@ impl Default for Stats {
             t_f: None,
             min_pair: f64::INFINITY,
             min_segment: f64::INFINITY,
+            min_obstacle: None,
             mean_pair_sum: 0.0,
             mean_pair_n: 0,
             figures: vec![],
@@ -77,6 +80,9 @@ impl Stats {
                 self.interventions += u.overridden.len() as u64;
                 if u.arrived && self.t_f.is_none() {
                     self.t_f = Some(r.t);
+                }
+                if let Some(o) = u.obstacles.as_ref().filter(|o| o.min_m.is_finite()) {
+                    self.min_obstacle = Some(self.min_obstacle.map_or(o.min_m, |m: f64| m.min(o.min_m)));
                 }
                 u.separation
             }
@@ -153,6 +159,7 @@ pub fn summary(sc: &Scenario, st: &Stats, e: Ending) -> Summary {
         min_pairwise_distance_m: st.min_segment.is_finite().then_some(st.min_segment),
         min_pairwise_distance_sampled_m: st.min_pair.is_finite().then_some(st.min_pair),
         mean_pairwise_distance_m: (st.mean_pair_n > 0).then(|| st.mean_pair_sum / st.mean_pair_n as f64),
+        min_obstacle_clearance_m: st.min_obstacle,
         t_f_lower_bound_s: e.t_f_lower_bound_s,
         figures: decswarm_mission::summary_figures(sc.kind(), &st.figures),
         deaths: e.deaths,
@@ -200,6 +207,9 @@ fn print_table(s: &serde_json::Value, out: &Path) {
         "min_pairwise_distance_sampled_m",
         "mean_pairwise_distance_m",
     ];
+    if s.get("min_obstacle_clearance_m").is_some() {
+        keys.push("min_obstacle_clearance_m");
+    }
     keys.extend(decswarm_mission::summary_keys());
     keys.extend(["nbo_capped_fraction", "deadline_misses", "safety_interventions", "startup_s", "ticks_per_s"]);
     for k in keys {

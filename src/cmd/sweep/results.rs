@@ -30,9 +30,13 @@ const FIRST: [&str; 10] = [
 const LAST: [&str; 6] =
     ["nbo_capped_fraction", "deaths", "deadline_misses", "safety_interventions", "decode_errors", "wall_s"];
 
-/// Every summary key results.csv holds, in its order.
-pub fn figures() -> Vec<&'static str> {
+/// Every summary key results.csv holds, in its order: with the obstacle clearance after
+/// the separation's when a run has obstacles.
+pub fn figures(obstacles: bool) -> Vec<&'static str> {
     let mut v = FIRST.to_vec();
+    if obstacles {
+        v.push("min_obstacle_clearance_m");
+    }
     v.extend(decswarm_mission::summary_keys());
     v.extend(LAST);
     v
@@ -45,20 +49,20 @@ pub type Row = BTreeMap<String, String>;
 pub fn header(s: &Sweep) -> Vec<String> {
     let mut h = vec!["point".to_string(), "rep".into(), "run_id".into(), "seed".into()];
     h.extend(s.spec.vary.iter().map(|v| v.key.clone()));
-    h.extend(figures().iter().map(|f| f.to_string()));
+    h.extend(figures(s.obstacles).iter().map(|f| f.to_string()));
     h
 }
 
 /// A finished run's row, by column.
 pub fn row(s: &Sweep, job: &Job, sum: &Summary) -> Row {
-    header(s).into_iter().zip(cells(job, sum)).collect()
+    header(s).into_iter().zip(cells(s, job, sum)).collect()
 }
 
-fn cells(job: &Job, sum: &Summary) -> Vec<String> {
+fn cells(s: &Sweep, job: &Job, sum: &Summary) -> Vec<String> {
     let v = serde_json::to_value(sum).unwrap_or_default();
     let mut row = vec![job.point.clone(), job.rep.to_string(), job.run_id.clone(), job.seed.to_string()];
     row.extend(job.values.iter().cloned());
-    for f in figures() {
+    for f in figures(s.obstacles) {
         row.push(match &v[f] {
             serde_json::Value::Null => String::new(),
             serde_json::Value::String(x) => x.clone(),
@@ -81,7 +85,7 @@ pub fn append(s: &Sweep, job: &Job, sum: &Summary) -> Result<(), csv::Error> {
     if fresh {
         w.write_record(header(s))?;
     }
-    w.write_record(cells(job, sum))?;
+    w.write_record(cells(s, job, sum))?;
     w.flush()?;
     Ok(())
 }

@@ -267,6 +267,8 @@ pub struct Sweep {
     pub spec: SweepFile,
     pub jobs: Vec<Job>,
     pub dir: PathBuf,
+    /// Some run flies among obstacles: results.csv has their clearance.
+    pub obstacles: bool,
 }
 
 fn one_line(s: &str) -> String {
@@ -294,11 +296,13 @@ pub fn load(file: &Path, out: &Path) -> Result<Sweep, CmdError> {
     check_plots(&spec).map_err(|e| input_err(file, e))?;
     let dir = out.join(&spec.name);
     let jobs = grid::jobs(&spec, &base, &dir).map_err(|e| input_err(file, e))?;
+    let mut obstacles = false;
     for j in &jobs {
         let sc = Scenario::from_toml_str(&j.scenario).map_err(|e| input_err(file, format!("at {}: {e}", j.at())))?;
         sc.resolved().setup().map_err(|e| input_err(file, format!("at {}: {e}", j.point)))?;
+        obstacles |= sc.flight().is_some_and(|f| !f.world().obstacles.is_empty());
     }
-    Ok(Sweep { file: file.to_path_buf(), spec, jobs, dir })
+    Ok(Sweep { file: file.to_path_buf(), spec, jobs, dir, obstacles })
 }
 
 /// The most runs one sweep file may ask for (points × seeds): the grid is laid out in memory

@@ -174,7 +174,7 @@ impl Workspace {
         let nu = p.uavs.len();
         let same_start = self.states.len() == nu * (h + 1)
             && self.last_kin == Some(p.kin)
-            && self.last_wind == p.wind
+            && self.last_wind == p.env.wind
             && p.uavs.iter().enumerate().all(|(m, s)| self.states[m * (h + 1)] == *s);
         // A UAV whose controls did not change keeps its stored trajectory (the Newton steps
         // move one group of UAVs at a time).
@@ -192,7 +192,7 @@ impl Workspace {
         self.last_bank_as_tan = eval.bank_as_tan;
         self.last_round = round;
         self.last_kin = Some(p.kin);
-        self.last_wind = p.wind;
+        self.last_wind = p.env.wind;
         self.last_u.clear();
         self.last_u.extend_from_slice(u);
         self.states.resize(nu * (h + 1), UavState::default());
@@ -212,8 +212,8 @@ impl Workspace {
                 let (v, dv, ddv) = speed(s.v + c.f * kin.dt, kin.v_min, kin.v_max, round);
                 self.dspeed[m * h + k] = [dv, ddv];
                 self.states[base + k + 1] = UavState {
-                    x: s.x + s.v * kin.dt * cos + p.wind[0] * kin.dt,
-                    y: s.y + s.v * kin.dt * sin + p.wind[1] * kin.dt,
+                    x: s.x + s.v * kin.dt * cos + p.env.wind[0] * kin.dt,
+                    y: s.y + s.v * kin.dt * sin + p.env.wind[1] * kin.dt,
                     v,
                     heading: s.heading + kin.g * kin.dt * tan / s.v.max(kin.v_turn_min),
                 };
@@ -262,6 +262,9 @@ impl Workspace {
             }
             if w.w2 != 0.0 {
                 self.collision_terms(p, k, reach, pass, &mut j);
+            }
+            if obstacle_term(p) {
+                self.obstacle_terms(p, k, pass, &mut j);
             }
         }
         match &p.objective {
@@ -332,6 +335,34 @@ impl Workspace {
                     self.dpos[a * (h + 1) + k][1] += gy;
                     self.dpos[b * (h + 1) + k][0] -= gx;
                     self.dpos[b * (h + 1) + k][1] -= gy;
+                }
+            }
+        }
+    }
+
+    /// The obstacle terms of step k: w_obs·ρ(sd_o(pos_m(k))) of every UAV m and obstacle o,
+    /// ρ(s) = (d_obs − s)²/d_obs for s < d_obs (ours; once differentiable, so the exact J
+    /// and the surrogate share it), added to `j` and to UAV m's part.
+    fn obstacle_terms(&mut self, p: &NboProblem, k: usize, pass: Pass, j: &mut f64) {
+        let (h, w) = (p.weights.horizon, &p.weights);
+        for m in 0..p.uavs.len() {
+            let pos = self.state(m, k, h).pos();
+            for o in &p.env.obstacles {
+                let (sd, g, _) = o.distance_derivatives(pos);
+                if sd >= w.d_obs {
+                    continue;
+                }
+                let gap = w.d_obs - sd;
+                let term = w.w_obs * gap * gap / w.d_obs;
+                *j += term;
+                if pass.parts {
+                    self.parts[m] += term;
+                }
+                if pass.want_grad {
+                    let c = -2.0 * w.w_obs * gap / w.d_obs;
+                    let dp = &mut self.dpos[m * (h + 1) + k];
+                    dp[0] += c * g[0];
+                    dp[1] += c * g[1];
                 }
             }
         }
@@ -619,6 +650,27 @@ impl Workspace {
                     q,
                 );
             }
+            if obstacle_term(p) {
+                for m in (0..nu).filter(|&m| active[m]) {
+                    let at = self.states[m * (h + 1) + k].pos();
+                    for o in &p.env.obstacles {
+                        let (sd, g, hs) = o.distance_derivatives(at);
+                        if sd >= w.d_obs {
+                            continue;
+                        }
+                        // ρ''·∇sd∇sdᵀ + ρ'·∇²sd
+                        let (d1, d2) = (-2.0 * w.w_obs * (w.d_obs - sd) / w.d_obs, 2.0 * w.w_obs / w.d_obs);
+                        let q = [
+                            [d2 * g[0] * g[0] + d1 * hs[0][0], d2 * g[0] * g[1] + d1 * hs[0][1]],
+                            [d2 * g[1] * g[0] + d1 * hs[1][0], d2 * g[1] * g[1] + d1 * hs[1][1]],
+                        ];
+                        let (bx, by) = pos(m, k);
+                        let off = m * nm;
+                        let (sx, sy) = (&self.sens[bx..bx + cols], &self.sens[by..by + cols]);
+                        add_block(hess, n, off, off, sx, sy, sx, sy, q);
+                    }
+                }
+            }
             if w.w2 == 0.0 {
                 continue;
             }
@@ -672,6 +724,12 @@ impl Workspace {
             }
         }
     }
+}
+
+/// Whether the problem has obstacle terms: obstacles, and a weight and reach above 0.
+#[inline]
+fn obstacle_term(p: &NboProblem) -> bool {
+    !p.env.obstacles.is_empty() && p.weights.w_obs != 0.0 && p.weights.d_obs > 0.0
 }
 
 /// The distance of two UAVs where the smoothed collision term curves (between MIN_DIST and
@@ -743,7 +801,8 @@ mod tests {
     use crate::ids::AgentId;
     use crate::kalman::Estimate;
     use crate::kinematics::UavParams;
-    use crate::nbo::{NboWeights, Track, TrackingObjective};
+    use crate::nbo::{Env, NboWeights, Track, TrackingObjective};
+    use crate::obstacle::{Obstacle, Polygon};
     use crate::sensor::SensorNoise;
     use crate::target::{TargetKind, TargetModel};
     use nalgebra::{DMatrix, DVector};
@@ -753,7 +812,7 @@ mod tests {
     /// A formation problem in calm air with the default weights.
     fn calm(kin: UavParams, uavs: Vec<UavState>, goals: Vec<[f64; 2]>) -> NboProblem {
         NboProblem {
-            wind: [0.0, 0.0],
+            env: Env::default(),
             kin,
             weights: NboWeights::default(),
             uavs,
@@ -768,6 +827,22 @@ mod tests {
             v: rng.random_range(3.0..17.0),
             heading: rng.random_range(-3.0..3.0),
         }
+    }
+
+    /// A circle and a pentagon within the reach of UAVs that start near the origin.
+    fn obstacles_near(rng: &mut ChaCha8Rng) -> Vec<Obstacle> {
+        let c = [rng.random_range(-25.0..25.0), rng.random_range(-25.0..25.0)];
+        let (pc, pr) = ([rng.random_range(-25.0..25.0), rng.random_range(-25.0..25.0)], rng.random_range(5.0..12.0));
+        let pts = (0..5)
+            .map(|i| {
+                let a = std::f64::consts::TAU * i as f64 / 5.0 + 0.4;
+                [pc[0] + pr * a.cos(), pc[1] + pr * a.sin()]
+            })
+            .collect();
+        vec![
+            Obstacle::Circle { center: c, radius: rng.random_range(3.0..10.0) },
+            Obstacle::Polygon(Polygon::new(pts).unwrap()),
+        ]
     }
 
     fn random_u(rng: &mut ChaCha8Rng, n: usize, kin: &UavParams) -> Vec<f64> {
@@ -800,9 +875,18 @@ mod tests {
         }
     }
 
+    /// 1 when the obstacles add to the cost at u, else 0.
+    fn obstacle_terms_count(p: &NboProblem, u: &[f64]) -> usize {
+        let mut empty = p.clone();
+        empty.env.obstacles.clear();
+        let mut ws = Workspace::default();
+        (ws.evaluate(p, u, CostEval::Exact, None) != ws.evaluate(&empty, u, CostEval::Exact, None)) as usize
+    }
+
     #[test]
     fn formation_gradient_equals_central_differences() {
         let mut rng = ChaCha8Rng::seed_from_u64(42);
+        let mut obstacles_seen = 0;
         let kin = UavParams::default();
         for trial in 0..60 {
             let nu = [2, 3, 5][trial % 3];
@@ -812,16 +896,20 @@ mod tests {
             // every other trial in a wind the planner knows: a constant drift, no new derivative
             let wind =
                 if trial % 2 == 1 { [rng.random_range(-8.0..8.0), rng.random_range(-8.0..8.0)] } else { [0.0; 2] };
+            // and every third among obstacles
+            let obstacles = if trial % 3 == 2 { obstacles_near(&mut rng) } else { vec![] };
             let p = NboProblem {
-                wind,
+                env: Env { wind, obstacles },
                 kin,
                 weights: NboWeights::default(),
                 uavs,
                 objective: Objective::Formation { goals },
             };
             let u = random_u(&mut rng, p.n_vars(), &kin);
+            obstacles_seen += obstacle_terms_count(&p, &u);
             check_gradient(&p, &u, &format!("formation trial {trial}, wind {wind:?}"));
         }
+        assert!(obstacles_seen > 5, "obstacle terms were active in {obstacles_seen} trials only");
     }
 
     #[test]
@@ -890,7 +978,7 @@ mod tests {
                     .collect()
             };
             let p = NboProblem {
-                wind: if trial % 3 == 1 { [4.0, -6.0] } else { [0.0; 2] },
+                env: Env::with_wind(if trial % 3 == 1 { [4.0, -6.0] } else { [0.0; 2] }),
                 kin,
                 weights: NboWeights::default(),
                 uavs,
@@ -905,7 +993,7 @@ mod tests {
     fn formation_hessian_equals_central_differences_of_the_gradient() {
         let mut rng = ChaCha8Rng::seed_from_u64(44);
         let kin = UavParams::default();
-        let mut coupled_seen = 0;
+        let (mut coupled_seen, mut obstacles_seen) = (0, 0);
         for trial in 0..60 {
             let nu = [2, 3, 4][trial % 3];
             // close, so that collision terms (and their fade) are active in many trials;
@@ -918,7 +1006,10 @@ mod tests {
                 _ => {}
             }
             let goals = (0..nu).map(|_| [rng.random_range(-300.0..300.0), rng.random_range(-300.0..300.0)]).collect();
-            let p = calm(kin, uavs, goals);
+            let mut p = calm(kin, uavs, goals);
+            if trial % 3 == 0 {
+                p.env.obstacles = obstacles_near(&mut rng);
+            }
             let n = p.n_vars();
             let u: Vec<f64> = random_u(&mut rng, n, &kin)
                 .iter()
@@ -926,6 +1017,7 @@ mod tests {
                 .map(|(i, v)| if i % 2 == 1 { v.tan() } else { *v })
                 .collect();
             let (mut ws, opts) = (Workspace::default(), Eval::search(true));
+            obstacles_seen += obstacle_terms_count(&p, &u);
             let mut g = vec![0.0; n];
             ws.evaluate(&p, &u, opts, Some(&mut g));
             let (mut hess, mut coupled) = (vec![0.0; n * n], vec![false; nu * nu]);
@@ -969,6 +1061,7 @@ mod tests {
             }
         }
         assert!(coupled_seen > 10, "collision terms were active in {coupled_seen} trials only");
+        assert!(obstacles_seen > 5, "obstacle terms were active in {obstacles_seen} trials only");
     }
 
     #[test]
@@ -1021,7 +1114,7 @@ mod tests {
         let uavs =
             vec![UavState { x: 0.0, y: 0.0, v: 5.0, heading: 0.0 }, UavState { x: 0.0, y: 4.0, v: 5.0, heading: 0.0 }];
         let p = NboProblem {
-            wind: [0.0, 0.0],
+            env: Env::default(),
             kin,
             weights: NboWeights::default(),
             uavs,

@@ -35,6 +35,7 @@ use crate::error::FieldError;
 use crate::ids::AgentId;
 use crate::kalman::Estimate;
 use crate::kinematics::{UavParams, UavState};
+use crate::obstacle::Obstacle;
 use crate::sensor::SensorNoise;
 use crate::target::TargetModel;
 use serde::{Deserialize, Serialize};
@@ -50,11 +51,15 @@ pub struct NboWeights {
     /// Width (m) over which the solver's internal collision term fades out past d_coll.
     /// It only shapes the search; reported costs are always the thesis's exact J.
     pub smoothing: f64,
+    /// The obstacle term's weight and reach (ours): w_obs·(d_obs − sd)²/d_obs at each knot
+    /// closer than d_obs to an obstacle (sd its signed distance, negative inside).
+    pub w_obs: f64,
+    pub d_obs: f64,
 }
 
 impl Default for NboWeights {
     fn default() -> Self {
-        NboWeights { horizon: 7, w1: 1.0, w2: 100.0, d_coll: 10.0, smoothing: 1.0 }
+        NboWeights { horizon: 7, w1: 1.0, w2: 100.0, d_coll: 10.0, smoothing: 1.0, w_obs: 100.0, d_obs: 10.0 }
     }
 }
 
@@ -63,7 +68,14 @@ impl NboWeights {
         if self.horizon == 0 {
             return Err(FieldError::new("horizon", "must be at least 1"));
         }
-        for (k, v) in [("w1", self.w1), ("w2", self.w2), ("d_coll", self.d_coll), ("smoothing", self.smoothing)] {
+        for (k, v) in [
+            ("w1", self.w1),
+            ("w2", self.w2),
+            ("d_coll", self.d_coll),
+            ("smoothing", self.smoothing),
+            ("w_obs", self.w_obs),
+            ("d_obs", self.d_obs),
+        ] {
             if !v.is_finite() || v < 0.0 {
                 return Err(FieldError::new(k, "must be a finite number ≥ 0"));
             }
@@ -118,10 +130,28 @@ pub struct NboProblem {
     /// uavs[0] is the deciding UAV; the rest are optimised jointly with it.
     pub uavs: Vec<UavState>,
     pub objective: Objective,
-    /// The wind the planner expects (m/s, east and north; ours): each step's motion gains
+    /// The world around the UAVs as the planner knows it.
+    pub env: Env,
+}
+
+/// What the planner knows of the world besides the UAVs (ours; the thesis's field is calm
+/// and empty). A feature of the world adds a field here, with its default the thesis's.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Env {
+    /// The wind the planner expects (m/s, east and north): each step's motion gains
     /// wind · dt. It is the same for every UAV, so it moves no pair's distance; a constant
     /// added to the positions, it changes no derivative.
     pub wind: [f64; 2],
+    /// Static obstacles: each knot of the plan closer than `d_obs` to one pays the
+    /// obstacle term ([`NboWeights::w_obs`]).
+    pub obstacles: Vec<Obstacle>,
+}
+
+impl Env {
+    /// Calm air and no obstacle with `wind` = 0: the thesis's field, with a wind.
+    pub fn with_wind(wind: [f64; 2]) -> Env {
+        Env { wind, ..Env::default() }
+    }
 }
 
 impl NboProblem {
@@ -136,7 +166,7 @@ impl NboProblem {
         if self.uavs.is_empty() {
             return Err(FieldError::new("uavs", "must not be empty"));
         }
-        if !self.wind.iter().all(|w| w.is_finite()) {
+        if !self.env.wind.iter().all(|w| w.is_finite()) {
             return Err(FieldError::new("wind", "must be finite"));
         }
         for (i, s) in self.uavs.iter().enumerate() {

@@ -565,7 +565,7 @@ fn cholesky_solve(l: &[f64], m: usize, b: &mut [f64]) {
 mod tests {
     use super::*;
     use crate::kinematics::{UavParams, UavState};
-    use crate::nbo::{pursuit_guess, NboWeights, Objective};
+    use crate::nbo::{pursuit_guess, Env, NboWeights, Objective};
     use rand::{Rng, SeedableRng};
 
     /// Newton from the half pursuit, as the solver starts it: (steps, final surrogate J).
@@ -606,7 +606,7 @@ mod tests {
                 goals.push([x + 250.0 + 60.0 * a.cos(), y + 150.0 + 60.0 * a.sin()]);
             }
             let problem = |uavs: Vec<UavState>, goals: Vec<[f64; 2]>| NboProblem {
-                wind: [0.0, 0.0],
+                env: Env::default(),
                 kin: UavParams::default(),
                 weights: NboWeights::default(),
                 uavs,

@@ -447,7 +447,7 @@ impl NboSolver {
         let mut changed = false;
         for g in &groups {
             let q = NboProblem {
-                wind: p.wind,
+                env: p.env.clone(),
                 kin: p.kin,
                 weights: p.weights,
                 uavs: g.iter().map(|&m| p.uavs[m]).collect(),

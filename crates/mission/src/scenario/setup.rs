@@ -8,6 +8,7 @@ use super::{Agents, Scenario, UavSection, MAX_COORD_M};
 use decswarm_core::error::FieldError;
 use decswarm_core::graph::Graph;
 use decswarm_core::kinematics::UavState;
+use decswarm_core::obstacle::Obstacle;
 use decswarm_proto::ConfigReply;
 
 /// The deterministic set-up of a run, derived from the scenario alone.
@@ -45,8 +46,10 @@ impl Scenario {
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
         match self.mission.agents() {
             Agents::Uavs(m) => {
-                let starts = start_states(&m.uavs().uav, &mut rng);
+                let obstacles = m.uavs().world.obstacles();
+                let starts = start_states(&m.uavs().uav, &obstacles, &mut rng)?;
                 let goals = m.goals(&starts, &mut rng);
+                self.check_obstacles(&obstacles, &starts, &goals)?;
                 tracing::info!("global set-up computed: {} UAVs", starts.len());
                 let observes = m.observes(starts.len());
                 Ok(Setup { uav_starts: starts, goals, observes, graph: Graph::empty(0) })
@@ -87,9 +90,42 @@ impl Scenario {
     }
 }
 
-/// Uniform draws in the start box, at least `min_separation` apart (relaxed step by step
-/// if the box is too small for it).
-fn start_states(u: &UavSection, rng: &mut ChaCha8Rng) -> Vec<UavState> {
+impl Scenario {
+    /// Among obstacles: no goal inside one, and with the safety layer on, every start's
+    /// braking path as clear of them as the layer keeps it (its induction starts there).
+    fn check_obstacles(
+        &self,
+        obstacles: &[Obstacle],
+        starts: &[UavState],
+        goals: &[[f64; 2]],
+    ) -> Result<(), FieldError> {
+        for (o, ob) in obstacles.iter().enumerate() {
+            if let Some((i, g)) = goals.iter().enumerate().find(|(_, g)| ob.signed_distance(**g) < 0.0) {
+                return Err(FieldError::new(
+                    format!("world.obstacles[{o}]"),
+                    format!("holds UAV {i}'s goal ({:.2}, {:.2}), which no UAV could reach", g[0], g[1]),
+                ));
+            }
+        }
+        let Some(f) = self.flight().and_then(|f| f.safety_filter()) else { return Ok(()) };
+        for (i, s) in starts.iter().enumerate() {
+            if let Some((o, c)) = f.braking_clearance(s).filter(|&(_, c)| c < f.obstacle_need()) {
+                return Err(FieldError::new(
+                    "uav.start",
+                    format!(
+                        "puts UAV {i}'s braking path {c:.2} m from world.obstacles[{o}]; the safety layer needs {:.2} m (move the start box or the obstacle)",
+                        f.obstacle_need()
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Uniform draws in the start box, at least `min_separation` apart and from every obstacle
+/// (relaxed step by step if the box is too small for it).
+fn start_states(u: &UavSection, obstacles: &[Obstacle], rng: &mut ChaCha8Rng) -> Result<Vec<UavState>, FieldError> {
     let s = &u.start;
     let mut sep = s.min_separation;
     let mut out: Vec<UavState> = Vec::with_capacity(u.count);
@@ -101,12 +137,20 @@ fn start_states(u: &UavSection, rng: &mut ChaCha8Rng) -> Vec<UavState> {
         if tries > 10_000 {
             sep *= 0.9;
             tries = 0;
+            if sep < 1e-6 {
+                return Err(FieldError::new(
+                    "uav.start",
+                    format!("has no room for {} UAVs outside world.obstacles", u.count),
+                ));
+            }
         }
-        if out.iter().all(|o| (o.x - x).hypot(o.y - y) >= sep) {
+        if out.iter().all(|o| (o.x - x).hypot(o.y - y) >= sep)
+            && obstacles.iter().all(|o| o.signed_distance([x, y]) >= sep)
+        {
             out.push(UavState { x, y, v: s.speed, heading: s.heading });
         }
     }
-    out
+    Ok(out)
 }
 
 #[cfg(test)]
