@@ -17,7 +17,7 @@ use decswarm_proto::{ControlMsg, Plan, TrackRecord, UavStateMsg, WireStatus};
 use crate::track::Trackers;
 
 pub fn state_of(w: &[f64; 4]) -> UavState {
-    UavState { x: w[0], y: w[1], v: w[2], heading: w[3] }
+    UavState { z: 0.0, x: w[0], y: w[1], v: w[2], heading: w[3] }
 }
 
 pub fn wire_status(s: SolveStatus) -> WireStatus {
@@ -407,7 +407,7 @@ mod tests {
             (4, msg(4, 4, 2.0, 0.0)), // dead
         ]);
         let dead = BTreeSet::from([4]);
-        let state = UavState { x: 0.0, y: 0.0, v: 10.0, heading: 0.0 };
+        let state = UavState { z: 0.0, x: 0.0, y: 0.0, v: 10.0, heading: 0.0 };
         let k =
             Known { me: 0, tick: 4, state, goal: [300.0, 0.0], trackers: None, heard: &heard, dead: &dead, near: None };
         let c = d.decide(&k);
@@ -470,10 +470,10 @@ mod tests {
             let tracking = flight.tracking().unwrap();
             let observes = vec![0, 1, 0, 1];
             let states = [
-                UavState { x: 0.0, y: 0.0, v: 10.0, heading: 0.3 },
-                UavState { x: 25.0, y: -10.0, v: 5.0, heading: 2.0 },
-                UavState { x: -40.0, y: 30.0, v: 15.0, heading: -1.0 },
-                UavState { x: 60.0, y: 60.0, v: 0.0, heading: 0.0 },
+                UavState { z: 0.0, x: 0.0, y: 0.0, v: 10.0, heading: 0.3 },
+                UavState { z: 0.0, x: 25.0, y: -10.0, v: 5.0, heading: 2.0 },
+                UavState { z: 0.0, x: -40.0, y: 30.0, v: 15.0, heading: -1.0 },
+                UavState { z: 0.0, x: 60.0, y: 60.0, v: 0.0, heading: 0.0 },
             ];
             let truth = [[80.0, 40.0], [-60.0, 90.0]];
             let noise = tracking.sensor;

@@ -437,7 +437,7 @@ fn mean_watch(dir: &Path) -> anyhow::Result<f64> {
         let num = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
         let v = ticks.entry(k).or_insert_with(|| vec![None; flight.uav().count]);
         if id < v.len() {
-            v[id] = Some(UavState { x: num(3), y: num(4), v: num(5), heading: num(6) });
+            v[id] = Some(UavState { z: 0.0, x: num(3), y: num(4), v: num(5), heading: num(6) });
         }
     }
     let (mut sum, mut count) = (0usize, 0usize);

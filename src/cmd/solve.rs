@@ -142,6 +142,7 @@ fn to_problem(inst: Instance) -> Result<(NboProblem, SolverOptions), String> {
         return Err("`params.tolerance` must be positive".into());
     }
     let kin = UavParams {
+        climb_max: 0.0,
         dt: p.dt,
         g: p.g,
         v_min: p.v_min,
@@ -160,8 +161,8 @@ fn to_problem(inst: Instance) -> Result<(NboProblem, SolverOptions), String> {
         env: Env::default(),
         kin,
         weights,
-        uavs: inst.uavs.iter().map(|u| UavState { x: u.x, y: u.y, v: u.v, heading: u.heading }).collect(),
-        objective: Objective::Formation { goals: inst.uavs.iter().map(|u| u.goal).collect() },
+        uavs: inst.uavs.iter().map(|u| UavState { z: 0.0, x: u.x, y: u.y, v: u.v, heading: u.heading }).collect(),
+        objective: Objective::formation_2d(inst.uavs.iter().map(|u| u.goal)),
     };
     problem.validate().map_err(|e| {
         // The kinematics' and weights' keys are under `params` in the input.

@@ -45,7 +45,7 @@ fn states(ticks: &str) -> BTreeMap<u64, Vec<Option<UavState>>> {
         let (k, id) = (f[0].parse().unwrap(), f[2].trim_start_matches("uav-").parse::<usize>().unwrap());
         let v = at.entry(k).or_insert_with(|| vec![None; 30]);
         let num = |i: usize| f[i].parse::<f64>().unwrap();
-        v[id] = Some(UavState { x: num(3), y: num(4), v: num(5), heading: num(6) });
+        v[id] = Some(UavState { z: 0.0, x: num(3), y: num(4), v: num(5), heading: num(6) });
     }
     at
 }

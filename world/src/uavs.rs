@@ -31,6 +31,16 @@ pub fn closest_pass(a0: [f64; 2], a1: [f64; 2], b0: [f64; 2], b1: [f64; 2]) -> f
     (d0[0] + s * dd[0]).hypot(d0[1] + s * dd[1])
 }
 
+/// [`closest_pass`] in 3D, for 3D formations: the relative position d(s) = d0 + s·(d1 − d0)
+/// is nearest the origin at the same s*, clamped to [0, 1].
+pub fn closest_pass3(a0: [f64; 3], a1: [f64; 3], b0: [f64; 3], b1: [f64; 3]) -> f64 {
+    let d0: [f64; 3] = std::array::from_fn(|i| a0[i] - b0[i]);
+    let dd: [f64; 3] = std::array::from_fn(|i| (a1[i] - b1[i]) - d0[i]);
+    let len2: f64 = dd.iter().map(|v| v * v).sum();
+    let s = if len2 > 0.0 { (-(0..3).map(|i| d0[i] * dd[i]).sum::<f64>() / len2).clamp(0.0, 1.0) } else { 0.0 };
+    (0..3).map(|i| (d0[i] + s * dd[i]).powi(2)).sum::<f64>().sqrt()
+}
+
 /// What one tick's integration gives.
 pub struct Stepped {
     pub mission: MissionTick,
@@ -198,7 +208,7 @@ impl UavWorld {
                     if m.safety {
                         overridden.push(i as u32);
                     }
-                    self.kin.clamp_control(Control { f: m.f, phi: m.phi })
+                    self.kin.clamp_control(Control { climb: 0.0, f: m.f, phi: m.phi })
                 }
                 None => {
                     misses += 1;
@@ -319,8 +329,8 @@ mod tests {
         );
         let sc = decswarm_mission::scenario::Scenario::from_toml_str(&text).unwrap();
         let starts = vec![
-            UavState { x: 0.0, y: 0.0, v: 10.0, heading: 0.0 },
-            UavState { x: 0.0, y: 30.0, v: 0.0, heading: 0.0 },
+            UavState { z: 0.0, x: 0.0, y: 0.0, v: 10.0, heading: 0.0 },
+            UavState { z: 0.0, x: 0.0, y: 30.0, v: 0.0, heading: 0.0 },
         ];
         UavWorld::new(&sc.flight().unwrap(), starts, vec![[100.0, 0.0], [0.0, 30.0]], vec![0, 0])
     }
@@ -351,6 +361,18 @@ mod tests {
         let s = w.step(&HashMap::new(), None, &[true, false]);
         assert!(s.arrived);
         assert!(matches!(s.mission, MissionTick::Uavs(UavTick { separation: None, .. })), "one UAV: no pairs");
+    }
+
+    #[test]
+    fn the_closest_pass_in_3d_is_found_between_the_ticks_and_is_the_planes_at_one_height() {
+        // crossing at different heights: 4 m apart at the crossing
+        let d = closest_pass3([-20.0, 0.0, 0.0], [20.0, 0.0, 0.0], [0.0, -20.0, 4.0], [0.0, 20.0, 4.0]);
+        assert!((d - 4.0).abs() < 1e-12, "{d}");
+        // at one height it is the 2D pass
+        let (a0, a1, b0, b1) = ([-20.0, 0.0], [20.0, 0.0], [20.0, 3.0], [-20.0, 3.0]);
+        let up = |p: [f64; 2]| [p[0], p[1], 7.0];
+        let d3 = closest_pass3(up(a0), up(a1), up(b0), up(b1));
+        assert!((d3 - closest_pass(a0, a1, b0, b1)).abs() < 1e-12);
     }
 
     #[test]

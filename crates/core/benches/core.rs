@@ -31,7 +31,13 @@ use nalgebra::{DMatrix, DVector, Vector2};
 /// r = 50 m at (300, 300), as in the formation scenario.
 fn swarm() -> (Vec<UavState>, Vec<[f64; 2]>) {
     let uavs = (0..9)
-        .map(|i| UavState { x: -30.0 + 30.0 * (i % 3) as f64, y: -30.0 + 30.0 * (i / 3) as f64, v: 5.0, heading: 0.3 })
+        .map(|i| UavState {
+            z: 0.0,
+            x: -30.0 + 30.0 * (i % 3) as f64,
+            y: -30.0 + 30.0 * (i / 3) as f64,
+            v: 5.0,
+            heading: 0.3,
+        })
         .collect();
     let goals = Shape::Circle { center: [300.0, 300.0], radius: 50.0 }.goals(9);
     (uavs, goals)
@@ -44,14 +50,14 @@ fn bench_nbo(c: &mut Criterion) {
         kin: UavParams::default(),
         weights: NboWeights::default(),
         uavs: vec![uavs[4], uavs[5]],
-        objective: Objective::Formation { goals: vec![goals[4], goals[5]] },
+        objective: Objective::formation_2d([goals[4], goals[5]]),
     };
     let central = NboProblem {
         env: Env::default(),
         kin: UavParams::default(),
         weights: NboWeights::default(),
         uavs: uavs.clone(),
-        objective: Objective::Formation { goals: goals.clone() },
+        objective: Objective::formation_2d(goals.clone()),
     };
     let mut solver = NboSolver::new(SolverOptions::default());
     c.bench_function("nbo_pair_solve_h7_cold", |b| b.iter(|| black_box(solver.solve_cold(&pair))));
@@ -90,7 +96,7 @@ fn random_instances(n: usize, count: usize, seed: u64) -> Vec<NboProblem> {
                     (rng.random_range(0.0..100.0), rng.random_range(0.0..100.0))
                 };
                 let heading = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
-                uavs.push(UavState { x, y, v: rng.random_range(0.0..20.0), heading });
+                uavs.push(UavState { z: 0.0, x, y, v: rng.random_range(0.0..20.0), heading });
                 let a = rng.random_range(0.0..std::f64::consts::TAU);
                 goals.push([x + 250.0 + 60.0 * a.cos(), y + 150.0 + 60.0 * a.sin()]);
             }
@@ -99,7 +105,7 @@ fn random_instances(n: usize, count: usize, seed: u64) -> Vec<NboProblem> {
                 kin: UavParams::default(),
                 weights: NboWeights::default(),
                 uavs,
-                objective: Objective::Formation { goals },
+                objective: Objective::formation_2d(goals),
             }
         })
         .collect()

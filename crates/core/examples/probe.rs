@@ -4,7 +4,13 @@ use decswarm_core::nbo::*;
 use decswarm_core::{UavParams, UavState};
 fn main() {
     let uavs: Vec<UavState> = (0..9)
-        .map(|i| UavState { x: -30.0 + 30.0 * (i % 3) as f64, y: -30.0 + 30.0 * (i / 3) as f64, v: 5.0, heading: 0.3 })
+        .map(|i| UavState {
+            z: 0.0,
+            x: -30.0 + 30.0 * (i % 3) as f64,
+            y: -30.0 + 30.0 * (i / 3) as f64,
+            v: 5.0,
+            heading: 0.3,
+        })
         .collect();
     let goals = Shape::Circle { center: [300.0, 300.0], radius: 50.0 }.goals(9);
     let pair = NboProblem {
@@ -12,7 +18,7 @@ fn main() {
         kin: UavParams::default(),
         weights: NboWeights::default(),
         uavs: vec![uavs[4], uavs[5]],
-        objective: Objective::Formation { goals: vec![goals[4], goals[5]] },
+        objective: Objective::formation_2d([goals[4], goals[5]]),
     };
     for tol in [1e-3, 1e-4] {
         for mem in [5, 10, 20] {

@@ -100,6 +100,59 @@ impl Shape {
     }
 }
 
+/// A 3D formation (ours; the thesis names 3D formations as future work): goals on a
+/// sphere's surface, or on a 3D grid.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Shape3 {
+    /// N goals spread evenly over the surface by the Fibonacci lattice: the i-th at height
+    /// ζ = 1 − (2i + 1)/N and azimuth i·π(3 − √5), so each holds about the same area.
+    Sphere { center: [f64; 3], radius: f64 },
+    /// N goals on the k × k × k lattice of the box `size` around `center` (k the least with
+    /// k³ ≥ N), layer by layer from the bottom; k = 1 puts the one goal at the centre.
+    Grid { center: [f64; 3], size: [f64; 3] },
+}
+
+impl Shape3 {
+    /// N goal points.
+    pub fn goals(&self, n: usize) -> Vec<[f64; 3]> {
+        match *self {
+            Shape3::Sphere { center, radius } => {
+                let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+                (0..n)
+                    .map(|i| {
+                        let zeta = 1.0 - (2 * i + 1) as f64 / n as f64;
+                        let r = (1.0 - zeta * zeta).max(0.0).sqrt();
+                        let a = golden * i as f64;
+                        [center[0] + radius * r * a.cos(), center[1] + radius * r * a.sin(), center[2] + radius * zeta]
+                    })
+                    .collect()
+            }
+            Shape3::Grid { center, size } => {
+                let k = (1..).find(|k: &usize| k.pow(3) >= n).unwrap_or(1);
+                let at = |axis: usize, j: usize| {
+                    if k == 1 {
+                        center[axis]
+                    } else {
+                        center[axis] - size[axis] / 2.0 + size[axis] * j as f64 / (k - 1) as f64
+                    }
+                };
+                (0..n).map(|i| [at(0, i % k), at(1, (i / k) % k), at(2, i / (k * k))]).collect()
+            }
+        }
+    }
+
+    /// The horizontal outlines to draw under the tracks: the sphere's equator, or the grid's
+    /// footprint, as closed polylines.
+    pub fn outline(&self) -> Vec<[f64; 2]> {
+        match *self {
+            Shape3::Sphere { center, radius } => Shape::Circle { center: [center[0], center[1]], radius }.outline(),
+            Shape3::Grid { center, size } => {
+                Shape::Rectangle { center: [center[0], center[1]], size: [size[0], size[1]] }.outline()
+            }
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Assignment {
@@ -658,6 +711,50 @@ pub fn t_f_lower_bound(starts: &[([f64; 2], f64)], goals: &[[f64; 2]], tolerance
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn sphere_goals_lie_on_the_surface_and_spread_evenly() {
+        let (c, r) = ([300.0, 300.0, 100.0], 60.0);
+        for n in [1, 2, 9, 30, 100, 300] {
+            let g = Shape3::Sphere { center: c, radius: r }.goals(n);
+            assert_eq!(g.len(), n);
+            for p in &g {
+                let d = ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)).sqrt();
+                assert!((d - r).abs() < 1e-9, "n {n}: {p:?} is {d} from the centre");
+            }
+            if n < 2 {
+                continue;
+            }
+            // the least spacing is at least half of the spacing of N equal caps, √(4π/N)·r
+            let least = (0..n)
+                .flat_map(|a| (a + 1..n).map(move |b| (a, b)))
+                .map(|(a, b)| {
+                    ((g[a][0] - g[b][0]).powi(2) + (g[a][1] - g[b][1]).powi(2) + (g[a][2] - g[b][2]).powi(2)).sqrt()
+                })
+                .fold(f64::INFINITY, f64::min);
+            let ideal = (4.0 * std::f64::consts::PI / n as f64).sqrt() * r;
+            assert!(least >= 0.5 * ideal.min(2.0 * r), "n {n}: least spacing {least}, ideal {ideal}");
+            // and the centroid is the centre, within a spacing
+            let mean_z = g.iter().map(|p| p[2]).sum::<f64>() / n as f64;
+            assert!((mean_z - c[2]).abs() < 1e-9, "n {n}: mean height {mean_z}");
+        }
+    }
+
+    #[test]
+    fn grid_goals_fill_the_box_layer_by_layer() {
+        let (c, size) = ([0.0, 0.0, 50.0], [40.0, 40.0, 20.0]);
+        let g = Shape3::Grid { center: c, size }.goals(27);
+        assert_eq!(g.len(), 27);
+        assert_eq!(g[0], [-20.0, -20.0, 40.0]);
+        assert_eq!(g[26], [20.0, 20.0, 60.0]);
+        let mut sorted: Vec<String> = g.iter().map(|p| format!("{p:?}")).collect();
+        sorted.sort();
+        sorted.dedup();
+        assert_eq!(sorted.len(), 27, "distinct");
+        // 9 goals: a 3 × 3 × 3 lattice's bottom layer
+        assert!(Shape3::Grid { center: c, size }.goals(9).iter().all(|p| p[2] == 40.0));
+        assert_eq!(Shape3::Grid { center: c, size }.goals(1), vec![c]);
+    }
     #[test]
     fn an_outline_is_closed_and_on_the_shape() {
         use super::Shape;

@@ -12,6 +12,18 @@
 //! The thesis divides by V; hovering (V = 0) is allowed, so the turn rate uses
 //! `max(V, v_turn_min)`. Position uses the speed and heading *before* the update
 //! (explicit Euler, as the thesis writes it).
+//!
+//! **3D (ours).** A 3D formation adds the altitude z and a climb-rate control c, with
+//! |c| ≤ `climb_max`, decoupled from the thesis's horizontal model:
+//!
+//! ```text
+//! z⁺ = z + c·T                                 + w_z
+//! ```
+//!
+//! The climb rate is commanded directly (a multirotor's or an autopilot's altitude-rate
+//! loop, taken as ideal); it does not change the airspeed V or the turn rate. With
+//! `climb_max` = 0 (every 2D run) z and c stay 0 and no z noise is drawn, so a 2D run is
+//! the thesis's model bit for bit.
 
 use crate::error::FieldError;
 use rand::Rng;
@@ -25,22 +37,44 @@ pub struct UavState {
     pub y: f64,
     pub v: f64,
     pub heading: f64,
+    /// Altitude (m; 3D models only, else 0, and then not written).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub z: f64,
 }
 
 impl UavState {
+    /// The horizontal position.
     pub fn pos(&self) -> [f64; 2] {
         [self.x, self.y]
     }
+    /// The position in 3D (z = 0 in a 2D run).
+    pub fn pos3(&self) -> [f64; 3] {
+        [self.x, self.y, self.z]
+    }
+    /// The distance to another UAV: in 3D, which is the horizontal one in a 2D run (z = 0
+    /// for both adds exactly nothing).
     pub fn dist(&self, other: &UavState) -> f64 {
-        (self.x - other.x).hypot(self.y - other.y)
+        let dz = self.z - other.z;
+        if dz == 0.0 {
+            (self.x - other.x).hypot(self.y - other.y)
+        } else {
+            ((self.x - other.x).powi(2) + (self.y - other.y).powi(2) + dz * dz).sqrt()
+        }
     }
 }
 
-/// Kinematic control: forward acceleration f (m/s²) and bank angle φ (rad).
+/// Kinematic control: forward acceleration f (m/s²), bank angle φ (rad) and, in 3D, the
+/// climb rate (m/s).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Default)]
 pub struct Control {
     pub f: f64,
     pub phi: f64,
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub climb: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 /// Model parameters shared by the world and by NBO. Defaults are DESIGN.md's.
@@ -54,6 +88,10 @@ pub struct UavParams {
     pub v_turn_min: f64,
     pub f_max: f64,
     pub phi_max: f64,
+    /// The largest climb or sink rate (m/s; ours). 0: a 2D model, z stays 0. Not a key of
+    /// `[uav.kinematics]`: a scenario's model is 2D.
+    #[serde(skip)]
+    pub climb_max: f64,
 }
 
 impl Default for UavParams {
@@ -66,6 +104,7 @@ impl Default for UavParams {
             v_turn_min: 1.0,
             f_max: 5.0,
             phi_max: std::f64::consts::FRAC_PI_4,
+            climb_max: 0.0,
         }
     }
 }
@@ -81,6 +120,7 @@ impl UavParams {
             ("v_turn_min", self.v_turn_min),
             ("f_max", self.f_max),
             ("phi_max", self.phi_max),
+            ("climb_max", self.climb_max),
         ];
         for (k, v) in fields {
             if !v.is_finite() {
@@ -108,16 +148,29 @@ impl UavParams {
         if !(0.0..std::f64::consts::FRAC_PI_2).contains(&self.phi_max) {
             return Err(FieldError::new("phi_max", "must lie in [0, π/2)"));
         }
+        if !(0.0..=100.0).contains(&self.climb_max) {
+            return Err(FieldError::new("climb_max", "must lie in [0, 100] m/s"));
+        }
         Ok(())
     }
 
-    /// Clamps a control into the box |f| ≤ f_max, |φ| ≤ φ_max.
+    /// Whether the model has altitude (`climb_max` > 0).
+    pub fn three_d(&self) -> bool {
+        self.climb_max > 0.0
+    }
+
+    /// Clamps a control into the box |f| ≤ f_max, |φ| ≤ φ_max, |c| ≤ climb_max.
     pub fn clamp_control(&self, c: Control) -> Control {
-        Control { f: c.f.clamp(-self.f_max, self.f_max), phi: c.phi.clamp(-self.phi_max, self.phi_max) }
+        Control {
+            f: c.f.clamp(-self.f_max, self.f_max),
+            phi: c.phi.clamp(-self.phi_max, self.phi_max),
+            climb: c.climb.clamp(-self.climb_max, self.climb_max),
+        }
     }
 }
 
-/// Process-noise standard deviations per tick: speed, heading, x, y.
+/// Process-noise standard deviations per tick: speed, heading, x, y, and z (drawn in 3D
+/// only, after the others, so a 2D run draws what it always drew).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ProcessNoise {
@@ -125,11 +178,14 @@ pub struct ProcessNoise {
     pub heading: f64,
     pub x: f64,
     pub y: f64,
+    /// Not a key of `[uav.noise]`: a scenario's model is 2D.
+    #[serde(skip)]
+    pub z: f64,
 }
 
 impl Default for ProcessNoise {
     fn default() -> Self {
-        ProcessNoise { speed: 0.05, heading: 0.005, x: 0.05, y: 0.05 }
+        ProcessNoise { speed: 0.05, heading: 0.005, x: 0.05, y: 0.05, z: 0.05 }
     }
 }
 
@@ -143,6 +199,7 @@ pub fn step(s: &UavState, a: &Control, p: &UavParams) -> UavState {
         y: s.y + s.v * p.dt * s.heading.sin(),
         v: v_next,
         heading: s.heading + p.g * p.dt * a.phi.tan() / v_turn,
+        z: if p.climb_max > 0.0 { s.z + a.climb.clamp(-p.climb_max, p.climb_max) * p.dt } else { s.z },
     }
 }
 
@@ -177,6 +234,9 @@ pub fn step_noisy_cut<R: Rng + ?Sized>(
     n.heading += draw(rng, noise.heading);
     n.x += draw(rng, noise.x);
     n.y += draw(rng, noise.y);
+    if p.three_d() {
+        n.z += draw(rng, noise.z);
+    }
     n
 }
 
@@ -207,7 +267,7 @@ mod tests {
     #[test]
     fn straight_flight_advances_by_v_dt() {
         let p = UavParams::default();
-        let s = UavState { x: 1.0, y: 2.0, v: 10.0, heading: 0.0 };
+        let s = UavState { z: 0.0, x: 1.0, y: 2.0, v: 10.0, heading: 0.0 };
         let n = step(&s, &Control::default(), &p);
         assert!((n.x - 6.0).abs() < 1e-12);
         assert!((n.y - 2.0).abs() < 1e-12);
@@ -218,8 +278,8 @@ mod tests {
     #[test]
     fn hover_turn_is_guarded() {
         let p = UavParams::default();
-        let s = UavState { x: 0.0, y: 0.0, v: 0.0, heading: 0.0 };
-        let n = step(&s, &Control { f: 0.0, phi: 0.5 }, &p);
+        let s = UavState { z: 0.0, x: 0.0, y: 0.0, v: 0.0, heading: 0.0 };
+        let n = step(&s, &Control { climb: 0.0, f: 0.0, phi: 0.5 }, &p);
         let expect = p.g * p.dt * 0.5f64.tan() / p.v_turn_min;
         assert!((n.heading - expect).abs() < 1e-12);
         assert!(n.heading.is_finite());
@@ -229,9 +289,9 @@ mod tests {
     fn speed_is_clamped() {
         let p = UavParams::default();
         let s = UavState { v: 19.0, ..Default::default() };
-        assert_eq!(step(&s, &Control { f: 5.0, phi: 0.0 }, &p).v, 20.0);
+        assert_eq!(step(&s, &Control { climb: 0.0, f: 5.0, phi: 0.0 }, &p).v, 20.0);
         let s = UavState { v: 1.0, ..Default::default() };
-        assert_eq!(step(&s, &Control { f: -5.0, phi: 0.0 }, &p).v, 0.0);
+        assert_eq!(step(&s, &Control { climb: 0.0, f: -5.0, phi: 0.0 }, &p).v, 0.0);
     }
 
     #[test]

@@ -169,7 +169,7 @@ pub struct Filter {
 
 /// The brake: full deceleration, wings level.
 pub fn brake(kin: &UavParams) -> Control {
-    Control { f: -kin.f_max, phi: 0.0 }
+    Control { climb: 0.0, f: -kin.f_max, phi: 0.0 }
 }
 
 /// The knots of a fallback: the positions at τ = 0, dt, 2 dt, … from `s` flying `u` for one
@@ -720,7 +720,7 @@ fn candidates(nominal: Control, kin: &UavParams) -> Vec<Control> {
     let fs = [nominal.f, 0.0, -0.5 * kin.f_max, -kin.f_max];
     let ps = [nominal.phi, 0.0, 0.5 * kin.phi_max, -0.5 * kin.phi_max, kin.phi_max, -kin.phi_max];
     let mut cands: Vec<Control> =
-        fs.iter().flat_map(|&f| ps.iter().map(move |&phi| Control { f, phi })).skip(1).collect();
+        fs.iter().flat_map(|&f| ps.iter().map(move |&phi| Control { climb: 0.0, f, phi })).skip(1).collect();
     let cost = |c: &Control| (c.f - nominal.f).abs() / kin.f_max + (c.phi - nominal.phi).abs() / kin.phi_max;
     cands.sort_by(|a, b| cost(a).total_cmp(&cost(b)));
     cands
@@ -731,11 +731,11 @@ mod tests {
     use super::*;
 
     fn uav(x: f64, y: f64, v: f64, heading: f64) -> UavState {
-        UavState { x, y, v, heading }
+        UavState { z: 0.0, x, y, v, heading }
     }
 
     fn quiet() -> Filter {
-        Filter::new(&UavParams::default(), 5.0, &ProcessNoise { speed: 0.0, heading: 0.0, x: 0.0, y: 0.0 }, 3.0)
+        Filter::new(&UavParams::default(), 5.0, &ProcessNoise { z: 0.0, speed: 0.0, heading: 0.0, x: 0.0, y: 0.0 }, 3.0)
     }
 
     #[test]
@@ -782,7 +782,7 @@ mod tests {
         let f = quiet();
         let me = uav(0.0, 0.0, 20.0, 0.0);
         let other = uav(100.0, 0.0, 20.0, std::f64::consts::PI);
-        let go = Control { f: 5.0, phi: 0.0 };
+        let go = Control { climb: 0.0, f: 5.0, phi: 0.0 };
         assert_eq!(f.filter(&me, go, &[]), (go, false), "nobody near: NBO's control");
         assert!(!f.safe(&me, go, &[Seen::Now(other)]), "flying on meets the other's braking path");
         let (c, overrode) = f.filter(&me, go, &[Other::full(Seen::Now(other))]);
@@ -797,7 +797,7 @@ mod tests {
         let f = quiet();
         let me = uav(0.0, 0.0, 0.0, 0.0);
         let other = uav(60.0, 0.0, 0.0, 0.0);
-        let go = Control { f: 5.0, phi: 0.0 };
+        let go = Control { climb: 0.0, f: 5.0, phi: 0.0 };
         assert!(f.safe(&me, go, &[Seen::Now(other)]), "both at rest 60 m apart: moving off is fine");
         // heard 6 ticks ago, at rest: it may be at 20 m/s by now and anywhere within reach
         assert!(!f.safe(&me, go, &[Seen::Stale(other, 6)]));
@@ -810,7 +810,7 @@ mod tests {
     fn the_cbf_alternative_acts_on_a_head_on_course() {
         let f = quiet().with_method(SafetyMethod::Cbf);
         let me = uav(0.0, 0.0, 20.0, 0.0);
-        let go = Control { f: 5.0, phi: 0.0 };
+        let go = Control { climb: 0.0, f: 5.0, phi: 0.0 };
         assert_eq!(f.filter(&me, go, &[]), (go, false));
         let far = uav(400.0, 0.0, 20.0, std::f64::consts::PI);
         assert_eq!(f.filter(&me, go, &[Other::full(Seen::Now(far))]), (go, false));
@@ -852,7 +852,7 @@ mod tests {
             };
             let mut s = s0;
             for _ in 0..age {
-                let u = Control { f: pick(&mut rng, kin.f_max), phi: pick(&mut rng, kin.phi_max) };
+                let u = Control { climb: 0.0, f: pick(&mut rng, kin.f_max), phi: pick(&mut rng, kin.phi_max) };
                 let mut n = step(&s, &u, &kin);
                 n.v = (n.v + pick(&mut rng, f.drift.speed)).clamp(kin.v_min, kin.v_max);
                 n.heading += pick(&mut rng, f.drift.heading);
@@ -860,7 +860,7 @@ mod tests {
                 n.y += pick(&mut rng, 3.0 * noise.y) + (known[1] + pick(&mut rng, gust)) * kin.dt;
                 s = n;
             }
-            let u = Control { f: pick(&mut rng, kin.f_max), phi: pick(&mut rng, kin.phi_max) };
+            let u = Control { climb: 0.0, f: pick(&mut rng, kin.f_max), phi: pick(&mut rng, kin.phi_max) };
             let (pos, speed) = fallback(&s, u, &kin);
             let stop = (pos.len() - 1) as f64 * kin.dt;
             assert!(stop <= reach.end + 1e-9, "case {case}: stops at {stop} s, the reach ends at {}", reach.end);
@@ -942,7 +942,7 @@ mod tests {
         let kin = UavParams::default();
         let f = Filter::new(&kin, 5.0, &ProcessNoise::default(), 3.0);
         let (mut a, mut b) = (uav(0.0, 0.0, 0.0, std::f64::consts::PI), uav(7.0, 0.0, 0.0, 0.0));
-        let away = Control { f: kin.f_max, phi: 0.0 };
+        let away = Control { climb: 0.0, f: kin.f_max, phi: 0.0 };
         let mut closest = f64::INFINITY;
         for tick in 0..20 {
             let a_covers_b = checks_fully(tick, 0, 1);
@@ -976,7 +976,7 @@ mod tests {
                 // NBO's stand-in: aim at the other's position, full throttle
                 let aim = |s: &UavState, t: &UavState| {
                     let e = crate::kinematics::wrap_angle((t.y - s.y).atan2(t.x - s.x) - s.heading);
-                    Control { f: kin.f_max, phi: e.clamp(-kin.phi_max, kin.phi_max) }
+                    Control { climb: 0.0, f: kin.f_max, phi: e.clamp(-kin.phi_max, kin.phi_max) }
                 };
                 // Each tick one of the two checks against everything the other may do and
                 // the other only against its braking fallback, as on board.
@@ -1016,7 +1016,7 @@ mod tests {
                 .map(|i| {
                     let (s, g) = (uavs[i], goals[i]);
                     let e = crate::kinematics::wrap_angle((g[1] - s.y).atan2(g[0] - s.x) - s.heading);
-                    let aim = Control { f: kin.f_max, phi: e.clamp(-kin.phi_max, kin.phi_max) };
+                    let aim = Control { climb: 0.0, f: kin.f_max, phi: e.clamp(-kin.phi_max, kin.phi_max) };
                     let others: Vec<Other> = (0..3)
                         .filter(|&j| j != i)
                         .map(|j| Other { seen: Seen::Now(uavs[j]), covers: !checks_fully(tick, i, j) })

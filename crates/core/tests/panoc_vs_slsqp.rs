@@ -16,13 +16,14 @@ fn instance(rng: &mut ChaCha8Rng, close: bool) -> NboProblem {
     let spread = if close { 8.0 } else { 50.0 };
     let uavs: Vec<UavState> = (0..2)
         .map(|_| UavState {
+            z: 0.0,
             x: rng.random_range(-spread..spread),
             y: rng.random_range(-spread..spread),
             v: rng.random_range(0.0..20.0),
             heading: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
         })
         .collect();
-    let goals = (0..2)
+    let goals: Vec<[f64; 2]> = (0..2)
         .map(|_| {
             let a = rng.random_range(0.0..std::f64::consts::TAU);
             let r = rng.random_range(20.0..400.0);
@@ -34,7 +35,7 @@ fn instance(rng: &mut ChaCha8Rng, close: bool) -> NboProblem {
         kin: UavParams::default(),
         weights: NboWeights::default(),
         uavs,
-        objective: Objective::Formation { goals },
+        objective: Objective::formation_2d(goals),
     }
 }
 
@@ -108,12 +109,25 @@ fn the_mirrored_start_finds_the_other_side_of_a_pass() {
         kin: UavParams::default(),
         weights: NboWeights::default(),
         uavs: vec![
-            UavState { x: 60.98341328516046, y: 78.18676515252969, v: 0.7187683625782038, heading: -1.227268103800696 },
-            UavState { x: 54.00626818139872, y: 76.19404849441727, v: 4.909917488023696, heading: 1.929545821135335 },
+            UavState {
+                z: 0.0,
+                x: 60.98341328516046,
+                y: 78.18676515252969,
+                v: 0.7187683625782038,
+                heading: -1.227268103800696,
+            },
+            UavState {
+                z: 0.0,
+                x: 54.00626818139872,
+                y: 76.19404849441727,
+                v: 4.909917488023696,
+                heading: 1.929545821135335,
+            },
         ],
-        objective: Objective::Formation {
-            goals: vec![[254.41445734796667, 208.18793458232307], [298.65159012234625, 166.43346430313028]],
-        },
+        objective: Objective::formation_2d(vec![
+            [254.41445734796667, 208.18793458232307],
+            [298.65159012234625, 166.43346430313028],
+        ]),
     };
     let ipopt = 3295.622955276557;
     let j = NboSolver::new(SolverOptions::default()).solve_cold(&p).cost;
@@ -126,7 +140,7 @@ fn the_mirrored_start_finds_the_other_side_of_a_pass() {
 /// group from UAV 2's mirrored pursuit (`mirror_groups`) ends below IPOPT's level.
 #[test]
 fn the_groups_mirrored_starts_find_the_other_side_of_a_pass() {
-    let s = |x, y, v, heading| UavState { x, y, v, heading };
+    let s = |x, y, v, heading| UavState { z: 0.0, x, y, v, heading };
     let p = NboProblem {
         env: Env::default(),
         kin: UavParams::default(),
@@ -142,19 +156,17 @@ fn the_groups_mirrored_starts_find_the_other_side_of_a_pass() {
             s(49.617114038525, 17.445516116685724, 6.276881798739042, 0.6445073583761913),
             s(24.799041625545783, 46.54698300287734, 7.16723873690702, 2.873706514928231),
         ],
-        objective: Objective::Formation {
-            goals: vec![
-                [359.44885961692455, 246.74622489569697],
-                [261.9984044451976, 206.0569340131839],
-                [289.40759568964165, 247.7662158966823],
-                [286.04025516159004, 235.10140942919145],
-                [295.5004329508516, 127.62728550449856],
-                [245.63101706844182, 199.5772818865617],
-                [298.2088411716136, 190.14145816052624],
-                [354.84448595357355, 190.89626005705807],
-                [226.48627599622782, 232.1261437187598],
-            ],
-        },
+        objective: Objective::formation_2d(vec![
+            [359.44885961692455, 246.74622489569697],
+            [261.9984044451976, 206.0569340131839],
+            [289.40759568964165, 247.7662158966823],
+            [286.04025516159004, 235.10140942919145],
+            [295.5004329508516, 127.62728550449856],
+            [245.63101706844182, 199.5772818865617],
+            [298.2088411716136, 190.14145816052624],
+            [354.84448595357355, 190.89626005705807],
+            [226.48627599622782, 232.1261437187598],
+        ]),
     };
     let ipopt = 17261.118615830997;
     let j = NboSolver::new(SolverOptions::default()).solve_cold(&p).cost;

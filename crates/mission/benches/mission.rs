@@ -21,7 +21,7 @@ fn bench_scope(c: &mut Criterion) {
             let (x, y) = (rng.random_range(0.0..side), rng.random_range(0.0..side));
             if states.iter().flatten().all(|s| (s.x - x).hypot(s.y - y) >= 15.0) {
                 let (v, heading) = (rng.random_range(0.0..20.0), rng.random_range(-PI..PI));
-                states.push(Some(UavState { x, y, v, heading }));
+                states.push(Some(UavState { z: 0.0, x, y, v, heading }));
             }
         }
         c.bench_function(&format!("scope_lists_{n}uav"), |b| {

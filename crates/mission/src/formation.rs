@@ -127,7 +127,7 @@ impl UavMission for Formation {
     }
     /// Each planned UAV toward its own slot.
     fn objective(&self, _sc: &Scenario, p: &dyn Planned) -> Objective {
-        Objective::Formation { goals: (0..p.count()).map(|m| p.goal(m)).collect() }
+        Objective::formation_2d((0..p.count()).map(|m| p.goal(m)))
     }
     fn boxed(&self) -> Box<dyn UavMission> {
         Box::new(self.clone())

@@ -383,7 +383,7 @@ mod tests {
     }
 
     fn at(x: f64, y: f64, v: f64) -> Option<UavState> {
-        Some(UavState { x, y, v, heading: 0.0 })
+        Some(UavState { z: 0.0, x, y, v, heading: 0.0 })
     }
 
     #[test]
@@ -442,7 +442,7 @@ mod tests {
                 st.iter()
                     .map(|p| {
                         let f = if rng.random_bool(0.5) { kin.f_max } else { rng.random_range(-1.0..1.0) * kin.f_max };
-                        let a = Control { f, phi: rng.random_range(-1.0..1.0) * kin.phi_max };
+                        let a = Control { climb: 0.0, f, phi: rng.random_range(-1.0..1.0) * kin.phi_max };
                         let mut q = step(&p.unwrap(), &a, &kin);
                         let e = rng.random_range(0.0..std::f64::consts::TAU);
                         q.x += cut * e.cos();
@@ -460,7 +460,13 @@ mod tests {
                     .map(|_| {
                         let v = if rng.random_bool(0.3) { kin.v_max } else { rng.random_range(0.0..kin.v_max) };
                         let h = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
-                        Some(UavState { x: rng.random_range(0.0..side), y: rng.random_range(0.0..side), v, heading: h })
+                        Some(UavState {
+                            z: 0.0,
+                            x: rng.random_range(0.0..side),
+                            y: rng.random_range(0.0..side),
+                            v,
+                            heading: h,
+                        })
                     })
                     .collect();
                 let next = fly(&mut rng, &now);
@@ -494,6 +500,7 @@ mod tests {
                     .map(|_| {
                         let h = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
                         let p = UavState {
+                            z: 0.0,
                             x: rng.random_range(0.0..side),
                             y: rng.random_range(0.0..side),
                             v: 10.0,
@@ -521,13 +528,17 @@ mod tests {
         let kin = UavParams::default();
         for _ in 0..1000 {
             let s = UavState {
+                z: 0.0,
                 x: rng.random_range(-500.0..500.0),
                 y: rng.random_range(-500.0..500.0),
                 v: rng.random_range(kin.v_min..kin.v_max),
                 heading: rng.random_range(-4.0..4.0),
             };
-            let a =
-                Control { f: rng.random_range(-1.0..1.0) * kin.f_max, phi: rng.random_range(-1.0..1.0) * kin.phi_max };
+            let a = Control {
+                climb: 0.0,
+                f: rng.random_range(-1.0..1.0) * kin.f_max,
+                phi: rng.random_range(-1.0..1.0) * kin.phi_max,
+            };
             assert_eq!(step(&s, &a, &kin).pos(), next_position(&s, &kin), "{s:?} {a:?}");
         }
     }
@@ -648,6 +659,7 @@ mod tests {
                     .map(|_| {
                         let x = if rng.random_bool(0.1) { 0.5 * side } else { rng.random_range(0.0..side) };
                         let st = UavState {
+                            z: 0.0,
                             x,
                             y: rng.random_range(0.0..side),
                             v: rng.random_range(0.0..20.0),

@@ -54,6 +54,8 @@ pub struct Workspace {
     /// Per UAV and step: the speed clamp's first and second derivatives.
     dspeed: Vec<[f64; 2]>,
     dpos: Vec<[f64; 2]>,
+    /// ∂J/∂z of UAV m at step k (3D).
+    dposz: Vec<f64>,
     /// λ = ∂J/∂(x, y, v, θ) of UAV m at step k, from the last gradient (for the Hessian).
     lam: Vec<[f64; 4]>,
     /// ∂s_m(k)/∂u_m: per UAV and step, 4 rows (x, y, v, θ) of 2H columns (UAV m's controls).
@@ -129,7 +131,7 @@ struct Pass {
 #[inline]
 fn control(u: &[f64], m: usize, k: usize, h: usize) -> Control {
     let i = (m * h + k) * 2;
-    Control { f: u[i], phi: u[i + 1] }
+    Control { climb: 0.0, f: u[i], phi: u[i + 1] }
 }
 
 /// The inverse of a symmetric positive-definite matrix by its Cholesky factor,
@@ -185,7 +187,12 @@ impl Workspace {
         if same && self.last_u == u {
             return;
         }
-        let keep = |m: usize| same && u[m * 2 * h..(m + 1) * 2 * h] == self.last_u[m * 2 * h..(m + 1) * 2 * h];
+        let three_d = p.kin.three_d();
+        let climbs = |m: usize| if three_d { p.climb_index(m, 0)..p.climb_index(m, 0) + h } else { 0..0 };
+        let keep = |m: usize| {
+            same && u[m * 2 * h..(m + 1) * 2 * h] == self.last_u[m * 2 * h..(m + 1) * 2 * h]
+                && u[climbs(m)] == self.last_u[climbs(m)]
+        };
         let mut kept = std::mem::take(&mut self.kept);
         kept.clear();
         kept.extend((0..nu).map(keep));
@@ -212,6 +219,7 @@ impl Workspace {
                 let (v, dv, ddv) = speed(s.v + c.f * kin.dt, kin.v_min, kin.v_max, round);
                 self.dspeed[m * h + k] = [dv, ddv];
                 self.states[base + k + 1] = UavState {
+                    z: if three_d { s.z + u[p.climb_index(m, k)] * kin.dt } else { s.z },
                     x: s.x + s.v * kin.dt * cos + p.env.wind[0] * kin.dt,
                     y: s.y + s.v * kin.dt * sin + p.env.wind[1] * kin.dt,
                     v,
@@ -244,6 +252,8 @@ impl Workspace {
         if want_grad {
             self.dpos.clear();
             self.dpos.resize(nu * (h + 1), [0.0; 2]);
+            self.dposz.clear();
+            self.dposz.resize(nu * (h + 1), 0.0);
         }
         let parts = opts.keep_parts;
         if parts {
@@ -279,12 +289,13 @@ impl Workspace {
 
     /// The goal terms of step k: w1·‖pos_m(k) − goal_m‖ of every UAV, added to `j` one by
     /// one (the order of the sum is the bits of J).
-    fn goal_terms(&mut self, goals: &[[f64; 2]], k: usize, h: usize, w1: f64, pass: Pass, j: &mut f64) {
+    fn goal_terms(&mut self, goals: &[[f64; 3]], k: usize, h: usize, w1: f64, pass: Pass, j: &mut f64) {
         let Pass { cost: eval, parts, want_grad } = pass;
         for (m, g) in goals.iter().enumerate() {
             let s = self.state(m, k, h);
-            let (dx, dy) = (s.x - g[0], s.y - g[1]);
-            let d2 = dx * dx + dy * dy;
+            let (dx, dy, dz) = (s.x - g[0], s.y - g[1], s.z - g[2]);
+            // dz is 0 in 2D, and adding its square then changes no bit
+            let d2 = dx * dx + dy * dy + dz * dz;
             match eval {
                 CostEval::Exact => {
                     let term = w1 * d2.sqrt();
@@ -303,6 +314,7 @@ impl Workspace {
                         let dp = &mut self.dpos[m * (h + 1) + k];
                         dp[0] += w1 * dx / r;
                         dp[1] += w1 * dy / r;
+                        self.dposz[m * (h + 1) + k] += w1 * dz / r;
                     }
                 }
             }
@@ -317,8 +329,8 @@ impl Workspace {
             for b in a + 1..nu {
                 let sa = *self.state(a, k, h);
                 let sb = *self.state(b, k, h);
-                let (dx, dy) = (sa.x - sb.x, sa.y - sb.y);
-                let d2 = dx * dx + dy * dy;
+                let (dx, dy, dz) = (sa.x - sb.x, sa.y - sb.y, sa.z - sb.z);
+                let d2 = dx * dx + dy * dy + dz * dz;
                 if beyond(d2, reach) {
                     continue; // c = c' = 0
                 }
@@ -335,6 +347,11 @@ impl Workspace {
                     self.dpos[a * (h + 1) + k][1] += gy;
                     self.dpos[b * (h + 1) + k][0] -= gx;
                     self.dpos[b * (h + 1) + k][1] -= gy;
+                    if dz != 0.0 {
+                        let gz = w.w2 * dc * dz / d;
+                        self.dposz[a * (h + 1) + k] += gz;
+                        self.dposz[b * (h + 1) + k] -= gz;
+                    }
                 }
             }
         }
@@ -490,6 +507,14 @@ impl Workspace {
                 lv = nlv;
                 lth = nlth;
             }
+            // z(k) = z(0) + dt·Σ_{i<k} c_i: ∂J/∂c_{k−1} = dt·Σ_{j≥k} ∂J/∂z(j).
+            if p.kin.three_d() {
+                let mut lz = 0.0;
+                for k in (1..=h).rev() {
+                    lz += self.dposz[m * (h + 1) + k];
+                    g[p.climb_index(m, k - 1)] = lz * dt;
+                }
+            }
         }
     }
 }
@@ -508,6 +533,8 @@ impl Workspace {
     /// undefined) for a tracking objective or with the bank as φ.
     pub fn hessian(&mut self, p: &NboProblem, u: &[f64], hess: &mut [f64], active: &[bool], coupled: &[bool]) -> bool {
         let goals = match &p.objective {
+            // Not written in 3D: PANOC solves it alone.
+            _ if p.kin.three_d() => return false,
             Objective::Formation { goals } => goals,
             // Through the Kalman recursion: not written; PANOC solves tracking alone.
             Objective::Tracking(_) => return false,
@@ -614,7 +641,7 @@ impl Workspace {
 
     /// The Hessian's second stage: the position terms Σ_k S_kᵀ ∇²φ_k S_k, the goal distance
     /// per active UAV and the collision term per coupled pair.
-    fn position_terms(&self, p: &NboProblem, goals: &[[f64; 2]], hess: &mut [f64], active: &[bool], coupled: &[bool]) {
+    fn position_terms(&self, p: &NboProblem, goals: &[[f64; 3]], hess: &mut [f64], active: &[bool], coupled: &[bool]) {
         let (h, nu) = (p.weights.horizon, p.uavs.len());
         let (n, nm) = (2 * h * nu, 2 * h);
         let w = &p.weights;
@@ -737,8 +764,8 @@ fn obstacle_term(p: &NboProblem) -> bool {
 /// [`Workspace::coupling`], and of the solver's coupled groups.
 #[inline]
 pub(super) fn curving(sa: &UavState, sb: &UavState, w: &super::NboWeights) -> Option<f64> {
-    let (dx, dy) = (sa.x - sb.x, sa.y - sb.y);
-    let (d2, reach) = (dx * dx + dy * dy, w.d_coll + w.smoothing.max(0.0));
+    let (dx, dy, dz) = (sa.x - sb.x, sa.y - sb.y, sa.z - sb.z);
+    let (d2, reach) = (dx * dx + dy * dy + dz * dz, w.d_coll + w.smoothing.max(0.0));
     if beyond(d2, reach) {
         return None;
     }
@@ -816,12 +843,13 @@ mod tests {
             kin,
             weights: NboWeights::default(),
             uavs,
-            objective: Objective::Formation { goals },
+            objective: Objective::formation_2d(goals),
         }
     }
 
     fn random_uav(rng: &mut ChaCha8Rng, spread: f64) -> UavState {
         UavState {
+            z: 0.0,
             x: rng.random_range(-spread..spread),
             y: rng.random_range(-spread..spread),
             v: rng.random_range(3.0..17.0),
@@ -892,7 +920,8 @@ mod tests {
             let nu = [2, 3, 5][trial % 3];
             // close together, so that the collision term is active in many instances
             let uavs: Vec<UavState> = (0..nu).map(|_| random_uav(&mut rng, 12.0)).collect();
-            let goals = (0..nu).map(|_| [rng.random_range(50.0..300.0), rng.random_range(50.0..300.0)]).collect();
+            let goals: Vec<[f64; 2]> =
+                (0..nu).map(|_| [rng.random_range(50.0..300.0), rng.random_range(50.0..300.0)]).collect();
             // every other trial in a wind the planner knows: a constant drift, no new derivative
             let wind =
                 if trial % 2 == 1 { [rng.random_range(-8.0..8.0), rng.random_range(-8.0..8.0)] } else { [0.0; 2] };
@@ -903,13 +932,63 @@ mod tests {
                 kin,
                 weights: NboWeights::default(),
                 uavs,
-                objective: Objective::Formation { goals },
+                objective: Objective::formation_2d(goals),
             };
             let u = random_u(&mut rng, p.n_vars(), &kin);
             obstacles_seen += obstacle_terms_count(&p, &u);
             check_gradient(&p, &u, &format!("formation trial {trial}, wind {wind:?}"));
         }
         assert!(obstacles_seen > 5, "obstacle terms were active in {obstacles_seen} trials only");
+    }
+
+    /// In 3D (`climb_max` > 0) the decision vector gains the climb rates, and the goal and
+    /// collision terms measure in 3D: the gradient still equals central differences.
+    #[test]
+    fn three_d_gradient_equals_central_differences() {
+        let mut rng = ChaCha8Rng::seed_from_u64(45);
+        let kin = UavParams { climb_max: 5.0, ..UavParams::default() };
+        for trial in 0..30 {
+            let nu = [1, 2, 4][trial % 3];
+            let uavs: Vec<UavState> =
+                (0..nu).map(|_| UavState { z: rng.random_range(-8.0..8.0), ..random_uav(&mut rng, 10.0) }).collect();
+            let goals = (0..nu)
+                .map(|_| [rng.random_range(50.0..300.0), rng.random_range(50.0..300.0), rng.random_range(-80.0..80.0)])
+                .collect();
+            let p = NboProblem {
+                env: Env::default(),
+                kin,
+                weights: NboWeights::default(),
+                uavs,
+                objective: Objective::Formation { goals },
+            };
+            assert_eq!(p.n_vars(), 3 * 7 * nu);
+            let u = random_u(&mut rng, p.n_vars(), &kin);
+            check_gradient(&p, &u, &format!("3D trial {trial}"));
+        }
+    }
+
+    /// The forward pass climbs by c·dt a step, and a 2D problem's z stays where it was.
+    #[test]
+    fn the_plan_climbs_by_its_climb_rates() {
+        let kin = UavParams { climb_max: 4.0, ..UavParams::default() };
+        let p = NboProblem {
+            env: Env::default(),
+            kin,
+            weights: NboWeights::default(),
+            uavs: vec![UavState { z: 10.0, ..UavState::default() }],
+            objective: Objective::Formation { goals: vec![[100.0, 0.0, 50.0]] },
+        };
+        let mut u = vec![0.0; p.n_vars()];
+        for k in 0..7 {
+            u[p.climb_index(0, k)] = 2.0;
+        }
+        let mut ws = Workspace::default();
+        ws.evaluate(&p, &u, CostEval::Exact, None);
+        assert_eq!(ws.nominal(0, 7, 7).z, 10.0 + 7.0 * 2.0 * 0.5);
+        let flat = NboProblem { kin: UavParams::default(), ..p };
+        let u2 = vec![0.0; flat.n_vars()];
+        ws.evaluate(&flat, &u2, CostEval::Exact, None);
+        assert_eq!(ws.nominal(0, 7, 7).z, 10.0, "no climb in 2D");
     }
 
     #[test]
@@ -1111,14 +1190,16 @@ mod tests {
     #[test]
     fn surrogate_equals_exact_cost_away_from_the_fade() {
         let kin = UavParams::default();
-        let uavs =
-            vec![UavState { x: 0.0, y: 0.0, v: 5.0, heading: 0.0 }, UavState { x: 0.0, y: 4.0, v: 5.0, heading: 0.0 }];
+        let uavs = vec![
+            UavState { z: 0.0, x: 0.0, y: 0.0, v: 5.0, heading: 0.0 },
+            UavState { z: 0.0, x: 0.0, y: 4.0, v: 5.0, heading: 0.0 },
+        ];
         let p = NboProblem {
             env: Env::default(),
             kin,
             weights: NboWeights::default(),
             uavs,
-            objective: Objective::Formation { goals: vec![[100.0, 0.0], [100.0, 4.0]] },
+            objective: Objective::formation_2d([[100.0, 0.0], [100.0, 4.0]]),
         };
         let u = vec![0.0; p.n_vars()];
         let mut ws = Workspace::default();

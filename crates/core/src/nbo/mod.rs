@@ -87,9 +87,9 @@ impl NboWeights {
 /// What the UAVs in U are optimised for.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Objective {
-    /// goals[m] is UAV m's goal point.
+    /// goals[m] is UAV m's goal point, with its altitude (0 in a 2D formation).
     Formation {
-        goals: Vec<[f64; 2]>,
+        goals: Vec<[f64; 3]>,
     },
     Tracking(TrackingObjective),
 }
@@ -113,6 +113,13 @@ pub struct Track {
     pub prior: Estimate,
     /// The members of U whose measurement the filter takes at every step.
     pub observers: Vec<usize>,
+}
+
+impl Objective {
+    /// A formation in the plane: each goal at altitude 0.
+    pub fn formation_2d(goals: impl IntoIterator<Item = [f64; 2]>) -> Objective {
+        Objective::Formation { goals: goals.into_iter().map(|g| [g[0], g[1], 0.0]).collect() }
+    }
 }
 
 impl TrackingObjective {
@@ -155,9 +162,22 @@ impl Env {
 }
 
 impl NboProblem {
-    /// Number of decision variables, 2·H·|U|, laid out as u[(m·H + k)·2 + {0: f, 1: φ}].
+    /// Number of decision variables: 2·H·|U| laid out as u[(m·H + k)·2 + {0: f, 1: φ}],
+    /// and in 3D ([`UavParams::three_d`]) H·|U| climb rates after them, at
+    /// [`NboProblem::climb_index`].
     pub fn n_vars(&self) -> usize {
-        2 * self.weights.horizon * self.uavs.len()
+        let n = 2 * self.weights.horizon * self.uavs.len();
+        if self.kin.three_d() {
+            n + self.weights.horizon * self.uavs.len()
+        } else {
+            n
+        }
+    }
+
+    /// Where UAV m's climb rate of step k is in the decision vector (3D).
+    pub fn climb_index(&self, m: usize, k: usize) -> usize {
+        let h = self.weights.horizon;
+        2 * h * self.uavs.len() + m * h + k
     }
 
     pub fn validate(&self) -> Result<(), FieldError> {
@@ -170,7 +190,7 @@ impl NboProblem {
             return Err(FieldError::new("wind", "must be finite"));
         }
         for (i, s) in self.uavs.iter().enumerate() {
-            for (k, v) in [("x", s.x), ("y", s.y), ("v", s.v), ("heading", s.heading)] {
+            for (k, v) in [("x", s.x), ("y", s.y), ("v", s.v), ("heading", s.heading), ("z", s.z)] {
                 if !v.is_finite() {
                     return Err(FieldError::new(format!("uavs[{i}].{k}"), "must be a finite number"));
                 }
@@ -184,6 +204,9 @@ impl NboProblem {
                 if goals.iter().flatten().any(|v| !v.is_finite()) {
                     return Err(FieldError::new("goals", "must be finite"));
                 }
+            }
+            Objective::Tracking(_) if self.kin.three_d() => {
+                return Err(FieldError::new("objective", "tracking is planned in 2D only"));
             }
             Objective::Tracking(t) => {
                 if t.tracks.iter().flat_map(|tr| &tr.observers).any(|&o| o >= self.uavs.len()) {

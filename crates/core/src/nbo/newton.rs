@@ -597,6 +597,7 @@ mod tests {
             for m in 0..4 {
                 let (x, y) = (m as f64 * 5000.0 + rng.random_range(0.0..100.0), rng.random_range(0.0..100.0));
                 uavs.push(UavState {
+                    z: 0.0,
                     x,
                     y,
                     v: rng.random_range(0.0..20.0),
@@ -610,7 +611,7 @@ mod tests {
                 kin: UavParams::default(),
                 weights: NboWeights::default(),
                 uavs,
-                objective: Objective::Formation { goals },
+                objective: Objective::formation_2d(goals),
             };
             let (steps, j) = newton_from_pursuit(&problem(uavs.clone(), goals.clone()));
             let (mut most, mut sum) = (0, 0.0);

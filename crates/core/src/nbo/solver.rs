@@ -115,14 +115,21 @@ impl NboSolver {
             self.scale = vec![0.0; n];
             self.ubuf.borrow_mut().resize(n, 0.0);
         }
-        // Even entries are f; odd ones are searched as tan φ (see Eval::bank_as_tan).
+        // Even entries are f; odd ones are searched as tan φ (see Eval::bank_as_tan); in 3D
+        // the climb rates after the first 2·H·|U| are searched as they are.
+        let flat = 2 * p.weights.horizon * p.uavs.len();
         for i in 0..n {
-            self.scale[i] = if i % 2 == 0 { p.kin.f_max } else { p.kin.phi_max.tan() }.max(1e-12);
+            self.scale[i] = match i {
+                _ if i >= flat => p.kin.climb_max,
+                _ if i % 2 == 0 => p.kin.f_max,
+                _ => p.kin.phi_max.tan(),
+            }
+            .max(1e-12);
         }
         (0..n)
             .map(|i| {
                 let g = guess.get(i).copied().filter(|v| v.is_finite() && guess.len() == n).unwrap_or(0.0);
-                let g = if i % 2 == 0 { g } else { g.clamp(-p.kin.phi_max, p.kin.phi_max).tan() };
+                let g = if i % 2 == 0 || i >= flat { g } else { g.clamp(-p.kin.phi_max, p.kin.phi_max).tan() };
                 (g / self.scale[i]).clamp(-1.0, 1.0)
             })
             .collect()
@@ -130,16 +137,22 @@ impl NboSolver {
 
     /// The solver's point back in controls, and the thesis's exact cost of it.
     fn unscaled(&self, p: &NboProblem, z: &[f64]) -> (Vec<f64>, Vec<Vec<Control>>, f64) {
+        let h = p.weights.horizon;
+        let flat = 2 * h * p.uavs.len();
         let u: Vec<f64> = z
             .iter()
             .zip(&self.scale)
             .enumerate()
-            .map(|(i, (a, b))| if i % 2 == 0 { a * b } else { (a * b).atan() })
+            .map(|(i, (a, b))| if i % 2 == 0 || i >= flat { a * b } else { (a * b).atan() })
             .collect();
         let j = self.ws.borrow_mut().evaluate(p, &u, CostEval::Exact, None);
-        let h = p.weights.horizon;
+        let climb = |m: usize, k: usize| if p.kin.three_d() { u[p.climb_index(m, k)] } else { 0.0 };
         let controls = (0..p.uavs.len())
-            .map(|m| (0..h).map(|k| Control { f: u[(m * h + k) * 2], phi: u[(m * h + k) * 2 + 1] }).collect())
+            .map(|m| {
+                (0..h)
+                    .map(|k| Control { climb: climb(m, k), f: u[(m * h + k) * 2], phi: u[(m * h + k) * 2 + 1] })
+                    .collect()
+            })
             .collect();
         (u, controls, j)
     }
@@ -222,8 +235,11 @@ pub const MIRROR_UAVS: usize = 3;
 
 /// The warm start for the next tick: each UAV's controls shifted one step forward, with
 /// the last step repeated.
+/// A 3D plan (`u` of 3·H·|U|) shifts its climb rates alike.
 pub fn shifted_guess(u: &[f64], n_uavs: usize, horizon: usize) -> Vec<f64> {
-    let mut out = vec![0.0; 2 * n_uavs * horizon];
+    let flat = 2 * n_uavs * horizon;
+    let three_d = u.len() == flat + n_uavs * horizon;
+    let mut out = vec![0.0; if three_d { u.len() } else { flat }];
     if u.len() != out.len() {
         return out;
     }
@@ -233,6 +249,9 @@ pub fn shifted_guess(u: &[f64], n_uavs: usize, horizon: usize) -> Vec<f64> {
             let dst = (m * horizon + k) * 2;
             out[dst] = u[src];
             out[dst + 1] = u[src + 1];
+            if three_d {
+                out[flat + m * horizon + k] = u[flat + m * horizon + (k + 1).min(horizon - 1)];
+            }
         }
     }
     out
@@ -262,7 +281,7 @@ pub fn pursuit_guess_scaled(p: &NboProblem, strength: f64) -> Vec<f64> {
         let mut s = *s0;
         for k in 0..h {
             let aim = match &p.objective {
-                Objective::Formation { goals } => goals[m],
+                Objective::Formation { goals } => [goals[m][0], goals[m][1]],
                 Objective::Tracking(t) => match t.aim_of(m) {
                     Some(tr) => {
                         let mut x = tr.prior.x.clone();
@@ -281,9 +300,18 @@ pub fn pursuit_guess_scaled(p: &NboProblem, strength: f64) -> Vec<f64> {
             let phi = (err * vt / (kin.g * kin.dt)).atan().clamp(-kin.phi_max, kin.phi_max);
             let v_des = (dist / 2.0).min(kin.v_max);
             let f = ((v_des - s.v) / kin.dt).clamp(-kin.f_max, kin.f_max);
-            let c = Control { f, phi };
+            let c = Control { climb: 0.0, f, phi };
             u[(m * h + k) * 2] = strength * f;
             u[(m * h + k) * 2 + 1] = strength * phi;
+            // In 3D, climb towards the goal's altitude to reach it in about two seconds.
+            let c = match &p.objective {
+                Objective::Formation { goals } if kin.three_d() => {
+                    let climb = ((goals[m][2] - s.z) / 2.0).clamp(-kin.climb_max, kin.climb_max);
+                    u[p.climb_index(m, k)] = strength * climb;
+                    Control { climb, ..c }
+                }
+                _ => c,
+            };
             s = step(&s, &c, kin);
         }
     }
@@ -492,7 +520,8 @@ impl NboSolver {
             // No exact Hessian: PANOC alone.
             Objective::Tracking(_) => false,
         };
-        self.opts.newton_steps > 0 && p.n_vars() <= newton::MAX_VARS && exact_hessian
+        // No Hessian in 3D either: PANOC alone.
+        self.opts.newton_steps > 0 && p.n_vars() <= newton::MAX_VARS && exact_hessian && !p.kin.three_d()
     }
 
     /// Solves from each start and keeps the lowest exact J. The time and iteration
@@ -518,5 +547,33 @@ impl NboSolver {
             b.iterations = it;
         }
         b
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kinematics::{UavParams, UavState};
+    use crate::nbo::{Env, NboWeights, Objective};
+
+    /// A 3D solve climbs towards a goal above, and its controls carry the climb rates.
+    #[test]
+    fn a_three_d_solve_climbs_to_a_goal_above() {
+        let kin = UavParams { climb_max: 5.0, ..Default::default() };
+        let p = NboProblem {
+            env: Env::default(),
+            kin,
+            weights: NboWeights::default(),
+            uavs: vec![UavState { v: 5.0, ..UavState::default() }],
+            objective: Objective::Formation { goals: vec![[200.0, 0.0, 60.0]] },
+        };
+        let sol = NboSolver::new(SolverOptions::default()).solve_cold(&p);
+        assert!(sol.cost.is_finite());
+        let c = sol.controls[0][0];
+        assert!(c.climb > 0.5 * kin.climb_max && c.climb <= kin.climb_max + 1e-12, "{c:?}");
+        // the shifted warm start keeps the climb rates
+        let warm = shifted_guess(&sol.u, 1, 7);
+        assert_eq!(warm.len(), p.n_vars());
+        assert_eq!(warm[p.climb_index(0, 0)], sol.u[p.climb_index(0, 1)]);
     }
 }

@@ -35,7 +35,7 @@ impl Setup {
 
 /// The UAVs' start states a configuration reply carries.
 pub fn starts_of(c: &ConfigReply) -> Vec<UavState> {
-    c.starts.iter().map(|&[x, y, v, heading]| UavState { x, y, v, heading }).collect()
+    c.starts.iter().map(|&[x, y, v, heading]| UavState { z: 0.0, x, y, v, heading }).collect()
 }
 
 impl Scenario {
@@ -147,7 +147,7 @@ fn start_states(u: &UavSection, obstacles: &[Obstacle], rng: &mut ChaCha8Rng) ->
         if out.iter().all(|o| (o.x - x).hypot(o.y - y) >= sep)
             && obstacles.iter().all(|o| o.signed_distance([x, y]) >= sep)
         {
-            out.push(UavState { x, y, v: s.speed, heading: s.heading });
+            out.push(UavState { z: 0.0, x, y, v: s.speed, heading: s.heading });
         }
     }
     Ok(out)
