@@ -16,9 +16,7 @@ use decswarm_proto::{ControlMsg, Plan, TrackRecord, UavStateMsg, WireStatus};
 
 use crate::track::Trackers;
 
-pub fn state_of(w: &[f64; 4]) -> UavState {
-    UavState { z: 0.0, x: w[0], y: w[1], v: w[2], heading: w[3] }
-}
+pub use decswarm_proto::state_of;
 
 pub fn wire_status(s: SolveStatus) -> WireStatus {
     match s {
@@ -48,7 +46,7 @@ pub struct Known<'a> {
     pub me: usize,
     pub tick: u64,
     pub state: UavState,
-    pub goal: [f64; 2],
+    pub goal: [f64; 3],
     /// Its own filters (per-UAV tracking fusion).
     pub trackers: Option<&'a Trackers>,
     /// The latest state received from each other UAV.
@@ -109,7 +107,7 @@ impl Planned for Around<'_> {
             state_of(&self.k.heard[&self.nbrs[m - 1]].state)
         }
     }
-    fn goal(&self, m: usize) -> [f64; 2] {
+    fn goal(&self, m: usize) -> [f64; 3] {
         if m == 0 {
             self.k.goal
         } else {
@@ -182,6 +180,7 @@ impl Decider {
             id: k.me as u32,
             f: c.f,
             phi: c.phi,
+            climb: c.climb,
             solve_us: started.elapsed().as_secs_f64() * 1e6,
             cpu_us: decswarm_net::thread_cpu_us() - cpu,
             status: wire_status(sol.status),
@@ -297,7 +296,7 @@ impl Planned for AtCentre<'_> {
     fn state(&self, m: usize) -> UavState {
         state_of(&self.latest[&self.ids[m]].state)
     }
-    fn goal(&self, m: usize) -> [f64; 2] {
+    fn goal(&self, m: usize) -> [f64; 3] {
         self.latest[&self.ids[m]].goal
     }
     fn assigned(&self, m: usize) -> u32 {
@@ -393,7 +392,14 @@ mod tests {
     use super::*;
 
     fn msg(id: u32, tick: u64, x: f64, y: f64) -> UavStateMsg {
-        UavStateMsg { tick, id, state: [x, y, 10.0, 0.0], goal: [300.0, 300.0], estimates: vec![], meas: vec![] }
+        UavStateMsg {
+            tick,
+            id,
+            state: [x, y, 10.0, 0.0, 0.0],
+            goal: [300.0, 300.0, 0.0],
+            estimates: vec![],
+            meas: vec![],
+        }
     }
 
     #[test]
@@ -408,8 +414,16 @@ mod tests {
         ]);
         let dead = BTreeSet::from([4]);
         let state = UavState { z: 0.0, x: 0.0, y: 0.0, v: 10.0, heading: 0.0 };
-        let k =
-            Known { me: 0, tick: 4, state, goal: [300.0, 0.0], trackers: None, heard: &heard, dead: &dead, near: None };
+        let k = Known {
+            me: 0,
+            tick: 4,
+            state,
+            goal: [300.0, 0.0, 0.0],
+            trackers: None,
+            heard: &heard,
+            dead: &dead,
+            near: None,
+        };
         let c = d.decide(&k);
         assert_eq!((c.tick, c.id, c.neighbours.clone()), (4, 0, vec![2]));
         let kin = sc.flight().unwrap().kinematics();
@@ -502,8 +516,8 @@ mod tests {
                         UavStateMsg {
                             tick: 0,
                             id: i as u32,
-                            state: [s.x, s.y, s.v, s.heading],
-                            goal: [0.0; 2],
+                            state: decswarm_proto::wire_state(s),
+                            goal: [0.0; 3],
                             estimates,
                             meas: vec![],
                         },
@@ -519,7 +533,7 @@ mod tests {
                         me: 0,
                         tick: 0,
                         state: states[0],
-                        goal: [0.0; 2],
+                        goal: [0.0; 3],
                         trackers: Some(&own[0]),
                         heard: &msgs,
                         dead: &dead,

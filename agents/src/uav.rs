@@ -75,7 +75,7 @@ async fn fly(j: Arc<Joined>, me: usize, mut live: LiveRx) -> Result<()> {
         state: Arc::new(outlet(session, keys.state(me)).await?),
         control: Arc::new(outlet(session, keys.control(me)).await?),
     };
-    let goal = reply.goals.get(me).copied().unwrap_or([0.0, 0.0]);
+    let goal = reply.goals.get(me).copied().unwrap_or([0.0; 3]);
     let starts = starts_of(reply);
     let uav = Arc::new(Mutex::new(UavNode::new(&flight, me, goal, reply.observes.clone(), starts.clone(), keys)));
     let wake = Arc::new(Notify::new());

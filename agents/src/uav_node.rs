@@ -24,7 +24,7 @@ use crate::track::Trackers;
 pub struct UavNode {
     pub(crate) sc: Scenario,
     pub(crate) me: usize,
-    pub(crate) goal: [f64; 2],
+    pub(crate) goal: [f64; 3],
     pub(crate) centralized: bool,
     /// The target model's dimension (the size of the estimates neighbours share); 0
     /// without targets.
@@ -295,6 +295,7 @@ impl UavNode {
                     id: self.me as u32,
                     f: c[0],
                     phi: c[1],
+                    climb: 0.0,
                     solve_us: p.solve_us,
                     cpu_us: p.cpu_us,
                     status: p.status,
@@ -343,7 +344,7 @@ impl UavNode {
     /// UAV `me` of the run `sc`, flying to `goal` (formation) or with the targets
     /// `observes` assigns (tracking); its error counts report on `keys`.
     /// `starts` are the UAVs' start states, from the configuration reply.
-    pub fn new(sc: &Flight, me: usize, goal: [f64; 2], observes: Vec<u32>, starts: Vec<UavState>, keys: &Keys) -> Self {
+    pub fn new(sc: &Flight, me: usize, goal: [f64; 3], observes: Vec<u32>, starts: Vec<UavState>, keys: &Keys) -> Self {
         let tracking = sc.tracking();
         let (n_targets, dim) = sc.targets();
         UavNode {
@@ -405,7 +406,7 @@ mod tests {
         UavNode::new(
             &sc.flight().unwrap(),
             me,
-            [300.0, 300.0],
+            [300.0, 300.0, 0.0],
             vec![],
             sc.setup().unwrap().uav_starts,
             &Keys::new("test"),
@@ -413,12 +414,18 @@ mod tests {
     }
 
     fn nav(tick: u64, x: f64, y: f64) -> Vec<u8> {
-        encode(&Nav { tick, state: [x, y, 5.0, 0.0], meas: vec![], scope: None })
+        encode(&Nav { tick, state: [x, y, 5.0, 0.0, 0.0], meas: vec![], scope: None })
     }
 
     fn state(id: u32, tick: u64, x: f64, y: f64) -> Vec<u8> {
-        let m =
-            UavStateMsg { tick, id, state: [x, y, 5.0, 0.0], goal: [300.0, 310.0], estimates: vec![], meas: vec![] };
+        let m = UavStateMsg {
+            tick,
+            id,
+            state: [x, y, 5.0, 0.0, 0.0],
+            goal: [300.0, 310.0, 0.0],
+            estimates: vec![],
+            meas: vec![],
+        };
         encode(&m)
     }
 
@@ -428,7 +435,7 @@ mod tests {
         let mut u = node(&sc, 0);
         let t0 = Instant::now();
         let own = u.on_nav(&nav(0, 0.0, 0.0), t0).expect("its own state, to send");
-        assert_eq!((own.tick, own.id, own.goal), (0, 0, [300.0, 300.0]));
+        assert_eq!((own.tick, own.id, own.goal), (0, 0, [300.0, 300.0, 0.0]));
         assert!(u.step(t0).is_none(), "it waits for uav-1");
         assert!(!u.on_state(Some(1), &state(1, 0, 20.0, 0.0), t0));
         let c = u.step(t0).expect("the decision");
@@ -471,7 +478,7 @@ mod tests {
         assert!(u.on_nav(&[WIRE_VERSION, 0xff, 0xff, 0xff], t0).is_none());
         assert!(u.on_nav(&[WIRE_VERSION.wrapping_add(1), 0], t0).is_none());
         assert!(u.on_nav(&nav(7, 0.0, 0.0), t0).is_none(), "a first tick far from 0");
-        assert!(u.on_nav(&encode(&Nav { tick: 0, state: [f64::NAN; 4], meas: vec![], scope: None }), t0).is_none());
+        assert!(u.on_nav(&encode(&Nav { tick: 0, state: [f64::NAN; 5], meas: vec![], scope: None }), t0).is_none());
         let c = u.errors.counts.clone();
         assert_eq!((c.malformed, c.version, c.stale), (2, 1, 1), "{c:?}");
         u.on_nav(&nav(0, 0.0, 0.0), t0).unwrap();

@@ -158,6 +158,16 @@ def test_a_python_uav_refuses_a_run_with_the_safety_layer(tmp_path):
     assert code == 2 and "did not join" in err, err
 
 
+def test_a_python_uav_refuses_a_three_d_formation(tmp_path):
+    out = tmp_path / "run"
+    sphere = ("--set", 'formation.shape="sphere"', "--set", "formation.center=[300.0, 300.0, 60.0]")
+    orch, ep = orchestrate(out, "py-3d", "uav:8", "--join-timeout", "5", *sphere)
+    c, _, e = finish(agent("py-3d", ep, out, 8, "controllers:Logged", tmp_path / "log.csv"), 30)
+    assert c == 2 and "3D formation" in e and "sphere" in e, e
+    code, _, err = finish(orch)
+    assert code == 2 and "did not join" in err, err
+
+
 def test_the_example_flies_two_uavs_and_plots_the_run(tmp_path):
     out = tmp_path / "example"
     p = subprocess.run(

@@ -66,7 +66,7 @@ def test_a_value_that_does_not_fit_its_type_is_refused_where_it_is_wrong():
         wire.encode("UavStateMsg", {**state, "id": -1})
     with pytest.raises(ValueError, match=r"UavStateMsg: no field 'goal'"):
         wire.encode("UavStateMsg", {k: v for k, v in state.items() if k != "goal"})
-    with pytest.raises(ValueError, match=r"UavStateMsg.state: 3 items, the type has 4"):
+    with pytest.raises(ValueError, match=r"UavStateMsg.state: 3 items, the type has 5"):
         wire.encode("UavStateMsg", {**state, "state": [0.0, 0.0, 0.0]})
     with pytest.raises(ValueError, match=r"Ctl.Link.Down.a: 'uav-01' is not an agent name"):
         wire.encode("Ctl", {"Link": {"Down": {"a": "uav-01", "b": "uav-2"}}})

@@ -109,7 +109,7 @@ pub fn export(run: &Path, out: &Path) -> Result<usize> {
 #[derive(Default)]
 struct Seen {
     uavs: BTreeMap<u64, Vec<Value>>,
-    goals: BTreeMap<u64, Vec<[f64; 2]>>,
+    goals: BTreeMap<u64, Vec<[f64; 3]>>,
     targets: BTreeMap<u64, Vec<[f64; 2]>>,
     sensors: BTreeMap<u64, Vec<(u64, [f64; 2])>>,
     truth: BTreeMap<u64, [f64; 2]>,
@@ -128,9 +128,13 @@ fn uav_rows(ticks: &Csv, dt: f64, topics: &mut BTreeMap<String, Messages>, seen:
             let f = |name: &str| num(cell(col(name)));
             let nbrs: Vec<u64> = cell(col("neighbours")).split(';').filter_map(|x| x.parse().ok()).collect();
             let vals = ["x", "y", "v", "heading", "f", "phi", "goal_x", "goal_y"].map(f);
-            let m = uav_msg(k, id, num(cell(t)), vals, &nbrs);
+            let mut m = uav_msg(k, id, num(cell(t)), vals, &nbrs);
+            // a 3D run's altitude, climb rate and goal altitude
+            for name in ["z", "climb", "goal_z"].into_iter().filter(|n| col(n).is_some()) {
+                m[name] = f(name);
+            }
             if let (Some(gx), Some(gy)) = (m["goal_x"].as_f64(), m["goal_y"].as_f64()) {
-                seen.goals.entry(k).or_default().push([gx, gy]);
+                seen.goals.entry(k).or_default().push([gx, gy, m["goal_z"].as_f64().unwrap_or(0.0)]);
             }
             topics.entry(format!("/uav/{i}/state")).or_default().push((at(k, dt), m.to_string()));
             seen.uavs.entry(k).or_default().push(m);
@@ -264,6 +268,10 @@ fn point(p: [f64; 2]) -> Value {
     json!({"x": p[0], "y": p[1], "z": 0.0})
 }
 
+fn point3(p: [f64; 3]) -> Value {
+    json!({"x": p[0], "y": p[1], "z": p[2]})
+}
+
 fn pose(p: [f64; 2]) -> Value {
     json!({"position": point(p), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}})
 }
@@ -278,7 +286,7 @@ pub(crate) fn scene(
     k: u64,
     dt: f64,
     uavs: &[Value],
-    goals: Option<&Vec<[f64; 2]>>,
+    goals: Option<&Vec<[f64; 3]>>,
     targets: Option<&Vec<[f64; 2]>>,
     sensors: &[[f64; 2]],
     edges: &[(usize, usize)],
@@ -291,9 +299,17 @@ pub(crate) fn scene(
     let stamp = json!({"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000});
     let sphere = |p: [f64; 2], size: f64, c: Value| json!({"pose": pose(p), "size": {"x": size, "y": size, "z": size}, "color": c});
     let mut spheres: Vec<Value> = vec![];
+    // a UAV at its altitude (a 3D run's messages carry z)
+    let sphere3 = |p: [f64; 3], size: f64, c: Value| {
+        json!({"pose": {"position": point3(p), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+               "size": {"x": size, "y": size, "z": size}, "color": c})
+    };
     for u in uavs {
         if let (Some(x), Some(y)) = (u["x"].as_f64(), u["y"].as_f64()) {
-            spheres.push(sphere([x, y], 4.0, color(0.12, 0.47, 0.71)));
+            match u["z"].as_f64() {
+                Some(z) => spheres.push(sphere3([x, y, z], 4.0, color(0.12, 0.47, 0.71))),
+                None => spheres.push(sphere([x, y], 4.0, color(0.12, 0.47, 0.71))),
+            }
         }
     }
     for t in targets.into_iter().flatten() {
@@ -308,7 +324,10 @@ pub(crate) fn scene(
     let cubes: Vec<Value> = goals
         .into_iter()
         .flatten()
-        .map(|g| json!({"pose": pose(*g), "size": {"x": 2.0, "y": 2.0, "z": 2.0}, "color": color(0.17, 0.63, 0.17)}))
+        .map(|g| {
+            let pose = json!({"position": point3(*g), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}});
+            json!({"pose": pose, "size": {"x": 2.0, "y": 2.0, "z": 2.0}, "color": color(0.17, 0.63, 0.17)})
+        })
         .chain(sensors.iter().map(
             |s| json!({"pose": pose(*s), "size": {"x": 6.0, "y": 6.0, "z": 6.0}, "color": color(0.58, 0.4, 0.74)}),
         ))

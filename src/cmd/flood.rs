@@ -108,6 +108,7 @@ fn steered(keys: &Keys, n: usize, i: usize, nav: &Nav) -> Vec<(String, Vec<u8>)>
         id,
         f,
         phi: f,
+        climb: f,
         solve_us: 1.0,
         cpu_us: 1.0,
         status: WireStatus::Converged,
@@ -117,14 +118,14 @@ fn steered(keys: &Keys, n: usize, i: usize, nav: &Nav) -> Vec<(String, Vec<u8>)>
     };
     let mut far = nav.state;
     far[0] += 1e3;
-    let state = |state: [f64; 4], estimates, meas| UavStateMsg { tick, id, state, goal: [0.0, 0.0], estimates, meas };
+    let state = |state: [f64; 5], estimates, meas| UavStateMsg { tick, id, state, goal: [0.0; 3], estimates, meas };
     let wrong_dim = TargetEstimate { target: 0, x: vec![1.0; 3], p: vec![1.0; 9] };
     let no_target = Measurement { target: u32::MAX, z: [0.0, 0.0], r: [1.0, 0.0, 0.0, 1.0] };
     vec![
         (keys.control(i), encode(&control(f64::NAN))),
         (keys.control(next), encode(&control(1.0))),
         (keys.state(next), encode(&state(far, vec![], vec![]))),
-        (keys.state(i), encode(&state([f64::NAN; 4], vec![], vec![]))),
+        (keys.state(i), encode(&state([f64::NAN; 5], vec![], vec![]))),
         (keys.state(i), encode(&state(nav.state, vec![wrong_dim], vec![]))),
         (keys.state(i), encode(&state(nav.state, vec![], vec![no_target]))),
     ]
@@ -148,12 +149,12 @@ fn each_tick(v: &mut Vec<(String, Vec<u8>)>, ticks: &[u64], key: String, msg: im
 /// Well-formed but stale messages on every key a run listens to.
 fn well_formed(keys: &Keys, n_uavs: usize, n_sensors: usize, ticks: &[u64]) -> Vec<(String, Vec<u8>)> {
     let mut v = vec![];
-    let state = [1e3, -1e3, 30.0, 1.0];
+    let state = [1e3, -1e3, 30.0, 1.0, 0.0];
     for i in 0..n_uavs {
         let id = i as u32;
         each_tick(&mut v, ticks, keys.nav(i), |tick| encode(&Nav { tick, state, meas: vec![], scope: None }));
         each_tick(&mut v, ticks, keys.state(i), |tick| {
-            encode(&UavStateMsg { tick, id, state, goal: [0.0, 0.0], estimates: vec![], meas: vec![] })
+            encode(&UavStateMsg { tick, id, state, goal: [0.0; 3], estimates: vec![], meas: vec![] })
         });
         each_tick(&mut v, ticks, keys.control(i), |tick| {
             let status = WireStatus::Converged;
@@ -162,6 +163,7 @@ fn well_formed(keys: &Keys, n_uavs: usize, n_sensors: usize, ticks: &[u64]) -> V
                 id,
                 f: 1e3,
                 phi: 1.0,
+                climb: 1.0,
                 solve_us: 0.0,
                 cpu_us: 0.0,
                 status,

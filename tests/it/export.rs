@@ -116,3 +116,35 @@ fn a_run_among_obstacles_draws_them_in_every_scene() {
         }
     }
 }
+
+/// A 3D run's messages carry each UAV's altitude as ticks.csv has it, and its scene puts the
+/// UAVs and the goals at their heights.
+#[test]
+fn a_three_d_run_exports_its_altitudes() {
+    let dir = tmpdir("export-sphere");
+    let f = run(&variant("formation-sphere.toml", &dir, &[("max_ticks", "12")]), &dir.join("out"), T);
+    f.assert_ok();
+    let topics = messages(&f.out.join("run.mcap"));
+    let ticks = Csv::read(&f.out.join("ticks.csv"));
+    let (tick, agent, z) = (ticks.col("tick"), ticks.col("agent"), ticks.col("z"));
+    for r in &ticks.rows {
+        let (k, i): (u64, &str) = (r[tick].parse().unwrap(), r[agent].strip_prefix("uav-").unwrap());
+        let (_, m) = topics[&format!("/uav/{i}/state")].iter().find(|(_, m)| m["tick"] == k).unwrap();
+        assert_eq!(m["z"].as_f64().unwrap(), r[z].parse::<f64>().unwrap(), "uav-{i} tick {k}");
+    }
+    let (_, last) = topics["/scene"].last().unwrap();
+    let heights: Vec<f64> = last["entities"][0]["spheres"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["pose"]["position"]["z"].as_f64().unwrap())
+        .collect();
+    assert!(heights.iter().any(|z| *z > 10.0), "the UAVs have climbed: {heights:?}");
+    let goals: Vec<f64> = last["entities"][0]["cubes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["pose"]["position"]["z"].as_f64().unwrap())
+        .collect();
+    assert!(goals.iter().any(|z| *z > 60.0) && goals.iter().any(|z| *z < 60.0), "goals above and below: {goals:?}");
+}

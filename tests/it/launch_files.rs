@@ -98,7 +98,10 @@ fn set_edits_the_scenario_and_a_bad_one_is_named() {
     )
     .unwrap();
     let decswarm_mission::MissionScenario::Formation(m) = &sc.mission else { panic!("a formation") };
-    assert_eq!((sc.max_ticks, m.uavs.uav.count, m.formation.size, sc.name.as_str()), (4, 3, [80.0, 40.0], "edited"));
+    assert_eq!(
+        (sc.max_ticks, m.uavs.uav.count, m.formation.size.clone(), sc.name.as_str()),
+        (4, 3, vec![80.0, 40.0], "edited")
+    );
     for (set, names) in [
         ("nbo.horizn=3", "horizn"),
         ("max_ticks=0", "max_ticks"),

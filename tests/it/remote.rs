@@ -204,10 +204,10 @@ fn an_agent_refuses_a_config_reply_that_does_not_fit_its_scenario() {
         let sc = Scenario::from_toml_str(&text).unwrap();
         let reply = ConfigReply {
             scenario_toml: sc.to_toml(),
-            goals: vec![[0.0, 0.0]; 2],
+            goals: vec![[0.0; 3]; 2],
             observes: vec![],
             edges: vec![],
-            starts: vec![[0.0, 0.0, 5.0, 0.0]; 9],
+            starts: vec![[0.0, 0.0, 5.0, 0.0, 0.0]; 9],
         };
         let bytes = encode(&reply);
         let queryable = session.declare_queryable(keys.config()).await.unwrap();

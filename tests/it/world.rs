@@ -282,3 +282,80 @@ fn a_wrong_obstacle_is_refused_naming_its_key() {
         assert_eq!(err.trim().lines().count(), 1, "{name}: one sentence: {err}");
     }
 }
+
+/// A sphere formation (3D): the run arrives, ticks.csv has the altitude columns, every UAV
+/// climbs to its goal's altitude, and the closest pass the summary gives is the one
+/// recomputed in 3D from ticks.csv over each tick's straight segments.
+#[test]
+fn a_sphere_formation_arrives_in_3d() {
+    let dir = tmpdir("sphere");
+    let out = dir.join("out");
+    let f = run(&launch("formation-sphere.toml"), &out, T);
+    f.assert_ok();
+    let s = f.summary();
+    assert!(s.t_f_s.is_some(), "the sphere formation arrives: {s:?}");
+    assert!(s.t_f_lower_bound_s.is_none(), "the plane's bound is not a 3D run's");
+    let csv = Csv::read(&out.join("ticks.csv"));
+    for c in ["z", "climb", "goal_z"] {
+        csv.col(c);
+    }
+    let (tick, agent) = (csv.col("tick"), csv.col("agent"));
+    let num = |r: &Vec<String>, c: &str| -> f64 { r[csv.col(c)].parse().unwrap() };
+    // per UAV, its positions tick by tick
+    let mut paths: HashMap<String, Vec<[f64; 3]>> = HashMap::new();
+    let mut last: HashMap<String, (f64, f64)> = HashMap::new();
+    for r in &csv.rows {
+        assert_eq!(r[tick].parse::<usize>().unwrap(), paths.get(&r[agent]).map_or(0, Vec::len));
+        paths.entry(r[agent].clone()).or_default().push([num(r, "x"), num(r, "y"), num(r, "z")]);
+        last.insert(r[agent].clone(), (num(r, "z"), num(r, "goal_z")));
+        assert!(num(r, "climb").abs() <= 5.0 + 1e-9, "the climb rate keeps its bound");
+    }
+    for (a, (z, gz)) in &last {
+        assert!((z - gz).abs() < 5.0, "{a} ends at {z} m for a goal at {gz} m");
+    }
+    assert!(last.values().any(|(z, _)| *z > 80.0), "the sphere's upper goals are reached");
+    // the closest pass in 3D, between the ticks
+    let pass = |a0: [f64; 3], a1: [f64; 3], b0: [f64; 3], b1: [f64; 3]| {
+        let d0: Vec<f64> = (0..3).map(|i| a0[i] - b0[i]).collect();
+        let dd: Vec<f64> = (0..3).map(|i| (a1[i] - b1[i]) - d0[i]).collect();
+        let l2: f64 = dd.iter().map(|v| v * v).sum();
+        let t = if l2 > 0.0 { (-(0..3).map(|i| d0[i] * dd[i]).sum::<f64>() / l2).clamp(0.0, 1.0) } else { 0.0 };
+        (0..3).map(|i| (d0[i] + t * dd[i]).powi(2)).sum::<f64>().sqrt()
+    };
+    let names: Vec<&String> = paths.keys().collect();
+    let mut least = f64::INFINITY;
+    for (i, a) in names.iter().enumerate() {
+        for b in &names[i + 1..] {
+            let (pa, pb) = (&paths[*a], &paths[*b]);
+            for k in 0..pa.len().min(pb.len()).saturating_sub(1) {
+                least = least.min(pass(pa[k], pa[k + 1], pb[k], pb[k + 1]));
+            }
+        }
+    }
+    let reported = s.min_pairwise_distance_m.expect("pairs");
+    // the last tick's segment ends past ticks.csv's rows, so the run's may be lower
+    assert!(reported <= least + 1e-3, "the summary's {reported} m is above the recomputed {least} m");
+    assert!(least - reported < 3.0, "the summary's {reported} m and the recomputed {least} m");
+}
+
+/// What a 3D formation cannot have is refused with one sentence naming the key.
+#[test]
+fn a_three_d_formation_refuses_what_it_cannot_keep() {
+    let dir = tmpdir("sphere-refused");
+    let out = dir.join("out");
+    let sc = launch("formation-sphere.toml");
+    let cases: [(&[&str], &str); 4] = [
+        (&["--set", "safety.min_separation=5.0"], "safety.min_separation"),
+        (&["--set", "control=\"centralized\""], "control"),
+        (&["--set", "formation.center=[300.0, 300.0]"], "formation.center"),
+        (&["--set", "uav.climb_max=0.0"], "uav.climb_max"),
+    ];
+    for (flags, key) in cases {
+        let mut args = vec!["run", sc.to_str().unwrap(), "--out", out.to_str().unwrap()];
+        args.extend_from_slice(flags);
+        let (code, _, err) = decswarm(&args);
+        assert_eq!(code, 2, "{flags:?}: {err}");
+        assert!(err.contains(key), "{flags:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "one sentence: {err}");
+    }
+}

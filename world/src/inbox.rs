@@ -144,6 +144,7 @@ mod tests {
             id,
             f,
             phi: 0.0,
+            climb: 0.0,
             solve_us: 1.0,
             cpu_us: 1.0,
             status: WireStatus::Converged,

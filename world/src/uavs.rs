@@ -58,7 +58,7 @@ pub struct UavWorld {
     kin: UavParams,
     noise: ProcessNoise,
     stop_on_arrival: bool,
-    goals: Vec<[f64; 2]>,
+    goals: Vec<[f64; 3]>,
     states: Vec<UavState>,
     held: Vec<Control>,
     rng: ChaCha8Rng,
@@ -89,7 +89,7 @@ pub struct UavWorld {
 impl UavWorld {
     /// `goals[i]` and `observes[i]` are UAV i's goal and tracked target, as the run's
     /// configuration gives them.
-    pub fn new(sc: &Flight, starts: Vec<UavState>, goals: Vec<[f64; 2]>, observes: Vec<u32>) -> Self {
+    pub fn new(sc: &Flight, starts: Vec<UavState>, goals: Vec<[f64; 3]>, observes: Vec<u32>) -> Self {
         let n = starts.len();
         let scope = Scope::of(sc);
         let safety = sc.safety();
@@ -137,8 +137,8 @@ impl UavWorld {
         self.stop_on_arrival
     }
 
-    fn goal(&self, i: usize) -> [f64; 2] {
-        self.goals.get(i).copied().unwrap_or([0.0, 0.0])
+    fn goal(&self, i: usize) -> [f64; 3] {
+        self.goals.get(i).copied().unwrap_or([0.0; 3])
     }
 
     /// The state dimension of the filters' records the controls carry (tracking), 0 without.
@@ -174,7 +174,7 @@ impl UavWorld {
                 let l = std::mem::take(&mut l[i]);
                 NavScope { near: l.near, watch: l.watch }
             });
-            out.push((i, Nav { tick: k, state: [s.x, s.y, s.v, s.heading], meas, scope }));
+            out.push((i, Nav { tick: k, state: decswarm_proto::wire_state(&s), meas, scope }));
         }
         out
     }
@@ -208,7 +208,7 @@ impl UavWorld {
                     if m.safety {
                         overridden.push(i as u32);
                     }
-                    self.kin.clamp_control(Control { climb: 0.0, f: m.f, phi: m.phi })
+                    self.kin.clamp_control(Control { climb: m.climb, f: m.f, phi: m.phi })
                 }
                 None => {
                     misses += 1;
@@ -223,8 +223,8 @@ impl UavWorld {
             let s = self.states[i];
             rows.push(UavRow {
                 id: i as u32,
-                state: [s.x, s.y, s.v, s.heading],
-                control: [c.f, c.phi],
+                state: decswarm_proto::wire_state(&s),
+                control: [c.f, c.phi, c.climb],
                 goal: self.goal(i),
                 neighbours,
             });
@@ -286,7 +286,11 @@ impl UavWorld {
                 min_m = min_m.min(d);
                 sum += d;
                 pairs += 1;
-                let seg = closest_pass(before[i].pos(), self.states[i].pos(), before[j].pos(), self.states[j].pos());
+                let seg = if self.kin.three_d() {
+                    closest_pass3(before[i].pos3(), self.states[i].pos3(), before[j].pos3(), self.states[j].pos3())
+                } else {
+                    closest_pass(before[i].pos(), self.states[i].pos(), before[j].pos(), self.states[j].pos())
+                };
                 min_segment_m = min_segment_m.min(seg);
             }
         }
@@ -304,6 +308,7 @@ mod tests {
             id: i,
             f,
             phi: 0.0,
+            climb: 0.0,
             solve_us: 10.0,
             cpu_us: 9.0,
             status: WireStatus::Converged,
@@ -332,7 +337,7 @@ mod tests {
             UavState { z: 0.0, x: 0.0, y: 0.0, v: 10.0, heading: 0.0 },
             UavState { z: 0.0, x: 0.0, y: 30.0, v: 0.0, heading: 0.0 },
         ];
-        UavWorld::new(&sc.flight().unwrap(), starts, vec![[100.0, 0.0], [0.0, 30.0]], vec![0, 0])
+        UavWorld::new(&sc.flight().unwrap(), starts, vec![[100.0, 0.0, 0.0], [0.0, 30.0, 0.0]], vec![0, 0])
     }
 
     #[test]

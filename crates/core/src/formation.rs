@@ -21,6 +21,17 @@ pub enum ShapeKind {
     Circle,
     Rectangle,
     Square,
+    /// 3D (ours): goals on a sphere's surface ([`Shape3::Sphere`]).
+    Sphere,
+    /// 3D (ours): goals on a 3D lattice ([`Shape3::Grid`]).
+    Grid,
+}
+
+impl ShapeKind {
+    /// Whether the formation is 3D.
+    pub fn three_d(self) -> bool {
+        matches!(self, ShapeKind::Sphere | ShapeKind::Grid)
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -161,7 +172,13 @@ pub enum Assignment {
 }
 
 /// Returns `a` with `a[i]` the goal index of UAV i.
-pub fn assign<R: Rng + ?Sized>(kind: Assignment, uavs: &[[f64; 2]], goals: &[[f64; 2]], rng: &mut R) -> Vec<usize> {
+/// In the plane (D = 2) or in 3D (D = 3).
+pub fn assign<R: Rng + ?Sized, const D: usize>(
+    kind: Assignment,
+    uavs: &[[f64; D]],
+    goals: &[[f64; D]],
+    rng: &mut R,
+) -> Vec<usize> {
     match kind {
         Assignment::Random => {
             let mut a: Vec<usize> = (0..uavs.len()).collect();
@@ -172,12 +189,17 @@ pub fn assign<R: Rng + ?Sized>(kind: Assignment, uavs: &[[f64; 2]], goals: &[[f6
     }
 }
 
-fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
-    (a[0] - b[0]).hypot(a[1] - b[1])
+/// The distance in the plane (by `hypot`, as it always was) or in 3D.
+fn dist<const D: usize>(a: [f64; D], b: [f64; D]) -> f64 {
+    if D == 2 {
+        (a[0] - b[0]).hypot(a[1] - b[1])
+    } else {
+        (0..D).map(|i| (a[i] - b[i]).powi(2)).sum::<f64>().sqrt()
+    }
 }
 
 /// The largest UAV-to-goal distance of an assignment.
-pub fn bottleneck_cost(uavs: &[[f64; 2]], goals: &[[f64; 2]], a: &[usize]) -> f64 {
+pub fn bottleneck_cost<const D: usize>(uavs: &[[f64; D]], goals: &[[f64; D]], a: &[usize]) -> f64 {
     a.iter().enumerate().map(|(i, &g)| dist(uavs[i], goals[g])).fold(0.0, f64::max)
 }
 
@@ -190,7 +212,7 @@ pub fn bottleneck_cost(uavs: &[[f64; 2]], goals: &[[f64; 2]], a: &[usize]) -> f6
 /// stay within every larger threshold). The min-sum step is the Hungarian algorithm in
 /// LAPJV's form with the edges beyond the threshold priced out, or from [`SPARSE_FROM`]
 /// UAVs the same optimum by a sparse solve ([`min_sum_within`]).
-pub fn bottleneck_assignment(uavs: &[[f64; 2]], goals: &[[f64; 2]]) -> Vec<usize> {
+pub fn bottleneck_assignment<const D: usize>(uavs: &[[f64; D]], goals: &[[f64; D]]) -> Vec<usize> {
     let n = uavs.len();
     assert_eq!(n, goals.len(), "one goal per UAV");
     if n == 0 {

@@ -4,7 +4,7 @@
 //! and gives T_f, and the goal objective.
 
 use decswarm_core::error::FieldError;
-use decswarm_core::formation::{assign, Assignment, Shape, ShapeKind};
+use decswarm_core::formation::{assign, Assignment, Shape, Shape3, ShapeKind};
 use decswarm_core::ids::AgentId;
 use decswarm_core::kinematics::UavState;
 use decswarm_core::nbo::Objective;
@@ -16,7 +16,7 @@ use crate::scenario::{MissionFile, Scenario, MAX_COORD_M};
 use crate::summary::Figure;
 use crate::tracking::TrackingSection;
 use crate::uav::{Arrival, Closing, Planned, UavMission, UavSections, UavTruth};
-use crate::validate::{point, pos, within};
+use crate::validate::{pos, within};
 
 /// A formation scenario's own sections.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -41,7 +41,22 @@ impl MissionFile for Formation {
     }
     fn validate(&self, sc: &Scenario) -> Result<(), FieldError> {
         self.uavs.validate(sc)?;
-        self.formation.validate()
+        self.formation.validate()?;
+        if self.formation.shape.three_d() {
+            if self.uavs.safety.on() {
+                return Err(FieldError::new(
+                    "safety.min_separation",
+                    "must be 0 with a 3D formation: the safety layer's argument is made in the plane",
+                ));
+            }
+            if sc.control == crate::scenario::ControlMode::Centralized {
+                return Err(FieldError::new("control", "a 3D formation is flown decentralized only"));
+            }
+            if self.uavs.uav.climb_max <= 0.0 {
+                return Err(FieldError::new("uav.climb_max", "must be above 0 for a 3D formation to climb"));
+            }
+        }
+        Ok(())
     }
     fn resolve(&mut self, _sc: &Scenario) {}
     fn check_config(&self, _c: &ConfigReply) -> Result<(), FieldError> {
@@ -53,10 +68,11 @@ impl MissionFile for Formation {
 #[serde(deny_unknown_fields, default)]
 pub struct FormationSection {
     pub shape: ShapeKind,
-    pub center: [f64; 2],
+    /// [x, y], or [x, y, z] for a 3D shape (sphere, grid).
+    pub center: Vec<f64>,
     pub radius: f64,
-    /// [w, h] for rectangle and square; a square uses w for both.
-    pub size: [f64; 2],
+    /// [w, h] for rectangle and square (a square uses w for both); [w, d, h] for a grid.
+    pub size: Vec<f64>,
     pub assignment: Assignment,
     pub arrive_tolerance: f64,
     /// End the run once every live UAV has arrived.
@@ -67,9 +83,9 @@ impl Default for FormationSection {
     fn default() -> Self {
         FormationSection {
             shape: ShapeKind::Circle,
-            center: [300.0, 300.0],
+            center: vec![300.0, 300.0],
             radius: 50.0,
-            size: [160.0, 80.0],
+            size: vec![160.0, 80.0],
             assignment: Assignment::Random,
             arrive_tolerance: 2.0,
             stop_on_arrival: true,
@@ -78,25 +94,61 @@ impl Default for FormationSection {
 }
 
 impl FormationSection {
+    fn at(v: &[f64], i: usize) -> f64 {
+        v.get(i).copied().unwrap_or(0.0)
+    }
+
+    /// The plane shape (a 3D shape's is its outline's: the sphere's equator, the grid's
+    /// footprint).
     pub fn shape(&self) -> Shape {
+        let (c, s) = (
+            [Self::at(&self.center, 0), Self::at(&self.center, 1)],
+            [Self::at(&self.size, 0), Self::at(&self.size, 1)],
+        );
         match self.shape {
-            ShapeKind::Circle => Shape::Circle { center: self.center, radius: self.radius },
-            ShapeKind::Rectangle => Shape::Rectangle { center: self.center, size: self.size },
-            ShapeKind::Square => Shape::Rectangle { center: self.center, size: [self.size[0], self.size[0]] },
+            ShapeKind::Circle | ShapeKind::Sphere => Shape::Circle { center: c, radius: self.radius },
+            ShapeKind::Rectangle | ShapeKind::Grid => Shape::Rectangle { center: c, size: s },
+            ShapeKind::Square => Shape::Rectangle { center: c, size: [s[0], s[0]] },
+        }
+    }
+
+    /// The 3D shape, for a sphere or a grid.
+    pub fn shape3(&self) -> Option<Shape3> {
+        let c = [Self::at(&self.center, 0), Self::at(&self.center, 1), Self::at(&self.center, 2)];
+        match self.shape {
+            ShapeKind::Sphere => Some(Shape3::Sphere { center: c, radius: self.radius }),
+            ShapeKind::Grid => Some(Shape3::Grid {
+                center: c,
+                size: [Self::at(&self.size, 0), Self::at(&self.size, 1), Self::at(&self.size, 2)],
+            }),
+            _ => None,
         }
     }
 }
 
 impl FormationSection {
     pub fn validate(&self) -> Result<(), FieldError> {
-        point("formation.center", self.center)?;
+        let dims = if self.shape.three_d() { 3 } else { 2 };
+        for (key, v) in [("formation.center", &self.center), ("formation.size", &self.size)] {
+            // a grid's size has three lengths, every other shape's two
+            let want = if key == "formation.size" && self.shape != ShapeKind::Grid { 2 } else { dims };
+            if v.len() != want {
+                return Err(FieldError::new(
+                    key,
+                    format!("has {} values; a {:?} formation takes {want}", v.len(), self.shape).to_lowercase(),
+                ));
+            }
+            for (i, x) in v.iter().enumerate() {
+                within(&format!("{key}[{i}]"), *x, -MAX_COORD_M, MAX_COORD_M)?;
+            }
+        }
         within("formation.radius", self.radius, 0.0, MAX_COORD_M)?;
-        point("formation.size", self.size)?;
         match self.shape {
-            ShapeKind::Circle => pos("formation.radius", self.radius)?,
-            ShapeKind::Rectangle | ShapeKind::Square => {
-                pos("formation.size[0]", self.size[0])?;
-                pos("formation.size[1]", self.size[1])?;
+            ShapeKind::Circle | ShapeKind::Sphere => pos("formation.radius", self.radius)?,
+            ShapeKind::Rectangle | ShapeKind::Square | ShapeKind::Grid => {
+                for (i, x) in self.size.iter().enumerate() {
+                    pos(&format!("formation.size[{i}]"), *x)?;
+                }
             }
         }
         pos("formation.arrive_tolerance", self.arrive_tolerance)
@@ -107,11 +159,20 @@ impl UavMission for Formation {
     fn uavs(&self) -> &UavSections {
         &self.uavs
     }
-    fn goals(&self, starts: &[UavState], rng: &mut ChaCha8Rng) -> Vec<[f64; 2]> {
+    fn goals(&self, starts: &[UavState], rng: &mut ChaCha8Rng) -> Vec<[f64; 3]> {
+        if let Some(shape) = self.formation.shape3() {
+            let points = shape.goals(starts.len());
+            let pos: Vec<[f64; 3]> = starts.iter().map(|s| s.pos3()).collect();
+            let a = assign(self.formation.assignment, &pos, &points, rng);
+            return a.iter().map(|&g| points[g]).collect();
+        }
         let points = self.formation.shape().goals(starts.len());
         let pos: Vec<[f64; 2]> = starts.iter().map(|s| s.pos()).collect();
         let a = assign(self.formation.assignment, &pos, &points, rng);
-        a.iter().map(|&g| points[g]).collect()
+        a.iter().map(|&g| [points[g][0], points[g][1], 0.0]).collect()
+    }
+    fn three_d(&self) -> bool {
+        self.formation.shape.three_d()
     }
     fn observes(&self, _n: usize) -> Vec<u32> {
         vec![]
@@ -127,7 +188,7 @@ impl UavMission for Formation {
     }
     /// Each planned UAV toward its own slot.
     fn objective(&self, _sc: &Scenario, p: &dyn Planned) -> Objective {
-        Objective::formation_2d((0..p.count()).map(|m| p.goal(m)))
+        Objective::Formation { goals: (0..p.count()).map(|m| p.goal(m)).collect() }
     }
     fn boxed(&self) -> Box<dyn UavMission> {
         Box::new(self.clone())
@@ -155,12 +216,19 @@ impl UavTruth for Slots {
     }
     /// Arrived: there is a live UAV, and every live one is within the tolerance of its goal.
     fn close(&mut self, tick: &mut UavTick, at: &Closing, _records: Vec<(AgentId, TrackRecord)>) {
-        let goal = |i: usize| at.goals.get(i).copied().unwrap_or([0.0, 0.0]);
+        let goal = |i: usize| at.goals.get(i).copied().unwrap_or([0.0; 3]);
         let mut alive = (0..at.states.len()).filter(|&i| !at.dead[i]).peekable();
+        // within the tolerance in 3D (in the plane for a 2D formation, where z = 0 for both)
         tick.arrived = alive.peek().is_some()
             && alive.all(|i| {
-                let g = goal(i);
-                (at.states[i].x - g[0]).hypot(at.states[i].y - g[1]) <= self.tolerance
+                let (g, s) = (goal(i), &at.states[i]);
+                let dz = s.z - g[2];
+                let d = if dz == 0.0 {
+                    (s.x - g[0]).hypot(s.y - g[1])
+                } else {
+                    s.dist(&UavState { x: g[0], y: g[1], z: g[2], ..*s })
+                };
+                d <= self.tolerance
             });
     }
 }

@@ -108,7 +108,8 @@ impl Scope {
     /// state_scope = "all"`) or none (centralized: the centre hears every UAV, and the UAVs
     /// take its plan).
     pub fn of(sc: &Flight) -> Option<Scope> {
-        if sc.net().state_scope == StateScope::All || sc.control == ControlMode::Centralized {
+        // A 3D formation hears every UAV: the scope's reach is the plane model's.
+        if sc.net().state_scope == StateScope::All || sc.control == ControlMode::Centralized || sc.mission.three_d() {
             return None;
         }
         let kin = sc.kinematics();

@@ -195,8 +195,8 @@ impl UavMission for Tracking {
     fn uavs(&self) -> &UavSections {
         &self.uavs
     }
-    fn goals(&self, starts: &[UavState], _rng: &mut ChaCha8Rng) -> Vec<[f64; 2]> {
-        vec![[0.0, 0.0]; starts.len()]
+    fn goals(&self, starts: &[UavState], _rng: &mut ChaCha8Rng) -> Vec<[f64; 3]> {
+        vec![[0.0; 3]; starts.len()]
     }
     /// UAV i follows target i mod targets.
     fn observes(&self, n: usize) -> Vec<u32> {

@@ -85,6 +85,9 @@ pub struct UavSection {
     pub start: StartBox,
     pub kinematics: UavParams,
     pub noise: ProcessNoise,
+    /// The largest climb or sink rate (m/s) of a 3D formation's UAVs (ours); 2D runs do
+    /// not climb.
+    pub climb_max: f64,
 }
 
 impl Default for UavSection {
@@ -94,6 +97,7 @@ impl Default for UavSection {
             start: StartBox::default(),
             kinematics: UavParams::default(),
             noise: ProcessNoise::default(),
+            climb_max: 5.0,
         }
     }
 }
@@ -245,6 +249,7 @@ impl UavSections {
         for (k, v) in [("speed", n.speed), ("heading", n.heading), ("x", n.x), ("y", n.y)] {
             nonneg(&format!("uav.noise.{k}"), v)?;
         }
+        within("uav.climb_max", self.uav.climb_max, 0.0, 100.0)?;
         if self.uav.count == 0 {
             return Err(FieldError::new("uav.count", "must be at least 1"));
         }
@@ -363,7 +368,11 @@ pub trait UavMission: Send + Sync {
     fn uavs(&self) -> &UavSections;
     /// Each UAV's goal, drawn after the start states from the same generator (a
     /// formation's slots); `[0, 0]` each when the UAVs have none.
-    fn goals(&self, starts: &[UavState], rng: &mut ChaCha8Rng) -> Vec<[f64; 2]>;
+    fn goals(&self, starts: &[UavState], rng: &mut ChaCha8Rng) -> Vec<[f64; 3]>;
+    /// Whether the UAVs fly in 3D (a 3D formation): the model gains altitude and climb.
+    fn three_d(&self) -> bool {
+        false
+    }
     /// The target each UAV is assigned to (tracking); empty without targets.
     fn observes(&self, n: usize) -> Vec<u32>;
     /// When the UAVs have goals to reach: the arrival that T_f measures.
@@ -399,7 +408,7 @@ pub trait UavTruth: Send {
 /// The UAVs at the end of a tick, as a mission's truth scores them.
 pub struct Closing<'a> {
     pub states: &'a [UavState],
-    pub goals: &'a [[f64; 2]],
+    pub goals: &'a [[f64; 3]],
     pub dead: &'a [bool],
 }
 
@@ -411,7 +420,7 @@ pub trait Planned {
     /// The UAV's index in the run.
     fn id(&self, m: usize) -> usize;
     fn state(&self, m: usize) -> UavState;
-    fn goal(&self, m: usize) -> [f64; 2];
+    fn goal(&self, m: usize) -> [f64; 3];
     /// The target UAV `m` is assigned to.
     fn assigned(&self, m: usize) -> u32;
     /// Whether the command centre plans (else a UAV, for itself and its neighbours).
@@ -458,9 +467,15 @@ impl<'a> Flight<'a> {
     pub fn tracking(&self) -> Option<&'a TrackingSection> {
         self.mission.tracking()
     }
-    /// The kinematics with the scenario's dt.
+    /// The kinematics with the scenario's dt; in 3D (a 3D formation) with the climb rate's
+    /// bound, `[uav] climb_max`.
     pub fn kinematics(&self) -> UavParams {
-        self.mission.uavs().kinematics(self.sc.dt)
+        let k = self.mission.uavs().kinematics(self.sc.dt);
+        if self.mission.three_d() {
+            UavParams { climb_max: self.uav().climb_max, ..k }
+        } else {
+            k
+        }
     }
     /// How many targets the UAVs track, and the state dimension of their filters (of the
     /// estimates they share); 0 and 0 without targets.

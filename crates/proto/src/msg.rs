@@ -4,8 +4,22 @@ use decswarm_core::fault::{Burst, Fault};
 use decswarm_core::ids::{AgentId, EndReason};
 use serde::{Deserialize, Serialize};
 
-/// UAV navigation state (x, y, v, heading) on the wire.
-pub type WireState = [f64; 4];
+/// UAV navigation state (x, y, v, heading, z) on the wire; z is 0 in a 2D run.
+pub type WireState = [f64; 5];
+
+/// A goal (x, y, z) on the wire; z is 0 in a 2D formation.
+pub type WireGoal = [f64; 3];
+
+/// A state as the wire carries it.
+pub fn wire_state(s: &decswarm_core::kinematics::UavState) -> WireState {
+    [s.x, s.y, s.v, s.heading, s.z]
+}
+
+/// A state from the wire.
+pub fn state_of(w: &WireState) -> decswarm_core::kinematics::UavState {
+    let [x, y, v, heading, z] = *w;
+    decswarm_core::kinematics::UavState { x, y, v, heading, z }
+}
 
 /// A position measurement of a target with its noise covariance R (row-major 2×2).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -50,7 +64,7 @@ pub struct UavStateMsg {
     pub tick: u64,
     pub id: u32,
     pub state: WireState,
-    pub goal: [f64; 2],
+    pub goal: WireGoal,
     /// The UAV's own filters' estimates, one per target it filters (per-UAV fusion).
     pub estimates: Vec<TargetEstimate>,
     /// This tick's measurements, for the fusion centre (central fusion).
@@ -87,6 +101,8 @@ pub struct ControlMsg {
     pub id: u32,
     pub f: f64,
     pub phi: f64,
+    /// The climb rate (m/s; 0 in a 2D run).
+    pub climb: f64,
     /// Wall time of the control computation, µs (for centralized runs, the central solve).
     pub solve_us: f64,
     /// CPU time of the thread that computed it, µs: what T_c is when processes share cores.
@@ -140,8 +156,9 @@ pub struct SensorEstimate {
 pub struct UavRow {
     pub id: u32,
     pub state: WireState,
-    pub control: [f64; 2],
-    pub goal: [f64; 2],
+    /// f, φ and the climb rate (0 in a 2D run).
+    pub control: [f64; 3],
+    pub goal: WireGoal,
     pub neighbours: Vec<u32>,
 }
 
@@ -539,15 +556,15 @@ impl ErrorReport {
 pub struct ConfigReply {
     /// The resolved scenario as TOML.
     pub scenario_toml: String,
-    /// goals[i] is UAV i's goal (formation).
-    pub goals: Vec<[f64; 2]>,
+    /// goals[i] is UAV i's goal (formation), with its altitude (0 in a 2D formation).
+    pub goals: Vec<WireGoal>,
     /// observes[i] is the target UAV i tracks (tracking).
     pub observes: Vec<u32>,
     /// The sensor graph's edge list (fusion).
     pub edges: Vec<(u32, u32)>,
-    /// starts[i] is UAV i's start state, [x, y, v, heading]: the set-up is computed once, by
+    /// starts[i] is UAV i's start state, [x, y, v, heading, z]: the set-up is computed once, by
     /// the orchestrator, and every process takes it from here.
-    pub starts: Vec<[f64; 4]>,
+    pub starts: Vec<WireState>,
 }
 
 #[cfg(test)]
@@ -575,13 +592,13 @@ mod tests {
         let m = UavStateMsg {
             tick: 300,
             id: 2,
-            state: [0.0, 1.0, 2.0, -1.0],
-            goal: [0.5, 0.25],
+            state: [0.0, 1.0, 2.0, -1.0, 3.0],
+            goal: [0.5, 0.25, 4.0],
             estimates: vec![],
             meas: vec![],
         };
         let mut want = vec![v, 251, 44, 1, 2];
-        for v in [0.0f64, 1.0, 2.0, -1.0, 0.5, 0.25] {
+        for v in [0.0f64, 1.0, 2.0, -1.0, 3.0, 0.5, 0.25, 4.0] {
             want.extend_from_slice(&v.to_le_bytes());
         }
         want.extend([0, 0]); // two empty lists
@@ -648,6 +665,7 @@ mod tests {
             id: 0,
             f,
             phi: 0.0,
+            climb: 0.0,
             solve_us: 1.0,
             cpu_us: 1.0,
             status: WireStatus::Converged,
@@ -673,8 +691,8 @@ mod tests {
         let s = |x: Vec<f64>, p: Vec<f64>| UavStateMsg {
             tick: 0,
             id: 0,
-            state: [0.0; 4],
-            goal: [0.0; 2],
+            state: [0.0; 5],
+            goal: [0.0; 3],
             estimates: vec![TargetEstimate { target: 0, x, p }],
             meas: vec![],
         };
@@ -700,6 +718,7 @@ mod tests {
             id: 4,
             f: 1.0,
             phi: -0.2,
+            climb: 0.5,
             solve_us: 33.0,
             cpu_us: 30.0,
             status: WireStatus::Converged,

@@ -54,13 +54,15 @@ class AgentError(RuntimeError):
 
 @dataclass(frozen=True)
 class UavState:
-    """A UAV's state as the wire carries it: position (m), speed (m/s), heading (rad)."""
+    """A UAV's state as the wire carries it: position (m), speed (m/s), heading (rad), and
+    the altitude (m), 0 in the 2D runs a Python UAV flies."""
 
     id: int
     x: float
     y: float
     v: float
     heading: float
+    z: float = 0.0
 
 
 class Uav:
@@ -115,13 +117,19 @@ class _Flight:
                 f"run {run} has the safety layer on ([safety] min_separation > 0), which a Python "
                 "UAV does not implement: its controls would go unfiltered"
             )
+        if self.sc.get("formation", {}).get("shape") in ("sphere", "grid"):
+            raise AgentError(
+                f"run {run} flies a 3D formation (formation.shape = "
+                f"{self.sc['formation']['shape']!r}); a Python UAV flies 2D formations only"
+            )
         n = self.sc["uav"]["count"]
         if me >= n:
             raise AgentError(f"uav-{me} is out of range: run {run} has {n} UAVs")
         if len(reply["goals"]) != n:
             raise AgentError(f"run {run}'s configuration has {len(reply['goals'])} goals for {n} UAVs")
         self.n = n
-        self.goal = tuple(reply["goals"][me])
+        # the goal in the plane: a 2D formation's altitude is 0
+        self.goal = tuple(reply["goals"][me][:2])
         kin = self.sc["uav"]["kinematics"]
         self.f_max, self.phi_max = kin["f_max"], kin["phi_max"]
         if self.sc["clock"] == "lockstep":
@@ -341,7 +349,8 @@ def _fly(session, controller: type[Uav], run: str, me: int, join_timeout: float)
         fresh: set[int] = set()
         if fl.scoped and nav["scope"] is not None:
             fresh = fl.rescope(k, nav["scope"]["watch"])
-        state = {"tick": k, "id": me, "state": nav["state"], "goal": list(fl.goal), "estimates": [], "meas": []}
+        goal = [*fl.goal, 0.0]
+        state = {"tick": k, "id": me, "state": nav["state"], "goal": goal, "estimates": [], "meas": []}
         session.put(state_key, wire.encode("UavStateMsg", state))
         if fl.scoped and nav["scope"] is not None:
             wanted = {j for j in nav["scope"]["near"] if j < fl.n} - fresh
@@ -363,6 +372,7 @@ def _fly(session, controller: type[Uav], run: str, me: int, join_timeout: float)
             "id": me,
             "f": min(max(f, -fl.f_max), fl.f_max),
             "phi": min(max(phi, -fl.phi_max), fl.phi_max),
+            "climb": 0.0,
             "solve_us": solve_us,
             "cpu_us": cpu_us,
             "status": "Converged",

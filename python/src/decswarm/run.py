@@ -27,6 +27,10 @@ class RunError(ValueError):
 
 # ticks.csv's two headers: UAV missions (UAV and target rows) and fusion (sensor rows).
 UAV_HEADER = ["tick", "t", "agent", "x", "y", "v", "heading", "f", "phi", "goal_x", "goal_y", "neighbours"]
+# A 3D formation's: the altitude, the climb rate and the goal's altitude beside the plane's.
+UAV_HEADER_3D = [
+    "tick", "t", "agent", "x", "y", "z", "v", "heading", "f", "phi", "climb", "goal_x", "goal_y", "goal_z", "neighbours",
+]
 SENSOR_HEADER = ["tick", "t", "agent", "truth_x", "truth_y", "est_x", "est_y", "p_xx", "p_yy"]
 # metrics.csv's whole-number columns (nullable Int64: a fusion run has no UAVs to count;
 # `tick` is int64); every other column is a float (NaN where empty).
@@ -168,7 +172,7 @@ def _ticks(file: Path) -> pd.DataFrame:
     if not rows:
         raise RunError(f"{file}: empty (a run writes its header first)")
     head, body = rows[0], rows[1:]
-    if head not in (UAV_HEADER, SENSOR_HEADER):
+    if head not in (UAV_HEADER, UAV_HEADER_3D, SENSOR_HEADER):
         raise RunError(f"{file}: unknown header {','.join(head)}")
     for n, r in enumerate(body, start=2):
         if len(r) != len(head):

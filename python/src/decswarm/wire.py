@@ -27,7 +27,7 @@ from typing import Any
 __all__ = ["WIRE_VERSION", "TYPES", "DecodeError", "encode", "decode"]
 
 #: The version byte every message starts with (`crates/proto/src/codec.rs`).
-WIRE_VERSION = 10
+WIRE_VERSION = 11
 
 #: The largest message decode accepts, as the Rust codec (a hostile length prefix cannot
 #: make it allocate more).
@@ -101,17 +101,17 @@ LINK_CMD = enum(
 TYPES: dict[str, tuple] = {
     "ConfigReply": struct_(
         ("scenario_toml", STR),
-        ("goals", vec(arr(F64, 2))),
+        ("goals", vec(arr(F64, 3))),
         ("observes", vec(U32)),
         ("edges", vec(tup(U32, U32))),
-        ("starts", vec(arr(F64, 4))),
+        ("starts", vec(arr(F64, 5))),
     ),
-    "Nav": struct_(("tick", U64), ("state", arr(F64, 4)), ("meas", vec(MEASUREMENT)), ("scope", opt(NAV_SCOPE))),
+    "Nav": struct_(("tick", U64), ("state", arr(F64, 5)), ("meas", vec(MEASUREMENT)), ("scope", opt(NAV_SCOPE))),
     "UavStateMsg": struct_(
         ("tick", U64),
         ("id", U32),
-        ("state", arr(F64, 4)),
-        ("goal", arr(F64, 2)),
+        ("state", arr(F64, 5)),
+        ("goal", arr(F64, 3)),
         ("estimates", vec(TARGET_ESTIMATE)),
         ("meas", vec(MEASUREMENT)),
     ),
@@ -120,6 +120,7 @@ TYPES: dict[str, tuple] = {
         ("id", U32),
         ("f", F64),
         ("phi", F64),
+        ("climb", F64),
         ("solve_us", F64),
         ("cpu_us", F64),
         ("status", WIRE_STATUS),

@@ -236,10 +236,10 @@ impl Ros {
                     }
                     let turn = kin.map_or(0.0, |k| k.g * r.control[1].tan() / s[2].max(k.v_turn_min));
                     let child = format!("uav_{}/base_link", r.id);
-                    let odom = ros2::odometry(stamp, &child, s[0], s[1], s[3], s[2], turn);
+                    let odom = ros2::odometry(stamp, &child, [s[0], s[1], s[4]], s[3], [s[2], r.control[2], turn]);
                     sent += self.publish(&format!("/decswarm/uav_{}/odom", r.id), ODOMETRY, &odom).await as u64;
                     goals.push(ros2::Pose {
-                        position: ros2::Xyz { x: r.goal[0], y: r.goal[1], z: 0.0 },
+                        position: ros2::Xyz { x: r.goal[0], y: r.goal[1], z: r.goal[2] },
                         orientation: ros2::Quaternion::yaw(0.0),
                     });
                 }
@@ -252,22 +252,21 @@ impl Ros {
                     if ![t.pos[0], t.pos[1], t.speed, t.heading].iter().all(|v| v.is_finite()) {
                         continue;
                     }
-                    let odom = ros2::odometry(
-                        stamp,
-                        &format!("target_{}/base_link", t.id),
-                        t.pos[0],
-                        t.pos[1],
-                        t.heading,
-                        t.speed,
-                        0.0,
-                    );
+                    let child = format!("target_{}/base_link", t.id);
+                    let odom = ros2::odometry(stamp, &child, [t.pos[0], t.pos[1], 0.0], t.heading, [t.speed, 0.0, 0.0]);
                     sent += self.publish(&format!("/decswarm/target_{}/odom", t.id), ODOMETRY, &odom).await as u64;
                 }
             }
             MissionTick::Sensors(s) => {
                 if s.truth.len() >= 4 && s.truth.iter().all(|v| v.is_finite()) {
                     let (x, y, vx, vy) = (s.truth[0], s.truth[1], s.truth[2], s.truth[3]);
-                    let odom = ros2::odometry(stamp, "target_0/base_link", x, y, vy.atan2(vx), vx.hypot(vy), 0.0);
+                    let odom = ros2::odometry(
+                        stamp,
+                        "target_0/base_link",
+                        [x, y, 0.0],
+                        vy.atan2(vx),
+                        [vx.hypot(vy), 0.0, 0.0],
+                    );
                     sent += self.publish("/decswarm/target_0/odom", ODOMETRY, &odom).await as u64;
                 }
             }

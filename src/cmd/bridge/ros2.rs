@@ -213,18 +213,21 @@ pub struct PoseArray {
 /// The ground truth of one body in the plane as Odometry (REP 103/105): the pose in `map`
 /// (ENU, metres, z = 0), the twist in the body's own frame `child` (forward speed along +x,
 /// turn rate about +z). Truth, so both covariances are zero.
-pub fn odometry(stamp: Time, child: &str, x: f64, y: f64, heading: f64, speed: f64, turn_rate: f64) -> Odometry {
+/// `xyz` the position (z the altitude, 0 in a 2D run); `rates` the speed, climb rate and
+/// turn rate.
+pub fn odometry(stamp: Time, child: &str, xyz: [f64; 3], heading: f64, rates: [f64; 3]) -> Odometry {
+    let ([x, y, z], [speed, climb, turn_rate]) = (xyz, rates);
     let zero = Covariance([0.0; 36]);
     Odometry {
         header: Header { stamp, frame_id: "map".into() },
         child_frame_id: child.into(),
         pose: PoseWithCovariance {
-            pose: Pose { position: Xyz { x, y, z: 0.0 }, orientation: Quaternion::yaw(heading) },
+            pose: Pose { position: Xyz { x, y, z }, orientation: Quaternion::yaw(heading) },
             covariance: zero,
         },
         twist: TwistWithCovariance {
             twist: Twist {
-                linear: Xyz { x: speed, ..Xyz::default() },
+                linear: Xyz { x: speed, y: 0.0, z: climb },
                 angular: Xyz { z: turn_rate, ..Xyz::default() },
             },
             covariance: zero,

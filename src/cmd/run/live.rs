@@ -32,6 +32,8 @@ pub struct Live {
     edges: Vec<(usize, usize)>,
     /// The obstacles' outlines, drawn in every scene.
     obstacles: Vec<Vec<[f64; 2]>>,
+    /// A 3D run: the UAV messages carry z, the climb rate and the goal's altitude.
+    three_d: bool,
     trails: BTreeMap<u64, Vec<[f64; 2]>>,
     metrics_header: Arc<Vec<String>>,
     /// Where it listens (the port chosen, when ADDR's port is 0).
@@ -59,6 +61,7 @@ impl Live {
             sensors: sc.sensor_positions(),
             edges: edges.iter().map(|&(a, b)| (a as usize, b as usize)).collect(),
             obstacles: crate::cmd::export::obstacle_outlines(sc),
+            three_d: sc.flight().is_some_and(|f| f.mission.three_d()),
             trails: BTreeMap::new(),
             metrics_header: Arc::new(metrics_header.split(',').map(str::to_string).collect()),
             addr,
@@ -122,9 +125,16 @@ impl Live {
             }
         };
         for u in rows.0 {
-            let ([x, y, v, h], [f, phi], [gx, gy]) = (u.state, u.control, u.goal);
+            let ([x, y, v, h, z], [f, phi, climb], [gx, gy, gz]) = (u.state, u.control, u.goal);
             let nbrs: Vec<u64> = u.neighbours.iter().map(|&j| j as u64).collect();
-            let make = || uav_msg(k, u.id as u64, t.clone(), [x, y, v, h, f, phi, gx, gy].map(|a| json!(a)), &nbrs);
+            let three_d = self.three_d;
+            let make = || {
+                let mut m = uav_msg(k, u.id as u64, t.clone(), [x, y, v, h, f, phi, gx, gy].map(|a| json!(a)), &nbrs);
+                if three_d {
+                    (m["z"], m["climb"], m["goal_z"]) = (json!(z), json!(climb), json!(gz));
+                }
+                m
+            };
             let topic = format!("/uav/{}/state", u.id);
             if scene_on {
                 // Built once for the scene and the channel both.
@@ -136,7 +146,7 @@ impl Live {
             } else {
                 self.log(&topic, ns, make);
             }
-            goals.push([gx, gy]);
+            goals.push([gx, gy, gz]);
             let tr = self.trails.entry(u.id as u64).or_default();
             tr.push([x, y]);
             if tr.len() > TRAIL {

@@ -34,6 +34,8 @@ pub struct Outputs {
     pub live: Option<super::live::Live>,
     /// The scenario has obstacles: metrics.csv has their column.
     obstacles: bool,
+    /// A 3D run: ticks.csv has the altitude columns.
+    three_d: bool,
 }
 
 /// An error writing one of the run's files, naming it (built only when there is one).
@@ -42,6 +44,8 @@ fn named(e: std::io::Error, dir: &Path, file: &str) -> std::io::Error {
 }
 
 const UAV_HEADER: &str = "tick,t,agent,x,y,v,heading,f,phi,goal_x,goal_y,neighbours";
+/// A 3D run's: the altitude, the climb rate and the goal's altitude beside their plane's.
+const UAV_HEADER_3D: &str = "tick,t,agent,x,y,z,v,heading,f,phi,climb,goal_x,goal_y,goal_z,neighbours";
 const WIND_HEADER: &str = "tick,t,wind_x,wind_y";
 const SENSOR_HEADER: &str = "tick,t,agent,truth_x,truth_y,est_x,est_y,p_xx,p_yy";
 /// metrics.csv's columns before the missions' figures.
@@ -83,7 +87,7 @@ impl Outputs {
         let mut ticks = BufWriter::new(File::create(out.join("ticks.csv"))?);
         let fusion = match sc.agents_kind() {
             Agents::Uavs(m) => {
-                writeln!(ticks, "{UAV_HEADER}")?;
+                writeln!(ticks, "{}", if m.three_d() { UAV_HEADER_3D } else { UAV_HEADER })?;
                 match m.tracking() {
                     Some(_) => Some(BufWriter::new(File::create(out.join("tracking.jsonl"))?)),
                     None => None,
@@ -123,7 +127,8 @@ impl Outputs {
         metrics.flush()?;
         let figures = figure_columns(sc.kind());
         let dir = out.to_path_buf();
-        Ok(Outputs { ticks, metrics, events, fusion, wind, figures, dt: sc.dt, dir, live: None, obstacles })
+        let three_d = sc.flight().is_some_and(|f| f.mission.three_d());
+        Ok(Outputs { ticks, metrics, events, fusion, wind, figures, dt: sc.dt, dir, live: None, obstacles, three_d })
     }
 
     /// One line of `events.jsonl`, flushed.
@@ -198,10 +203,20 @@ impl Outputs {
 
     fn uav_rows(&mut self, k: u64, t: f64, uavs: &[UavRow]) -> std::io::Result<()> {
         for u in uavs {
-            let ([x, y, v, h], [f, phi], [gx, gy]) = (u.state, u.control, u.goal);
+            let ([x, y, v, h, z], [f, phi, c], [gx, gy, gz]) = (u.state, u.control, u.goal);
             let nbrs: Vec<String> = u.neighbours.iter().map(|j| j.to_string()).collect();
             let (id, nbrs) = (AgentId::uav(u.id as usize), nbrs.join(";"));
-            writeln!(self.ticks, "{k},{t:.3},{id},{x:.6},{y:.6},{v:.6},{h:.6},{f:.6},{phi:.6},{gx:.3},{gy:.3},{nbrs}")?;
+            if self.three_d {
+                writeln!(
+                    self.ticks,
+                    "{k},{t:.3},{id},{x:.6},{y:.6},{z:.6},{v:.6},{h:.6},{f:.6},{phi:.6},{c:.6},{gx:.3},{gy:.3},{gz:.3},{nbrs}"
+                )?;
+            } else {
+                writeln!(
+                    self.ticks,
+                    "{k},{t:.3},{id},{x:.6},{y:.6},{v:.6},{h:.6},{f:.6},{phi:.6},{gx:.3},{gy:.3},{nbrs}"
+                )?;
+            }
         }
         Ok(())
     }

@@ -98,11 +98,13 @@ pub fn run(args: Args) -> Result<(), CmdError> {
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from("results").join(format!("{}-{run_id}", sc.name)));
     let reply = setup.reply(&sc);
     // The bound is for calm air: a tailwind or a gust can bring a UAV in sooner.
-    let t_f_bound = sc.flight().filter(|f| !f.world().wind.on()).and_then(|f| {
+    // And for flight in the plane: a 3D run's has none.
+    let t_f_bound = sc.flight().filter(|f| !f.world().wind.on() && !f.mission.three_d()).and_then(|f| {
         let arrival = f.mission.arrival()?;
         let k = &f.uav().kinematics;
         let starts: Vec<([f64; 2], f64)> = setup.uav_starts.iter().map(|u| (u.pos(), u.v)).collect();
-        Some(decswarm_core::formation::t_f_lower_bound(&starts, &setup.goals, arrival.tolerance, k.v_max, k.f_max))
+        let goals: Vec<[f64; 2]> = setup.goals.iter().map(|g| [g[0], g[1]]).collect();
+        Some(decswarm_core::formation::t_f_lower_bound(&starts, &goals, arrival.tolerance, k.v_max, k.f_max))
     });
     super::super::role(orchestrate(Plan { args, sc, reply, run_id, out, remote, join_timeout, t_f_bound, foxglove }))
 }

@@ -15,7 +15,7 @@ use decswarm_proto::ConfigReply;
 #[derive(Clone, Debug, PartialEq)]
 pub struct Setup {
     pub uav_starts: Vec<UavState>,
-    pub goals: Vec<[f64; 2]>,
+    pub goals: Vec<[f64; 3]>,
     pub observes: Vec<u32>,
     pub graph: Graph,
 }
@@ -28,14 +28,14 @@ impl Setup {
             goals: self.goals.clone(),
             observes: self.observes.clone(),
             edges: self.graph.edges().iter().map(|&(a, b)| (a as u32, b as u32)).collect(),
-            starts: self.uav_starts.iter().map(|s| [s.x, s.y, s.v, s.heading]).collect(),
+            starts: self.uav_starts.iter().map(decswarm_proto::wire_state).collect(),
         }
     }
 }
 
 /// The UAVs' start states a configuration reply carries.
 pub fn starts_of(c: &ConfigReply) -> Vec<UavState> {
-    c.starts.iter().map(|&[x, y, v, heading]| UavState { z: 0.0, x, y, v, heading }).collect()
+    c.starts.iter().map(decswarm_proto::state_of).collect()
 }
 
 impl Scenario {
@@ -75,7 +75,7 @@ impl Scenario {
         if c.starts.len() != n {
             return Err(FieldError::new("starts", format!("holds {} start states for {n} UAVs", c.starts.len())));
         }
-        let fits = |s: &[f64; 4]| {
+        let fits = |s: &[f64; 5]| {
             s.iter().all(|v| v.is_finite()) && s[0].abs() <= MAX_COORD_M && s[1].abs() <= MAX_COORD_M && s[2] >= 0.0
         };
         if let Some(s) = c.starts.iter().find(|s| !fits(s)) {
@@ -97,10 +97,10 @@ impl Scenario {
         &self,
         obstacles: &[Obstacle],
         starts: &[UavState],
-        goals: &[[f64; 2]],
+        goals: &[[f64; 3]],
     ) -> Result<(), FieldError> {
         for (o, ob) in obstacles.iter().enumerate() {
-            if let Some((i, g)) = goals.iter().enumerate().find(|(_, g)| ob.signed_distance(**g) < 0.0) {
+            if let Some((i, g)) = goals.iter().enumerate().find(|(_, g)| ob.signed_distance([g[0], g[1]]) < 0.0) {
                 return Err(FieldError::new(
                     format!("world.obstacles[{o}]"),
                     format!("holds UAV {i}'s goal ({:.2}, {:.2}), which no UAV could reach", g[0], g[1]),
@@ -173,21 +173,21 @@ mod tests {
             Scenario::from_toml_str("mission = \"tracking\"\n[uav]\ncount = 2\n[tracking]\ntargets = 1\n").unwrap();
         let good = ConfigReply {
             scenario_toml: String::new(),
-            goals: vec![[0.0; 2]; 2],
+            goals: vec![[0.0; 3]; 2],
             observes: vec![0, 0],
             edges: vec![],
-            starts: vec![[0.0, 0.0, 5.0, 0.0]; 2],
+            starts: vec![[0.0, 0.0, 5.0, 0.0, 0.0]; 2],
         };
         assert_eq!(sc.check_config(&good), Ok(()));
-        let short = ConfigReply { goals: vec![[0.0; 2]], ..good.clone() };
+        let short = ConfigReply { goals: vec![[0.0; 3]], ..good.clone() };
         assert!(sc.check_config(&short).unwrap_err().to_string().contains("1 goals for 2 UAVs"));
-        let nan = ConfigReply { goals: vec![[f64::NAN, 0.0]; 2], ..good.clone() };
+        let nan = ConfigReply { goals: vec![[f64::NAN, 0.0, 0.0]; 2], ..good.clone() };
         assert!(sc.check_config(&nan).is_err());
         let target = ConfigReply { observes: vec![0, 7], ..good.clone() };
         assert!(sc.check_config(&target).unwrap_err().to_string().contains("target 7"));
-        let few = ConfigReply { starts: vec![[0.0; 4]], ..good.clone() };
+        let few = ConfigReply { starts: vec![[0.0; 5]], ..good.clone() };
         assert!(sc.check_config(&few).unwrap_err().to_string().contains("1 start states for 2 UAVs"));
-        let far = ConfigReply { starts: vec![[1e12, 0.0, 5.0, 0.0]; 2], ..good.clone() };
+        let far = ConfigReply { starts: vec![[1e12, 0.0, 5.0, 0.0, 0.0]; 2], ..good.clone() };
         assert!(sc.check_config(&far).unwrap_err().to_string().contains("start state out of range"));
         let edge = ConfigReply { edges: vec![(0, 1)], ..good };
         assert!(sc.check_config(&edge).unwrap_err().to_string().contains("0 sensors"), "no sensors in a tracking run");
