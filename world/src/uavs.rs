@@ -21,24 +21,21 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 /// The closest two points come while each moves at constant velocity from `a0` to `a1`
-/// (and `b0` to `b1`) over the same interval: the relative position d(s) = d0 + s·(d1 − d0),
-/// s ∈ [0, 1], is nearest the origin at s* = −d0·Δ / |Δ|², clamped to [0, 1].
-pub fn closest_pass(a0: [f64; 2], a1: [f64; 2], b0: [f64; 2], b1: [f64; 2]) -> f64 {
-    let d0 = [a0[0] - b0[0], a0[1] - b0[1]];
-    let dd = [(a1[0] - b1[0]) - d0[0], (a1[1] - b1[1]) - d0[1]];
-    let len2 = dd[0] * dd[0] + dd[1] * dd[1];
-    let s = if len2 > 0.0 { (-(d0[0] * dd[0] + d0[1] * dd[1]) / len2).clamp(0.0, 1.0) } else { 0.0 };
-    (d0[0] + s * dd[0]).hypot(d0[1] + s * dd[1])
-}
-
-/// [`closest_pass`] in 3D, for 3D formations: the relative position d(s) = d0 + s·(d1 − d0)
-/// is nearest the origin at the same s*, clamped to [0, 1].
-pub fn closest_pass3(a0: [f64; 3], a1: [f64; 3], b0: [f64; 3], b1: [f64; 3]) -> f64 {
-    let d0: [f64; 3] = std::array::from_fn(|i| a0[i] - b0[i]);
-    let dd: [f64; 3] = std::array::from_fn(|i| (a1[i] - b1[i]) - d0[i]);
-    let len2: f64 = dd.iter().map(|v| v * v).sum();
-    let s = if len2 > 0.0 { (-(0..3).map(|i| d0[i] * dd[i]).sum::<f64>() / len2).clamp(0.0, 1.0) } else { 0.0 };
-    (0..3).map(|i| (d0[i] + s * dd[i]).powi(2)).sum::<f64>().sqrt()
+/// (and `b0` to `b1`) over the same interval, in the plane (D = 2) or in 3D: the relative
+/// position d(s) = d0 + s·(d1 − d0), s ∈ [0, 1], is nearest the origin at
+/// s* = −d0·Δ / |Δ|², clamped to [0, 1]. In the plane the length is `hypot`'s.
+pub fn closest_pass<const D: usize>(a0: [f64; D], a1: [f64; D], b0: [f64; D], b1: [f64; D]) -> f64 {
+    let d0: [f64; D] = std::array::from_fn(|i| a0[i] - b0[i]);
+    let dd: [f64; D] = std::array::from_fn(|i| (a1[i] - b1[i]) - d0[i]);
+    let dot = |u: &[f64; D], v: &[f64; D]| (1..D).fold(u[0] * v[0], |acc, i| acc + u[i] * v[i]);
+    let len2 = dot(&dd, &dd);
+    let s = if len2 > 0.0 { (-dot(&d0, &dd) / len2).clamp(0.0, 1.0) } else { 0.0 };
+    let d: [f64; D] = std::array::from_fn(|i| d0[i] + s * dd[i]);
+    if D == 2 {
+        d[0].hypot(d[1])
+    } else {
+        dot(&d, &d).sqrt()
+    }
 }
 
 /// What one tick's integration gives.
@@ -287,7 +284,7 @@ impl UavWorld {
                 sum += d;
                 pairs += 1;
                 let seg = if self.kin.three_d() {
-                    closest_pass3(before[i].pos3(), self.states[i].pos3(), before[j].pos3(), self.states[j].pos3())
+                    closest_pass(before[i].pos3(), self.states[i].pos3(), before[j].pos3(), self.states[j].pos3())
                 } else {
                     closest_pass(before[i].pos(), self.states[i].pos(), before[j].pos(), self.states[j].pos())
                 };
@@ -371,12 +368,12 @@ mod tests {
     #[test]
     fn the_closest_pass_in_3d_is_found_between_the_ticks_and_is_the_planes_at_one_height() {
         // crossing at different heights: 4 m apart at the crossing
-        let d = closest_pass3([-20.0, 0.0, 0.0], [20.0, 0.0, 0.0], [0.0, -20.0, 4.0], [0.0, 20.0, 4.0]);
+        let d = closest_pass([-20.0, 0.0, 0.0], [20.0, 0.0, 0.0], [0.0, -20.0, 4.0], [0.0, 20.0, 4.0]);
         assert!((d - 4.0).abs() < 1e-12, "{d}");
         // at one height it is the 2D pass
         let (a0, a1, b0, b1) = ([-20.0, 0.0], [20.0, 0.0], [20.0, 3.0], [-20.0, 3.0]);
         let up = |p: [f64; 2]| [p[0], p[1], 7.0];
-        let d3 = closest_pass3(up(a0), up(a1), up(b0), up(b1));
+        let d3 = closest_pass(up(a0), up(a1), up(b0), up(b1));
         assert!((d3 - closest_pass(a0, a1, b0, b1)).abs() < 1e-12);
     }
 

@@ -17,6 +17,9 @@ use crate::error::FieldError;
 /// The largest coordinate or radius an obstacle may have (m).
 pub const MAX_COORD: f64 = 1e7;
 
+/// The most vertices a polygon may have: every check of every UAV walks them.
+pub const MAX_VERTICES: usize = 1000;
+
 /// One `[[world.obstacles]]` table as the file gives it: a circle (`center`, `radius`) or a
 /// convex polygon (`polygon`, its vertices in either order around it).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -95,6 +98,12 @@ impl ObstacleSection {
                 Ok(Obstacle::Circle { center: c, radius: r })
             }
             (None, None, Some(pts)) => {
+                if pts.len() > MAX_VERTICES {
+                    return Err(FieldError::new(
+                        key(".polygon"),
+                        format!("has {} vertices; at most {MAX_VERTICES}", pts.len()),
+                    ));
+                }
                 for (j, p) in pts.iter().enumerate() {
                     finite(&format!(".polygon[{j}][0]"), p[0])?;
                     finite(&format!(".polygon[{j}][1]"), p[1])?;
@@ -375,6 +384,8 @@ mod tests {
         assert!(e.contains("world.obstacles[2].polygon") && e.contains("convex"), "{e}");
         let two = ObstacleSection { polygon: Some(vec![[0.0, 0.0], [1.0, 1.0]]), ..Default::default() };
         assert!(err(two).contains("at least 3"));
+        let many = ObstacleSection { polygon: Some(vec![[0.0, 0.0]; MAX_VERTICES + 1]), ..Default::default() };
+        assert!(err(many).contains("at most 1000"));
         let nan =
             ObstacleSection { polygon: Some(vec![[0.0, 0.0], [1.0, f64::NAN], [0.0, 1.0]]), ..Default::default() };
         assert!(err(nan).contains("world.obstacles[2].polygon[1][1]"));

@@ -172,9 +172,12 @@ pub fn brake(kin: &UavParams) -> Control {
     Control { climb: 0.0, f: -kin.f_max, phi: 0.0 }
 }
 
+/// A fallback's knots and the speed over each tick (see [`fallback`]).
+type Knots = (Vec<[f64; 2]>, Vec<f64>);
+
 /// The knots of a fallback: the positions at τ = 0, dt, 2 dt, … from `s` flying `u` for one
 /// tick and braking after, to a stop (the last knot repeats); and the speed over each tick.
-fn fallback(s: &UavState, u: Control, kin: &UavParams) -> (Vec<[f64; 2]>, Vec<f64>) {
+fn fallback(s: &UavState, u: Control, kin: &UavParams) -> Knots {
     let mut pos = vec![s.pos()];
     let mut speed = vec![s.v];
     let mut cur = step(s, &u, kin);
@@ -485,18 +488,18 @@ impl Filter {
     /// For each obstacle near enough to matter: its index and the clearance a fallback must
     /// keep from it, `obstacle_need`, or what the braking fallback keeps now if that is less
     /// (one the noise has brought closer may not close further, but may open).
-    fn walls(&self, me: &UavState) -> Vec<(usize, f64)> {
+    /// `braking` is the knots of `me`'s braking fallback.
+    fn walls(&self, me: &UavState, braking: &[[f64; 2]]) -> Vec<(usize, f64)> {
         if self.obstacles.is_empty() {
             return vec![];
         }
         let kin = &self.kin;
         let longest = kin.v_max * kin.dt + braking_distance_at(kin.v_max, f64::INFINITY, kin);
-        let (pos, _) = fallback(me, brake(kin), kin);
         self.obstacles
             .iter()
             .enumerate()
             .filter(|(_, o)| o.signed_distance(me.pos()) <= longest + self.obstacle_need + 1.0)
-            .map(|(i, o)| (i, self.obstacle_need.min(o.polyline_clearance(&pos) - 1e-9)))
+            .map(|(i, o)| (i, self.obstacle_need.min(o.polyline_clearance(braking) - 1e-9)))
             .collect()
     }
 
@@ -538,7 +541,8 @@ impl Filter {
     /// fallback the others may have after it.
     pub fn safe(&self, me: &UavState, u: Control, others: &[Seen]) -> bool {
         let others: Vec<Other> = others.iter().map(|&o| Other::full(o)).collect();
-        self.safe_among(me, u, &self.against(me, &others), &self.walls(me), &mut 0)
+        let braking = fallback(me, brake(&self.kin), &self.kin);
+        self.safe_among(me, u, &self.against(me, &braking, &others), &self.walls(me, &braking.0), &mut 0)
     }
 
     /// What `me` keeps clear of, and by how much, for each other UAV: its reach, or (when
@@ -546,10 +550,11 @@ impl Filter {
     /// plus the noise margin, or by what the pair has now if that is less (a pair whose
     /// clearance the noise has eroded keeps what it has and may open it, rather than only
     /// brake).
-    fn against(&self, me: &UavState, others: &[Other]) -> Vec<(Reach, f64)> {
+    /// `mine` is `me`'s braking fallback, `fallback(me, brake)`.
+    fn against(&self, me: &UavState, mine: &Knots, others: &[Other]) -> Vec<(Reach, f64)> {
         let kin = &self.kin;
         let need = self.d + self.noise_margin;
-        let (pos, speed) = fallback(me, brake(kin), kin);
+        let (pos, speed) = mine;
         others
             .iter()
             .map(|o| {
@@ -557,7 +562,7 @@ impl Filter {
                 match o.seen {
                     Seen::Now(s) => {
                         let braking = Reach::braking(s, kin);
-                        let now = self.clearance(me, &pos, &speed, &braking, need, f64::NEG_INFINITY);
+                        let now = self.clearance(me, pos, speed, &braking, need, f64::NEG_INFINITY);
                         let threshold = need.min(now - 1e-9);
                         (if o.covers { braking } else { full }, threshold)
                     }
@@ -649,8 +654,9 @@ impl Filter {
         if self.method == SafetyMethod::Cbf {
             return self.cbf(me, nominal, others);
         }
-        let reaches = self.against(me, others);
-        let walls = self.walls(me);
+        let braking = fallback(me, brake(kin), kin);
+        let reaches = self.against(me, &braking, others);
+        let walls = self.walls(me, &braking.0);
         let mut first = 0;
         if self.safe_among(me, nominal, &reaches, &walls, &mut first) {
             return (nominal, false);

@@ -21,8 +21,8 @@
 //! `[safety] noise_sigmas` σ when the layer is on, as the noise is). What the wind changes
 //! besides is where the UAVs are against the ground: their goals, and anything fixed.
 //!
-//! The draws come from their own generator, seeded from the run's seed, so a run without
-//! wind draws the same noise as before and a run with it is reproducible.
+//! The draws come from their own generator, seeded from the run's seed, so the process
+//! noise draws the same with or without wind, and a run with it is reproducible.
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

@@ -222,13 +222,7 @@ impl UavTruth for Slots {
         tick.arrived = alive.peek().is_some()
             && alive.all(|i| {
                 let (g, s) = (goal(i), &at.states[i]);
-                let dz = s.z - g[2];
-                let d = if dz == 0.0 {
-                    (s.x - g[0]).hypot(s.y - g[1])
-                } else {
-                    s.dist(&UavState { x: g[0], y: g[1], z: g[2], ..*s })
-                };
-                d <= self.tolerance
+                s.dist(&UavState { x: g[0], y: g[1], z: g[2], ..*s }) <= self.tolerance
             });
     }
 }

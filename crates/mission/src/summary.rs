@@ -50,7 +50,7 @@ pub struct Summary {
     /// The closest pass of two live UAVs in continuous time: over each tick's straight
     /// segments (the explicit-Euler motion), not only at the ticks.
     pub min_pairwise_distance_m: Option<f64>,
-    /// The closest pair sampled at the ticks only (what `min_pairwise_distance_m` was before).
+    /// The closest pair sampled at the ticks only.
     #[serde(default)]
     pub min_pairwise_distance_sampled_m: Option<f64>,
     pub mean_pairwise_distance_m: Option<f64>,

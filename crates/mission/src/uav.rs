@@ -290,7 +290,7 @@ impl UavSections {
 
     /// The world the UAVs plan in: the mean wind they know, and the obstacles.
     pub fn planned_env(&self) -> Env {
-        Env { wind: self.planned_wind(), obstacles: self.world.obstacles() }
+        Env { wind: self.planned_wind(), obstacles: self.world.obstacles().into() }
     }
 
     /// The mean wind the UAVs plan with: `[world.wind]`'s mean when `[nbo] knows_wind`.

@@ -480,6 +480,7 @@ impl ControlMsg {
     pub fn valid(&self, dim: usize) -> bool {
         self.f.is_finite()
             && self.phi.is_finite()
+            && self.climb.is_finite()
             && self.solve_us.is_finite()
             && self.solve_us >= 0.0
             && self.cpu_us.is_finite()
@@ -674,6 +675,7 @@ mod tests {
             safety: false,
         };
         assert!(c(1.0).valid(4) && !c(f64::NAN).valid(4) && !c(f64::NEG_INFINITY).valid(4));
+        assert!(!ControlMsg { climb: f64::NAN, ..c(1.0) }.valid(4), "a climb rate is checked too");
         let rec = |x: Vec<f64>, z: Vec<[f64; 2]>| TrackRecord {
             target: 0,
             x_prior: vec![0.0; 4],

@@ -364,7 +364,7 @@ impl Workspace {
         let (h, w) = (p.weights.horizon, &p.weights);
         for m in 0..p.uavs.len() {
             let pos = self.state(m, k, h).pos();
-            for o in &p.env.obstacles {
+            for o in p.env.obstacles.iter() {
                 let (sd, g, _) = o.distance_derivatives(pos);
                 if sd >= w.d_obs {
                     continue;
@@ -680,7 +680,7 @@ impl Workspace {
             if obstacle_term(p) {
                 for m in (0..nu).filter(|&m| active[m]) {
                     let at = self.states[m * (h + 1) + k].pos();
-                    for o in &p.env.obstacles {
+                    for o in p.env.obstacles.iter() {
                         let (sd, g, hs) = o.distance_derivatives(at);
                         if sd >= w.d_obs {
                             continue;
@@ -906,7 +906,7 @@ mod tests {
     /// 1 when the obstacles add to the cost at u, else 0.
     fn obstacle_terms_count(p: &NboProblem, u: &[f64]) -> usize {
         let mut empty = p.clone();
-        empty.env.obstacles.clear();
+        empty.env.obstacles = Default::default();
         let mut ws = Workspace::default();
         (ws.evaluate(p, u, CostEval::Exact, None) != ws.evaluate(&empty, u, CostEval::Exact, None)) as usize
     }
@@ -928,7 +928,7 @@ mod tests {
             // and every third among obstacles
             let obstacles = if trial % 3 == 2 { obstacles_near(&mut rng) } else { vec![] };
             let p = NboProblem {
-                env: Env { wind, obstacles },
+                env: Env { wind, obstacles: obstacles.into() },
                 kin,
                 weights: NboWeights::default(),
                 uavs,
@@ -1087,7 +1087,7 @@ mod tests {
             let goals = (0..nu).map(|_| [rng.random_range(-300.0..300.0), rng.random_range(-300.0..300.0)]).collect();
             let mut p = calm(kin, uavs, goals);
             if trial % 3 == 0 {
-                p.env.obstacles = obstacles_near(&mut rng);
+                p.env.obstacles = obstacles_near(&mut rng).into();
             }
             let n = p.n_vars();
             let u: Vec<f64> = random_u(&mut rng, n, &kin)

@@ -39,6 +39,7 @@ use crate::obstacle::Obstacle;
 use crate::sensor::SensorNoise;
 use crate::target::TargetModel;
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
 
 /// NBO weights and horizon. Defaults are DESIGN.md's (H = 7, w1 = 1, w2 = 100, d_coll = 10 m).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -150,8 +151,9 @@ pub struct Env {
     /// added to the positions, it changes no derivative.
     pub wind: [f64; 2],
     /// Static obstacles: each knot of the plan closer than `d_obs` to one pays the
-    /// obstacle term ([`NboWeights::w_obs`]).
-    pub obstacles: Vec<Obstacle>,
+    /// obstacle term ([`NboWeights::w_obs`]). Shared, so that a problem built every tick
+    /// copies no obstacle.
+    pub obstacles: Arc<[Obstacle]>,
 }
 
 impl Env {

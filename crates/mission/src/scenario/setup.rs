@@ -76,7 +76,7 @@ impl Scenario {
             return Err(FieldError::new("starts", format!("holds {} start states for {n} UAVs", c.starts.len())));
         }
         let fits = |s: &[f64; 5]| {
-            s.iter().all(|v| v.is_finite()) && s[0].abs() <= MAX_COORD_M && s[1].abs() <= MAX_COORD_M && s[2] >= 0.0
+            s.iter().all(|v| v.is_finite()) && [s[0], s[1], s[4]].iter().all(|c| c.abs() <= MAX_COORD_M) && s[2] >= 0.0
         };
         if let Some(s) = c.starts.iter().find(|s| !fits(s)) {
             return Err(FieldError::new("starts", format!("holds a start state out of range: {s:?}")));
@@ -189,6 +189,8 @@ mod tests {
         assert!(sc.check_config(&few).unwrap_err().to_string().contains("1 start states for 2 UAVs"));
         let far = ConfigReply { starts: vec![[1e12, 0.0, 5.0, 0.0, 0.0]; 2], ..good.clone() };
         assert!(sc.check_config(&far).unwrap_err().to_string().contains("start state out of range"));
+        let high = ConfigReply { starts: vec![[0.0, 0.0, 5.0, 0.0, 1e12]; 2], ..good.clone() };
+        assert!(sc.check_config(&high).unwrap_err().to_string().contains("start state out of range"));
         let edge = ConfigReply { edges: vec![(0, 1)], ..good };
         assert!(sc.check_config(&edge).unwrap_err().to_string().contains("0 sensors"), "no sensors in a tracking run");
     }
