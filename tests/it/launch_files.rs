@@ -115,3 +115,29 @@ fn set_edits_the_scenario_and_a_bad_one_is_named() {
         assert!(!dir.join("bad").join("ticks.csv").exists(), "--set {set}: nothing ran");
     }
 }
+
+/// A file whose array holds a value too many, or a number too long to print, is refused
+/// in one line naming the file and the full key, exit 2, before anything runs.
+#[test]
+fn a_wrong_length_array_and_a_huge_number_are_refused_naming_file_and_key() {
+    use crate::common::{decswarm, tmpdir};
+    let dir = tmpdir("arrays");
+    for (name, text, says) in [
+        ("wind", "[world.wind]\nmean = [1.0, 0.0, 5.0]\n", "line 2: `world.wind.mean` takes 2 values, not 3"),
+        (
+            "obstacle",
+            "[[world.obstacles]]\ncenter = [300.0]\nradius = 2.0\n",
+            "line 2: `world.obstacles[0].center` invalid length 1",
+        ),
+        ("huge", "dt = 1e308\n", "`dt` must lie in [0, 60], found 1e308"),
+    ] {
+        let f = dir.join(format!("{name}.toml"));
+        std::fs::write(&f, text).unwrap();
+        let out = dir.join(name);
+        let (code, _, stderr) = decswarm(&["run", f.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+        assert_eq!(code, 2, "{name}: {stderr}");
+        assert!(stderr.contains(&f.display().to_string()) && stderr.contains(says), "{name}: {stderr}");
+        assert_eq!(stderr.trim_end().lines().count(), 1, "{name}: one line: {stderr}");
+        assert!(!out.join("ticks.csv").exists(), "{name}: nothing ran");
+    }
+}

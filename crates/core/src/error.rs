@@ -7,6 +7,17 @@
 use std::fmt;
 use std::path::{Path, PathBuf};
 
+/// A number as an error message prints it: as Rust prints it where that is short, in
+/// exponent form where it is not (`1e308`, not 309 digits; `1e-300`).
+pub fn short(v: f64) -> String {
+    let a = v.abs();
+    if a != 0.0 && a.is_finite() && !(1e-6..1e16).contains(&a) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
 /// A value that is wrong: where, as a dotted key, and why.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[error("`{key}` {reason}")]
@@ -79,6 +90,16 @@ impl std::error::Error for ScenarioError {}
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_number_in_an_error_is_short() {
+        assert_eq!(short(1e308), "1e308");
+        assert_eq!(short(-2.5e-300), "-2.5e-300");
+        assert_eq!(short(0.25), "0.25");
+        assert_eq!(short(30.0), "30");
+        assert_eq!(short(f64::NAN), "NaN");
+        assert_eq!(short(f64::INFINITY), "inf");
+    }
 
     #[test]
     fn a_scenario_error_is_one_sentence_of_its_parts() {

@@ -106,14 +106,17 @@ impl Burst {
     pub fn check(&self) -> Result<(), FieldError> {
         for (key, p) in [("loss_good", self.loss_good), ("loss_bad", self.loss_bad)] {
             if !(0.0..=1.0).contains(&p) {
-                return Err(FieldError::new(key, format!("is {p}; expected a probability in [0, 1]")));
+                return Err(FieldError::new(
+                    key,
+                    format!("is {}; expected a probability in [0, 1]", crate::error::short(p)),
+                ));
             }
         }
         for (key, t) in [("burst_ticks", self.burst_ticks), ("gap_ticks", self.gap_ticks)] {
             if !(1.0..=MAX_BURST_TICKS).contains(&t) {
                 return Err(FieldError::new(
                     key,
-                    format!("is {t}; expected a mean length from 1 to {MAX_BURST_TICKS} ticks"),
+                    format!("is {}; expected a mean length from 1 to {MAX_BURST_TICKS} ticks", crate::error::short(t)),
                 ));
             }
         }
@@ -203,11 +206,12 @@ impl Fault {
         }
         match *self {
             Fault::Loss { p, .. } if !(0.0..=1.0).contains(&p) => {
-                Err(FieldError::new("p", format!("is {p}; expected a probability in [0, 1]")))
+                Err(FieldError::new("p", format!("is {}; expected a probability in [0, 1]", crate::error::short(p))))
             }
-            Fault::Delay { ms, .. } if !(0.0..=MAX_DELAY_MS).contains(&ms) => {
-                Err(FieldError::new("ms", format!("is {ms}; expected a delay from 0 to {MAX_DELAY_MS} ms")))
-            }
+            Fault::Delay { ms, .. } if !(0.0..=MAX_DELAY_MS).contains(&ms) => Err(FieldError::new(
+                "ms",
+                format!("is {}; expected a delay from 0 to {MAX_DELAY_MS} ms", crate::error::short(ms)),
+            )),
             Fault::Burst { .. } => self.burst().map_or(Ok(()), |b| b.check()),
             _ => Ok(()),
         }

@@ -84,7 +84,10 @@ impl ObstacleSection {
             if v.is_finite() && v.abs() <= MAX_COORD {
                 Ok(())
             } else {
-                Err(FieldError::new(key(k), format!("is {v}; expected a finite number of metres within ±{MAX_COORD}")))
+                Err(FieldError::new(
+                    key(k),
+                    format!("is {}; expected a finite number of metres within ±{MAX_COORD}", crate::error::short(v)),
+                ))
             }
         };
         match (self.center, self.radius, &self.polygon) {
@@ -93,7 +96,7 @@ impl ObstacleSection {
                 finite(".center[1]", c[1])?;
                 finite(".radius", r)?;
                 if r <= 0.0 {
-                    return Err(FieldError::new(key(".radius"), format!("is {r}; expected metres > 0")));
+                    return Err(FieldError::new(key(".radius"), format!("is {}; expected metres > 0", crate::error::short(r))));
                 }
                 Ok(Obstacle::Circle { center: c, radius: r })
             }

@@ -64,20 +64,20 @@ impl WindSection {
             if !(-MAX_WIND..=MAX_WIND).contains(w) {
                 return Err(FieldError::new(
                     format!("world.wind.mean[{i}]"),
-                    format!("is {w}; expected m/s within ±{MAX_WIND}"),
+                    format!("is {}; expected m/s within ±{MAX_WIND}", crate::error::short(*w)),
                 ));
             }
         }
         if !(0.0..=MAX_WIND).contains(&self.gust_sigma) {
             return Err(FieldError::new(
                 "world.wind.gust_sigma",
-                format!("is {}; expected m/s from 0 to {MAX_WIND}", self.gust_sigma),
+                format!("is {}; expected m/s from 0 to {MAX_WIND}", crate::error::short(self.gust_sigma)),
             ));
         }
         if !(self.gust_tau_s > 0.0 && self.gust_tau_s <= 1e5) {
             return Err(FieldError::new(
                 "world.wind.gust_tau_s",
-                format!("is {}; expected seconds in (0, 100000]", self.gust_tau_s),
+                format!("is {}; expected seconds in (0, 100000]", crate::error::short(self.gust_tau_s)),
             ));
         }
         Ok(())

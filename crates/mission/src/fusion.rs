@@ -244,7 +244,10 @@ impl FusionSection {
             return Err(FieldError::new("fusion.m", "must be at least 1"));
         }
         if !(0.0..=1.0).contains(&f.alpha) {
-            return Err(FieldError::new("fusion.alpha", format!("must lie in [0, 1], found {}", f.alpha)));
+            return Err(FieldError::new(
+                "fusion.alpha",
+                format!("must lie in [0, 1], found {}", decswarm_core::error::short(f.alpha)),
+            ));
         }
         nonneg("fusion.q", f.q)?;
         nonneg("fusion.truth_q", f.truth_q)?;
@@ -286,7 +289,10 @@ impl GraphSection {
             }
             GraphKind::Gnp => {
                 if !(self.pe > 0.0 && self.pe <= 1.0) {
-                    return Err(FieldError::new("fusion.graph.pe", format!("must lie in (0, 1], found {}", self.pe)));
+                    return Err(FieldError::new(
+                        "fusion.graph.pe",
+                        format!("must lie in (0, 1], found {}", decswarm_core::error::short(self.pe)),
+                    ));
                 }
             }
             GraphKind::Gnm => {

@@ -1,6 +1,6 @@
 //! The range checks every section's validation is made of, each error naming its dotted key.
 
-use decswarm_core::error::FieldError;
+use decswarm_core::error::{short, FieldError};
 
 use crate::scenario::MAX_COORD_M;
 
@@ -8,7 +8,7 @@ pub(crate) fn pos(k: &str, v: f64) -> Result<(), FieldError> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(FieldError::new(k, format!("must be a positive number, found {v}")))
+        Err(FieldError::new(k, format!("must be a positive number, found {}", short(v))))
     }
 }
 
@@ -17,7 +17,7 @@ pub(crate) fn within(k: &str, v: f64, lo: f64, hi: f64) -> Result<(), FieldError
     if (lo..=hi).contains(&v) {
         Ok(())
     } else {
-        Err(FieldError::new(k, format!("must lie in [{lo}, {hi}], found {v}")))
+        Err(FieldError::new(k, format!("must lie in [{}, {}], found {}", short(lo), short(hi), short(v))))
     }
 }
 
@@ -31,6 +31,6 @@ pub(crate) fn nonneg(k: &str, v: f64) -> Result<(), FieldError> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
     } else {
-        Err(FieldError::new(k, format!("must be a number ≥ 0, found {v}")))
+        Err(FieldError::new(k, format!("must be a number ≥ 0, found {}", short(v))))
     }
 }

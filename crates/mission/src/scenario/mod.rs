@@ -301,8 +301,8 @@ mod tests {
         assert_eq!(err("name = \"x\"\ncolour = 3\n").1.as_deref(), Some("colour"));
         assert_eq!(err("name = \"x\"\ncolour = 3\n").0, Some(2));
         let (line, key, msg) = err("[uav]\ncount = \"nine\"\n");
-        assert_eq!((line, key.as_deref()), (Some(2), Some("count")), "{msg}");
-        assert_eq!(err("[uav]\ncount = -3\n").1.as_deref(), Some("count"));
+        assert_eq!((line, key.as_deref()), (Some(2), Some("uav.count")), "{msg}");
+        assert_eq!(err("[uav]\ncount = -3\n").1.as_deref(), Some("uav.count"));
         // Semantic checks name the dotted key and find its line.
         let (line, key, msg) = err("name = \"x\"\n\ndt = -1.0\n");
         assert_eq!((line, key.as_deref()), (Some(3), Some("dt")), "{msg}");
@@ -326,6 +326,39 @@ mod tests {
         let (line, key, msg) = err("seed = 2\n[wind]\nspeed = 3.0\n");
         assert_eq!((line, key.as_deref()), (Some(2), Some("wind")), "{msg}");
         assert!(msg.contains("not a key of a formation scenario"), "{msg}");
+    }
+
+    #[test]
+    fn an_array_of_the_wrong_length_is_refused_with_its_full_key() {
+        for (text, line, key, says) in [
+            ("[world.wind]\nmean = [1.0, 0.0, 5.0]\n", 2, "world.wind.mean", "takes 2 values, not 3"),
+            ("[uav]\nstart = { center = [0.0, 0.0, 9.0], size = [5.0, 10.0] }\n", 2, "uav.start.center", "not 3"),
+            (
+                "[[world.obstacles]]\ncenter = [1.0, 2.0]\nradius = 1.0\n\n[[world.obstacles]]\ncenter = [300.0, 300.0, 4.0]\nradius = 2.0\n",
+                6,
+                "world.obstacles[1].center",
+                "takes 2 values, not 3",
+            ),
+            (
+                "[[world.obstacles]]\npolygon = [[0.0, 0.0], [9.0, 0.0, 1.0], [0.0, 9.0]]\n",
+                2,
+                "world.obstacles[0].polygon[1]",
+                "not 3",
+            ),
+            ("[[world.obstacles]]\ncenter = [300.0]\nradius = 2.0\n", 2, "world.obstacles[0].center", "length 1"),
+        ] {
+            let (l, k, msg) = err(text);
+            assert_eq!((l, k.as_deref()), (Some(line), Some(key)), "{text}: {msg}");
+            assert!(msg.contains(says), "{text}: {msg}");
+        }
+    }
+
+    #[test]
+    fn a_number_is_printed_short() {
+        let (_, key, msg) = err("dt = 1e308\n");
+        assert_eq!(key.as_deref(), Some("dt"));
+        assert!(msg.ends_with("found 1e308"), "{msg}");
+        assert!(msg.len() < 80, "{msg}");
     }
 
     #[test]

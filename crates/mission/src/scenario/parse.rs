@@ -14,6 +14,7 @@ impl Scenario {
         top_level_keys(text, &doc, common.mission)?;
         let mission = common.mission.read(text).map_err(|e| describe_toml_error(text, &e))?;
         let s = Scenario::from_parts(common, mission);
+        extra_values(text, &doc, &s)?;
         s.validate().map_err(|e| {
             let line = line_of_key(text, &doc, &e.key);
             ScenarioError { line, ..ScenarioError::from(e) }
@@ -36,10 +37,104 @@ fn located(text: &str, span: Option<std::ops::Range<usize>>, message: &str) -> S
     let reason = message.trim().trim_end_matches('.').replace('\n', " ");
     let Some(span) = span else { return ScenarioError::new(reason) };
     let line_no = line_at(text, span.start);
-    let line = text.lines().nth(line_no - 1).unwrap_or("");
-    let key = line.split('=').next().unwrap_or("").trim();
-    let key = (line.contains('=') && !key.is_empty()).then(|| key.to_string());
+    // The full dotted key of the value the error is in, where the text parses; else the
+    // key written on its line.
+    let key = toml_edit::ImDocument::parse(text).ok().and_then(|doc| key_at(doc.as_item(), span.start)).or_else(|| {
+        let line = text.lines().nth(line_no - 1).unwrap_or("");
+        let key = line.split('=').next().unwrap_or("").trim();
+        (line.contains('=') && !key.is_empty()).then(|| key.to_string())
+    });
     ScenarioError { file: None, line: Some(line_no), key, reason }
+}
+
+/// The dotted key (`world.obstacles[1].center`) of the innermost value at a byte offset.
+fn key_at(item: &toml_edit::Item, offset: usize) -> Option<String> {
+    fn join(path: &str, k: &str) -> String {
+        if path.is_empty() {
+            k.to_string()
+        } else {
+            format!("{path}.{k}")
+        }
+    }
+    fn table<'a>(
+        entries: impl Iterator<Item = (&'a str, &'a toml_edit::Item)>,
+        path: &str,
+        offset: usize,
+    ) -> Option<String> {
+        entries.into_iter().find_map(|(k, v)| walk(v, &join(path, k), offset))
+    }
+    fn value(v: &toml_edit::Value, path: &str, offset: usize) -> Option<String> {
+        let inside = v.span().is_some_and(|s| s.contains(&offset));
+        match v {
+            toml_edit::Value::Array(a) => {
+                let inner = a.iter().enumerate().find_map(|(i, v)| value(v, &format!("{path}[{i}]"), offset));
+                inner.or_else(|| inside.then(|| path.to_string()))
+            }
+            toml_edit::Value::InlineTable(t) => {
+                let inner = t.iter().find_map(|(k, v)| value(v, &join(path, k), offset));
+                inner.or_else(|| inside.then(|| path.to_string()))
+            }
+            _ => inside.then(|| path.to_string()),
+        }
+    }
+    fn walk(item: &toml_edit::Item, path: &str, offset: usize) -> Option<String> {
+        match item {
+            toml_edit::Item::Table(t) => table(t.iter(), path, offset),
+            toml_edit::Item::ArrayOfTables(a) => {
+                a.iter().enumerate().find_map(|(i, t)| table(t.iter(), &format!("{path}[{i}]"), offset))
+            }
+            toml_edit::Item::Value(v) => value(v, path, offset),
+            toml_edit::Item::None => None,
+        }
+    }
+    walk(item, "", offset).filter(|k| !k.is_empty())
+}
+
+/// An array in the file longer than the value it was read into (a third value in a
+/// 2-value `world.wind.mean`) is refused, not cut short: the scenario as read, written
+/// back, has each array at the length it keeps.
+fn extra_values(text: &str, doc: &toml_edit::ImDocument<&str>, s: &Scenario) -> Result<(), ScenarioError> {
+    fn value(v: &toml_edit::Value, kept: &toml::Value, path: &str) -> Option<(String, usize, usize, usize)> {
+        match (v, kept) {
+            (toml_edit::Value::Array(a), toml::Value::Array(k)) => {
+                if a.len() > k.len() {
+                    let at = a.get(k.len()).and_then(|v| v.span()).or(a.span()).map_or(0, |s| s.start);
+                    return Some((path.to_string(), at, k.len(), a.len()));
+                }
+                a.iter().zip(k).enumerate().find_map(|(i, (v, k))| value(v, k, &format!("{path}[{i}]")))
+            }
+            (toml_edit::Value::InlineTable(t), toml::Value::Table(k)) => {
+                t.iter().find_map(|(name, v)| value(v, k.get(name)?, &format!("{path}.{name}")))
+            }
+            _ => None,
+        }
+    }
+    fn walk(item: &toml_edit::Item, kept: &toml::Value, path: &str) -> Option<(String, usize, usize, usize)> {
+        let under = |k: &str| if path.is_empty() { k.to_string() } else { format!("{path}.{k}") };
+        match (item, kept) {
+            (toml_edit::Item::Table(t), toml::Value::Table(k)) => {
+                t.iter().find_map(|(name, v)| walk(v, k.get(name)?, &under(name)))
+            }
+            (toml_edit::Item::ArrayOfTables(a), toml::Value::Array(k)) => {
+                a.iter().zip(k).enumerate().find_map(|(i, (t, k))| {
+                    let toml::Value::Table(k) = k else { return None };
+                    t.iter().find_map(|(name, v)| walk(v, k.get(name)?, &format!("{path}[{i}].{name}")))
+                })
+            }
+            (toml_edit::Item::Value(v), k) => value(v, k, path),
+            _ => None,
+        }
+    }
+    let Ok(kept) = toml::from_str::<toml::Table>(&s.to_toml()) else { return Ok(()) };
+    match walk(doc.as_item(), &toml::Value::Table(kept), "") {
+        None => Ok(()),
+        Some((key, at, keeps, has)) => Err(ScenarioError {
+            file: None,
+            line: Some(line_at(text, at)),
+            key: Some(key),
+            reason: format!("takes {keeps} values, not {has}"),
+        }),
+    }
 }
 
 /// The 1-based line of a byte offset.
