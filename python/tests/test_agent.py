@@ -14,10 +14,23 @@ from pathlib import Path
 
 import pytest
 
-from conftest import LAUNCH, binary
+from conftest import LAUNCH, ROOT, binary
+from decswarm.agent import refusal
 from decswarm.links import LinkFilter
 
 HERE = Path(__file__).resolve().parent
+
+
+REFUSED = json.loads((ROOT / "crates" / "proto" / "golden" / "refused.json").read_text())
+
+
+@pytest.mark.parametrize("case", REFUSED, ids=[c["what"] for c in REFUSED])
+def test_a_python_uav_refuses_what_a_rust_uav_refuses(case):
+    """The Rust codec test writes these cases (crates/proto/golden/refused.json): each state
+    a Rust UAV drops, with why. The Python UAV drops each for the same reason."""
+    assert case["type"] == "UavStateMsg"
+    why, m = refusal(bytes.fromhex(case["bytes"]), case["key_id"], case["current_tick"])
+    assert (why, m) == (case["refused"], None)
 
 
 def orchestrate(out: Path, run_id: str, remote: str, *extra: str) -> tuple[subprocess.Popen, str]:
@@ -180,3 +193,52 @@ def test_the_example_flies_two_uavs_and_plots_the_run(tmp_path):
     assert p.returncode == 0, p.stderr
     assert p.stdout.startswith("T_f ") and (out / "tracks.png").stat().st_size > 10_000, p.stdout
     assert json.loads((out / "summary.json").read_text())["end_reason"] == "arrived"
+
+
+def test_a_far_future_state_and_a_decode_bomb_do_not_blind_a_python_uav(tmp_path):
+    # An insider with uav-4's credentials puts, on uav-4's own key, a valid state of the
+    # last tick there is and a state of 20,000 empty estimates, every 5 ms for the whole
+    # run. The Python UAV counts the first stale (the router drops the second at its cap)
+    # and hears the real uav-4 every tick.
+    import threading
+
+    import zenoh
+
+    from decswarm import wire
+    from decswarm.agent import _config
+
+    out = tmp_path / "run"
+    extra = ["--set", "max_ticks=60", "--set", "formation.stop_on_arrival=false", "--set", 'net.state_scope="all"']
+    orch, ep = orchestrate(out, "py-blind", "uav:8", *extra)
+    insider = zenoh.open(_config(ep, str(out / "access" / "uav-4.json5")))
+    state = {"id": 4, "state": [1.0, 2.0, 3.0, 0.5, 0.0], "goal": [0.0, 0.0, 0.0], "meas": []}
+    far = wire.encode("UavStateMsg", {**state, "tick": 2**64 - 1, "estimates": []})
+    empty = {"target": 0, "x": [], "p": []}
+    bomb = wire.encode("UavStateMsg", {**state, "tick": 1, "estimates": [empty] * 20_000})
+    assert len(bomb) > 60_000
+    stop = threading.Event()
+
+    def attack() -> None:
+        while not stop.is_set():
+            insider.put("swarm/py-blind/uav/4/state", far)
+            insider.put("swarm/py-blind/uav/4/state", bomb)
+            time.sleep(0.005)
+
+    t = threading.Thread(target=attack)
+    t.start()
+    try:
+        a = agent("py-blind", ep, out, 8, "controllers:Logged", tmp_path / "log.csv")
+        code, _, err = finish(orch)
+        assert code == 0, err
+        assert finish(a, 30)[0] == 0
+    finally:
+        stop.set()
+        t.join()
+        insider.close()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ticks"] == 60 and summary["deadline_misses"] == 0, summary
+    assert summary["decode_errors_by_process"].get("uav-8", 0) > 0, "the far-future states reached it, counted"
+    got = rows(out, "uav-8")
+    assert len(got) == 60
+    for r in got:
+        assert "4" in r["neighbours"].split(";"), f"uav-8 heard the real uav-4 at tick {r['tick']}: {r}"

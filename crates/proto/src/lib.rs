@@ -11,7 +11,7 @@ pub mod event;
 pub mod keys;
 mod msg;
 
-pub use codec::{decode, encode, DecodeError, WIRE_VERSION};
+pub use codec::{decode, encode, DecodeError, MAX_MESSAGE_BYTES, WIRE_VERSION};
 pub use event::{Event, FaultSource, Level};
 pub use keys::Keys;
 pub use msg::*;

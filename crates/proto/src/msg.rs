@@ -411,6 +411,12 @@ pub struct InjectReply {
     pub message: String,
 }
 
+/// Whether a message claiming tick `tick` is near enough to the current tick `cur` to be
+/// taken: at most `back` ticks behind or `ahead` ticks ahead.
+pub fn tick_near(tick: u64, cur: u64, back: u64, ahead: u64) -> bool {
+    tick.saturating_add(back) >= cur && tick <= cur.saturating_add(ahead)
+}
+
 /// Whether every number is finite.
 fn finite(v: &[f64]) -> bool {
     v.iter().all(|x| x.is_finite())
@@ -423,7 +429,7 @@ pub fn estimate_ok(x: &[f64], p: &[f64], dim: usize) -> bool {
 
 /// The most records or measurements one message may carry: a UAV measures at most every
 /// target, and a run has at most 1000 UAVs.
-const MAX_ITEMS: usize = 1000;
+pub const MAX_ITEMS: usize = 1000;
 
 impl Measurement {
     pub fn valid(&self) -> bool {
@@ -657,6 +663,60 @@ mod tests {
             let lines: Vec<String> = entries.iter().map(|e| format!("  {e}")).collect();
             std::fs::write(path, format!("[\n{}\n]\n", lines.join(",\n"))).unwrap();
         }
+    }
+
+    /// The states a UAV must refuse, as a Rust UAV refuses them (`uav_node.rs`: decoded, its
+    /// sender its key's and its numbers valid, then its tick near the current one):
+    /// `golden/refused.json`, which the Python agent's test also reads, so that both refuse
+    /// each for the same reason. `DECSWARM_BLESS=1` writes the file from the cases.
+    #[test]
+    fn golden_refusals() {
+        use serde_json::{json, Value};
+        let state = |tick: u64, id: u32, estimates: usize| UavStateMsg {
+            tick,
+            id,
+            state: [1.0, 2.0, 3.0, 0.5, 0.0],
+            goal: [4.0, 5.0, 0.0],
+            estimates: vec![TargetEstimate { target: 0, x: vec![], p: vec![] }; estimates],
+            meas: vec![],
+        };
+        let (key, cur) = (4u32, 10u64);
+        let mut nan = state(cur, key, 0);
+        nan.state[0] = f64::NAN;
+        let cases: Vec<(&str, Vec<u8>, &str)> = vec![
+            ("the last tick there is", encode(&state(u64::MAX, key, 0)), "stale"),
+            ("three ticks ahead", encode(&state(cur + 3, key, 0)), "stale"),
+            ("three ticks behind", encode(&state(cur - 3, key, 0)), "stale"),
+            ("another UAV's id on this key", encode(&state(cur, key + 1, 0)), "malformed"),
+            ("a NaN position", encode(&nan), "malformed"),
+            ("more estimates than MAX_ITEMS", encode(&state(cur, key, MAX_ITEMS + 1)), "malformed"),
+            (
+                "a list longer than its bytes",
+                [encode(&state(cur, key, 0))[..67].to_vec(), vec![0xfc, 0xff, 0xff, 0xff, 0x7f]].concat(),
+                "malformed",
+            ),
+        ];
+        let verdict = |b: &[u8]| match decode::<UavStateMsg>(b) {
+            Err(_) => "malformed",
+            Ok(m) if m.id != key || !m.valid(0) => "malformed",
+            Ok(m) if !tick_near(m.tick, cur, 2, 2) => "stale",
+            Ok(_) => "taken",
+        };
+        let hex = |b: &[u8]| b.iter().map(|x| format!("{x:02x}")).collect::<String>();
+        let entries: Vec<Value> = cases
+            .iter()
+            .map(|(what, b, why)| {
+                assert_eq!(verdict(b), *why, "{what}");
+                json!({"what": what, "type": "UavStateMsg", "key_id": key, "current_tick": cur, "bytes": hex(b), "refused": why})
+            })
+            .collect();
+        assert_eq!(verdict(&encode(&state(cur + 2, key, MAX_ITEMS))), "taken", "the bounds themselves pass");
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/golden/refused.json");
+        let text = format!("[\n{}\n]\n", entries.iter().map(|e| format!("  {e}")).collect::<Vec<_>>().join(",\n"));
+        if std::env::var_os("DECSWARM_BLESS").is_some() {
+            std::fs::write(path, &text).unwrap();
+        }
+        assert_eq!(std::fs::read_to_string(path).expect("golden/refused.json"), text);
     }
 
     #[test]

@@ -101,6 +101,29 @@ def _config(connect: str | None, zenoh_config: str | None):
     return conf
 
 
+def put(session, key: str, payload: bytes) -> None:
+    """A put as a Rust agent puts: droppable, so that a busy router never waits on it (the
+    run's router makes every put droppable anyway)."""
+    session.put(key, payload, congestion_control=zenoh.CongestionControl.DROP)
+
+
+def refusal(payload: bytes, key_id: int, cur: int, n: int = 1000) -> tuple[str | None, Any]:
+    """What a UAV at tick `cur` does with a state that came on UAV `key_id`'s key, as a
+    Rust UAV does (`uav_node.rs`): refused as "version" or "malformed" when it does not
+    decode, as "malformed" when its sender is not its key's, is not one of the run's `n`
+    UAVs or holds a number that is not finite, and as "stale" when its tick is more than
+    two ticks from `cur`. Returns (None, the state) for one to take."""
+    try:
+        m = wire.decode("UavStateMsg", payload)
+    except wire.DecodeError as e:
+        return ("version" if str(e).startswith("wire version") else "malformed"), None
+    if m["id"] != key_id or m["id"] >= n or not wire.finite(m):
+        return "malformed", None
+    if not wire.tick_near(m["tick"], cur, 2, 2):
+        return "stale", None
+    return None, m
+
+
 class _Flight:
     """The agent's state, shared between zenoh's callbacks and the main loop."""
 
@@ -150,6 +173,9 @@ class _Flight:
         self.subs: dict[int, Any] = {}
         self.keep: list[Any] = []
         self.errors = {"malformed": 0, "version": 0, "stale": 0, "late": 0}
+        self.cur = 0  # the tick of the latest navigation, against which states are judged
+        self.sent = dict(self.errors)  # the counts last reported
+        self.reported = 0.0  # when (time.monotonic)
         # Link faults, enforced on receive as the Rust agents do; a delayed state waits in
         # `held` (due time, state) until it is due.
         self.links = LinkFilter(f"uav-{me}", int(self.sc["seed"]))
@@ -168,12 +194,12 @@ class _Flight:
             return None
 
     def on_state(self, sample) -> None:
-        m = self.decoded("UavStateMsg", sample)
-        if m is None:
-            return
         sender = str(sample.key_expr).split("/")[-2]
-        if not sender.isdigit() or int(sender) != m["id"] or not wire.finite(m):
-            self.errors["malformed"] += 1
+        with self.arrived:
+            cur = self.cur
+        why, m = refusal(sample.payload.to_bytes(), int(sender) if sender.isdigit() else -1, cur, self.n)
+        if why is not None:
+            self.errors[why] += 1
             return
         with self.arrived:
             sender = f"uav-{m['id']}"
@@ -199,6 +225,17 @@ class _Flight:
             self.take(m)
         self.held = [h for h in self.held if h[0] > now]
         return min((h[0] for h in self.held), default=math.inf)
+
+    def report(self, session, force: bool = False) -> None:
+        """Sends the dropped-message counts on `metrics/uav/<i>/errors` when they changed,
+        at most every 100 ms unless `force`, as a Rust agent does."""
+        with self.arrived:
+            counts = dict(self.errors)
+        now = time.monotonic()
+        if counts == self.sent or (not force and now - self.reported < 0.1):
+            return
+        put(session, self.key(f"metrics/uav/{self.me}/errors"), wire.encode("ErrorReport", counts))
+        self.sent, self.reported = counts, now
 
     def on_nav(self, sample) -> None:
         nav = self.decoded("Nav", sample)
@@ -337,6 +374,18 @@ def _fly(session, controller: type[Uav], run: str, me: int, join_timeout: float)
                 fl.watched[j] = 0
     # The token goes last: once the orchestrator sees it, every subscription is in place.
     fl.keep.append(session.liveliness().declare_token(fl.key(f"alive/uav/{me}")))
+    try:
+        _loop(session, fl, uav, me, state_key, control_key)
+    finally:
+        try:
+            fl.report(session, force=True)
+        except Exception:  # the run's router may be gone at the end; the counts go with it
+            pass
+
+
+def _loop(session, fl: _Flight, uav: Uav, me: int, state_key, control_key) -> None:
+    """Each navigation: the state sent, the neighbours' states gathered, the control decided
+    and sent, until the run stops."""
     last = -1
     while True:
         nav = fl.navs.get()
@@ -346,12 +395,14 @@ def _fly(session, controller: type[Uav], run: str, me: int, join_timeout: float)
         if k <= last and last >= 0:
             continue
         last = k
+        with fl.arrived:
+            fl.cur = k
         fresh: set[int] = set()
         if fl.scoped and nav["scope"] is not None:
             fresh = fl.rescope(k, nav["scope"]["watch"])
         goal = [*fl.goal, 0.0]
         state = {"tick": k, "id": me, "state": nav["state"], "goal": goal, "estimates": [], "meas": []}
-        session.put(state_key, wire.encode("UavStateMsg", state))
+        put(session, state_key, wire.encode("UavStateMsg", state))
         if fl.scoped and nav["scope"] is not None:
             wanted = {j for j in nav["scope"]["near"] if j < fl.n} - fresh
         else:
@@ -380,7 +431,8 @@ def _fly(session, controller: type[Uav], run: str, me: int, join_timeout: float)
             "tracks": [],
             "safety": False,
         }
-        session.put(control_key, wire.encode("ControlMsg", control))
+        put(session, control_key, wire.encode("ControlMsg", control))
+        fl.report(session)
 
 
 def _join(session, run: str, me: int, timeout: float) -> dict[str, Any]:

@@ -24,7 +24,7 @@ import re
 import struct
 from typing import Any
 
-__all__ = ["WIRE_VERSION", "TYPES", "DecodeError", "encode", "decode"]
+__all__ = ["WIRE_VERSION", "TYPES", "DecodeError", "encode", "decode", "tick_near"]
 
 #: The version byte every message starts with (`crates/proto/src/codec.rs`).
 WIRE_VERSION = 11
@@ -32,6 +32,16 @@ WIRE_VERSION = 11
 #: The largest message decode accepts, as the Rust codec (a hostile length prefix cannot
 #: make it allocate more).
 MAX_MESSAGE_BYTES = 16 << 20
+
+#: The most items a list in an agent's message may hold (`msg.rs`'s MAX_ITEMS: a UAV
+#: measures at most every target, and a run has at most 1000 UAVs). Decode refuses a longer
+#: list before it reads an item, so a small message cannot make it build a huge value; the
+#: Rust side decodes it, then drops it as invalid. Only the orchestrator's configuration
+#: reply, which no agent may send, is exempt.
+MAX_ITEMS = 1000
+
+#: Types decoded without the MAX_ITEMS bound.
+_UNBOUNDED = {"ConfigReply"}
 
 
 class DecodeError(ValueError):
@@ -171,7 +181,7 @@ def decode(type_name: str, payload: bytes) -> Any:
         raise DecodeError(f"wire version {b[0]}, expected {WIRE_VERSION}")
     if len(b) - 1 > MAX_MESSAGE_BYTES:
         raise DecodeError(f"malformed body: {len(b) - 1} bytes, over the limit of {MAX_MESSAGE_BYTES}")
-    r = _Reader(b, 1)
+    r = _Reader(b, 1, None if type_name in _UNBOUNDED else MAX_ITEMS)
     try:
         value = r.take(schema)
     except (IndexError, struct.error, UnicodeDecodeError) as e:
@@ -282,9 +292,15 @@ def _list(v: Any, at: str) -> None:
         raise ValueError(f"{at}: {v!r} is not a list")
 
 
+def tick_near(tick: int, cur: int, back: int, ahead: int) -> bool:
+    """Whether a message of tick `tick` is near enough to the current tick `cur` to be
+    taken: at most `back` ticks behind or `ahead` ticks ahead (the Rust `tick_near`)."""
+    return tick + back >= cur and tick <= cur + ahead
+
+
 class _Reader:
-    def __init__(self, b: bytes, i: int):
-        self.b, self.i = b, i
+    def __init__(self, b: bytes, i: int, max_items: int | None):
+        self.b, self.i, self.max_items = b, i, max_items
 
     def byte(self) -> int:
         x = self.b[self.i]
@@ -333,7 +349,10 @@ class _Reader:
                 raise DecodeError(f"malformed body: {text!r} is not an agent name")
             return text
         if kind == "vec":
-            return [self.take(s[1]) for _ in range(self.length())]
+            n = self.length()
+            if self.max_items is not None and n > self.max_items:
+                raise DecodeError(f"malformed body: a list of {n} items, over the limit of {self.max_items}")
+            return [self.take(s[1]) for _ in range(n)]
         if kind == "arr":
             return [self.take(s[1]) for _ in range(s[2])]
         if kind == "tuple":
