@@ -406,7 +406,7 @@ pub(crate) fn schema_of(topic: &str) -> (&'static str, Value) {
 
 /// Writes every channel's messages, in log-time order (ties: channel order), to `out`.
 fn write(out: &Path, topics: &BTreeMap<String, Messages>) -> Result<usize> {
-    let file = std::fs::File::create(out).with_context(|| format!("cannot write {}", out.display()))?;
+    let file = decswarm_plot::output::create(out).with_context(|| format!("cannot write {}", out.display()))?;
     let mut w = mcap::WriteOptions::new()
         .compression(None)
         .profile("")

@@ -292,3 +292,120 @@ y_label = "closest pass (m)"
     assert!(stderr.contains("2 of the 4 runs are in none of the merged directories"), "{stderr}");
     assert!(!dir.join("partial/grid/results.csv").exists());
 }
+
+/// A shard built to attack the merge: each is refused with exit 2, naming the file, and
+/// `--out` gets nothing; the files outside the shard are neither read into `--out` nor
+/// written. Then `--list` with a newline in `--out`, and `export` and `plot` on a run
+/// directory with links planted in it.
+#[test]
+fn a_hostile_shard_is_refused_and_nothing_outside_out_is_read_or_written() {
+    let dir = tmpdir("hostile");
+    let file = dir.join("h.toml");
+    let sweep = format!(
+        "name = \"h\"\nbase = \"{}\"\nseeds = 2\n[set]\nmax_ticks = 8\n[[vary]]\nkey = \"formation.radius\"\nvalues = [30.0]\n",
+        launch("formation-circle.toml").display()
+    );
+    std::fs::write(&file, sweep).unwrap();
+    let f = file.to_str().unwrap();
+    let good = dir.join("good");
+    let (code, _, stderr) = decswarm(&["sweep", f, "--out", good.to_str().unwrap(), "--jobs", "1"]);
+    assert_eq!(code, 0, "{stderr}");
+    let results = Csv::read(&good.join("h/results.csv"));
+    let c = results.col("run_id");
+    let ids: Vec<String> = results.rows.iter().map(|r| r[c].clone()).collect();
+    assert_eq!(ids.len(), 2);
+    let secret = dir.join("secret");
+    std::fs::create_dir_all(&secret).unwrap();
+    std::fs::write(secret.join("passwd"), "root:x:0:0").unwrap();
+
+    // Each shard: a copy of the good one, with one edit.
+    let set_cell = |h: &std::path::Path, col: &str, to: &str| {
+        let mut csv = Csv::read(&h.join("results.csv"));
+        let c = csv.col(col);
+        csv.rows[0][c] = to.to_string();
+        let mut text = csv.header.join(",") + "\n";
+        for r in &csv.rows {
+            text += &(r.join(",") + "\n");
+        }
+        std::fs::write(h.join("results.csv"), text).unwrap();
+    };
+    let run0 = |h: &std::path::Path| h.join("runs").join(&ids[0]);
+    type Edit<'a> = Box<dyn Fn(&std::path::Path) + 'a>;
+    let attacks: Vec<(&str, Edit, &str)> = vec![
+        ("absolute", Box::new(|h| set_cell(h, "run_id", secret.to_str().unwrap())), "is not the id of its point's run"),
+        ("dotdot", Box::new(|h| set_cell(h, "run_id", "../../../secret")), "is not the id of its point's run"),
+        ("other-run", Box::new(|h| set_cell(h, "run_id", &ids[1])), "is not the id of its point's run"),
+        ("no-figures", Box::new(|h| set_cell(h, "ticks", "")), "lacks its figures"),
+        ("wrong-value", Box::new(|h| set_cell(h, "formation.radius", "45")), "not its point's"),
+        (
+            "symlink",
+            Box::new(|h| std::os::unix::fs::symlink(secret.join("passwd"), run0(h).join("x")).unwrap()),
+            "a symbolic link",
+        ),
+        (
+            "symlinked-run",
+            Box::new(|h| {
+                std::fs::remove_dir_all(run0(h)).unwrap();
+                std::os::unix::fs::symlink(&secret, run0(h)).unwrap();
+            }),
+            "a symbolic link",
+        ),
+        (
+            "fifo",
+            Box::new(|h| {
+                let p = run0(h).join("pipe");
+                let ok = std::process::Command::new("mkfifo").arg(&p).status().unwrap().success();
+                assert!(ok, "mkfifo");
+            }),
+            "FIFO",
+        ),
+        (
+            "scenario",
+            Box::new(|h| {
+                let p = run0(h).join("scenario.toml");
+                let text = std::fs::read_to_string(&p).unwrap().replace("radius = 30.0", "radius = 45.0");
+                std::fs::write(p, text).unwrap();
+            }),
+            "is not the scenario of",
+        ),
+    ];
+    for (name, edit, says) in attacks {
+        let shard = dir.join(name);
+        let ok = std::process::Command::new("cp").arg("-a").arg(&good).arg(&shard).status().unwrap().success();
+        assert!(ok, "cp -a");
+        edit(&shard.join("h"));
+        let out = dir.join(format!("{name}-out"));
+        let (code, _, stderr) =
+            decswarm(&["sweep", f, "--merge", shard.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+        assert_eq!(code, 2, "{name}: {stderr}");
+        assert!(stderr.contains(says), "{name}: {stderr}");
+        assert!(stderr.contains(&shard.display().to_string()), "{name} names the file: {stderr}");
+        assert!(!out.join("h/results.csv").exists(), "{name}: nothing merged");
+        let linked = out.join("h/runs").read_dir().map(|d| d.count()).unwrap_or(0);
+        assert_eq!(linked, 0, "{name}: no run linked in");
+    }
+    assert_eq!(std::fs::read_to_string(secret.join("passwd")).unwrap(), "root:x:0:0");
+    assert_eq!(secret.read_dir().unwrap().count(), 1, "nothing written beside the secret");
+
+    // `--list` with a newline in `--out`: refused, and no command printed.
+    let nl = dir.join("a\nb");
+    let (code, listed, stderr) = decswarm(&["sweep", f, "--list", "--out", nl.to_str().unwrap()]);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(listed.is_empty() && stderr.contains("control character"), "{listed} / {stderr}");
+    assert!(!nl.exists());
+
+    // `export` and `plot` write through no link they did not make.
+    let run = good.join("h/runs").join(&ids[0]);
+    let _ = std::fs::remove_file(run.join("run.mcap"));
+    std::os::unix::fs::symlink(secret.join("passwd"), run.join("run.mcap")).unwrap();
+    let _ = std::fs::remove_dir_all(run.join("figures"));
+    std::os::unix::fs::symlink(&secret, run.join("figures")).unwrap();
+    let (code, _, stderr) = decswarm(&["export", run.to_str().unwrap()]);
+    assert_ne!(code, 0, "export through a link: {stderr}");
+    assert!(stderr.contains("symbolic link"), "{stderr}");
+    let (code, _, stderr) = decswarm(&["plot", run.to_str().unwrap()]);
+    assert_ne!(code, 0, "plot through a link: {stderr}");
+    assert!(stderr.contains("symbolic link"), "{stderr}");
+    assert_eq!(std::fs::read_to_string(secret.join("passwd")).unwrap(), "root:x:0:0");
+    assert_eq!(secret.read_dir().unwrap().count(), 1, "nothing written beside the secret");
+}

@@ -4,6 +4,8 @@
 //! Text in the PNGs is drawn with DejaVu Sans, bundled (`assets/`, its licence beside it),
 //! so no system font library is needed.
 
+pub mod output;
+
 use std::path::{Path, PathBuf};
 use std::sync::Once;
 
@@ -109,10 +111,13 @@ fn register_font() {
 pub fn draw(chart: &Chart, stem: &Path) -> Result<(PathBuf, PathBuf)> {
     register_font();
     if let Some(d) = stem.parent() {
-        std::fs::create_dir_all(d)?;
+        output::dir(d)?;
     }
     let png = stem.with_extension("png");
     let svg = stem.with_extension("svg");
+    // plotters opens its own files: the paths are made free of links first.
+    output::fresh(&png)?;
+    output::fresh(&svg)?;
     {
         let root = BitMapBackend::new(&png, (W, H)).into_drawing_area();
         render(chart, &root)?;

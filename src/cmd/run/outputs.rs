@@ -83,13 +83,13 @@ pub struct TickReport<'a> {
 impl Outputs {
     /// Creates the files of a run in `out` (which exists), with their headers.
     pub fn create(out: &Path, sc: &Scenario, edges: &[(u32, u32)]) -> std::io::Result<Outputs> {
-        std::fs::write(out.join("scenario.toml"), sc.to_toml())?;
-        let mut ticks = BufWriter::new(File::create(out.join("ticks.csv"))?);
+        decswarm_plot::output::write(&out.join("scenario.toml"), sc.to_toml())?;
+        let mut ticks = BufWriter::new(decswarm_plot::output::create(&out.join("ticks.csv"))?);
         let fusion = match sc.agents_kind() {
             Agents::Uavs(m) => {
                 writeln!(ticks, "{}", if m.three_d() { UAV_HEADER_3D } else { UAV_HEADER })?;
                 match m.tracking() {
-                    Some(_) => Some(BufWriter::new(File::create(out.join("tracking.jsonl"))?)),
+                    Some(_) => Some(BufWriter::new(decswarm_plot::output::create(&out.join("tracking.jsonl"))?)),
                     None => None,
                 }
             }
@@ -106,22 +106,22 @@ impl Outputs {
                         .collect::<Vec<_>>()
                         .into();
                 }
-                std::fs::write(out.join("graph.json"), graph.to_string())?;
-                Some(BufWriter::new(File::create(out.join("fusion.jsonl"))?))
+                decswarm_plot::output::write(&out.join("graph.json"), graph.to_string())?;
+                Some(BufWriter::new(decswarm_plot::output::create(&out.join("fusion.jsonl"))?))
             }
         };
         ticks.flush()?;
         let wind = match sc.flight().filter(|f| f.world().wind.on()) {
             Some(_) => {
-                let mut w = BufWriter::new(File::create(out.join("wind.csv"))?);
+                let mut w = BufWriter::new(decswarm_plot::output::create(&out.join("wind.csv"))?);
                 writeln!(w, "{WIND_HEADER}")?;
                 w.flush()?;
                 Some(w)
             }
             None => None,
         };
-        let events = BufWriter::new(File::create(out.join("events.jsonl"))?);
-        let mut metrics = BufWriter::new(File::create(out.join("metrics.csv"))?);
+        let events = BufWriter::new(decswarm_plot::output::create(&out.join("events.jsonl"))?);
+        let mut metrics = BufWriter::new(decswarm_plot::output::create(&out.join("metrics.csv"))?);
         let obstacles = has_obstacles(sc);
         writeln!(metrics, "{}", metrics_header(obstacles))?;
         metrics.flush()?;

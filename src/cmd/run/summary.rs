@@ -180,7 +180,7 @@ pub fn summary(sc: &Scenario, st: &Stats, e: Ending) -> Summary {
 /// Writes `summary.json`, its keys in alphabetical order, and prints the short table.
 pub fn write(s: &Summary, out: &Path) -> anyhow::Result<()> {
     let v = serde_json::to_value(s)?;
-    std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&v)? + "\n")?;
+    decswarm_plot::output::write(&out.join("summary.json"), serde_json::to_string_pretty(&v)? + "\n")?;
     print_table(&v, out);
     Ok(())
 }

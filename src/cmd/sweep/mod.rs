@@ -129,6 +129,9 @@ pub fn run(args: Args) -> Result<(), CmdError> {
         merge::merge(&sweeps, &args.merge)?;
         return write_report(&sweeps, &args);
     }
+    if args.list {
+        one_line(&args.out)?;
+    }
     let (todo, total) = pending(&sweeps, args.shard)?;
     if args.list {
         return list(&todo);
@@ -191,6 +194,22 @@ fn pending(sweeps: &[Sweep], shard: Option<Shard>) -> Result<(Todo<'_>, usize), 
     Ok((todo, total))
 }
 
+/// `--list` prints one command a line: the paths in them may hold no control character (a
+/// newline would start a second command for whoever reads the lines).
+fn one_line(out: &Path) -> Result<(), CmdError> {
+    let exe = std::env::current_exe().unwrap_or_else(|_| PathBuf::from("decswarm"));
+    for p in [exe, std::path::absolute(out)?] {
+        let text = p.to_string_lossy();
+        if text.chars().any(char::is_control) {
+            return Err(CmdError::input(format!(
+                "--list: the path {text:?} holds a control character, and --list prints one command a line; \
+                 choose another --out"
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// `--list`: each run's scenario file written, and its command printed.
 fn list(todo: &Todo<'_>) -> Result<(), CmdError> {
     let exe = std::env::current_exe().unwrap_or_else(|_| PathBuf::from("decswarm"));
@@ -246,7 +265,7 @@ fn write_report(sweeps: &[Sweep], args: &Args) -> Result<(), CmdError> {
     if let Some(d) = report_path.parent() {
         std::fs::create_dir_all(d)?;
     }
-    std::fs::write(&report_path, report)?;
+    decswarm_plot::output::write(&report_path, report)?;
     println!("report {}", report_path.display());
     println!("figures {}", fig_dir.display());
     Ok(())
