@@ -13,6 +13,10 @@
 //! and, once, a stop on `ctl` and an arrival on the world's own report key.
 //! Each is to be dropped and counted, and none may change a row.
 //!
+//! `--big BYTES` (repeatable, with `--uav I`) adds an insider's heavy puts: one message of
+//! each size on `uav/I/state`, put with congestion control `Block`, every 100 ms. The
+//! router's guard (`decswarm_net::guard`) drops each at its cap and never blocks on it.
+//!
 //! A run is closed by default, so the flood is an insider: it joins with one agent's
 //! credentials (`--zenoh-config RUN_DIR/access/uav-4.json5`). The run's access rules then
 //! drop at its router everything on keys that are not that agent's own, and the agents and
@@ -24,7 +28,7 @@ use std::time::{Duration, Instant};
 use decswarm_core::ids::{AgentId, EndReason};
 use decswarm_mission::scenario::Scenario;
 use decswarm_net::zenoh::liveliness::LivelinessToken;
-use decswarm_net::zenoh::{pubsub::Subscriber, sample::SampleKind, Session, Wait};
+use decswarm_net::zenoh::{pubsub::Subscriber, qos::CongestionControl, sample::SampleKind, Session, Wait};
 use decswarm_net::ConnectArgs;
 use decswarm_proto::{
     decode, encode, ControlMsg, Ctl, Keys, Measurement, MissionTick, Nav, Plan, SensorEstimate, SensorMeas,
@@ -51,6 +55,13 @@ pub struct Args {
     /// Also forge messages of the current tick (see the module doc).
     #[arg(long)]
     steer: bool,
+    /// Also put messages of this many bytes on `uav/<--uav>/state` with congestion control
+    /// Block (repeatable).
+    #[arg(long, requires = "uav")]
+    big: Vec<usize>,
+    /// The UAV whose state key the big puts go on (the insider's own).
+    #[arg(long)]
+    uav: Option<usize>,
     #[command(flatten)]
     net: ConnectArgs,
 }
@@ -60,7 +71,36 @@ pub fn run(args: Args) -> Result<(), CmdError> {
     if args.net.connect.is_empty() && args.net.zenoh_config.is_empty() {
         return Err(CmdError::input("give the run's endpoint with --connect (decswarm run prints it)"));
     }
+    if let Some(&b) = args.big.iter().find(|&&b| b > decswarm_proto::MAX_MESSAGE_BYTES) {
+        return Err(CmdError::input(format!(
+            "--big {b}: at most {} bytes (the codec's limit)",
+            decswarm_proto::MAX_MESSAGE_BYTES
+        )));
+    }
     super::role(flood(args))
+}
+
+/// Puts each of `sizes` bytes on `key` with congestion control Block, every 100 ms, until
+/// the task is dropped.
+async fn heavy(session: Session, key: String, sizes: Vec<usize>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let bodies: Vec<Vec<u8>> = sizes
+        .iter()
+        .map(|&n| {
+            let mut b: Vec<u8> = (0..n.max(1)).map(|_| rng.random()).collect();
+            b[0] = WIRE_VERSION;
+            b
+        })
+        .collect();
+    loop {
+        for b in &bodies {
+            let put = session.put(&key, b.clone()).congestion_control(CongestionControl::Block);
+            if let Err(e) = put.await {
+                tracing::warn!("big put of {} bytes: {e}", b.len());
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    }
 }
 
 /// What `--steer` holds for the run: the navigation subscriber and the phantom tokens.
@@ -98,6 +138,15 @@ async fn steer(session: &Session, keys: &Keys, n: usize) -> anyhow::Result<Steer
     session.put(keys.world_report(), encode(&done)).await.map_err(anyhow::Error::msg)?;
     session.put(keys.ctl(), encode(&Ctl::Stop)).await.map_err(anyhow::Error::msg)?;
     Ok(Steering { _navs: navs, _tokens: tokens })
+}
+
+/// Aborts a task when dropped.
+struct AbortOnDrop(tokio::task::JoinHandle<()>);
+
+impl Drop for AbortOnDrop {
+    fn drop(&mut self) {
+        self.0.abort();
+    }
 }
 
 /// The forgeries for UAV i's navigation.
@@ -247,6 +296,13 @@ async fn flood(args: Args) -> anyhow::Result<()> {
     let _steering = match args.steer {
         true => Some(steer(&session, &keys, sc.n_uavs()).await?),
         false => None,
+    };
+    let _heavy = match args.uav {
+        Some(i) if !args.big.is_empty() => {
+            let task = tokio::spawn(heavy(session.clone(), keys.state(i), args.big.clone()));
+            Some(AbortOnDrop(task))
+        }
+        _ => None,
     };
     println!("flooding run {}", args.run);
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);

@@ -94,6 +94,10 @@ fn request(a: &Args) -> Result<InjectRequest, String> {
     ];
     for (key, v) in numbers {
         if let Some(v) = v {
+            if !v.is_finite() {
+                let flag = key.replace('_', "-");
+                return Err(format!("{}: --{flag} must be a finite number, not {v}", a.kind));
+            }
             table.insert(key.into(), v.into());
         }
     }
@@ -128,9 +132,15 @@ fn says(e: &serde_json::Error) -> String {
 async fn ask(a: &Args, req: &InjectRequest) -> Result<InjectReply, CmdError> {
     let endpoint = a.net.connect.join(", ");
     let config = decswarm_net::config(&a.net, "client").map_err(|e| CmdError::input(e.to_string()))?;
-    let session = decswarm_net::open(config)
-        .await
-        .map_err(|e| CmdError::input(format!("cannot reach {endpoint}: {e}; {CLOSED}")))?;
+    let session = decswarm_net::open(config).await.map_err(|e| {
+        let hint = if a.net.zenoh_config.is_empty() {
+            CLOSED
+        } else {
+            "the router refused the session: check that --zenoh-config is this run's \
+                 RUN_DIR/access/inject.json5, and that the run is still up"
+        };
+        CmdError::input(format!("cannot reach {endpoint}: {e}; {hint}"))
+    })?;
     let keys = Keys::new(&a.run);
     let timeout = decswarm_net::seconds("--timeout", a.timeout)
         .map_err(|e| CmdError::input(e.to_string()))?

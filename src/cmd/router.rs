@@ -5,6 +5,8 @@
 //! It is closed by default: `--access` gives it a run's access directory, so that it
 //! admits only that run's users, applies the run's rules to its own clients, and logs in
 //! to the run's router (`--connect`) as the `router` user. `--open` (unsafe) admits anyone.
+//! Either way it takes the guard of `decswarm_net::guard`: no sender can make it block,
+//! and no put is larger than its key's cap (the run's, or the largest run's when open).
 
 use std::path::PathBuf;
 
@@ -39,6 +41,10 @@ pub fn run(args: Args) -> Result<(), CmdError> {
     let mut config = decswarm_net::config(&args.net, "router").map_err(|e| CmdError::input(e.to_string()))?;
     if let Some(dir) = &args.access {
         decswarm_net::access::close(&mut config, dir, decswarm_net::access::Side::Host)
+            .map_err(|e| CmdError::input(e.to_string()))?;
+    } else {
+        // An open router knows no run: it guards the largest one decswarm flies.
+        decswarm_net::guard::apply(&mut config, decswarm_net::guard::Shape::LARGEST)
             .map_err(|e| CmdError::input(e.to_string()))?;
     }
     super::role(async move {

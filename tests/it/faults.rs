@@ -158,6 +158,8 @@ fn inject_kills_a_uav_of_a_realtime_run_from_another_process() {
         (&["kill", "uav-1", "--p", "0.5"][..], "takes no --p"),
         (&["loss"][..], "--p"),
         (&["delay", "uav-1", "uav-2"][..], "--ms"),
+        (&["loss", "--p", "nan"][..], "--p must be a finite number, not NaN"),
+        (&["burst", "--burst-ticks", "inf"][..], "--burst-ticks must be a finite number, not inf"),
     ] {
         let mut v = vec!["inject"];
         v.extend(args);
@@ -265,20 +267,28 @@ fn pause_then_resume_counts_deadline_misses_and_completes() {
 
 /// A tracking run with uav-4 joining by hand after `decswarm flood --steer` (holding
 /// `flood_creds`, or none) is listening, so that the forger sees every tick.
-fn steered_run(sc: &std::path::Path, out: &std::path::Path, flags: &[&str], flood_creds: Option<&str>) -> Finished {
-    let mut flags = flags.to_vec();
-    flags.extend(["--remote", "uav:4"]);
-    let mut child = start_with(sc, out, &flags);
-    let (run_id, endpoint) = run_id_and_endpoint(&first_line(&mut child));
+/// `decswarm flood` against a run, started and flooding.
+fn start_flood(run_id: &str, endpoint: &str, flags: &[&str], creds: &[String]) -> std::process::Child {
     let mut flood = Command::new(bin())
-        .args(["flood", "--steer", "--run", &run_id, "--connect", &endpoint, "--seconds", "60", "--rate", "200"])
-        .args(flood_creds.map(|c| vec!["--zenoh-config".to_string(), creds(out, c)]).unwrap_or_default())
+        .args(["flood", "--run", run_id, "--connect", endpoint])
+        .args(flags)
+        .args(creds)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
     let said = first_line(&mut flood);
     assert!(said.starts_with("flooding run"), "{said}");
+    flood
+}
+
+fn steered_run(sc: &std::path::Path, out: &std::path::Path, flags: &[&str], flood_creds: Option<&str>) -> Finished {
+    let mut flags = flags.to_vec();
+    flags.extend(["--remote", "uav:4"]);
+    let mut child = start_with(sc, out, &flags);
+    let (run_id, endpoint) = run_id_and_endpoint(&first_line(&mut child));
+    let creds_flags = flood_creds.map(|c| vec!["--zenoh-config".to_string(), creds(out, c)]).unwrap_or_default();
+    let mut flood = start_flood(&run_id, &endpoint, &["--steer", "--seconds", "60", "--rate", "200"], &creds_flags);
     let mut uav4 = Command::new(bin())
         .args(["agent", "uav", "--id", "4", "--run", &run_id, "--connect", &endpoint])
         .args(if flags.contains(&"--open") { vec![] } else { vec!["--zenoh-config".to_string(), creds(out, "uav-4")] })
@@ -363,4 +373,29 @@ fn a_panic_in_a_receive_callback_is_a_death_not_a_deaf_process() {
     assert!(s.deadline_misses <= 1, "no deaf process for the world to wait on: {s:?}");
     let log = std::fs::read_to_string(out.join("logs").join("uav-3.log")).unwrap();
     assert!(log.contains("a panic on purpose"), "{log}");
+}
+
+#[test]
+fn an_insider_s_big_blocking_puts_stall_nothing() {
+    // uav-4's own credentials, its own state key, congestion control Block: 128 KB, 1 MB
+    // and 16 MB, each every 300 ms, for the whole run. The router's guard makes each put
+    // droppable and drops it at the key's cap, so every tick is flown and nobody dies.
+    let dir = tmpdir("bigput");
+    let edits =
+        [("max_ticks", "120"), ("formation.stop_on_arrival", "false"), ("clock", "\"realtime\""), ("speed", "4.0")];
+    let sc = variant("formation-circle.toml", &dir, &edits);
+    let out = dir.join("out");
+    let mut child = start(&sc, &out);
+    let (run_id, endpoint) = run_id_and_endpoint(&first_line(&mut child));
+    let big =
+        ["--seconds", "120", "--rate", "5", "--uav", "4", "--big", "131072", "--big", "1048576", "--big", "16777216"];
+    let mut flood = start_flood(&run_id, &endpoint, &big, &["--zenoh-config".to_string(), creds(&out, "uav-4")]);
+    let f = wait(child, &out, T);
+    let _ = flood.kill();
+    let _ = flood.wait();
+    f.assert_ok();
+    let s = f.summary();
+    assert_eq!(s.ticks, 120, "{s:?}");
+    assert_eq!(s.end_reason, EndReason::MaxTicks, "{s:?}");
+    assert!(s.deaths.is_empty(), "nobody died: {s:?}");
 }

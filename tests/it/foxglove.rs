@@ -108,6 +108,205 @@ fn viewers_offering_either_subprotocol_subscribe_to_a_uav_during_a_realtime_run(
     assert!(status.success(), "{status:?}");
 }
 
+/// A realtime run serving the live view on `addr`, its file descriptors limited to
+/// `nofile`: the child, the viewer's URL, and its stderr (read on a thread to the end).
+fn live_run(
+    dir: &std::path::Path,
+    addr: &str,
+    ticks: &str,
+    nofile: u64,
+) -> (std::process::Child, String, std::sync::mpsc::Receiver<String>) {
+    use std::os::unix::process::CommandExt;
+    let sc = variant("formation-circle.toml", dir, &[("max_ticks", ticks), ("formation.stop_on_arrival", "false")]);
+    let out = dir.join("out");
+    let mut cmd = Command::new(bin());
+    cmd.args(["run", sc.to_str().unwrap(), "--out", out.to_str().unwrap(), "--foxglove", addr])
+        .args(["--set", "clock=realtime", "--set", "speed=4"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    // SAFETY: setrlimit is async-signal-safe; the closure touches nothing else.
+    unsafe {
+        cmd.pre_exec(move || {
+            let lim = libc::rlimit { rlim_cur: nofile, rlim_max: nofile };
+            if libc::setrlimit(libc::RLIMIT_NOFILE, &lim) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let mut child = cmd.spawn().unwrap();
+    let mut lines = BufReader::new(child.stdout.take().unwrap());
+    let (mut first, mut second) = (String::new(), String::new());
+    lines.read_line(&mut first).unwrap();
+    lines.read_line(&mut second).unwrap();
+    let url =
+        second.trim().strip_prefix("foxglove ").unwrap_or_else(|| panic!("no foxglove line: {second}")).to_string();
+    std::thread::spawn(move || std::io::copy(&mut lines, &mut std::io::sink()));
+    let mut err = child.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = std::io::Read::read_to_string(&mut err, &mut s);
+        let _ = tx.send(s);
+    });
+    (child, url, rx)
+}
+
+/// The resident memory of a process, in MB.
+fn rss_mb(pid: u32) -> f64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+    let kb: f64 =
+        status.lines().find(|l| l.starts_with("VmRSS:")).unwrap().split_whitespace().nth(1).unwrap().parse().unwrap();
+    kb / 1024.0
+}
+
+/// A viewer that handshakes, subscribes to every channel the server advertises, and then
+/// never reads again.
+async fn slow_reader(
+    url: String,
+) -> Result<tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>, String> {
+    let mut req = url.as_str().into_client_request().unwrap();
+    req.headers_mut().insert("sec-websocket-protocol", "foxglove.sdk.v1".parse().unwrap());
+    let (mut ws, _) = tokio_tungstenite::connect_async(req).await.map_err(|e| format!("handshake: {e}"))?;
+    let msg = tokio::time::timeout(Duration::from_secs(10), async {
+        loop {
+            match ws.next().await {
+                None => return Err("closed".to_string()),
+                Some(Err(e)) => return Err(e.to_string()),
+                Some(Ok(Message::Text(t))) => {
+                    let v: Value = serde_json::from_str(&t).map_err(|e| e.to_string())?;
+                    if v["op"] == "advertise" {
+                        return Ok(v);
+                    }
+                }
+                Some(Ok(_)) => continue,
+            }
+        }
+    })
+    .await
+    .map_err(|_| "no advertise within 10 s".to_string())??;
+    let subs: Vec<Value> = msg["channels"]
+        .as_array()
+        .ok_or("no channels")?
+        .iter()
+        .enumerate()
+        .map(|(i, ch)| json!({"id": i, "channelId": ch["id"]}))
+        .collect();
+    ws.send(Message::Text(json!({"op": "subscribe", "subscriptions": subs}).to_string().into()))
+        .await
+        .map_err(|e| e.to_string())?;
+    Ok(ws)
+}
+
+/// Waits (up to 30 s) until the live view completes a handshake again, then watches five
+/// states as a new viewer.
+fn served_again(rt: &tokio::runtime::Runtime, url: &str) {
+    let t0 = Instant::now();
+    rt.block_on(async {
+        loop {
+            let mut req = url.into_client_request().unwrap();
+            req.headers_mut().insert("sec-websocket-protocol", "foxglove.sdk.v1".parse().unwrap());
+            match tokio_tungstenite::connect_async(req).await {
+                Ok(_) => break,
+                Err(e) => assert!(t0.elapsed() < Duration::from_secs(30), "not served again within 30 s: {e}"),
+            }
+            tokio::time::sleep(Duration::from_millis(500)).await;
+        }
+    });
+    assert_eq!(rt.block_on(watch(url, "foxglove.sdk.v1", "foxglove.sdk.v1")).len(), 5);
+}
+
+/// Ends a realtime run with SIGINT, as a user's Ctrl-C: it stops its swarm and writes what
+/// it has. Returns its stderr.
+fn interrupt(
+    mut child: std::process::Child,
+    out: &std::path::Path,
+    stderr: std::sync::mpsc::Receiver<String>,
+) -> String {
+    // SAFETY: a signal to the child this test started.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let _ = child.wait().unwrap();
+    let err = stderr.recv().unwrap();
+    assert!(out.join("summary.json").is_file(), "the interrupted run wrote its summary: {err}");
+    err
+}
+
+/// Two attacks that once shut the live view for good, against a realtime run whose
+/// orchestrator has 64 file descriptors (it holds about 40 of them itself): connections
+/// held open until the kernel's backlog is full, far more than it has descriptors, so that
+/// `accept` fails; then a client that sends its handshake a byte a second. After each, a
+/// new viewer is served.
+#[test]
+fn the_live_view_outlives_a_descriptor_flood_and_a_slowloris() {
+    use std::io::{Read, Write};
+    let dir = tmpdir("foxfds");
+    let (child, url, stderr) = live_run(&dir, "127.0.0.1:0", "4000", 64);
+    let addr: std::net::SocketAddr = url.trim_start_matches("ws://").trim_end_matches('/').parse().unwrap();
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+
+    // Until the kernel's backlog is full too (a connect then waits on SYN retries).
+    let idle: Vec<std::net::TcpStream> =
+        (0..2000).map_while(|_| std::net::TcpStream::connect_timeout(&addr, Duration::from_millis(500)).ok()).collect();
+    assert!(idle.len() > 64, "{} connections held", idle.len());
+    std::thread::sleep(Duration::from_secs(1));
+    drop(idle);
+    served_again(&rt, &url);
+
+    // Slowloris: a byte a second of a handshake is cut off (HANDSHAKE is 5 s).
+    let mut slow = std::net::TcpStream::connect(addr).unwrap();
+    slow.set_read_timeout(Some(Duration::from_secs(1))).unwrap();
+    let head = b"GET / HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\n";
+    let mut cut = false;
+    for b in head.iter().cycle().take(60) {
+        if slow.write_all(&[*b]).is_err() {
+            cut = true;
+            break;
+        }
+        // Waits a second for the door to close.
+        match slow.read(&mut [0u8; 1]) {
+            Ok(0) => cut = true,
+            Err(e) if !matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => cut = true,
+            _ => {}
+        }
+        if cut {
+            break;
+        }
+    }
+    assert!(cut, "a client sending a byte a second was held for a minute");
+    served_again(&rt, &url);
+
+    let err = interrupt(child, &dir.join("out"), stderr);
+    assert!(err.contains("accept failed") && err.contains("Too many open files"), "the flood was logged: {err}");
+}
+
+/// 100 viewers that subscribe to every channel and never read: 32 are admitted
+/// (MAX_CLIENTS), the orchestrator's memory stays bounded while they hang, and a new
+/// viewer is served once they go.
+#[test]
+fn a_hundred_viewers_that_never_read_leave_memory_bounded() {
+    let dir = tmpdir("foxslow");
+    let (child, url, stderr) = live_run(&dir, "127.0.0.1:0", "4000", 4096);
+    let pid = child.id();
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    std::thread::sleep(Duration::from_secs(2));
+    let before = rss_mb(pid);
+    let readers = rt.block_on(futures_util::future::join_all((0..100).map(|_| slow_reader(url.clone()))));
+    let admitted = readers.iter().filter(|r| r.is_ok()).count();
+    assert_eq!(admitted, 32, "the newest beyond 32 are refused");
+    // The run goes on; the queues of the silent viewers fill and then drop.
+    let mut peak = before;
+    for _ in 0..20 {
+        std::thread::sleep(Duration::from_secs(1));
+        peak = peak.max(rss_mb(pid));
+    }
+    drop(readers);
+    served_again(&rt, &url);
+    eprintln!("live view: {admitted} of 100 silent viewers admitted; orchestrator RSS {before:.0} MB before, peak {peak:.0} MB over 20 s with them");
+    assert!(peak - before < 64.0, "memory grew from {before:.0} to {peak:.0} MB");
+    interrupt(child, &dir.join("out"), stderr);
+}
+
 #[test]
 fn a_bad_foxglove_address_exits_2_naming_it() {
     let (code, _, err) = decswarm(&["run", launch("formation-circle.toml").to_str().unwrap(), "--foxglove", "nowhere"]);

@@ -112,6 +112,12 @@ fn a_run_works_through_an_external_router() {
     assert_eq!(f.summary().ticks, 40);
 }
 
+/// `decswarm inject kill uav-1` with the run's inject credentials.
+fn inject_kill_uav1(run_id: &str, endpoint: &str, out: &std::path::Path) -> (i32, String, String) {
+    let creds = creds(out, "inject");
+    decswarm(&["inject", "kill", "uav-1", "--run", run_id, "--connect", endpoint, "--zenoh-config", &creds])
+}
+
 #[test]
 fn a_closed_run_admits_only_its_users_each_as_itself() {
     let dir = tmpdir("auth");
@@ -165,17 +171,7 @@ fn a_closed_run_admits_only_its_users_each_as_itself() {
         .spawn()
         .unwrap();
     // With its own credentials, inject reaches the run (which waits for uav-8).
-    let (code, _, stderr) = decswarm(&[
-        "inject",
-        "kill",
-        "uav-1",
-        "--run",
-        &run_id,
-        "--connect",
-        &endpoint,
-        "--zenoh-config",
-        &creds(&out, "inject"),
-    ]);
+    let (code, _, stderr) = inject_kill_uav1(&run_id, &endpoint, &out);
     assert_eq!(code, 2, "{stderr}");
     assert!(stderr.contains("has not started yet") && stderr.contains("uav-8"), "{stderr}");
     let f = wait(orch, &out, T);
@@ -187,6 +183,28 @@ fn a_closed_run_admits_only_its_users_each_as_itself() {
     let events = std::fs::read_to_string(out.join("events.jsonl")).unwrap();
     assert!(!events.contains("\"kill\""), "no kill got through: {events}");
     assert!(processes_with("authrun").is_empty());
+}
+
+/// Idle TCP connections that never begin zenoh's handshake, from anyone who can reach the
+/// run's port, once held all of zenoh's 100 pending-handshake slots, and `inject` with the
+/// run's own credentials could not get in. The run's router holds 4096.
+#[test]
+fn idle_connections_do_not_lock_an_authenticated_inject_out() {
+    let dir = tmpdir("idle");
+    let sc = variant("formation-circle.toml", &dir, &[]);
+    let out = dir.join("out");
+    let mut orch = start_with(&sc, &out, &["--remote", "uav:8", "--join-timeout", "15", "--run-id", "idlerun"]);
+    let (run_id, endpoint) = run_id_and_endpoint(&first_line(&mut orch));
+    let addr = endpoint.trim_start_matches("tcp/").to_string();
+    let idle: Vec<std::net::TcpStream> = (0..1000).map(|_| std::net::TcpStream::connect(&addr).unwrap()).collect();
+    let (code, _, stderr) = inject_kill_uav1(&run_id, &endpoint, &out);
+    // The run answers (it is waiting for uav-8), so the session got in past 1000 idle links.
+    assert_eq!(code, 2, "{stderr}");
+    assert!(stderr.contains("has not started yet"), "inject reached the run: {stderr}");
+    drop(idle);
+    let f = wait(orch, &out, T);
+    assert_eq!(f.code, 2, "the run reports uav-8 missing: {}", f.stderr);
+    assert!(processes_with("idlerun").is_empty());
 }
 
 #[test]

@@ -260,9 +260,31 @@ fn client_file(user: &str, password: &str) -> String {
     format!("// decswarm: the credentials of `{user}` for this run only. Keep it private.\n{v:#}\n")
 }
 
+/// Merges `from` into `into`, object by object: both keep their keys (`transport/auth` and
+/// `transport/unicast`), and a key in both that is not an object takes `from`'s value.
+fn merge(into: &mut Value, from: Value) {
+    match (into, from) {
+        (Value::Object(a), Value::Object(b)) => {
+            for (k, v) in b {
+                match a.get_mut(&k) {
+                    Some(old) => merge(old, v),
+                    None => drop(a.insert(k, v)),
+                }
+            }
+        }
+        (into, from) => *into = from,
+    }
+}
+
 /// Writes a run's access directory (see the module doc) for the agents these processes fly,
 /// and returns its path.
-pub fn write(dir: &Path, run_id: &str, processes: &[Vec<AgentId>], reads: Reads) -> std::io::Result<PathBuf> {
+pub fn write(
+    dir: &Path,
+    run_id: &str,
+    processes: &[Vec<AgentId>],
+    reads: Reads,
+    shape: crate::guard::Shape,
+) -> std::io::Result<PathBuf> {
     std::fs::DirBuilder::new().recursive(true).mode(0o700).create(dir)?;
     let keys = Keys::new(run_id);
     let users = users(processes);
@@ -281,10 +303,12 @@ pub fn write(dir: &Path, run_id: &str, processes: &[Vec<AgentId>], reads: Reads)
     let run_router = json!({"id": zid, "access_control": access_control(&users, &keys, reads, None)});
     let text = format!("// decswarm: run {run_id}'s router and its access rules.\n{run_router:#}\n");
     private(&dir.join("run-router.json5"), &text)?;
-    let router = json!({
+    let mut router = json!({
         "transport": {"auth": {"usrpwd": {"user": ROUTER, "password": router_password}}},
         "access_control": access_control(&users, &keys, reads, Some(&zid)),
     });
+    // A host router guards its own clients as the run's router guards its own.
+    merge(&mut router, crate::guard::section(shape));
     let text = format!("// decswarm: run {run_id}'s access rules, for a host router.\n{router:#}\n");
     private(&dir.join("router.json5"), &text)?;
     // Last: once `users.txt` is there, every file of the directory is whole.
@@ -392,7 +416,8 @@ mod tests {
         use std::os::unix::fs::PermissionsExt;
         let dir = std::env::temp_dir().join(format!("decswarm-access-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
-        write(&dir, "r2", &[vec![AgentId::WORLD], vec![AgentId::uav(0)]], Reads::default()).unwrap();
+        let shape = crate::guard::Shape { uavs: 1, targets: 0, sensors: 0, dim: 0 };
+        write(&dir, "r2", &[vec![AgentId::WORLD], vec![AgentId::uav(0)]], Reads::default(), shape).unwrap();
         for f in [
             "users.txt",
             "router.json5",
@@ -413,6 +438,11 @@ mod tests {
             let mut c = zenoh::Config::default();
             close(&mut c, &dir, side).unwrap();
         }
+        // A host router logs in to the run's as `router`, and takes the run's guard.
+        let host: Value = json5::from_str(&std::fs::read_to_string(dir.join("router.json5")).unwrap()).unwrap();
+        assert_eq!(host["transport"]["auth"]["usrpwd"]["user"], ROUTER);
+        assert_eq!(host["transport"]["unicast"]["accept_pending"], crate::guard::ACCEPT_PENDING);
+        assert!(host["low_pass_filter"].as_array().is_some_and(|f| !f.is_empty()));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

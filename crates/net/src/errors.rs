@@ -74,9 +74,3 @@ impl Errors {
         Some((self.key.clone(), encode(&self.counts)))
     }
 }
-
-/// Whether a message claiming tick `tick` is near enough to the current tick `cur` to be
-/// taken: at most `back` ticks behind or `ahead` ticks ahead.
-pub fn tick_near(tick: u64, cur: u64, back: u64, ahead: u64) -> bool {
-    tick.saturating_add(back) >= cur && tick <= cur.saturating_add(ahead)
-}

@@ -10,9 +10,11 @@ pub use zenoh;
 pub mod access;
 mod errors;
 mod filter;
+pub mod guard;
 mod join;
 mod liveness;
-pub use errors::{tick_near, Errors};
+pub use decswarm_proto::tick_near;
+pub use errors::Errors;
 pub use filter::{Delayed, LinkFilter};
 pub use join::{join, open_client, outlet, put, send, send_now, Outlet};
 pub use liveness::{Liveness, TOKENS as LIVELINESS_TOKENS};
@@ -80,7 +82,7 @@ pub enum NetError {
 pub fn config(args: &ConnectArgs, mode: &str) -> Result<zenoh::Config, NetError> {
     let mut c = zenoh::Config::default();
     for (n, p) in args.zenoh_config.iter().enumerate() {
-        let bad = |e: String| NetError::Config(format!("{}: {e}", p.display()));
+        let bad = |e: String| NetError::Config(format!("{}: {}", p.display(), zenoh_says(&e)));
         if n == 0 {
             c = zenoh::Config::from_file(p).map_err(|e| bad(e.to_string()))?;
             continue;
@@ -146,7 +148,26 @@ fn json_list(v: &[String]) -> String {
 }
 
 pub async fn open(config: zenoh::Config) -> Result<zenoh::Session, NetError> {
-    zenoh::open(config).await.map_err(|e| NetError::Open(e.to_string()))
+    zenoh::open(config).await.map_err(|e| NetError::Open(zenoh_says(&e.to_string())))
+}
+
+/// A zenoh error's text without the place in zenoh's source it was raised at (`… at
+/// /root/.cargo/registry/…/orchestrator.rs:447.`), which tells a user nothing.
+pub fn zenoh_says(e: &str) -> String {
+    let mut out = e.to_string();
+    while let Some(i) = out.find(" at /") {
+        let tail = &out[i + 4..];
+        let end = tail.find(char::is_whitespace).unwrap_or(tail.len());
+        let place = tail[..end].trim_end_matches('.');
+        let located = place.rsplit_once(':').is_some_and(|(f, line)| {
+            f.ends_with(".rs") && !line.is_empty() && line.bytes().all(|b| b.is_ascii_digit())
+        });
+        if !located {
+            break;
+        }
+        out.replace_range(i..i + 4 + end, "");
+    }
+    out.trim_end().trim_end_matches('.').trim_end().to_string()
 }
 
 /// Locks state shared with zenoh's receive callbacks. A callback that panicked leaves the
@@ -233,6 +254,16 @@ pub fn spawn_orphan_guard(parent: u32) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_zenoh_error_is_shown_without_its_source_location() {
+        let e = "Unable to connect to any of [Single(tcp/127.0.0.1:41069)]!  at \
+            /root/.cargo/registry/src/index.crates.io-1949cf8c6b5b557f/zenoh-1.10.2/src/net/runtime/orchestrator.rs:447.";
+        assert_eq!(zenoh_says(e), "Unable to connect to any of [Single(tcp/127.0.0.1:41069)]!");
+        let e = "No such file or directory (os error 2) at /x/zenoh-config-1.10.2/src/lib.rs:1507.";
+        assert_eq!(zenoh_says(e), "No such file or directory (os error 2)");
+        assert_eq!(zenoh_says("looked at /etc/x.json5 twice"), "looked at /etc/x.json5 twice");
+    }
 
     #[test]
     fn flag_seconds_are_checked_not_panicked_on() {

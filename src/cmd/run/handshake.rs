@@ -12,11 +12,23 @@
 //! depends only on the client's key, not on the subprotocol). After the handshake the
 //! bytes pass both ways as they are.
 
+//!
+//! It also holds the door against misuse: at most [`MAX_CLIENTS`] connections at once
+//! (the newest beyond them is closed at once), a handshake must arrive within
+//! [`HANDSHAKE`], a client that takes no data for [`STALLED`] is dropped, the socket
+//! buffers on both sides are [`SOCKET_BUFFER`] bytes (the crate's own bounded queue per
+//! client then drops what a slow client cannot take), and an error of `accept` (out of
+//! file descriptors) is logged and waited out, never the end of the door.
+
 use std::net::SocketAddr;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
 
 use anyhow::{Context, Result};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tokio::net::{TcpListener, TcpStream};
+use tokio::net::{TcpListener, TcpSocket, TcpStream};
+use tokio::sync::Semaphore;
 
 /// The subprotocol older viewers offer.
 pub const WEBSOCKET_V1: &str = "foxglove.websocket.v1";
@@ -24,18 +36,49 @@ pub const WEBSOCKET_V1: &str = "foxglove.websocket.v1";
 const SDK_V1: &str = "foxglove.sdk.v1";
 /// The longest HTTP head read; a handshake is a few hundred bytes.
 const MAX_HEAD: usize = 16 * 1024;
+/// The most connections served at once (viewers of one run; ours).
+pub const MAX_CLIENTS: usize = 32;
+/// How long a client has to send its whole handshake (ours).
+pub const HANDSHAKE: Duration = Duration::from_secs(5);
+/// How long a client may take no data before it is dropped (ours).
+pub const STALLED: Duration = Duration::from_secs(10);
+/// The kernel's send and receive buffers of each socket (ours).
+pub const SOCKET_BUFFER: usize = 64 * 1024;
 
 /// Listens on `addr` and forwards each connection to the server at `inner`. Returns where
 /// it listens (the port chosen, when `addr`'s is 0).
 pub async fn front(addr: SocketAddr, inner: SocketAddr) -> Result<SocketAddr> {
     let listener = TcpListener::bind(addr).await.with_context(|| format!("cannot serve Foxglove on {addr}"))?;
     let at = listener.local_addr()?;
+    let slots = Arc::new(Semaphore::new(MAX_CLIENTS));
+    let refused = Arc::new(AtomicU64::new(0));
     tokio::spawn(async move {
-        while let Ok((client, _)) = listener.accept().await {
+        let mut failures = 0u64;
+        loop {
+            let client = match listener.accept().await {
+                Ok((client, _)) => client,
+                Err(e) => {
+                    failures += 1;
+                    if failures.is_power_of_two() {
+                        tracing::warn!("foxglove: accept failed ({failures} times so far): {e}; retrying");
+                    }
+                    tokio::time::sleep(Duration::from_millis(50)).await;
+                    continue;
+                }
+            };
+            let Ok(slot) = slots.clone().try_acquire_owned() else {
+                let n = refused.fetch_add(1, Ordering::Relaxed) + 1;
+                if n.is_power_of_two() {
+                    tracing::warn!("foxglove: {MAX_CLIENTS} viewers connected; refused the newest ({n} so far)");
+                }
+                drop(client);
+                continue;
+            };
             tokio::spawn(async move {
                 if let Err(e) = pass(client, inner).await {
                     tracing::debug!("foxglove connection: {e:#}");
                 }
+                drop(slot);
             });
         }
     });
@@ -45,16 +88,44 @@ pub async fn front(addr: SocketAddr, inner: SocketAddr) -> Result<SocketAddr> {
 /// One connection: the request head (rewritten where it must be), the response head (the
 /// same), then everything else both ways.
 async fn pass(mut client: TcpStream, inner: SocketAddr) -> Result<()> {
-    let (head, rest) = read_head(&mut client).await?;
+    let sock = socket2::SockRef::from(&client);
+    sock.set_send_buffer_size(SOCKET_BUFFER)?;
+    sock.set_recv_buffer_size(SOCKET_BUFFER)?;
+    let (head, rest) = tokio::time::timeout(HANDSHAKE, read_head(&mut client))
+        .await
+        .map_err(|_| anyhow::anyhow!("no handshake within {HANDSHAKE:?}"))??;
     let (head, renamed) = rename_offer(&head);
-    let mut server = TcpStream::connect(inner).await?;
+    let socket = TcpSocket::new_v4()?;
+    socket.set_recv_buffer_size(SOCKET_BUFFER as u32)?;
+    socket.set_send_buffer_size(SOCKET_BUFFER as u32)?;
+    let mut server = socket.connect(inner).await?;
     server.write_all(&head).await?;
     server.write_all(&rest).await?;
-    let (reply, rest) = read_head(&mut server).await?;
+    let (reply, rest) = tokio::time::timeout(HANDSHAKE, read_head(&mut server))
+        .await
+        .map_err(|_| anyhow::anyhow!("the server gave no handshake within {HANDSHAKE:?}"))??;
     let reply = if renamed { rename_answer(&reply) } else { reply };
     client.write_all(&reply).await?;
     client.write_all(&rest).await?;
-    tokio::io::copy_bidirectional(&mut client, &mut server).await?;
+    let (mut cr, mut cw) = client.into_split();
+    let (mut sr, mut sw) = server.into_split();
+    let up = tokio::io::copy(&mut cr, &mut sw);
+    let down = async {
+        let mut buf = vec![0u8; 16 * 1024];
+        loop {
+            let n = sr.read(&mut buf).await?;
+            if n == 0 {
+                return Ok::<(), anyhow::Error>(());
+            }
+            tokio::time::timeout(STALLED, cw.write_all(&buf[..n]))
+                .await
+                .map_err(|_| anyhow::anyhow!("a client took nothing for {STALLED:?}; dropped"))??;
+        }
+    };
+    tokio::select! {
+        r = up => { r?; }
+        r = down => { r?; }
+    }
     Ok(())
 }
 

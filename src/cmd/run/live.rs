@@ -22,6 +22,9 @@ use crate::cmd::export::{at, log_msg, metrics_msg, scene, schema_of, sensor_msg,
 /// The default address of `--foxglove` with no value: the Foxglove app's default.
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";
 
+/// The messages queued for one client before the server drops its newest (ours).
+pub const BACKLOG: usize = 128;
+
 /// The live server of one run and its channels.
 pub struct Live {
     server: Option<WebSocketServerHandle>,
@@ -47,6 +50,9 @@ impl Live {
         let server = WebSocketServer::new()
             .name(format!("decswarm {}", sc.name))
             .bind("127.0.0.1", 0)
+            // Each client's queue: past this many messages a slow client's are dropped
+            // (the crate's default is 1024; a run's scene can be tens of KB).
+            .message_backlog_size(BACKLOG)
             .context(&ctx)
             .start()
             .await
@@ -194,6 +200,14 @@ impl Live {
 }
 
 /// One message on a channel, stamped `ns`.
+/// The warning for a live view that listens beyond loopback, where anyone who can reach
+/// it watches the run without credentials.
+pub fn exposed(addr: SocketAddr) -> Option<String> {
+    (!addr.ip().is_loopback()).then(|| {
+        format!("the live view listens on {addr} beyond loopback: anyone who can reach it watches the run, without credentials")
+    })
+}
+
 fn send(ch: &RawChannel, ns: u64, v: &Value) {
     ch.log_with_meta(v.to_string().as_bytes(), PartialMetadata { log_time: Some(ns) });
 }
@@ -203,6 +217,22 @@ impl Drop for Live {
         if let Some(s) = self.server.take() {
             // The clients are told the server is going; nothing waits for them.
             drop(s.stop());
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_live_view_beyond_loopback_is_warned_of() {
+        for a in ["0.0.0.0:8765", "[::]:8765", "10.0.0.1:8765"] {
+            let w = exposed(a.parse().unwrap()).unwrap_or_else(|| panic!("{a}"));
+            assert!(w.contains(a) && w.contains("without credentials"), "{w}");
+        }
+        for a in ["127.0.0.1:8765", "127.0.0.2:0", "[::1]:8765"] {
+            assert_eq!(exposed(a.parse().unwrap()), None, "{a}");
         }
     }
 }

@@ -6,8 +6,13 @@ use super::*;
 /// The session: the embedded router, on a free loopback port unless --listen says
 /// otherwise; or a client of an external router given with --connect. Returns it with the
 /// endpoint the children (and remote agents) use. A closed run's router takes the rules of
-/// its access directory.
-async fn open_session(net: &ConnectArgs, access: Option<&Path>) -> anyhow::Result<(Session, String)> {
+/// its access directory; every run's router, open or closed, the guard of its shape
+/// (`decswarm_net::guard`).
+async fn open_session(
+    net: &ConnectArgs,
+    access: Option<&Path>,
+    shape: decswarm_net::guard::Shape,
+) -> anyhow::Result<(Session, String)> {
     let mut net = net.clone();
     let external = !net.connect.is_empty();
     if net.listen.is_empty() && !external {
@@ -17,6 +22,9 @@ async fn open_session(net: &ConnectArgs, access: Option<&Path>) -> anyhow::Resul
     let mut config = decswarm_net::config(&net, if external { "client" } else { "router" })?;
     if let Some(dir) = access {
         decswarm_net::access::close(&mut config, dir, decswarm_net::access::Side::Run)?;
+    }
+    if !external {
+        decswarm_net::guard::apply(&mut config, shape)?;
     }
     let session = decswarm_net::open(config).await?;
     Ok((session, endpoint))
@@ -40,9 +48,11 @@ async fn run_swarm(p: &Plan) -> anyhow::Result<()> {
     let access = p.access_dir();
     if let Some(dir) = &access {
         let units = process_units(&p.sc, &p.remote);
-        decswarm_net::access::write(dir, &p.run_id, &units, decswarm_net::access::Reads::of(&p.sc))?;
+        let reads = decswarm_net::access::Reads::of(&p.sc);
+        decswarm_net::access::write(dir, &p.run_id, &units, reads, decswarm_net::guard::Shape::of(&p.sc))?;
     }
-    let (session, endpoint) = open_session(&p.args.net, access.as_deref()).await?;
+    let shape = decswarm_net::guard::Shape::of(&p.sc);
+    let (session, endpoint) = open_session(&p.args.net, access.as_deref(), shape).await?;
     say(&format!("run {} at {endpoint}", p.run_id));
     let (alive, metrics, inject) = serve(p, &keys, &session).await?;
     let mut out = Outputs::create(&p.out, &p.sc, &p.reply.edges)?;
@@ -51,6 +61,9 @@ async fn run_swarm(p: &Plan) -> anyhow::Result<()> {
             live::Live::start(addr, &p.sc, &p.reply.edges, &outputs::metrics_header(outputs::has_obstacles(&p.sc)))
                 .await?;
         say(&format!("foxglove ws://{}", live.addr));
+        if let Some(w) = live::exposed(live.addr) {
+            eprintln!("decswarm: warning: {w}");
+        }
         out.live = Some(live);
     }
     out.event(&Event::Access { closed: access.is_some(), dir: access.as_ref().map(|d| d.display().to_string()) })?;
