@@ -1,8 +1,9 @@
 //! Where log lines go. decswarm's own warnings and errors reach the terminal as always;
 //! zenoh's own lines (its transports closing, queries for keys nobody serves, closes that
-//! time out) go to the run's logs, and reach the terminal only when asked for: `-v` (info,
-//! with zenoh's warnings), `-vv` (debug), or a filter in `RUST_LOG` or `DECSWARM_LOG`
-//! (tracing's EnvFilter syntax), which then sets both.
+//! time out), and those of the bridge's DDS, go to the run's logs, and reach the terminal
+//! only when asked for: `-v` (info, with zenoh's and DDS's warnings), `-vv` (debug), or a
+//! filter in `RUST_LOG` or `DECSWARM_LOG` (tracing's EnvFilter syntax), which then sets
+//! both.
 //!
 //! The run's logs are `RUN_DIR/logs/`: `decswarm run` writes its own lines there as
 //! `orchestrator.log` (from the moment its output directory exists), and each child's
@@ -19,10 +20,11 @@ use tracing_subscriber::{EnvFilter, Layer};
 /// Set by `decswarm run` in its children's environment: their stderr is a log file.
 pub const STDERR_IS_LOG: &str = "DECSWARM_STDERR_IS_LOG";
 
-/// What a log file holds: decswarm's warnings and zenoh's errors.
-const FILE: &str = "warn,zenoh=error";
-/// What a terminal shows by default: decswarm's warnings, and nothing of zenoh's.
-const TERMINAL: &str = "warn,zenoh=off";
+/// What a log file holds: decswarm's warnings, and the errors of zenoh and of the bridge's
+/// DDS (RustDDS, ros2-client).
+const FILE: &str = "warn,zenoh=error,rustdds=error,ros2_client=error";
+/// What a terminal shows by default: decswarm's warnings, and nothing of zenoh's or DDS's.
+const TERMINAL: &str = "warn,zenoh=off,rustdds=off,ros2_client=off";
 
 /// The process's log file, once it has one.
 static FILE_LOG: OnceLock<Mutex<std::fs::File>> = OnceLock::new();
@@ -69,7 +71,7 @@ fn filters(verbose: u8, user: Option<&str>, stderr_is_log: bool) -> (String, Str
     let terminal = match verbose {
         0 if stderr_is_log => FILE,
         0 => TERMINAL,
-        1 => "info,zenoh=warn",
+        1 => "info,zenoh=warn,rustdds=warn,ros2_client=warn",
         _ => "debug",
     };
     (terminal.to_string(), FILE.to_string())
@@ -94,7 +96,7 @@ mod tests {
     fn zenoh_reaches_the_terminal_only_when_asked() {
         assert_eq!(filters(0, None, false), (TERMINAL.into(), FILE.into()));
         assert_eq!(filters(0, None, true).0, FILE, "a child's stderr is its log");
-        assert_eq!(filters(1, None, false).0, "info,zenoh=warn");
+        assert_eq!(filters(1, None, false).0, "info,zenoh=warn,rustdds=warn,ros2_client=warn");
         assert_eq!(filters(2, None, false).0, "debug");
         assert_eq!(filters(0, Some("zenoh=trace"), false), ("zenoh=trace".into(), "zenoh=trace".into()));
         // `zenoh=off` covers every zenoh crate: a directive's target is a prefix.

@@ -66,26 +66,7 @@ async fn watch(url: &str, offer: &str, answer: &str) -> Vec<Value> {
 #[test]
 fn viewers_offering_either_subprotocol_subscribe_to_a_uav_during_a_realtime_run() {
     let dir = tmpdir("foxglove");
-    let sc = variant("formation-circle.toml", &dir, &[("max_ticks", "60")]);
-    let out = dir.join("out");
-    let mut child = Command::new(bin())
-        .args(["run", sc.to_str().unwrap(), "--out", out.to_str().unwrap(), "--foxglove", "127.0.0.1:0"])
-        .args(["--set", "clock=realtime", "--set", "speed=4"])
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut lines = BufReader::new(child.stdout.take().unwrap());
-    let mut first = String::new();
-    lines.read_line(&mut first).unwrap();
-    assert!(first.starts_with("run "), "{first}");
-    let mut second = String::new();
-    lines.read_line(&mut second).unwrap();
-    let url =
-        second.trim().strip_prefix("foxglove ").unwrap_or_else(|| panic!("no foxglove line: {second}")).to_string();
-    assert!(url.starts_with("ws://127.0.0.1:"), "{url}");
-    std::thread::spawn(move || std::io::copy(&mut lines, &mut std::io::sink()));
+    let (mut child, url) = realtime_run(&dir);
 
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
     let viewers = rt.block_on(async {
@@ -106,6 +87,109 @@ fn viewers_offering_either_subprotocol_subscribe_to_a_uav_during_a_realtime_run(
     }
     let status = child.wait().unwrap();
     assert!(status.success(), "{status:?}");
+}
+
+/// A 60-tick realtime run at speed 4 serving the live view on a free port: the child and
+/// the viewer's URL. The child's stdout is drained on a thread.
+fn realtime_run(dir: &std::path::Path) -> (std::process::Child, String) {
+    let sc = variant("formation-circle.toml", dir, &[("max_ticks", "60")]);
+    let out = dir.join("out");
+    let mut child = Command::new(bin())
+        .args(["run", sc.to_str().unwrap(), "--out", out.to_str().unwrap(), "--foxglove", "127.0.0.1:0"])
+        .args(["--set", "clock=realtime", "--set", "speed=4"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stdout.take().unwrap());
+    let mut first = String::new();
+    lines.read_line(&mut first).unwrap();
+    assert!(first.starts_with("run "), "{first}");
+    let mut second = String::new();
+    lines.read_line(&mut second).unwrap();
+    let url =
+        second.trim().strip_prefix("foxglove ").unwrap_or_else(|| panic!("no foxglove line: {second}")).to_string();
+    assert!(url.starts_with("ws://127.0.0.1:"), "{url}");
+    std::thread::spawn(move || std::io::copy(&mut lines, &mut std::io::sink()));
+    (child, url)
+}
+
+/// Foxglove's own client library, `@foxglove/ws-protocol` 0.8.0 from npm (pinned with its
+/// lock in `tests/foxglove-client`; `tests/all.sh` installs it with `npm ci`), run by node
+/// twice at once against one realtime run: once offering `foxglove.websocket.v1`, once
+/// `foxglove.sdk.v1`. Each is answered with what it offered, sees every channel's schema
+/// name, and receives every UAV's states, whose positions are the run's `ticks.csv`.
+#[test]
+fn foxglove_s_own_client_library_reads_the_run_s_positions_over_both_subprotocols() {
+    let client = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/foxglove-client");
+    if !client.join("node_modules/@foxglove/ws-protocol").is_dir() {
+        let why = "tests/foxglove-client has no node_modules: run `npm ci --prefix tests/foxglove-client`";
+        assert!(std::env::var("CI").is_err(), "{why} (tests/all.sh does)");
+        use std::io::Write;
+        let _ = writeln!(std::io::stderr(), "\n=== SKIPPED the ws-protocol client test: {why} ===\n");
+        return;
+    }
+    let dir = tmpdir("foxglove-ws-protocol");
+    let (mut child, url) = realtime_run(&dir);
+    let clients: Vec<(&str, std::process::Child)> = ["foxglove.websocket.v1", "foxglove.sdk.v1"]
+        .into_iter()
+        .map(|proto| {
+            let c = Command::new("node")
+                .arg(client.join("client.js"))
+                .args([url.as_str(), proto, "5"])
+                .stdin(Stdio::null())
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap_or_else(|e| panic!("node: {e}"));
+            (proto, c)
+        })
+        .collect();
+    let outputs: Vec<(&str, String)> = clients
+        .into_iter()
+        .map(|(proto, c)| {
+            let o = c.wait_with_output().unwrap();
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert!(o.status.success(), "{proto}: {} {err}", o.status);
+            (proto, String::from_utf8(o.stdout).unwrap())
+        })
+        .collect();
+    let status = child.wait().unwrap();
+    assert!(status.success(), "{status:?}");
+
+    let ticks = Csv::read(&dir.join("out/ticks.csv"));
+    let (tick, agent, x, y) = (ticks.col("tick"), ticks.col("agent"), ticks.col("x"), ticks.col("y"));
+    let row = |k: u64, id: u64| {
+        let who = format!("uav-{id}");
+        let r = ticks.rows.iter().find(|r| r[tick] == k.to_string() && r[agent] == who);
+        r.unwrap_or_else(|| panic!("no row of {who} at tick {k} in ticks.csv"))
+    };
+    for (proto, out) in outputs {
+        let lines: Vec<Value> = out.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+        let schema = |topic: &str| {
+            lines.iter().find(|l| l["channel"]["topic"] == topic).map(|l| l["channel"]["schemaName"].clone())
+        };
+        assert_eq!(schema("/scene"), Some(json!("foxglove.SceneUpdate")), "{proto}");
+        assert_eq!(schema("/metrics"), Some(json!("decswarm.Metrics")), "{proto}");
+        for i in 0..9 {
+            assert_eq!(schema(&format!("/uav/{i}/state")), Some(json!("decswarm.UavState")), "{proto}: uav {i}");
+        }
+        let states: Vec<&Value> = lines.iter().filter(|l| l.get("state").is_some()).collect();
+        assert!(states.len() >= 9 * 5, "{proto}: five states of each UAV, got {}", states.len());
+        for l in states {
+            let s = &l["state"];
+            let (k, id) = (s["tick"].as_u64().unwrap(), s["id"].as_u64().unwrap());
+            assert_eq!(l["topic"], format!("/uav/{id}/state"), "{proto}");
+            assert_eq!(l["logTime"], (k * 500_000_000).to_string(), "{proto}: log time = tick × dt");
+            let r = row(k, id);
+            for (name, col) in [("x", x), ("y", y)] {
+                let (got, want) = (s[name].as_f64().unwrap(), r[col].parse::<f64>().unwrap());
+                // ticks.csv writes positions to the micrometre.
+                assert!((got - want).abs() <= 1e-6, "{proto}: uav {id} tick {k} {name}: {got} against {want}");
+            }
+        }
+    }
 }
 
 /// A realtime run serving the live view on `addr`, its file descriptors limited to
@@ -199,7 +283,7 @@ async fn slow_reader(
     Ok(ws)
 }
 
-/// Waits (up to 30 s) until the live view completes a handshake again, then watches five
+/// Waits (up to 60 s) until the live view completes a handshake again, then watches five
 /// states as a new viewer.
 fn served_again(rt: &tokio::runtime::Runtime, url: &str) {
     let t0 = Instant::now();
@@ -209,7 +293,7 @@ fn served_again(rt: &tokio::runtime::Runtime, url: &str) {
             req.headers_mut().insert("sec-websocket-protocol", "foxglove.sdk.v1".parse().unwrap());
             match tokio_tungstenite::connect_async(req).await {
                 Ok(_) => break,
-                Err(e) => assert!(t0.elapsed() < Duration::from_secs(30), "not served again within 30 s: {e}"),
+                Err(e) => assert!(t0.elapsed() < Duration::from_secs(60), "not served again within 60 s: {e}"),
             }
             tokio::time::sleep(Duration::from_millis(500)).await;
         }

@@ -14,6 +14,7 @@ mod multihost;
 mod remote;
 mod safety;
 mod scope;
+mod slurm;
 mod solve_cli;
 mod swarm;
 mod sweep;

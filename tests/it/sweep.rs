@@ -125,7 +125,7 @@ fn plot_draws_a_runs_figures_from_its_files() {
 const TIMING: [&str; 4] = ["t_c_ms", "t_c_p99_ms", "t_c_cpu_ms", "wall_s"];
 
 /// A results.csv's rows without the timing columns, in grid order (point, then rep).
-fn untimed(path: &std::path::Path) -> Vec<Vec<String>> {
+pub fn untimed(path: &std::path::Path) -> Vec<Vec<String>> {
     let csv = Csv::read(path);
     let keep: Vec<usize> = (0..csv.header.len()).filter(|&i| !TIMING.contains(&csv.header[i].as_str())).collect();
     let mut rows: Vec<Vec<String>> = csv.rows.iter().map(|r| keep.iter().map(|&i| r[i].clone()).collect()).collect();
@@ -165,15 +165,8 @@ fn k8s_commands(yaml: &str) -> Vec<String> {
     out
 }
 
-/// One grid run four ways beyond one machine, each against the same grid run unsharded:
-/// GNU parallel over `docs/cluster/parallel.sh`'s two shards, the Slurm array's two tasks
-/// and its merge script, the Kubernetes Indexed Job's two pods and its merge Job (their
-/// command lines, as this machine has neither), and `--list`'s commands run one by one. The
-/// merged results.csv equals the unsharded one in every column but the timing ones, and
-/// each merge writes the report.
-#[test]
-fn shards_from_every_cluster_template_merge_to_the_unsharded_sweep() {
-    let dir = tmpdir("cluster");
+/// A sweep of 2 radii × 2 seeds of a 24-tick circle, with one figure: `dir/grid.toml`.
+pub fn grid(dir: &std::path::Path) -> std::path::PathBuf {
     let file = dir.join("grid.toml");
     std::fs::write(
         &file,
@@ -198,6 +191,19 @@ y_label = "closest pass (m)"
         ),
     )
     .unwrap();
+    file
+}
+
+/// One grid run four ways beyond one machine, each against the same grid run unsharded:
+/// GNU parallel over `docs/cluster/parallel.sh`'s two shards, the Kubernetes Indexed Job's
+/// two pods and its merge Job (their command lines, as this machine has no Kubernetes), and
+/// `--list`'s commands run one by one (a real Slurm runs its templates in `slurm.rs`). The
+/// merged results.csv equals the unsharded one in every column but the timing ones, and
+/// each merge writes the report.
+#[test]
+fn shards_from_every_cluster_template_merge_to_the_unsharded_sweep() {
+    let dir = tmpdir("cluster");
+    let file = grid(&dir);
     let f = file.to_str().unwrap();
     let one = dir.join("one");
     let (code, _, stderr) = decswarm(&["sweep", f, "--out", one.to_str().unwrap(), "--jobs", "1"]);
@@ -231,22 +237,6 @@ y_label = "closest pass (m)"
         assert!(std::env::var("CI").is_err(), "GNU parallel is missing: .ci/run installs Debian's `parallel`");
         eprintln!("=== SKIPPED the GNU parallel template: no `parallel` on PATH ===");
     }
-
-    // The Slurm array's tasks, then its merge.
-    let out = dir.join("slurm");
-    let o = out.to_str().unwrap();
-    for k in ["1", "2"] {
-        let env = [
-            ("DECSWARM", bin()),
-            ("SWEEPS", f),
-            ("OUT", o),
-            ("SLURM_ARRAY_TASK_ID", k),
-            ("SLURM_ARRAY_TASK_COUNT", "2"),
-        ];
-        shell(&format!("bash {}", template("slurm.sh")), &env);
-    }
-    shell(&format!("bash {}", template("slurm-merge.sh")), &[("DECSWARM", bin()), ("SWEEPS", f), ("OUT", o)]);
-    merged_equals(&out, "Slurm");
 
     // The Kubernetes Jobs' container commands: the shards' pods, then the merge Job.
     let yaml = std::fs::read_to_string(cluster.join("k8s-job.yaml")).unwrap();
@@ -284,7 +274,7 @@ y_label = "closest pass (m)"
         "sweep",
         f,
         "--merge",
-        dir.join("slurm/shard-1").to_str().unwrap(),
+        dir.join("k8s/shard-1").to_str().unwrap(),
         "--out",
         dir.join("partial").to_str().unwrap(),
     ]);

@@ -1,11 +1,13 @@
 //! `decswarm bridge ros2 --run ID --connect ENDPOINT --zenoh-config RUN_DIR/access/bridge.json5
-//! --ros-connect ROS_ENDPOINT [--domain 0]`: a running swarm seen from ROS 2.
+//! (--dds | --ros-connect ROS_ENDPOINT) [--domain D]`: a running swarm seen from ROS 2.
 //!
 //! The bridge joins the run as its read-only `bridge` user (it may take the configuration
 //! and subscribe; it may put nothing and holds no liveliness token there, so the run does
 //! not count it among its agents) and takes the world's report of each tick: the truth the
-//! files are written from. Into the ROS 2 system's zenoh router, the one rmw_zenoh's nodes
-//! use, it publishes as the node `decswarm_bridge` (see [`ros2`] for the wire):
+//! files are written from. It publishes as the node `decswarm_bridge`, either over DDS
+//! (`--dds`, [`dds`]: a participant on the ROS domain, as a stock ROS 2 on Fast DDS
+//! discovers it) or into the ROS 2 system's zenoh router, the one rmw_zenoh's nodes use
+//! ([`ros2`] for that wire):
 //!
 //! - `/decswarm/uav_<i>/odom`, `nav_msgs/msg/Odometry`: UAV i's truth at the start of the tick;
 //! - `/decswarm/goals`, `geometry_msgs/msg/PoseArray`: the UAVs' goals (formation);
@@ -15,8 +17,10 @@
 //! Frames follow REP 103/105: poses in `map` (ENU, metres, z = 0), the orientation a yaw
 //! quaternion from the heading (counter-clockwise from east, as the model's), twists in the
 //! body's own frame (`uav_<i>/base_link`, `target_<j>/base_link`): forward speed and turn
-//! rate. Stamps are sim time, tick × dt. The bridge ends when the run does.
+//! rate. Stamps are sim time, tick × dt. The domain is `--domain`, else `ROS_DOMAIN_ID`,
+//! else 0. The bridge ends when the run does.
 
+pub mod dds;
 pub mod ros2;
 
 use std::collections::BTreeMap;
@@ -32,11 +36,12 @@ use decswarm_net::{ConnectArgs, NetError};
 use decswarm_proto::{decode, MissionTick, WorldReport};
 
 use super::CmdError;
+use dds::Msg;
 use ros2::{RosType, Time, Topic, ODOMETRY, POSE_ARRAY};
 
 #[derive(clap::Subcommand)]
 pub enum Bridge {
-    /// Publish a run's UAVs, goals and targets into ROS 2 over rmw_zenoh (nav_msgs/Odometry, PoseArray).
+    /// Publish a run's UAVs, goals and targets into ROS 2, over DDS or rmw_zenoh (nav_msgs/Odometry, PoseArray).
     Ros2(Ros2Args),
 }
 
@@ -48,15 +53,20 @@ pub struct Ros2Args {
     /// The run's side: `--connect` its endpoint, `--zenoh-config RUN_DIR/access/bridge.json5`.
     #[command(flatten)]
     net: ConnectArgs,
-    /// The ROS 2 system's zenoh router (rmw_zenohd listens on tcp/localhost:7447). Repeatable.
-    #[arg(long = "ros-connect", required = true)]
+    /// The ROS 2 system's zenoh router (rmw_zenohd listens on tcp/localhost:7447), for
+    /// rmw_zenoh. Repeatable. Either this or `--dds`.
+    #[arg(long = "ros-connect", required_unless_present = "dds", conflicts_with = "dds")]
     ros_connect: Vec<String>,
+    /// Publish over DDS, as a participant a stock ROS 2 (Fast DDS, rclpy's default
+    /// middleware) discovers on `--domain`.
+    #[arg(long)]
+    dds: bool,
     /// A zenoh configuration for the ROS side (TLS, credentials). Repeatable, layered.
     #[arg(long = "ros-zenoh-config")]
     ros_zenoh_config: Vec<PathBuf>,
-    /// The ROS domain (ROS_DOMAIN_ID).
-    #[arg(long, default_value_t = 0)]
-    domain: u32,
+    /// The ROS domain: 0 to 232 (default: ROS_DOMAIN_ID, or 0).
+    #[arg(long)]
+    domain: Option<u32>,
     /// The bridge's node name.
     #[arg(long, default_value = "decswarm_bridge")]
     node: String,
@@ -70,14 +80,12 @@ pub fn run(b: Bridge) -> Result<(), CmdError> {
     if a.net.connect.is_empty() && a.net.zenoh_config.is_empty() {
         return Err(CmdError::input("give the run's endpoint with --connect (decswarm run prints it)"));
     }
-    if a.domain > 232 {
-        return Err(CmdError::input(format!("--domain {}: a ROS domain id is 0 to 232", a.domain)));
-    }
+    let domain = domain(a.domain, std::env::var("ROS_DOMAIN_ID").ok().as_deref())?;
     if a.node.is_empty() || !a.node.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
         return Err(CmdError::input(format!("--node `{}`: a ROS node name is letters, digits and _", a.node)));
     }
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
-    let done = rt.block_on(bridge(&a))?;
+    let done = rt.block_on(bridge(&a, domain))?;
     eprintln!(
         "bridge: run {} ended; {} ticks, {} messages to ROS 2{}",
         a.run,
@@ -86,6 +94,28 @@ pub fn run(b: Bridge) -> Result<(), CmdError> {
         if done.malformed > 0 { format!(", {} malformed reports dropped", done.malformed) } else { String::new() }
     );
     Ok(())
+}
+
+/// The ROS domain: `--domain`, else `ROS_DOMAIN_ID` (as every ROS 2 node reads it; empty
+/// is unset), else 0.
+fn domain(flag: Option<u32>, env: Option<&str>) -> Result<u16, CmdError> {
+    let (d, from) = match (flag, env.map(str::trim).filter(|e| !e.is_empty())) {
+        (Some(d), _) => (d, format!("--domain {d}")),
+        (None, Some(e)) => {
+            let d = e.parse::<u32>().map_err(|_| {
+                CmdError::input(format!(
+                    "ROS_DOMAIN_ID `{}`: a ROS domain id is a number, 0 to 232",
+                    e.chars().take(32).collect::<String>()
+                ))
+            })?;
+            (d, format!("ROS_DOMAIN_ID {d}"))
+        }
+        (None, None) => (0, String::new()),
+    };
+    if d > 232 {
+        return Err(CmdError::input(format!("{from}: a ROS domain id is 0 to 232")));
+    }
+    Ok(d as u16)
 }
 
 /// What the bridge did.
@@ -100,7 +130,7 @@ struct Done {
 const CLOSED: &str = "a run is closed by default and admits only its own users: give the bridge's \
     credentials with --zenoh-config RUN_DIR/access/bridge.json5";
 
-async fn bridge(a: &Ros2Args) -> Result<Done, CmdError> {
+async fn bridge(a: &Ros2Args, domain: u16) -> Result<Done, CmdError> {
     let timeout = Duration::from_secs_f64(a.join_timeout.max(0.1));
     let (run, keys, reply) = decswarm_net::join(&a.net, &a.run, timeout).await.map_err(|e| match e {
         NetError::Config(m) => CmdError::input(m),
@@ -108,12 +138,6 @@ async fn bridge(a: &Ros2Args) -> Result<Done, CmdError> {
         other => CmdError { message: other.to_string(), code: 1 },
     })?;
     let sc = Scenario::from_toml_str(&reply.scenario_toml).map_err(|e| CmdError::input(e.to_string()))?;
-    let ros_args =
-        ConnectArgs { connect: a.ros_connect.clone(), listen: vec![], zenoh_config: a.ros_zenoh_config.clone() };
-    let ros_conf = decswarm_net::config(&ros_args, "client").map_err(|e| CmdError::input(e.to_string()))?;
-    let ros = decswarm_net::open(ros_conf)
-        .await
-        .map_err(|e| CmdError { message: format!("the ROS 2 router at {}: {e}", a.ros_connect.join(", ")), code: 1 })?;
     let any = |e: decswarm_net::zenoh::Error| CmdError { message: e.to_string(), code: 1 };
     let reports = run.declare_subscriber(keys.world_report()).with(FifoChannel::new(256)).await.map_err(any)?;
     let world = run
@@ -123,7 +147,22 @@ async fn bridge(a: &Ros2Args) -> Result<Done, CmdError> {
         .with(FifoChannel::new(16))
         .await
         .map_err(any)?;
-    let mut out = Ros::new(ros, a.domain, &a.node, sc.dt).await.map_err(any)?;
+    let mut out = if a.dds {
+        let mut d = dds::Dds::new(domain, &a.node).map_err(|m| CmdError { message: m, code: 1 })?;
+        for (topic, ty) in topics(&sc) {
+            d.declare(&topic, ty);
+        }
+        Out::Dds(Box::new(d))
+    } else {
+        let ros_args =
+            ConnectArgs { connect: a.ros_connect.clone(), listen: vec![], zenoh_config: a.ros_zenoh_config.clone() };
+        let ros_conf = decswarm_net::config(&ros_args, "client").map_err(|e| CmdError::input(e.to_string()))?;
+        let ros = decswarm_net::open(ros_conf).await.map_err(|e| CmdError {
+            message: format!("the ROS 2 router at {}: {e}", a.ros_connect.join(", ")),
+            code: 1,
+        })?;
+        Out::Zenoh(Box::new(Ros::new(ros, domain as u32, &a.node).await.map_err(any)?))
+    };
     let uavs = sc.n_uavs();
     let kin = sc.flight().map(|f| f.kinematics());
     let mut done = Done::default();
@@ -142,7 +181,7 @@ async fn bridge(a: &Ros2Args) -> Result<Done, CmdError> {
                 match report {
                     WorldReport::Tick { tick, mission, .. } => {
                         (world_seen, done.ticks) = (true, done.ticks + 1);
-                        done.messages += out.tick(tick, &mission, uavs, kin.as_ref()).await;
+                        done.messages += out.tick(messages(tick, sc.dt, &mission, uavs, kin.as_ref())).await;
                     }
                     WorldReport::Done { .. } => break,
                     WorldReport::FaultsDue { .. } => {}
@@ -181,16 +220,15 @@ struct Ros {
     domain: u32,
     node: String,
     zid: String,
-    dt: f64,
     pubs: BTreeMap<String, Pub>,
     _node_token: decswarm_net::zenoh::liveliness::LivelinessToken,
 }
 
 impl Ros {
-    async fn new(session: Session, domain: u32, node: &str, dt: f64) -> decswarm_net::zenoh::Result<Ros> {
+    async fn new(session: Session, domain: u32, node: &str) -> decswarm_net::zenoh::Result<Ros> {
         let zid = session.zid().to_string();
         let token = session.liveliness().declare_token(ros2::node_token(domain, &zid, node)).await?;
-        Ok(Ros { session, domain, node: node.into(), zid, dt, pubs: BTreeMap::new(), _node_token: token })
+        Ok(Ros { session, domain, node: node.into(), zid, pubs: BTreeMap::new(), _node_token: token })
     }
 
     /// Publishes one message on `topic`, declaring its publisher (key and token) the first
@@ -215,68 +253,129 @@ impl Ros {
         put.is_ok()
     }
 
-    /// One tick's messages; returns how many went out. Rows with a number that is not
-    /// finite, or a UAV the run does not have, are skipped.
-    async fn tick(
-        &mut self,
-        tick: u64,
-        mission: &MissionTick,
-        uavs: usize,
-        kin: Option<&decswarm_core::kinematics::UavParams>,
-    ) -> u64 {
-        let stamp = Time::of_seconds(tick as f64 * self.dt);
-        let mut sent = 0u64;
-        match mission {
-            MissionTick::Uavs(u) => {
-                let mut goals = vec![];
-                for r in u.uavs.iter().filter(|r| (r.id as usize) < uavs) {
-                    let s = r.state;
-                    if !s.iter().chain(&r.control).chain(&r.goal).all(|v| v.is_finite()) {
-                        continue;
-                    }
-                    let turn = kin.map_or(0.0, |k| k.g * r.control[1].tan() / s[2].max(k.v_turn_min));
-                    let child = format!("uav_{}/base_link", r.id);
-                    let odom = ros2::odometry(stamp, &child, [s[0], s[1], s[4]], s[3], [s[2], r.control[2], turn]);
-                    sent += self.publish(&format!("/decswarm/uav_{}/odom", r.id), ODOMETRY, &odom).await as u64;
-                    goals.push(ros2::Pose {
-                        position: ros2::Xyz { x: r.goal[0], y: r.goal[1], z: r.goal[2] },
-                        orientation: ros2::Quaternion::yaw(0.0),
-                    });
-                }
-                if !goals.is_empty() {
-                    let header = ros2::Header { stamp, frame_id: "map".into() };
-                    sent += self.publish("/decswarm/goals", POSE_ARRAY, &ros2::PoseArray { header, poses: goals }).await
-                        as u64;
-                }
-                for t in u.targets.iter().filter(|t| (t.id as usize) < 1024) {
-                    if ![t.pos[0], t.pos[1], t.speed, t.heading].iter().all(|v| v.is_finite()) {
-                        continue;
-                    }
-                    let child = format!("target_{}/base_link", t.id);
-                    let odom = ros2::odometry(stamp, &child, [t.pos[0], t.pos[1], 0.0], t.heading, [t.speed, 0.0, 0.0]);
-                    sent += self.publish(&format!("/decswarm/target_{}/odom", t.id), ODOMETRY, &odom).await as u64;
-                }
-            }
-            MissionTick::Sensors(s) => {
-                if s.truth.len() >= 4 && s.truth.iter().all(|v| v.is_finite()) {
-                    let (x, y, vx, vy) = (s.truth[0], s.truth[1], s.truth[2], s.truth[3]);
-                    let odom = ros2::odometry(
-                        stamp,
-                        "target_0/base_link",
-                        [x, y, 0.0],
-                        vy.atan2(vx),
-                        [vx.hypot(vy), 0.0, 0.0],
-                    );
-                    sent += self.publish("/decswarm/target_0/odom", ODOMETRY, &odom).await as u64;
-                }
-            }
+    /// Publishes one message on `topic`; returns whether it went out.
+    async fn send(&mut self, topic: &str, msg: &Msg) -> bool {
+        match msg {
+            Msg::Odometry(m) => self.publish(topic, ODOMETRY, m).await,
+            Msg::PoseArray(m) => self.publish(topic, POSE_ARRAY, m).await,
         }
-        sent
     }
 
     async fn close(self) {
         drop(self.pubs);
         drop(self._node_token);
         let _ = self.session.close().await;
+    }
+}
+
+/// Where the bridge publishes: a ROS 2 system's zenoh router (rmw_zenoh) or DDS.
+enum Out {
+    Zenoh(Box<Ros>),
+    Dds(Box<dds::Dds>),
+}
+
+impl Out {
+    /// One tick's messages; returns how many went out.
+    async fn tick(&mut self, msgs: Vec<(String, Msg)>) -> u64 {
+        let mut sent = 0;
+        for (topic, m) in msgs {
+            sent += match self {
+                Out::Zenoh(r) => r.send(&topic, &m).await,
+                Out::Dds(d) => d.publish(&topic, m).await,
+            } as u64;
+        }
+        sent
+    }
+
+    async fn close(self) {
+        match self {
+            Out::Zenoh(r) => r.close().await,
+            Out::Dds(d) => d.close(),
+        }
+    }
+}
+
+/// Every topic a run of `sc` publishes on, with its type.
+fn topics(sc: &Scenario) -> Vec<(String, RosType)> {
+    let mut v: Vec<(String, RosType)> =
+        (0..sc.n_uavs()).map(|i| (format!("/decswarm/uav_{i}/odom"), ODOMETRY)).collect();
+    if sc.kind() == decswarm_mission::Mission::Formation {
+        v.push(("/decswarm/goals".into(), POSE_ARRAY));
+    }
+    let targets = match sc.flight() {
+        Some(f) => f.targets().0 as usize,
+        None => 1,
+    };
+    v.extend((0..targets.min(1024)).map(|j| (format!("/decswarm/target_{j}/odom"), ODOMETRY)));
+    v
+}
+
+/// One tick's messages for ROS 2. Rows with a number that is not finite, or a UAV the run
+/// does not have, are skipped.
+fn messages(
+    tick: u64,
+    dt: f64,
+    mission: &MissionTick,
+    uavs: usize,
+    kin: Option<&decswarm_core::kinematics::UavParams>,
+) -> Vec<(String, Msg)> {
+    let stamp = Time::of_seconds(tick as f64 * dt);
+    let mut out = vec![];
+    match mission {
+        MissionTick::Uavs(u) => {
+            let mut goals = vec![];
+            for r in u.uavs.iter().filter(|r| (r.id as usize) < uavs) {
+                let s = r.state;
+                if !s.iter().chain(&r.control).chain(&r.goal).all(|v| v.is_finite()) {
+                    continue;
+                }
+                let turn = kin.map_or(0.0, |k| k.g * r.control[1].tan() / s[2].max(k.v_turn_min));
+                let child = format!("uav_{}/base_link", r.id);
+                let odom = ros2::odometry(stamp, &child, [s[0], s[1], s[4]], s[3], [s[2], r.control[2], turn]);
+                out.push((format!("/decswarm/uav_{}/odom", r.id), Msg::Odometry(Box::new(odom))));
+                goals.push(ros2::Pose {
+                    position: ros2::Xyz { x: r.goal[0], y: r.goal[1], z: r.goal[2] },
+                    orientation: ros2::Quaternion::yaw(0.0),
+                });
+            }
+            if !goals.is_empty() {
+                let header = ros2::Header { stamp, frame_id: "map".into() };
+                out.push(("/decswarm/goals".into(), Msg::PoseArray(ros2::PoseArray { header, poses: goals })));
+            }
+            for t in u.targets.iter().filter(|t| (t.id as usize) < 1024) {
+                if ![t.pos[0], t.pos[1], t.speed, t.heading].iter().all(|v| v.is_finite()) {
+                    continue;
+                }
+                let child = format!("target_{}/base_link", t.id);
+                let odom = ros2::odometry(stamp, &child, [t.pos[0], t.pos[1], 0.0], t.heading, [t.speed, 0.0, 0.0]);
+                out.push((format!("/decswarm/target_{}/odom", t.id), Msg::Odometry(Box::new(odom))));
+            }
+        }
+        MissionTick::Sensors(s) => {
+            if s.truth.len() >= 4 && s.truth.iter().all(|v| v.is_finite()) {
+                let (x, y, vx, vy) = (s.truth[0], s.truth[1], s.truth[2], s.truth[3]);
+                let odom =
+                    ros2::odometry(stamp, "target_0/base_link", [x, y, 0.0], vy.atan2(vx), [vx.hypot(vy), 0.0, 0.0]);
+                out.push(("/decswarm/target_0/odom".into(), Msg::Odometry(Box::new(odom))));
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::domain;
+
+    #[test]
+    fn the_domain_is_the_flag_then_ros_domain_id_then_0() {
+        assert_eq!(domain(Some(7), Some("9")).unwrap(), 7);
+        assert_eq!(domain(None, Some(" 9 ")).unwrap(), 9);
+        assert_eq!(domain(None, Some("")).unwrap(), 0);
+        assert_eq!(domain(None, None).unwrap(), 0);
+        let e = domain(None, Some("x")).unwrap_err();
+        assert!(e.message.contains("ROS_DOMAIN_ID `x`") && e.code == 2, "{}", e.message);
+        assert!(domain(Some(233), None).unwrap_err().message.contains("--domain 233"));
+        assert!(domain(None, Some("300")).unwrap_err().message.contains("ROS_DOMAIN_ID 300"));
     }
 }
