@@ -245,3 +245,14 @@ pub fn decswarm(args: &[&str]) -> (i32, String, String) {
 pub fn creds(out: &Path, who: &str) -> String {
     out.join("access").join(format!("{who}.json5")).display().to_string()
 }
+
+/// Runs a command (a tool and its arguments) to completion: an error names it and quotes
+/// its stderr.
+pub fn sh(args: &[&str]) -> Result<(), String> {
+    let o = Command::new(args[0]).args(&args[1..]).output().map_err(|e| format!("{}: {e}", args[0]))?;
+    if o.status.success() {
+        Ok(())
+    } else {
+        Err(format!("`{}` failed: {}", args.join(" "), String::from_utf8_lossy(&o.stderr).trim()))
+    }
+}

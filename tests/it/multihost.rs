@@ -26,15 +26,6 @@ struct Hosts {
     ns: [String; 3],
 }
 
-fn sh(args: &[&str]) -> Result<(), String> {
-    let o = Command::new(args[0]).args(&args[1..]).output().map_err(|e| format!("{}: {e}", args[0]))?;
-    if o.status.success() {
-        Ok(())
-    } else {
-        Err(format!("`{}` failed: {}", args.join(" "), String::from_utf8_lossy(&o.stderr).trim()))
-    }
-}
-
 /// What the namespace tests need, or why they cannot run here.
 fn prerequisites() -> Result<(), String> {
     // SAFETY: geteuid has no preconditions.
