@@ -74,7 +74,8 @@ pub fn handle_ctl_killed(
             }
             false
         }
-        Ok(Ctl::Start) => false,
+        // A UAV takes its goal from its navigation, at the tick the world does.
+        Ok(Ctl::Start | Ctl::Goals { .. }) => false,
         Err(e) => {
             errors.decode(&e);
             false

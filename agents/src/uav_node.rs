@@ -132,6 +132,8 @@ impl UavNode {
         if let Some(scope) = &n.scope {
             self.rescope(n.tick, scope);
         }
+        // The goal is the world's from this tick on (a goal input may have moved it).
+        self.goal = n.goal;
         self.pending = Some((n.tick, state_of(&n.state), now));
         Some(UavStateMsg { tick: n.tick, id: self.me as u32, state: n.state, goal: self.goal, estimates, meas })
     }
@@ -414,7 +416,7 @@ mod tests {
     }
 
     fn nav(tick: u64, x: f64, y: f64) -> Vec<u8> {
-        encode(&Nav { tick, state: [x, y, 5.0, 0.0, 0.0], meas: vec![], scope: None })
+        encode(&Nav { tick, state: [x, y, 5.0, 0.0, 0.0], meas: vec![], scope: None, goal: [300.0, 300.0, 0.0] })
     }
 
     fn state(id: u32, tick: u64, x: f64, y: f64) -> Vec<u8> {
@@ -478,7 +480,9 @@ mod tests {
         assert!(u.on_nav(&[WIRE_VERSION, 0xff, 0xff, 0xff], t0).is_none());
         assert!(u.on_nav(&[WIRE_VERSION.wrapping_add(1), 0], t0).is_none());
         assert!(u.on_nav(&nav(7, 0.0, 0.0), t0).is_none(), "a first tick far from 0");
-        assert!(u.on_nav(&encode(&Nav { tick: 0, state: [f64::NAN; 5], meas: vec![], scope: None }), t0).is_none());
+        assert!(u
+            .on_nav(&encode(&Nav { tick: 0, state: [f64::NAN; 5], meas: vec![], scope: None, goal: [0.0; 3] }), t0)
+            .is_none());
         let c = u.errors.counts.clone();
         assert_eq!((c.malformed, c.version, c.stale), (2, 1, 1), "{c:?}");
         u.on_nav(&nav(0, 0.0, 0.0), t0).unwrap();

@@ -7,6 +7,7 @@ against the run's own ticks.csv."""
 from __future__ import annotations
 
 import csv
+import json
 import math
 import socket
 import subprocess
@@ -203,3 +204,81 @@ def test_the_bridge_without_credentials_is_refused_with_a_clear_error(tmp_path):
     finally:
         run.terminate()
         run.communicate(timeout=60)
+
+
+def _varint(n: int) -> bytes:
+    """bincode's varint, as decswarm's codec writes lengths."""
+    if n < 251:
+        return bytes([n])
+    if n < 2**16:
+        return b"\xfb" + n.to_bytes(2, "little")
+    return b"\xfc" + n.to_bytes(4, "little")
+
+
+def goals_request(goals) -> bytes:
+    """A `GoalsRequest` by hand: the version byte, the list's length, each goal's doubles."""
+    import struct
+    from decswarm import wire
+    return bytes([wire.WIRE_VERSION]) + _varint(len(goals)) + b"".join(struct.pack("<3d", *g) for g in goals)
+
+
+def bridge_session(out: Path, endpoint: str) -> zenoh.Session:
+    conf = zenoh.Config.from_file(str(out / "access" / "bridge.json5"))
+    conf.insert_json5("connect/endpoints", f'["{endpoint}"]')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return zenoh.open(conf)
+
+
+def test_the_bridge_user_may_ask_for_goals_and_do_nothing_else(tmp_path):
+    """With the bridge's credentials, a client tries everything beyond its grant: a stop on
+    `ctl`, a NaN control and a forged state for UAV 3, a kill through `ctl/inject`, a token
+    of UAV 3. The run's router drops each: the run flies all its ticks, nobody dies, and no
+    process counts a message it should never have received. A goal input, granted with
+    `--goals-input`, is answered; without it the run does not answer."""
+    from decswarm import wire
+    for goals_input in (True, False):
+        out = tmp_path / f"run-{goals_input}"
+        args = [binary(), "run", LAUNCH / "formation-circle.toml", "--out", out, "--set", "clock=realtime",
+                "--set", "speed=8", "--set", "max_ticks=40", "--set", "formation.stop_on_arrival=false"]
+        run = subprocess.Popen(args + (["--goals-input"] if goals_input else []), stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True)
+        try:
+            first = run.stdout.readline().split()
+            run_id, endpoint = first[1], first[3]
+            s = bridge_session(out, endpoint)
+            root = f"swarm/{run_id}"
+            time.sleep(1.0)
+            s.put(f"{root}/ctl", wire.encode("Ctl", "Stop"))
+            control = {"tick": 3, "id": 3, "f": math.nan, "phi": 0.0, "climb": 0.0, "solve_us": 0.0, "cpu_us": 0.0,
+                       "status": "Converged", "neighbours": [], "tracks": [], "safety": False}
+            for k in range(40):
+                control["tick"] = k
+                s.put(f"{root}/uav/3/control", wire.encode("ControlMsg", control))
+            state = {"tick": 5, "id": 3, "state": [0.0, 0.0, 5.0, 0.0, 0.0], "goal": [0.0, 0.0, 0.0],
+                     "estimates": [], "meas": []}
+            s.put(f"{root}/uav/3/state", wire.encode("UavStateMsg", state))
+            token = s.liveliness().declare_token(f"{root}/alive/uav/3")
+            kill = json.dumps({"kind": "kill", "target": "uav-3"})
+            req = bytes([wire.WIRE_VERSION]) + _varint(len(kill)) + kill.encode()
+            assert not [r for r in s.get(f"{root}/ctl/inject", payload=req, timeout=2.0) if r.ok is not None], \
+                "the bridge cannot inject"
+            goals = [[300.0 + 50 * math.cos(2 * math.pi * i / 9), 300.0 + 50 * math.sin(2 * math.pi * i / 9), 0.0]
+                     for i in range(9)]
+            answers = [r.ok.payload.to_bytes() for r in s.get(f"{root}/ctl/goals", payload=goals_request(goals),
+                                                           timeout=3.0) if r.ok is not None]
+            if goals_input:
+                assert len(answers) == 1 and answers[0][1] == 1, f"the goal input is answered, applied: {answers}"
+            else:
+                assert not answers, "a run without --goals-input takes no goals"
+            _, err = run.communicate(timeout=120)
+            token.undeclare()
+            s.close()
+        finally:
+            if run.poll() is None:
+                run.terminate()
+                run.communicate(timeout=60)
+        assert run.returncode == 0, err
+        summary = json.loads((out / "summary.json").read_text())
+        assert (summary["ticks"], summary["end_reason"], summary["deaths"]) == (40, "max_ticks", []), summary
+        assert summary["decode_errors"] == 0, f"nothing forged reached a process: {summary['decode_errors_by_process']}"
+        assert summary["goals_applied"] == (1 if goals_input else 0), summary

@@ -179,3 +179,96 @@ def test_rclpys_default_qos_and_sensor_data_qos_both_get_every_tick_in_real_time
     rows = truth(out)
     check(default, rows, 30, "rclpy's default QoS")
     check(sensor, rows, 30, "qos_profile_sensor_data")
+
+
+def retargeted(ns: str, tmp_path: Path, *mode: str, sets: tuple[str, ...] = ()):
+    """A formation-circle run that takes goal inputs (`--goals-input`) and waits for a
+    Python UAV 8; the bridge over DDS with `--goals`; a ROS node (ros2_goals.py) that, once
+    it hears the run's goals, publishes its own. Returns the summary, the events, the rows
+    and the node's lines."""
+    domain = 1 + (os.getpid() + 101) % 200
+    out = tmp_path / "run"
+    run = inside(
+        ns, binary(), "run", LAUNCH / "formation-circle.toml", "--out", out, "--run-id", "goals",
+        "--remote", "uav:8", "--goals-input", *[a for x in sets for a in ("--set", x)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    )
+    first = run.stdout.readline().split()
+    assert first[:1] == ["run"], (first, run.stderr.read() if run.poll() is not None else "")
+    endpoint = first[3]
+    bridge = inside(
+        ns, binary(), "bridge", "ros2", "--dds", "--goals", "--run", "goals", "--connect", endpoint,
+        "--zenoh-config", out / "access" / "bridge.json5",
+        env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    )
+    lines_file = tmp_path / "goals.jsonl"
+    node = inside(ns, sys.executable, HERE / "ros2_goals.py", *mode, env=ros_env(domain),
+                  stdout=lines_file.open("w"), stderr=subprocess.PIPE)
+    deadline = time.time() + 60
+    while "ready" not in lines_file.read_text() and node.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    assert "ready" in lines_file.read_text(), (lines_file.read_text(), node.stderr.read() if node.poll() is not None else "")
+    agent = inside(
+        ns, sys.executable, "-m", "decswarm.agent", "--controller", "controllers:Pursuit", "--run", "goals",
+        "--connect", endpoint, "--zenoh-config", out / "access" / "uav-8.json5", "--id", "uav-8",
+        env={**os.environ, "PYTHONPATH": str(HERE)}, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    )
+    _, err = run.communicate(timeout=300)
+    assert run.returncode == 0, err
+    agent.communicate(timeout=60)
+    _, berr = bridge.communicate(timeout=60)
+    assert bridge.returncode == 0, berr
+    _, nerr = node.communicate(timeout=60)
+    assert node.returncode == 0, nerr
+    summary = json.loads((out / "summary.json").read_text())
+    events = [json.loads(x) for x in (out / "events.jsonl").read_text().splitlines()]
+    with open(out / "ticks.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    return summary, events, rows, [json.loads(x) for x in lines_file.read_text().splitlines()], berr
+
+
+def goals_by_tick(rows) -> dict[int, list[tuple[float, float]]]:
+    by: dict[int, list] = {}
+    for r in rows:
+        if r["agent"].startswith("uav-"):
+            by.setdefault(int(r["tick"]), []).append((float(r["goal_x"]), float(r["goal_y"])))
+    return by
+
+
+def test_an_rclpy_node_retargets_the_formation_and_every_uav_arrives_at_the_new_goals(netns, tmp_path):
+    summary, events, rows, lines, berr = retargeted(netns, tmp_path, "shift", "60", "-40")
+    sent = next(m["sent"] for m in lines if "sent" in m)
+    assert summary["goals_applied"] == 1 and summary["goals_refused"] == 0, summary
+    assert summary["end_reason"] == "arrived", summary
+    applied = [e for e in events if e["event"] == "goals"]
+    assert len(applied) == 1 and applied[0]["applied"], applied
+    assert all(math.isclose(a, b, abs_tol=1e-9) for g, s in zip(applied[0]["goals"], sent) for a, b in zip(g, s))
+    by = goals_by_tick(rows)
+    first, last = min(by), max(by)
+    new = sorted((x, y) for x, y, _ in sent)
+    changed = [k for k in sorted(by) if all(math.isclose(a, b, abs_tol=1e-3) for g, w in zip(sorted(by[k]), new) for a, b in zip(g, w))]
+    assert changed and changed[0] > first and changed == list(range(changed[0], last + 1)), "the goals change once, mid-run, for good"
+    # The world found every UAV within the arrival tolerance (2 m) of its new goal after
+    # the last tick's step; a row is the state at the tick's start, a step (v·dt) before.
+    assert summary["t_f_s"] == (last + 1) * DT, summary
+    for r in rows:
+        if int(r["tick"]) == last and r["agent"].startswith("uav-"):
+            gap = math.hypot(float(r["x"]) - float(r["goal_x"]), float(r["y"]) - float(r["goal_y"]))
+            assert gap <= 2.0 + float(r["v"]) * DT + 1e-6, r
+    assert "goal inputs: 1 applied, 0 refused" in berr, berr
+
+
+def test_bad_goals_from_ros_are_refused_counted_and_the_run_goes_on(netns, tmp_path):
+    # The run flies its 400 ticks whatever comes, so that every bad array reaches it.
+    summary, events, rows, lines, berr = retargeted(netns, tmp_path, "bad", sets=("formation.stop_on_arrival=false",))
+    assert [m["sent_bad"] for m in lines if "sent_bad" in m] == ["count", "nan", "inf", "bound", "z"]
+    assert summary["goals_applied"] == 0 and summary["goals_refused"] == 5, summary
+    refused = [e for e in events if e["event"] == "goals"]
+    assert [e["applied"] for e in refused] == [False] * 5, refused
+    whys = [e["error"] for e in refused]
+    for want, why in zip(["8 goals for 9 UAVs", "not a finite number", "not a finite number", "coordinate bound", "z = 30"], whys):
+        assert want in why, whys
+    assert (summary["end_reason"], summary["ticks"]) == ("max_ticks", 400), summary
+    by = goals_by_tick(rows)
+    assert all(sorted(by[k]) == sorted(by[min(by)]) for k in by), "the goals never moved"
+    assert "goal inputs: 0 applied, 5 refused" in berr, berr

@@ -201,7 +201,9 @@ fn well_formed(keys: &Keys, n_uavs: usize, n_sensors: usize, ticks: &[u64]) -> V
     let state = [1e3, -1e3, 30.0, 1.0, 0.0];
     for i in 0..n_uavs {
         let id = i as u32;
-        each_tick(&mut v, ticks, keys.nav(i), |tick| encode(&Nav { tick, state, meas: vec![], scope: None }));
+        each_tick(&mut v, ticks, keys.nav(i), |tick| {
+            encode(&Nav { tick, state, meas: vec![], scope: None, goal: [0.0; 3] })
+        });
         each_tick(&mut v, ticks, keys.state(i), |tick| {
             encode(&UavStateMsg { tick, id, state, goal: [0.0; 3], estimates: vec![], meas: vec![] })
         });

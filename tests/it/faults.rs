@@ -335,16 +335,39 @@ fn an_insider_cannot_stop_end_or_steer_a_closed_run_and_its_forgeries_change_no_
 
 #[test]
 fn a_write_error_mid_run_stops_the_swarm_reaps_every_child_and_names_the_file() {
+    use std::os::unix::process::CommandExt;
     let dir = tmpdir("diskfull");
     let sc = variant("fusion-consensus.toml", &dir, &[("max_ticks", "100")]);
     let out = dir.join("out");
-    std::fs::create_dir_all(&out).unwrap();
-    // fusion.jsonl is first written at the end of tick 0, with every child running.
-    std::os::unix::fs::symlink("/dev/full", out.join("fusion.jsonl")).unwrap();
     let run_id = format!("diskfull{}", std::process::id());
-    let f = wait(start_with(&sc, &out, &["--run-id", &run_id]), &out, T);
+    // The kernel refuses every write past 256 KB of one file (RLIMIT_FSIZE, its signal
+    // ignored, so a write fails with EFBIG): fusion.jsonl, about 10 KB a tick, passes that
+    // mid-run with every child running; the access files (50 KB) and summary.json stay
+    // below it.
+    let mut cmd = Command::new(bin());
+    cmd.args(["run", sc.to_str().unwrap(), "--out", out.to_str().unwrap(), "--run-id", &run_id])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    // SAFETY: setrlimit and signal are async-signal-safe; the closure touches nothing else.
+    unsafe {
+        cmd.pre_exec(|| {
+            let lim = libc::rlimit { rlim_cur: 256 << 10, rlim_max: 256 << 10 };
+            if libc::setrlimit(libc::RLIMIT_FSIZE, &lim) != 0
+                || libc::signal(libc::SIGXFSZ, libc::SIG_IGN) == libc::SIG_ERR
+            {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let f = wait(cmd.spawn().unwrap(), &out, T);
     assert_eq!(f.code, 1, "{}", f.stderr);
-    assert!(f.stderr.contains("fusion.jsonl") && f.stderr.contains("No space left"), "names the file: {}", f.stderr);
+    assert!(
+        f.stderr.contains("out/fusion.jsonl") && f.stderr.contains("File too large"),
+        "names the file: {}",
+        f.stderr
+    );
     let s = f.summary();
     assert_eq!((s.end_reason, s.interrupted), (EndReason::Failed, true), "{s:?}");
     assert!(processes_with(&run_id).is_empty(), "every child reaped");

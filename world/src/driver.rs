@@ -41,6 +41,11 @@ pub trait MissionWorld {
     }
     /// A link fault, before the inputs of the tick it applies to.
     fn link(&mut self, _cmd: &LinkCmd) {}
+    /// New goals (`Ctl::Goals`), before the inputs of the tick they apply from. False
+    /// where they do not fit the mission (no goals, or not one for each agent).
+    fn goals(&mut self, _goals: &[decswarm_proto::WireGoal]) -> bool {
+        false
+    }
     /// Integrates (or scores) tick k with the answers (and the plan) that came. The
     /// report's `t`, and whether the run ends here.
     fn step(
@@ -79,6 +84,9 @@ impl MissionWorld for UavWorld {
     }
     fn link(&mut self, cmd: &LinkCmd) {
         UavWorld::link(self, cmd)
+    }
+    fn goals(&mut self, goals: &[decswarm_proto::WireGoal]) -> bool {
+        UavWorld::set_goals(self, goals)
     }
     fn input_key(keys: &Keys, i: usize) -> String {
         keys.nav(i)
@@ -144,6 +152,8 @@ pub struct Driver<'a> {
     pub errors: &'a mut Errors,
     /// Link faults received, for the world to take before its next inputs.
     pub links: Vec<LinkCmd>,
+    /// New goals received (the last of them), for the world to take before its next inputs.
+    pub goals: Option<Vec<decswarm_proto::WireGoal>>,
     /// Agents the orchestrator killed (`Ctl::FaultsApplied`) whose token's end this
     /// process has not seen yet: dead all the same.
     pub killed: BTreeSet<AgentId>,
@@ -187,6 +197,13 @@ impl Driver<'_> {
             }
             for cmd in std::mem::take(&mut self.links) {
                 world.link(&cmd);
+            }
+            if let Some(g) = self.goals.take() {
+                if world.goals(&g) {
+                    tracing::info!("new goals from tick {k}");
+                } else {
+                    self.errors.malformed();
+                }
             }
             for (i, bytes) in world.inputs(k, &dead) {
                 if let Err(e) = inputs[i].put(bytes).await {
@@ -331,6 +348,7 @@ impl Driver<'_> {
                         match decode::<Ctl>(&s.payload().to_bytes()) {
                             Ok(Ctl::Stop) => return true,
                             Ok(Ctl::Link(cmd)) => self.links.push(cmd),
+                            Ok(Ctl::Goals { goals }) => self.goals = Some(goals),
                             Ok(Ctl::Start | Ctl::FaultsApplied { .. }) => {}
                             Err(e) => self.errors.decode(&e),
                         }
@@ -343,8 +361,8 @@ impl Driver<'_> {
 
     /// Waits (at most 5 s) for the orchestrator to apply the faults due at tick k.
     async fn wait_for_faults(&mut self, k: u64) {
-        let (ctl, live, errors, links, dead) =
-            (self.ctl, &mut *self.live, &mut *self.errors, &mut self.links, &mut self.killed);
+        let (ctl, live, errors, links, dead, goals) =
+            (self.ctl, &mut *self.live, &mut *self.errors, &mut self.links, &mut self.killed, &mut self.goals);
         let n = (self.sc.n_uavs(), self.sc.n_sensors());
         let _ = tokio::time::timeout(Duration::from_secs(5), async {
             loop {
@@ -364,6 +382,7 @@ impl Driver<'_> {
                             }
                             Ok(Ctl::FaultsApplied { .. }) => errors.stale(),
                             Ok(Ctl::Link(cmd)) => links.push(cmd),
+                            Ok(Ctl::Goals { goals: g }) => *goals = Some(g),
                             Ok(Ctl::Start | Ctl::Stop) => {}
                             Err(e) => errors.decode(&e),
                         }

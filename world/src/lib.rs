@@ -37,7 +37,7 @@ pub async fn run(args: WorldArgs) -> Result<()> {
                 match decode::<Ctl>(&s.payload().to_bytes()) {
                     Ok(Ctl::Start) => break,
                     Ok(Ctl::Stop) => return Ok(()),
-                    Ok(Ctl::FaultsApplied { .. } | Ctl::Link(_)) | Err(_) => {}
+                    Ok(Ctl::FaultsApplied { .. } | Ctl::Link(_) | Ctl::Goals { .. }) | Err(_) => {}
                 }
             }
             _ = live.next() => {}
@@ -52,6 +52,7 @@ pub async fn run(args: WorldArgs) -> Result<()> {
         live: &mut live,
         errors: &mut errors,
         links: vec![],
+        goals: None,
         killed: Default::default(),
     };
     let (goals, observes) = (reply.goals.clone(), reply.observes.clone());

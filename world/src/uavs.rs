@@ -134,6 +134,18 @@ impl UavWorld {
         self.stop_on_arrival
     }
 
+    /// Takes new goals, one for each UAV, each finite and within `MAX_COORD_M` of the origin; the
+    /// orchestrator checked them, and this checks again. False (and nothing changes)
+    /// otherwise.
+    pub fn set_goals(&mut self, goals: &[[f64; 3]]) -> bool {
+        let bound = decswarm_mission::scenario::MAX_COORD_M;
+        let ok = goals.len() == self.goals.len() && goals.iter().flatten().all(|v| v.is_finite() && v.abs() <= bound);
+        if ok {
+            self.goals = goals.to_vec();
+        }
+        ok
+    }
+
     fn goal(&self, i: usize) -> [f64; 3] {
         self.goals.get(i).copied().unwrap_or([0.0; 3])
     }
@@ -171,7 +183,7 @@ impl UavWorld {
                 let l = std::mem::take(&mut l[i]);
                 NavScope { near: l.near, watch: l.watch }
             });
-            out.push((i, Nav { tick: k, state: decswarm_proto::wire_state(&s), meas, scope }));
+            out.push((i, Nav { tick: k, state: decswarm_proto::wire_state(&s), meas, scope, goal: self.goal(i) }));
         }
         out
     }

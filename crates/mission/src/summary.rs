@@ -81,6 +81,13 @@ pub struct Summary {
     pub decode_errors: u64,
     /// Per process (`uav-3`, `orchestrator`), only those that dropped any.
     pub decode_errors_by_process: BTreeMap<String, u64>,
+    /// Goal inputs from the bridge (`decswarm run --goals-input`): applied, and refused
+    /// (not one for each UAV, a number that is not finite, beyond the coordinate bound, off
+    /// the plane in a 2D run, or no formation to move).
+    #[serde(default)]
+    pub goals_applied: u64,
+    #[serde(default)]
+    pub goals_refused: u64,
     /// Neighbour-scoped exchange: waits that ran out on a neighbour whose subscription had
     /// not delivered yet (`ErrorReport::late`). 0 by design.
     #[serde(default)]

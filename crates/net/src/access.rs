@@ -34,7 +34,7 @@
 //! | `world-0` | `uav/*/nav`, `sensor/*/meas`, `metrics/world/0` | `uav/*/control`, `sensor/*/ack`, `central/plan` (it scores the fusion centre's filters) |
 //! | every agent | `metrics/<role>/<i>/errors`, token `alive/<role>/<i>` | `ctl`, `config` (query), tokens `alive/**` |
 //! | `inject` | (queries `ctl/inject` only) | its replies |
-//! | `bridge` (`decswarm bridge`, read-only) | nothing (queries `config` only, holds no token) | `metrics/world/0`, `config` replies, tokens `alive/**` |
+//! | `bridge` (`decswarm bridge`) | nothing (queries `config`, and `ctl/goals` when the run takes goal inputs; holds no token) | `metrics/world/0`, `config` and `ctl/goals` replies, tokens `alive/**` |
 //! | `router` | everything under `R` (a host router, which enforces these rules on its own clients) | |
 //!
 //! The orchestrator is the embedded router's own session, which zenoh does not filter:
@@ -104,16 +104,18 @@ fn grant(flow: &'static str, message: &'static str, keys: &[String]) -> Grant {
     Grant { flow, message, keys: keys.to_vec() }
 }
 
-/// What a run's roles read beyond the usual: the centralized fusion bound, whose every
-/// sensor hears every measurement.
+/// What a run's roles may do beyond the usual: the centralized fusion bound, whose every
+/// sensor hears every measurement; and the bridge's goal input (`decswarm run
+/// --goals-input`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Reads {
     pub sensors_hear_all: bool,
+    pub goals_input: bool,
 }
 
 impl Reads {
-    pub fn of(sc: &decswarm_mission::scenario::Scenario) -> Self {
-        Reads { sensors_hear_all: sc.sensors_hear_all() }
+    pub fn of(sc: &decswarm_mission::scenario::Scenario, goals_input: bool) -> Self {
+        Reads { sensors_hear_all: sc.sensors_hear_all(), goals_input }
     }
 }
 
@@ -151,7 +153,11 @@ fn grants(user: User, k: &Keys, reads: Reads) -> Vec<Grant> {
         }
         User::Bridge => {
             let (reports, alive) = ([k.world_report()], [k.alive_all()]);
-            return vec![
+            let goals = reads.goals_input.then(|| {
+                let g = [k.goals_input()];
+                [grant(IN, "query", &g), grant(OUT, "reply", &g)]
+            });
+            return [
                 grant(IN, "declare_subscriber", &reports),
                 grant(IN, "query", &[k.config()]),
                 grant(IN, "declare_liveliness_subscriber", &alive),
@@ -161,7 +167,10 @@ fn grants(user: User, k: &Keys, reads: Reads) -> Vec<Grant> {
                 grant(OUT, "liveliness_token", &alive),
                 grant(OUT, "declare_subscriber", std::slice::from_ref(&all)),
                 grant(OUT, "declare_queryable", std::slice::from_ref(&all)),
-            ];
+            ]
+            .into_iter()
+            .chain(goals.into_iter().flatten())
+            .collect();
         }
         User::Uavs { first, count } => {
             return (first..first + count).flat_map(|i| grants(User::Agent(AgentId::uav(i)), k, reads)).collect();
@@ -247,11 +256,14 @@ fn password() -> std::io::Result<String> {
 /// Writes a file only its owner can read.
 /// Written whole or not at all (a temporary file renamed into place), so that a host
 /// router or agent that reads it while the run writes never sees half of it.
+/// An error names the file.
 fn private(path: &Path, text: &str) -> std::io::Result<()> {
     let tmp = path.with_extension("tmp");
-    let mut f = std::fs::OpenOptions::new().write(true).create(true).truncate(true).mode(0o600).open(&tmp)?;
-    f.write_all(text.as_bytes())?;
-    std::fs::rename(&tmp, path)
+    let named = |e: std::io::Error| std::io::Error::new(e.kind(), format!("{}: {e}", path.display()));
+    let mut f =
+        std::fs::OpenOptions::new().write(true).create(true).truncate(true).mode(0o600).open(&tmp).map_err(named)?;
+    f.write_all(text.as_bytes()).map_err(named)?;
+    std::fs::rename(&tmp, path).map_err(named)
 }
 
 /// A client configuration holding one user's credentials.
@@ -285,7 +297,11 @@ pub fn write(
     reads: Reads,
     shape: crate::guard::Shape,
 ) -> std::io::Result<PathBuf> {
-    std::fs::DirBuilder::new().recursive(true).mode(0o700).create(dir)?;
+    std::fs::DirBuilder::new()
+        .recursive(true)
+        .mode(0o700)
+        .create(dir)
+        .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", dir.display())))?;
     let keys = Keys::new(run_id);
     let users = users(processes);
     let mut dictionary = String::new();
@@ -378,6 +394,17 @@ mod tests {
         let subs: Vec<&String> =
             bridge.iter().filter(|(f, m, _)| f == "ingress" && m == "declare_subscriber").flat_map(|g| &g.2).collect();
         assert_eq!(subs, ["swarm/r1/metrics/world/0"]);
+        let queries = |v: &Value| -> Vec<String> {
+            rules_of(v, "bridge")
+                .into_iter()
+                .filter(|(f, m, _)| f == "ingress" && m == "query")
+                .flat_map(|g| g.2)
+                .collect()
+        };
+        assert_eq!(queries(&v), ["swarm/r1/config"]);
+        // With the goal input, it may also ask `ctl/goals`, and nothing more.
+        let with_goals = access_control(&users(&agents), &keys, Reads { goals_input: true, ..Reads::default() }, None);
+        assert_eq!(queries(&with_goals), ["swarm/r1/config", "swarm/r1/ctl/goals"]);
         // zenoh accepts the section, with default deny.
         let mut c = zenoh::Config::default();
         crate::layer(&mut c, &json!({ "access_control": v })).unwrap();

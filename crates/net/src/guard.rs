@@ -30,8 +30,8 @@ use serde_json::{json, Value};
 /// Bytes added to every cap beyond twice the largest message.
 pub const SLACK: usize = 256;
 
-/// The cap on a query's payload: `decswarm inject`'s request, a fault as JSON text, is
-/// under 1 KB; the `config` query carries none.
+/// The least cap on a query's payload: `decswarm inject`'s request, a fault as JSON text,
+/// is under 1 KB; the `config` query carries none ([`query_cap`]).
 pub const QUERY_BYTES: usize = 16 << 10;
 
 /// Links a router holds in their handshake at once. Each is one file descriptor for at
@@ -124,6 +124,7 @@ pub fn largest(s: Shape) -> Vec<(&'static str, usize)> {
         state: [X; 5],
         meas: vec![measurement(); t],
         scope: Some(NavScope { near: ids(n), watch: ids(n) }),
+        goal: [X; 3],
     };
     let plan = Plan {
         tick: TICK,
@@ -170,6 +171,7 @@ pub fn largest(s: Shape) -> Vec<(&'static str, usize)> {
         deadline_misses: ID,
     };
     let killed = Ctl::FaultsApplied { tick: TICK, killed: vec![AgentId::uav(ID as usize); agents + 1] };
+    let goals = Ctl::Goals { goals: vec![[X; 3]; n] };
     let errors = ErrorReport { malformed: TICK, version: TICK, stale: TICK, late: TICK };
     vec![
         ("uav/*/state", encode(&state).len()),
@@ -181,8 +183,15 @@ pub fn largest(s: Shape) -> Vec<(&'static str, usize)> {
         ("sensor/*/ack", encode(&sensor_estimate).len()),
         ("metrics/world/0", encode(&report).len()),
         ("metrics/*/*/errors", encode(&errors).len()),
-        ("ctl", encode(&killed).len()),
+        ("ctl", encode(&killed).len().max(encode(&goals).len())),
     ]
+}
+
+/// The cap on a query's payload: [`QUERY_BYTES`], or a goal input's for every UAV of the
+/// run (`decswarm run --goals-input`) where that is larger.
+pub fn query_cap(s: Shape) -> usize {
+    let goals = decswarm_proto::GoalsRequest { goals: vec![[X; 3]; s.uavs] };
+    QUERY_BYTES.max(cap(encode(&goals).len()))
 }
 
 /// The cap on a key class whose largest message is `bytes`.
@@ -204,7 +213,7 @@ pub fn section(s: Shape) -> Value {
         })
         .collect();
     filters.push(json!({"id": "cap query", "flows": ["ingress"], "messages": ["query"],
-        "key_exprs": [root.all()], "size_limit": QUERY_BYTES}));
+        "key_exprs": [root.all()], "size_limit": query_cap(s)}));
     json!({
         "qos": {"network": [{
             "id": "no sender may block the router",

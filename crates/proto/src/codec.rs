@@ -5,7 +5,7 @@ use serde::{de::DeserializeOwned, Serialize};
 use thiserror::Error;
 
 /// Format version carried as the first byte of every message.
-pub const WIRE_VERSION: u8 = 11;
+pub const WIRE_VERSION: u8 = 12;
 
 #[derive(Debug, Error, PartialEq, Eq)]
 pub enum DecodeError {

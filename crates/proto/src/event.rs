@@ -61,6 +61,16 @@ pub enum Event {
     DecodeErrors { agent: AgentId, tick: u64, new: u64, malformed: u64, version: u64, stale: u64 },
     /// An agent waited on `new` more neighbours whose subscription had not delivered yet.
     LateSubscription { agent: AgentId, tick: u64, new: u64 },
+    /// New goals from the bridge (`decswarm run --goals-input`), asked for while the run
+    /// was at `tick`: applied from the world's next tick, or refused with why.
+    Goals {
+        tick: u64,
+        wall_s: f64,
+        applied: bool,
+        goals: Vec<[f64; 3]>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        error: Option<String>,
+    },
 }
 
 /// How loud an event is, as a viewer's log shows it.
@@ -84,6 +94,7 @@ impl Event {
             Event::ObstacleContact { .. } => "obstacle_contact",
             Event::DecodeErrors { .. } => "decode_errors",
             Event::LateSubscription { .. } => "late_subscription",
+            Event::Goals { .. } => "goals",
         }
     }
 
@@ -96,7 +107,8 @@ impl Event {
             | Event::Safety { tick, .. }
             | Event::ObstacleContact { tick, .. }
             | Event::DecodeErrors { tick, .. }
-            | Event::LateSubscription { tick, .. } => Some(tick),
+            | Event::LateSubscription { tick, .. }
+            | Event::Goals { tick, .. } => Some(tick),
             Event::Access { .. } | Event::Remote { .. } | Event::JoinFailed { .. } => None,
         }
     }
@@ -108,10 +120,14 @@ impl Event {
             | Event::Safety { .. }
             | Event::ObstacleContact { .. }
             | Event::JoinFailed { .. } => Level::Warning,
-            Event::Fault { applied: false, .. } | Event::DecodeErrors { .. } => Level::Warning,
-            Event::Access { .. } | Event::Remote { .. } | Event::Fault { .. } | Event::LateSubscription { .. } => {
-                Level::Info
+            Event::Fault { applied: false, .. } | Event::Goals { applied: false, .. } | Event::DecodeErrors { .. } => {
+                Level::Warning
             }
+            Event::Access { .. }
+            | Event::Remote { .. }
+            | Event::Fault { .. }
+            | Event::Goals { .. }
+            | Event::LateSubscription { .. } => Level::Info,
         }
     }
 }

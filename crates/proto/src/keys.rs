@@ -89,6 +89,11 @@ impl Keys {
     pub fn inject(&self) -> String {
         self.k("ctl/inject")
     }
+    /// The orchestrator's queryable for new goals (`decswarm run --goals-input`), which
+    /// only the bridge user may ask.
+    pub fn goals_input(&self) -> String {
+        self.k("ctl/goals")
+    }
     /// Where a process reports the messages it dropped.
     pub fn errors(&self, who: AgentId) -> String {
         self.k(&format!("metrics/{}/{}/errors", who.role, who.index))

@@ -39,6 +39,9 @@ pub struct Nav {
     pub state: WireState,
     pub meas: Vec<Measurement>,
     pub scope: Option<NavScope>,
+    /// The UAV's goal from this tick on (formation): the world's, which a goal input
+    /// (`Ctl::Goals`) may have changed.
+    pub goal: WireGoal,
 }
 
 /// The live UAVs within UAV i's use radius at the tick, whose states it waits for and may
@@ -334,6 +337,10 @@ pub enum Ctl {
     FaultsApplied { tick: u64, killed: Vec<AgentId> },
     /// A link fault: every receiver it concerns applies it to its link filter.
     Link(LinkCmd),
+    /// New goals for the formation, goals[i] UAV i's (`decswarm bridge ros2 --goals`,
+    /// through the orchestrator, which checked them): the world takes them before its next
+    /// tick's inputs and tells each UAV its own in its navigation.
+    Goals { goals: Vec<WireGoal> },
 }
 
 /// A link fault between two agents. Links are symmetric: `a` stops hearing `b` and `b`
@@ -402,7 +409,14 @@ impl<'de> Deserialize<'de> for InjectRequest {
     }
 }
 
-/// The orchestrator's answer to an [`InjectRequest`].
+/// `ctl/goals`'s request (`decswarm bridge ros2 --goals`): new goals for the formation,
+/// goals[i] UAV i's. The orchestrator answers with an [`InjectReply`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GoalsRequest {
+    pub goals: Vec<WireGoal>,
+}
+
+/// The orchestrator's answer to an [`InjectRequest`] or a [`GoalsRequest`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct InjectReply {
     pub applied: bool,
@@ -438,10 +452,11 @@ impl Measurement {
 }
 
 impl Nav {
-    /// Finite state and measurements; lists of UAVs below `n`, other than `me`, ascending,
-    /// and near within watch.
+    /// Finite state, goal and measurements; lists of UAVs below `n`, other than `me`,
+    /// ascending, and near within watch.
     pub fn valid(&self, me: usize, n: usize) -> bool {
         finite(&self.state)
+            && finite(&self.goal)
             && self.meas.len() <= MAX_ITEMS
             && self.meas.iter().all(Measurement::valid)
             && self.scope.as_ref().is_none_or(|s| s.valid(me, n))

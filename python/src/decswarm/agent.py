@@ -400,6 +400,9 @@ def _loop(session, fl: _Flight, uav: Uav, me: int, state_key, control_key) -> No
         fresh: set[int] = set()
         if fl.scoped and nav["scope"] is not None:
             fresh = fl.rescope(k, nav["scope"]["watch"])
+        # The goal is the world's from this tick on (a goal input may have moved it).
+        fl.goal = (nav["goal"][0], nav["goal"][1])
+        uav.goal = fl.goal
         goal = [*fl.goal, 0.0]
         state = {"tick": k, "id": me, "state": nav["state"], "goal": goal, "estimates": [], "meas": []}
         put(session, state_key, wire.encode("UavStateMsg", state))

@@ -27,7 +27,7 @@ from typing import Any
 __all__ = ["WIRE_VERSION", "TYPES", "DecodeError", "encode", "decode", "tick_near"]
 
 #: The version byte every message starts with (`crates/proto/src/codec.rs`).
-WIRE_VERSION = 11
+WIRE_VERSION = 12
 
 #: The largest message decode accepts, as the Rust codec (a hostile length prefix cannot
 #: make it allocate more).
@@ -116,7 +116,13 @@ TYPES: dict[str, tuple] = {
         ("edges", vec(tup(U32, U32))),
         ("starts", vec(arr(F64, 5))),
     ),
-    "Nav": struct_(("tick", U64), ("state", arr(F64, 5)), ("meas", vec(MEASUREMENT)), ("scope", opt(NAV_SCOPE))),
+    "Nav": struct_(
+        ("tick", U64),
+        ("state", arr(F64, 5)),
+        ("meas", vec(MEASUREMENT)),
+        ("scope", opt(NAV_SCOPE)),
+        ("goal", arr(F64, 3)),
+    ),
     "UavStateMsg": struct_(
         ("tick", U64),
         ("id", U32),
@@ -152,6 +158,7 @@ TYPES: dict[str, tuple] = {
         ("Stop", None),
         ("FaultsApplied", struct_(("tick", U64), ("killed", vec(AGENT)))),
         ("Link", LINK_CMD),
+        ("Goals", struct_(("goals", vec(arr(F64, 3))))),
     ),
     "ErrorReport": struct_(("malformed", U64), ("version", U64), ("stale", U64), ("late", U64)),
 }

@@ -14,7 +14,9 @@ use std::collections::BTreeMap;
 use std::time::Duration;
 
 use ros2_client::qos::{Durability, History, WhenFull};
-use ros2_client::{Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile};
+use ros2_client::{
+    Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, Subscription,
+};
 
 use super::ros2::{Odometry, PoseArray, RosType, ODOMETRY, POSE_ARRAY};
 
@@ -121,6 +123,18 @@ impl Dds {
         } else {
             Self::publisher(&mut self.node, &self.qos, &mut self.poses, topic, ty)
         }
+    }
+
+    /// A subscription to `topic`'s PoseArrays (the goal input), reliable, keep last 10:
+    /// what rclpy's default publisher sends.
+    pub fn subscribe_poses(&mut self, topic: &str) -> Result<Subscription<PoseArray>, String> {
+        let name = Name::parse(topic).map_err(|e| format!("{topic}: {e:?}"))?;
+        let qos = QosProfile::subscription_default()
+            .reliability_reliable(WhenFull::Wait(FULL_WAIT))
+            .durability(Durability::Volatile)
+            .history(History::KeepLast { depth: DEPTH });
+        let t = self.node.create_topic(&name, type_name(POSE_ARRAY), &qos).map_err(|e| format!("{topic}: {e:?}"))?;
+        self.node.create_subscription::<PoseArray>(&t, None).map_err(|e| format!("{topic}: {e:?}"))
     }
 
     /// Publishes one message on `topic`, making its publisher the first time. Returns

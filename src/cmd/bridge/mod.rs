@@ -64,6 +64,12 @@ pub struct Ros2Args {
     /// A zenoh configuration for the ROS side (TLS, credentials). Repeatable, layered.
     #[arg(long = "ros-zenoh-config")]
     ros_zenoh_config: Vec<PathBuf>,
+    /// Take new goals for the formation from ROS 2: each `geometry_msgs/PoseArray` on
+    /// `/decswarm/set_goals` (one pose a UAV, in `map`) goes to the run, which checks it and
+    /// flies to it from its next tick. The run must have been started with
+    /// `--goals-input`. Needs `--dds`.
+    #[arg(long, requires = "dds")]
+    goals: bool,
     /// The ROS domain: 0 to 232 (default: ROS_DOMAIN_ID, or 0).
     #[arg(long)]
     domain: Option<u32>,
@@ -86,8 +92,13 @@ pub fn run(b: Bridge) -> Result<(), CmdError> {
     }
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
     let done = rt.block_on(bridge(&a, domain))?;
+    let goals = if a.goals {
+        format!(", goal inputs: {} applied, {} refused", done.goals_applied, done.goals_refused)
+    } else {
+        String::new()
+    };
     eprintln!(
-        "bridge: run {} ended; {} ticks, {} messages to ROS 2{}",
+        "bridge: run {} ended; {} ticks, {} messages to ROS 2{}{goals}",
         a.run,
         done.ticks,
         done.messages,
@@ -124,6 +135,8 @@ struct Done {
     ticks: u64,
     messages: u64,
     malformed: u64,
+    goals_applied: u64,
+    goals_refused: u64,
 }
 
 /// What a refused session most likely means.
@@ -147,10 +160,15 @@ async fn bridge(a: &Ros2Args, domain: u16) -> Result<Done, CmdError> {
         .with(FifoChannel::new(16))
         .await
         .map_err(any)?;
+    let mut goal_input = None;
     let mut out = if a.dds {
         let mut d = dds::Dds::new(domain, &a.node).map_err(|m| CmdError { message: m, code: 1 })?;
         for (topic, ty) in topics(&sc) {
             d.declare(&topic, ty);
+        }
+        if a.goals {
+            let s = d.subscribe_poses(GOALS_IN).map_err(|m| CmdError { message: m, code: 1 })?;
+            goal_input = Some(s);
         }
         Out::Dds(Box::new(d))
     } else {
@@ -197,6 +215,22 @@ async fn bridge(a: &Ros2Args, domain: u16) -> Result<Done, CmdError> {
             _ = &mut no_world, if !world_seen => {
                 tracing::warn!("run {}'s world did not appear within {timeout:?}: the run is over", a.run);
                 break;
+            }
+            m = next_goals(goal_input.as_ref()) => {
+                match m {
+                    Ok(poses) => match ask_goals(&run, &keys, &poses, uavs).await {
+                        Ok(r) if r.applied => {
+                            done.goals_applied += 1;
+                            tracing::info!("bridge: new goals: {}", r.message);
+                        }
+                        Ok(r) => {
+                            done.goals_refused += 1;
+                            tracing::warn!("bridge: the run refused the goals: {}", r.message);
+                        }
+                        Err(e) => tracing::warn!("bridge: goals not delivered: {e}"),
+                    },
+                    Err(e) => tracing::warn!("bridge: a goal input that does not decode: {e}"),
+                }
             }
             _ = tokio::signal::ctrl_c() => break,
         }
@@ -293,6 +327,43 @@ impl Out {
             Out::Dds(d) => d.close(),
         }
     }
+}
+
+/// The topic the goal input takes PoseArrays on.
+pub const GOALS_IN: &str = "/decswarm/set_goals";
+
+/// The next PoseArray of the goal input; never, without one.
+async fn next_goals(sub: Option<&ros2_client::Subscription<ros2::PoseArray>>) -> Result<ros2::PoseArray, String> {
+    match sub {
+        Some(s) => s.async_take().await.map(|(m, _)| m).map_err(|e| format!("{e:?}")),
+        None => std::future::pending().await,
+    }
+}
+
+/// Asks the run for new goals, one a pose. More poses than UAVs are sent as one more than
+/// there are UAVs, which the run refuses for their count, so that a huge array costs
+/// nothing. The run's answer, or why there was none.
+async fn ask_goals(
+    run: &Session,
+    keys: &decswarm_proto::Keys,
+    poses: &ros2::PoseArray,
+    uavs: usize,
+) -> Result<decswarm_proto::InjectReply, String> {
+    let goals: Vec<[f64; 3]> =
+        poses.poses.iter().take(uavs + 1).map(|p| [p.position.x, p.position.y, p.position.z]).collect();
+    let req = decswarm_proto::encode(&decswarm_proto::GoalsRequest { goals });
+    let replies = run
+        .get(keys.goals_input())
+        .payload(req)
+        .timeout(Duration::from_secs(5))
+        .await
+        .map_err(|e| decswarm_net::zenoh_says(&e.to_string()))?;
+    let reply = replies.recv_async().await.map_err(|_| {
+        "no answer from the run: was it started with --goals-input? (a closed run lets only the bridge ask, and only then)"
+            .to_string()
+    })?;
+    let sample = reply.result().map_err(|e| format!("the run answered with an error: {e:?}"))?;
+    decswarm_proto::decode(&sample.payload().to_bytes()).map_err(|e| e.to_string())
 }
 
 /// Every topic a run of `sc` publishes on, with its type.

@@ -15,7 +15,7 @@
 //! written `%`. A GID is XXH3-128 of the publisher's token, as rmw_zenoh makes it.
 
 use serde::ser::SerializeTuple;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// The RIHS01 hashes of the types the bridge publishes, as ROS 2 Jazzy's type descriptions
 /// give them (the Python suite checks them against `rosbags`' own computation).
@@ -104,7 +104,7 @@ pub fn cdr<T: Serialize>(msg: &T) -> Vec<u8> {
 }
 
 /// builtin_interfaces/msg/Time.
-#[derive(Serialize, Clone, Copy, Debug, PartialEq)]
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq)]
 pub struct Time {
     pub sec: i32,
     pub nanosec: u32,
@@ -120,14 +120,14 @@ impl Time {
 }
 
 /// std_msgs/msg/Header.
-#[derive(Serialize, Clone, Debug, PartialEq)]
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
 pub struct Header {
     pub stamp: Time,
     pub frame_id: String,
 }
 
 /// geometry_msgs/msg/Point (and Vector3: the same three doubles).
-#[derive(Serialize, Clone, Copy, Debug, PartialEq, Default)]
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq, Default)]
 pub struct Xyz {
     pub x: f64,
     pub y: f64,
@@ -135,7 +135,7 @@ pub struct Xyz {
 }
 
 /// geometry_msgs/msg/Quaternion.
-#[derive(Serialize, Clone, Copy, Debug, PartialEq)]
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq)]
 pub struct Quaternion {
     pub x: f64,
     pub y: f64,
@@ -152,7 +152,7 @@ impl Quaternion {
 }
 
 /// geometry_msgs/msg/Pose.
-#[derive(Serialize, Clone, Copy, Debug, PartialEq)]
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq)]
 pub struct Pose {
     pub position: Xyz,
     pub orientation: Quaternion,
@@ -204,7 +204,7 @@ pub struct Odometry {
 }
 
 /// geometry_msgs/msg/PoseArray.
-#[derive(Serialize, Clone, Debug, PartialEq)]
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
 pub struct PoseArray {
     pub header: Header,
     pub poses: Vec<Pose>,

@@ -43,7 +43,8 @@ use decswarm_net::zenoh::{
 };
 use decswarm_net::ConnectArgs;
 use decswarm_proto::{
-    decode, encode, ConfigReply, Ctl, ErrorReport, Event, FaultSource, InjectReply, InjectRequest, Keys, WorldReport,
+    decode, encode, ConfigReply, Ctl, ErrorReport, Event, FaultSource, GoalsRequest, InjectReply, InjectRequest, Keys,
+    WorldReport,
 };
 
 use super::CmdError;

@@ -48,13 +48,17 @@ async fn run_swarm(p: &Plan) -> anyhow::Result<()> {
     let access = p.access_dir();
     if let Some(dir) = &access {
         let units = process_units(&p.sc, &p.remote);
-        let reads = decswarm_net::access::Reads::of(&p.sc);
+        let reads = decswarm_net::access::Reads::of(&p.sc, p.args.goals_input);
         decswarm_net::access::write(dir, &p.run_id, &units, reads, decswarm_net::guard::Shape::of(&p.sc))?;
     }
     let shape = decswarm_net::guard::Shape::of(&p.sc);
     let (session, endpoint) = open_session(&p.args.net, access.as_deref(), shape).await?;
     say(&format!("run {} at {endpoint}", p.run_id));
     let (alive, metrics, inject) = serve(p, &keys, &session).await?;
+    let goals = match p.args.goals_input {
+        true => Some(session.declare_queryable(keys.goals_input()).await.map_err(anyhow::Error::msg)?),
+        false => None,
+    };
     let mut out = Outputs::create(&p.out, &p.sc, &p.reply.edges)?;
     if let Some(addr) = p.foxglove {
         let live =
@@ -93,7 +97,7 @@ async fn run_swarm(p: &Plan) -> anyhow::Result<()> {
         kills: HashMap::new(),
         known: processes(&p.sc).into_iter().collect(),
     };
-    let ticked = o.ticks(&metrics, &inject).await;
+    let ticked = o.ticks(&metrics, &inject, goals.as_ref()).await;
     let wall_s = o.run_started.elapsed().as_secs_f64();
     let ticking_s = o.st.first_tick_at.map(|t| t.elapsed().as_secs_f64()).unwrap_or(0.0);
     // Measured only where every process is ours and alive to the end.
@@ -272,7 +276,12 @@ impl Orchestrator<'_> {
 
     /// Takes the world's reports, inject requests and deaths until the run ends. Returns
     /// why it ended and whether a signal interrupted it.
-    async fn ticks(&mut self, metrics: &Sub, inject: &Inject) -> anyhow::Result<(EndReason, bool)> {
+    async fn ticks(
+        &mut self,
+        metrics: &Sub,
+        inject: &Inject,
+        goals: Option<&Inject>,
+    ) -> anyhow::Result<(EndReason, bool)> {
         let ctrl_c = tokio::signal::ctrl_c();
         tokio::pin!(ctrl_c);
         let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
@@ -287,6 +296,16 @@ impl Orchestrator<'_> {
                 q = inject.recv_async() => {
                     if let Ok(q) = q {
                         self.on_inject(&q).await?;
+                    }
+                }
+                q = async {
+                    match goals {
+                        Some(g) => g.recv_async().await.ok(),
+                        None => std::future::pending().await,
+                    }
+                } => {
+                    if let Some(q) = q {
+                        self.on_goals(&q).await?;
                     }
                 }
                 s = self.alive.recv_async() => {
@@ -405,6 +424,52 @@ impl Orchestrator<'_> {
             }
         };
         let _ = q.reply(self.keys.inject(), encode(&answer)).await;
+        Ok(())
+    }
+
+    /// New goals from the bridge (`--goals-input`): checked against the scenario, sent to
+    /// the world (`Ctl::Goals`, which it takes before its next tick), recorded and
+    /// answered. A request that does not decode or does not fit is refused and counted.
+    async fn on_goals(&mut self, q: &Query) -> anyhow::Result<()> {
+        let bytes = q.payload().map(|p| p.to_bytes().to_vec()).unwrap_or_default();
+        let tick = self.st.ticks;
+        let (goals, checked) = match decode::<GoalsRequest>(&bytes) {
+            Err(e) => {
+                self.own_errors.count(&e);
+                (vec![], Err(format!("the request does not decode: {e}")))
+            }
+            Ok(GoalsRequest { goals }) => {
+                let c = self.sc.check_goals(&goals);
+                (goals, c)
+            }
+        };
+        let applied = match checked {
+            Ok(()) => {
+                let ctl = Ctl::Goals { goals: goals.clone() };
+                self.session.put(self.keys.ctl(), encode(&ctl)).await.map_err(|e| e.to_string())
+            }
+            Err(e) => Err(e),
+        };
+        let answer = match &applied {
+            Ok(()) => {
+                self.st.goals_applied += 1;
+                InjectReply {
+                    applied: true,
+                    tick,
+                    message: format!("{} goals, from the tick after {tick}", goals.len()),
+                }
+            }
+            Err(e) => {
+                self.st.goals_refused += 1;
+                InjectReply { applied: false, tick, message: e.clone() }
+            }
+        };
+        // A refused request's goals are in the event only if they are few: a flood of
+        // large ones must not fill the disk.
+        let shown = if applied.is_ok() || goals.len() <= self.sc.n_uavs() { goals } else { vec![] };
+        let error = applied.err();
+        self.out.event(&Event::Goals { tick, wall_s: self.wall(), applied: error.is_none(), goals: shown, error })?;
+        let _ = q.reply(self.keys.goals_input(), encode(&answer)).await;
         Ok(())
     }
 

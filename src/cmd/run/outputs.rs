@@ -23,6 +23,8 @@ pub struct Outputs {
     pub events: BufWriter<File>,
     /// `fusion.jsonl` (fusion) or `tracking.jsonl` (tracking).
     fusion: Option<BufWriter<File>>,
+    /// Its name.
+    fusion_name: &'static str,
     /// `wind.csv`, when the scenario has wind.
     wind: Option<BufWriter<File>>,
     /// The figure columns of metrics.csv, each with the index of its value in the run's
@@ -85,6 +87,8 @@ impl Outputs {
     pub fn create(out: &Path, sc: &Scenario, edges: &[(u32, u32)]) -> std::io::Result<Outputs> {
         decswarm_plot::output::write(&out.join("scenario.toml"), sc.to_toml())?;
         let mut ticks = BufWriter::new(decswarm_plot::output::create(&out.join("ticks.csv"))?);
+        let fusion_name =
+            if sc.kind() == decswarm_mission::Mission::Fusion { "fusion.jsonl" } else { "tracking.jsonl" };
         let fusion = match sc.agents_kind() {
             Agents::Uavs(m) => {
                 writeln!(ticks, "{}", if m.three_d() { UAV_HEADER_3D } else { UAV_HEADER })?;
@@ -128,7 +132,20 @@ impl Outputs {
         let figures = figure_columns(sc.kind());
         let dir = out.to_path_buf();
         let three_d = sc.flight().is_some_and(|f| f.mission.three_d());
-        Ok(Outputs { ticks, metrics, events, fusion, wind, figures, dt: sc.dt, dir, live: None, obstacles, three_d })
+        Ok(Outputs {
+            ticks,
+            metrics,
+            events,
+            fusion,
+            fusion_name,
+            wind,
+            figures,
+            dt: sc.dt,
+            dir,
+            live: None,
+            obstacles,
+            three_d,
+        })
     }
 
     /// One line of `events.jsonl`, flushed.
@@ -154,7 +171,7 @@ impl Outputs {
     /// Writes one tick: its ticks.csv rows, its fusion.jsonl lines, its metrics.csv row and
     /// a deadline-miss event; and adds it to the run's figures.
     pub fn tick(&mut self, r: &TickReport, st: &mut Stats) -> std::io::Result<()> {
-        self.rows(r).map_err(|e| named(e, &self.dir, "ticks.csv, fusion.jsonl, tracking.jsonl or wind.csv"))?;
+        self.rows(r)?;
         if let Some(live) = self.live.as_mut() {
             live.tick(r);
         }
@@ -180,23 +197,32 @@ impl Outputs {
         Ok(())
     }
 
+    /// The tick's rows of ticks.csv, tracking.jsonl or fusion.jsonl, and wind.csv; an
+    /// error names the file it came from.
     fn rows(&mut self, r: &TickReport) -> std::io::Result<()> {
         let (k, row_t) = (r.tick, r.tick as f64 * self.dt);
+        let (dir, fusion) = (self.dir.clone(), self.fusion_name);
+        let ticks_err = |e| named(e, &dir, "ticks.csv");
+        let fusion_err = |e| named(e, &dir, fusion);
         match r.mission {
             MissionTick::Uavs(u) => {
-                self.uav_rows(k, row_t, &u.uavs)?;
-                self.target_rows(k, row_t, &u.targets)?;
-                self.track_lines(k, &u.tracks)?;
+                self.uav_rows(k, row_t, &u.uavs).map_err(ticks_err)?;
+                self.target_rows(k, row_t, &u.targets).map_err(ticks_err)?;
+                self.track_lines(k, &u.tracks).map_err(fusion_err)?;
                 if let (Some(f), Some([wx, wy])) = (self.wind.as_mut(), u.wind) {
-                    writeln!(f, "{k},{row_t:.3},{wx:.6},{wy:.6}")?;
-                    f.flush()?;
+                    writeln!(f, "{k},{row_t:.3},{wx:.6},{wy:.6}")
+                        .and_then(|()| f.flush())
+                        .map_err(|e| named(e, &dir, "wind.csv"))?;
                 }
             }
-            MissionTick::Sensors(s) => self.sensor_rows(k, row_t, s)?,
+            MissionTick::Sensors(s) => {
+                self.sensor_rows(k, row_t, s).map_err(ticks_err)?;
+                self.sensor_lines(k, s).map_err(fusion_err)?;
+            }
         }
-        self.ticks.flush()?;
+        self.ticks.flush().map_err(ticks_err)?;
         if let Some(f) = self.fusion.as_mut() {
-            f.flush()?;
+            f.flush().map_err(fusion_err)?;
         }
         Ok(())
     }
@@ -253,11 +279,18 @@ impl Outputs {
             let (tx, ty, ex, ey) = (truth[0], truth[1], s.x_hat[0], s.x_hat[1]);
             let (pxx, pyy) = (s.p[0], s.p[dim + 1]);
             writeln!(self.ticks, "{k},{t:.3},{id},{tx:.6},{ty:.6},{ex:.6},{ey:.6},{pxx:.6},{pyy:.6}")?;
-            if let Some(f) = self.fusion.as_mut() {
-                let line =
-                    json!({"tick": k, "sensor": s.id, "z": s.z, "R": s.r, "x_hat": s.x_hat, "P": s.p, "truth": truth});
-                writeln!(f, "{line}")?;
-            }
+        }
+        Ok(())
+    }
+
+    /// fusion.jsonl: one line per sensor of the tick.
+    fn sensor_lines(&mut self, k: u64, tick: &SensorTick) -> std::io::Result<()> {
+        let Some(f) = self.fusion.as_mut() else { return Ok(()) };
+        let truth = &tick.truth;
+        for s in &tick.sensors {
+            let line =
+                json!({"tick": k, "sensor": s.id, "z": s.z, "R": s.r, "x_hat": s.x_hat, "P": s.p, "truth": truth});
+            writeln!(f, "{line}")?;
         }
         Ok(())
     }

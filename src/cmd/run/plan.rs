@@ -37,6 +37,12 @@ pub struct Args {
     /// where: `foxglove ws://ADDR`. The channels are those of `decswarm export`.
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = live::DEFAULT_ADDR)]
     pub(super) foxglove: Option<String>,
+    /// Lets the bridge change the formation's goals while the run flies (`decswarm bridge
+    /// ros2 --dds --goals`): the bridge's user may then ask for new goals, which the
+    /// orchestrator checks (one a UAV, finite, within the coordinate bound, z = 0 in the
+    /// plane) and the world takes before its next tick.
+    #[arg(long)]
+    pub(super) goals_input: bool,
     /// `--listen` sets where the embedded router listens (default a free port on
     /// 127.0.0.1); `--connect` uses an external router (zenohd) instead of the embedded one.
     #[command(flatten)]

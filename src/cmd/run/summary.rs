@@ -30,6 +30,9 @@ pub struct Stats {
     /// Control computations that stopped at the iteration cap.
     capped: u64,
     interventions: u64,
+    /// Goal inputs applied and refused.
+    pub goals_applied: u64,
+    pub goals_refused: u64,
     pub first_tick_at: Option<Instant>,
 }
 
@@ -49,6 +52,8 @@ impl Default for Stats {
             misses: 0,
             capped: 0,
             interventions: 0,
+            goals_applied: 0,
+            goals_refused: 0,
             first_tick_at: None,
         }
     }
@@ -160,12 +165,15 @@ pub fn summary(sc: &Scenario, st: &Stats, e: Ending) -> Summary {
         min_pairwise_distance_sampled_m: st.min_pair.is_finite().then_some(st.min_pair),
         mean_pairwise_distance_m: (st.mean_pair_n > 0).then(|| st.mean_pair_sum / st.mean_pair_n as f64),
         min_obstacle_clearance_m: st.min_obstacle,
-        t_f_lower_bound_s: e.t_f_lower_bound_s,
+        // The bound is for the goals the run started with.
+        t_f_lower_bound_s: e.t_f_lower_bound_s.filter(|_| st.goals_applied == 0),
         figures: decswarm_mission::summary_figures(sc.kind(), &st.figures),
         deaths: e.deaths,
         deadline_misses: st.misses,
         nbo_capped_fraction: (!st.solve_us.is_empty()).then(|| st.capped as f64 / st.solve_us.len() as f64),
         safety_interventions: st.interventions,
+        goals_applied: st.goals_applied,
+        goals_refused: st.goals_refused,
         decode_errors: e.own_errors.total() + e.agent_errors.values().map(|x| x.total()).sum::<u64>(),
         decode_errors_by_process: by_process,
         late_subscriptions: e.agent_errors.values().map(|x| x.late).sum(),
