@@ -149,6 +149,11 @@ impl Decider {
         }
     }
 
+    /// `[net] range_m`, or infinity: how far a UAV hears another.
+    pub fn range(&self) -> f64 {
+        self.range
+    }
+
     /// Whether the safety layer filters the decisions.
     pub fn safety_on(&self) -> bool {
         self.safety.is_some()

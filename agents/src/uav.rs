@@ -16,7 +16,7 @@ use decswarm_proto::{Keys, LinkCmd};
 use tokio::sync::Notify;
 
 use crate::common::{handle_ctl_killed, start, AgentArgs, Joined};
-use crate::uav_node::UavNode;
+use crate::uav_node::{Pilot, UavNode};
 
 /// Joins the run and flies UAVs `id` … `id + count − 1`, each a task of its own on the one
 /// session; returns when every one has stopped. A panic in any of them ends the process
@@ -34,12 +34,24 @@ pub async fn run(args: AgentArgs) -> Result<()> {
     tokio::spawn(watch_liveness(live, tx));
     let mut set = tokio::task::JoinSet::new();
     for me in ids {
-        set.spawn(fly(j.clone(), me, view.clone()));
+        set.spawn(fly(j.clone(), me, view.clone(), None));
     }
     while let Some(r) = set.join_next().await {
         r??;
     }
     Ok(())
+}
+
+/// Joins the run and flies UAV `args.id` with `pilot` deciding in NBO's place (formation,
+/// decentralized, without the safety layer: the caller checks); returns when it stops.
+pub async fn run_piloted(args: AgentArgs, pilot: Box<dyn Pilot>) -> Result<()> {
+    let j = Arc::new(start(&args).await?);
+    let n = j.sc.n_uavs();
+    anyhow::ensure!(args.id < n, "uav {} is out of range (the run has {n} UAVs)", args.id);
+    let live = Liveness::new(&j.session, &j.keys).await?;
+    let (tx, view) = tokio::sync::watch::channel(LiveView::default());
+    tokio::spawn(watch_liveness(live, tx));
+    fly(j, args.id, view, Some(pilot)).await
 }
 
 /// What the process's UAVs take from the liveliness tokens: who died, and whether the
@@ -68,7 +80,7 @@ async fn watch_liveness(mut live: Liveness, tx: tokio::sync::watch::Sender<LiveV
 }
 
 /// One UAV on the process's session.
-async fn fly(j: Arc<Joined>, me: usize, mut live: LiveRx) -> Result<()> {
+async fn fly(j: Arc<Joined>, me: usize, mut live: LiveRx, pilot: Option<Box<dyn Pilot>>) -> Result<()> {
     let (session, keys, reply, sc) = (&j.session, &j.keys, &j.reply, &j.sc);
     let flight = sc.flight().with_context(|| format!("a {} scenario has no UAVs to fly", sc.kind().name()))?;
     let pubs = Pubs {
@@ -77,7 +89,9 @@ async fn fly(j: Arc<Joined>, me: usize, mut live: LiveRx) -> Result<()> {
     };
     let goal = reply.goals.get(me).copied().unwrap_or([0.0; 3]);
     let starts = starts_of(reply);
-    let uav = Arc::new(Mutex::new(UavNode::new(&flight, me, goal, reply.observes.clone(), starts.clone(), keys)));
+    let mut node = UavNode::new(&flight, me, goal, reply.observes.clone(), starts.clone(), keys);
+    node.pilot = pilot;
+    let uav = Arc::new(Mutex::new(node));
     let wake = Arc::new(Notify::new());
     let _subs = subscribe(session, keys, me, &uav, &pubs, &wake, &starts).await?;
     // The token goes last: once the orchestrator sees it, every subscription is in place.

@@ -17,6 +17,27 @@ use crate::common::neighbour_wait;
 use crate::decide::{state_of, Decider, Known};
 use crate::track::Trackers;
 
+/// Where a UAV's control comes from when NBO does not decide it: a pilot outside the
+/// swarm (`decswarm bridge ros2 --dds --fly`). It learns what NBO would: the UAV's own
+/// state and goal at the tick, and the states of the tick its link filter delivered of the
+/// live UAVs in its scope and range (ascending id). A pilot may block until it has an
+/// answer, at most until the world's deadline.
+pub trait Pilot: Send {
+    fn decide(&mut self, tick: u64, me: &UavStateMsg, neighbours: &[&UavStateMsg]) -> Piloted;
+}
+
+/// A pilot's answer for a tick.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Piloted {
+    /// The control (f, φ, climb), within the kinematics' bounds.
+    Control([f64; 3]),
+    /// No answer in time: the UAV sends nothing, and the world holds the last control.
+    Late,
+    /// An answer that is not a control (a number that is not finite): counted as a
+    /// malformed message and dropped, and the world holds the last control.
+    Refused,
+}
+
 /// Everything one UAV knows, and what it does with each message. The agent's zenoh
 /// callbacks (navigation, neighbour states, plans, `ctl`) hand it their bytes and send what
 /// it answers, so a message costs no hop to another thread; the agent's own task only
@@ -73,6 +94,8 @@ pub struct UavNode {
     pub(crate) armed: Instant,
     /// A panic on purpose in the navigation callback at this tick (`DECSWARM_PANIC`).
     pub(crate) panic_at: Option<u64>,
+    /// Decides in NBO's place, when set.
+    pub(crate) pilot: Option<Box<dyn Pilot>>,
 }
 
 /// `DECSWARM_PANIC=uav-3@5` makes uav-3 panic inside its zenoh navigation callback at
@@ -305,6 +328,50 @@ impl UavNode {
                     tracks: std::mem::take(&mut self.records),
                     safety: p.overridden.contains(&(self.me as u32)),
                 })
+            } else if let Some(p) = self.pilot.as_mut() {
+                let started = Instant::now();
+                let me = UavStateMsg {
+                    tick: k,
+                    id: self.me as u32,
+                    state: decswarm_proto::wire_state(&me_state),
+                    goal: self.goal,
+                    estimates: vec![],
+                    meas: vec![],
+                };
+                let (range, near) = (self.decider.range(), self.near.as_deref());
+                let mut nbrs: Vec<&UavStateMsg> = self
+                    .latest
+                    .iter()
+                    .filter(|(i, m)| {
+                        **i != self.me
+                            && m.tick == k
+                            && !self.dead.contains(*i)
+                            && near.is_none_or(|n| n.binary_search(i).is_ok())
+                            && me_state.dist(&state_of(&m.state)) <= range
+                    })
+                    .map(|(_, m)| m)
+                    .collect();
+                nbrs.sort_by_key(|m| m.id);
+                match p.decide(k, &me, &nbrs) {
+                    Piloted::Control([f, phi, climb]) => Some(ControlMsg {
+                        tick: k,
+                        id: self.me as u32,
+                        f,
+                        phi,
+                        climb,
+                        solve_us: started.elapsed().as_secs_f64() * 1e6,
+                        cpu_us: 0.0,
+                        status: decswarm_proto::WireStatus::Converged,
+                        neighbours: nbrs.iter().map(|m| m.id).collect(),
+                        tracks: std::mem::take(&mut self.records),
+                        safety: false,
+                    }),
+                    Piloted::Late => None,
+                    Piloted::Refused => {
+                        self.errors.malformed();
+                        None
+                    }
+                }
             } else {
                 let known = Known {
                     me: self.me,
@@ -378,6 +445,7 @@ impl UavNode {
             stop: false,
             armed: Instant::now(),
             panic_at: panic_at(me),
+            pilot: None,
         }
     }
 }

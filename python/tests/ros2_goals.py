@@ -19,6 +19,8 @@ import time
 import rclpy
 from geometry_msgs.msg import Pose, PoseArray
 
+from ros2_spin import spin
+
 
 def poses(points) -> PoseArray:
     m = PoseArray()
@@ -45,40 +47,35 @@ def main() -> None:
             heard.append([(p.position.x, p.position.y, p.position.z) for p in m.poses])
 
     node.create_subscription(PoseArray, "/decswarm/goals", on_goals, 10)
-    started, ready, sent = time.time(), False, False
-    while True:
-        rclpy.spin_once(node, timeout_sec=0.02)
-        if not ready and pub.get_subscription_count() > 0 and node.count_publishers("/decswarm/goals") > 0:
-            ready = True
-            print(json.dumps({"ready": time.time() - started}), flush=True)
-        if ready and heard and not sent:
-            sent = True
-            goals = heard[0]
-            if mode == "shift":
-                dx, dy = float(sys.argv[2]), float(sys.argv[3])
-                new = [(x + dx, y + dy, z) for x, y, z in goals]
-                pub.publish(poses(new))
-                print(json.dumps({"sent": new}), flush=True)
-            else:
-                n = len(goals)
-                cases = {
-                    "count": goals[:-1],
-                    "nan": [(math.nan, y, z) if i == 2 else (x, y, z) for i, (x, y, z) in enumerate(goals)],
-                    "inf": [(x, math.inf, z) if i == 0 else (x, y, z) for i, (x, y, z) in enumerate(goals)],
-                    "bound": [(2e6, y, z) if i == n - 1 else (x, y, z) for i, (x, y, z) in enumerate(goals)],
-                    "z": [(x, y, 30.0) for x, y, z in goals],
-                }
-                for name, points in cases.items():
-                    pub.publish(poses(points))
-                    print(json.dumps({"sent_bad": name}), flush=True)
-                    t = time.time()
-                    while time.time() - t < 0.1:
-                        rclpy.spin_once(node, timeout_sec=0.02)
-        if ready and time.time() - last[0] > 3.0:
-            break
-        if not ready and time.time() - started > 120:
-            print(json.dumps({"never_ready": True}), flush=True)
-            break
+    sent = [False]
+
+    def each(ready: bool) -> None:
+        if not ready or not heard or sent[0]:
+            return
+        sent[0] = True
+        goals = heard[0]
+        if mode == "shift":
+            dx, dy = float(sys.argv[2]), float(sys.argv[3])
+            new = [(x + dx, y + dy, z) for x, y, z in goals]
+            pub.publish(poses(new))
+            print(json.dumps({"sent": new}), flush=True)
+            return
+        n = len(goals)
+        cases = {
+            "count": goals[:-1],
+            "nan": [(math.nan, y, z) if i == 2 else (x, y, z) for i, (x, y, z) in enumerate(goals)],
+            "inf": [(x, math.inf, z) if i == 0 else (x, y, z) for i, (x, y, z) in enumerate(goals)],
+            "bound": [(2e6, y, z) if i == n - 1 else (x, y, z) for i, (x, y, z) in enumerate(goals)],
+            "z": [(x, y, 30.0) for x, y, z in goals],
+        }
+        for name, points in cases.items():
+            pub.publish(poses(points))
+            print(json.dumps({"sent_bad": name}), flush=True)
+            t = time.time()
+            while time.time() - t < 0.1:
+                rclpy.spin_once(node, timeout_sec=0.02)
+
+    spin(node, lambda: pub.get_subscription_count() > 0 and node.count_publishers("/decswarm/goals") > 0, last, each=each)
     node.destroy_node()
     rclpy.shutdown()
 

@@ -34,7 +34,7 @@
 //! | `world-0` | `uav/*/nav`, `sensor/*/meas`, `metrics/world/0` | `uav/*/control`, `sensor/*/ack`, `central/plan` (it scores the fusion centre's filters) |
 //! | every agent | `metrics/<role>/<i>/errors`, token `alive/<role>/<i>` | `ctl`, `config` (query), tokens `alive/**` |
 //! | `inject` | (queries `ctl/inject` only) | its replies |
-//! | `bridge` (`decswarm bridge`) | nothing (queries `config`, and `ctl/goals` when the run takes goal inputs; holds no token) | `metrics/world/0`, `config` and `ctl/goals` replies, tokens `alive/**` |
+//! | `bridge` (`decswarm bridge`) | nothing (queries `config`, and `ctl/goals` when the run takes goal inputs; holds no token); and what `uav-i` may, for each UAV i it flies (`--bridge-flies`) | `metrics/world/0`, `config` and `ctl/goals` replies, tokens `alive/**`; and what `uav-i` receives |
 //! | `router` | everything under `R` (a host router, which enforces these rules on its own clients) | |
 //!
 //! The orchestrator is the embedded router's own session, which zenoh does not filter:
@@ -105,22 +105,23 @@ fn grant(flow: &'static str, message: &'static str, keys: &[String]) -> Grant {
 }
 
 /// What a run's roles may do beyond the usual: the centralized fusion bound, whose every
-/// sensor hears every measurement; and the bridge's goal input (`decswarm run
-/// --goals-input`).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+/// sensor hears every measurement; the bridge's goal input (`decswarm run --goals-input`);
+/// and the UAVs the bridge flies (`decswarm run --bridge-flies`), whose rights it holds.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct Reads {
     pub sensors_hear_all: bool,
     pub goals_input: bool,
+    pub bridge_flies: Vec<usize>,
 }
 
 impl Reads {
-    pub fn of(sc: &decswarm_mission::scenario::Scenario, goals_input: bool) -> Self {
-        Reads { sensors_hear_all: sc.sensors_hear_all(), goals_input }
+    pub fn of(sc: &decswarm_mission::scenario::Scenario, goals_input: bool, bridge_flies: Vec<usize>) -> Self {
+        Reads { sensors_hear_all: sc.sensors_hear_all(), goals_input, bridge_flies }
     }
 }
 
 /// What a user may send (ingress) and receive (egress). See the module's table.
-fn grants(user: User, k: &Keys, reads: Reads) -> Vec<Grant> {
+fn grants(user: User, k: &Keys, reads: &Reads) -> Vec<Grant> {
     const IN: &str = "ingress";
     const OUT: &str = "egress";
     let all = k.all();
@@ -157,6 +158,7 @@ fn grants(user: User, k: &Keys, reads: Reads) -> Vec<Grant> {
                 let g = [k.goals_input()];
                 [grant(IN, "query", &g), grant(OUT, "reply", &g)]
             });
+            let flown = reads.bridge_flies.iter().flat_map(|&i| grants(User::Agent(AgentId::uav(i)), k, reads));
             return [
                 grant(IN, "declare_subscriber", &reports),
                 grant(IN, "query", &[k.config()]),
@@ -170,6 +172,7 @@ fn grants(user: User, k: &Keys, reads: Reads) -> Vec<Grant> {
             ]
             .into_iter()
             .chain(goals.into_iter().flatten())
+            .chain(flown)
             .collect();
         }
         User::Uavs { first, count } => {
@@ -216,7 +219,7 @@ fn grants(user: User, k: &Keys, reads: Reads) -> Vec<Grant> {
 /// and one policy per user; with `upstream`, also a subject of that zenoh id with the
 /// `router` user's rights, the same rules (a host router's link to the run's router; so
 /// `users` holds `router`, as [`users`] makes them).
-pub fn access_control(users: &[User], keys: &Keys, reads: Reads, upstream: Option<&str>) -> Value {
+pub fn access_control(users: &[User], keys: &Keys, reads: &Reads, upstream: Option<&str>) -> Value {
     let (mut rules, mut subjects, mut policies) = (vec![], vec![], vec![]);
     for &u in users {
         let name = u.name();
@@ -294,7 +297,7 @@ pub fn write(
     dir: &Path,
     run_id: &str,
     processes: &[Vec<AgentId>],
-    reads: Reads,
+    reads: &Reads,
     shape: crate::guard::Shape,
 ) -> std::io::Result<PathBuf> {
     std::fs::DirBuilder::new()
@@ -379,7 +382,7 @@ mod tests {
     fn a_uav_may_put_only_its_own_keys_and_zenoh_takes_the_rules() {
         let keys = Keys::new("r1");
         let agents = [vec![AgentId::WORLD], vec![AgentId::uav(0)], vec![AgentId::uav(3)]];
-        let v = access_control(&users(&agents), &keys, Reads::default(), None);
+        let v = access_control(&users(&agents), &keys, &Reads::default(), None);
         let r = rules_of(&v, "uav-3");
         let puts: Vec<&String> = r.iter().filter(|(f, m, _)| f == "ingress" && m == "put").flat_map(|g| &g.2).collect();
         assert_eq!(puts, ["swarm/r1/uav/3/state", "swarm/r1/uav/3/control", "swarm/r1/metrics/uav/3/errors"]);
@@ -403,8 +406,16 @@ mod tests {
         };
         assert_eq!(queries(&v), ["swarm/r1/config"]);
         // With the goal input, it may also ask `ctl/goals`, and nothing more.
-        let with_goals = access_control(&users(&agents), &keys, Reads { goals_input: true, ..Reads::default() }, None);
+        let with_goals = access_control(&users(&agents), &keys, &Reads { goals_input: true, ..Reads::default() }, None);
         assert_eq!(queries(&with_goals), ["swarm/r1/config", "swarm/r1/ctl/goals"]);
+        // Flying UAV 3, it may put what uav-3 may, and nothing of another UAV's.
+        let flying = access_control(&users(&agents), &keys, &Reads { bridge_flies: vec![3], ..Reads::default() }, None);
+        let puts: Vec<String> = rules_of(&flying, "bridge")
+            .into_iter()
+            .filter(|(f, m, _)| f == "ingress" && m == "put")
+            .flat_map(|g| g.2)
+            .collect();
+        assert_eq!(puts, ["swarm/r1/uav/3/state", "swarm/r1/uav/3/control", "swarm/r1/metrics/uav/3/errors"]);
         // zenoh accepts the section, with default deny.
         let mut c = zenoh::Config::default();
         crate::layer(&mut c, &json!({ "access_control": v })).unwrap();
@@ -414,7 +425,7 @@ mod tests {
     fn a_process_flying_several_uavs_may_put_their_keys_and_no_others() {
         let keys = Keys::new("r3");
         let procs = [vec![AgentId::WORLD], vec![AgentId::uav(0), AgentId::uav(1)], vec![AgentId::uav(2)]];
-        let v = access_control(&users(&procs), &keys, Reads::default(), None);
+        let v = access_control(&users(&procs), &keys, &Reads::default(), None);
         let r = rules_of(&v, "uavs-0-1");
         let puts: Vec<&String> = r.iter().filter(|(f, m, _)| f == "ingress" && m == "put").flat_map(|g| &g.2).collect();
         assert_eq!(
@@ -444,7 +455,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("decswarm-access-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         let shape = crate::guard::Shape { uavs: 1, targets: 0, sensors: 0, dim: 0 };
-        write(&dir, "r2", &[vec![AgentId::WORLD], vec![AgentId::uav(0)]], Reads::default(), shape).unwrap();
+        write(&dir, "r2", &[vec![AgentId::WORLD], vec![AgentId::uav(0)]], &Reads::default(), shape).unwrap();
         for f in [
             "users.txt",
             "router.json5",

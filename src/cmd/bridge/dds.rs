@@ -18,7 +18,9 @@ use ros2_client::{
     Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, Subscription,
 };
 
-use super::ros2::{Odometry, PoseArray, RosType, ODOMETRY, POSE_ARRAY};
+use super::ros2::{
+    Float64MultiArray, MultiArrayDimension, MultiArrayLayout, Odometry, PoseArray, RosType, ODOMETRY, POSE_ARRAY,
+};
 
 /// How long a reliable publish waits for room in its window before it drops the sample.
 pub const FULL_WAIT: Duration = Duration::from_millis(20);
@@ -137,6 +139,35 @@ impl Dds {
         self.node.create_subscription::<PoseArray>(&t, None).map_err(|e| format!("{topic}: {e:?}"))
     }
 
+    /// The pilot of UAV `me` (`--fly`): it publishes the UAV's input on
+    /// `/decswarm/uav_<me>/pilot/input` and takes its answer from
+    /// `/decswarm/uav_<me>/pilot/control` (both `std_msgs/msg/Float64MultiArray`), waiting
+    /// at most `wait`. `bounds`: the kinematics' |f|, |φ| and |climb| limits.
+    pub fn pilot(&mut self, me: usize, wait: Duration, bounds: [f64; 3]) -> Result<RosPilot, String> {
+        let ty = || MessageTypeName::new("std_msgs", "Float64MultiArray");
+        let (input, control) = (format!("/decswarm/uav_{me}/pilot/input"), format!("/decswarm/uav_{me}/pilot/control"));
+        let name = |t: &str| Name::parse(t).map_err(|e| format!("{t}: {e:?}"));
+        let t = self.node.create_topic(&name(&input)?, ty(), &self.qos).map_err(|e| format!("{input}: {e:?}"))?;
+        let input = self.node.create_publisher::<Float64MultiArray>(&t, None).map_err(|e| format!("{input}: {e:?}"))?;
+        let t = self.node.create_topic(&name(&control)?, ty(), &self.qos).map_err(|e| format!("{control}: {e:?}"))?;
+        let control =
+            self.node.create_subscription::<Float64MultiArray>(&t, None).map_err(|e| format!("{control}: {e:?}"))?;
+        Ok(RosPilot { input, control, wait, bounds })
+    }
+
+    /// Waits until a ROS node subscribes to the pilot's input and publishes its answers,
+    /// at most `timeout`. Whether it did.
+    pub async fn pilot_matched(&self, p: &RosPilot, timeout: Duration) -> bool {
+        let until = std::time::Instant::now() + timeout;
+        while std::time::Instant::now() < until {
+            if p.input.get_subscription_count(&self.node) > 0 && p.control.get_publisher_count(&self.node) > 0 {
+                return true;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        false
+    }
+
     /// Publishes one message on `topic`, making its publisher the first time. Returns
     /// whether it went out.
     pub async fn publish(&mut self, topic: &str, msg: Msg) -> bool {
@@ -170,6 +201,96 @@ impl Dds {
         self.poses.clear();
         if let Some(s) = self.spinner.take() {
             s.abort();
+        }
+    }
+}
+
+/// A UAV flown from ROS 2 (`decswarm bridge ros2 --dds --fly I`): each tick, the UAV's
+/// input out, and the answer of the same tick back, within the wait.
+///
+/// The input's `data`: the tick, the UAV's x, y, v, heading, z, its goal's x, y, z, then
+/// six numbers a neighbour (id, x, y, v, heading, z), as its link filter delivered them;
+/// `layout.dim` labels the three parts. The answer's `data`: the tick it answers, f (m/s²),
+/// φ (rad) and the climb rate (m/s, 0 in the plane). An answer of another tick is dropped;
+/// none within the wait leaves the tick to the world's deadline rule (it holds the last
+/// control); a number that is not finite is refused and counted; the rest is clamped to
+/// the kinematics' bounds, as the world clamps.
+pub struct RosPilot {
+    input: Publisher<Float64MultiArray>,
+    control: Subscription<Float64MultiArray>,
+    wait: Duration,
+    bounds: [f64; 3],
+}
+
+impl RosPilot {
+    fn input(tick: u64, me: &decswarm_proto::UavStateMsg, nbrs: &[&decswarm_proto::UavStateMsg]) -> Float64MultiArray {
+        let mut data = vec![tick as f64];
+        data.extend(me.state);
+        data.extend(me.goal);
+        for n in nbrs {
+            data.push(n.id as f64);
+            data.extend(n.state);
+        }
+        let dim = |label: &str, size: usize, stride: usize| MultiArrayDimension {
+            label: label.into(),
+            size: size as u32,
+            stride: stride as u32,
+        };
+        let layout = MultiArrayLayout {
+            dim: vec![
+                dim("tick", 1, 1),
+                dim("own x y v heading z goal_x goal_y goal_z", 1, 8),
+                dim("neighbours id x y v heading z", nbrs.len(), 6),
+            ],
+            data_offset: 0,
+        };
+        Float64MultiArray { layout, data }
+    }
+
+    /// The answer `data` of tick `tick` as a decision.
+    pub fn answer(&self, data: &[f64]) -> decswarm_agents::uav_node::Piloted {
+        use decswarm_agents::uav_node::Piloted;
+        let c = [data[1], data[2], data[3]];
+        if !c.iter().all(|v| v.is_finite()) {
+            return Piloted::Refused;
+        }
+        Piloted::Control(std::array::from_fn(|i| c[i].clamp(-self.bounds[i], self.bounds[i])))
+    }
+}
+
+impl decswarm_agents::uav_node::Pilot for RosPilot {
+    fn decide(
+        &mut self,
+        tick: u64,
+        me: &decswarm_proto::UavStateMsg,
+        neighbours: &[&decswarm_proto::UavStateMsg],
+    ) -> decswarm_agents::uav_node::Piloted {
+        use decswarm_agents::uav_node::Piloted;
+        // Answers of earlier ticks that came too late are dropped first.
+        while let Ok(Some(_)) = self.control.take() {}
+        if self.input.publish(Self::input(tick, me, neighbours)).is_err() {
+            return Piloted::Late;
+        }
+        let until = std::time::Instant::now() + self.wait;
+        loop {
+            match self.control.take() {
+                Ok(Some((m, _))) if m.data.first() == Some(&(tick as f64)) => {
+                    return match m.data.len() {
+                        4 => self.answer(&m.data),
+                        _ => Piloted::Refused,
+                    };
+                }
+                // Another tick's answer: not this tick's.
+                Ok(Some(_)) => {}
+                Ok(None) => {
+                    if std::time::Instant::now() >= until {
+                        return Piloted::Late;
+                    }
+                    std::thread::sleep(Duration::from_micros(500));
+                }
+                // A sample that does not decode.
+                Err(_) => return Piloted::Refused,
+            }
         }
     }
 }

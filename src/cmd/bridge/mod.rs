@@ -70,6 +70,12 @@ pub struct Ros2Args {
     /// `--goals-input`. Needs `--dds`.
     #[arg(long, requires = "dds")]
     goals: bool,
+    /// Let a ROS 2 node fly UAV I (repeatable): each tick the bridge publishes what the UAV
+    /// knows on `/decswarm/uav_I/pilot/input` and takes its control from
+    /// `/decswarm/uav_I/pilot/control` (std_msgs/Float64MultiArray; see the guide). The
+    /// run must have been started with `--bridge-flies uav:I`. Needs `--dds`.
+    #[arg(long, value_name = "I", requires = "dds")]
+    fly: Vec<usize>,
     /// The ROS domain: 0 to 232 (default: ROS_DOMAIN_ID, or 0).
     #[arg(long)]
     domain: Option<u32>,
@@ -90,7 +96,9 @@ pub fn run(b: Bridge) -> Result<(), CmdError> {
     if a.node.is_empty() || !a.node.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
         return Err(CmdError::input(format!("--node `{}`: a ROS node name is letters, digits and _", a.node)));
     }
-    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
+    // A pilot blocks its thread while it waits for ROS: flying takes a second one.
+    let workers = if a.fly.is_empty() { 1 } else { 2 };
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(workers).enable_all().build()?;
     let done = rt.block_on(bridge(&a, domain))?;
     let goals = if a.goals {
         format!(", goal inputs: {} applied, {} refused", done.goals_applied, done.goals_refused)
@@ -161,6 +169,7 @@ async fn bridge(a: &Ros2Args, domain: u16) -> Result<Done, CmdError> {
         .await
         .map_err(any)?;
     let mut goal_input = None;
+    let mut pilots = vec![];
     let mut out = if a.dds {
         let mut d = dds::Dds::new(domain, &a.node).map_err(|m| CmdError { message: m, code: 1 })?;
         for (topic, ty) in topics(&sc) {
@@ -169,6 +178,26 @@ async fn bridge(a: &Ros2Args, domain: u16) -> Result<Done, CmdError> {
         if a.goals {
             let s = d.subscribe_poses(GOALS_IN).map_err(|m| CmdError { message: m, code: 1 })?;
             goal_input = Some(s);
+        }
+        for &i in &a.fly {
+            let pilot = flyable(&sc, i)
+                .and_then(|(wait, bounds)| d.pilot(i, wait, bounds).map_err(CmdError::input))
+                .map_err(|e| CmdError { message: format!("--fly {i}: {}", e.message), code: e.code })?;
+            // The UAV joins the run once its pilot is there, so that tick 0 has one.
+            if !d.pilot_matched(&pilot, timeout).await {
+                tracing::warn!("bridge: no ROS node answers for uav {i} yet: it joins the run all the same");
+            }
+            let args = decswarm_agents::AgentArgs {
+                id: i,
+                count: 1,
+                role: decswarm_net::RoleArgs {
+                    run: a.run.clone(),
+                    net: a.net.clone(),
+                    parent_pid: None,
+                    join_timeout: a.join_timeout,
+                },
+            };
+            pilots.push((i, tokio::spawn(decswarm_agents::uav::run_piloted(args, Box::new(pilot)))));
         }
         Out::Dds(Box::new(d))
     } else {
@@ -235,9 +264,37 @@ async fn bridge(a: &Ros2Args, domain: u16) -> Result<Done, CmdError> {
             _ = tokio::signal::ctrl_c() => break,
         }
     }
+    for (i, p) in pilots {
+        match p.await {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => tracing::warn!("bridge: uav {i}, flown from ROS 2: {e:#}"),
+            Err(e) => tracing::warn!("bridge: uav {i}, flown from ROS 2, ended: {e}"),
+        }
+    }
     out.close().await;
     let _ = run.close().await;
     Ok(done)
+}
+
+/// Whether the bridge can fly UAV `i` of `sc` (a decentralized formation without the
+/// safety layer, which a pilot's controls would bypass): how long its pilot waits for an
+/// answer, and the kinematics' bounds on |f|, |φ| and |climb|.
+fn flyable(sc: &Scenario, i: usize) -> Result<(Duration, [f64; 3]), CmdError> {
+    let f = sc.flight().filter(|_| sc.kind() == decswarm_mission::Mission::Formation);
+    let Some(f) = f else { return Err(CmdError::input("the bridge flies UAVs of a formation run only")) };
+    if i >= sc.n_uavs() {
+        return Err(CmdError::input(format!("the run has {} UAVs", sc.n_uavs())));
+    }
+    if sc.control != decswarm_mission::scenario::ControlMode::Decentralized || f.safety().on() {
+        return Err(CmdError::input("a UAV flown from ROS 2 needs decentralized control and no safety layer"));
+    }
+    let k = f.kinematics();
+    let climb = if f.mission.three_d() { f.uav().climb_max } else { 0.0 };
+    let wait = match sc.clock {
+        decswarm_mission::scenario::Clock::Lockstep => sc.step_deadline_ms / 2e3,
+        decswarm_mission::scenario::Clock::Realtime => 0.5 * sc.dt / sc.speed,
+    };
+    Ok((Duration::from_secs_f64(wait), [k.f_max, k.phi_max, climb]))
 }
 
 /// One publisher: its names and its sequence numbers.

@@ -288,3 +288,25 @@ mod tests {
         assert_eq!(Time::of_seconds(2.5), Time { sec: 2, nanosec: 500_000_000 });
     }
 }
+
+/// std_msgs/msg/MultiArrayDimension.
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq, Default)]
+pub struct MultiArrayDimension {
+    pub label: String,
+    pub size: u32,
+    pub stride: u32,
+}
+
+/// std_msgs/msg/MultiArrayLayout.
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq, Default)]
+pub struct MultiArrayLayout {
+    pub dim: Vec<MultiArrayDimension>,
+    pub data_offset: u32,
+}
+
+/// std_msgs/msg/Float64MultiArray: the pilot's input and its answer.
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq, Default)]
+pub struct Float64MultiArray {
+    pub layout: MultiArrayLayout,
+    pub data: Vec<f64>,
+}

@@ -48,8 +48,8 @@ async fn run_swarm(p: &Plan) -> anyhow::Result<()> {
     let access = p.access_dir();
     if let Some(dir) = &access {
         let units = process_units(&p.sc, &p.remote);
-        let reads = decswarm_net::access::Reads::of(&p.sc, p.args.goals_input);
-        decswarm_net::access::write(dir, &p.run_id, &units, reads, decswarm_net::guard::Shape::of(&p.sc))?;
+        let reads = decswarm_net::access::Reads::of(&p.sc, p.args.goals_input, p.bridge_flies.clone());
+        decswarm_net::access::write(dir, &p.run_id, &units, &reads, decswarm_net::guard::Shape::of(&p.sc))?;
     }
     let shape = decswarm_net::guard::Shape::of(&p.sc);
     let (session, endpoint) = open_session(&p.args.net, access.as_deref(), shape).await?;

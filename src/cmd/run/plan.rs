@@ -43,6 +43,12 @@ pub struct Args {
     /// plane) and the world takes before its next tick.
     #[arg(long)]
     pub(super) goals_input: bool,
+    /// UAVs that a ROS 2 node flies through the bridge (`decswarm bridge ros2 --dds --fly
+    /// I`), e.g. `uav:8`: the run waits for them as for `--remote` ones, and the bridge's
+    /// user holds their rights (their state, control and token) and no others. Formation,
+    /// decentralized, without the safety layer (which their controls would bypass).
+    #[arg(long, value_name = "UAVS")]
+    pub(super) bridge_flies: Option<String>,
     /// `--listen` sets where the embedded router listens (default a free port on
     /// 127.0.0.1); `--connect` uses an external router (zenohd) instead of the embedded one.
     #[command(flatten)]
@@ -57,6 +63,8 @@ pub(super) struct Plan {
     pub(super) run_id: String,
     pub(super) out: PathBuf,
     pub(super) remote: BTreeSet<AgentId>,
+    /// `--bridge-flies`: the UAVs the bridge flies (among `remote`).
+    pub(super) bridge_flies: Vec<usize>,
     pub(super) join_timeout: Duration,
     /// Formation: no run can arrive sooner than this (see `Summary::t_f_lower_bound_s`).
     pub(super) t_f_bound: Option<f64>,
@@ -97,10 +105,15 @@ pub fn run(args: Args) -> Result<(), CmdError> {
         })?),
         None => None,
     };
-    let remote = match &args.remote {
+    let mut remote = match &args.remote {
         Some(r) => join::parse_remote(r, &sc).map_err(CmdError::input)?,
         None => BTreeSet::new(),
     };
+    let bridge_flies = match &args.bridge_flies {
+        Some(b) => bridge_flown(b, &sc)?,
+        None => vec![],
+    };
+    remote.extend(bridge_flies.iter().map(|&i| AgentId::uav(i)));
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from("results").join(format!("{}-{run_id}", sc.name)));
     let reply = setup.reply(&sc);
     // The bound is for calm air: a tailwind or a gust can bring a UAV in sooner.
@@ -112,7 +125,27 @@ pub fn run(args: Args) -> Result<(), CmdError> {
         let goals: Vec<[f64; 2]> = setup.goals.iter().map(|g| [g[0], g[1]]).collect();
         Some(decswarm_core::formation::t_f_lower_bound(&starts, &goals, arrival.tolerance, k.v_max, k.f_max))
     });
-    super::super::role(orchestrate(Plan { args, sc, reply, run_id, out, remote, join_timeout, t_f_bound, foxglove }))
+    let plan = Plan { args, sc, reply, run_id, out, remote, bridge_flies, join_timeout, t_f_bound, foxglove };
+    super::super::role(orchestrate(plan))
+}
+
+/// `--bridge-flies`: the UAVs, checked against the run (a decentralized formation without
+/// the safety layer).
+fn bridge_flown(b: &str, sc: &Scenario) -> Result<Vec<usize>, CmdError> {
+    let named = join::parse_remote(b, sc).map_err(|e| CmdError::input(e.replace("--remote", "--bridge-flies")))?;
+    if let Some(a) = named.iter().find(|a| a.role != Role::Uav) {
+        return Err(CmdError::input(format!("--bridge-flies names {a}: the bridge flies UAVs only")));
+    }
+    let why = match sc.flight() {
+        _ if sc.kind() != decswarm_mission::Mission::Formation => Some("a formation run"),
+        _ if sc.control != decswarm_mission::scenario::ControlMode::Decentralized => Some("decentralized control"),
+        Some(f) if f.safety().on() => Some("no safety layer (the pilot's controls would bypass it)"),
+        _ => None,
+    };
+    if let Some(why) = why {
+        return Err(CmdError::input(format!("--bridge-flies: a UAV flown from ROS 2 needs {why}")));
+    }
+    Ok(named.into_iter().map(|a| a.index).collect())
 }
 
 impl Plan {
