@@ -4,9 +4,10 @@ DDS's multicast stays on its loopback). Needs the test venv (`pip install './pyt
 scipy`). Usage, BIN defaulting to target/debug/decswarm:
 
 - `dds_bridge.py cost [BIN]`: formation-circle.toml in lockstep for 2000 ticks (arrival out
-  of reach), five runs with the bridge and a subscriber (rclpy's default QoS) attached, each
-  after a plain run: medians in ticks/s and the geometric mean of the paired ratios with its
-  t 95 % CI.
+  of reach), UAV 8 flown by the Python agent in every run (so that the run waits for it,
+  and the bridge and its subscriber match before tick 0); five runs with the bridge and a
+  subscriber (rclpy's default QoS) attached, each after a plain run: medians in ticks/s
+  and the geometric mean of the paired ratios with its t 95 % CI.
 - `dds_bridge.py latency N [BIN]`: a realtime run of N UAVs at 10 ticks/s (dt 0.5 s, speed
   5) for 200 ticks, N/10 UAVs a process past 9 UAVs. The latency of each sample is the wall
   time its rclpy callback ran less the wall time a zenoh client of the run (on the bridge's
@@ -82,6 +83,15 @@ def end(*procs):
             p.wait()
 
 
+def fly_uav8(run_id, ep, out):
+    """UAV 8, flown by the Python agent (pursuit): the run waits for it, so the bridge and the
+    subscriber can match before tick 0; a plain run has it too."""
+    env = {**os.environ, "PYTHONPATH": os.path.join(ROOT, "python/tests")}
+    return subprocess.Popen([sys.executable, "-m", "decswarm.agent", "--controller", "controllers:Pursuit", "--run",
+                             run_id, "--connect", ep, "--zenoh-config", f"{out}/access/uav-8.json5", "--id", "uav-8"],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
 def cost():
     from scipy import stats
     sets = ["max_ticks=2000", "formation.arrive_tolerance=0.001"]
@@ -89,22 +99,16 @@ def cost():
     for i in range(5):
         for attach in (False, True):
             out = f"{OUT}/{'with' if attach else 'plain'}-{i}"
-            if not attach:
-                run, _, _ = start_run(out, sets)
-                run.communicate()
-            else:
-                # The run waits for UAV 8 to join; the bridge and the subscriber match first.
-                run, run_id, ep = start_run(out, sets, remote="uav:8")
-                b = bridge(run_id, ep, out)
+            run, run_id, ep = start_run(out, sets, remote="uav:8")
+            procs = []
+            if attach:
+                procs.append(bridge(run_id, ep, out))
                 lpath = f"{out}.jsonl"
-                l = listener(9, "default", lpath)
+                procs.append(listener(9, "default", lpath))
                 wait_ready(lpath)
-                env = {**os.environ, "PYTHONPATH": os.path.join(ROOT, "python/tests")}
-                a = subprocess.Popen([sys.executable, "-m", "decswarm.agent", "--controller", "controllers:Pursuit",
-                                      "--run", run_id, "--connect", ep, "--zenoh-config", f"{out}/access/uav-8.json5",
-                                      "--id", "uav-8"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-                run.communicate()
-                end(a, b, l)
+            a = fly_uav8(run_id, ep, out)
+            run.communicate()
+            end(a, *procs)
             s = json.load(open(out + "/summary.json"))
             res[attach].append(s["ticks_per_s"])
             print("with" if attach else "plain", i, round(s["ticks_per_s"], 1), s["ticks"], flush=True)

@@ -60,7 +60,7 @@ def main() -> None:
     started = time.time()
     ready = False
     while True:
-        rclpy.spin_once(node, timeout_sec=0.05)
+        rclpy.spin_once(node, timeout_sec=0.005)
         if not ready and all(node.count_publishers(t) > 0 for t in [*topics, "/decswarm/goals"]):
             ready = True
             last[0] = time.time()
