@@ -13,6 +13,10 @@ scipy`). Usage, BIN defaulting to target/debug/decswarm:
   time its rclpy callback ran less the wall time a zenoh client of the run (on the bridge's
   credentials) received the world's report of its tick; p50 and p99 over every sample; the
   samples lost are those of the ticks the bridge published that the subscriber never got.
+- `dds_bridge.py fastdds N`: the loss side of `latency N` with Fast DDS publishing: an
+  rclpy node publishes the same N + 1 topics' messages at 10 ticks/s for 200 ticks, with
+  the same subscriber; the samples lost, and the latency from the publishing round's start
+  to the callback.
 - `dds_bridge.py discovery [BIN]`: the time from a subscriber's start until it has matched
   the 10 topics of a 9-UAV run, five times against the bridge (RustDDS) and five against
   an rclpy publisher of the same topics (Fast DDS), medians."""
@@ -22,7 +26,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 LISTEN = os.path.join(ROOT, "python/tests/ros2_listen.py")
 MODE = sys.argv[1]
 ARGS = sys.argv[2:]
-N = int(ARGS.pop(0)) if MODE == "latency" else 9
+N = int(ARGS.pop(0)) if MODE in ("latency", "fastdds") else 9
 BIN = ARGS[0] if ARGS else os.path.join(ROOT, "target/debug/decswarm")
 SC = os.path.join(ROOT, "launch/formation-circle.toml")
 ENV = {**os.environ, "ROS_DOMAIN_ID": "7", "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"}
@@ -220,4 +224,51 @@ def discovery():
           f" rclpy (Fast DDS) {statistics.median(out_f):.3f} s")
 
 
-{"cost": cost, "latency": latency, "discovery": discovery}[MODE]()
+FAST_DDS_TICKS = """
+import json, rclpy, sys, time
+from nav_msgs.msg import Odometry
+from geometry_msgs.msg import PoseArray, Pose
+n = int(sys.argv[1])
+rclpy.init()
+node = rclpy.create_node("fastdds_ticks")
+pubs = [node.create_publisher(Odometry, f"/decswarm/uav_{i}/odom", 10) for i in range(n)]
+goals = node.create_publisher(PoseArray, "/decswarm/goals", 10)
+while not all(p.get_subscription_count() > 0 for p in pubs):
+    rclpy.spin_once(node, timeout_sec=0.01)
+t0 = time.time()
+for k in range(200):
+    at = t0 + k * 0.1
+    time.sleep(max(0.0, at - time.time()))
+    print(json.dumps({"tick": k, "at": time.time()}), flush=True)
+    for i, p in enumerate(pubs):
+        m = Odometry()
+        m.header.frame_id = "map"
+        m.header.stamp.sec, m.header.stamp.nanosec = k // 2, (k % 2) * 500_000_000
+        m.pose.pose.position.x = float(i)
+        p.publish(m)
+    g = PoseArray()
+    g.header.frame_id = "map"
+    g.header.stamp.sec, g.header.stamp.nanosec = k // 2, (k % 2) * 500_000_000
+    g.poses = [Pose() for _ in range(n)]
+    goals.publish(g)
+time.sleep(1.0)
+"""
+
+
+def fastdds():
+    lpath = f"{OUT}/listen.jsonl"
+    l = listener(N, "default", lpath)
+    p = subprocess.Popen([sys.executable, "-c", FAST_DDS_TICKS, str(N)], env=ENV, stdout=subprocess.PIPE, text=True)
+    rounds = [json.loads(x) for x in p.communicate()[0].splitlines()]
+    end(l)
+    at = {r["tick"]: r["at"] for r in rounds}
+    got = [json.loads(x) for x in open(lpath) if '"topic"' in x]
+    lat = sorted(m["wall"] - at[round((m["sec"] + m["nanosec"] * 1e-9) / 0.5)] for m in got)
+    want = len(at) * (N + 1)
+    q = lambda x: lat[min(len(lat) - 1, int(x * len(lat)))] * 1e3
+    print(f"Fast DDS, {N} UAVs' topics, {len(at)} rounds at 10/s: {len(got)} of {want} samples"
+          f" ({want - len(got)} lost, {100 * (want - len(got)) / want:.2f} %);"
+          f" latency from the round's start p50 {q(0.5):.2f} ms, p99 {q(0.99):.2f} ms")
+
+
+{"cost": cost, "latency": latency, "discovery": discovery, "fastdds": fastdds}[MODE]()

@@ -175,7 +175,7 @@ def test_an_rclpy_node_gets_every_uavs_odometry_for_every_tick_of_a_lockstep_run
 
 
 def test_rclpys_default_qos_and_sensor_data_qos_both_get_every_tick_in_real_time(netns, tmp_path):
-    (default, sensor), out = bridged(netns, tmp_path, ["default", "sensor"], "clock=realtime", "speed=4", ticks=30)
+    (default, sensor), out = bridged(netns, tmp_path, ["default", "sensor"], "clock=realtime", "speed=8", ticks=30)
     rows = truth(out)
     check(default, rows, 30, "rclpy's default QoS")
     check(sensor, rows, 30, "qos_profile_sensor_data")
@@ -259,8 +259,9 @@ def test_an_rclpy_node_retargets_the_formation_and_every_uav_arrives_at_the_new_
 
 
 def test_bad_goals_from_ros_are_refused_counted_and_the_run_goes_on(netns, tmp_path):
-    # The run flies its 400 ticks whatever comes, so that every bad array reaches it.
-    summary, events, rows, lines, berr = retargeted(netns, tmp_path, "bad", sets=("formation.stop_on_arrival=false",))
+    # The run flies its 200 ticks whatever comes, so that every bad array reaches it.
+    sets = ("formation.stop_on_arrival=false", "max_ticks=200")
+    summary, events, rows, lines, berr = retargeted(netns, tmp_path, "bad", sets=sets)
     assert [m["sent_bad"] for m in lines if "sent_bad" in m] == ["count", "nan", "inf", "bound", "z"]
     assert summary["goals_applied"] == 0 and summary["goals_refused"] == 5, summary
     refused = [e for e in events if e["event"] == "goals"]
@@ -268,7 +269,7 @@ def test_bad_goals_from_ros_are_refused_counted_and_the_run_goes_on(netns, tmp_p
     whys = [e["error"] for e in refused]
     for want, why in zip(["8 goals for 9 UAVs", "not a finite number", "not a finite number", "coordinate bound", "z = 30"], whys):
         assert want in why, whys
-    assert (summary["end_reason"], summary["ticks"]) == ("max_ticks", 400), summary
+    assert (summary["end_reason"], summary["ticks"]) == ("max_ticks", 200), summary
     by = goals_by_tick(rows)
     assert all(sorted(by[k]) == sorted(by[min(by)]) for k in by), "the goals never moved"
     assert "goal inputs: 0 applied, 5 refused" in berr, berr

@@ -397,3 +397,25 @@ fn a_bad_foxglove_address_exits_2_naming_it() {
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("--foxglove nowhere"), "{err}");
 }
+
+/// A live-view port another process holds is refused before the run starts: exit 2,
+/// naming the address and the `:0` that picks a free port, and nothing written.
+#[test]
+fn a_busy_live_view_port_is_refused_before_anything_starts() {
+    let dir = tmpdir("foxbusy");
+    let held = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = held.local_addr().unwrap().to_string();
+    let out = dir.join("out");
+    let (code, _, stderr) = decswarm(&[
+        "run",
+        launch("formation-circle.toml").to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--foxglove",
+        &addr,
+    ]);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(stderr.contains(&addr) && stderr.contains("--foxglove 127.0.0.1:0"), "{stderr}");
+    assert!(!out.exists(), "nothing written");
+    drop(held);
+}

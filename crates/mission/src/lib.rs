@@ -199,6 +199,12 @@ pub fn summary_figures(own: Mission, values: &[Vec<f64>]) -> BTreeMap<String, se
 }
 
 /// Every mission's summary keys that are figures (not counts), in the registry's order.
+pub fn summary_keys_of(m: Mission) -> Vec<&'static str> {
+    let keys = m.figures().iter().flat_map(|f| f.summary);
+    keys.filter(|(_, over)| *over != Over::Count).map(|(k, _)| *k).collect()
+}
+
+/// Every mission's summary keys that are not counts, in order.
 pub fn summary_keys() -> Vec<&'static str> {
     let keys = Mission::ALL.into_iter().flat_map(|m| m.figures()).flat_map(|f| f.summary);
     keys.filter(|(_, over)| *over != Over::Count).map(|(k, _)| *k).collect()

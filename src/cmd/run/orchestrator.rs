@@ -190,7 +190,7 @@ type Served = (Sub, Sub, Inject);
 /// error, if it had one, or an interruption, comes last.
 fn conclude(p: &Plan, st: &Stats, ending: Ending, failure: Option<anyhow::Error>) -> anyhow::Result<()> {
     let interrupted = ending.interrupted;
-    let written = summary::write(&summary::summary(&p.sc, st, ending), &p.out);
+    let written = summary::write(&summary::summary(&p.sc, st, ending), &p.out, &p.sc);
     if failure.is_none() && written.is_ok() {
         if let Err(e) = super::super::export::export(&p.out, &p.out.join("run.mcap")) {
             tracing::warn!("run.mcap not written: {e:#}");

@@ -105,6 +105,17 @@ pub fn run(args: Args) -> Result<(), CmdError> {
         })?),
         None => None,
     };
+    // A busy port is refused before anything starts or is written (the live view binds it
+    // again once the run is up).
+    if let Some(addr) = foxglove.filter(|a| a.port() != 0) {
+        if let Err(e) = std::net::TcpListener::bind(addr) {
+            return Err(CmdError::input(format!(
+                "--foxglove {addr}: cannot listen there ({e}); another run's live view may hold it: \
+                 --foxglove {}:0 picks a free port",
+                addr.ip()
+            )));
+        }
+    }
     let mut remote = match &args.remote {
         Some(r) => join::parse_remote(r, &sc).map_err(CmdError::input)?,
         None => BTreeSet::new(),

@@ -185,20 +185,59 @@ pub fn summary(sc: &Scenario, st: &Stats, e: Ending) -> Summary {
     }
 }
 
-/// Writes `summary.json`, its keys in alphabetical order, and prints the short table.
-pub fn write(s: &Summary, out: &Path) -> anyhow::Result<()> {
+/// Writes `summary.json`, its keys in alphabetical order, and prints the short table (the
+/// run's mission's figures only), and a warning when two UAVs passed closer than
+/// [`close_pass`] says.
+pub fn write(s: &Summary, out: &Path, sc: &Scenario) -> anyhow::Result<()> {
     let v = serde_json::to_value(s)?;
     decswarm_plot::output::write(&out.join("summary.json"), serde_json::to_string_pretty(&v)? + "\n")?;
-    print_table(&v, out);
+    print_table(&v, out, s.mission);
+    if let Some(w) = close_pass(sc, s.min_pairwise_distance_m) {
+        eprintln!("decswarm: warning: {w}");
+    }
     Ok(())
 }
 
-fn print_table(s: &serde_json::Value, out: &Path) {
-    let f = |k: &str| match &s[k] {
+/// The warning for a closest pass `pass` (m) under the run's threshold: the safety layer's
+/// `min_separation` when it is on, else NBO's collision distance `nbo.d_coll` (the
+/// objective's; 10 m at the thesis's settings), naming the setting that keeps UAVs apart.
+pub fn close_pass(sc: &Scenario, pass: Option<f64>) -> Option<String> {
+    let (f, pass) = (sc.flight()?, pass?);
+    let short = decswarm_core::error::short;
+    let layer = f.safety().min_separation;
+    if layer > 0.0 {
+        return (pass < layer).then(|| {
+            format!(
+                "two UAVs passed {} m apart, closer than the safety layer's min_separation of {} m",
+                short(pass),
+                short(layer)
+            )
+        });
+    }
+    let d = f.nbo().d_coll;
+    (pass < d).then(|| {
+        format!(
+            "two UAVs passed {} m apart, closer than NBO's collision distance (nbo.d_coll) of {} m; the safety layer keeps them apart: --set safety.min_separation={} (docs/safety.md)",
+            short(pass),
+            short(d),
+            short(d / 2.0)
+        )
+    })
+}
+
+/// One value of the printed table: `-` for none, a count as a count, a number to four
+/// decimals, a string bare.
+fn cell(v: &serde_json::Value) -> String {
+    match v {
         serde_json::Value::Null => "-".to_string(),
+        serde_json::Value::Number(n) if n.is_u64() || n.is_i64() => n.to_string(),
         serde_json::Value::Number(n) => n.as_f64().map(|v| format!("{v:.4}")).unwrap_or_default(),
         v => v.to_string().trim_matches('"').to_string(),
-    };
+    }
+}
+
+fn print_table(s: &serde_json::Value, out: &Path, mission: decswarm_mission::Mission) {
+    let f = |k: &str| cell(&s[k]);
     let mut o = std::io::stdout().lock();
     let _ = writeln!(o, "{:<26} {}", "name", f("name"));
     let mut keys = vec![
@@ -218,10 +257,48 @@ fn print_table(s: &serde_json::Value, out: &Path) {
     if s.get("min_obstacle_clearance_m").is_some() {
         keys.push("min_obstacle_clearance_m");
     }
-    keys.extend(decswarm_mission::summary_keys());
+    keys.extend(decswarm_mission::summary_keys_of(mission));
     keys.extend(["nbo_capped_fraction", "deadline_misses", "safety_interventions", "startup_s", "ticks_per_s"]);
     for k in keys {
         let _ = writeln!(o, "{k:<26} {}", f(k));
     }
     let _ = writeln!(o, "{:<26} {}", "output", out.display());
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn counts_print_as_counts_and_figures_to_four_decimals() {
+        assert_eq!(cell(&json!(55)), "55");
+        assert_eq!(cell(&json!(1.73321)), "1.7332");
+        assert_eq!(cell(&json!(2.0)), "2.0000");
+        assert_eq!(cell(&json!(null)), "-");
+        assert_eq!(cell(&json!("arrived")), "arrived");
+    }
+
+    #[test]
+    fn a_close_pass_warns_naming_the_setting_that_prevents_it() {
+        let sc = Scenario::from_toml_str("mission = \"formation\"\n").unwrap();
+        let d = sc.flight().unwrap().nbo().d_coll;
+        let w = close_pass(&sc, Some(d / 4.0)).expect("a pass under d_coll warns");
+        assert!(w.contains("nbo.d_coll") && w.contains("--set safety.min_separation="), "{w}");
+        assert_eq!(close_pass(&sc, Some(d + 1.0)), None);
+        assert_eq!(close_pass(&sc, None), None);
+        let layer = Scenario::from_toml_str("[safety]\nmin_separation = 4.0\n").unwrap();
+        assert!(close_pass(&layer, Some(3.0)).unwrap().contains("min_separation of 4 m"));
+        assert_eq!(close_pass(&layer, Some(5.0)), None);
+        let fusion = Scenario::from_toml_str("mission = \"fusion\"\n").unwrap();
+        assert_eq!(close_pass(&fusion, Some(0.1)), None);
+    }
+
+    #[test]
+    fn the_table_lists_the_run_s_mission_s_figures_only() {
+        use decswarm_mission::Mission;
+        let formation = decswarm_mission::summary_keys_of(Mission::Formation);
+        let fusion = decswarm_mission::summary_keys_of(Mission::Fusion);
+        assert!(formation.iter().all(|k| !fusion.contains(k)), "{formation:?} {fusion:?}");
+    }
 }
