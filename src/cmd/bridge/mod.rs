@@ -1,10 +1,12 @@
 //! `decswarm bridge ros2 --run ID --connect ENDPOINT --zenoh-config RUN_DIR/access/bridge.json5
 //! (--dds | --ros-connect ROS_ENDPOINT) [--domain D]`: a running swarm seen from ROS 2.
 //!
-//! The bridge joins the run as its read-only `bridge` user (it may take the configuration
-//! and subscribe; it may put nothing and holds no liveliness token there, so the run does
-//! not count it among its agents) and takes the world's report of each tick: the truth the
-//! files are written from. It publishes as the node `decswarm_bridge`, either over DDS
+//! The bridge joins the run as its `bridge` user (it may take the configuration and
+//! subscribe; unless the run hands it goals or UAVs, it may put nothing and holds no
+//! liveliness token there, so the run does not count it among its agents) and takes the
+//! world's report of each tick: the truth the files are written from. Over DDS it also
+//! takes goals (`--goals`, for a run started with `--goals-input`) and flies UAVs
+//! (`--fly I`, for a run started with `--bridge-flies uav:I`) from ROS 2. It publishes as the node `decswarm_bridge`, either over DDS
 //! (`--dds`, [`dds`]: a participant on the ROS domain, as a stock ROS 2 on Fast DDS
 //! discovers it) or into the ROS 2 system's zenoh router, the one rmw_zenoh's nodes use
 //! ([`ros2`] for that wire):
