@@ -149,11 +149,6 @@ impl Decider {
         }
     }
 
-    /// `[net] range_m`, or infinity: how far a UAV hears another.
-    pub fn range(&self) -> f64 {
-        self.range
-    }
-
     /// Whether the safety layer filters the decisions.
     pub fn safety_on(&self) -> bool {
         self.safety.is_some()
@@ -200,17 +195,24 @@ impl Decider {
         self.mission.objective(&self.sc, &Around { k, nbrs, observes: &self.observes })
     }
 
-    /// The live UAVs heard for this tick that the neighbourhood takes, nearest first
-    /// (ties by id). With `[net] range_m`, a UAV farther than that at the tick is not heard.
-    fn neighbours(&self, k: &Known) -> Vec<usize> {
+    /// The live UAVs whose state of this tick was delivered, in scope and within `[net]
+    /// range_m`: (distance, id), nearest first (ties by id). What a decision may use.
+    pub fn heard(&self, k: &Known) -> Vec<(f64, usize)> {
         let mut heard: Vec<(f64, usize)> = k
             .heard
             .iter()
-            .filter(|(i, m)| m.tick == k.tick && !k.dead.contains(*i) && k.in_scope(**i))
+            .filter(|(i, m)| **i != k.me && m.tick == k.tick && !k.dead.contains(*i) && k.in_scope(**i))
             .map(|(&i, m)| (k.state.dist(&state_of(&m.state)), i))
             .filter(|&(d, _)| d <= self.range)
             .collect();
         heard.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        heard
+    }
+
+    /// The live UAVs heard for this tick that the neighbourhood takes, nearest first
+    /// (ties by id). With `[net] range_m`, a UAV farther than that at the tick is not heard.
+    fn neighbours(&self, k: &Known) -> Vec<usize> {
+        let heard = self.heard(k);
         match self.nbo.neighbourhood_radius {
             Neighbourhood::Nearest => heard.iter().take(1).map(|h| h.1).collect(),
             Neighbourhood::Radius(r) => heard.iter().filter(|h| h.0 <= r).map(|h| h.1).collect(),

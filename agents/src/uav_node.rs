@@ -338,20 +338,19 @@ impl UavNode {
                     estimates: vec![],
                     meas: vec![],
                 };
-                let (range, near) = (self.decider.range(), self.near.as_deref());
-                let mut nbrs: Vec<&UavStateMsg> = self
-                    .latest
-                    .iter()
-                    .filter(|(i, m)| {
-                        **i != self.me
-                            && m.tick == k
-                            && !self.dead.contains(*i)
-                            && near.is_none_or(|n| n.binary_search(i).is_ok())
-                            && me_state.dist(&state_of(&m.state)) <= range
-                    })
-                    .map(|(_, m)| m)
-                    .collect();
-                nbrs.sort_by_key(|m| m.id);
+                let known = Known {
+                    me: self.me,
+                    tick: k,
+                    state: me_state,
+                    goal: self.goal,
+                    trackers: None,
+                    heard: &self.latest,
+                    dead: &self.dead,
+                    near: self.near.as_deref(),
+                };
+                let mut ids: Vec<usize> = self.decider.heard(&known).into_iter().map(|(_, i)| i).collect();
+                ids.sort_unstable();
+                let nbrs: Vec<&UavStateMsg> = ids.iter().map(|i| &self.latest[i]).collect();
                 match p.decide(k, &me, &nbrs) {
                     Piloted::Control([f, phi, climb]) => Some(ControlMsg {
                         tick: k,
